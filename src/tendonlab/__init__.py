@@ -1,0 +1,7 @@
+"""tendonlab: a toolkit for cable-driven continuum robots.
+
+Millimetres for lengths and displacements, radians for angles, seconds for time, at every public
+function. Arrays are batch-first: actions ``(N, n_cables)``, points ``(N, 3)``.
+"""
+
+__version__ = "0.1.0"

@@ -1,0 +1,232 @@
+"""Dataset files: Parquet (with metadata), CSV (tendonlab's own) and the ARM-Lab text format.
+
+* ``parquet``: columns ``d1..dn, x, y, z`` (mm); the metadata as JSON under the schema key
+  ``tendonlab``.
+* ``csv``: an optional first line ``# tendonlab: {json metadata}``, an optional header
+  ``d1,...,dn,x,y,z`` and one row per measurement, mm. Written always with both.
+* ``armlab``: the ARM-Lab lab's file (``../shared/data/armlab/``): no header, six columns
+  ``d1,d2,d3,x,y,z``, displacements in units of 0.1 mm (integers 0..100), tips in mm in the
+  motion-capture frame.
+
+The format follows ``format=`` or else the extension: ``.parquet``; ``.csv`` is tendonlab CSV,
+unless it has no header and six columns, which is the ARM-Lab layout; ``.txt`` is ARM-Lab.
+Writing never overwrites an existing file unless asked, and goes through a temporary file so a
+crash leaves the old file or the new one, never half of one.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from tendonlab.data.dataset import Dataset, DatasetError, validate
+
+FORMATS = ("parquet", "csv", "armlab")
+#: ARM-Lab files store displacements in units of 0.1 mm: ten units per mm (divide, so 3 -> 0.3 exactly).
+ARMLAB_UNITS_PER_MM = 10.0
+_META_PREFIX = "# tendonlab:"
+
+
+def column_names(n_cables: int) -> list[str]:
+    return [f"d{i + 1}" for i in range(n_cables)] + ["x", "y", "z"]
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def detect_format(path) -> str:
+    """``parquet``, ``csv`` or ``armlab`` for a path (see the module docstring)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix in (".parquet", ".pq"):
+        return "parquet"
+    if suffix == ".txt":
+        return "armlab"
+    if suffix == ".csv":
+        if path.exists():
+            with open(path, newline="") as f:
+                for line in f:
+                    if line.strip() and not line.startswith("#"):
+                        fields = next(csv.reader([line]))
+                        headerless = all(_is_number(x) for x in fields)
+                        return "armlab" if headerless and len(fields) == 6 else "csv"
+        return "csv"
+    raise DatasetError(f"{path}: cannot tell the format from the extension {suffix!r}; use .parquet, .csv or --format")
+
+
+# ----------------------------------------------------------------------------------- reading
+def read_dataset(path, format: str | None = None, *, max_displacement: float | None = None) -> Dataset:
+    """Read a dataset file, refusing malformed ones with the file, line and reason."""
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such file")
+    fmt = format or detect_format(path)
+    if fmt not in FORMATS:
+        raise DatasetError(f"{path}: unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    if fmt == "parquet":
+        return _read_parquet(path, max_displacement)
+    return _read_text(path, armlab=(fmt == "armlab"), max_displacement=max_displacement)
+
+
+def _read_parquet(path: Path, max_displacement: float | None) -> Dataset:
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(path)
+    except Exception as exc:  # pyarrow raises several types for a damaged file
+        raise DatasetError(f"{path}: not a readable Parquet file ({exc})") from exc
+    raw = (table.schema.metadata or {}).get(b"tendonlab")
+    metadata = json.loads(raw) if raw else {}
+    names = table.column_names
+    n = len(names) - 3
+    if n < 3 or names != column_names(n):
+        raise DatasetError(f"{path}: columns {names} are not d1..dn,x,y,z with n >= 3")
+    values = np.column_stack([table.column(c).to_numpy(zero_copy_only=False).astype(float) for c in names])
+    return _finish(path, values[:, :n], values[:, n:], metadata, max_displacement, lambda i: f"row {i}")
+
+
+def _read_text(path: Path, *, armlab: bool, max_displacement: float | None) -> Dataset:
+    metadata: dict = {}
+    rows: list[list[float]] = []
+    lines: list[int] = []
+    width = None
+    with open(path, newline="") as f:
+        for lineno, fields in enumerate(csv.reader(f), start=1):
+            if not fields or all(not x.strip() for x in fields):
+                continue
+            first = fields[0].lstrip()
+            if first.startswith("#"):
+                text = ",".join(fields)
+                if text.startswith(_META_PREFIX) and not rows:
+                    try:
+                        metadata = json.loads(text[len(_META_PREFIX):])
+                    except json.JSONDecodeError as exc:
+                        raise DatasetError(f"{path}: line {lineno}: metadata is not valid JSON ({exc})") from exc
+                continue
+            if not rows and width is None and not all(_is_number(x) for x in fields):
+                if armlab:
+                    raise DatasetError(f"{path}: line {lineno}: ARM-Lab files have no header, found {fields}")
+                n = len(fields) - 3
+                expected = column_names(max(n, 3))
+                if [x.strip() for x in fields] != expected:
+                    raise DatasetError(f"{path}: line {lineno}: header {fields} is not {','.join(expected)}")
+                width = len(fields)
+                continue
+            if width is None:
+                width = len(fields)
+                if armlab and width != 6:
+                    raise DatasetError(f"{path}: line {lineno}: {width} columns, ARM-Lab files have 6")
+                if width < 6:
+                    raise DatasetError(f"{path}: line {lineno}: {width} columns, expected at least 6 (d1,d2,d3,x,y,z)")
+            if len(fields) != width:
+                raise DatasetError(f"{path}: line {lineno}: {len(fields)} columns, expected {width}")
+            try:
+                rows.append([float(x) for x in fields])
+            except ValueError:
+                bad = next(x for x in fields if not _is_number(x))
+                raise DatasetError(f"{path}: line {lineno}: {bad!r} is not a number") from None
+            lines.append(lineno)
+    if not rows:
+        values = np.empty((0, width or 6))
+    else:
+        values = np.asarray(rows)
+    n = values.shape[1] - 3
+    actions, tips = values[:, :n], values[:, n:]
+    if armlab:
+        actions = actions / ARMLAB_UNITS_PER_MM
+        metadata = {
+            "source": str(path),
+            "format": "armlab",
+            "frame": "tracker",
+            "robot": "ARM-Lab bench",
+            "structure": "structure1",
+            **metadata,
+        }
+    metadata.setdefault("source", str(path))
+    return _finish(path, actions, tips, metadata, max_displacement, lambda i: f"line {lines[i]}")
+
+
+def _finish(path, actions, tips, metadata, max_displacement, line_of) -> Dataset:
+    limit = max_displacement if max_displacement is not None else float(metadata.get("max_displacement", 10.0))
+    metadata["max_displacement"] = limit
+    # Validate here with the file's line numbers; the Dataset constructor checks again cheaply.
+    validate(actions, tips, max_displacement=limit, where=str(path), line_of=line_of)
+    return Dataset(actions, tips, metadata)
+
+
+# ----------------------------------------------------------------------------------- writing
+def write_dataset(dataset: Dataset, path, format: str | None = None, *, overwrite: bool = False) -> None:
+    """Write ``dataset`` to ``path``; refuses to replace an existing file unless ``overwrite``."""
+    path = Path(path)
+    fmt = format or _format_for_writing(path)
+    if path.exists() and not overwrite:
+        raise DatasetError(f"{path}: exists already; not overwriting a dataset (choose another path or pass overwrite)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        if fmt == "parquet":
+            _write_parquet(dataset, tmp)
+        elif fmt == "csv":
+            _write_csv(dataset, tmp)
+        elif fmt == "armlab":
+            _write_armlab(dataset, tmp)
+        else:
+            raise DatasetError(f"{path}: unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _format_for_writing(path: Path) -> str:
+    """By extension only: a new ``.csv`` is tendonlab CSV (ARM-Lab files are written as ``.txt``)."""
+    suffix = path.suffix.lower()
+    formats = {".parquet": "parquet", ".pq": "parquet", ".csv": "csv", ".txt": "armlab"}
+    if suffix not in formats:
+        raise DatasetError(f"{path}: cannot tell the format from the extension {suffix!r}; use .parquet, .csv or .txt")
+    return formats[suffix]
+
+
+def _write_parquet(dataset: Dataset, path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    names = column_names(dataset.n_cables)
+    values = np.column_stack([dataset.actions, dataset.tips])
+    table = pa.table({name: values[:, i] for i, name in enumerate(names)})
+    table = table.replace_schema_metadata({b"tendonlab": json.dumps(dataset.metadata).encode()})
+    pq.write_table(table, path)
+
+
+def _write_csv(dataset: Dataset, path: Path) -> None:
+    with open(path, "w", newline="") as f:
+        f.write(f"{_META_PREFIX} {json.dumps(dataset.metadata)}\n")
+        f.write(",".join(column_names(dataset.n_cables)) + "\n")
+        for row in np.column_stack([dataset.actions, dataset.tips]):
+            f.write(",".join(repr(float(v)) for v in row) + "\n")
+
+
+def _write_armlab(dataset: Dataset, path: Path) -> None:
+    if dataset.n_cables != 3:
+        raise DatasetError(f"{path}: the ARM-Lab format holds 3 cables, this dataset has {dataset.n_cables}")
+    units = dataset.actions * ARMLAB_UNITS_PER_MM
+    steps = np.round(units)
+    off = np.abs(units - steps) > 1e-6
+    if off.any():
+        i, j = np.argwhere(off)[0]
+        raise DatasetError(
+            f"{path}: row {i}: d{j + 1} = {dataset.actions[i, j]!r} mm is not a multiple of 0.1 mm, "
+            "which the ARM-Lab format cannot hold"
+        )
+    with open(path, "w", newline="") as f:
+        for a, t in zip(steps.astype(int), dataset.tips):
+            f.write(f"{a[0]},{a[1]},{a[2]},{t[0]:.10g},{t[1]:.10g},{t[2]:.10g}\n")

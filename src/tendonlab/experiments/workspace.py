@@ -1,0 +1,56 @@
+"""The model's workspace on Algorithm 7's grid (thesis Fig. 4.3)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
+from tendonlab.plotting import scatter3d
+
+
+def full_grid(n_cables: int = 3, step: float = 0.5, max_displacement: float = 10.0) -> np.ndarray:
+    """Every combination of ``0, step, ..., max`` on every cable (Algorithm 7's three loops)."""
+    k = max_displacement / step
+    if abs(k - round(k)) > 1e-9:
+        raise ValueError(f"max {max_displacement} mm is not a whole number of steps of {step} mm")
+    values = np.round(np.arange(int(round(k)) + 1) * step, 9)
+    return np.array(list(itertools.product(values, repeat=n_cables)))
+
+
+def sample_workspace(model, step: float = 0.5, max_displacement: float | None = None):
+    """``(actions, tips)`` of the model on the full grid: ``(N, n)`` and ``(N, 3)`` mm."""
+    limit = model.rails.max_displacement if max_displacement is None else max_displacement
+    actions = full_grid(model.rails.n_cables, step, limit)
+    return actions, model.forward(actions)
+
+
+def extents(points: np.ndarray) -> dict:
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    return {"min_mm": lo.round(3).tolist(), "max_mm": hi.round(3).tolist(), "span_mm": (hi - lo).round(3).tolist()}
+
+
+def plot_workspace(points: np.ndarray, path, title: str = "Workspace of the constant-curvature model"):
+    return scatter3d(path, [(points, "", {"c": points[:, 2], "cmap": "viridis", "s": 1})], title=title)
+
+
+def _run(ctx: Context) -> StepResult:
+    from tendonlab.kinematics import ConstantCurvature
+
+    model = ConstantCurvature()
+    actions, tips = sample_workspace(model, step=0.5)
+    plot_workspace(tips, ctx.path("fig4_3_model_workspace.png"))
+    ext = extents(tips)
+    metrics = {"grid_step_mm": 0.5, "points": int(len(tips)), **ext, "model": model.to_dict()}
+    rows = [
+        Row("grid points (0..10 mm at 0.5 mm, 3 cables)", len(tips), 21**3, ""),
+        Row("workspace span x", ext["span_mm"][0], "", "mm"),
+        Row("workspace span y", ext["span_mm"][1], "", "mm"),
+        Row("workspace span z", ext["span_mm"][2], "", "mm"),
+    ]
+    figs = [Figure("fig4_3_model_workspace.png", "Workspace of the constant-curvature model on the 0.5 mm grid", "Fig. 4.3")]
+    return StepResult(metrics, rows, figs, artifacts={"model_tips": tips})
+
+
+REPRODUCE = Step(key="model_workspace", title="Model workspace (section 4.1, Fig. 4.3)", order=10, run=_run)

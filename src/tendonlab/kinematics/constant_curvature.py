@@ -1,0 +1,313 @@
+"""Constant-curvature kinematics of one tendon-driven segment (thesis eq. 4.1-4.5).
+
+Conventions
+-----------
+* Base frame: z along the straight robot, the tip of the straight robot at ``(0, 0, length)``.
+* Cable ``i`` (1-based, as on the bench) sits at angle
+  ``psi_i = pi/2 + cable_angle_offset + 2*pi*(i-1)/n`` about z, ``cable_radius`` mm from the
+  axis. For the thesis's three cables (offset 0) that is 90, 210 and 330 degrees, the layout that
+  eq. 4.3 encodes (pulling cable 1 alone gives ``phi = pi/2``).
+* A displacement ``d_i >= 0`` shortens cable ``i`` by ``d_i`` mm from home (``l_i = L - d_i``).
+
+Why not the textbook form
+-------------------------
+Eq. 4.4/4.5 take ``sqrt(l1^2 + l2^2 + l3^2 - l1 l2 - l1 l3 - l2 l3)`` of cable *lengths* (~110 mm),
+which cancels catastrophically near the straight pose and is not differentiable there. The same
+quantity is the norm of the bending vector ``b = sum_i d_i (cos psi_i, sin psi_i)`` of the
+*displacements*, exactly, for any n >= 3 equally spaced cables:
+
+    theta = 2 |b| / (n r),   phi = atan2(b_y, b_x),   s = L - mean(d),   kappa = theta / s.
+
+With ``u = theta / 2`` the tip of eq. 4.2 is, with no division by ``kappa`` or ``|b|``,
+
+    (x, y) = s * sinc(u)^2 * b / (n r),    z = s * sinc(u) * cos(u),
+
+where ``sinc(u) = sin(u)/u``: exact, smooth and NaN-free at the straight pose.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tendonlab.kinematics.base import WorkspaceError
+from tendonlab.rails import Rails
+
+#: Below this half bending angle (rad) the series of sin(u)/u is used (error < 1e-17).
+_SMALL_U = 1e-4
+#: Below this half bending angle the series of (u cos u - sin u)/u^3 is used.
+_SMALL_U_DERIV = 1e-2
+
+
+def _sinc(u: np.ndarray) -> np.ndarray:
+    """sin(u)/u, exact at 0."""
+    safe = np.where(u < _SMALL_U, 1.0, u)
+    return np.where(u < _SMALL_U, 1.0 - u * u / 6.0, np.sin(safe) / safe)
+
+
+def _sinc_slope_over_u(u: np.ndarray) -> np.ndarray:
+    """(d/du sinc(u)) / u = (u cos u - sin u) / u^3, finite (-1/3) at 0."""
+    safe = np.where(u < _SMALL_U_DERIV, 1.0, u)
+    direct = (safe * np.cos(safe) - np.sin(safe)) / safe**3
+    u2 = u * u
+    series = -1.0 / 3.0 + u2 / 30.0 - u2 * u2 / 840.0
+    return np.where(u < _SMALL_U_DERIV, series, direct)
+
+
+@dataclass(frozen=True)
+class ArcParameters:
+    """Arc parameters of a batch: all ``(N,)`` arrays.
+
+    ``kappa`` curvature (1/mm), ``phi`` bending-plane angle (rad, atan2, 0 when straight),
+    ``theta`` bending angle (rad), ``length`` arc length of the backbone (mm).
+    """
+
+    kappa: np.ndarray
+    phi: np.ndarray
+    theta: np.ndarray
+    length: np.ndarray
+
+
+@dataclass(frozen=True)
+class ConstantCurvature:
+    """One constant-curvature segment driven by ``n_cables`` equally spaced cables.
+
+    Defaults are the thesis robot: 3 cables at 5 mm from the axis, 110 mm long, 0-10 mm of pull.
+    All methods are vectorised and batch-first; a single ``(n,)`` / ``(3,)`` input gives an
+    output without the batch axis.
+    """
+
+    n_cables: int = 3
+    cable_radius: float = 5.0
+    length: float = 110.0
+    max_displacement: float = 10.0
+    cable_angle_offset: float = 0.0
+    rails: Rails = field(init=False, repr=False, compare=False)
+    _cable_dirs: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not (self.cable_radius > 0 and self.length > 0):
+            raise ValueError(
+                f"cable_radius and length must be positive mm, got {self.cable_radius}, {self.length}"
+            )
+        object.__setattr__(self, "rails", Rails(self.n_cables, self.max_displacement))
+        angles = self.cable_angles
+        object.__setattr__(self, "_cable_dirs", np.stack([np.cos(angles), np.sin(angles)], axis=1))
+
+    # ----------------------------------------------------------------- geometry of the cables
+    @property
+    def cable_angles(self) -> np.ndarray:
+        """``(n,)`` angle of each cable about z (rad), cable 1 first."""
+        return np.pi / 2 + self.cable_angle_offset + 2 * np.pi * np.arange(self.n_cables) / self.n_cables
+
+    def to_dict(self) -> dict:
+        return {
+            "type": "ConstantCurvature",
+            "n_cables": int(self.n_cables),
+            "cable_radius": float(self.cable_radius),
+            "length": float(self.length),
+            "max_displacement": float(self.max_displacement),
+            "cable_angle_offset": float(self.cable_angle_offset),
+        }
+
+    def _actions(self, d) -> tuple[np.ndarray, bool]:
+        arr = np.asarray(d, dtype=float)
+        single = arr.ndim == 1
+        arr = np.atleast_2d(arr)
+        if arr.ndim != 2 or arr.shape[1] != self.n_cables:
+            raise ValueError(f"displacements: expected shape (N, {self.n_cables}), got {np.shape(d)}")
+        return arr, single
+
+    @staticmethod
+    def _points(p) -> tuple[np.ndarray, bool]:
+        arr = np.asarray(p, dtype=float)
+        single = arr.ndim == 1
+        arr = np.atleast_2d(arr)
+        if arr.ndim != 2 or arr.shape[1] != 3:
+            raise ValueError(f"tip positions: expected shape (N, 3), got {np.shape(p)}")
+        return arr, single
+
+    def _bend(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Bending vector ``b`` (N, 2), half bending angle ``u`` (N,), arc length ``s`` (N,)."""
+        b = d @ self._cable_dirs
+        u = np.hypot(b[:, 0], b[:, 1]) / (self.n_cables * self.cable_radius)
+        s = self.length - d.mean(axis=1)
+        return b, u, s
+
+    # ----------------------------------------------------------------------------- forward
+    def forward(self, d) -> np.ndarray:
+        """Tip position in the base frame. ``d``: ``(N, n)`` mm -> ``(N, 3)`` mm."""
+        arr = np.asarray(d, dtype=float)
+        if arr.shape == (self.n_cables,):
+            return self._forward_single(arr)
+        arr, _ = self._actions(arr)
+        b, u, s = self._bend(arr)
+        sinc = _sinc(u)
+        out = np.empty((arr.shape[0], 3))
+        planar = s * sinc * sinc / (self.n_cables * self.cable_radius)
+        out[:, 0] = planar * b[:, 0]
+        out[:, 1] = planar * b[:, 1]
+        out[:, 2] = s * sinc * np.cos(u)
+        return out
+
+    def _forward_single(self, d: np.ndarray) -> np.ndarray:
+        """The same formula in scalar math: one point in a few microseconds."""
+        dirs = self._cable_dirs
+        bx = float(d @ dirs[:, 0])
+        by = float(d @ dirs[:, 1])
+        nr = self.n_cables * self.cable_radius
+        u = math.hypot(bx, by) / nr
+        s = self.length - float(d.sum()) / self.n_cables
+        sinc = 1.0 - u * u / 6.0 if u < _SMALL_U else math.sin(u) / u
+        planar = s * sinc * sinc / nr
+        return np.array([planar * bx, planar * by, s * sinc * math.cos(u)])
+
+    def arc_parameters(self, d) -> ArcParameters:
+        """Arc parameters (eq. 4.3-4.5, in the stable form) of ``(N, n)`` displacements."""
+        arr, _ = self._actions(d)
+        b, u, s = self._bend(arr)
+        theta = 2.0 * u
+        return ArcParameters(kappa=theta / s, phi=np.arctan2(b[:, 1], b[:, 0]), theta=theta, length=s)
+
+    def pose(self, d) -> np.ndarray:
+        """``T_base_tip`` of eq. 4.2: ``(N, n)`` mm -> ``(N, 4, 4)`` (translation in mm)."""
+        arr, single = self._actions(d)
+        arc = self.arc_parameters(arr)
+        cp, sp = np.cos(arc.phi), np.sin(arc.phi)
+        ct, st = np.cos(arc.theta), np.sin(arc.theta)
+        T = np.zeros((arr.shape[0], 4, 4))
+        T[:, 0, :3] = np.stack([cp * ct, -sp, cp * st], axis=1)
+        T[:, 1, :3] = np.stack([sp * ct, cp, sp * st], axis=1)
+        T[:, 2, :3] = np.stack([-st, np.zeros_like(st), ct], axis=1)
+        T[:, :3, 3] = self.forward(arr)
+        T[:, 3, 3] = 1.0
+        return T[0] if single else T
+
+    def backbone(self, d, points: int = 20) -> np.ndarray:
+        """Points along the arc from base to tip: ``(N, n)`` mm -> ``(N, points, 3)`` mm."""
+        if points < 2:
+            raise ValueError(f"points must be >= 2, got {points}")
+        arr, single = self._actions(d)
+        b, u, s = self._bend(arr)
+        frac = np.linspace(0.0, 1.0, points)[None, :]  # fraction of the arc length
+        uf = u[:, None] * frac
+        sinc = _sinc(uf)
+        sf = s[:, None] * frac
+        # The arc up to fraction f has bending vector f*b: same formula as the tip.
+        planar = sf * sinc * sinc * frac / (self.n_cables * self.cable_radius)
+        out = np.empty((arr.shape[0], points, 3))
+        out[..., 0] = planar * b[:, 0:1]
+        out[..., 1] = planar * b[:, 1:2]
+        out[..., 2] = sf * sinc * np.cos(uf)
+        return out[0] if single else out
+
+    # ---------------------------------------------------------------------------- jacobian
+    def jacobian(self, d) -> np.ndarray:
+        """d(tip)/d(displacements): ``(N, n)`` mm -> ``(N, 3, n)`` (mm/mm), analytic.
+
+        With ``c = 1/(n r)``, ``u = c|b|``, ``f = sinc(u)^2`` and ``g = sinc(u) cos(u) = sinc(2u)``:
+        ``dp_xy/dd_j = -p_xy/(n s) + s (c^3 (f'/u) (b.e_j) b + c f e_j)`` and
+        ``dp_z/dd_j = -p_z/(n s) + s c^2 (g'/u) (b.e_j)``; ``f'/u`` and ``g'/u`` are finite at 0.
+        """
+        arr, single = self._actions(d)
+        n = self.n_cables
+        c = 1.0 / (n * self.cable_radius)
+        b, u, s = self._bend(arr)
+        sinc = _sinc(u)
+        f = sinc * sinc
+        f_slope = 2.0 * sinc * _sinc_slope_over_u(u)  # f'(u) / u
+        g_slope = 4.0 * _sinc_slope_over_u(2.0 * u)  # g'(u) / u
+        tip = self.forward(arr)
+        be = b @ self._cable_dirs.T  # (N, n): b . e_j
+        J = np.empty((arr.shape[0], 3, n))
+        J[:, :2, :] = (
+            -tip[:, :2, None] / (n * s[:, None, None])
+            + s[:, None, None] * c**3 * f_slope[:, None, None] * b[:, :, None] * be[:, None, :]
+            + (s * c * f)[:, None, None] * self._cable_dirs.T[None, :, :]
+        )
+        J[:, 2, :] = -tip[:, 2:3] / (n * s[:, None]) + (s * c * c * g_slope)[:, None] * be
+        return J[0] if single else J
+
+    # ----------------------------------------------------------------------------- inverse
+    def canonical(self, d) -> np.ndarray:
+        """The same bend with the smallest displacement at zero (removes the equal pull)."""
+        arr, single = self._actions(d)
+        out = arr - arr.min(axis=1, keepdims=True)
+        return out[0] if single else out
+
+    def _bend_to_canonical(self, b: np.ndarray) -> np.ndarray:
+        """Canonical displacements with bending vector ``b`` (N, 2): ``(2/n) b.e_i`` shifted to 0."""
+        v = (2.0 / self.n_cables) * (b @ self._cable_dirs.T)
+        return v - v.min(axis=1, keepdims=True)
+
+    def inverse(self, p, *, tol: float = 1e-3, on_miss: str = "raise") -> np.ndarray:
+        """Canonical displacements (smallest at zero) whose tip is ``p``.
+
+        ``p``: ``(N, 3)`` mm in the base frame -> ``(N, n)`` mm. Canonical actions reach a
+        surface (the equal pull that would compress the backbone is not used), so a point off
+        that surface by more than ``tol`` mm, or needing more than the rail, is outside the
+        workspace: ``on_miss="raise"`` raises :class:`WorkspaceError` naming the first such row;
+        ``on_miss="project"`` returns the actions of the nearest reachable point instead.
+        """
+        if on_miss not in ("raise", "project"):
+            raise ValueError(f"on_miss must be 'raise' or 'project', got {on_miss!r}")
+        pts, single = self._points(p)
+        if not np.isfinite(pts).all():
+            row = int(np.argwhere(~np.isfinite(pts))[0][0])
+            raise WorkspaceError(f"tip position row {row}: {pts[row]} is not finite")
+        rho = np.hypot(pts[:, 0], pts[:, 1])
+        u = np.arctan2(rho, pts[:, 2])  # half bending angle: the chord makes angle u with z
+        phi = np.arctan2(pts[:, 1], pts[:, 0])
+        bnorm = u * self.n_cables * self.cable_radius
+        b = bnorm[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+        d = self._bend_to_canonical(b)
+        miss = np.linalg.norm(self.forward(d) - pts, axis=1)
+        over = d.max(axis=1) > self.max_displacement
+        bad = (miss > tol) | over
+        if not bad.any():
+            return d[0] if single else d
+        if on_miss == "project":
+            d[bad] = self._project(pts[bad], b[bad])
+            return d[0] if single else d
+        row = int(np.argmax(bad))
+        if over[row]:
+            cable = int(np.argmax(d[row])) + 1
+            reason = (
+                f"needs {d[row].max():.3f} mm on cable {cable}, above the rail maximum "
+                f"{self.max_displacement:g} mm"
+            )
+        else:
+            reason = f"is {miss[row]:.3f} mm off the reachable surface (tolerance {tol:g} mm)"
+        raise WorkspaceError(f"tip position row {row} {pts[row].round(3).tolist()} {reason}")
+
+    def _project(self, pts: np.ndarray, b: np.ndarray, iterations: int = 50) -> np.ndarray:
+        """Canonical actions of the reachable points nearest ``pts``: Gauss-Newton over the bend.
+
+        The canonical action is piecewise linear in ``b``; each step is kept on the rails by
+        shrinking the bend, which keeps the direction and moves along the rail boundary.
+        """
+        n = self.n_cables
+        limit = self.max_displacement
+        for _ in range(iterations):
+            b = self._clamp_bend(b)
+            d = self._bend_to_canonical(b)
+            r = self.forward(d) - pts
+            v = (2.0 / n) * (b @ self._cable_dirs.T)
+            lowest = v.argmin(axis=1)
+            dd_db = (2.0 / n) * (self._cable_dirs[None, :, :] - self._cable_dirs[lowest][:, None, :])
+            Jb = self.jacobian(d) @ dd_db  # (N, 3, 2)
+            JtJ = Jb.transpose(0, 2, 1) @ Jb + 1e-9 * np.eye(2)
+            step = np.linalg.solve(JtJ, (Jb.transpose(0, 2, 1) @ r[:, :, None]))[..., 0]
+            b = b - step
+            if np.abs(step).max() < 1e-10:
+                break
+        d = self._bend_to_canonical(self._clamp_bend(b))
+        return np.minimum(d, limit)  # only float round-off above the limit remains here
+
+    def _clamp_bend(self, b: np.ndarray) -> np.ndarray:
+        """Shrink bends whose canonical action leaves the rail, keeping their direction."""
+        span = self._bend_to_canonical(b).max(axis=1)
+        scale = np.where(span > self.max_displacement, self.max_displacement / np.maximum(span, 1e-300), 1.0)
+        return b * scale[:, None]

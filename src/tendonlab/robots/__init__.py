@@ -1,0 +1,22 @@
+"""Robots: one interface (:class:`Robot`) for simulated robots, data twins and the real bench."""
+
+from tendonlab.rails import RailError, Rails
+from tendonlab.robots.base import Robot, RobotError, run_actions
+from tendonlab.robots.simulated import STRUCTURES, NonIdealities, SimulatedRobot, StructurePreset
+from tendonlab.robots.spec import SpecError, make_robot, register_robot_kind, robot_kinds
+
+__all__ = [
+    "STRUCTURES",
+    "NonIdealities",
+    "RailError",
+    "Rails",
+    "Robot",
+    "RobotError",
+    "SimulatedRobot",
+    "SpecError",
+    "StructurePreset",
+    "make_robot",
+    "register_robot_kind",
+    "robot_kinds",
+    "run_actions",
+]

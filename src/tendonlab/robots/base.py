@@ -1,0 +1,116 @@
+"""The one Robot interface that everything above it uses (collection, experiments, controllers).
+
+A robot is driven by absolute displacement commands (mm of pull from home per cable) and
+reports its tip position (mm) as its tracker sees it. Use it as a context manager::
+
+    with make_robot("sim:structure1", seed=0) as robot:
+        robot.home()
+        sent = robot.move([2.0, 0.0, 0.5])
+        tip = robot.measure()
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from tendonlab.rails import Rails
+
+
+class RobotError(RuntimeError):
+    """A robot could not do what it was asked (hardware fault, lost link, capability missing)."""
+
+
+class Robot(ABC):
+    """Base class of every robot.
+
+    Subclasses set ``rails`` and ``name`` and implement :meth:`_home`, :meth:`_move` and
+    :meth:`measure`; :meth:`move` checks the rails first, so no subclass sees a bad command.
+    ``frame`` names the frame of :meth:`measure`: ``"base"`` for models, ``"tracker"`` for
+    measured robots.
+    """
+
+    rails: Rails
+    name: str = "robot"
+    frame: str = "base"
+
+    def __init__(self) -> None:
+        self._position = np.zeros(self.rails.n_cables)
+
+    # -------------------------------------------------------------------------- lifecycle
+    def connect(self) -> None:
+        """Open links to the hardware; a no-op for software robots."""
+
+    def close(self) -> None:
+        """Close links to the hardware; a no-op for software robots."""
+
+    def __enter__(self) -> "Robot":
+        self.connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --------------------------------------------------------------------------- commands
+    @property
+    def n_cables(self) -> int:
+        return self.rails.n_cables
+
+    @property
+    def position(self) -> np.ndarray:
+        """The last displacement command sent (mm), zeros after :meth:`home`."""
+        return self._position.copy()
+
+    def home(self) -> None:
+        """Send every runner home (all displacements zero, the robot straight)."""
+        self._home()
+        self._position = np.zeros(self.rails.n_cables)
+
+    def move(self, d) -> np.ndarray:
+        """Move to absolute displacements ``d`` ``(n_cables,)`` mm; returns the command sent.
+
+        Raises :class:`~tendonlab.rails.RailError` naming the cable, value and limit for a
+        command off the rails, NaN or of the wrong shape; nothing moves then.
+        """
+        command = self.rails.check(d, what=f"move on {self.name}")
+        if command.ndim != 1:
+            raise ValueError(f"move on {self.name}: one command of shape ({self.n_cables},), got {command.shape}")
+        self._move(command)
+        self._position = command.copy()
+        return command.copy()
+
+    @abstractmethod
+    def _home(self) -> None: ...
+
+    @abstractmethod
+    def _move(self, command: np.ndarray) -> None: ...
+
+    @abstractmethod
+    def measure(self) -> np.ndarray:
+        """Tip position ``(3,)`` mm in :attr:`frame`."""
+
+    def measure_markers(self) -> np.ndarray:
+        """Markers along the backbone ``(k, 3)`` mm, base to tip; NaN rows are occluded markers."""
+        raise RobotError(f"{self.name} has no backbone markers to measure")
+
+    def describe(self) -> dict:
+        """Metadata that identifies this robot in a dataset or a report."""
+        return {"robot": self.name, "frame": self.frame, **self.rails.to_dict()}
+
+
+def run_actions(robot: Robot, actions, *, home_each: bool = True, progress: bool = False) -> np.ndarray:
+    """Tip positions ``(N, 3)`` for actions ``(N, n)``, homing before each move (Algorithm 6)."""
+    actions = robot.rails.check(np.atleast_2d(np.asarray(actions, dtype=float)), what="actions")
+    tips = np.empty((actions.shape[0], 3))
+    iterator = range(actions.shape[0])
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc=f"moves on {robot.name}", unit="move")
+    for i in iterator:
+        if home_each:
+            robot.home()
+        robot.move(actions[i])
+        tips[i] = robot.measure()
+    return tips

@@ -1,0 +1,202 @@
+"""A robot simulated on any kinematic model, with seeded non-idealities and the thesis presets.
+
+Non-idealities (all in mm, all seeded through one ``numpy.random.Generator``):
+
+* ``noise_std``: motion-capture noise, Gaussian, per axis, added to every measurement.
+* ``backlash``: direction-dependent hysteresis: the effective pull of each cable follows the
+  command through a dead band of this width (play in the runner and the cable), so a pull ends
+  ``backlash/2`` short and a return home leaves ``backlash/2`` behind.
+* ``homing_residual``: fraction of the last move's bend (cable-equivalent) that the structure keeps
+  after homing: friction between rigid sub-segments holds part of the shape.
+* ``homing_std``: random cable-equivalent error of each homing (repeatability of home).
+* ``sag`` / ``sag_direction``: once the robot has moved, a slack structure no longer comes home
+  straight but settles bent by this much (cable-equivalent mm of pull) towards this direction
+  (rad about z, 0 along x): gravity on a horizontal robot whose homed cables hold it loosely.
+* ``carryover``: fraction of the homing error that survives the next move (re-tensioned cables
+  reset most of a rigid structure's memory).
+* ``move_std``: random cable-equivalent error of each move (repeatability of a pose).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from tendonlab.kinematics.base import KinematicModel
+from tendonlab.robots.base import Robot
+
+
+@dataclass(frozen=True)
+class NonIdealities:
+    """How a simulated structure departs from its kinematic model (see the module docstring)."""
+
+    noise_std: float = 0.1
+    backlash: float = 0.0
+    homing_residual: float = 0.0
+    homing_std: float = 0.0
+    sag: float = 0.0
+    sag_direction: float = -np.pi / 2
+    carryover: float = 0.0
+    move_std: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if not np.isfinite(value) or (value < 0 and name != "sag_direction"):
+                raise ValueError(f"non-ideality {name} must be a finite number >= 0, got {value}")
+
+    @classmethod
+    def ideal(cls) -> "NonIdealities":
+        return cls(noise_std=0.0)
+
+
+class SimulatedRobot(Robot):
+    """A Robot whose tip comes from ``model.forward`` of the effective cable pulls.
+
+    The effective pull is the command passed through the backlash dead band plus the structure's
+    current offset (homing error). ``measure()`` adds motion-capture noise; ``measure_markers()``
+    gives ``markers`` points along the backbone when the model has ``backbone``.
+    """
+
+    frame = "base"
+
+    def __init__(
+        self,
+        model: KinematicModel,
+        nonideal: NonIdealities | None = None,
+        *,
+        seed: int | np.random.Generator | None = None,
+        name: str = "simulated",
+        markers: int = 6,
+    ) -> None:
+        self.model = model
+        self.rails = model.rails
+        self.name = name
+        self.nonideal = nonideal if nonideal is not None else NonIdealities()
+        self.markers = markers
+        self._rng = np.random.default_rng(seed)
+        super().__init__()
+        n = self.rails.n_cables
+        self._effective = np.zeros(n)  # command seen through the backlash dead band
+        self._offset = np.zeros(n)  # the structure's memory: homing error, cable-equivalent mm
+        self._has_moved = False  # the first home is the straight, hand-tensioned start
+
+    # ------------------------------------------------------------------------ mechanics
+    def _through_backlash(self, command: np.ndarray) -> None:
+        half = self.nonideal.backlash / 2.0
+        self._effective = np.clip(self._effective, command - half, command + half)
+
+    def _home(self) -> None:
+        ni = self.nonideal
+        bend = self._effective + self._offset
+        self._through_backlash(np.zeros(self.rails.n_cables))
+        kept = ni.homing_residual * (bend - bend.mean()) + self._sag_pull()
+        self._offset = kept + self._rng.normal(0.0, ni.homing_std, self.rails.n_cables) if ni.homing_std else kept
+
+    def _sag_pull(self) -> np.ndarray:
+        """Cable-equivalent pull of the sag bend: ``(2/n) * sag * cos(psi_i - direction)``."""
+        ni = self.nonideal
+        if not ni.sag or not self._has_moved:
+            return np.zeros(self.rails.n_cables)
+        n = self.rails.n_cables
+        angles = getattr(self.model, "cable_angles", np.pi / 2 + 2 * np.pi * np.arange(n) / n)
+        return (2.0 / n) * ni.sag * np.cos(np.asarray(angles) - ni.sag_direction)
+
+    def _move(self, command: np.ndarray) -> None:
+        ni = self.nonideal
+        self._has_moved = True
+        self._through_backlash(command)
+        self._offset = ni.carryover * self._offset
+        if ni.move_std:
+            self._offset = self._offset + self._rng.normal(0.0, ni.move_std, self.rails.n_cables)
+
+    def _effective_pull(self) -> np.ndarray:
+        return self._effective + self._offset
+
+    # ------------------------------------------------------------------------- sensing
+    def true_tip(self) -> np.ndarray:
+        """The tip without measurement noise (mm): for tests and for judging a tracker."""
+        return np.asarray(self.model.forward(self._effective_pull()), dtype=float)
+
+    def measure(self) -> np.ndarray:
+        tip = self.true_tip()
+        if self.nonideal.noise_std:
+            tip = tip + self._rng.normal(0.0, self.nonideal.noise_std, 3)
+        return tip
+
+    def measure_markers(self) -> np.ndarray:
+        backbone = getattr(self.model, "backbone", None)
+        if backbone is None:
+            return super().measure_markers()
+        pts = np.asarray(backbone(self._effective_pull(), points=self.markers + 1)[1:], dtype=float)
+        if self.nonideal.noise_std:
+            pts = pts + self._rng.normal(0.0, self.nonideal.noise_std, pts.shape)
+        return pts
+
+    def describe(self) -> dict:
+        model = self.model.to_dict() if hasattr(self.model, "to_dict") else {"type": type(self.model).__name__}
+        return {**super().describe(), "model": model, "nonidealities": asdict(self.nonideal)}
+
+
+@dataclass(frozen=True)
+class StructurePreset:
+    """A simulated thesis structure: its kinematics and non-idealities, with what they stand for.
+
+    The numbers are settings tuned so that the simulated experiments land near the thesis's
+    figures (``targets``); they are not measurements of the real structures.
+    """
+
+    name: str
+    description: str
+    model_kwargs: dict
+    nonideal: NonIdealities
+    targets: dict = field(default_factory=dict)
+
+    def model(self):
+        from tendonlab.kinematics import ConstantCurvature
+
+        return ConstantCurvature(**self.model_kwargs)
+
+    def robot(self, seed=None) -> SimulatedRobot:
+        return SimulatedRobot(self.model(), self.nonideal, seed=seed, name=f"sim:{self.name}")
+
+
+STRUCTURES: dict[str, StructurePreset] = {
+    "structure1": StructurePreset(
+        name="structure1",
+        description=(
+            "Flexible TPU sub-segments on a silicone backbone: the structure acts as a spring and "
+            "returns home well. Nominal constant-curvature kinematics, small backlash and homing "
+            "scatter."
+        ),
+        model_kwargs={},
+        nonideal=NonIdealities(noise_std=0.1, backlash=0.05, homing_std=0.05),
+        targets={"homing_mean_mm": 0.62, "homing_max_mm": 1.1, "homing_min_mm": 0.05},
+    ),
+    "structure2": StructurePreset(
+        name="structure2",
+        description=(
+            "Rigid PLA sub-segments fitted into each other: stiffer in bending (a larger effective "
+            "cable radius), slack at home lets it sag, and friction between sub-segments keeps "
+            "part of the last bend after homing."
+        ),
+        model_kwargs={"cable_radius": 8.0},
+        nonideal=NonIdealities(
+            noise_std=0.15, backlash=0.3, homing_residual=0.22, homing_std=0.3, sag=4.7, carryover=0.1
+        ),
+        targets={"homing_mean_mm": 21.6, "homing_max_mm": 33.2, "homing_min_mm": 11.9, "sl_circle_mean_mm": 20.15},
+    ),
+    "structure3": StructurePreset(
+        name="structure3",
+        description=(
+            "Rigid sub-segments with interlocking V grooves, rotated 90 degrees per segment: the "
+            "grooves turn the bending plane (a cable-angle offset), it bends a little less, sags "
+            "at home and holds more of the last bend than structure 2."
+        ),
+        model_kwargs={"cable_radius": 6.3, "cable_angle_offset": float(np.deg2rad(12.0))},
+        nonideal=NonIdealities(
+            noise_std=0.2, backlash=0.4, homing_residual=0.4, homing_std=0.5, sag=5.0, carryover=0.1
+        ),
+        targets={"homing_mean_mm": 30.57, "homing_max_mm": 50.94, "homing_min_mm": 10.19, "sl_circle_mean_mm": 13.74},
+    ),
+}

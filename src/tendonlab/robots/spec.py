@@ -1,0 +1,61 @@
+"""Robot SPEC strings of the CLI: ``KIND`` or ``KIND:ARGUMENT``.
+
+* ``cc``                  the nominal constant-curvature model, noise-free
+* ``sim:structure1..3``   the simulated thesis structures (see :data:`STRUCTURES`)
+
+Each kind is a factory ``(argument, options) -> Robot``; other modules add theirs with
+:func:`register_robot_kind`. ``options`` holds ``seed`` and whatever the CLI passes (``tracker``).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from tendonlab.robots.base import Robot
+from tendonlab.robots.simulated import STRUCTURES, NonIdealities, SimulatedRobot
+
+RobotFactory = Callable[[str | None, dict], Robot]
+_KINDS: dict[str, tuple[RobotFactory, str]] = {}
+
+
+class SpecError(ValueError):
+    """A SPEC string that names no known robot (or controller)."""
+
+
+def register_robot_kind(kind: str, factory: RobotFactory, help: str) -> None:
+    _KINDS[kind] = (factory, help)
+
+
+def robot_kinds() -> dict[str, str]:
+    """Known kinds and their one-line help, for ``--help`` texts and error messages."""
+    return {kind: help for kind, (_, help) in _KINDS.items()}
+
+
+def make_robot(spec: str, **options) -> Robot:
+    """Build the robot a SPEC names, e.g. ``make_robot("sim:structure2", seed=0)``."""
+    kind, _, argument = spec.partition(":")
+    if kind not in _KINDS:
+        known = ", ".join(f"{k} ({h})" for k, h in robot_kinds().items())
+        raise SpecError(f"robot SPEC {spec!r}: unknown kind {kind!r}; known kinds: {known}")
+    factory, _ = _KINDS[kind]
+    return factory(argument or None, options)
+
+
+def _cc(argument: str | None, options: dict) -> Robot:
+    from tendonlab.kinematics import ConstantCurvature
+
+    if argument is None:
+        return SimulatedRobot(ConstantCurvature(), NonIdealities.ideal(), seed=options.get("seed"), name="cc")
+    from tendonlab.kinematics.calibration import load_calibrated_model  # added by the calibration work
+
+    return SimulatedRobot(load_calibrated_model(argument), NonIdealities.ideal(), seed=options.get("seed"), name=f"cc:{argument}")
+
+
+def _sim(argument: str | None, options: dict) -> Robot:
+    if argument not in STRUCTURES:
+        raise SpecError(f"robot SPEC 'sim:{argument}': unknown structure; choose one of {', '.join(STRUCTURES)}")
+    return STRUCTURES[argument].robot(seed=options.get("seed"))
+
+
+register_robot_kind("cc", _cc, "constant-curvature model, noise-free; cc:CALIBRATION.json for a calibrated one")
+register_robot_kind("sim", _sim, "simulated thesis structure: sim:structure1, sim:structure2, sim:structure3")
