@@ -1,7 +1,7 @@
 """The ``tendonlab`` command: thin commands over the library.
 
-Each module in this package (not starting with ``_``) adds its commands with
-``register(subparsers)``; the command's function gets the parsed arguments and returns an exit
+Each module in this package (not starting with ``_``) that defines ``register(subparsers)`` adds its
+commands there; the command's function gets the parsed arguments and returns an exit
 code. Known errors (bad input, unknown SPEC, a robot fault) print one line and exit with 2
 (set ``TENDONLAB_DEBUG=1`` for the traceback).
 """
@@ -29,8 +29,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if not info.name.startswith("_"):
-            importlib.import_module(f"{__name__}.{info.name}").register(sub)
+        if info.name.startswith("_"):
+            continue
+        module = importlib.import_module(f"{__name__}.{info.name}")
+        if hasattr(module, "register"):  # train_KIND modules register under ``train`` instead
+            module.register(sub)
     return parser
 
 
