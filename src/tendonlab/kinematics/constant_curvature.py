@@ -39,6 +39,8 @@ from tendonlab.rails import Rails
 _SMALL_U = 1e-4
 #: Below this half bending angle the series of (u cos u - sin u)/u^3 is used.
 _SMALL_U_DERIV = 1e-2
+#: Float round-off allowed above a rail in inverse kinematics (mm); snapped to the rail.
+_RAIL_ROUNDOFF_MM = 1e-9
 
 
 def _sinc(u: np.ndarray) -> np.ndarray:
@@ -250,6 +252,10 @@ class ConstantCurvature:
         that surface by more than ``tol`` mm, or needing more than the rail, is outside the
         workspace: ``on_miss="raise"`` raises :class:`WorkspaceError` naming the first such row;
         ``on_miss="project"`` returns the actions of the nearest reachable point instead.
+
+        For n = 3 the canonical action of a reachable tip is unique. For n > 3 other actions reach
+        the same bend (more cables pulled); this returns the cosine distribution
+        ``d_i = (2/n) b.e_i - min``, and "reachable" means reachable by that family.
         """
         if on_miss not in ("raise", "project"):
             raise ValueError(f"on_miss must be 'raise' or 'project', got {on_miss!r}")
@@ -264,8 +270,9 @@ class ConstantCurvature:
         b = bnorm[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
         d = self._bend_to_canonical(b)
         miss = np.linalg.norm(self.forward(d) - pts, axis=1)
-        over = d.max(axis=1) > self.max_displacement
+        over = d.max(axis=1) > self.max_displacement + _RAIL_ROUNDOFF_MM
         bad = (miss > tol) | over
+        d = np.where(over[:, None], d, np.minimum(d, self.max_displacement))  # round-off only
         if not bad.any():
             return d[0] if single else d
         if on_miss == "project":
@@ -304,7 +311,7 @@ class ConstantCurvature:
             if np.abs(step).max() < 1e-10:
                 break
         d = self._bend_to_canonical(self._clamp_bend(b))
-        return np.minimum(d, limit)  # only float round-off above the limit remains here
+        return np.minimum(d, limit)  # _clamp_bend leaves only float round-off above the limit
 
     def _clamp_bend(self, b: np.ndarray) -> np.ndarray:
         """Shrink bends whose canonical action leaves the rail, keeping their direction."""
