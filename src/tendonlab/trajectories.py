@@ -1,0 +1,368 @@
+"""Trajectories for following experiments: circles (the thesis's two ways), lines, user CSVs.
+
+* :func:`model_circle` is Algorithm 7 (section 5.4): the model's tips on a grid of canonical
+  actions (0.5 mm steps, at least one cable at zero: the "six segments" of Fig. 5.5), those at a
+  plane ``plane`` mm below the top of the workspace, their centre and mean radius, 100 points.
+* :func:`data_circle` is section 5.5: measured tips near a plane at ``height`` along the robot
+  axis, the four extreme points along the two other axes, their centre and mean radius, 100 points.
+* :func:`line` and :func:`load_trajectory` (CSV ``x,y,z`` mm) for everything else.
+
+Every target can be judged against the reachable workspace of the robot at hand with a
+:class:`ReachableSurface`: the distance of a target to the nearest reachable point is the part of
+any following error that no controller can remove (its "reachability floor").
+
+All points are ``(N, 3)`` mm, in the frame of the model or data they came from.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tendonlab.data.dataset import DatasetError
+
+_META_PREFIX = "# tendonlab-trajectory:"
+AXES = "xyz"
+
+
+class TrajectoryError(ValueError):
+    """A trajectory that cannot be built or read (too few points at a plane, a bad CSV line)."""
+
+
+@dataclass
+class Trajectory:
+    """``points`` ``(N, 3)`` mm with a description (``kind``, centre, radius, plane, frame...)."""
+
+    points: np.ndarray
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.points = np.atleast_2d(np.asarray(self.points, dtype=float))
+        if self.points.ndim != 2 or self.points.shape[1] != 3:
+            raise TrajectoryError(f"trajectory points must be (N, 3) mm, got shape {self.points.shape}")
+        bad = ~np.isfinite(self.points).all(axis=1)
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise TrajectoryError(f"trajectory point {row} {self.points[row].tolist()} is not finite")
+        self.metadata = {"units": "mm", **self.metadata}
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+    def save(self, path, *, overwrite: bool = False) -> Path:
+        """CSV: a ``# tendonlab-trajectory: {json}`` line, a header ``x,y,z``, one point a line."""
+        path = Path(path)
+        if path.exists() and not overwrite:
+            raise TrajectoryError(f"{path}: exists already; not overwriting (choose another path)")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "w", newline="") as f:
+            f.write(f"{_META_PREFIX} {json.dumps(self.metadata, default=_plain)}\n")
+            f.write("x,y,z\n")
+            for p in self.points:
+                f.write(",".join(repr(float(v)) for v in p) + "\n")
+        return path
+
+
+def _plain(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return str(value)
+
+
+def load_trajectory(path) -> Trajectory:
+    """Read a trajectory CSV (``x,y,z`` mm, header optional, ``#`` comments); bad lines name the line.
+
+    NaN targets are kept (they are refused, naming the row, by whoever must reach them) only if
+    written as ``nan``; a wrong column count or a word is refused here.
+    """
+    from tendonlab.data.tables import read_table
+
+    path = Path(path)
+    metadata: dict = {}
+    if path.exists():
+        with open(path) as f:
+            first = f.readline()
+        if first.startswith(_META_PREFIX):
+            try:
+                metadata = json.loads(first[len(_META_PREFIX):])
+            except json.JSONDecodeError as exc:
+                raise TrajectoryError(f"{path}: line 1: metadata is not valid JSON ({exc})") from exc
+    points = read_table(path, ["x", "y", "z"], allow_nan=True)
+    if len(points) == 0:
+        raise TrajectoryError(f"{path}: no points")
+    metadata.setdefault("source", str(path))
+    traj = Trajectory.__new__(Trajectory)  # keep NaN rows: the consumer names them
+    traj.points = points
+    traj.metadata = {"units": "mm", **metadata}
+    return traj
+
+
+# ------------------------------------------------------------------------------------ shapes
+def circle_points(centre, radius: float, normal, points: int = 100, *, start=None) -> np.ndarray:
+    """``points`` points on the circle (centre ``(3,)`` mm, ``radius`` mm, plane normal ``(3,)``).
+
+    The first point is along ``start`` (projected into the plane; default: the first coordinate
+    axis not parallel to the normal); the circle runs counter-clockwise about ``normal`` and does
+    not repeat its first point.
+    """
+    if points < 3:
+        raise TrajectoryError(f"a circle needs at least 3 points, got {points}")
+    if not (np.isfinite(radius) and radius > 0):
+        raise TrajectoryError(f"circle radius must be a positive number of mm, got {radius}")
+    c = np.asarray(centre, dtype=float)
+    n = np.asarray(normal, dtype=float)
+    n = n / np.linalg.norm(n)
+    if start is None:
+        start = np.eye(3)[int(np.argmin(np.abs(n)))]
+    e1 = np.asarray(start, dtype=float) - n * np.dot(start, n)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    t = 2 * np.pi * np.arange(points) / points
+    return c + radius * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
+
+
+def line(start, end, points: int = 100) -> Trajectory:
+    """``points`` evenly spaced points from ``start`` to ``end`` (both included), mm."""
+    if points < 2:
+        raise TrajectoryError(f"a line needs at least 2 points, got {points}")
+    a, b = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+    f = np.linspace(0.0, 1.0, points)[:, None]
+    return Trajectory(a + f * (b - a), {"kind": "line", "start": a.tolist(), "end": b.tolist(), "points": points})
+
+
+def model_circle(model=None, *, plane: float = 8.0, step: float = 0.5, points: int = 100, tol: float | None = None) -> Trajectory:
+    """Algorithm 7: a circle through the model's workspace ``plane`` mm below its top.
+
+    ``model``: a kinematic model (default the nominal :class:`ConstantCurvature`), base frame with
+    z along the straight robot. The grid is every canonical action ``0..max`` at ``step`` (at least
+    one cable at zero); the tips within ``tol`` (default ``step / 4`` mm) of the plane
+    ``z = z_top - plane`` are "the saved points"; the circle has their centre and their mean
+    distance from it as radius, in that plane. Raises :class:`TrajectoryError` when fewer than 6
+    grid tips lie at the plane (a plane outside the workspace).
+    """
+    from tendonlab.data.collection import action_grid
+    from tendonlab.kinematics import ConstantCurvature
+
+    model = ConstantCurvature() if model is None else model
+    tol = step / 4 if tol is None else tol
+    actions = action_grid(model.rails.n_cables, step, model.rails.max_displacement)
+    tips = np.asarray(model.forward(actions))
+    top = float(tips[:, 2].max())
+    z = top - plane
+    near = np.abs(tips[:, 2] - z) <= tol
+    if near.sum() < 6:
+        raise TrajectoryError(
+            f"model circle: only {int(near.sum())} grid tips within {tol:g} mm of the plane {plane:g} mm below "
+            f"the top (z = {z:.3f} mm); the workspace spans z {tips[:, 2].min():.3f}..{top:.3f} mm"
+        )
+    saved = tips[near]
+    centre = np.array([saved[:, 0].mean(), saved[:, 1].mean(), z])
+    radius = float(np.hypot(saved[:, 0] - centre[0], saved[:, 1] - centre[1]).mean())
+    pts = circle_points(centre, radius, [0.0, 0.0, 1.0], points)
+    meta = {
+        "kind": "circle",
+        "source": "model (Algorithm 7)",
+        "model": model.to_dict() if hasattr(model, "to_dict") else type(model).__name__,
+        "frame": "base",
+        "plane_below_top_mm": plane,
+        "grid_step_mm": step,
+        "plane_tolerance_mm": tol,
+        "saved_points": int(near.sum()),
+        "centre_mm": centre.tolist(),
+        "radius_mm": radius,
+        "normal": [0.0, 0.0, 1.0],
+        "points": points,
+    }
+    return Trajectory(pts, meta)
+
+
+def robot_axis(tips: np.ndarray) -> int:
+    """The coordinate axis (0, 1, 2) along the robot: the one the measured tips span least.
+
+    A one-segment robot bending up to ~90 degrees sweeps a bowl whose depth along its axis is
+    smaller than its width across it (ARM-Lab data: y spans 52 mm, x and z over 120 mm).
+    """
+    span = tips.max(axis=0) - tips.min(axis=0)
+    return int(np.argmin(span))
+
+
+def data_circle(data, *, height: float | None = None, axis: int | str | None = None, points: int = 100, tol: float = 0.5) -> Trajectory:
+    """Section 5.5: a circle in the measured workspace at ``height`` mm along the robot axis.
+
+    ``data``: a :class:`~tendonlab.data.Dataset` or tips ``(N, 3)`` mm (the data's frame).
+    ``axis``: the robot axis (0/1/2 or ``"x"``/``"y"``/``"z"``; default :func:`robot_axis`).
+    ``height``: the plane's coordinate along that axis, mm (default: halfway between the straight
+    tip and the most bent one). The four extreme tips (max and min of each other coordinate) among
+    those within ``tol`` mm of the plane give the centre (their mean) and radius (their mean
+    distance from it).
+    """
+    tips = np.asarray(getattr(data, "tips", data), dtype=float)
+    if tips.ndim != 2 or tips.shape[1] != 3 or len(tips) < 4:
+        raise TrajectoryError(f"data circle: need measured tips (N >= 4, 3), got shape {tips.shape}")
+    if axis is None:
+        k = robot_axis(tips)
+    elif isinstance(axis, str):
+        if axis not in AXES:
+            raise TrajectoryError(f"data circle: axis {axis!r} is not one of x, y, z")
+        k = AXES.index(axis)
+    else:
+        k = int(axis)
+    lo, hi = float(tips[:, k].min()), float(tips[:, k].max())
+    if height is None:
+        height = 0.5 * (lo + hi)
+    near = np.abs(tips[:, k] - height) <= tol
+    if near.sum() < 4:
+        raise TrajectoryError(
+            f"data circle: only {int(near.sum())} measured tips within {tol:g} mm of {AXES[k]} = {height:g} mm; "
+            f"the data spans {AXES[k]} {lo:.3f}..{hi:.3f} mm"
+        )
+    ring = tips[near]
+    others = [j for j in range(3) if j != k]
+    extremes = np.array([ring[np.argmax(ring[:, j])] for j in others] + [ring[np.argmin(ring[:, j])] for j in others])
+    centre = extremes.mean(axis=0)
+    centre[k] = height
+    radius = float(np.linalg.norm((extremes - centre)[:, others], axis=1).mean())
+    normal = np.eye(3)[k]
+    pts = circle_points(centre, radius, normal, points, start=np.eye(3)[others[0]])
+    meta = {
+        "kind": "circle",
+        "source": "measured data (section 5.5)",
+        "frame": str(getattr(data, "metadata", {}).get("frame", "data")),
+        "axis": AXES[k],
+        "height_mm": float(height),
+        "plane_tolerance_mm": tol,
+        "rows_at_plane": int(near.sum()),
+        "extreme_points_mm": extremes.tolist(),
+        "centre_mm": centre.tolist(),
+        "radius_mm": radius,
+        "normal": normal.tolist(),
+        "points": points,
+    }
+    if hasattr(data, "fingerprint"):
+        meta["data_fingerprint"] = data.fingerprint()
+    return Trajectory(pts, meta)
+
+
+# ------------------------------------------------------------------------------ reachability
+class ReachableSurface:
+    """The reachable set of a robot, for distances and nearest reachable points.
+
+    Two kinds:
+
+    * ``ReachableSurface.from_model(model)``: a model with ``inverse(p, on_miss="project")``
+      (constant curvature): the exact nearest point on the canonical surface.
+    * ``ReachableSurface.from_points(tips)``: a dense sample of reachable tips ``(M, 3)`` mm (the
+      measured data, or a fine sampling of a twin or model). The nearest reachable point is the
+      projection onto the plane fitted through the ``k`` nearest samples, which averages the
+      measurement noise of the samples and removes the grid's gaps; a target beyond the sampled
+      patch (outside the workspace) falls back to its nearest sample.
+    """
+
+    def __init__(self, *, model=None, tips: np.ndarray | None = None, k: int = 12) -> None:
+        if (model is None) == (tips is None):
+            raise ValueError("ReachableSurface: give exactly one of model= or tips=")
+        self.model = model
+        self.k = k
+        self._tree = None
+        if tips is not None:
+            from scipy.spatial import cKDTree
+
+            self.tips = np.asarray(tips, dtype=float)
+            if self.tips.ndim != 2 or self.tips.shape[1] != 3 or len(self.tips) < k:
+                raise ValueError(f"ReachableSurface: tips must be (M >= {k}, 3) mm, got {self.tips.shape}")
+            self._tree = cKDTree(self.tips)
+
+    @classmethod
+    def from_model(cls, model) -> "ReachableSurface":
+        return cls(model=model)
+
+    @classmethod
+    def from_points(cls, tips, k: int = 12) -> "ReachableSurface":
+        return cls(tips=tips, k=k)
+
+    def project(self, points) -> np.ndarray:
+        """Nearest reachable points ``(N, 3)`` mm for ``points`` ``(N, 3)`` mm."""
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        if not np.isfinite(pts).all():
+            row = int(np.argmax(~np.isfinite(pts).all(axis=1)))
+            raise TrajectoryError(f"point {row} {pts[row].tolist()} is not finite")
+        if self.model is not None:
+            return np.asarray(self.model.forward(self.model.inverse(pts, on_miss="project")))
+        dist, idx = self._tree.query(pts, k=self.k)
+        nb = self.tips[idx]  # (N, k, 3)
+        c = nb.mean(axis=1)
+        centred = nb - c[:, None, :]
+        # The normal is the direction of least spread of the neighbours (smallest singular vector).
+        _, _, vt = np.linalg.svd(centred, full_matrices=False)
+        normal = vt[:, 2, :]
+        proj = pts - normal * np.einsum("ij,ij->i", pts - c, normal)[:, None]
+        # Beyond the patch of neighbours, the plane says nothing: use the nearest sample.
+        outside = np.linalg.norm(proj - c, axis=1) > dist[:, -1]
+        proj[outside] = nb[outside, 0]
+        return proj
+
+    def distance(self, points) -> np.ndarray:
+        """``(N,)`` mm: distance of each point to the reachable workspace (its error floor)."""
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        return np.linalg.norm(self.project(pts) - pts, axis=1)
+
+
+def surface_for(robot, *, step: float = 0.1) -> ReachableSurface:
+    """The reachable surface of a robot: its model's exact one, its data, or a forward sampling.
+
+    Order: ``robot.reachable_surface()`` if it has one; a model with ``inverse`` (simulated and
+    constant-curvature robots: the model surface, without the structure's non-idealities); a
+    ``dataset`` (a data twin: its measured tips); else the robot's model forward on the canonical
+    grid at ``step`` mm.
+    """
+    if hasattr(robot, "reachable_surface"):
+        return robot.reachable_surface()
+    model = getattr(robot, "model", None)
+    if model is not None and hasattr(model, "inverse"):
+        return ReachableSurface.from_model(model)
+    dataset = getattr(robot, "dataset", None)
+    if dataset is not None and hasattr(dataset, "tips"):
+        return ReachableSurface.from_points(dataset.tips)
+    if model is not None and hasattr(model, "forward"):
+        from tendonlab.data.collection import action_grid
+
+        grid = action_grid(robot.rails.n_cables, step, robot.rails.max_displacement)
+        return ReachableSurface.from_points(np.asarray(model.forward(grid)))
+    raise TrajectoryError(f"{getattr(robot, 'name', robot)}: no model, data or surface to judge reachability with")
+
+
+def onto_surface(trajectory: Trajectory, surface: ReachableSurface) -> Trajectory:
+    """The trajectory moved onto the reachable surface: each target replaced by its projection."""
+    proj = surface.project(trajectory.points)
+    moved = np.linalg.norm(proj - trajectory.points, axis=1)
+    meta = {**trajectory.metadata, "projected_onto_reachable": True, "projection_mean_mm": float(moved.mean()), "projection_max_mm": float(moved.max())}
+    return Trajectory(proj, meta)
+
+
+def check_targets(points, surface: ReachableSurface | None = None, *, max_distance: float | None = None, what: str = "target") -> np.ndarray:
+    """Refuse NaN targets, and with ``surface`` and ``max_distance``, targets farther than that.
+
+    The error names the row (0-based), the point, its distance and the limit.
+    """
+    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise DatasetError(f"{what}s must be (N, 3) mm, got shape {pts.shape}")
+    bad = ~np.isfinite(pts).all(axis=1)
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise DatasetError(f"{what} row {row}: {pts[row].tolist()} is not a finite point")
+    if surface is not None and max_distance is not None:
+        dist = surface.distance(pts)
+        far = dist > max_distance
+        if far.any():
+            row = int(np.argmax(far))
+            raise DatasetError(
+                f"{what} row {row}: {pts[row].round(3).tolist()} is {dist[row]:.2f} mm outside the reachable "
+                f"workspace (limit {max_distance:g} mm); pass the nearest-reachable option to use its projection"
+            )
+    return pts
