@@ -170,7 +170,7 @@ STRUCTURES: dict[str, StructurePreset] = {
             "scatter."
         ),
         model_kwargs={},
-        nonideal=NonIdealities(noise_std=0.1, backlash=0.05, homing_std=0.05),
+        nonideal=NonIdealities(noise_std=0.1, backlash=0.05, homing_std=0.03),
         targets={"homing_mean_mm": 0.62, "homing_max_mm": 1.1, "homing_min_mm": 0.05},
     ),
     "structure2": StructurePreset(
