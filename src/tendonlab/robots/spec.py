@@ -48,7 +48,10 @@ def _cc(argument: str | None, options: dict) -> Robot:
         return SimulatedRobot(ConstantCurvature(), NonIdealities.ideal(), seed=options.get("seed"), name="cc")
     from tendonlab.kinematics.calibration import load_calibrated_model  # added by the calibration work
 
-    return SimulatedRobot(load_calibrated_model(argument), NonIdealities.ideal(), seed=options.get("seed"), name=f"cc:{argument}")
+    model = load_calibrated_model(argument)
+    robot = SimulatedRobot(model, NonIdealities.ideal(), seed=options.get("seed"), name=f"cc:{argument}")
+    robot.frame = getattr(model, "frame", robot.frame)  # calibrated models answer in the tracker frame
+    return robot
 
 
 def _sim(argument: str | None, options: dict) -> Robot:
@@ -59,3 +62,17 @@ def _sim(argument: str | None, options: dict) -> Robot:
 
 register_robot_kind("cc", _cc, "constant-curvature model, noise-free; cc:CALIBRATION.json for a calibrated one")
 register_robot_kind("sim", _sim, "simulated thesis structure: sim:structure1, sim:structure2, sim:structure3")
+
+
+def _twin(argument: str | None, options: dict) -> Robot:
+    from tendonlab.robots.twin import make_twin  # imported on use: scipy only when a twin is built
+
+    return make_twin(argument, options)
+
+
+register_robot_kind(
+    "twin",
+    _twin,
+    "data twin of a measured grid dataset: twin:PATH (any dataset file, ARM-Lab included), "
+    "options twin:PATH?noise=MM&repeat=MM&calibration=CAL.json",
+)

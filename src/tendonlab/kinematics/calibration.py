@@ -1,0 +1,462 @@
+"""Calibration of the constant-curvature model to measured data (thesis sections 5.3, 6.2).
+
+A measured dataset pairs cable displacements with tip positions in the *tracker* frame. The
+nominal model (:class:`~tendonlab.kinematics.ConstantCurvature`) predicts tips in its *base*
+frame, for cables numbered as in its own convention. Calibration finds, by least squares on
+corresponding rows (action ``i`` measured -> action ``i`` modelled):
+
+* the **cable mapping**: which data column drives which model cable. Of the six orderings of
+  three cables, the three cyclic ones differ only by a 120 degree turn about the robot axis,
+  which the rotation absorbs; only the *handedness* (data ordered as the model or mirrored) is
+  identifiable. One ordering of each handedness is fitted and the better one kept.
+* the **rigid transform** ``T_tracker_base`` (rotation and translation, 6 parameters);
+* the **physical parameters** the data identifies: the backbone ``length`` (mm) and the
+  ``cable_radius`` (mm), which acts as the bending gain (bending angle = 2|b| / (n r)).
+
+The bending-plane offset ``cable_angle_offset`` (phi offset) cannot be told apart from a turn of
+the base frame about the robot axis, so it is not fitted separately: the fitted rotation is split
+into a *swing* (the smallest rotation taking the base z axis onto the robot axis in the tracker
+frame) and a *twist* about that axis, and the twist is reported as the model's phi offset. With
+that convention the calibrated model is ``p = R_swing @ ConstantCurvature(L, r, offset).forward(d
+reordered) + t``; it is exactly the fitted least-squares solution.
+
+:class:`CalibratedModel` composes the nominal model with that mapping and transform and offers the
+same interface (``rails``, ``forward``, ``jacobian``, ``inverse``, ``backbone``, ``pose``,
+``canonical``, ``to_dict``), in the tracker frame; it is what the robot SPEC
+``cc:CALIBRATION.json`` loads (:func:`load_calibrated_model`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from tendonlab.kinematics.constant_curvature import ConstantCurvature
+from tendonlab.rails import Rails
+
+#: Parameters of the model that :func:`calibrate` may fit (besides mapping and rigid transform).
+FITTABLE = ("length", "cable_radius")
+CALIBRATION_VERSION = 1
+#: Bounds of the physical parameters during the fit (mm): wide, only to keep the model valid.
+_BOUNDS = {"length": (10.0, 1000.0), "cable_radius": (0.2, 100.0)}
+#: Rows of the subsample on which the cable mapping is chosen (see :func:`calibrate`).
+_PROBE_ROWS = 3000
+
+
+class CalibrationError(ValueError):
+    """A calibration that cannot be made or a calibration file that cannot be read."""
+
+
+# ------------------------------------------------------------------------------ statistics
+def error_stats(residuals: np.ndarray) -> dict:
+    """Summary of ``(N, 3)`` residual vectors (model - measured, mm).
+
+    ``mean``/``median``/``max``/``rms``/``p95`` of the Euclidean error, and per axis the mean
+    absolute error, the RMS and the mean (bias), all mm; ``n`` rows.
+    """
+    r = np.atleast_2d(np.asarray(residuals, dtype=float))
+    e = np.linalg.norm(r, axis=1)
+    if len(e) == 0:
+        return {"n": 0}
+    return {
+        "n": int(len(e)),
+        "mean": float(e.mean()),
+        "median": float(np.median(e)),
+        "max": float(e.max()),
+        "rms": float(np.sqrt(np.mean(e * e))),
+        "p95": float(np.percentile(e, 95)),
+        "per_axis": {
+            axis: {
+                "mean_abs": float(np.abs(r[:, k]).mean()),
+                "rms": float(np.sqrt(np.mean(r[:, k] ** 2))),
+                "bias": float(r[:, k].mean()),
+            }
+            for k, axis in enumerate("xyz")
+        },
+    }
+
+
+# ------------------------------------------------------------------------------- geometry
+def kabsch(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid transform ``(R, t)`` minimising ``sum |R @ source_i + t - target_i|^2`` (no scaling).
+
+    ``source``, ``target``: ``(N, 3)`` corresponding points. ``R`` is a proper rotation.
+    """
+    src = np.asarray(source, dtype=float)
+    dst = np.asarray(target, dtype=float)
+    if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 3 or len(src) < 3:
+        raise ValueError(f"kabsch: need two (N >= 3, 3) arrays of corresponding points, got {src.shape} and {dst.shape}")
+    sc, dc = src.mean(axis=0), dst.mean(axis=0)
+    H = (src - sc).T @ (dst - dc)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0)])
+    R = Vt.T @ D @ U.T
+    return R, dc - R @ sc
+
+
+def _rotz(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def swing_twist(R: np.ndarray) -> tuple[np.ndarray, float]:
+    """Split ``R = swing @ Rz(twist)``: ``swing`` is the smallest rotation taking z to ``R @ z``."""
+    axis = R[:, 2]
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.cross(z, axis)
+    s, c = np.linalg.norm(v), float(axis @ z)
+    if s < 1e-12:
+        swing = np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    else:
+        k = v / s
+        K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        swing = np.eye(3) + s * K + (1 - c) * (K @ K)  # Rodrigues
+    rest = swing.T @ R  # a rotation about z
+    twist = math.atan2(rest[1, 0], rest[0, 0])
+    return swing, twist
+
+
+# ------------------------------------------------------------------------- calibrated model
+@dataclass(frozen=True)
+class CalibratedModel:
+    """The constant-curvature model, re-labelled and placed in the tracker frame.
+
+    ``model``: base-frame :class:`ConstantCurvature` with the fitted length, cable radius and phi
+    offset. ``cable_order[k]``: the data column (0-based) that drives model cable ``k + 1``.
+    ``rotation`` ``(3, 3)`` and ``translation`` ``(3,)`` mm: ``p_tracker = R @ p_base + t``.
+
+    Every method takes displacements in the *data's* column order (mm) and gives points in the
+    tracker frame (mm), batch-first like the nominal model.
+    """
+
+    model: ConstantCurvature
+    rotation: np.ndarray
+    translation: np.ndarray
+    cable_order: tuple[int, ...]
+    frame: str = "tracker"
+    rails: Rails = field(init=False, repr=False, compare=False)
+    _inverse_order: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        R = np.asarray(self.rotation, dtype=float)
+        t = np.asarray(self.translation, dtype=float)
+        if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise CalibrationError(f"rotation must be a proper 3x3 rotation matrix, got {R.tolist()}")
+        if t.shape != (3,) or not np.isfinite(t).all():
+            raise CalibrationError(f"translation must be 3 finite mm, got {t.tolist()}")
+        order = tuple(int(k) for k in self.cable_order)
+        if sorted(order) != list(range(self.model.n_cables)):
+            raise CalibrationError(
+                f"cable_order {list(order)} is not an ordering of the {self.model.n_cables} data columns 0..{self.model.n_cables - 1}"
+            )
+        object.__setattr__(self, "rotation", R)
+        object.__setattr__(self, "translation", t)
+        object.__setattr__(self, "cable_order", order)
+        object.__setattr__(self, "rails", self.model.rails)
+        object.__setattr__(self, "_inverse_order", np.argsort(order))
+
+    # ------------------------------------------------------------------ frames and orders
+    @property
+    def n_cables(self) -> int:
+        return self.model.n_cables
+
+    def to_model_order(self, d) -> np.ndarray:
+        """Displacements in data column order -> in model cable order (same shape)."""
+        arr = np.asarray(d, dtype=float)
+        return arr[..., list(self.cable_order)]
+
+    def to_data_order(self, m) -> np.ndarray:
+        """Displacements in model cable order -> in data column order (same shape)."""
+        arr = np.asarray(m, dtype=float)
+        return arr[..., self._inverse_order]
+
+    def to_tracker(self, p_base) -> np.ndarray:
+        """Points ``(..., 3)`` in the base frame -> tracker frame (mm)."""
+        return np.asarray(p_base, dtype=float) @ self.rotation.T + self.translation
+
+    def to_base(self, p_tracker) -> np.ndarray:
+        """Points ``(..., 3)`` in the tracker frame -> base frame (mm)."""
+        return (np.asarray(p_tracker, dtype=float) - self.translation) @ self.rotation
+
+    @property
+    def T_tracker_base(self) -> np.ndarray:
+        """``(4, 4)`` homogeneous transform from the base frame to the tracker frame."""
+        T = np.eye(4)
+        T[:3, :3] = self.rotation
+        T[:3, 3] = self.translation
+        return T
+
+    # --------------------------------------------------------------- the model interface
+    def forward(self, d) -> np.ndarray:
+        """Tip in the tracker frame: ``(N, n)`` mm (data order) -> ``(N, 3)`` mm."""
+        return self.to_tracker(self.model.forward(self.to_model_order(d)))
+
+    def jacobian(self, d) -> np.ndarray:
+        """d(tip, tracker frame)/d(displacements, data order): ``(N, n)`` -> ``(N, 3, n)``."""
+        J = self.model.jacobian(self.to_model_order(d))  # (..., 3, n) in model order
+        J = np.einsum("ij,...jk->...ik", self.rotation, J)
+        return J[..., self._inverse_order]
+
+    def backbone(self, d, points: int = 20) -> np.ndarray:
+        """Points along the arc, tracker frame: ``(N, n)`` mm -> ``(N, points, 3)`` mm."""
+        return self.to_tracker(self.model.backbone(self.to_model_order(d), points=points))
+
+    def pose(self, d) -> np.ndarray:
+        """``T_tracker_tip``: ``(N, n)`` mm -> ``(N, 4, 4)``."""
+        return self.T_tracker_base @ self.model.pose(self.to_model_order(d))
+
+    def canonical(self, d) -> np.ndarray:
+        """The same bend with the smallest displacement at zero."""
+        return self.model.canonical(d)
+
+    def inverse(self, p, *, tol: float = 1e-3, on_miss: str = "raise") -> np.ndarray:
+        """Canonical displacements (data order, mm) whose tip reaches ``p`` ``(N, 3)`` (tracker frame).
+
+        Same contract as :meth:`ConstantCurvature.inverse`: points off the reachable surface by
+        more than ``tol`` mm or beyond the rails raise :class:`~tendonlab.kinematics.WorkspaceError`
+        with ``on_miss="raise"``, or give the nearest reachable point's actions with ``"project"``.
+        """
+        return self.to_data_order(self.model.inverse(self.to_base(p), tol=tol, on_miss=on_miss))
+
+    # --------------------------------------------------------------------- persistence
+    @property
+    def phi_offset(self) -> float:
+        return float(self.model.cable_angle_offset)
+
+    def to_dict(self) -> dict:
+        return {
+            "type": "CalibratedModel",
+            "frame": self.frame,
+            "model": self.model.to_dict(),
+            "cable_order": list(self.cable_order),
+            "cable_order_meaning": "model cable k+1 is driven by data column cable_order[k]+1",
+            "rotation": self.rotation.tolist(),
+            "translation_mm": self.translation.tolist(),
+            "transform_meaning": "p_tracker = rotation @ p_base + translation_mm",
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict, *, where: str = "calibration") -> "CalibratedModel":
+        try:
+            m = data["model"]
+            model = ConstantCurvature(
+                n_cables=int(m["n_cables"]),
+                cable_radius=float(m["cable_radius"]),
+                length=float(m["length"]),
+                max_displacement=float(m["max_displacement"]),
+                cable_angle_offset=float(m["cable_angle_offset"]),
+            )
+            return cls(
+                model,
+                np.asarray(data["rotation"], dtype=float),
+                np.asarray(data["translation_mm"], dtype=float),
+                tuple(data["cable_order"]),
+                frame=str(data.get("frame", "tracker")),
+            )
+        except KeyError as exc:
+            raise CalibrationError(f"{where}: missing field {exc.args[0]!r}") from None
+        except (TypeError, ValueError) as exc:
+            raise CalibrationError(f"{where}: {exc}") from None
+
+
+@dataclass
+class Calibration:
+    """What :func:`calibrate` found: the model and a report (residuals, parameters, mapping fits)."""
+
+    model: CalibratedModel
+    report: dict
+
+    def to_dict(self) -> dict:
+        return {"tendonlab_calibration": CALIBRATION_VERSION, "calibrated_model": self.model.to_dict(), "report": self.report}
+
+    def save(self, path, *, overwrite: bool = False) -> Path:
+        """Write the calibration JSON; refuses to replace a file unless ``overwrite``."""
+        path = Path(path)
+        if path.exists() and not overwrite:
+            raise CalibrationError(f"{path}: exists already; not overwriting a calibration (choose another path)")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        tmp.replace(path)
+        return path
+
+
+def load_calibrated_model(path) -> CalibratedModel:
+    """The :class:`CalibratedModel` of a calibration JSON written by :meth:`Calibration.save`."""
+    path = Path(path)
+    if not path.exists():
+        raise CalibrationError(f"{path}: no such calibration file")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CalibrationError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(data, dict) or "calibrated_model" not in data:
+        raise CalibrationError(f"{path}: not a tendonlab calibration (no 'calibrated_model' field)")
+    return CalibratedModel.from_dict(data["calibrated_model"], where=str(path))
+
+
+# -------------------------------------------------------------------------------- fitting
+def _orderings(n: int) -> list[tuple[int, ...]]:
+    """One cable ordering per handedness: the identity and the mirror (cable 1 kept first)."""
+    identity = tuple(range(n))
+    mirror = (0, *range(n - 1, 0, -1))
+    return [identity, mirror]
+
+
+def _compose(base: ConstantCurvature, x: np.ndarray, names: tuple[str, ...], order) -> CalibratedModel:
+    """Parameter vector ``[rotvec(3), t(3), *physical]`` -> calibrated model (swing-twist split)."""
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_rotvec(x[:3]).as_matrix()
+    params = dict(zip(names, (float(v) for v in x[6:])))
+    swing, twist = swing_twist(R)
+    offset = math.remainder(base.cable_angle_offset + twist, 2 * math.pi)
+    model = replace(base, cable_angle_offset=offset, **params)
+    return CalibratedModel(model, swing, x[3:6].copy(), order)
+
+
+def _residual_fn(base: ConstantCurvature, names, order, actions, tips):
+    """Residual vector of the parameter vector, without building dataclasses in the loop."""
+    from scipy.spatial.transform import Rotation
+
+    m_actions = actions[:, list(order)]
+
+    def fn(x: np.ndarray) -> np.ndarray:
+        params = dict(zip(names, x[6:]))
+        model = replace(base, **params)
+        R = Rotation.from_rotvec(x[:3]).as_matrix()
+        return (model.forward(m_actions) @ R.T + x[3:6] - tips).ravel()
+
+    return fn
+
+
+def calibrate(
+    dataset,
+    *,
+    fit: tuple[str, ...] = FITTABLE,
+    base: ConstantCurvature | None = None,
+    holdout: float = 0.0,
+    seed: int | np.random.Generator = 0,
+    loss: str = "linear",
+) -> Calibration:
+    """Fit the constant-curvature model to a :class:`~tendonlab.data.Dataset` by least squares.
+
+    ``fit``: which of :data:`FITTABLE` to fit (the others stay at ``base``'s values; default
+    the nominal thesis model with the dataset's rail). ``holdout``: fraction of rows (seeded
+    random) kept out of the fit and reported separately. ``loss``: ``scipy.optimize.least_squares``
+    loss (``"linear"``, ``"soft_l1"``, ``"huber"``, ...), robust losses with a 1 mm scale.
+
+    Returns a :class:`Calibration` whose report holds the residuals *before* (nominal model with
+    only a rigid registration, best cable mapping) and *after*, on the fitted rows and, with a
+    holdout, on the held-out rows.
+    """
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    unknown = set(fit) - set(FITTABLE)
+    if unknown:
+        raise CalibrationError(f"fit: unknown parameter(s) {sorted(unknown)}; fittable: {', '.join(FITTABLE)}")
+    names = tuple(p for p in FITTABLE if p in fit)
+    if base is None:
+        base = ConstantCurvature(
+            n_cables=dataset.n_cables, max_displacement=float(dataset.metadata.get("max_displacement", 10.0))
+        )
+    if dataset.n_cables != base.n_cables:
+        raise CalibrationError(f"dataset has {dataset.n_cables} cables, the model {base.n_cables}")
+    if not 0.0 <= holdout < 1.0:
+        raise CalibrationError(f"holdout must be in [0, 1), got {holdout}")
+    needed = 6 + len(names)
+    if holdout > 0:
+        train, test = dataset.split(1.0 - holdout, seed)
+    else:
+        train, test = dataset, None
+    if len(train) * 3 < 2 * needed or len(train) < 4:
+        raise CalibrationError(f"dataset: {len(train)} rows to fit {needed} parameters; need at least {max(4, needed)}")
+    # The bending must be seen: a dataset of straight poses identifies no gain or mapping.
+    if np.ptp(train.actions, axis=0).max() <= 0:
+        raise CalibrationError("dataset: every row has the same displacements; nothing to calibrate on")
+    actions, tips = train.actions, train.tips
+
+    lower = np.r_[[-np.inf] * 6, [_BOUNDS[p][0] for p in names]]
+    upper = np.r_[[np.inf] * 6, [_BOUNDS[p][1] for p in names]]
+    # Stage 1 picks the cable mapping on a seeded subsample (the mapping is obvious from a few
+    # thousand rows, and a dense solve over 30,000 rows per candidate is the slow part); stage 2
+    # refines the winner on every fitted row.
+    rng = np.random.default_rng(seed if not isinstance(seed, np.random.Generator) else seed.integers(2**32))
+    probe = np.sort(rng.permutation(len(train))[:_PROBE_ROWS]) if len(train) > _PROBE_ROWS else np.arange(len(train))
+    candidates = []
+    for order in _orderings(base.n_cables):
+        # Start: the nominal model registered rigidly on the correspondences (closed form).
+        nominal_tips = base.forward(actions[:, list(order)])
+        R0, t0 = kabsch(nominal_tips, tips)
+        rigid_residual = nominal_tips @ R0.T + t0 - tips
+        x0 = np.r_[Rotation.from_matrix(R0).as_rotvec(), t0, [getattr(base, p) for p in names]]
+        fn = _residual_fn(base, names, order, actions[probe], tips[probe])
+        sol = least_squares(fn, x0, bounds=(lower, upper), x_scale="jac", loss=loss, f_scale=1.0)
+        candidates.append(
+            {
+                "order": order,
+                "x": sol.x,
+                "cost": float(np.mean(sol.fun**2)),
+                "rigid_residual": rigid_residual,
+                "rigid": (R0, t0),
+                "status": int(sol.status),
+                "nfev": int(sol.nfev),
+            }
+        )
+    best = min(candidates, key=lambda c: c["cost"])
+    if len(probe) < len(train):
+        fn = _residual_fn(base, names, best["order"], actions, tips)
+        sol = least_squares(fn, best["x"], bounds=(lower, upper), x_scale="jac", loss=loss, f_scale=1.0)
+        best.update(x=sol.x, cost=float(np.mean(sol.fun**2)), status=int(sol.status), nfev=best["nfev"] + int(sol.nfev))
+    model = _compose(base, best["x"], names, best["order"])
+    after = model.forward(actions) - tips
+    R0, t0 = best["rigid"]
+    report = {
+        "source": str(dataset.metadata.get("source", "")),
+        "dataset_fingerprint": dataset.fingerprint(),
+        "rows": len(dataset),
+        "rows_fitted": len(train),
+        "rows_held_out": 0 if test is None else len(test),
+        "holdout_seed": seed if isinstance(seed, int) else None,
+        "fitted_parameters": list(names),
+        "loss": loss,
+        "base_model": base.to_dict(),
+        "parameters": {
+            "length_mm": model.model.length,
+            "cable_radius_mm": model.model.cable_radius,
+            "phi_offset_rad": model.phi_offset,
+            "phi_offset_deg": math.degrees(model.phi_offset),
+            "cable_order": list(model.cable_order),
+            "handedness": "as the model" if list(best["order"]) == list(range(base.n_cables)) else "mirrored",
+            "rotation": model.rotation.tolist(),
+            "translation_mm": model.translation.tolist(),
+            "robot_axis_in_tracker": model.rotation[:, 2].tolist(),
+            "straight_tip_in_tracker_mm": model.forward(np.zeros(base.n_cables)).tolist(),
+        },
+        "orderings": [
+            {
+                "cable_order": list(c["order"]),
+                "rms_residual_mm": math.sqrt(c["cost"] * 3),
+                "fitted_on_rows": len(train) if c is best else len(probe),
+                "rigid_only_mean_mm": float(np.linalg.norm(c["rigid_residual"], axis=1).mean()),
+                "solver_status": c["status"],
+                "evaluations": c["nfev"],
+            }
+            for c in candidates
+        ],
+        "before": {
+            "method": "nominal model, rigid registration on corresponding rows (Kabsch), best cable mapping",
+            "fitted_rows": error_stats(best["rigid_residual"]),
+        },
+        "after": {"method": "calibrated model", "fitted_rows": error_stats(after)},
+    }
+    if test is not None:
+        nominal = base.forward(test.actions[:, list(best["order"])]) @ R0.T + t0
+        report["before"]["held_out_rows"] = error_stats(nominal - test.tips)
+        report["after"]["held_out_rows"] = error_stats(model.forward(test.actions) - test.tips)
+    return Calibration(model, report)

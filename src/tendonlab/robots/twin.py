@@ -1,0 +1,350 @@
+"""A data twin: a Robot that answers from a measured grid dataset (thesis sections 5.3, 6.2).
+
+The ARM-Lab dataset measures the tip after every *canonical* action on a grid: every combination
+of ``0, step, ..., max`` with at least one cable at zero (Algorithm 6). Those actions lie on the
+three faces ``d_k = 0`` of the actuation cube; each face is a regular 2-D grid in the other two
+cables. :class:`DataTwin` gives the tip for any command on the rails:
+
+1. **Face part.** The command's canonical part ``c = d - min(d)`` lies on a face; its tip is the
+   bilinear interpolation of the four surrounding grid nodes on that face. At measured nodes this
+   returns the measurement itself; along the edges shared by two faces both faces agree, because
+   the edge nodes are the same nodes.
+2. **Equal-pull part.** ``d = c + m * (1, ..., 1)`` with ``m = min(d)``: pulling every cable by
+   ``m`` does not bend the robot, it only shortens (compresses) the backbone, and the grid never
+   measured it. That part comes from the calibrated model (:mod:`tendonlab.kinematics.calibration`,
+   tracker frame): ``tip(d) = face(c) + model(d) - model(c)``. By default the model is calibrated
+   on the same dataset when the twin is built; pass ``model=`` to use another one (a
+   :class:`~tendonlab.kinematics.calibration.CalibratedModel` in the data's frame).
+3. **Missing nodes.** A grid node without a row (the shared ARM-Lab copy lacks about 10 %) is
+   filled before interpolating: a least-squares quadratic in the *bending vector*
+   ``b = sum_i d_i e_i`` through the measured nodes within two grid steps (growing the
+   neighbourhood until it holds enough nodes). In ``b`` the canonical grid is one triangular
+   lattice across all three faces, so nodes at face edges have neighbours on both sides. The
+   filled nodes are listed by :meth:`DataTwin.fill_report`.
+
+Optional non-idealities, seeded: ``noise_std`` (mm, Gaussian per axis on every
+:meth:`~DataTwin.measure`, like motion-capture noise) and ``repeat_std`` (mm, Gaussian per axis,
+drawn once per move: the pose scatter between repeats of one command). Both default to 0, which
+makes the twin deterministic: the interpolated measurement itself.
+
+Robot SPEC: ``twin:PATH`` (any file :meth:`Dataset.load` reads, ARM-Lab files included), with
+options after ``?``: ``twin:data.csv?noise=0.1&repeat=0.05&calibration=cal.json``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from tendonlab.data.dataset import Dataset, DatasetError
+from tendonlab.rails import Rails
+from tendonlab.robots.base import Robot
+
+#: Nodes of the neighbourhood fit: quadratic in 2-D has 6 coefficients; ask for margin.
+_MIN_FIT_NODES = 9
+#: Neighbourhood radii tried in turn, in grid steps of the bending vector.
+_FIT_RADII = (2.01, 3.01, 4.01, 6.01, 10.01)
+#: Below this fraction of measured grid nodes the data is not a grid with gaps: refuse it.
+_MIN_MEASURED_FRACTION = 0.5
+#: Tolerance (in steps) for an action to count as a grid node.
+_GRID_TOL = 1e-6
+
+
+def _grid_step(actions: np.ndarray) -> float:
+    """The grid step of canonical actions: the smallest gap between distinct displacement values."""
+    values = np.unique(np.round(actions, 9))
+    if len(values) < 2:
+        raise DatasetError("data twin: the dataset holds a single displacement value; no grid to interpolate")
+    # Rounded to a nanometre so that 100 steps of 0.1 mm end at 10 mm, not 10.000000000000002.
+    return round(float(np.min(np.diff(values))), 9)
+
+
+class GridTwinData:
+    """The filled face grids of a canonical 3-cable grid dataset (the part of the twin without noise).
+
+    ``faces[k]``: ``(K+1, K+1, 3)`` tips on the face where cable ``k`` is zero, indexed by the
+    other two cables in increasing cable order, in grid steps. ``measured[k]`` marks the nodes
+    that had a row; the others were filled.
+    """
+
+    def __init__(self, dataset: Dataset, *, step: float | None = None) -> None:
+        actions = dataset.actions
+        if dataset.n_cables != 3:
+            raise DatasetError(f"data twin: needs a 3-cable grid dataset, this one has {dataset.n_cables} cables")
+        if len(dataset) < 4:
+            raise DatasetError(f"data twin: {len(dataset)} rows; a grid needs at least 4")
+        lowest = actions.min(axis=1)
+        if (lowest > 1e-9).any():
+            row = int(np.argmax(lowest > 1e-9))
+            raise DatasetError(
+                f"data twin: row {row}: action {actions[row].tolist()} has no cable at zero; a data twin "
+                "needs the ARM-Lab grid layout (every row with at least one cable at zero)"
+            )
+        self.step = float(step) if step is not None else _grid_step(actions)
+        units = actions / self.step
+        idx = np.round(units)
+        off = np.abs(units - idx) > _GRID_TOL * max(1.0, float(np.abs(units).max()))
+        if off.any():
+            row = int(np.argmax(off.any(axis=1)))
+            raise DatasetError(
+                f"data twin: row {row}: action {actions[row].tolist()} is not on a {self.step:g} mm grid"
+            )
+        idx = idx.astype(np.int64)
+        self.K = int(idx.max())
+        if self.K < 1:
+            raise DatasetError("data twin: the grid has no step in any cable")
+        self.max_displacement = round(self.K * self.step, 9)
+        K1 = self.K + 1
+        # Every node of the grid, once: integer triples with at least one zero.
+        g = np.arange(K1)
+        all_nodes = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+        self.nodes = all_nodes[(all_nodes == 0).any(axis=1)]
+        node_id = np.full((K1, K1, K1), -1, dtype=np.int64)
+        node_id[self.nodes[:, 0], self.nodes[:, 1], self.nodes[:, 2]] = np.arange(len(self.nodes))
+        self._node_id = node_id
+        tips = np.full((len(self.nodes), 3), np.nan)
+        tips[node_id[idx[:, 0], idx[:, 1], idx[:, 2]]] = dataset.tips
+        self.measured_nodes = np.isfinite(tips[:, 0])
+        if self.measured_nodes.mean() < _MIN_MEASURED_FRACTION:
+            raise DatasetError(
+                f"data twin: only {int(self.measured_nodes.sum())} of the {len(self.nodes)} nodes of the "
+                f"{self.step:g} mm grid have a row (at least {_MIN_MEASURED_FRACTION:.0%} needed); is this a grid dataset?"
+            )
+        self.node_tips = self._fill(tips)
+        self.faces = []
+        for k in range(3):
+            others = [j for j in range(3) if j != k]
+            ii, jj = np.meshgrid(g, g, indexing="ij")
+            trip = np.zeros((K1, K1, 3), dtype=np.int64)
+            trip[..., others[0]] = ii
+            trip[..., others[1]] = jj
+            self.faces.append(self.node_tips[node_id[trip[..., 0], trip[..., 1], trip[..., 2]]])
+
+    # ------------------------------------------------------------------------- filling
+    def _bend_coords(self, nodes: np.ndarray) -> np.ndarray:
+        """Bending vector of integer grid triples, in steps: ``sum_i n_i e_i`` (``e_i`` 120 deg apart)."""
+        angles = np.pi / 2 + 2 * np.pi * np.arange(3) / 3
+        dirs = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        return nodes @ dirs
+
+    def _fill(self, tips: np.ndarray) -> np.ndarray:
+        from scipy.spatial import cKDTree
+
+        missing = np.flatnonzero(~np.isfinite(tips[:, 0]))
+        if len(missing) == 0:
+            return tips
+        have = np.flatnonzero(np.isfinite(tips[:, 0]))
+        if len(have) < _MIN_FIT_NODES:
+            raise DatasetError(f"data twin: only {len(have)} measured grid nodes; cannot fill {len(missing)} missing ones")
+        b = self._bend_coords(self.nodes)
+        tree = cKDTree(b[have])
+        filled = tips.copy()
+        self.fill_radius = np.zeros(len(missing))
+        for n, node in enumerate(missing):
+            for radius in _FIT_RADII:
+                near = tree.query_ball_point(b[node], radius)
+                if len(near) >= _MIN_FIT_NODES:
+                    break
+            else:
+                _, near = tree.query(b[node], k=_MIN_FIT_NODES)
+                near = list(np.atleast_1d(near))
+                radius = float("inf")
+            rel = b[have[near]] - b[node]
+            X = np.column_stack([np.ones(len(rel)), rel, rel[:, 0] ** 2, rel[:, 0] * rel[:, 1], rel[:, 1] ** 2])
+            coef, *_ = np.linalg.lstsq(X, tips[have[near]], rcond=None)
+            filled[node] = coef[0]
+            self.fill_radius[n] = radius
+        return filled
+
+    @property
+    def filled_nodes(self) -> np.ndarray:
+        """``(M, 3)`` mm: the grid actions that had no row and were filled."""
+        return self.nodes[~self.measured_nodes] * self.step
+
+    # --------------------------------------------------------------------- interpolation
+    def face_tips(self, c: np.ndarray) -> np.ndarray:
+        """Bilinear interpolation on the faces: canonical ``(N, 3)`` mm -> ``(N, 3)`` mm."""
+        k = np.argmin(c, axis=1)
+        others = np.array([[1, 2], [0, 2], [0, 1]])[k]
+        rows = np.arange(len(c))
+        u = c[rows, others[:, 0]] / self.step
+        v = c[rows, others[:, 1]] / self.step
+        i = np.clip(np.floor(u).astype(np.int64), 0, self.K - 1)
+        j = np.clip(np.floor(v).astype(np.int64), 0, self.K - 1)
+        fu = (u - i)[:, None]
+        fv = (v - j)[:, None]
+        out = np.empty((len(c), 3))
+        for face in range(3):
+            sel = k == face
+            if not sel.any():
+                continue
+            F = self.faces[face]
+            a, bb, uu, vv = i[sel], j[sel], fu[sel], fv[sel]
+            out[sel] = (
+                (1 - uu) * (1 - vv) * F[a, bb]
+                + uu * (1 - vv) * F[a + 1, bb]
+                + (1 - uu) * vv * F[a, bb + 1]
+                + uu * vv * F[a + 1, bb + 1]
+            )
+        return out
+
+
+class DataTwin(Robot):
+    """A Robot whose tip comes from a measured grid dataset (see the module docstring).
+
+    ``dataset``: a :class:`Dataset` on a canonical 3-cable grid (ARM-Lab layout) or a path to one.
+    ``model``: the model of the equal-pull part in the data's frame; default: calibrated on
+    ``dataset`` (:func:`tendonlab.kinematics.calibration.calibrate`). ``noise_std``,
+    ``repeat_std``: mm, seeded by ``seed``.
+    """
+
+    frame = "tracker"
+
+    def __init__(
+        self,
+        dataset: Dataset | str | Path,
+        *,
+        model=None,
+        noise_std: float = 0.0,
+        repeat_std: float = 0.0,
+        seed: int | np.random.Generator | None = None,
+        name: str | None = None,
+        format: str | None = None,
+    ) -> None:
+        source = None
+        if not isinstance(dataset, Dataset):
+            source = str(dataset)
+            dataset = Dataset.load(dataset, format=format)
+        for label, value in (("noise_std", noise_std), ("repeat_std", repeat_std)):
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"data twin: {label} must be a finite number of mm >= 0, got {value}")
+        self.dataset = dataset
+        self.grid = GridTwinData(dataset)
+        limit = float(dataset.metadata.get("max_displacement", self.grid.max_displacement))
+        if self.grid.max_displacement > limit + 1e-9:
+            raise DatasetError(
+                f"data twin: the grid reaches {self.grid.max_displacement:g} mm, above the dataset's rail {limit:g} mm"
+            )
+        # The twin knows only what was measured: its rails end where the grid ends.
+        self.rails = Rails(3, self.grid.max_displacement)
+        if model is None:
+            from tendonlab.kinematics.calibration import calibrate
+
+            self.calibration = calibrate(dataset)
+            model = self.calibration.model
+        else:
+            self.calibration = None
+        self.model = model
+        self.noise_std = float(noise_std)
+        self.repeat_std = float(repeat_std)
+        self._rng = np.random.default_rng(seed)
+        self.frame = str(dataset.metadata.get("frame", "tracker"))
+        self.name = name or f"twin:{source or dataset.metadata.get('source', 'dataset')}"
+        super().__init__()
+        self._offset = np.zeros(3)
+
+    # ----------------------------------------------------------------------- prediction
+    def predict(self, d) -> np.ndarray:
+        """Noise-free tip ``(N, 3)`` mm for displacements ``(N, 3)`` mm on the rails (``(3,)`` -> ``(3,)``)."""
+        arr = self.rails.check(d, what=f"{self.name} prediction")
+        single = arr.ndim == 1
+        arr = np.atleast_2d(arr)
+        equal = arr.min(axis=1, keepdims=True)
+        c = arr - equal
+        tips = self.grid.face_tips(c)
+        pulled = equal[:, 0] > 0
+        if pulled.any():
+            # The equal pull only compresses the backbone: its effect from the model.
+            tips[pulled] += np.asarray(self.model.forward(arr[pulled])) - np.asarray(self.model.forward(c[pulled]))
+        return tips[0] if single else tips
+
+    forward = predict  # so that the twin can stand where a model's forward map is expected
+
+    # ------------------------------------------------------------------------ the Robot
+    def _home(self) -> None:
+        self._offset = self._rng.normal(0.0, self.repeat_std, 3) if self.repeat_std else np.zeros(3)
+
+    def _move(self, command: np.ndarray) -> None:
+        self._offset = self._rng.normal(0.0, self.repeat_std, 3) if self.repeat_std else np.zeros(3)
+
+    def measure(self) -> np.ndarray:
+        tip = self.predict(self._position) + self._offset
+        if self.noise_std:
+            tip = tip + self._rng.normal(0.0, self.noise_std, 3)
+        return tip
+
+    # ------------------------------------------------------------------------ reporting
+    def fill_report(self, *, list_limit: int | None = None) -> dict:
+        """Grid size, measured and filled node counts, and the filled actions (mm)."""
+        filled = self.grid.filled_nodes
+        listed = filled if list_limit is None else filled[:list_limit]
+        return {
+            "grid_step_mm": self.grid.step,
+            "grid_max_mm": self.grid.max_displacement,
+            "grid_nodes": int(len(self.grid.nodes)),
+            "measured_nodes": int(self.grid.measured_nodes.sum()),
+            "filled_nodes": int(len(filled)),
+            "fill_method": "least-squares quadratic in the bending vector over measured nodes within 2 steps (grown if too few)",
+            "filled_actions_mm": np.round(listed, 6).tolist(),
+        }
+
+    def describe(self) -> dict:
+        model = self.model.to_dict() if hasattr(self.model, "to_dict") else {"type": type(self.model).__name__}
+        report = self.fill_report(list_limit=0)
+        report.pop("filled_actions_mm")
+        return {
+            **super().describe(),
+            "twin": {
+                "dataset_fingerprint": self.dataset.fingerprint(),
+                "rows": len(self.dataset),
+                **report,
+                "noise_std_mm": self.noise_std,
+                "repeat_std_mm": self.repeat_std,
+                "equal_pull_model": model,
+            },
+        }
+
+
+# --------------------------------------------------------------------------- robot SPEC
+_TWIN_OPTIONS = {"noise": "noise_std (mm)", "repeat": "repeat_std (mm)", "calibration": "calibration JSON", "format": "dataset format"}
+
+
+def parse_twin_argument(argument: str | None) -> tuple[str, dict]:
+    """``PATH[?key=value&...]`` -> ``(path, options)``; keys: noise, repeat, calibration, format."""
+    if not argument:
+        raise ValueError("robot SPEC 'twin': needs a dataset path, e.g. twin:../shared/data/armlab/measured.csv")
+    path, _, query = argument.partition("?")
+    options: dict = {}
+    for item in filter(None, query.split("&")):
+        key, sep, value = item.partition("=")
+        if not sep or key not in _TWIN_OPTIONS:
+            known = ", ".join(f"{k}=<{v}>" for k, v in _TWIN_OPTIONS.items())
+            raise ValueError(f"robot SPEC 'twin:{argument}': unknown option {item!r}; options: {known}")
+        if key in ("noise", "repeat"):
+            try:
+                options[key] = float(value)
+            except ValueError:
+                raise ValueError(f"robot SPEC 'twin:{argument}': {key}={value!r} is not a number of mm") from None
+        else:
+            options[key] = value
+    return path, options
+
+
+def make_twin(argument: str | None, options: dict) -> DataTwin:
+    """Factory of the ``twin`` robot kind (see :func:`tendonlab.robots.spec.register_robot_kind`)."""
+    path, opts = parse_twin_argument(argument)
+    model = None
+    if "calibration" in opts:
+        from tendonlab.kinematics.calibration import load_calibrated_model
+
+        model = load_calibrated_model(opts["calibration"])
+    return DataTwin(
+        path,
+        model=model,
+        noise_std=opts.get("noise", 0.0),
+        repeat_std=opts.get("repeat", 0.0),
+        seed=options.get("seed"),
+        name=f"twin:{argument}",
+        format=opts.get("format"),
+    )
