@@ -17,7 +17,7 @@ cables. :class:`DataTwin` gives the tip for any command on the rails:
    :class:`~tendonlab.kinematics.calibration.CalibratedModel` in the data's frame).
 3. **Missing nodes.** A grid node without a row (the shared ARM-Lab copy lacks about 10 %) is
    filled before interpolating: a least-squares quadratic in the *bending vector*
-   ``b = sum_i d_i e_i`` through the measured nodes within two grid steps (growing the
+   ``b = sum_i d_i e_i`` through the 12 nearest measured lattice nodes (growing the
    neighbourhood until it holds enough nodes). In ``b`` the canonical grid is one triangular
    lattice across all three faces, so nodes at face edges have neighbours on both sides. The
    filled nodes are listed by :meth:`DataTwin.fill_report`.
@@ -43,8 +43,9 @@ from tendonlab.robots.base import Robot
 
 #: Nodes of the neighbourhood fit: quadratic in 2-D has 6 coefficients; ask for margin.
 _MIN_FIT_NODES = 9
-#: Neighbourhood radii tried in turn, in grid steps of the bending vector.
-_FIT_RADII = (2.01, 3.01, 4.01, 6.01, 10.01)
+#: Neighbourhood radii tried in turn, in grid steps of the bending vector: 1.75 holds the 12
+#: nearest lattice nodes (distances 1 and sqrt 3), the best of those tried on the ARM-Lab leave-out.
+_FIT_RADII = (1.75, 2.01, 3.01, 4.01, 6.01, 10.01)
 #: Below this fraction of measured grid nodes the data is not a grid with gaps: refuse it.
 _MIN_MEASURED_FRACTION = 0.5
 #: Tolerance (in steps) for an action to count as a grid node.
@@ -58,6 +59,13 @@ def _grid_step(actions: np.ndarray) -> float:
         raise DatasetError("data twin: the dataset holds a single displacement value; no grid to interpolate")
     # Rounded to a nanometre so that 100 steps of 0.1 mm end at 10 mm, not 10.000000000000002.
     return round(float(np.min(np.diff(values))), 9)
+
+
+def _quadratic_at_origin(rel: np.ndarray, values: np.ndarray) -> np.ndarray | None:
+    """Value at 0 of the least-squares quadratic through ``values`` at 2-D offsets ``rel``; None if rank-deficient."""
+    X = np.column_stack([np.ones(len(rel)), rel, rel[:, 0] ** 2, rel[:, 0] * rel[:, 1], rel[:, 1] ** 2])
+    coef, _, rank, _ = np.linalg.lstsq(X, values, rcond=1e-8)
+    return coef[0] if rank == X.shape[1] else None
 
 
 class GridTwinData:
@@ -142,18 +150,19 @@ class GridTwinData:
         filled = tips.copy()
         self.fill_radius = np.zeros(len(missing))
         for n, node in enumerate(missing):
+            value = None
             for radius in _FIT_RADII:
                 near = tree.query_ball_point(b[node], radius)
-                if len(near) >= _MIN_FIT_NODES:
+                if len(near) < _MIN_FIT_NODES:
+                    continue
+                value = _quadratic_at_origin(b[have[near]] - b[node], tips[have[near]])
+                if value is not None:  # None: the neighbours do not pin a quadratic down (all on a line)
                     break
-            else:
-                _, near = tree.query(b[node], k=_MIN_FIT_NODES)
-                near = list(np.atleast_1d(near))
+            if value is None:
+                _, near = tree.query(b[node], k=min(len(have), 4 * _MIN_FIT_NODES))
+                value = tips[have[np.atleast_1d(near)[:3]]].mean(axis=0)  # last resort: the 3 nearest nodes
                 radius = float("inf")
-            rel = b[have[near]] - b[node]
-            X = np.column_stack([np.ones(len(rel)), rel, rel[:, 0] ** 2, rel[:, 0] * rel[:, 1], rel[:, 1] ** 2])
-            coef, *_ = np.linalg.lstsq(X, tips[have[near]], rcond=None)
-            filled[node] = coef[0]
+            filled[node] = value
             self.fill_radius[n] = radius
         return filled
 
@@ -285,7 +294,7 @@ class DataTwin(Robot):
             "grid_nodes": int(len(self.grid.nodes)),
             "measured_nodes": int(self.grid.measured_nodes.sum()),
             "filled_nodes": int(len(filled)),
-            "fill_method": "least-squares quadratic in the bending vector over measured nodes within 2 steps (grown if too few)",
+            "fill_method": "least-squares quadratic in the bending vector over the 12 nearest measured lattice nodes (1.75 steps; grown if too few)",
             "filled_actions_mm": np.round(listed, 6).tolist(),
         }
 
