@@ -76,3 +76,17 @@ register_robot_kind(
     "data twin of a measured grid dataset: twin:PATH (any dataset file, ARM-Lab included), "
     "options twin:PATH?noise=MM&repeat=MM&calibration=CAL.json",
 )
+
+
+def _bench(argument: str | None, options: dict) -> Robot:
+    from tendonlab.robots.bench import bench_factory  # pyserial loads only when a bench is built
+
+    return bench_factory(argument, options)
+
+
+register_robot_kind(
+    "bench",
+    _bench,
+    "the test bench's PLC at a pyserial URL: bench:/dev/ttyUSB0 or bench:socket://127.0.0.1:PORT; "
+    "measure with --tracker natnet:HOST",
+)
