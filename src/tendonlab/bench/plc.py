@@ -1,0 +1,247 @@
+"""The PLC's side of the bench protocol as pure logic: the virtual bench's firmware.
+
+:class:`VirtualPLC` holds what a PLC holds (step counters, the state IDLE/BUSY/FAULT, the last
+sequence number and its final reply), executes MOVE/HOME on a :class:`~tendonlab.robots.Robot`
+with realistic timing, trips limit switches, and answers ID/STATUS. It does no I/O: a transport
+(:mod:`tendonlab.bench.virtual`) feeds it decoded messages and sends what it returns.
+
+Time is passed in (``now``, seconds on any monotonic clock), so tests drive it step by step.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tendonlab.bench import protocol as P
+from tendonlab.robots.base import Robot
+
+
+@dataclass
+class _Motion:
+    seq: int
+    verb: str
+    start: np.ndarray  # steps
+    target: np.ndarray  # steps, where the motion ends (at a switch if one trips)
+    finish: float  # time the motion ends
+    tripped: int | None  # 0-based motor whose limit switch stops the motion, or None
+
+
+@dataclass
+class ExecutedCommand:
+    """What the PLC did for one MOVE/HOME (kept in :attr:`VirtualPLC.log` for the soak's audit)."""
+
+    seq: int
+    verb: str
+    position: tuple  # mm from home after it, per motor
+    tip: tuple | None  # true tip of the simulated robot after it (mm), if the robot tells
+    ok: bool
+
+
+@dataclass
+class PLCStats:
+    received: int = 0
+    executed_moves: int = 0
+    executed_homes: int = 0
+    duplicates: int = 0  # retried commands answered from the stored reply, not executed again
+    errors: dict = field(default_factory=dict)  # ERR code -> count sent
+
+
+class VirtualPLC:
+    """The PLC: ``n`` motors on threaded rods, ``mm_per_rev`` mm per revolution.
+
+    ``speed``: runner speed in mm/s (``None``: instant, for tests). ``range_mm``: the travel the
+    PLC accepts either side of home (default the robot's rail). ``switch_mm``: where the limit
+    switches sit either side of home (default just beyond the range: a correct command never
+    reaches them; set it inside the range to emulate a misplaced switch). A released cable
+    (runner behind home) goes slack: the robot behind feels ``max(position, 0)``.
+    """
+
+    name = "tendonlab-virtual-plc"
+
+    def __init__(
+        self,
+        robot: Robot,
+        *,
+        speed: float | None = 5.0,
+        mm_per_rev: float = 8.0,
+        steps_per_rev: int = 3200,
+        range_mm: float | None = None,
+        switch_mm: float | None = None,
+        lock: threading.RLock | None = None,
+        keep_log: bool = True,
+    ) -> None:
+        if speed is not None and not speed > 0:
+            raise ValueError(f"speed must be > 0 mm/s or None (instant), got {speed}")
+        if not mm_per_rev > 0 or int(steps_per_rev) != steps_per_rev or steps_per_rev < 1:
+            raise ValueError(f"mm_per_rev must be > 0 and steps_per_rev a positive integer, got {mm_per_rev}, {steps_per_rev}")
+        self.robot = robot
+        self.n = robot.n_cables
+        self.speed = speed
+        self.mm_per_rev = float(mm_per_rev)
+        self.steps_per_rev = int(steps_per_rev)
+        self.mm_per_step = self.mm_per_rev / self.steps_per_rev
+        rail = robot.rails.max_displacement
+        self.range_mm = rail if range_mm is None else float(range_mm)
+        if self.range_mm > rail + 1e-9:
+            raise ValueError(f"range_mm {self.range_mm} mm exceeds the robot's rail {rail} mm")
+        self.switch_mm = self.range_mm + 0.5 if switch_mm is None else float(switch_mm)
+        if not self.switch_mm > 0:
+            raise ValueError(f"switch_mm must be > 0 mm, got {self.switch_mm}")
+        self.lock = lock or threading.RLock()
+        self.keep_log = keep_log
+        self.steps = np.zeros(self.n, dtype=np.int64)
+        self.state = "IDLE"
+        self.last_seq = 0
+        self._last_body: str | None = None
+        self._last_final: bytes | None = None
+        self._motion: _Motion | None = None
+        self.log: list[ExecutedCommand] = []
+        self.stats = PLCStats()
+
+    # ---------------------------------------------------------------------------- helpers
+    @property
+    def position_mm(self) -> np.ndarray:
+        return self.steps * self.mm_per_step
+
+    def _positions(self) -> list[str]:
+        return [P.format_mm(v) for v in self.position_mm]
+
+    def _err(self, seq: int, code: str, *fields) -> bytes:
+        self.stats.errors[code] = self.stats.errors.get(code, 0) + 1
+        return P.encode(seq, P.ERR, code, *fields)
+
+    def _duration(self, start: np.ndarray, target: np.ndarray) -> float:
+        if self.speed is None:
+            return 0.0
+        return float(np.abs(target - start).max(initial=0) * self.mm_per_step / self.speed)
+
+    def next_event(self) -> float | None:
+        """When the running motion ends (``None`` if idle): the transport polls then."""
+        motion = self._motion
+        return None if motion is None else motion.finish
+
+    # ---------------------------------------------------------------------------- messages
+    def handle(self, msg: P.Message, now: float) -> list[bytes]:
+        """Replies to one decoded command (and any motion that ended by ``now``)."""
+        with self.lock:
+            out = self.poll(now)
+            self.stats.received += 1
+            verb = msg.verb
+            if verb == P.ID:
+                speed = "instant" if self.speed is None else f"{self.speed:g}"
+                out.append(
+                    P.encode(
+                        msg.seq, P.ID, self.name, P.PROTOCOL_VERSION, self.n, f"{self.mm_per_rev:g}",
+                        self.steps_per_rev, f"{self.range_mm:g}", speed,
+                    )
+                )
+            elif verb == P.STATUS:
+                switches = "".join("1" if abs(v) >= self.switch_mm - 1e-9 else "0" for v in self.position_mm)
+                out.append(P.encode(msg.seq, P.STAT, self.state, self.last_seq, *self._positions(), switches))
+            elif verb in (P.MOVE, P.HOME):
+                out.extend(self._command(msg, now))
+            else:
+                out.append(self._err(msg.seq, P.E_UNKNOWN, verb[:16]))
+            return out
+
+    def bad_line(self, reason: str) -> bytes:
+        """Reply to a line that failed its checksum or framing (sequence number unknown: 0)."""
+        code = P.E_CHECKSUM if "checksum" in reason else P.E_MALFORMED
+        return self._err(0, code)
+
+    def _command(self, msg: P.Message, now: float) -> list[bytes]:
+        seq = msg.seq
+        if seq == 0:
+            return [self._err(0, P.E_MALFORMED, "sequence number 0 is reserved")]
+        if seq == self.last_seq:
+            # A retry: never execute twice. Same command -> the same answer; another -> refuse.
+            if msg.raw != self._last_body:
+                return [self._err(seq, P.E_SEQ, self.last_seq)]
+            self.stats.duplicates += 1
+            if self._motion is not None and self._motion.seq == seq:
+                return [P.encode(seq, P.ACK)]
+            return [self._last_final] if self._last_final else []
+        if self._motion is not None:
+            return [self._err(seq, P.E_BUSY, self._motion.seq)]
+        if msg.verb == P.MOVE:
+            if len(msg.fields) != self.n:
+                return [self._err(seq, P.E_MALFORMED, f"MOVE needs {self.n} travels, got {len(msg.fields)}")]
+            if self.state == "FAULT":
+                return [self._err(seq, P.E_FAULT, "send HOME")]
+            try:
+                travel = np.array([P.parse_mm(f, f"motor {i + 1}") for i, f in enumerate(msg.fields)])
+            except P.ProtocolError as exc:
+                return [self._err(seq, P.E_MALFORMED, str(exc).replace(",", ";")[:60])]
+            target_mm = self.position_mm + travel
+            for m in range(self.n):
+                if abs(target_mm[m]) > self.range_mm + 1e-9:
+                    return [self._err(seq, P.E_RANGE, m + 1, P.format_mm(target_mm[m]), f"{self.range_mm:g}")]
+            target = np.rint(target_mm / self.mm_per_step).astype(np.int64)
+        else:
+            if msg.fields:
+                return [self._err(seq, P.E_MALFORMED, "HOME takes no fields")]
+            target = np.zeros(self.n, dtype=np.int64)
+        start = self.steps.copy()
+        end, tripped = target, None
+        if msg.verb == P.MOVE:
+            end, tripped = self._limit_switches(start, target)
+        finish = now + self._duration(start, end)
+        self.last_seq, self._last_body, self._last_final = seq, msg.raw, None
+        self._motion = _Motion(seq, msg.verb, start, end, finish, tripped)
+        self.state = "BUSY"
+        return [P.encode(seq, P.ACK)] + self.poll(now)
+
+    def _limit_switches(self, start: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, int | None]:
+        """Where the motion stops: at ``target``, or where the first runner reaches its switch.
+
+        All runners move at the same speed and start together, so the first switch reached is
+        the one with the shortest distance from start; the others stop there too (the PLC cuts
+        every motor when a switch closes).
+        """
+        switch = int(np.floor(self.switch_mm / self.mm_per_step + 1e-9))
+        hits = [m for m in range(self.n) if abs(target[m]) >= switch and abs(target[m]) > abs(start[m])]
+        if not hits:
+            return target, None
+        dist = {m: switch - abs(start[m]) for m in hits}
+        first = min(hits, key=lambda m: dist[m])
+        travelled = max(dist[first], 0)
+        delta = target - start
+        end = start + np.sign(delta) * np.minimum(np.abs(delta), travelled)
+        return end.astype(np.int64), first
+
+    def poll(self, now: float) -> list[bytes]:
+        """Finish the running motion if it has ended by ``now``; returns its DONE/ERR line."""
+        with self.lock:
+            motion = self._motion
+            if motion is None or now < motion.finish:
+                return []
+            self._motion = None
+            self.steps = motion.target.copy()
+            if motion.verb == P.HOME:
+                self.robot.home()
+                self.stats.executed_homes += 1
+                self.state = "IDLE"
+                reply = P.encode(motion.seq, P.DONE, *self._positions())
+                ok = True
+            else:
+                # The robot feels the pull of each runner; a runner behind home leaves its cable slack.
+                self.robot.move(np.maximum(self.position_mm, 0.0))
+                self.stats.executed_moves += 1
+                if motion.tripped is None:
+                    self.state = "IDLE"
+                    reply = P.encode(motion.seq, P.DONE, *self._positions())
+                    ok = True
+                else:
+                    self.state = "FAULT"
+                    m = motion.tripped
+                    reply = self._err(motion.seq, P.E_LIMIT, m + 1, P.format_mm(self.position_mm[m]))
+                    ok = False
+            self._last_final = reply
+            if self.keep_log:
+                true_tip = getattr(self.robot, "true_tip", None)
+                tip = tuple(float(v) for v in true_tip()) if callable(true_tip) else None
+                self.log.append(ExecutedCommand(motion.seq, motion.verb, tuple(self.position_mm.tolist()), tip, ok))
+            return [reply]

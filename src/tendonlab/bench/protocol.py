@@ -1,0 +1,169 @@
+"""The PC <-> PLC line protocol of the test bench (specified in ``docs/bench-protocol.md``).
+
+Every message is one ASCII line ``$BODY*CK\\n``: ``BODY`` is comma-separated fields, the first
+is the sequence number, the second the verb; ``CK`` is the XOR of the bytes of ``BODY`` as two
+upper-case hex digits (as in NMEA 0183). The ``$`` start byte and the checksum let either side
+resynchronise after garbage or a truncated line: bytes before a ``$`` are dropped, a ``$``
+inside a line restarts it, a line with a wrong checksum or longer than :data:`MAX_LINE` bytes is
+dropped.
+
+This module is pure (no I/O): encoding, decoding and the :class:`LineReader` that cuts a byte
+stream into checked lines, used by both the driver and the virtual PLC.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+PROTOCOL_VERSION = "1.0"
+#: Longest line either side accepts, ``$`` to ``\n`` inclusive; longer ones are garbage.
+MAX_LINE = 120
+#: Sequence numbers run 1..SEQ_MAX and wrap to 1; 0 marks a reply to a line whose number was unreadable.
+SEQ_MAX = 65535
+#: Decimal places of a travel or position field (0.1 micrometre: finer than any motor step).
+DECIMALS = 4
+
+# PC -> PLC verbs
+ID, STATUS, MOVE, HOME = "ID", "STATUS", "MOVE", "HOME"
+COMMANDS = (ID, STATUS, MOVE, HOME)
+# PLC -> PC verbs
+ACK, DONE, ERR, STAT = "ACK", "DONE", "ERR", "STAT"
+REPLIES = (ACK, DONE, ERR, STAT, ID)
+# ERR codes
+E_CHECKSUM = "CHECKSUM"  # the line's checksum was wrong (sequence number 0: it cannot be trusted)
+E_MALFORMED = "MALFORMED"  # fields missing, not numbers, wrong count, travel without sign
+E_UNKNOWN = "UNKNOWN"  # a verb the PLC does not know
+E_RANGE = "RANGE"  # MOVE,motor,target,limit: the target lies outside the PLC's travel range
+E_LIMIT = "LIMIT"  # LIMIT,motor,position: a limit switch stopped motor m; the PLC is in FAULT
+E_BUSY = "BUSY"  # another command is executing; nothing was done
+E_FAULT = "FAULT"  # the PLC is in FAULT after a limit switch; only HOME is accepted
+E_SEQ = "SEQ"  # same sequence number as the last command but a different command
+ERROR_CODES = (E_CHECKSUM, E_MALFORMED, E_UNKNOWN, E_RANGE, E_LIMIT, E_BUSY, E_FAULT, E_SEQ)
+
+
+class ProtocolError(ValueError):
+    """A line that is not a valid message (bad framing, checksum, fields)."""
+
+
+def checksum(body: str) -> str:
+    value = 0
+    for byte in body.encode("ascii"):
+        value ^= byte
+    return f"{value:02X}"
+
+
+def encode(seq: int, verb: str, *fields) -> bytes:
+    """``$seq,verb,fields...*CK\\n`` as bytes."""
+    body = ",".join([str(int(seq)), verb, *map(str, fields)])
+    return f"${body}*{checksum(body)}\n".encode("ascii")
+
+
+def format_mm(value: float) -> str:
+    """A signed travel/position field: explicit sign, :data:`DECIMALS` places (``+2.5000``)."""
+    text = f"{value:+.{DECIMALS}f}"
+    return "+0.0000" if text == "-0.0000" else text
+
+
+def parse_mm(field: str, what: str) -> float:
+    if not field or field[0] not in "+-":
+        raise ProtocolError(f"{what}: {field!r} has no direction sign (+ pull, - release)")
+    try:
+        value = float(field)
+    except ValueError:
+        raise ProtocolError(f"{what}: {field!r} is not a number of mm") from None
+    if value != value or value in (float("inf"), float("-inf")):
+        raise ProtocolError(f"{what}: {field!r} is not finite")
+    return value
+
+
+@dataclass(frozen=True)
+class Message:
+    """A decoded line: ``seq`` (0 if unreadable), ``verb`` and the remaining ``fields``."""
+
+    seq: int
+    verb: str
+    fields: tuple[str, ...]
+    raw: str  # the body, as received (for error messages)
+
+    def __str__(self) -> str:
+        return f"${self.raw}"
+
+
+def decode(line: bytes | str) -> Message:
+    """Check and split one line (with or without the trailing newline)."""
+    text = line.decode("ascii", "replace") if isinstance(line, bytes) else line
+    text = text.rstrip("\r\n")
+    if not text.startswith("$"):
+        raise ProtocolError(f"line {text[:40]!r} does not start with '$'")
+    body, star, ck = text[1:].rpartition("*")
+    if not star:
+        raise ProtocolError(f"line {text[:40]!r} has no '*' checksum")
+    if ck.upper() != checksum(body) or len(ck) != 2:
+        raise ProtocolError(f"line {text[:40]!r}: checksum {ck!r}, expected {checksum(body)}")
+    parts = body.split(",")
+    if len(parts) < 2:
+        raise ProtocolError(f"line {text[:40]!r}: needs a sequence number and a verb")
+    try:
+        seq = int(parts[0])
+    except ValueError:
+        raise ProtocolError(f"line {text[:40]!r}: sequence number {parts[0]!r} is not an integer") from None
+    if not 0 <= seq <= SEQ_MAX:
+        raise ProtocolError(f"line {text[:40]!r}: sequence number {seq} outside 0..{SEQ_MAX}")
+    return Message(seq, parts[1], tuple(parts[2:]), body)
+
+
+def next_seq(seq: int) -> int:
+    return 1 if seq >= SEQ_MAX else seq + 1
+
+
+class LineReader:
+    """Cuts a byte stream into checked :class:`Message` s and counts what it had to drop.
+
+    ``feed(data)`` returns the valid messages completed by ``data``. Counters: ``garbage_bytes``
+    (bytes outside any line), ``bad_lines`` (framing/checksum failures), ``last_error``.
+    """
+
+    def __init__(self, max_line: int = MAX_LINE) -> None:
+        self.max_line = max_line
+        self._buf = bytearray()
+        self._in_line = False
+        self.garbage_bytes = 0
+        self.bad_lines = 0
+        self.last_error: str | None = None
+
+    def reset(self) -> None:
+        """Forget a partial line (after a reconnect: what came before is not part of what follows)."""
+        self._buf.clear()
+        self._in_line = False
+
+    def feed(self, data: bytes) -> list[Message]:
+        out: list[Message] = []
+        buf = self._buf
+        for byte in data:
+            if byte == 0x24:  # '$': a new line starts, whatever came before
+                if self._in_line and buf:
+                    self._drop(f"truncated line {bytes(buf[:40])!r} (a '$' restarted it)")
+                buf.clear()
+                buf.append(byte)
+                self._in_line = True
+            elif not self._in_line:
+                if byte not in (0x0A, 0x0D):
+                    self.garbage_bytes += 1
+            elif byte == 0x0A:
+                try:
+                    out.append(decode(bytes(buf)))
+                except ProtocolError as exc:
+                    self._drop(str(exc))
+                buf.clear()
+                self._in_line = False
+            else:
+                buf.append(byte)
+                if len(buf) > self.max_line:
+                    self._drop(f"line longer than {self.max_line} bytes")
+                    buf.clear()
+                    self._in_line = False
+        return out
+
+    def _drop(self, reason: str) -> None:
+        self.bad_lines += 1
+        self.last_error = reason

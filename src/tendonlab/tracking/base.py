@@ -1,0 +1,59 @@
+"""The Tracker interface: where the motion-capture system sees the tip (and the backbone).
+
+A tracker reports, in its own frame (``frame = "tracker"``), in mm:
+
+* :meth:`Tracker.measure`: the tip ``(3,)``, from a frame taken after the call began (a stale
+  frame would show the robot before it moved); an occluded tip raises :class:`OccludedError`,
+  it is never returned as a number;
+* :meth:`Tracker.measure_markers`: ``(k, 3)`` markers along the backbone, base to tip, with a
+  NaN row for each occluded marker.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from tendonlab.robots.base import RobotError
+
+
+class TrackerError(RobotError):
+    """The tracker could not give a valid measurement (no frames, lost link, capability missing)."""
+
+
+class OccludedError(TrackerError):
+    """The tracked tip was occluded in every fresh frame until the timeout."""
+
+
+class StaleFrameError(TrackerError):
+    """No frame newer than the request arrived in time (the stream stopped or stalled)."""
+
+
+class Tracker(ABC):
+    frame = "tracker"
+    name = "tracker"
+
+    def connect(self) -> None:
+        """Open the link to the motion-capture system (a no-op for simulated trackers)."""
+
+    def close(self) -> None:
+        """Close the link."""
+
+    def __enter__(self) -> "Tracker":
+        self.connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @abstractmethod
+    def measure(self) -> np.ndarray:
+        """Tip position ``(3,)`` mm from a fresh frame; raises :class:`OccludedError` if hidden."""
+
+    def measure_markers(self) -> np.ndarray:
+        """Backbone markers ``(k, 3)`` mm, base to tip; NaN rows are occluded markers."""
+        raise TrackerError(f"{self.name} tracks no backbone markers")
+
+    def describe(self) -> dict:
+        return {"tracker": self.name, "frame": self.frame}

@@ -1,0 +1,210 @@
+"""OptiTrack Motive over NatNet, on the ``natnet`` package's client (unicast by default).
+
+The tip is a rigid body (``body``, the marker cluster at the tip; Motive streams its pivot) and
+the backbone markers are labelled markers of one model (``backbone_model``, marker ids 1..k from
+base to tip). Positions arrive in metres and leave this module in mm (``scale``).
+
+Freshness: :meth:`NatNetTracker.measure` first drains every packet already received (frames
+taken before the call, maybe before the robot moved), then waits for ``settle_frames`` new
+frames and uses the last ``average`` of them in which the tip is tracked. With ``settle_frames
+>= 2`` at least one frame used was both sent and sampled after the call began. A frame whose
+number does not increase is a replay and is ignored. No frame for ``timeout`` s raises
+:class:`StaleFrameError`; a tip occluded in every fresh frame raises :class:`OccludedError`.
+"""
+
+from __future__ import annotations
+
+import select
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from tendonlab.tracking.base import OccludedError, StaleFrameError, Tracker, TrackerError
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One motion-capture frame as this tracker keeps it (mm, tracker frame)."""
+
+    number: int
+    timestamp: float  # s, the server's clock
+    received: float  # s, time.monotonic() here
+    tip: np.ndarray | None  # (3,), None when the tip rigid body is not tracked
+    markers: np.ndarray  # (k, 3), NaN rows where occluded or missing
+
+
+class NatNetTracker(Tracker):
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        *,
+        port: int = 1510,
+        local: str = "127.0.0.1",
+        body: int = 1,
+        backbone_model: int = 2,
+        markers: int = 6,
+        settle_frames: int = 2,
+        average: int = 1,
+        timeout: float = 1.0,
+        scale: float = 1000.0,
+        multicast: bool = False,
+        multicast_address: str = "239.255.42.99",
+        data_port: int = 1511,
+        connect_timeout: float = 5.0,
+    ) -> None:
+        if settle_frames < 1 or average < 1:
+            raise ValueError(f"settle_frames and average must be >= 1, got {settle_frames}, {average}")
+        if not timeout > 0:
+            raise ValueError(f"timeout must be > 0 s, got {timeout}")
+        self.host, self.port, self.local = host, int(port), local
+        self.body, self.backbone_model, self.markers = int(body), int(backbone_model), int(markers)
+        self.settle_frames, self.average, self.timeout = int(settle_frames), int(average), float(timeout)
+        self.scale = float(scale)
+        self.multicast, self.multicast_address, self.data_port = multicast, multicast_address, int(data_port)
+        self.connect_timeout = float(connect_timeout)
+        self.name = f"natnet:{host}:{port}"
+        self._client = None
+        self._frames: deque[tuple[int, Frame]] = deque(maxlen=256)
+        self._count = 0  # frames accepted since connect
+        self._last_number = -1
+        self.replayed = 0  # frames ignored because their number did not increase
+        self.occluded_frames = 0
+
+    # ------------------------------------------------------------------------- lifecycle
+    def connect(self) -> None:
+        if self._client is not None:
+            return
+        import natnet
+
+        client = natnet.NatNetClient(
+            server_ip_address=self.host,
+            local_ip_address=self.local,
+            multicast_address=self.multicast_address,
+            command_port=self.port,
+            data_port=self.data_port,
+            use_multicast=self.multicast,
+        )
+        client.on_data_frame_received_event.handlers.append(self._on_frame)
+        try:
+            client.connect(timeout=self.connect_timeout)
+        except TimeoutError:
+            raise TrackerError(
+                f"{self.name}: no NatNet server answered within {self.connect_timeout:g} s "
+                "(is Motive streaming, unicast, on this address and command port?)"
+            ) from None
+        except OSError as exc:
+            raise TrackerError(f"{self.name}: cannot open the NatNet sockets: {exc}") from exc
+        self._client = client
+        info = client.server_info
+        self.server = {"application": info.application_name, "natnet": str(info.nat_net_protocol_version)}
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.shutdown()
+            self._client = None
+
+    # ----------------------------------------------------------------------- frame intake
+    def _on_frame(self, frame) -> None:
+        number = int(frame.prefix.frame_number)
+        if number <= self._last_number:
+            self.replayed += 1
+            return
+        self._last_number = number
+        tip = None
+        for body in frame.rigid_bodies or ():
+            if body.id_num == self.body:
+                if body.tracking_valid is not False:
+                    tip = np.asarray(body.pos, dtype=float) * self.scale
+                break
+        markers = np.full((self.markers, 3), np.nan)
+        for m in frame.labeled_markers or ():
+            if m.model_id == self.backbone_model and 1 <= m.marker_id <= self.markers:
+                if not (m.param is not None and m.param & 0x01):
+                    markers[m.marker_id - 1] = np.asarray(m.pos, dtype=float) * self.scale
+        timestamp = float(frame.suffix.timestamp) if frame.suffix is not None else float("nan")
+        self._count += 1
+        self._frames.append((self._count, Frame(number, timestamp, time.monotonic(), tip, markers)))
+
+    def _pump(self, wait: float) -> None:
+        client = self._client
+        if client is None:
+            raise TrackerError(f"{self.name}: not connected (use the robot or tracker as a context manager)")
+        if wait > 0:
+            # natnet keeps its sockets private; wait on them when we can, else sleep briefly.
+            socks = [
+                s
+                for s in (getattr(client, "_NatNetClient__command_socket", None), getattr(client, "_NatNetClient__data_socket", None))
+                if s is not None
+            ]
+            if socks:
+                select.select(socks, [], [], wait)
+            else:
+                time.sleep(min(wait, 0.001))
+        client.update_sync()
+
+    def fresh_frames(self, n: int, *, accept=lambda f: True) -> list[Frame]:
+        """Wait for frames received after this call: skip ``settle_frames - 1`` of them, then
+        return the first ``n`` that ``accept`` (fewer if the timeout ends the wait first).
+
+        Raises :class:`StaleFrameError` if no new frame at all arrives within ``timeout``.
+        """
+        self._pump(0.0)  # everything already here predates the call
+        start = done = self._count
+        skip = self.settle_frames - 1
+        deadline = time.monotonic() + self.timeout
+        chosen: list[Frame] = []
+        while True:
+            for index, frame in list(self._frames):
+                if index <= done:
+                    continue
+                done = index
+                if index - start <= skip:
+                    continue
+                if accept(frame):
+                    chosen.append(frame)
+                    if len(chosen) == n:
+                        return chosen
+                else:
+                    self.occluded_frames += 1
+            left = deadline - time.monotonic()
+            if left <= 0:
+                if self._count == start:
+                    last = self._frames[-1][1] if self._frames else None
+                    age = f"last frame {last.number}, {time.monotonic() - last.received:.2f} s ago" if last else "no frame since connect"
+                    raise StaleFrameError(f"{self.name}: no new NatNet frame within {self.timeout:g} s ({age})")
+                return chosen
+            self._pump(min(left, 0.05))
+
+    # --------------------------------------------------------------------------- measures
+    def measure(self) -> np.ndarray:
+        frames = self.fresh_frames(self.average, accept=lambda f: f.tip is not None)
+        if len(frames) < self.average:
+            raise OccludedError(
+                f"{self.name}: tip rigid body {self.body} occluded: {len(frames)} of {self.average} tracked frames "
+                f"within {self.timeout:g} s"
+            )
+        return np.mean([f.tip for f in frames], axis=0)
+
+    def measure_markers(self) -> np.ndarray:
+        frames = self.fresh_frames(1)
+        if not frames:
+            raise StaleFrameError(f"{self.name}: no new NatNet frame within {self.timeout:g} s")
+        return frames[0].markers.copy()
+
+    @property
+    def last_frame(self) -> Frame | None:
+        return self._frames[-1][1] if self._frames else None
+
+    def describe(self) -> dict:
+        return {
+            **super().describe(),
+            "body": self.body,
+            "backbone_model": self.backbone_model,
+            "markers": self.markers,
+            "settle_frames": self.settle_frames,
+            "average": self.average,
+            "units_scale": self.scale,
+            **({"server": self.server} if hasattr(self, "server") else {}),
+        }

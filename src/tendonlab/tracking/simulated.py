@@ -1,0 +1,90 @@
+"""A simulated motion-capture system watching a :class:`~tendonlab.robots.SimulatedRobot`.
+
+It reads the robot's noise-free tip and backbone and adds its own seeded Gaussian noise and
+dropouts (a marker hidden from the cameras in a frame), so it does not draw from the robot's
+random generator: the robot's mechanics stay reproducible however often the tracker samples
+(the virtual bench samples it at the NatNet frame rate, from another thread).
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from tendonlab.tracking.base import OccludedError, Tracker
+
+
+class SimulatedTracker(Tracker):
+    """``noise_std`` mm per axis (default: the robot's motion-capture noise), ``dropout`` the
+    probability that a marker is occluded in a frame; ``max_frames`` frames are tried before an
+    occluded tip raises :class:`OccludedError`."""
+
+    def __init__(
+        self,
+        robot,
+        *,
+        noise_std: float | None = None,
+        dropout: float = 0.0,
+        seed: int | np.random.Generator | None = None,
+        markers: int | None = None,
+        max_frames: int = 50,
+        lock: threading.RLock | None = None,
+    ) -> None:
+        if not 0.0 <= dropout < 1.0:
+            raise ValueError(f"dropout must be a probability in [0, 1), got {dropout}")
+        if not hasattr(robot, "true_tip"):
+            raise TypeError(f"a simulated tracker needs a simulated robot (with true_tip), got {type(robot).__name__}")
+        self.robot = robot
+        nonideal = getattr(robot, "nonideal", None)
+        self.noise_std = float(noise_std if noise_std is not None else getattr(nonideal, "noise_std", 0.0))
+        if not self.noise_std >= 0:
+            raise ValueError(f"noise_std must be >= 0 mm, got {self.noise_std}")
+        self.dropout = float(dropout)
+        self.markers = int(markers if markers is not None else getattr(robot, "markers", 6))
+        self.max_frames = int(max_frames)
+        self.name = f"simulated tracker on {getattr(robot, 'name', 'robot')}"
+        self.frame = getattr(robot, "frame", "base")
+        self._rng = np.random.default_rng(seed)
+        self._lock = lock or threading.RLock()
+
+    # ----------------------------------------------------------------- what the cameras see
+    def _true_markers(self) -> np.ndarray:
+        robot = self.robot
+        backbone = getattr(robot.model, "backbone", None)
+        if backbone is None:
+            return np.empty((0, 3))
+        # The noise-free backbone of the pull the structure feels (SimulatedRobot keeps it private:
+        # its measure_markers() would draw noise from the robot's own generator).
+        pull = robot._effective_pull()
+        return np.asarray(backbone(pull, points=self.markers + 1)[1:], dtype=float)
+
+    def sample(self) -> tuple[np.ndarray | None, np.ndarray]:
+        """One frame: ``(tip or None if occluded, markers (k, 3) with NaN rows)``, mm."""
+        with self._lock:
+            tip = np.asarray(self.robot.true_tip(), dtype=float)
+            markers = self._true_markers()
+        rng = self._rng
+        if self.noise_std:
+            tip = tip + rng.normal(0.0, self.noise_std, 3)
+            markers = markers + rng.normal(0.0, self.noise_std, markers.shape)
+        if self.dropout:
+            hidden = rng.random(len(markers)) < self.dropout
+            markers = markers.copy()
+            markers[hidden] = np.nan
+            if rng.random() < self.dropout:
+                tip = None
+        return tip, markers
+
+    def measure(self) -> np.ndarray:
+        for _ in range(self.max_frames):
+            tip, _ = self.sample()
+            if tip is not None:
+                return tip
+        raise OccludedError(f"{self.name}: tip occluded in {self.max_frames} consecutive frames")
+
+    def measure_markers(self) -> np.ndarray:
+        return self.sample()[1]
+
+    def describe(self) -> dict:
+        return {**super().describe(), "noise_std_mm": self.noise_std, "dropout": self.dropout, "markers": self.markers}
