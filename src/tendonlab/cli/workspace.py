@@ -22,6 +22,47 @@ def register(sub) -> None:
     p.add_argument("--out", default="workspace", help="output folder (default ./workspace)")
     p.set_defaults(func=run)
     p.set_defaults(workspace_parser=p)
+    # ``workspace compare`` (Experiment 2); without a subcommand ``workspace`` samples as above.
+    inner = p.add_subparsers(dest="workspace_command", metavar="ACTION")
+    add_compare_parser(inner)
+
+
+def add_compare_parser(inner) -> None:
+    from tendonlab.data.formats import FORMATS
+
+    c = inner.add_parser(
+        "compare",
+        help="measured vs model workspace (Experiment 2, thesis Figs 6.5-6.7)",
+        description=(
+            "Compare a measured dataset with a model's workspace: the thesis's method (clouds aligned "
+            "by their highest points, nearest-point distances; thesis 2.93 mm mean, 7.47 mm max) and "
+            "per-action errors after rigid registration and after calibration (on held-out rows). "
+            "Writes workspace_compare.json, calibration.json and three PNGs to OUT."
+        ),
+    )
+    c.add_argument("--data", required=True, metavar="FILE", help="measured dataset (.parquet, .csv, ARM-Lab .csv/.txt)")
+    c.add_argument("--format", choices=FORMATS, default=None, help="format of FILE (default: from the file)")
+    c.add_argument("--model", default="cc", metavar="SPEC", help="model to compare with (default cc, the nominal model)")
+    c.add_argument("--holdout", type=float, default=0.1, help="fraction of rows kept out of the calibration (default 0.1)")
+    c.add_argument("--seed", type=int, default=0, help="seed of the held-out split (default 0)")
+    c.add_argument("--out", default="workspace_compare", help="output folder (default ./workspace_compare)")
+    c.add_argument("--json", action="store_true", help="print the full JSON summary instead of a table")
+    c.set_defaults(func=run_compare)
+
+
+def run_compare(args) -> int:
+    from tendonlab.data import read_dataset
+    from tendonlab.experiments.workspace_compare import compare_workspaces, table, write_outputs
+
+    dataset = read_dataset(args.data, format=args.format)
+    result = compare_workspaces(dataset, model_from_spec(args.model), holdout=args.holdout, seed=args.seed)
+    files = write_outputs(result, args.out)
+    if args.json:
+        print_json({**result.summary, "files": {k: str(Path(args.out) / v) for k, v in files.items()}})
+    else:
+        print(table(result.summary))
+        print(f"wrote {', '.join(files.values())} to {args.out}")
+    return 0
 
 
 def model_from_spec(spec: str):

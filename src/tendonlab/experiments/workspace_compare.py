@@ -1,0 +1,363 @@
+"""Experiment 2: the measured workspace against the model's (thesis section 6.2, Figs 6.5-6.7).
+
+The thesis compares the two point clouds as *sets*: it aligns them by their highest points and
+takes, for every measured point, the distance to the nearest model point (2.93 mm mean, 7.47 mm
+max). Set distances are blind to *which* action reached a point, so they flatter the model: a
+point of the wrong action that happens to lie near the cloud counts as right. Since every
+measured row has its action, this module adds the stronger comparison the thesis could not
+make:
+
+``thesis``      highest-point alignment (translation only), nearest-point distances.
+``set_rigid``   nearest-point distances after a rigid registration (rotation and translation).
+``rigid``       per-action error: model tip of action i against measured tip of action i, after
+                the best rigid registration on those correspondences (Kabsch, best cable mapping).
+``calibrated``  per-action error of the calibrated model (:mod:`tendonlab.kinematics.calibration`)
+                on rows held out of its fit (and on all rows).
+
+Orientation for the thesis method: the text aligns the highest points only (a translation); the
+two frames' axes must already agree. Our tracker frame is not the model's (the robot axis is
+about -y there), so the model cloud is first turned by the rotation of the rigid registration,
+and the "highest point" is the extreme point along the robot axis (the straight tip). Only the
+translation then follows the thesis's procedure.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
+from tendonlab.kinematics.calibration import calibrate, error_stats, kabsch
+
+THESIS = {"mean_mm": 2.93, "max_mm": 7.47, "source": "thesis section 6.2, Fig. 6.7"}
+#: Points drawn in the 3-D plots (a random subset beyond this; the statistics use every point).
+_PLOT_POINTS = 6000
+
+
+@dataclass
+class WorkspaceComparison:
+    """Result of :func:`compare_workspaces`: JSON-ready ``summary`` plus arrays for the plots."""
+
+    summary: dict
+    measured: np.ndarray  # (N, 3) mm, tracker frame
+    model_aligned: np.ndarray  # (N, 3) mm, the model cloud after the thesis alignment
+    thesis_distances: np.ndarray  # (N,) mm
+    rigid_errors: np.ndarray  # (N,) mm
+    calibrated_errors: np.ndarray  # (N,) mm, calibrated model on every row
+    calibration: object = None
+    extra: dict = field(default_factory=dict)
+
+    def method(self, key: str) -> dict:
+        return next(m for m in self.summary["methods"] if m["key"] == key)
+
+
+def _stats_row(key: str, method: str, distances: np.ndarray, **more) -> dict:
+    d = np.asarray(distances, dtype=float)
+    return {
+        "key": key,
+        "method": method,
+        "mean": float(d.mean()),
+        "median": float(np.median(d)),
+        "max": float(d.max()),
+        "rms": float(np.sqrt(np.mean(d * d))),
+        "p95": float(np.percentile(d, 95)),
+        "n": int(len(d)),
+        **more,
+    }
+
+
+def nearest_distances(points: np.ndarray, cloud: np.ndarray) -> np.ndarray:
+    """Distance from each of ``points`` ``(N, 3)`` to the nearest point of ``cloud`` ``(M, 3)`` (mm)."""
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(np.asarray(cloud, dtype=float)).query(np.asarray(points, dtype=float))
+    return dist
+
+
+def highest_point_alignment(measured: np.ndarray, model: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Translation that puts the model cloud's extreme point along ``axis`` on the measured one's."""
+    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    return measured[np.argmax(measured @ axis)] - model[np.argmax(model @ axis)]
+
+
+def _best_rigid(model, actions: np.ndarray, tips: np.ndarray):
+    """Rigid registration of the model's tips on the measured ones, over both cable handednesses."""
+    n = actions.shape[1]
+    best = None
+    for order in (tuple(range(n)), (0, *range(n - 1, 0, -1))):
+        pred = np.asarray(model.forward(actions[:, list(order)]), dtype=float)
+        R, t = kabsch(pred, tips)
+        err = np.linalg.norm(pred @ R.T + t - tips, axis=1)
+        if best is None or err.mean() < best[0].mean():
+            best = (err, R, t, order, pred)
+    return best
+
+
+def compare_workspaces(dataset, model=None, *, holdout: float = 0.1, seed: int = 0, calibration_base=None) -> WorkspaceComparison:
+    """Compare a measured :class:`~tendonlab.data.Dataset` with a model's workspace (see module doc).
+
+    ``model``: anything with ``forward(d)`` (default the nominal constant-curvature model).
+    ``holdout``: fraction of rows the calibration does not see; its errors are reported on them.
+    ``calibration_base``: the :class:`ConstantCurvature` to calibrate (default: ``model`` if it is
+    one, else the nominal model).
+    """
+    from tendonlab.kinematics import ConstantCurvature
+
+    if model is None:
+        model = ConstantCurvature(max_displacement=float(dataset.metadata.get("max_displacement", 10.0)))
+    if len(dataset) < 10:
+        raise ValueError(f"dataset: {len(dataset)} rows; a workspace comparison needs at least 10")
+    actions, measured = dataset.actions, dataset.tips
+    model_tips = np.asarray(model.forward(actions), dtype=float)
+
+    # Per-action errors after a rigid registration (the orientation also serves the thesis method).
+    rigid_err, R, t, order, _ = _best_rigid(model, actions, measured)
+    axis = R[:, 2]  # the model's base z (the robot axis, base to tip) in the measured frame
+    turned = model_tips @ R.T
+    shift = highest_point_alignment(measured, turned, axis)
+    aligned = turned + shift
+    thesis_d = nearest_distances(measured, aligned)
+    thesis_back = nearest_distances(aligned, measured)
+    set_rigid = nearest_distances(measured, model_tips @ R.T + t)
+
+    if calibration_base is None:
+        calibration_base = model if isinstance(model, ConstantCurvature) else ConstantCurvature(
+            max_displacement=float(dataset.metadata.get("max_displacement", 10.0))
+        )
+    cal = calibrate(dataset, base=calibration_base, holdout=holdout, seed=seed)
+    calibrated_err = np.linalg.norm(cal.model.forward(actions) - measured, axis=1)
+    held = cal.report["after"].get("held_out_rows")
+    if holdout > 0:
+        _, test = dataset.split(1.0 - holdout, seed)
+        held_err = np.linalg.norm(cal.model.forward(test.actions) - test.tips, axis=1)
+    else:
+        held_err = calibrated_err
+
+    model_name = model.to_dict() if hasattr(model, "to_dict") else {"type": type(model).__name__}
+    methods = [
+        _stats_row(
+            "thesis",
+            "thesis: clouds aligned by their highest points (translation; orientation from the rigid "
+            "registration), distance from each measured point to the nearest model point",
+            thesis_d,
+            reverse={"mean": float(thesis_back.mean()), "max": float(thesis_back.max()), "note": "model -> nearest measured"},
+        ),
+        _stats_row("set_rigid", "nearest-point distances after rigid registration (rotation + translation)", set_rigid),
+        _stats_row(
+            "rigid",
+            "per-action error after rigid registration on corresponding rows (Kabsch, best cable mapping)",
+            rigid_err,
+            cable_order=list(order),
+        ),
+        _stats_row(
+            "calibrated",
+            f"per-action error of the calibrated model on the {len(held_err)} rows held out of its fit"
+            if holdout > 0
+            else "per-action error of the calibrated model on every row (in-sample)",
+            held_err,
+        ),
+        _stats_row("calibrated_all", "per-action error of the calibrated model on every row (in-sample for 90 %)", calibrated_err),
+    ]
+    summary = {
+        "dataset": {
+            "source": str(dataset.metadata.get("source", "")),
+            "rows": len(dataset),
+            "frame": dataset.metadata.get("frame", ""),
+            "fingerprint": dataset.fingerprint(),
+        },
+        "model": model_name,
+        "thesis": THESIS,
+        "methods": methods,
+        "alignment": {
+            "rotation": R.tolist(),
+            "translation_rigid_mm": t.tolist(),
+            "translation_highest_point_mm": shift.tolist(),
+            "robot_axis": axis.tolist(),
+        },
+        "calibration": {
+            "parameters": cal.report["parameters"],
+            "before": cal.report["before"],
+            "after": cal.report["after"],
+            "holdout": holdout,
+            "seed": seed,
+        },
+        "units": "mm",
+    }
+    if held is None:
+        summary["calibration"]["note"] = "no rows held out: the calibrated errors are in-sample"
+    return WorkspaceComparison(summary, measured, aligned, thesis_d, rigid_err, calibrated_err, cal)
+
+
+# ------------------------------------------------------------------------------ plots
+def _subset(n: int, limit: int, seed: int = 0) -> np.ndarray:
+    if n <= limit:
+        return np.arange(n)
+    return np.sort(np.random.default_rng(seed).choice(n, limit, replace=False))
+
+
+def plot_overlay(result: WorkspaceComparison, path, *, title: str = "Measured vs model workspace") -> Path:
+    """The two clouds after the thesis's highest-point alignment (cf. Fig. 6.6)."""
+    from tendonlab.plotting import scatter3d
+
+    k = _subset(len(result.measured), _PLOT_POINTS)
+    return scatter3d(
+        path,
+        [
+            (result.measured[k], "measured", {"c": "tab:red", "s": 1, "alpha": 0.4}),
+            (result.model_aligned[k], "model (aligned by highest point)", {"c": "tab:green", "s": 1, "alpha": 0.4}),
+        ],
+        title=title,
+    )
+
+
+def plot_histogram(result: WorkspaceComparison, path) -> Path:
+    """Distances of the thesis method next to the per-action errors (cf. Fig. 6.7)."""
+    from tendonlab.plotting import new_figure, save
+
+    fig = new_figure((7.0, 4.4))
+    ax = fig.add_subplot()
+    series = [
+        (result.thesis_distances, "thesis method: nearest point after highest-point alignment"),
+        (result.rigid_errors, "per action, rigid registration"),
+        (result.calibrated_errors, "per action, calibrated model"),
+    ]
+    top = max(float(np.percentile(s, 99.5)) for s, _ in series)
+    bins = np.linspace(0.0, top, 60)
+    for values, label in series:
+        ax.hist(values, bins=bins, histtype="step", linewidth=1.4, label=f"{label} (mean {values.mean():.2f} mm)")
+    ax.axvline(THESIS["mean_mm"], color="k", linestyle="--", linewidth=0.8, label="thesis mean 2.93 mm")
+    ax.set_xlabel("distance / error [mm]")
+    ax.set_ylabel("points")
+    ax.set_title("Measured vs model: distances")
+    ax.legend(fontsize=7)
+    return save(fig, path)
+
+
+def plot_error_map(result: WorkspaceComparison, path, *, errors=None, label="calibrated per-action error") -> Path:
+    """Each measured point coloured by its error (default: the calibrated model's)."""
+    from tendonlab.plotting import new_figure, save
+
+    errors = result.calibrated_errors if errors is None else errors
+    k = _subset(len(result.measured), _PLOT_POINTS)
+    fig = new_figure((6.8, 5.6))
+    ax = fig.add_subplot(projection="3d")
+    p = result.measured[k]
+    sc = ax.scatter(p[:, 0], p[:, 1], p[:, 2], c=errors[k], cmap="inferno", s=2)
+    fig.colorbar(sc, ax=ax, shrink=0.7, label=f"{label} [mm]")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z [mm]")
+    ax.set_title("Error on the measured workspace")
+    return save(fig, path)
+
+
+def write_outputs(result: WorkspaceComparison, out, *, prefix: str = "") -> dict:
+    """``compare.json``, the calibration and the three PNGs in ``out``; returns their names."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {
+        "overlay": f"{prefix}fig6_6_workspace_overlay.png",
+        "histogram": f"{prefix}fig6_7_distance_histogram.png",
+        "error_map": f"{prefix}error_on_workspace.png",
+        "json": f"{prefix}workspace_compare.json",
+        "calibration": f"{prefix}calibration.json",
+    }
+    plot_overlay(result, out / files["overlay"])
+    plot_histogram(result, out / files["histogram"])
+    plot_error_map(result, out / files["error_map"])
+    (out / files["json"]).write_text(json.dumps(result.summary, indent=2) + "\n")
+    if result.calibration is not None:
+        result.calibration.save(out / files["calibration"], overwrite=True)  # our own output folder
+    return files
+
+
+def table(summary: dict) -> str:
+    """A plain-text table of the methods, thesis values beside."""
+    lines = [f"{'method':<16}{'mean':>9}{'median':>9}{'max':>9}{'n':>8}   (mm)"]
+    for m in summary["methods"]:
+        lines.append(f"{m['key']:<16}{m['mean']:>9.3f}{m['median']:>9.3f}{m['max']:>9.3f}{m['n']:>8d}")
+    lines.append(f"{'thesis (6.2)':<16}{THESIS['mean_mm']:>9.2f}{'':>9}{THESIS['max_mm']:>9.2f}")
+    return "\n".join(lines)
+
+
+# -------------------------------------------------------------------------- reproduce
+def _dataset_for(ctx: Context):
+    from tendonlab.data import Dataset
+
+    if ctx.data is not None:
+        return Dataset.load(ctx.data, format=ctx.data_format), str(ctx.data)
+    earlier = ctx.results.get("dataset_collection")
+    if earlier is not None and "dataset" in earlier.artifacts:
+        return earlier.artifacts["dataset"], "simulated structure 1 (dataset collection step)"
+    from tendonlab.data.collection import collect
+    from tendonlab.robots import make_robot
+
+    out = ctx.path("workspace_compare_sim_structure1.parquet")
+    if out.exists():
+        out.unlink()  # the report folder is ours: a rerun replaces its own dataset
+    with make_robot("sim:structure1", seed=ctx.seed) as robot:
+        ds = collect(robot, out, step=0.5 if ctx.quick else 0.1, progress=ctx.progress)
+    return ds, "simulated structure 1 (collected for this step)"
+
+
+def _twin_leaveout(dataset, seed: int, fraction: float = 0.1) -> dict | None:
+    """Leave-out accuracy of the data twin; None when the dataset is not a grid."""
+    from tendonlab.data import DatasetError
+    from tendonlab.robots.twin import DataTwin
+
+    held, kept = dataset.split(fraction, seed)
+    try:
+        twin = DataTwin(kept)
+    except DatasetError:
+        return None
+    err = np.linalg.norm(twin.predict(held.actions) - held.tips, axis=1)
+    return {**_stats_row("twin_leaveout", f"data twin built without {fraction:.0%} of the rows, at those rows", err)}
+
+
+def _run(ctx: Context) -> StepResult:
+    dataset, origin = _dataset_for(ctx)
+    result = compare_workspaces(dataset, seed=ctx.seed)
+    files = write_outputs(result, ctx.out, prefix="exp2_")
+    twin = _twin_leaveout(dataset, ctx.seed)
+    th, rg, cal = result.method("thesis"), result.method("rigid"), result.method("calibrated")
+    metrics = {"data": origin, **{m["key"]: {k: m[k] for k in ("mean", "median", "max", "n")} for m in result.summary["methods"]}}
+    metrics["calibration"] = result.summary["calibration"]["parameters"]
+    simulated = ctx.data is None
+    note = "simulated structure 1 vs its own nominal model" if simulated else "real data"
+    rows = [
+        Row("nearest-point distance, mean (thesis method)", th["mean"], THESIS["mean_mm"], "mm", note),
+        Row("nearest-point distance, max (thesis method)", th["max"], THESIS["max_mm"], "mm", note),
+        Row("per-action error after rigid registration, mean", rg["mean"], "not measured", "mm", "stronger: same action"),
+        Row("per-action error after rigid registration, max", rg["max"], "not measured", "mm", ""),
+        Row("per-action error after calibration, mean (held-out rows)", cal["mean"], "not measured", "mm", f"{cal['n']} rows"),
+        Row("per-action error after calibration, max (held-out rows)", cal["max"], "not measured", "mm", ""),
+    ]
+    if twin is not None:
+        metrics["twin_leaveout"] = {k: twin[k] for k in ("mean", "median", "max", "n")}
+        rows.append(Row("data twin leave-out error, mean (10 % rows)", twin["mean"], "target < 0.25", "mm", "issue 3 target"))
+    p = result.summary["calibration"]["parameters"]
+    text = (
+        f"Data: {origin}, {len(dataset)} rows. Calibrated: length {p['length_mm']:.2f} mm, cable radius "
+        f"{p['cable_radius_mm']:.3f} mm, phi offset {p['phi_offset_deg']:.1f} deg, cable mapping "
+        f"{p['cable_order']} ({p['handedness']}). "
+        + (
+            "The simulated structure is the nominal model plus noise and backlash, so its distances "
+            "are small by construction; pass `--data` for the real comparison."
+            if simulated
+            else ""
+        )
+    )
+    figs = [
+        Figure(files["overlay"], "Measured and model workspaces after highest-point alignment", "Fig. 6.6"),
+        Figure(files["histogram"], "Nearest-point distances (thesis method) and per-action errors", "Fig. 6.7"),
+        Figure(files["error_map"], "Calibrated model's per-action error on the measured workspace", "Fig. 6.5"),
+    ]
+    return StepResult(metrics, rows, figs, text=text, artifacts={"comparison": result})
+
+
+REPRODUCE = Step(
+    key="workspace_compare", title="Experiment 2: measured vs model workspace (section 6.2, Figs 6.5-6.7)", order=30, run=_run
+)
