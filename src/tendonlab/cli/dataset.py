@@ -1,4 +1,4 @@
-"""``tendonlab dataset info|convert``."""
+"""``tendonlab dataset info|convert|download``."""
 
 from __future__ import annotations
 
@@ -23,6 +23,25 @@ def register(sub) -> None:
     conv.add_argument("--to", dest="to_format", choices=FORMATS, default=None, help="format of DEST")
     conv.set_defaults(func=run_convert)
 
+    # Added by the real-data work (issue 3): fetch the public ARM-Lab file.
+    down = inner.add_parser(
+        "download",
+        help="download a public dataset (needs internet), verify its SHA-256 and convert it",
+        description=(
+            "Fetch the ARM-Lab measured dataset from its public GitHub repository "
+            "(DaRu0204/RL_TD3_continuum_robot_control, dataset/Dataset-Actions-Positions.txt, MIT "
+            "License), check its SHA-256, and write the raw file, armlab.parquet (mm) and "
+            "download.json to OUT. Needs internet. No digest of the real file is pinned yet "
+            "(unverified): without --sha256 the download is reported as not verified."
+        ),
+    )
+    down.add_argument("name", choices=["armlab"], help="which dataset")
+    down.add_argument("--out", required=True, metavar="DIR", help="folder to write to (files are never overwritten)")
+    down.add_argument("--url", default=None, help="download from this URL instead (a mirror, or a local server in tests)")
+    down.add_argument("--sha256", default=None, help="expected SHA-256 (64 hex digits) to verify against")
+    down.add_argument("--timeout", type=float, default=60.0, help="network timeout, s (default 60)")
+    down.set_defaults(func=run_download)
+
 
 def run_info(args) -> int:
     from tendonlab.data import read_dataset
@@ -37,4 +56,24 @@ def run_convert(args) -> int:
     dataset = read_dataset(args.source, format=args.from_format)
     dataset.save(args.dest, format=args.to_format)
     print(f"wrote {len(dataset)} rows to {args.dest}")
+    return 0
+
+
+def run_download(args) -> int:
+    import sys
+
+    from tendonlab.data.download import ARMLAB_SHA256, ARMLAB_URL, download_armlab
+
+    manifest = download_armlab(
+        args.out,
+        url=args.url or ARMLAB_URL,
+        sha256=args.sha256 if args.sha256 is not None else ARMLAB_SHA256,
+        timeout=args.timeout,
+    )
+    if not manifest["verified"]:
+        print(
+            f"tendonlab dataset download: warning: not verified, no expected SHA-256 known; got {manifest['sha256']}",
+            file=sys.stderr,
+        )
+    print_json(manifest)
     return 0

@@ -1,0 +1,90 @@
+"""``tendonlab calibrate``: fit the constant-curvature model to a measured dataset."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tendonlab.cli._common import print_json
+
+
+def register(sub) -> None:
+    from tendonlab.data.formats import FORMATS
+    from tendonlab.kinematics.calibration import FITTABLE
+
+    p = sub.add_parser(
+        "calibrate",
+        help="fit the constant-curvature model (cable mapping, rigid transform, length, gain) to a dataset",
+        description=(
+            "Least squares on corresponding rows: which data column drives which model cable, the "
+            "rigid transform base -> tracker frame, and the backbone length and cable radius (the "
+            "bending gain); the phi offset is the twist of the fitted rotation about the robot axis. "
+            "Prints the residuals before (nominal model, rigid registration only) and after, and "
+            "writes the calibration JSON, usable as robot SPEC cc:FILE."
+        ),
+    )
+    p.add_argument("--data", required=True, metavar="FILE", help="measured dataset (.parquet, .csv, ARM-Lab .csv/.txt)")
+    p.add_argument("--format", choices=FORMATS, default=None, help="format of FILE (default: from the file)")
+    p.add_argument("--out", required=True, metavar="FILE", help="calibration JSON to write (never overwritten)")
+    p.add_argument(
+        "--fit",
+        default=",".join(FITTABLE),
+        help=f"comma-separated physical parameters to fit, of {','.join(FITTABLE)} (default all); "
+        "the cable mapping and rigid transform are always fitted",
+    )
+    p.add_argument("--holdout", type=float, default=0.0, help="fraction of rows kept out of the fit and reported apart (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the held-out split (default 0)")
+    p.add_argument("--loss", default="linear", choices=["linear", "soft_l1", "huber", "cauchy"], help="least-squares loss (robust ones with a 1 mm scale)")
+    p.add_argument("--plot", default=None, metavar="PNG", help="also plot the residuals before/after to this PNG")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from tendonlab.data import read_dataset
+    from tendonlab.kinematics.calibration import calibrate
+
+    out = Path(args.out)
+    if out.exists():
+        raise ValueError(f"--out {out}: exists already; not overwriting a calibration")
+    dataset = read_dataset(args.data, format=args.format)
+    fit = tuple(x.strip() for x in args.fit.split(",") if x.strip())
+    cal = calibrate(dataset, fit=fit, holdout=args.holdout, seed=args.seed, loss=args.loss)
+    cal.save(out)
+    if args.plot:
+        plot_residuals(cal, dataset, args.plot)
+    report = cal.report
+    print_json(
+        {
+            "out": str(out),
+            "parameters": report["parameters"],
+            "before": report["before"],
+            "after": report["after"],
+            "use_as": f"--robot cc:{out}",
+        }
+    )
+    return 0
+
+
+def plot_residuals(cal, dataset, path) -> None:
+    """Histogram of the per-row error before (rigid registration only) and after calibration."""
+    import numpy as np
+
+    from tendonlab.kinematics import ConstantCurvature
+    from tendonlab.kinematics.calibration import kabsch
+    from tendonlab.plotting import new_figure, save
+
+    order = list(cal.model.cable_order)
+    base = ConstantCurvature(max_displacement=cal.model.rails.max_displacement)
+    nominal = base.forward(dataset.actions[:, order])
+    R, t = kabsch(nominal, dataset.tips)
+    before = np.linalg.norm(nominal @ R.T + t - dataset.tips, axis=1)
+    after = np.linalg.norm(cal.model.forward(dataset.actions) - dataset.tips, axis=1)
+    fig = new_figure((6.4, 4.2))
+    ax = fig.add_subplot()
+    bins = np.linspace(0, float(np.percentile(before, 99.5)), 60)
+    ax.hist(before, bins=bins, histtype="step", label=f"nominal, rigid registration (mean {before.mean():.2f} mm)")
+    ax.hist(after, bins=bins, histtype="step", label=f"calibrated (mean {after.mean():.2f} mm)")
+    ax.set_xlabel("per-action error [mm]")
+    ax.set_ylabel("rows")
+    ax.set_title("Calibration residuals")
+    ax.legend(fontsize=8)
+    save(fig, path)
