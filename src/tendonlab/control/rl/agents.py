@@ -1,0 +1,414 @@
+"""RL agents on the reaching MDP: presets, training with Stable-Baselines3, save and load.
+
+Presets
+-------
+``thesis-dqn``
+    Algorithm 4 as the thesis describes it: DQN, three hidden layers of 340 with ReLU, Adam,
+    replay memory 10,000, minibatches of 100, a gradient step every environment step, a target
+    network copied every ``target_update_interval`` steps, epsilon-greedy from 1 decaying per
+    episode, 1500 episodes of at most 400 steps, one fixed target (:func:`~.env.thesis_target`),
+    the thesis's state, actions and reward (:mod:`.mdp`). What the thesis leaves open (learning
+    rate, discount, decay rate, update interval) is set to common defaults and recorded in the
+    agent's config.
+``goal-sac`` (the default: the improved agent)
+    SAC on the ``goal`` task: goal-conditioned observations (error at two scales and the
+    current displacements), continuous incremental actions with steps that shrink near the
+    target, targets drawn across the reachable workspace, a log-distance reward. Chosen by
+    measurement against TD3 and the thesis DQN (``docs/results-rl.md``).
+
+Checkpoints are folders: ``agent.json`` (preset, task, network, training summary, units,
+version) and ``policy.safetensors`` (the policy's weights); loading rebuilds the network from the
+JSON and loads the weights, with no pickle.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from tendonlab import __version__
+from tendonlab.control.rl.mdp import ReachTask
+from tendonlab.control.rl.targets import FixedTarget, ReachableTargets
+
+FORMAT = "tendonlab-rl-agent"
+FORMAT_VERSION = 1
+ALGOS = ("dqn", "sac", "td3")
+
+
+@dataclass(frozen=True)
+class AgentPreset:
+    """A named training recipe: algorithm, task, targets, size of the run, hyper-parameters."""
+
+    name: str
+    algo: str
+    task: dict
+    targets: str  # "fixed" (the thesis's one target) or "reachable" (across the workspace)
+    timesteps: int
+    description: str
+    n_envs: int = 1
+    max_episodes: int | None = None
+    hyper: dict = field(default_factory=dict)
+    net_arch: tuple = (256, 256)
+    #: DQN only: epsilon after episode k is max(eps_min, eps_decay**k).
+    eps_decay: float = 0.995
+    eps_min: float = 0.01
+
+    def reach_task(self) -> ReachTask:
+        return ReachTask.from_dict(self.task)
+
+    def to_dict(self) -> dict:
+        out = asdict(self)
+        out["net_arch"] = list(self.net_arch)
+        return out
+
+
+PRESETS: dict[str, AgentPreset] = {
+    "thesis-dqn": AgentPreset(
+        name="thesis-dqn",
+        algo="dqn",
+        task=ReachTask.thesis().to_dict(),
+        targets="fixed",
+        timesteps=600_000,
+        max_episodes=1500,
+        description="Algorithm 4: DQN 3x340 ReLU, Adam, replay 10,000, minibatch 100, 1500 episodes x <= 400 steps, one target",
+        net_arch=(340, 340, 340),
+        hyper={
+            "learning_rate": 1e-3,
+            "buffer_size": 10_000,
+            "batch_size": 100,
+            "learning_starts": 100,
+            "gamma": 0.99,
+            "train_freq": 1,
+            "gradient_steps": 1,
+            "target_update_interval": 1000,
+        },
+    ),
+    "goal-sac": AgentPreset(
+        name="goal-sac",
+        algo="sac",
+        task=ReachTask.goal().to_dict(),
+        targets="reachable",
+        timesteps=40_000,
+        n_envs=8,
+        description="SAC, goal-conditioned error+displacement observation, incremental shrinking steps, random reachable targets",
+        net_arch=(256, 256),
+        hyper={
+            "learning_rate": 1e-3,
+            "buffer_size": 200_000,
+            "batch_size": 256,
+            "learning_starts": 2000,
+            "gamma": 0.9,
+            "tau": 0.01,
+            "train_freq": 1,
+            "gradient_steps": 2,
+        },
+    ),
+    "goal-td3": AgentPreset(
+        name="goal-td3",
+        algo="td3",
+        task=ReachTask.goal().to_dict(),
+        targets="reachable",
+        timesteps=60_000,
+        n_envs=8,
+        description="TD3 on the goal task (the alternative to goal-sac)",
+        net_arch=(256, 256),
+        hyper={
+            "learning_rate": 1e-3,
+            "buffer_size": 200_000,
+            "batch_size": 256,
+            "learning_starts": 2000,
+            "gamma": 0.9,
+            "tau": 0.01,
+            "train_freq": 1,
+            "gradient_steps": 2,
+        },
+    ),
+}
+DEFAULT_PRESET = "goal-sac"
+
+
+def get_preset(name: str) -> AgentPreset:
+    if name not in PRESETS:
+        raise ValueError(f"RL preset {name!r}: unknown; choose one of {', '.join(PRESETS)}")
+    return PRESETS[name]
+
+
+# --------------------------------------------------------------------------- SB3 plumbing
+def _algo_class(algo: str):
+    from stable_baselines3 import SAC, TD3
+
+    if algo == "dqn":
+        return _EpisodicDQN
+    return {"sac": SAC, "td3": TD3}[algo]
+
+
+def _episodic_dqn_class():
+    from stable_baselines3 import DQN
+
+    class EpisodicDQN(DQN):
+        """DQN whose epsilon decays per finished episode (Algorithm 4), not per step."""
+
+        eps_decay: float = 0.995
+        eps_min: float = 0.01
+
+        def _on_step(self) -> None:
+            super()._on_step()
+            self.exploration_rate = max(self.eps_min, self.eps_decay**self._episode_num)
+            self.logger.record("rollout/exploration_rate", self.exploration_rate)
+
+    return EpisodicDQN
+
+
+class _Lazy:
+    """Builds the DQN subclass on first use, so importing this module does not import torch."""
+
+    _cls = None
+
+    def __call__(self, *a, **kw):
+        if _Lazy._cls is None:
+            _Lazy._cls = _episodic_dqn_class()
+        return _Lazy._cls(*a, **kw)
+
+
+_EpisodicDQN = _Lazy()
+
+
+def _policy_kwargs(preset: AgentPreset) -> dict:
+    import torch
+
+    return {"net_arch": list(preset.net_arch), "activation_fn": torch.nn.ReLU}
+
+
+def _build(preset: AgentPreset, env, seed: int | None, *, verbose: int = 0):
+    cls = _algo_class(preset.algo)
+    kwargs = dict(preset.hyper)
+    if preset.algo == "dqn":
+        # The schedule is replaced by the per-episode decay; start at 1 as Algorithm 4 does.
+        kwargs.update(exploration_initial_eps=1.0, exploration_final_eps=preset.eps_min)
+    model = cls("MlpPolicy", env, policy_kwargs=_policy_kwargs(preset), seed=seed, verbose=verbose, device="cpu", **kwargs)
+    if preset.algo == "dqn":
+        model.eps_decay = preset.eps_decay
+        model.eps_min = preset.eps_min
+    return model
+
+
+# ----------------------------------------------------------------------------- the agent
+class Agent:
+    """A trained policy with the task it was trained on: numpy observations in, actions out."""
+
+    def __init__(self, preset: AgentPreset, sb3_model, *, summary: dict | None = None, config: dict | None = None) -> None:
+        self.preset = preset
+        self.task = preset.reach_task()
+        self.model = sb3_model
+        self.summary = summary or {}
+        self.config = config or {}
+
+    @property
+    def rails(self):
+        return self.task.rails
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Greedy / deterministic actions for observations ``(N, k)``: ``(N,)`` indices or ``(N, n)``."""
+        import torch
+
+        obs = np.asarray(obs, dtype=np.float32)
+        with torch.no_grad():
+            t = torch.as_tensor(obs)
+            if self.preset.algo == "dqn":
+                return self.model.q_net(t).argmax(dim=1).numpy()
+            return np.clip(self.model.policy._predict(t, deterministic=True).numpy(), -1.0, 1.0)
+
+    # ----------------------------------------------------------------------- save / load
+    def save(self, path) -> Path:
+        """Write ``path/agent.json`` and ``path/policy.safetensors``; refuses to overwrite."""
+        from safetensors.torch import save_file
+
+        path = Path(path)
+        if (path / "agent.json").exists():
+            raise FileExistsError(f"agent folder {path} already holds an agent; choose a new folder")
+        path.mkdir(parents=True, exist_ok=True)
+        state = {k: v.detach().cpu().contiguous() for k, v in self.model.policy.state_dict().items()}
+        save_file(state, str(path / "policy.safetensors"))
+        meta = {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "tendonlab": __version__,
+            "units": {"lengths": "mm", "observation": "see task", "action": "see task"},
+            "preset": self.preset.to_dict(),
+            "summary": self.summary,
+            "config": self.config,
+        }
+        (path / "agent.json").write_text(json.dumps(meta, indent=2, default=_plain) + "\n")
+        return path
+
+    @classmethod
+    def load(cls, path) -> "Agent":
+        from safetensors.torch import load_file
+
+        path = Path(path)
+        meta_file = path / "agent.json"
+        if not meta_file.exists():
+            raise FileNotFoundError(f"agent folder {path}: no agent.json (train one with `tendonlab train rl --out {path}`)")
+        meta = json.loads(meta_file.read_text())
+        if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
+            raise ValueError(
+                f"agent {path}: format {meta.get('format')!r} v{meta.get('format_version')}, expected {FORMAT!r} v{FORMAT_VERSION}"
+            )
+        p = dict(meta["preset"])
+        p["net_arch"] = tuple(p["net_arch"])
+        preset = AgentPreset(**p)
+        env = _spaces_env(preset)
+        model = _build(preset, env, seed=0)
+        model.policy.load_state_dict(load_file(str(path / "policy.safetensors")), strict=True)
+        model.policy.set_training_mode(False)
+        return cls(preset, model, summary=meta.get("summary", {}), config=meta.get("config", {}))
+
+
+def _spaces_env(preset: AgentPreset):
+    """A one-episode model environment: only its spaces are used, to rebuild a network."""
+    from tendonlab.control.rl.vec_env import ModelVecEnv
+    from tendonlab.kinematics import ConstantCurvature
+
+    task = preset.reach_task()
+    model = ConstantCurvature(n_cables=task.n_cables, max_displacement=task.max_displacement)
+    return ModelVecEnv(model, task, ReachableTargets(model, task.n_cables, task.max_displacement), n_envs=1, seed=0)
+
+
+def _plain(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return str(value)
+
+
+# ------------------------------------------------------------------------------ training
+@dataclass
+class EpisodeLog:
+    """One finished training episode: when it ended, its return, final distance, length."""
+
+    timestep: int
+    ret: float
+    final_mm: float
+    length: int
+
+
+def _callbacks(total: int, progress: bool, episodes: list[EpisodeLog], max_episodes: int | None):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Recorder(BaseCallback):
+        """Logs each finished episode and draws the tqdm bar; stops after ``max_episodes``."""
+
+        def _on_training_start(self) -> None:
+            n = self.training_env.num_envs
+            self._ret = np.zeros(n)
+            self._len = np.zeros(n, dtype=int)
+            self._bar = None
+            if progress:
+                from tqdm import tqdm
+
+                self._bar = tqdm(total=total, desc="train rl", unit="step", smoothing=0.05)
+
+        def _on_step(self) -> bool:
+            rewards = self.locals["rewards"]
+            dones = self.locals["dones"]
+            infos = self.locals["infos"]
+            self._ret += rewards
+            self._len += 1
+            for i in np.flatnonzero(dones):
+                episodes.append(EpisodeLog(int(self.num_timesteps), float(self._ret[i]), float(infos[i].get("distance", np.nan)), int(self._len[i])))
+                self._ret[i] = 0.0
+                self._len[i] = 0
+            if self._bar is not None:
+                self._bar.update(self.training_env.num_envs)
+                if dones.any() and episodes:
+                    recent = episodes[-50:]
+                    self._bar.set_postfix(
+                        episodes=len(episodes), final_mm=f"{np.median([e.final_mm for e in recent]):.3g}", refresh=False
+                    )
+            if max_episodes is not None and len(episodes) >= max_episodes:
+                return False
+            return True
+
+        def _on_training_end(self) -> None:
+            if self._bar is not None:
+                self._bar.close()
+
+    return Recorder()
+
+
+def training_env(preset: AgentPreset, robot=None, *, seed: int = 0, n_envs: int | None = None):
+    """The environment a preset trains on: batched on the model for noise-free model robots,
+    else the robot itself (one episode at a time, every command through ``Robot.move``)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from tendonlab.control.rl.env import ReachEnv, _model_of, thesis_target
+    from tendonlab.control.rl.vec_env import ModelVecEnv
+    from tendonlab.robots import make_robot
+    from tendonlab.robots.simulated import SimulatedRobot
+
+    robot = robot if robot is not None else make_robot("cc")
+    task = preset.reach_task()
+    model = _model_of(robot)
+    if preset.targets == "fixed":
+        targets = FixedTarget(tuple(thesis_target(model)))
+    elif model is not None:
+        targets = ReachableTargets(model, task.n_cables, task.max_displacement)
+    else:
+        raise ValueError(f"preset {preset.name} draws targets from a model; robot {robot.name} has none in its frame")
+    noise_free = isinstance(robot, SimulatedRobot) and all(
+        v == 0 for k, v in asdict(robot.nonideal).items() if k != "sag_direction"
+    )
+    if model is not None and noise_free:
+        return ModelVecEnv(model, task, targets, n_envs=n_envs or preset.n_envs, seed=seed), "batched model"
+    env = ReachEnv(robot, task, targets)
+    env.reset(seed=seed)
+    return DummyVecEnv([lambda: env]), f"robot {robot.name}"
+
+
+def train(
+    preset: AgentPreset | str = DEFAULT_PRESET,
+    *,
+    robot=None,
+    timesteps: int | None = None,
+    seed: int = 0,
+    progress: bool = True,
+    threads: int | None = 1,
+) -> tuple[Agent, list[EpisodeLog]]:
+    """Train a preset; returns the agent and its episode log.
+
+    ``threads``: torch CPU threads for the run (1 is fastest for these small networks on a shared
+    machine); the previous setting is restored afterwards.
+    """
+    import torch
+
+    preset = get_preset(preset) if isinstance(preset, str) else preset
+    if timesteps is not None:
+        if timesteps < 1:
+            raise ValueError(f"timesteps must be >= 1, got {timesteps}")
+        preset = replace(preset, timesteps=int(timesteps))
+    env, where = training_env(preset, robot, seed=seed)
+    old_threads = torch.get_num_threads()
+    if threads:
+        torch.set_num_threads(threads)
+    try:
+        model = _build(preset, env, seed)
+        episodes: list[EpisodeLog] = []
+        started = time.perf_counter()
+        model.learn(total_timesteps=preset.timesteps, callback=_callbacks(preset.timesteps, progress, episodes, preset.max_episodes))
+        seconds = time.perf_counter() - started
+    finally:
+        torch.set_num_threads(old_threads)
+    summary = {
+        "timesteps": int(model.num_timesteps),
+        "episodes": len(episodes),
+        "wall_time_s": round(seconds, 2),
+        "trained_on": where,
+        "seed": seed,
+    }
+    agent = Agent(preset, model, summary=summary, config={"preset": preset.name, "seed": seed, "timesteps": preset.timesteps})
+    return agent, episodes

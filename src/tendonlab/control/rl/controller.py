@@ -1,0 +1,128 @@
+"""The ``agent:PATH`` controller: a trained RL agent as a closed-loop :class:`Controller`.
+
+:meth:`AgentController.reach` homes the robot, then repeats *measure the tip, observe, act* for
+at most ``budget`` steps, sending every command through :meth:`Robot.move`; it stops early when
+the measured tip is within ``stop_mm`` of the target. It returns every command sent and the final
+measured tip. :meth:`AgentController.predict` is the open-loop use (Algorithm 8): the same
+rollout on the agent's model, returning the final commands.
+
+On a robot measured in a tracker frame the errors are rotated into the model frame first
+(:mod:`.frames`): with ``frame_rotation`` if given, else fitted once per robot from probe moves.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tendonlab.control.base import Controller, ControllerError, Reach
+from tendonlab.control.rl.agents import Agent
+from tendonlab.control.rl.frames import FrameFit, probe_frame
+from tendonlab.control.rl.rollout import rollout_on_model
+from tendonlab.robots.base import Robot
+
+#: Default stop tolerance of the goal agent (mm): well below the 0.1 mm target on the model; on
+#: noisy robots it is rarely met, and the agent uses its whole budget refining.
+GOAL_STOP_MM = 0.02
+GOAL_BUDGET = 200
+
+
+class AgentController(Controller):
+    """Roll an :class:`Agent` out per target; see the module docstring."""
+
+    def __init__(
+        self,
+        agent: Agent,
+        *,
+        budget: int | None = None,
+        stop_mm: float | None = None,
+        frame_rotation=None,
+        model=None,
+        home_first: bool = True,
+        name: str = "agent",
+    ) -> None:
+        from tendonlab.kinematics import ConstantCurvature
+
+        self.agent = agent
+        task = agent.task
+        self.rails = task.rails
+        thesis = task.kind == "thesis"
+        self.budget = int(budget if budget is not None else (task.max_steps if thesis else GOAL_BUDGET))
+        self.stop_mm = float(stop_mm if stop_mm is not None else (task.reached_mm if thesis else GOAL_STOP_MM))
+        if self.budget < 1 or not self.stop_mm >= 0:
+            raise ValueError(f"agent controller: budget must be >= 1 and stop_mm >= 0, got {self.budget}, {self.stop_mm}")
+        self.model = model if model is not None else ConstantCurvature(n_cables=task.n_cables, max_displacement=task.max_displacement)
+        self.frame_rotation = None if frame_rotation is None else np.asarray(frame_rotation, dtype=float)
+        self.frame_fits: dict[int, FrameFit] = {}
+        self.home_first = home_first
+        self.name = name
+        #: Steps taken by the last :meth:`reach` (refused steps included; commands sent may be fewer).
+        self.last_steps = 0
+
+    @classmethod
+    def load(cls, path, **kw) -> "AgentController":
+        return cls(Agent.load(path), name=f"agent:{path}", **kw)
+
+    # ---------------------------------------------------------------------- open loop
+    def predict(self, targets) -> np.ndarray:
+        """Final commands of rollouts on the agent's model (base frame): ``(N, 3)`` -> ``(N, n)``."""
+        pts = np.asarray(targets, dtype=float)
+        single = pts.ndim == 1
+        pts = np.atleast_2d(pts)
+        if pts.shape[1] != 3 or not np.isfinite(pts).all():
+            raise ControllerError(f"{self.name}: targets must be finite (N, 3) mm, got shape {np.shape(targets)}")
+        out = rollout_on_model(self.agent, self.model, pts, budget=self.budget, stop_mm=self.stop_mm).commands
+        return out[0] if single else out
+
+    # --------------------------------------------------------------------- closed loop
+    def rotation_for(self, robot: Robot) -> np.ndarray:
+        """Rotation model frame -> the robot's measurement frame (identity for base-frame robots)."""
+        if robot.frame == "base":
+            return np.eye(3)
+        if self.frame_rotation is not None:
+            return self.frame_rotation
+        if id(robot) not in self.frame_fits:
+            self.frame_fits[id(robot)] = probe_frame(robot, self.model)
+        return self.frame_fits[id(robot)].rotation
+
+    def reach(self, robot: Robot, target) -> Reach:
+        self.check_robot(robot)
+        target = np.asarray(target, dtype=float)
+        if target.shape != (3,) or not np.isfinite(target).all():
+            raise ControllerError(f"{self.name}: target must be 3 finite coordinates in mm, got {target.tolist()}")
+        task = self.agent.task
+        R = self.rotation_for(robot)
+        if self.home_first:
+            robot.home()
+        d = robot.position
+        tip = np.asarray(robot.measure(), dtype=float)
+        sent: list[np.ndarray] = []
+        self.last_steps = 0
+        for _ in range(self.budget):
+            if np.linalg.norm(target - tip) < self.stop_mm:
+                break
+            self.last_steps += 1
+            err = ((target - tip) @ R)[None, :]  # R.T @ error: into the model frame
+            action = self.agent.act(task.observe(err, d[None, :]))
+            new, blocked = task.apply(d[None, :], task.deltas(action, err))
+            if not blocked[0]:
+                d = robot.move(new[0])
+                sent.append(d)
+            tip = np.asarray(robot.measure(), dtype=float)
+        commands = np.array(sent).reshape(-1, robot.n_cables)
+        return Reach(commands=commands, tip=tip)
+
+
+def _agent_kind(argument: str | None, options: dict) -> Controller:
+    if not argument:
+        raise ControllerError("controller SPEC agent:PATH needs the folder of a trained agent (tendonlab train rl --out PATH)")
+    kw = {k: options[k] for k in ("budget", "stop_mm", "frame_rotation") if options.get(k) is not None}
+    return AgentController.load(argument, **kw)
+
+
+def register() -> None:
+    from tendonlab.control.spec import register_controller_kind
+
+    register_controller_kind("agent", _agent_kind, "a trained RL agent folder: agent:PATH (closed loop, step budget)")
+
+
+register()

@@ -1,0 +1,119 @@
+"""Evaluation of an agent on a robot, and the figures of a training run (learning curves)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tendonlab.plotting import new_figure, save
+
+
+@dataclass
+class ReachResults:
+    """Per target: final measured tip ``(N, 3)``, true tip when the robot has one (simulated),
+    commands sent per target, steps used ``(N,)`` (refused steps included), and the targets
+    ``(N, 3)`` (all mm)."""
+
+    targets: np.ndarray
+    tips: np.ndarray
+    true_tips: np.ndarray | None
+    commands: list[np.ndarray]
+    steps: np.ndarray
+
+    @property
+    def errors(self) -> np.ndarray:
+        """Distance of the final *measured* tip to each target (mm)."""
+        return np.linalg.norm(self.tips - self.targets, axis=1)
+
+    @property
+    def true_errors(self) -> np.ndarray | None:
+        return None if self.true_tips is None else np.linalg.norm(self.true_tips - self.targets, axis=1)
+
+    def summary(self, tolerance_mm: float = 0.5) -> dict:
+        out = {"targets": int(len(self.targets)), **error_stats(self.errors, tolerance_mm)}
+        out["steps_mean"] = float(self.steps.mean())
+        out["steps_max"] = int(self.steps.max())
+        out["distinct_final_commands"] = int(len(np.unique(np.round(np.array([c[-1] if len(c) else np.zeros(3) for c in self.commands]), 6), axis=0)))
+        if self.true_tips is not None:
+            out["true"] = error_stats(self.true_errors, tolerance_mm)
+        return out
+
+
+def error_stats(errors: np.ndarray, tolerance_mm: float = 0.5) -> dict:
+    e = np.asarray(errors, dtype=float)
+    return {
+        "mean_mm": float(e.mean()),
+        "median_mm": float(np.median(e)),
+        "max_mm": float(e.max()),
+        "min_mm": float(e.min()),
+        "p99_mm": float(np.quantile(e, 0.99)),
+        f"within_{tolerance_mm:g}mm": float(np.mean(e < tolerance_mm)),
+    }
+
+
+def evaluate(controller, robot, targets, *, progress: bool = False, desc: str = "reach") -> ReachResults:
+    """``controller.reach`` on ``robot`` for each target ``(N, 3)`` mm, in order."""
+    targets = np.atleast_2d(np.asarray(targets, dtype=float))
+    tips = np.empty_like(targets)
+    true = np.empty_like(targets) if hasattr(robot, "true_tip") else None
+    commands: list[np.ndarray] = []
+    steps = np.zeros(len(targets), dtype=np.int64)
+    iterator = range(len(targets))
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc=desc, unit="target", leave=False)
+    for i in iterator:
+        r = controller.reach(robot, targets[i])
+        tips[i] = r.tip
+        if true is not None:
+            true[i] = robot.true_tip()
+        commands.append(r.commands)
+        steps[i] = getattr(controller, "last_steps", len(r.commands))
+    return ReachResults(targets, tips, true, commands, steps)
+
+
+def plot_learning_curve(episodes, path, *, title: str = "Training") -> None:
+    """Episode return and final distance (log scale) over training steps."""
+    fig = new_figure((7.0, 5.2))
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    if episodes:
+        t = np.array([e.timestep for e in episodes])
+        ret = np.array([e.ret for e in episodes])
+        fin = np.maximum(np.array([e.final_mm for e in episodes]), 1e-4)
+        ax1.plot(t, ret, ".", ms=2, alpha=0.4, label="episode")
+        ax2.plot(t, fin, ".", ms=2, alpha=0.4, label="episode")
+        k = max(1, len(episodes) // 50)
+        if len(episodes) > k:
+            kernel = np.ones(k) / k
+            ax1.plot(t[k - 1 :], np.convolve(ret, kernel, "valid"), "-", lw=1.5, label=f"mean of {k}")
+            ax2.plot(t[k - 1 :], np.exp(np.convolve(np.log(fin), kernel, "valid")), "-", lw=1.5, label=f"geo. mean of {k}")
+    ax2.axhline(0.5, color="k", ls=":", lw=1, label="0.5 mm")
+    ax2.axhline(0.1, color="g", ls=":", lw=1, label="0.1 mm")
+    ax2.set_yscale("log")
+    ax1.set_ylabel("episode return")
+    ax2.set_ylabel("final distance [mm]")
+    ax2.set_xlabel("environment steps")
+    ax1.set_title(title)
+    ax1.legend(loc="lower right", fontsize=8)
+    ax2.legend(loc="upper right", fontsize=8)
+    save(fig, path)
+
+
+def plot_error_histogram(errors: dict, path, *, title: str) -> None:
+    """Histogram of final errors (mm, log bins) for one or more labelled error arrays."""
+    fig = new_figure((6.4, 4.2))
+    ax = fig.add_subplot()
+    all_e = np.concatenate([np.maximum(np.asarray(e), 1e-4) for e in errors.values()])
+    bins = np.logspace(np.log10(all_e.min()), np.log10(max(all_e.max(), all_e.min() * 10)), 40)
+    for label, e in errors.items():
+        ax.hist(np.maximum(np.asarray(e), 1e-4), bins=bins, alpha=0.5, label=label)
+    ax.set_xscale("log")
+    ax.axvline(0.5, color="k", ls=":", lw=1)
+    ax.axvline(0.1, color="g", ls=":", lw=1)
+    ax.set_xlabel("final error [mm]")
+    ax.set_ylabel("targets")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    save(fig, path)

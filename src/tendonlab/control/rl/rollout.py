@@ -1,0 +1,50 @@
+"""Greedy rollouts of an agent, batched on a model (fast evaluation, ``predict``).
+
+The rollout on a robot, one command at a time through ``Robot.move``, is
+:meth:`tendonlab.control.rl.controller.AgentController.reach`; this batched form gives the same
+commands on a noise-free model (tested) and is used where many targets are evaluated on a model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Rollouts:
+    """Final commands ``(N, n)`` mm, final tips ``(N, 3)`` mm, steps used ``(N,)``."""
+
+    commands: np.ndarray
+    tips: np.ndarray
+    steps: np.ndarray
+
+    def errors(self, targets) -> np.ndarray:
+        return np.linalg.norm(self.tips - np.asarray(targets, dtype=float), axis=1)
+
+
+def rollout_on_model(agent, model, targets, *, budget: int, stop_mm: float) -> Rollouts:
+    """Run ``agent`` greedily from home towards each target ``(N, 3)`` mm on ``model``.
+
+    A row stops when its distance is below ``stop_mm`` or after ``budget`` steps.
+    """
+    task = agent.task
+    targets = np.atleast_2d(np.asarray(targets, dtype=float))
+    n = len(targets)
+    d = np.zeros((n, task.n_cables))
+    tips = np.asarray(model.forward(d), dtype=float).reshape(n, 3)
+    steps = np.zeros(n, dtype=np.int64)
+    active = np.linalg.norm(targets - tips, axis=1) >= stop_mm
+    for _ in range(budget):
+        rows = np.flatnonzero(active)
+        if len(rows) == 0:
+            break
+        err = targets[rows] - tips[rows]
+        actions = agent.act(task.observe(err, d[rows]))
+        new, _ = task.apply(d[rows], task.deltas(actions, err))
+        d[rows] = new
+        tips[rows] = np.asarray(model.forward(new), dtype=float).reshape(len(rows), 3)
+        steps[rows] += 1
+        active[rows] = np.linalg.norm(targets[rows] - tips[rows], axis=1) >= stop_mm
+    return Rollouts(d, tips, steps)

@@ -1,0 +1,84 @@
+"""Where the targets of the reaching episodes come from: a fixed point, or the reachable set.
+
+A sampler draws ``(N, 3)`` targets in mm from a ``numpy.random.Generator``. Training and
+evaluation draw from separate generators, so evaluation targets are never training targets.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class TargetSampler:
+    """Draws targets ``(N, 3)`` mm in the frame the robot measures in."""
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def to_dict(self) -> dict:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class FixedTarget(TargetSampler):
+    """One target for every episode (the thesis trains on one, set at the start)."""
+
+    point: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.point, dtype=float)
+        if p.shape != (3,) or not np.isfinite(p).all():
+            raise ValueError(f"fixed target must be 3 finite coordinates in mm, got {self.point}")
+        object.__setattr__(self, "point", tuple(float(v) for v in p))
+
+    def sample(self, rng, n):
+        return np.tile(np.asarray(self.point), (n, 1))
+
+    def to_dict(self):
+        return {"type": "fixed", "point_mm": list(self.point)}
+
+
+@dataclass(frozen=True)
+class ReachableTargets(TargetSampler):
+    """Tips of random canonical commands on a model: one random cable at zero, the others uniform.
+
+    That is the thesis's dataset rule (at least one cable at zero), so the targets cover the
+    model's reachable surface from the straight pose to the rail limits.
+    """
+
+    model: object
+    n_cables: int = 3
+    max_displacement: float = 10.0
+
+    def commands(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        d = rng.uniform(0.0, self.max_displacement, (n, self.n_cables))
+        d[np.arange(n), rng.integers(0, self.n_cables, n)] = 0.0
+        return d
+
+    def sample(self, rng, n):
+        return np.asarray(self.model.forward(self.commands(rng, n)), dtype=float).reshape(n, 3)
+
+    def to_dict(self):
+        model = self.model.to_dict() if hasattr(self.model, "to_dict") else type(self.model).__name__
+        return {"type": "reachable", "model": model, "max_displacement_mm": self.max_displacement}
+
+
+@dataclass(frozen=True)
+class PointSetTargets(TargetSampler):
+    """Targets drawn (with replacement) from given points ``(M, 3)`` mm, e.g. held-out measured tips."""
+
+    points: np.ndarray
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.points, dtype=float)
+        if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0 or not np.isfinite(p).all():
+            raise ValueError(f"target points must be a non-empty finite (M, 3) array, got shape {p.shape}")
+        object.__setattr__(self, "points", p)
+
+    def sample(self, rng, n):
+        return self.points[rng.integers(0, len(self.points), n)]
+
+    def to_dict(self):
+        return {"type": "points", "count": int(len(self.points))}

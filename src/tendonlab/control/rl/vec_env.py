@@ -1,0 +1,124 @@
+"""The reaching MDP on a kinematic model, batched: ``n_envs`` episodes in one numpy step.
+
+Stable-Baselines3 trains from a ``VecEnv``; stepping a Python ``gym.Env`` per episode costs far
+more than the model itself, so for model-based (noise-free) robots the episodes are stepped
+together: one ``model.forward`` of ``(n_envs, n)`` commands per step. The MDP is the same
+:class:`~tendonlab.control.rl.mdp.ReachTask` as :class:`~tendonlab.control.rl.env.ReachEnv`
+(tested step for step against it). Finished episodes reset automatically, with SB3's
+``terminal_observation`` and ``TimeLimit.truncated`` in their info.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from tendonlab.control.rl.mdp import ReachTask
+from tendonlab.control.rl.targets import TargetSampler
+
+
+class ModelVecEnv(VecEnv):
+    """``n_envs`` reaching episodes on ``model`` (any batched ``forward``), from home (all zero)."""
+
+    def __init__(self, model, task: ReachTask, targets: TargetSampler, n_envs: int = 8, seed: int | None = None) -> None:
+        if n_envs < 1:
+            raise ValueError(f"n_envs must be >= 1, got {n_envs}")
+        if getattr(model, "rails", task.rails) != task.rails:
+            raise ValueError(f"task rails {task.rails} do not match the model's {model.rails}")
+        self.render_mode = None  # SB3 asks every VecEnv for it
+        super().__init__(n_envs, task.observation_space, task.action_space)
+        self.model = model
+        self.task = task
+        self.targets = targets
+        self._rng = np.random.default_rng(seed)
+        n = task.n_cables
+        self.start = np.zeros(n)
+        self._home_tip = np.asarray(model.forward(self.start[None, :]), dtype=float)[0]
+        self.command = np.zeros((n_envs, n))
+        self.target = np.zeros((n_envs, 3))
+        self.tip = np.zeros((n_envs, 3))
+        self.steps = np.zeros(n_envs, dtype=np.int64)
+        self._prev = np.zeros(n_envs)
+        self._dmax = np.full(n_envs, task.delta_max)
+        self._grid_tips = None
+        self._actions = None
+
+    # ------------------------------------------------------------------------ internals
+    def _delta_max(self, targets: np.ndarray) -> np.ndarray:
+        if self.task.kind != "thesis":
+            return np.full(len(targets), self.task.delta_max)
+        if self._grid_tips is None:
+            from tendonlab.experiments.workspace import full_grid
+
+            grid = full_grid(self.task.n_cables, 1.0, self.task.max_displacement)
+            self._grid_tips = np.asarray(self.model.forward(grid), dtype=float)
+        diff = self._grid_tips[None, :, :] - targets[:, None, :]
+        return np.sqrt((diff * diff).sum(axis=2)).max(axis=1)
+
+    def _reset_rows(self, rows: np.ndarray) -> None:
+        k = len(rows)
+        if k == 0:
+            return
+        self.target[rows] = self.targets.sample(self._rng, k)
+        self.command[rows] = self.start
+        self.tip[rows] = self._home_tip
+        self.steps[rows] = 0
+        self._prev[rows] = np.linalg.norm(self.target[rows] - self.tip[rows], axis=1)
+        self._dmax[rows] = self._delta_max(self.target[rows])
+
+    def _obs(self) -> np.ndarray:
+        return self.task.observe(self.target - self.tip, self.command)
+
+    # ---------------------------------------------------------------------------- VecEnv
+    def reset(self):
+        if self._seeds[0] is not None:
+            self._rng = np.random.default_rng(self._seeds[0])
+        self._reset_seeds()
+        self._reset_options()
+        self._reset_rows(np.arange(self.num_envs))
+        return self._obs()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        task = self.task
+        delta = task.deltas(self._actions, self.target - self.tip)
+        self.command, blocked = task.apply(self.command, delta)
+        self.tip = np.asarray(self.model.forward(self.command), dtype=float).reshape(self.num_envs, 3)
+        self.steps += 1
+        dist = np.linalg.norm(self.target - self.tip, axis=1)
+        at_start = np.all(self.command == self.start, axis=1)
+        reward, terminated, truncated = task.rewards(
+            dist, self._prev, at_start, self.steps >= task.max_steps, delta_max=self._dmax
+        )
+        self._prev = dist
+        obs = self._obs()
+        done = terminated | truncated
+        infos = [
+            {"distance": float(dist[i]), "blocked": bool(blocked[i]), "is_success": bool(dist[i] < task.reached_mm)}
+            for i in range(self.num_envs)
+        ]
+        rows = np.flatnonzero(done)
+        for i in rows:
+            infos[i]["terminal_observation"] = obs[i].copy()
+            infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+        if len(rows):
+            self._reset_rows(rows)
+            obs[rows] = self._obs()[rows]
+        return obs, reward.astype(np.float32), done, infos
+
+    def close(self) -> None:
+        pass
+
+    def get_attr(self, attr_name, indices=None):
+        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name, value, indices=None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False for _ in self._get_indices(indices)]
