@@ -29,7 +29,6 @@ import select
 import socket
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -62,28 +61,34 @@ class _Link:
         self.bench = bench
         self._write = write
         self.can_disconnect = can_disconnect
-        self.queue: deque[tuple[float, bytes]] = deque()  # delayed lines (a stall), in order
-        self.deaf_until = 0.0
+        self.frozen_until = 0.0  # a stall: the PLC neither reads nor writes until then
+        self.held: list[bytes] = []  # the lines it sends when the stall ends
+        self.deaf_until = 0.0  # an unplugged cable (pty): input and output are lost until then
 
     def send(self, line: bytes, now: float) -> None:
         bench = self.bench
         bench.fault_stats.replies += 1
         if now < self.deaf_until:
             return
+        if now < self.frozen_until:
+            self.held.append(line)
+            return
         kind = bench._draw_fault()
         if kind == "stall":
-            start = max(now, self.queue[-1][0] if self.queue else now)
-            self.queue.append((start + bench.stall_s, line))
+            self.frozen_until = now + bench.stall_s
+            self.held.append(line)
             return
-        if self.queue:  # a stall is in progress: keep the order
-            self.queue.append((self.queue[-1][0], line if kind is None else self._faulted(kind, line, now)))
-            return
-        if kind is None:
-            self._write(line)
-        else:
-            out = self._faulted(kind, line, now)
-            if out:
-                self._write(out)
+        out = line if kind is None else self._faulted(kind, line, now)
+        if out:
+            self._write(out)
+
+    def thaw(self, now: float) -> None:
+        """End a stall that is over: send what was held, in order."""
+        if self.held and now >= self.frozen_until:
+            held, self.held = self.held, []
+            for line in held:
+                if now >= self.deaf_until:
+                    self._write(line)
 
     def _faulted(self, kind: str, line: bytes, now: float) -> bytes:
         rng = self.bench._fault_rng
@@ -111,15 +116,6 @@ class _Link:
             self.deaf_until = now + self.bench.disconnect_s
             return b""
         raise AssertionError(kind)
-
-    def flush_due(self, now: float) -> None:
-        while self.queue and self.queue[0][0] <= now:
-            _, line = self.queue.popleft()
-            if line and now >= self.deaf_until:
-                self._write(line)
-
-    def next_due(self) -> float | None:
-        return self.queue[0][0] if self.queue else None
 
 
 class VirtualBench:
@@ -343,13 +339,17 @@ class VirtualBench:
         link = _Link(self, write, can_disconnect)
         while not self._stop.is_set():
             now = time.monotonic()
-            waits = [t for t in (plc.next_event(), link.next_due()) if t is not None]
-            timeout = 0.05 if not waits else min(0.05, max(0.0, min(waits) - now))
+            if now < link.frozen_until:
+                # Stalled: input waits in the OS buffer, motions do not report, nothing is sent.
+                time.sleep(min(0.05, link.frozen_until - now))
+                continue
+            link.thaw(now)
+            event = plc.next_event()
+            timeout = 0.05 if event is None else min(0.05, max(0.0, event - now))
             data = read(timeout)
             if data is None:
                 return  # the PC closed the connection
             now = time.monotonic()
-            link.flush_due(now)
             for line in plc.poll(now):
                 link.send(line, now)
             if not data:

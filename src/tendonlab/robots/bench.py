@@ -76,7 +76,8 @@ class PLCLink:
     """One serial link to a bench PLC: numbered commands, replies, safe retries, reconnects.
 
     Timeouts (s): ``ack_timeout`` for the first reply to any line; after ``ACK`` the final
-    reply is awaited for ``1.5 * expected_duration + done_margin``. ``retries``: how many times
+    reply is awaited for ``1.5 * expected_duration + done_margin``; each retry stretches both
+    waits by ``backoff`` (default 1.5) so that a stalled PLC gets time to recover. ``retries``: how many times
     one command's line is resent before :class:`BenchTimeout`; ``busy_timeout``: how long a
     ``BUSY`` PLC (finishing an earlier motion) is waited for.
     """
@@ -91,6 +92,7 @@ class PLCLink:
         retries: int = 5,
         busy_timeout: float = 30.0,
         reconnect_timeout: float = 5.0,
+        backoff: float = 1.5,
     ) -> None:
         for name, value in (("ack_timeout", ack_timeout), ("done_margin", done_margin), ("busy_timeout", busy_timeout)):
             if not value > 0:
@@ -102,6 +104,9 @@ class PLCLink:
         self.ack_timeout, self.done_margin = float(ack_timeout), float(done_margin)
         self.retries, self.busy_timeout = int(retries), float(busy_timeout)
         self.reconnect_timeout = float(reconnect_timeout)
+        if not backoff >= 1.0:
+            raise ValueError(f"backoff must be >= 1 (the factor by which each retry waits longer), got {backoff}")
+        self.backoff = float(backoff)
         self._port = None
         self._timeout: float | None = None
         self._reader = P.LineReader()
@@ -133,7 +138,7 @@ class PLCLink:
     def is_open(self) -> bool:
         return self._port is not None
 
-    def _reconnect(self, why: str) -> None:
+    def _reconnect(self, what: str, why) -> None:
         import serial
 
         self.stats.reconnects += 1
@@ -149,7 +154,7 @@ class PLCLink:
             except (serial.SerialException, OSError) as exc:
                 if time.monotonic() > deadline:
                     raise BenchError(
-                        f"bench PLC at {self.url}: link lost ({why}) and not back within "
+                        f"bench PLC at {self.url}: {what}: link lost ({why}) and not back within "
                         f"{self.reconnect_timeout:g} s: {exc}"
                     ) from exc
                 time.sleep(0.1)
@@ -212,10 +217,11 @@ class PLCLink:
             tries += 1
             try:
                 self._port.write(line)
-                outcome, reply = self._await(seq, final_verb, duration)
+                # Each retry waits longer (x1.5): a PLC that stalled gets time to come back.
+                outcome, reply = self._await(seq, final_verb, duration, self.backoff ** (tries - 1))
             except (serial.SerialException, OSError) as exc:
                 last_problem = f"link error: {exc}"
-                self._reconnect(str(exc))
+                self._reconnect(what, exc)
                 continue
             if outcome == "final":
                 return reply
@@ -243,9 +249,9 @@ class PLCLink:
                 continue
             raise _plc_error(self.url, what, reply)
 
-    def _await(self, seq: int, final_verb: str, duration: float) -> tuple[str, object]:
+    def _await(self, seq: int, final_verb: str, duration: float, stretch: float = 1.0) -> tuple[str, object]:
         acked = False
-        deadline = time.monotonic() + self.ack_timeout
+        deadline = time.monotonic() + self.ack_timeout * stretch
         while True:
             left = deadline - time.monotonic()
             for msg in self._read_messages(max(left, 0.0)):
@@ -258,7 +264,7 @@ class PLCLink:
                 if msg.verb == P.ACK and final_verb == P.DONE:
                     if not acked:
                         acked = True
-                        deadline = time.monotonic() + 1.5 * duration + self.done_margin
+                        deadline = time.monotonic() + 1.5 * duration + self.done_margin * stretch
                     continue
                 if msg.verb == final_verb:
                     return "final", msg

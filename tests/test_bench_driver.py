@@ -1,0 +1,145 @@
+"""BenchRobot through the real serial code path (pyserial on a pty and on socket://) against
+the virtual bench, and its NatNet tracker against the bench's NatNet stream."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from tendonlab.bench import protocol as P
+from tendonlab.bench.virtual import VirtualBench
+from tendonlab.rails import RailError
+from tendonlab.robots import make_robot
+from tendonlab.robots.bench import BenchError, BenchRobot, PLCError
+
+FAST = dict(ack_timeout=0.2, done_margin=0.3, retries=6, reconnect_timeout=2.0)
+TIP_TOL = 1.0  # mm: 0.1 mm noise per axis, 2 frames; a wrong pose is several mm away
+
+
+@pytest.fixture(params=["tcp", "pty"])
+def bench(request):
+    with VirtualBench("sim:structure1", seed=3, speed=None, transport=request.param) as b:
+        yield b
+
+
+def test_spec_drives_the_bench_and_measures_through_natnet(bench):
+    with make_robot(f"bench:{bench.url}", tracker=bench.natnet_spec, seed=0) as robot:
+        assert isinstance(robot, BenchRobot) and robot.frame == "tracker"
+        assert robot.identity.motors == 3 and robot.identity.mm_per_rev == 8.0
+        robot.home()
+        sent = robot.move([2.0, 0.0, 0.5])
+        np.testing.assert_allclose(sent, [2.0, 0.0, 0.5])
+        np.testing.assert_allclose(bench.plc.position_mm, [2.0, 0.0, 0.5])
+        tip = robot.measure()
+        assert np.linalg.norm(tip - bench.robot.true_tip()) < TIP_TOL
+        markers = robot.measure_markers()
+        assert markers.shape == (6, 3) and np.isfinite(markers).all()
+        assert np.linalg.norm(markers[-1] - bench.robot.true_tip()) < TIP_TOL
+        # Absolute commands become relative travel from the PLC's last position.
+        robot.move([1.0, 3.0, 0.5])
+        np.testing.assert_allclose(bench.plc.position_mm, [1.0, 3.0, 0.5])
+        robot.home()
+        np.testing.assert_allclose(bench.plc.position_mm, 0.0)
+        meta = robot.describe()
+        assert meta["plc"]["name"] == "tendonlab-virtual-plc" and meta["frame"] == "tracker"
+
+
+def test_rails_are_checked_before_anything_is_sent(bench):
+    with BenchRobot(bench.url, **FAST) as robot:
+        before = bench.plc.stats.received
+        with pytest.raises(RailError, match="cable 2: 12 mm is above the rail maximum 10 mm"):
+            robot.move([0.0, 12.0, 0.0])
+        with pytest.raises(RailError, match="not a finite"):
+            robot.move([np.nan, 0.0, 0.0])
+        assert bench.plc.stats.received == before
+
+
+def test_relative_travel_on_the_wire():
+    with VirtualBench("cc", speed=None, natnet=False) as bench, BenchRobot(bench.url, **FAST) as robot:
+        seen = []
+        original = bench.plc.handle
+        bench.plc.handle = lambda msg, now: (seen.append(msg), original(msg, now))[1]
+        robot.move([3.0, 0.0, 0.0])
+        robot.move([1.0, 2.0, 0.0])
+        assert [m.fields for m in seen if m.verb == "MOVE"] == [
+            ("+3.0000", "+0.0000", "+0.0000"),
+            ("-2.0000", "+2.0000", "+0.0000"),
+        ]
+
+
+def test_limit_switch_is_a_clear_error_and_home_recovers():
+    with VirtualBench("cc", speed=None, switch_mm=6.0, natnet=False) as bench, BenchRobot(bench.url, **FAST) as robot:
+        robot.home()
+        with pytest.raises(PLCError, match="limit switch hit on motor 2 at \\+6.0000 mm") as info:
+            robot.move([0.0, 8.0, 1.0])
+        assert info.value.code == "LIMIT" and info.value.motor == 2
+        assert "MOVE seq" in str(info.value) and "travel +0.0000,+8.0000,+1.0000" in str(info.value)
+        with pytest.raises(PLCError, match="FAULT"):
+            robot.move([1.0, 0.0, 0.0])
+        robot.home()
+        robot.move([1.0, 0.0, 0.0])
+        np.testing.assert_allclose(bench.plc.position_mm, [1.0, 0.0, 0.0])
+
+
+def test_out_of_range_and_unknown_commands_are_clear_errors():
+    with VirtualBench("cc", speed=None, natnet=False) as bench, BenchRobot(bench.url, **FAST) as robot:
+        with pytest.raises(PLCError, match="motor 3: target \\+10.5000 mm is outside the PLC's range") as info:
+            robot.link.command(P.MOVE, "+0.0000", "+0.0000", "+10.5000")
+        assert info.value.motor == 3
+        with pytest.raises(PLCError, match="does not know this command"):
+            robot.link.command("JUMP")
+
+
+def test_plc_range_shorter_than_the_rails_is_refused_at_connect():
+    with VirtualBench("cc", speed=None, range_mm=8.0, natnet=False) as bench:
+        with pytest.raises(BenchError, match="range \\+-8 mm is shorter than the rail 10 mm"):
+            BenchRobot(bench.url, **FAST).connect()
+
+
+def test_realistic_motor_speed_is_waited_for():
+    with VirtualBench("cc", speed=20.0, natnet=False) as bench, BenchRobot(bench.url, **FAST) as robot:
+        started = time.perf_counter()
+        robot.move([10.0, 0.0, 0.0])  # 10 mm at 20 mm/s
+        assert time.perf_counter() - started >= 0.5
+        assert robot.link.stats.timeouts == 0  # the DONE wait accounts for the travel time
+
+
+def test_a_plc_reporting_the_wrong_position_stops_the_run():
+    with VirtualBench("cc", speed=None, natnet=False) as bench, BenchRobot(bench.url, **FAST) as robot:
+        robot.move([1.0, 0.0, 0.0])
+        bench.plc.steps[1] += 40  # the PLC's count slipped by 0.1 mm on motor 2
+        with pytest.raises(BenchError, match="motor 2 is at \\+0.1000 mm, commanded \\+0.0000 mm"):
+            robot.move([2.0, 0.0, 0.0])
+
+
+def test_numbering_continues_after_the_plcs_last_command():
+    with VirtualBench("cc", speed=None, natnet=False) as bench:
+        with BenchRobot(bench.url, **FAST) as robot:
+            robot.move([1.0, 0.0, 0.0])
+            robot.home()
+            last = robot.link.seq
+        with BenchRobot(bench.url, **FAST) as robot:  # a restarted PC program
+            assert robot.link.seq == last  # read from STATUS: the next MOVE is number last + 1
+            robot.move([1.0, 0.0, 0.0])
+            assert bench.plc.last_seq == last + 1
+        assert bench.plc.stats.executed_moves == 2 and bench.plc.stats.duplicates == 0
+
+
+def test_a_vanished_plc_is_a_clear_error():
+    bench = VirtualBench("cc", speed=None, natnet=False).start()
+    robot = BenchRobot(bench.url, ack_timeout=0.1, done_margin=0.1, retries=1, reconnect_timeout=0.3)
+    robot.connect()
+    bench.stop()
+    with pytest.raises(BenchError, match="HOME seq .*(link lost|no valid final reply)"):
+        robot.home()
+    robot.close()
+
+
+def test_bad_url_and_missing_tracker():
+    with pytest.raises(BenchError, match="cannot open the serial link"):
+        BenchRobot("/dev/does-not-exist-tty").connect()
+    with VirtualBench("cc", speed=None, natnet=False) as bench, BenchRobot(bench.url, **FAST) as robot:
+        with pytest.raises(BenchError, match="no tracker"):
+            robot.measure()

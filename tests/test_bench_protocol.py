@@ -1,0 +1,166 @@
+"""The line protocol (framing, checksums, resynchronisation) and the PLC's logic, without I/O."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tendonlab.bench import protocol as P
+from tendonlab.bench.plc import VirtualPLC
+from tendonlab.robots import make_robot
+
+
+def test_checksum_is_the_xor_of_the_body():
+    # '1' ^ ',' ^ 'I' ^ 'D' = 0x31 ^ 0x2C ^ 0x49 ^ 0x44 = 0x10
+    assert P.checksum("1,ID") == "10"
+    assert P.encode(1, "ID") == b"$1,ID*10\n"
+
+
+def test_encode_decode_round_trip():
+    line = P.encode(17, P.MOVE, "+2.5000", "-0.3000", "+0.0000")
+    msg = P.decode(line)
+    assert (msg.seq, msg.verb, msg.fields) == (17, "MOVE", ("+2.5000", "-0.3000", "+0.0000"))
+    assert P.decode(line.replace(b"\n", b"\r\n")) == msg
+
+
+@pytest.mark.parametrize(
+    "line, reason",
+    [
+        (b"1,ID*10\n", "does not start"),
+        (b"$1,ID\n", "no '*'"),
+        (b"$1,ID*11\n", "checksum"),
+        (b"$x,ID*" + P.checksum("x,ID").encode() + b"\n", "not an integer"),
+        (b"$70000,ID*" + P.checksum("70000,ID").encode() + b"\n", "outside"),
+        (b"$5*" + P.checksum("5").encode() + b"\n", "verb"),
+    ],
+)
+def test_decode_refuses_bad_lines(line, reason):
+    with pytest.raises(P.ProtocolError, match=reason):
+        P.decode(line)
+
+
+def test_format_and_parse_mm_carry_the_direction():
+    assert P.format_mm(2.5) == "+2.5000"
+    assert P.format_mm(-0.3) == "-0.3000"
+    assert P.format_mm(-0.00001) == "+0.0000"  # no negative zero on the wire
+    assert P.parse_mm("-0.3000", "motor 1") == -0.3
+    with pytest.raises(P.ProtocolError, match="direction sign"):
+        P.parse_mm("2.5", "motor 2")
+    with pytest.raises(P.ProtocolError, match="not a number"):
+        P.parse_mm("+abc", "motor 2")
+
+
+def test_line_reader_resynchronises_after_garbage_and_truncation():
+    good1, good2 = P.encode(3, P.ACK), P.encode(3, P.DONE, "+1.0000", "+0.0000", "+0.0000")
+    reader = P.LineReader()
+    stream = b"\x00\xffnoise" + good1[:5] + good2  # garbage, then a line cut by the next '$'
+    msgs = reader.feed(stream[:7]) + reader.feed(stream[7:])
+    assert [m.verb for m in msgs] == ["DONE"]
+    assert reader.garbage_bytes == 7
+    assert reader.bad_lines == 1
+    msgs = reader.feed(good1[:4]) + reader.feed(good1[4:])  # split across reads
+    assert [m.verb for m in msgs] == ["ACK"]
+
+
+def test_line_reader_drops_corrupt_and_overlong_lines():
+    reader = P.LineReader(max_line=40)
+    line = bytearray(P.encode(9, P.DONE, "+1.0000", "+0.0000", "+0.0000"))
+    line[6] ^= 0x01
+    assert reader.feed(bytes(line)) == []
+    assert reader.feed(b"$" + b"1" * 60 + b"\n") == []
+    assert reader.bad_lines == 2
+    assert [m.seq for m in reader.feed(P.encode(10, P.ACK))] == [10]
+
+
+# ------------------------------------------------------------------------------ the PLC
+def plc(**kw) -> VirtualPLC:
+    return VirtualPLC(make_robot("cc"), **kw)
+
+
+def send(p: VirtualPLC, line: bytes, now: float = 0.0) -> list[P.Message]:
+    return [P.decode(r) for r in p.handle(P.decode(line), now)]
+
+
+def test_move_is_relative_travel_converted_to_steps():
+    p = plc(speed=None, steps_per_rev=3200)  # 8 mm / 3200 steps = 2.5 um per step
+    replies = send(p, P.encode(1, P.MOVE, "+2.5000", "+0.0000", "+1.0010"))
+    assert [r.verb for r in replies] == ["ACK", "DONE"]
+    assert p.steps.tolist() == [1000, 0, 400]  # 1.001 mm -> 400.4 steps -> 400
+    assert replies[1].fields == ("+2.5000", "+0.0000", "+1.0000")
+    replies = send(p, P.encode(2, P.MOVE, "-1.0000", "+0.5000", "+0.0000"))
+    assert replies[1].fields == ("+1.5000", "+0.5000", "+1.0000")
+    np.testing.assert_allclose(p.robot.position, [1.5, 0.5, 1.0])
+
+
+def test_motion_takes_travel_over_speed():
+    p = plc(speed=4.0)
+    assert [r.verb for r in send(p, P.encode(1, P.MOVE, "+2.0000", "+1.0000", "+0.0000"), now=10.0)] == ["ACK"]
+    assert p.next_event() == pytest.approx(10.5)  # 2 mm at 4 mm/s
+    assert p.poll(10.49) == []
+    done = [P.decode(r) for r in p.poll(10.5)]
+    assert [d.verb for d in done] == ["DONE"] and p.state == "IDLE"
+
+
+def test_a_retry_is_never_executed_twice():
+    p = plc(speed=1.0)
+    line = P.encode(5, P.MOVE, "+1.0000", "+0.0000", "+0.0000")
+    send(p, line, now=0.0)
+    assert [r.verb for r in send(p, line, now=0.5)] == ["ACK"]  # still moving: ACK again
+    final = [P.decode(r) for r in p.poll(1.0)]
+    again = send(p, line, now=2.0)  # done: the stored DONE, nothing moves
+    assert again == final
+    assert p.stats.executed_moves == 1 and p.stats.duplicates == 2
+    assert p.steps.tolist() == [400, 0, 0]
+
+
+def test_same_number_other_command_is_refused():
+    p = plc(speed=None)
+    send(p, P.encode(5, P.MOVE, "+1.0000", "+0.0000", "+0.0000"))
+    (reply,) = send(p, P.encode(5, P.MOVE, "+2.0000", "+0.0000", "+0.0000"))
+    assert (reply.verb, reply.fields[0]) == ("ERR", "SEQ")
+    assert p.steps.tolist() == [400, 0, 0]
+
+
+def test_busy_range_unknown_malformed():
+    p = plc(speed=1.0)
+    send(p, P.encode(1, P.MOVE, "+1.0000", "+0.0000", "+0.0000"))
+    (busy,) = send(p, P.encode(2, P.HOME), now=0.1)
+    assert busy.fields[:2] == ("BUSY", "1")
+    p.poll(5.0)
+    (rng,) = send(p, P.encode(3, P.MOVE, "+9.5000", "+0.0000", "+0.0000"))
+    assert rng.fields == ("RANGE", "1", "+10.5000", "10")
+    assert [r.fields[0] for r in send(p, P.encode(4, "JUMP"))] == ["UNKNOWN"]
+    assert [r.fields[0] for r in send(p, P.encode(5, P.MOVE, "1.0", "+0", "+0"))] == ["MALFORMED"]
+    assert [r.fields[0] for r in send(p, P.encode(6, P.MOVE, "+1.0000"))] == ["MALFORMED"]
+    assert p.steps.tolist() == [400, 0, 0]  # none of them moved anything
+
+
+def test_limit_switch_stops_all_motors_and_faults_until_home():
+    p = plc(speed=None, switch_mm=6.0)
+    replies = send(p, P.encode(1, P.MOVE, "+8.0000", "+4.0000", "+0.0000"))
+    assert [r.verb for r in replies] == ["ACK", "ERR"]
+    assert replies[1].fields == ("LIMIT", "1", "+6.0000")
+    assert p.state == "FAULT"
+    np.testing.assert_allclose(p.position_mm, [6.0, 4.0, 0.0])  # motor 2 arrived before the trip
+    (fault,) = send(p, P.encode(2, P.MOVE, "-1.0000", "+0.0000", "+0.0000"))
+    assert fault.fields[0] == "FAULT"
+    (stat,) = send(p, P.encode(3, P.STATUS))  # a refused command does not become the last one
+    assert stat.fields[:2] == ("FAULT", "1") and stat.fields[-1] == "100"
+    replies = send(p, P.encode(4, P.HOME))
+    assert replies[1].verb == "DONE" and p.state == "IDLE"
+    assert p.steps.tolist() == [0, 0, 0]
+
+
+def test_identify_and_status():
+    p = plc(speed=None)
+    (ident,) = send(p, P.encode(1, P.ID))
+    assert ident.fields == (VirtualPLC.name, P.PROTOCOL_VERSION, "3", "8", "3200", "10", "instant")
+    (stat,) = send(p, P.encode(2, P.STATUS))
+    assert stat.fields == ("IDLE", "0", "+0.0000", "+0.0000", "+0.0000", "000")
+
+
+def test_released_runner_leaves_the_cable_slack():
+    p = plc(speed=None)
+    send(p, P.encode(1, P.MOVE, "-2.0000", "+3.0000", "+0.0000"))
+    np.testing.assert_allclose(p.position_mm, [-2.0, 3.0, 0.0])
+    np.testing.assert_allclose(p.robot.position, [0.0, 3.0, 0.0])
