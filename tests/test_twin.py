@@ -142,3 +142,24 @@ def test_real_data_twin_reproduces_measurements(armlab_csv):
     assert report["grid_nodes"] == 30301
     assert report["measured_nodes"] == len(ds) == 27225
     assert report["filled_nodes"] == 30301 - 27225
+
+
+def test_cli_twin_reports_filled_nodes(tmp_path, capsys):
+    import json
+
+    from tendonlab.cli import main
+    from tendonlab.data.tables import read_table
+
+    actions = action_grid(3, 1.0, 10.0)
+    drop = np.zeros(len(actions), bool)
+    drop[[5, 40, 200]] = True
+    path = tmp_path / "g.parquet"
+    Dataset(actions[~drop], MODEL.forward(actions[~drop])).save(path)
+    filled = tmp_path / "filled.csv"
+    assert main(["twin", str(path), "--filled", str(filled), "--list"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["filled_nodes"] == 3 and report["grid_nodes"] == len(actions)
+    table = read_table(filled, ["d1", "d2", "d3", "x", "y", "z"])
+    assert_allclose(np.sort(table[:, :3], axis=0), np.sort(actions[drop], axis=0))
+    assert np.linalg.norm(table[:, 3:] - MODEL.forward(table[:, :3]), axis=1).max() < 0.5
+    assert main(["twin", str(path), "--filled", str(filled)]) == 2  # never overwrites
