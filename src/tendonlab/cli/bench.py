@@ -1,0 +1,134 @@
+"""``tendonlab bench``: the virtual bench (``serve``) and direct commands to a bench PLC."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+
+from tendonlab.cli._common import add_robot_options, print_json, robot_from_args
+
+
+def _speed(text: str):
+    if text == "instant":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speed: {text!r} is neither a number of mm/s nor 'instant'") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"--speed: must be > 0 mm/s, got {value}")
+    return value
+
+
+def register(sub) -> None:
+    from tendonlab.bench.virtual import FAULT_KINDS
+
+    p = sub.add_parser("bench", help="the test bench: run a virtual bench, or query / home a bench PLC")
+    inner = p.add_subparsers(dest="bench_command", metavar="SUBCOMMAND")
+    inner.required = True
+
+    s = inner.add_parser(
+        "serve",
+        help="play the bench's PLC (pty or TCP) and Motive (NatNet) with a simulated robot",
+        description=(
+            "Run a virtual test bench until Ctrl-C: a PLC speaking the bench protocol "
+            "(docs/bench-protocol.md) over a pseudo-terminal or a TCP port on HOST, moving a "
+            "simulated robot with realistic timing, and a NatNet server streaming its tip (rigid body 1) "
+            "and backbone markers (model 2). Drive it with e.g. "
+            "'tendonlab collect --robot bench:socket://127.0.0.1:PORT --tracker natnet:127.0.0.1'."
+        ),
+    )
+    where = s.add_mutually_exclusive_group()
+    where.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (its path is printed)")
+    where.add_argument("--port", type=int, default=0, help="TCP port on HOST (default 0: a free one, printed)")
+    s.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    s.add_argument("--robot", default="sim:structure1", metavar="SPEC", help="simulated robot behind the PLC (default sim:structure1)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the robot, the faults and the tracker noise (default 0)")
+    s.add_argument("--speed", type=_speed, default=5.0, help="runner speed, mm/s, or 'instant' (default 5)")
+    s.add_argument("--fault-rate", type=float, default=0.0, help="probability that a reply line is faulted (default 0)")
+    s.add_argument(
+        "--faults", default=",".join(FAULT_KINDS), help=f"fault kinds to draw from, comma-separated (default all: {','.join(FAULT_KINDS)})"
+    )
+    s.add_argument("--stall", type=float, default=1.0, help="seconds a 'stall' fault freezes the PLC (default 1)")
+    s.add_argument("--disconnect", type=float, default=0.5, help="seconds a 'disconnect' fault unplugs a pty (default 0.5)")
+    s.add_argument("--switch-at", type=float, default=None, help="limit switches at +-MM from home (default: just beyond the range)")
+    s.add_argument("--range", type=float, default=None, help="travel the PLC accepts, +-MM (default: the robot's rail)")
+    s.add_argument("--natnet-port", type=int, default=1510, help="NatNet command port (default 1510, as Motive; 0: a free one)")
+    s.add_argument("--no-natnet", action="store_true", help="do not stream NatNet frames")
+    s.add_argument("--frame-rate", type=float, default=240.0, help="NatNet frames per second (default 240)")
+    s.add_argument("--dropout", type=float, default=0.0, help="probability a marker is occluded in a frame (default 0)")
+    s.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: run until Ctrl-C)")
+    s.add_argument("--ready-file", default=None, help="write the URL and NatNet SPEC as JSON here once serving")
+    s.set_defaults(func=run_serve)
+
+    i = inner.add_parser("identify", help="ask a bench PLC who it is and where its runners are (ID, STATUS)")
+    add_robot_options(i)
+    i.set_defaults(func=run_identify)
+    h = inner.add_parser("home", help="send a bench robot home (also clears a limit-switch FAULT)")
+    add_robot_options(h)
+    h.set_defaults(func=run_home)
+
+
+def run_serve(args) -> int:
+    from tendonlab.bench.virtual import VirtualBench
+
+    faults = [k.strip() for k in args.faults.split(",") if k.strip()]
+    bench = VirtualBench(
+        args.robot,
+        seed=args.seed,
+        transport="pty" if args.pty else "tcp",
+        host=args.host,
+        port=args.port,
+        speed=args.speed,
+        fault_rate=args.fault_rate,
+        faults=faults,
+        stall_s=args.stall,
+        disconnect_s=args.disconnect,
+        natnet=not args.no_natnet,
+        natnet_port=args.natnet_port,
+        frame_rate=args.frame_rate,
+        dropout=args.dropout,
+        range_mm=args.range,
+        switch_mm=args.switch_at,
+    )
+    stopping = []
+    previous = signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
+    bench.start()
+    try:
+        info = {"url": bench.url, "natnet": bench.natnet_spec, "robot": args.robot, "speed_mm_s": args.speed}
+        print(f"virtual bench: PLC on {bench.url} (robot SPEC bench:{bench.url})", flush=True)
+        if bench.natnet_spec:
+            print(f"virtual bench: NatNet on {bench.natnet_spec} (tracker SPEC {bench.natnet_spec})", flush=True)
+        if args.ready_file:
+            with open(args.ready_file, "w") as f:
+                json.dump(info, f)
+        deadline = None if args.duration is None else time.monotonic() + args.duration
+        while not stopping and (deadline is None or time.monotonic() < deadline):
+            time.sleep(0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        bench.stop()
+        signal.signal(signal.SIGTERM, previous)
+    print(json.dumps({"stats": bench.stats()}), file=sys.stderr)
+    return 0
+
+
+def run_identify(args) -> int:
+    robot = robot_from_args(args)
+    link = getattr(robot, "link", None)
+    if link is None:
+        raise ValueError(f"--robot {args.robot}: not a bench robot (use bench:URL)")
+    with robot:
+        print_json({"identity": robot.identity.__dict__, "status": link.status()})
+    return 0
+
+
+def run_home(args) -> int:
+    with robot_from_args(args) as robot:
+        robot.home()
+    print(f"{args.robot}: home")
+    return 0
