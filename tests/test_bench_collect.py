@@ -1,0 +1,99 @@
+"""``tendonlab collect`` end to end through the bench: the CLI's virtual bench and driver, the
+real serial and NatNet paths, faults injected, and a collection killed and resumed."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tendonlab.bench.virtual import VirtualBench
+from tendonlab.data.collection import action_grid, journal_path
+from tendonlab.data.formats import read_dataset
+
+LINK = "ack_timeout=0.1&done_margin=0.15&retries=8"
+
+
+def _cli(*args, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "tendonlab", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _wait_for(path: Path, timeout: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not path.exists() or not path.read_text().strip():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{path} did not appear within {timeout} s")
+        time.sleep(0.05)
+
+
+def test_cli_serve_and_collect_end_to_end(tmp_path):
+    ready = tmp_path / "ready.json"
+    server = _cli(
+        "bench", "serve", "--port", "0", "--natnet-port", "0", "--speed", "instant", "--fault-rate", "0.03",
+        "--stall", "0.25", "--disconnect", "0.2", "--frame-rate", "400", "--seed", "4", "--ready-file", str(ready),
+    )
+    try:
+        _wait_for(ready)
+        info = json.loads(ready.read_text())
+        out = tmp_path / "bench.parquet"
+        collect = _cli(
+            "collect", "--robot", f"bench:{info['url']}?{LINK}", "--tracker", info["natnet"], "--out", str(out),
+            "--step", "2.5", "--no-progress",
+        )
+        stdout, stderr = collect.communicate(timeout=120)
+        assert collect.returncode == 0, stderr
+        assert "wrote 61 rows" in stdout
+    finally:
+        server.send_signal(signal.SIGTERM)
+        _, server_err = server.communicate(timeout=20)
+    stats = json.loads(server_err.strip().splitlines()[-1])["stats"]
+    ds = read_dataset(out)
+    np.testing.assert_allclose(ds.actions, action_grid(3, 2.5, 10.0))
+    assert ds.metadata["frame"] == "tracker"
+    assert stats["moves_executed"] == 61 and stats["homes_executed"] == 62  # one home more, at the end
+    # The tips are the simulated structure's (straight home ~110 mm along z, in metres -> mm).
+    assert 95 < ds.tips[0, 2] < 111
+
+
+def test_killed_collection_resumes_without_duplicates_or_gaps(tmp_path):
+    out = tmp_path / "soak.csv"
+    journal = journal_path(out)
+    grid = action_grid(3, 1.0, 10.0)  # 331 actions
+    with VirtualBench(
+        "sim:structure1", speed=None, fault_rate=0.02, stall_s=0.25, disconnect_s=0.2, seed=9, frame_rate=400.0
+    ) as bench:
+        args = ["collect", "--robot", f"bench:{bench.url}?{LINK}", "--tracker", bench.natnet_spec, "--out", str(out), "--step", "1", "--no-progress"]
+        first = _cli(*args)
+        deadline = time.monotonic() + 90
+        while not journal.exists() or journal.read_text().count("\n") < 120:
+            assert first.poll() is None, first.communicate()[1]
+            assert time.monotonic() < deadline, "the collection made no progress"
+            time.sleep(0.02)
+        os.kill(first.pid, signal.SIGKILL)
+        first.communicate()
+        rows_at_kill = journal.read_text().count("\n") - 1
+        assert 0 < rows_at_kill < len(grid) and not out.exists()
+        second = _cli(*args)
+        _, err = second.communicate(timeout=180)
+        assert second.returncode == 0, err
+        log = list(bench.plc.log)
+        faults = bench.fault_stats.faults
+    ds = read_dataset(out)
+    assert not journal.exists()
+    np.testing.assert_allclose(ds.actions, grid)  # every action, once, in order
+    seqs = [(e.seq, e.verb) for e in log]
+    moves = [e for e in log if e.verb == "MOVE"]
+    # The move in flight when the process died may be executed again after the restart; no other.
+    assert len(grid) <= len(moves) <= len(grid) + 1
+    assert len(set(seqs)) == len(seqs)
+    assert faults > 0
+    # Each row is the pose the PLC last put the robot in for that action (noise 0.1 mm per axis).
+    truth = {tuple(np.round(e.position, 3)): np.array(e.tip) for e in moves}
+    err = np.array([np.linalg.norm(tip - truth[tuple(np.round(a, 3))]) for a, tip in zip(ds.actions, ds.tips)])
+    assert err.max() < 1.0
