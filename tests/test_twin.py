@@ -163,3 +163,19 @@ def test_cli_twin_reports_filled_nodes(tmp_path, capsys):
     assert_allclose(np.sort(table[:, :3], axis=0), np.sort(actions[drop], axis=0))
     assert np.linalg.norm(table[:, 3:] - MODEL.forward(table[:, :3]), axis=1).max() < 0.5
     assert main(["twin", str(path), "--filled", str(filled)]) == 2  # never overwrites
+
+
+def test_fill_does_not_smear_a_step_in_the_data():
+    # A grid whose rows with d1 >= 5 mm are all offset by 5 mm in x (like a marker that moved).
+    actions = action_grid(3, 0.5, 10.0)
+    offset = np.where(actions[:, :1] >= 5.0 - 1e-9, [5.0, 0.0, 0.0], 0.0)
+    tips = MODEL.forward(actions) + offset
+    gone = [i for i, a in enumerate(actions) if a[2] == 0 and a[1] == 3.0 and a[0] in (4.5, 5.0)]
+    keep = np.ones(len(actions), bool)
+    keep[gone] = False
+    twin = DataTwin(Dataset(actions[keep], tips[keep]), model=MODEL)
+    report = twin.fill_report()
+    assert report["filled_nodes"] == 2 and report["one_sided_fills"] >= 1
+    # Each filled node takes its own side of the step (a two-sided fit would be ~2.5 mm off).
+    err = np.linalg.norm(twin.predict(actions[gone]) - tips[gone], axis=1)
+    assert err.max() < 0.3

@@ -19,7 +19,11 @@ cables. :class:`DataTwin` gives the tip for any command on the rails:
    filled before interpolating: a least-squares quadratic in the *bending vector*
    ``b = sum_i d_i e_i`` through the 12 nearest measured lattice nodes (growing the
    neighbourhood until it holds enough nodes). In ``b`` the canonical grid is one triangular
-   lattice across all three faces, so nodes at face edges have neighbours on both sides. The
+   lattice across all three faces, so nodes at face edges have neighbours on both sides. Where
+   that fit is more than twice as rough as the typical fill (its neighbourhood straddles a step
+   in the data, such as the offset in the ARM-Lab collection described in
+   ``docs/results-realdata.md``), each of the six closed half-planes through the node bounded by a
+   grid line is fitted instead (radius 3 steps) and the smoothest kept ("one-sided" fills). The
    filled nodes are listed by :meth:`DataTwin.fill_report`.
 
 Optional non-idealities, seeded: ``noise_std`` (mm, Gaussian per axis on every
@@ -46,6 +50,12 @@ _MIN_FIT_NODES = 9
 #: Neighbourhood radii tried in turn, in grid steps of the bending vector: 1.75 holds the 12
 #: nearest lattice nodes (distances 1 and sqrt 3), the best of those tried on the ARM-Lab leave-out.
 _FIT_RADII = (1.75, 2.01, 3.01, 4.01, 6.01, 10.01)
+#: A fill whose residual RMS exceeds this many times the typical one straddles a step in the data.
+_STEP_FACTOR = 2.0
+#: Measured nodes sampled to learn the typical roughness of a fill.
+_TYPICAL_SAMPLE = 500
+#: Radius (grid steps) of the half-plane fits tried for those: a half of it holds ~19 nodes.
+_HALF_PLANE_RADIUS = 3.01
 #: Below this fraction of measured grid nodes the data is not a grid with gaps: refuse it.
 _MIN_MEASURED_FRACTION = 0.5
 #: Tolerance (in steps) for an action to count as a grid node.
@@ -61,11 +71,18 @@ def _grid_step(actions: np.ndarray) -> float:
     return round(float(np.min(np.diff(values))), 9)
 
 
-def _quadratic_at_origin(rel: np.ndarray, values: np.ndarray) -> np.ndarray | None:
-    """Value at 0 of the least-squares quadratic through ``values`` at 2-D offsets ``rel``; None if rank-deficient."""
+def _quadratic_fit(rel: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """Least-squares quadratic through ``values`` ``(m, 3)`` at 2-D offsets ``rel`` ``(m, 2)``.
+
+    Returns its value at the origin and the RMS of the residual norms (mm), or None when the
+    offsets do not determine a quadratic (rank-deficient).
+    """
     X = np.column_stack([np.ones(len(rel)), rel, rel[:, 0] ** 2, rel[:, 0] * rel[:, 1], rel[:, 1] ** 2])
     coef, _, rank, _ = np.linalg.lstsq(X, values, rcond=1e-8)
-    return coef[0] if rank == X.shape[1] else None
+    if rank < X.shape[1]:
+        return None
+    resid = X @ coef - values
+    return coef[0], float(np.sqrt(np.mean(np.sum(resid * resid, axis=1))))
 
 
 class GridTwinData:
@@ -137,9 +154,11 @@ class GridTwinData:
         return nodes @ dirs
 
     def _fill(self, tips: np.ndarray) -> np.ndarray:
+        """Fill the missing nodes; see the module docstring (step 3) for the method."""
         from scipy.spatial import cKDTree
 
         missing = np.flatnonzero(~np.isfinite(tips[:, 0]))
+        self.fill_kind = np.zeros(0, dtype="<U10")
         if len(missing) == 0:
             return tips
         have = np.flatnonzero(np.isfinite(tips[:, 0]))
@@ -148,23 +167,58 @@ class GridTwinData:
         b = self._bend_coords(self.nodes)
         tree = cKDTree(b[have])
         filled = tips.copy()
-        self.fill_radius = np.zeros(len(missing))
+        rms = np.full(len(missing), np.nan)
+        kind = np.full(len(missing), "quadratic", dtype="<U10")
         for n, node in enumerate(missing):
-            value = None
+            fit = None
             for radius in _FIT_RADII:
                 near = tree.query_ball_point(b[node], radius)
                 if len(near) < _MIN_FIT_NODES:
                     continue
-                value = _quadratic_at_origin(b[have[near]] - b[node], tips[have[near]])
-                if value is not None:  # None: the neighbours do not pin a quadratic down (all on a line)
+                fit = _quadratic_fit(b[have[near]] - b[node], tips[have[near]])
+                if fit is not None:  # None: the neighbours do not pin a quadratic down (all on a line)
                     break
-            if value is None:
-                _, near = tree.query(b[node], k=min(len(have), 4 * _MIN_FIT_NODES))
-                value = tips[have[np.atleast_1d(near)[:3]]].mean(axis=0)  # last resort: the 3 nearest nodes
-                radius = float("inf")
-            filled[node] = value
-            self.fill_radius[n] = radius
+            if fit is None:
+                _, near = tree.query(b[node], k=min(len(have), 3))
+                filled[node] = tips[have[np.atleast_1d(near)]].mean(axis=0)  # last resort: the 3 nearest nodes
+                kind[n] = "nearest"
+                continue
+            filled[node], rms[n] = fit
+        # A neighbourhood that straddles a step in the data (see docs/results-realdata.md) fits
+        # far worse than the typical one. For those, fit each closed half-plane through the node
+        # (bounded by a grid line, six of them) and keep the best: the side without the step.
+        typical = self._typical_rms(tree, b, have, tips)
+        rough = np.flatnonzero(rms > _STEP_FACTOR * typical)
+        normals = self._bend_coords(np.eye(3, dtype=np.int64)) @ np.array([[0.0, -1.0], [1.0, 0.0]])  # perpendicular to each e_k
+        for n in rough:
+            node = missing[n]
+            near = np.asarray(tree.query_ball_point(b[node], _HALF_PLANE_RADIUS))
+            rel = b[have[near]] - b[node]
+            best = (rms[n], filled[node])
+            for normal in np.concatenate([normals, -normals]):
+                side = rel @ normal >= -1e-9
+                if side.sum() < _MIN_FIT_NODES:
+                    continue
+                fit = _quadratic_fit(rel[side], tips[have[near[side]]])
+                if fit is not None and fit[1] < best[0]:
+                    best = (fit[1], fit[0])
+            if best[0] < rms[n]:
+                filled[node], rms[n], kind[n] = best[1], best[0], "one-sided"
+        self.fill_kind = kind
         return filled
+
+    @staticmethod
+    def _typical_rms(tree, b: np.ndarray, have: np.ndarray, tips: np.ndarray) -> float:
+        """Median residual RMS of the same fit at (up to 500, evenly spread) measured nodes, each left out."""
+        rms = []
+        for k in range(0, len(have), max(1, len(have) // _TYPICAL_SAMPLE)):
+            node = have[k]
+            near = [j for j in tree.query_ball_point(b[node], _FIT_RADII[0]) if j != k]
+            if len(near) >= _MIN_FIT_NODES:
+                fit = _quadratic_fit(b[have[near]] - b[node], tips[have[near]])
+                if fit is not None:
+                    rms.append(fit[1])
+        return float(np.median(rms)) if rms else float("nan")
 
     @property
     def filled_nodes(self) -> np.ndarray:
@@ -294,7 +348,10 @@ class DataTwin(Robot):
             "grid_nodes": int(len(self.grid.nodes)),
             "measured_nodes": int(self.grid.measured_nodes.sum()),
             "filled_nodes": int(len(filled)),
-            "fill_method": "least-squares quadratic in the bending vector over the 12 nearest measured lattice nodes (1.75 steps; grown if too few)",
+            "fill_method": "least-squares quadratic in the bending vector over the 12 nearest measured lattice nodes "
+            "(1.75 steps; grown if too few); one-sided (best closed half-plane, 3 steps) where that fit is rough",
+            "one_sided_fills": int((self.grid.fill_kind == "one-sided").sum()),
+            "nearest_fills": int((self.grid.fill_kind == "nearest").sum()),
             "filled_actions_mm": np.round(listed, 6).tolist(),
         }
 
