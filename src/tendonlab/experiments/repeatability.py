@@ -1,0 +1,382 @@
+"""Experiment 1: repeatability and homing (thesis sections 5.2 and 6.1, Figs 6.1-6.4, Table 6.1).
+
+Part 1, homing (:func:`homing_test`): from the straight home, measure the tip (the first home,
+ground truth), then ``moves`` random moves each followed by home, the tip measured at each home;
+the errors are the Euclidean distances of the homes to the first one (mean, max, min; Figs
+6.1-6.3 plot the homes and the errors).
+
+Part 2, shape (:func:`shape_test`): with six markers along the backbone, measure them at the
+first home and fit the straight line through them (the ground truth of Fig. 6.4), then move up,
+down, left and right, each followed by home, and measure the markers there; the shape error of
+a motion is the mean distance of its markers from the straight line (Table 6.1).
+
+Directions: the robot lies horizontal and "up" is the bending direction of cable 1 alone (its
+angle psi_1, 90 degrees in the base frame); down is opposite, left and right are at +-90
+degrees. Each motion pulls the cables ``amplitude * (c_i - min c) / (max c - min c)`` with
+``c_i = cos(psi_i - direction)``: the canonical bend (one cable at zero) of that direction with
+the largest pull on the rail (up = (10, 0, 0), down = (0, 10, 10), right = (5, 0, 10), left =
+(5, 10, 0) mm for the thesis robot).
+
+Any :class:`~tendonlab.robots.Robot` with ``measure`` (and ``measure_markers`` for part 2) runs
+it: simulated structures, a data twin, or the bench (``bench:URL --tracker natnet:HOST``).
+The reproduce step (key ``repeatability``, order 5) runs it on ``sim:structure1..3``, next to the
+thesis's numbers, and on structure 1 through the virtual bench's serial and NatNet paths.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
+from tendonlab.plotting import new_figure, save
+from tendonlab.robots.base import Robot
+
+#: The thesis's numbers (section 6.1): homing errors (mm), the box the homes fit in (mm), Table 6.1.
+THESIS = {
+    "structure1": {
+        "homing": {"mean": 0.62, "max": 1.1, "min": 0.05},
+        "box_mm": "1 x 1 x 1",
+        "shape": {"up": 5.8915, "down": 4.8787, "left": 5.5428, "right": 5.0262, "average": 5.3348},
+        "fig": "Fig. 6.1",
+    },
+    "structure2": {
+        "homing": {"mean": 21.6, "max": 33.2, "min": 11.9},
+        "box_mm": "8 x 25 x 30",
+        "shape": {"up": 10.1958, "down": 13.4241, "left": 12.8526, "right": 12.7513, "average": 12.3060},
+        "fig": "Fig. 6.2",
+    },
+    "structure3": {
+        "homing": {"mean": 30.57, "max": 50.94, "min": 10.19},
+        "box_mm": "15 x 50 x 40",
+        "shape": {"up": 6.7348, "down": 16.0505, "left": 8.2937, "right": 9.0044, "average": 10.0209},
+        "fig": "Fig. 6.3",
+    },
+}
+#: Bending direction of each motion relative to cable 1's angle (rad).
+MOTIONS = {"up": 0.0, "down": np.pi, "left": np.pi / 2, "right": -np.pi / 2}
+STRUCTURE_COLOURS = {"structure1": "tab:red", "structure2": "tab:green", "structure3": "tab:blue"}
+
+
+# ------------------------------------------------------------------------------ geometry
+def cable_angles(robot: Robot) -> np.ndarray:
+    """``(n,)`` rad: the cable angles of the robot's model, or the thesis layout (90 deg + 120 deg steps)."""
+    model = getattr(robot, "model", None)
+    angles = getattr(model, "cable_angles", None)
+    if angles is not None:
+        return np.asarray(angles, dtype=float)
+    n = robot.n_cables
+    return np.pi / 2 + 2 * np.pi * np.arange(n) / n
+
+
+def motion_command(angles: np.ndarray, direction: float, amplitude: float) -> np.ndarray:
+    """``(n,)`` mm: the canonical pull bending towards ``direction`` (rad about z), max ``amplitude``."""
+    c = np.cos(np.asarray(angles) - direction)
+    span = c.max() - c.min()
+    return np.round(amplitude * (c - c.min()) / span, 6)
+
+
+def shape_commands(robot: Robot, amplitude: float | None = None) -> dict[str, np.ndarray]:
+    """The four motions of part 2: ``{"up": (n,), "down": ..., "left": ..., "right": ...}`` mm."""
+    amplitude = robot.rails.max_displacement if amplitude is None else float(amplitude)
+    if not 0 < amplitude <= robot.rails.max_displacement:
+        raise ValueError(f"amplitude {amplitude} mm must be in (0, {robot.rails.max_displacement}] mm (the rail)")
+    angles = cable_angles(robot)
+    up = angles[0]
+    return {name: motion_command(angles, up + offset, amplitude) for name, offset in MOTIONS.items()}
+
+
+def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares line through ``(k, 3)`` points (NaN rows ignored): ``(centroid, unit direction)``."""
+    p = points[np.isfinite(points).all(axis=1)]
+    if len(p) < 2:
+        raise ValueError(f"a straight line needs at least 2 visible markers, got {len(p)}")
+    centroid = p.mean(axis=0)
+    _, _, vt = np.linalg.svd(p - centroid)
+    direction = vt[0] if vt[0] @ (p[-1] - p[0]) >= 0 else -vt[0]
+    return centroid, direction
+
+
+def line_distances(points: np.ndarray, line: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """``(k,)`` mm: distance of each point from the line (NaN for occluded markers)."""
+    centroid, direction = line
+    rel = points - centroid
+    return np.linalg.norm(rel - np.outer(rel @ direction, direction), axis=1)
+
+
+# ------------------------------------------------------------------------------ part 1
+@dataclass
+class HomingResult:
+    """``first`` ``(3,)`` the first home; ``homes`` ``(N, 3)``; ``actions`` ``(N, n)``; mm."""
+
+    first: np.ndarray
+    homes: np.ndarray
+    actions: np.ndarray
+    robot: str = ""
+
+    @property
+    def errors(self) -> np.ndarray:
+        return np.linalg.norm(self.homes - self.first, axis=1)
+
+    @property
+    def box(self) -> np.ndarray:
+        """``(3,)`` mm: the extent of the home points per axis (the thesis's "cube")."""
+        pts = np.vstack([self.first, self.homes])
+        return pts.max(axis=0) - pts.min(axis=0)
+
+    def summary(self) -> dict:
+        e = self.errors
+        return {
+            "moves": int(len(e)),
+            "mean_mm": round(float(e.mean()), 4),
+            "max_mm": round(float(e.max()), 4),
+            "min_mm": round(float(e.min()), 4),
+            "std_mm": round(float(e.std()), 4),
+            "box_mm": np.round(self.box, 3).tolist(),
+        }
+
+
+def random_moves(n: int, rails, rng: np.random.Generator) -> np.ndarray:
+    """``(n, n_cables)`` mm: uniform pulls on the rail made canonical (smallest at zero)."""
+    d = rng.uniform(0.0, rails.max_displacement, (n, rails.n_cables))
+    return np.round(d - d.min(axis=1, keepdims=True), 4)
+
+
+def homing_test(robot: Robot, moves: int = 100, *, seed: int | np.random.Generator | None = 0, progress: bool = False) -> HomingResult:
+    """Part 1 on a connected robot (see the module docstring)."""
+    if int(moves) != moves or moves < 1:
+        raise ValueError(f"moves must be a positive integer, got {moves}")
+    rng = np.random.default_rng(seed)
+    actions = random_moves(int(moves), robot.rails, rng)
+    robot.home()
+    first = np.asarray(robot.measure(), dtype=float)
+    homes = np.empty((len(actions), 3))
+    iterator = range(len(actions))
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc=f"homing test on {robot.name}", unit="move")
+    for i in iterator:
+        robot.move(actions[i])
+        robot.home()
+        homes[i] = robot.measure()
+    return HomingResult(first, homes, actions, robot.name)
+
+
+# ------------------------------------------------------------------------------ part 2
+@dataclass
+class ShapeResult:
+    """``reference`` ``(k, 3)`` markers at the first home; ``shapes[motion]`` ``(k, 3)`` after it."""
+
+    reference: np.ndarray
+    shapes: dict[str, np.ndarray]
+    commands: dict[str, np.ndarray]
+    robot: str = ""
+    line: tuple = field(default=None)
+
+    def __post_init__(self) -> None:
+        if self.line is None:
+            self.line = fit_line(self.reference)
+
+    def distances(self, motion: str) -> np.ndarray:
+        return line_distances(self.shapes[motion], self.line)
+
+    def summary(self) -> dict:
+        per = {m: round(float(np.nanmean(self.distances(m))), 4) for m in self.shapes}
+        worst = {m: round(float(np.nanmax(self.distances(m))), 4) for m in self.shapes}
+        return {
+            "mean_distance_mm": per,
+            "max_distance_mm": worst,
+            "average_mm": round(float(np.mean(list(per.values()))), 4),
+            "reference_straightness_mm": round(float(np.nanmean(line_distances(self.reference, self.line))), 4),
+            "occluded_markers": int(sum(int((~np.isfinite(s).all(axis=1)).sum()) for s in self.shapes.values())),
+        }
+
+
+def shape_test(robot: Robot, *, amplitude: float | None = None) -> ShapeResult:
+    """Part 2 on a connected robot (see the module docstring)."""
+    commands = shape_commands(robot, amplitude)
+    robot.home()
+    reference = np.asarray(robot.measure_markers(), dtype=float)
+    shapes = {}
+    for name, command in commands.items():
+        robot.move(command)
+        robot.home()
+        shapes[name] = np.asarray(robot.measure_markers(), dtype=float)
+    return ShapeResult(reference, shapes, commands, robot.name)
+
+
+# ------------------------------------------------------------------------------ plots
+def plot_homing(result: HomingResult, path, *, title: str) -> Path:
+    """Figs 6.1-6.3: the home points (left, first home marked) and the errors (right)."""
+    fig = new_figure((11.0, 4.6))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    h = result.homes
+    ax.scatter(h[:, 0], h[:, 1], h[:, 2], s=8, c="tab:blue", label="homes after a move")
+    ax.scatter(*result.first, s=50, c="black", marker="x", label="first home (ground truth)")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z [mm]")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title("measured home positions")
+    ax2 = fig.add_subplot(1, 2, 2)
+    e = result.errors
+    ax2.plot(np.arange(1, len(e) + 1), e, "o-", ms=3, lw=0.8)
+    ax2.axhline(e.mean(), color="tab:red", lw=1, label=f"mean {e.mean():.2f} mm")
+    ax2.set_xlabel("move")
+    ax2.set_ylabel("distance to the first home [mm]")
+    ax2.legend()
+    ax2.grid(alpha=0.3)
+    ax2.set_title("homing error")
+    fig.suptitle(title)
+    return save(fig, path)
+
+
+def plot_shapes(results: dict[str, ShapeResult], path, *, title: str = "Shapes in the home position") -> Path:
+    """Fig. 6.4: per motion, each structure's markers after homing: distance from the straight
+    line against position along it (the black line is the straight ground truth)."""
+    fig = new_figure((9.0, 6.4))
+    axes = fig.subplots(2, 2, sharex=True, sharey=True)
+    for ax, motion in zip(axes.ravel(), MOTIONS):
+        ax.axhline(0.0, color="black", lw=1.5)
+        for name, res in results.items():
+            centroid, direction = res.line
+            start = np.nanmin((res.reference - centroid) @ direction)  # the first marker at home
+            along = (res.shapes[motion] - centroid) @ direction - start
+            ax.plot(along, res.distances(motion), "o-", color=STRUCTURE_COLOURS.get(name, None), ms=4, label=name)
+        ax.set_title(f"after {motion}")
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("along the straight line, from the first marker [mm]")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("distance from the line [mm]")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(title)
+    return save(fig, path)
+
+
+# ------------------------------------------------------------------------------ runs
+def run_experiment(
+    make: Callable[[], Robot], *, moves: int = 100, seed: int = 0, shape: bool = True, progress: bool = False,
+    amplitude: float | None = None,
+) -> tuple[HomingResult, ShapeResult | None]:
+    """Both parts, each on a fresh connection from ``make()`` (a fresh simulated robot starts
+    straight, as the thesis's structures did when the markers were mounted for part 2)."""
+    with make() as robot:
+        homing = homing_test(robot, moves, seed=seed, progress=progress)
+    result_shape = None
+    if shape:
+        with make() as robot:
+            result_shape = shape_test(robot, amplitude=amplitude)
+    return homing, result_shape
+
+
+def write_results(out: Path, homing: HomingResult, shape: ShapeResult | None, config: dict) -> dict:
+    """``results.json`` (summary, every home and marker) and ``config.json`` in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    results = {
+        "homing": {**homing.summary(), "first_mm": homing.first.tolist(), "homes_mm": homing.homes.tolist(),
+                   "actions_mm": homing.actions.tolist(), "errors_mm": homing.errors.tolist()},
+    }
+    if shape is not None:
+        results["shape"] = {
+            **shape.summary(),
+            "commands_mm": {k: v.tolist() for k, v in shape.commands.items()},
+            "reference_mm": np.where(np.isfinite(shape.reference), shape.reference, None).tolist(),
+            "markers_mm": {k: np.where(np.isfinite(v), v, None).tolist() for k, v in shape.shapes.items()},
+        }
+    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+    return results
+
+
+def _structure_run(name: str, seed: int, moves: int) -> tuple[HomingResult, ShapeResult]:
+    from tendonlab.robots import make_robot
+
+    seeds = iter(np.random.SeedSequence(seed).spawn(2))
+    return run_experiment(lambda: make_robot(f"sim:{name}", seed=np.random.default_rng(next(seeds))), moves=moves, seed=seed)
+
+
+def _bench_run(seed: int, moves: int) -> tuple[HomingResult, ShapeResult, dict]:
+    """Structure 1 behind the virtual bench: PLC on TCP (instant motors), tip over NatNet."""
+    from tendonlab.bench.virtual import VirtualBench
+    from tendonlab.robots.bench import BenchRobot
+
+    with VirtualBench("sim:structure1", seed=seed, speed=None, frame_rate=500.0, keep_log=False) as bench:
+        homing, shape = run_experiment(lambda: BenchRobot(bench.url, tracker=bench.natnet_spec), moves=moves, seed=seed)
+        stats = bench.stats()
+    return homing, shape, stats
+
+
+def _run(ctx: Context) -> StepResult:
+    moves = 100
+    seeds = [ctx.seed] if ctx.quick else [ctx.seed + k for k in range(5)]
+    rows: list[Row] = []
+    figs: list[Figure] = []
+    metrics: dict = {"moves": moves, "seeds": seeds}
+    shapes_first: dict[str, ShapeResult] = {}
+    for name, thesis in THESIS.items():
+        runs = [_structure_run(name, s, moves) for s in seeds]
+        homing0, shape0 = runs[0]
+        shapes_first[name] = shape0
+        h = np.array([[r[0].errors.mean(), r[0].errors.max(), r[0].errors.min()] for r in runs])
+        sh = {m: np.array([np.nanmean(r[1].distances(m)) for r in runs]) for m in MOTIONS}
+        avg = np.mean([sh[m] for m in MOTIONS], axis=0)
+        box = np.mean([r[0].box for r in runs], axis=0)
+        metrics[name] = {
+            "homing_mean_mm": round(float(h[:, 0].mean()), 3),
+            "homing_max_mm": round(float(h[:, 1].mean()), 3),
+            "homing_min_mm": round(float(h[:, 2].mean()), 3),
+            "homing_mean_std_over_seeds_mm": round(float(h[:, 0].std()), 3),
+            "box_mm": np.round(box, 2).tolist(),
+            "shape_mm": {m: round(float(v.mean()), 3) for m, v in sh.items()},
+            "shape_average_mm": round(float(avg.mean()), 3),
+        }
+        note = f"mean of {len(seeds)} seeds" if len(seeds) > 1 else f"seed {seeds[0]}"
+        th = thesis["homing"]
+        rows += [
+            Row(f"{name}: homing error mean", float(h[:, 0].mean()), th["mean"], "mm", note),
+            Row(f"{name}: homing error max", float(h[:, 1].mean()), th["max"], "mm", note),
+            Row(f"{name}: homing error min", float(h[:, 2].mean()), th["min"], "mm", note),
+            Row(f"{name}: box of the homes (x, y, z)", " x ".join(f"{v:.1f}" for v in box), thesis["box_mm"], "mm", "thesis axes unknown"),
+        ]
+        for m in MOTIONS:
+            rows.append(Row(f"{name}: shape after {m} (Table 6.1)", float(sh[m].mean()), thesis["shape"][m], "mm", note))
+        rows.append(Row(f"{name}: shape average (Table 6.1)", float(avg.mean()), thesis["shape"]["average"], "mm", note))
+        file = f"fig6_{name[-1]}_homing_{name}.png"
+        plot_homing(homing0, ctx.path(file), title=f"Homing of simulated {name} ({moves} moves, seed {seeds[0]})")
+        figs.append(Figure(file, f"Homing of simulated {name}: home points and their distance to the first home", thesis["fig"]))
+    plot_shapes(shapes_first, ctx.path("fig6_4_shapes_home.png"))
+    figs.append(Figure("fig6_4_shapes_home.png", "Shapes of the simulated structures at home after up, down, left, right", "Fig. 6.4"))
+
+    # The same experiment through the bench's code path: serial protocol + NatNet, virtual bench.
+    started = time.perf_counter()
+    homing_b, shape_b, stats = _bench_run(ctx.seed, moves)
+    seconds = time.perf_counter() - started
+    hb = homing_b.summary()
+    metrics["structure1_virtual_bench"] = {**hb, "shape_average_mm": shape_b.summary()["average_mm"], "seconds": round(seconds, 2),
+                                           "plc_commands": stats["commands_received"], "natnet_frames": stats["natnet_frames"]}
+    rows += [
+        Row("structure1 via the virtual bench (serial + NatNet): homing mean", hb["mean_mm"], 0.62, "mm", f"{seconds:.1f} s, instant motors"),
+        Row("structure1 via the virtual bench: shape average", shape_b.summary()["average_mm"], 5.3348, "mm", ""),
+    ]
+    text = (
+        "Each simulated structure homes 100 times after a random canonical move; the error is the distance "
+        "of each home to the first one. Then up, down, left and right (each the largest canonical pull of that "
+        "direction), each followed by home, with six backbone markers; the shape error is their mean distance "
+        "from the straight line fitted to the markers at the first home. The presets' non-idealities were tuned to "
+        "the thesis's homing errors, so the homing rows check the tuning; the shape rows are a consequence of it. "
+        "The thesis's structure-1 shape error (5.3 mm) is much larger than its own structure-1 homing error at the "
+        "tip (0.62 mm): its shape measurement (reflective tape, line fit) had errors of several mm that no "
+        "simulated structure reproduces. The last rows run the same experiment on structure 1 behind the virtual "
+        "bench, through the PLC protocol over TCP and the NatNet stream."
+    )
+    return StepResult(metrics, rows, figs, text=text, artifacts={"shapes": shapes_first})
+
+
+REPRODUCE = Step(key="repeatability", title="Experiment 1: repeatability and homing (section 6.1, Table 6.1)", order=5, run=_run)
