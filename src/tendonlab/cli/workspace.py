@@ -42,7 +42,7 @@ def add_compare_parser(inner) -> None:
     )
     c.add_argument("--data", required=True, metavar="FILE", help="measured dataset (.parquet, .csv, ARM-Lab .csv/.txt)")
     c.add_argument("--format", choices=FORMATS, default=None, help="format of FILE (default: from the file)")
-    c.add_argument("--model", default="cc", metavar="SPEC", help="model to compare with (default cc, the nominal model)")
+    c.add_argument("--model", default="cc", metavar="SPEC", help="model to compare with (default cc, the nominal model; cc:CAL.json, sim:..., twin:PATH)")
     c.add_argument("--holdout", type=float, default=0.1, help="fraction of rows kept out of the calibration (default 0.1)")
     c.add_argument("--seed", type=int, default=0, help="seed of the held-out split (default 0)")
     c.add_argument("--out", default="workspace_compare", help="output folder (default ./workspace_compare)")
@@ -55,7 +55,13 @@ def run_compare(args) -> int:
     from tendonlab.experiments.workspace_compare import compare_workspaces, table, write_outputs
 
     dataset = read_dataset(args.data, format=args.format)
-    result = compare_workspaces(dataset, model_from_spec(args.model), holdout=args.holdout, seed=args.seed)
+    if args.model.startswith("twin:"):
+        from tendonlab.robots import make_robot
+
+        model = make_robot(args.model)  # the twin itself maps displacements to tips (forward = predict)
+    else:
+        model = model_from_spec(args.model)
+    result = compare_workspaces(dataset, model, holdout=args.holdout, seed=args.seed)
     files = write_outputs(result, args.out)
     if args.json:
         print_json({**result.summary, "files": {k: str(Path(args.out) / v) for k, v in files.items()}})
