@@ -355,6 +355,11 @@ class BenchRobot(Robot):
         self.link.open()
         try:
             ident = self.link.identify()
+            if ident.protocol.split(".")[0] != P.PROTOCOL_VERSION.split(".")[0]:
+                raise BenchError(
+                    f"bench PLC at {self.url}: speaks protocol {ident.protocol}, this driver {P.PROTOCOL_VERSION} "
+                    "(docs/bench-protocol.md); refusing to drive it"
+                )
             if ident.motors != self.rails.n_cables:
                 raise BenchError(f"bench PLC at {self.url}: has {ident.motors} motors, this robot has {self.rails.n_cables} cables")
             if ident.range_mm + 1e-9 < self.rails.max_displacement:
