@@ -78,6 +78,9 @@ def test_refuses_to_overwrite_and_bad_inputs(server, tmp_path):
         download_armlab(tmp_path / "f", url=f"{server}/missing.txt", progress=False)
     with pytest.raises(DownloadError, match="not a readable ARM-Lab file"):
         download_armlab(tmp_path / "g", url=f"{server}/broken.txt", progress=False)
+    kept = json.loads((tmp_path / "g" / "download.json").read_text())
+    assert kept["converted"] is None and "columns" in kept["error"]
+    assert (tmp_path / "g" / "Dataset-Actions-Positions.txt").read_text() == "0,0,1,2\n"
     with pytest.raises(DownloadError, match="needs internet"):
         download_armlab(tmp_path / "h", url="http://127.0.0.1:1/nothing.txt", timeout=2, progress=False)
 

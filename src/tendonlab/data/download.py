@@ -100,7 +100,16 @@ def download_armlab(
     try:
         dataset = read_dataset(raw, format="armlab")
     except DatasetError as exc:
-        raise DownloadError(f"{url}: downloaded, but not a readable ARM-Lab file: {exc}") from exc
+        # Keep what was fetched (it passed the digest check, if any) and say so in the manifest.
+        manifest_path.write_text(
+            json.dumps(
+                {"url": url, "sha256": digest, "expected_sha256": expected, "verified": expected is not None,
+                 "files": {"raw": str(raw)}, "converted": None, "error": str(exc)},
+                indent=2,
+            )
+            + "\n"
+        )
+        raise DownloadError(f"{url}: downloaded to {raw}, but not a readable ARM-Lab file: {exc}") from exc
     dataset.metadata.update({"source": url, "sha256": digest, "downloaded": now_iso()})
     dataset.save(converted)
     manifest = {
