@@ -315,19 +315,19 @@ class ReachableSurface:
 def surface_for(robot, *, step: float = 0.1) -> ReachableSurface:
     """The reachable surface of a robot: its model's exact one, its data, or a forward sampling.
 
-    Order: ``robot.reachable_surface()`` if it has one; a model with ``inverse`` (simulated and
-    constant-curvature robots: the model surface, without the structure's non-idealities); a
-    ``dataset`` (a data twin: its measured tips); else the robot's model forward on the canonical
+    Order: ``robot.reachable_surface()`` if it has one; a ``dataset`` (a data twin: its measured
+    tips); a model with ``inverse`` (simulated and constant-curvature robots: the model surface,
+    without the structure's non-idealities); else the robot's model forward on the canonical
     grid at ``step`` mm.
     """
     if hasattr(robot, "reachable_surface"):
         return robot.reachable_surface()
-    model = getattr(robot, "model", None)
-    if model is not None and hasattr(model, "inverse"):
-        return ReachableSurface.from_model(model)
     dataset = getattr(robot, "dataset", None)
     if dataset is not None and hasattr(dataset, "tips"):
         return ReachableSurface.from_points(dataset.tips)
+    model = getattr(robot, "model", None)
+    if model is not None and hasattr(model, "inverse"):
+        return ReachableSurface.from_model(model)
     if model is not None and hasattr(model, "forward"):
         from tendonlab.data.collection import action_grid
 

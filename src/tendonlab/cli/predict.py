@@ -1,0 +1,67 @@
+"""``tendonlab predict``: commands (d1..dn, mm) for targets (x,y,z, mm) from any controller SPEC."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from tendonlab.cli._common import print_json
+
+
+def add_controller_option(parser, *, required: bool = True) -> None:
+    parser.add_argument(
+        "--controller", required=required, metavar="SPEC",
+        help="controller: model:PATH (learned model, option ?refine=K), cc (nominal constant-curvature IK, base frame), "
+             "cc:CALIBRATION.json (calibrated IK, tracker frame), agent:PATH (RL agent) ...",
+    )
+    parser.add_argument("--nearest", action="store_true",
+                        help="aim targets far outside the workspace at their nearest reachable point instead of refusing them")
+    parser.add_argument("--max-distance", type=float, default=10.0,
+                        help="refuse targets farther than this from the reachable workspace, mm (default 10)")
+
+
+def controller_from_args(args, robot=None):
+    """The controller a SPEC names (learned and analytic kinds registered here, torch-free)."""
+    import tendonlab.control.analytic  # noqa: F401  (registers cc)
+    import tendonlab.control.supervised  # noqa: F401  (registers model)
+    from tendonlab.control import make_controller
+
+    options = {"nearest": args.nearest, "max_distance": args.max_distance}
+    if robot is not None:
+        options["robot"] = robot
+    return make_controller(args.controller, **options)
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "predict",
+        help="cable displacements for target points from a controller",
+        description=(
+            "Read targets (CSV x,y,z in mm, in the frame of the data the controller was made for; header optional) "
+            "and write the commands (CSV d1,d2,d3 in mm, one row per target). NaN targets and targets farther than "
+            "--max-distance from the reachable workspace are refused naming the row, unless --nearest."
+        ),
+    )
+    add_controller_option(p)
+    p.add_argument("--targets", required=True, metavar="FILE", help="CSV of targets x,y,z (mm)")
+    p.add_argument("--out", required=True, metavar="FILE", help="CSV to write: d1..dn (mm)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from tendonlab.data.tables import action_columns, write_table
+    from tendonlab.trajectories import check_targets, load_trajectory
+
+    out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        raise ValueError(f"--out {out}: exists already; pass --overwrite to replace it")
+    targets = check_targets(load_trajectory(args.targets).points)
+    controller = controller_from_args(args)
+    started = time.perf_counter()
+    commands = controller.predict(targets)
+    seconds = time.perf_counter() - started
+    write_table(out, commands, action_columns(commands.shape[1]))
+    print_json({"controller": controller.name, "targets": len(targets), "out": str(out), "seconds": round(seconds, 4),
+                "per_target_ms": round(1e3 * seconds / len(targets), 4)})
+    return 0

@@ -1,0 +1,120 @@
+"""Closed-loop feedback (the thesis's proposed future work) and the canonical Gauss-Newton step.
+
+:func:`canonical_step` is the one correction rule used everywhere a command is improved from a
+tip error: the measured tip in :class:`FeedbackController`, a model's predicted tip in the
+supervised model's refinement and the residual model's inverse. It works in the *canonical*
+coordinates (the smallest cable stays at zero): the free cables move by damped least squares on
+the Jacobian columns of those cables, the result is made canonical again (subtract its minimum:
+crossing onto a neighbouring face of the actuation cube) and the step is shortened, never the
+command clipped, so that no cable leaves its rail.
+
+:class:`FeedbackController` wraps any controller: it sends the inner controller's command,
+measures, and makes up to ``K`` corrective moves ``d <- d + step(J(d), target - tip)`` with the
+Jacobian of a forward model (a learned one's, or the constant-curvature model's), stopping when
+the measured error is below ``tol`` mm or stops improving (then it goes back to the best command
+seen).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tendonlab.control.base import Controller, ControllerError, Reach
+from tendonlab.rails import Rails
+
+
+def canonical_step(d: np.ndarray, J: np.ndarray, error: np.ndarray, rails: Rails, *, damping: float = 1e-3, gain: float = 1.0) -> np.ndarray:
+    """One damped Gauss-Newton correction of canonical commands, kept on the rails.
+
+    ``d``: ``(N, n)`` mm canonical commands; ``J``: ``(N, 3, n)`` d(tip)/d(d) at ``d``;
+    ``error``: ``(N, 3)`` mm, target minus tip. Returns new canonical ``(N, n)`` mm commands.
+    ``damping`` (mm^2 per mm^2 of gain) regularises nearly singular Jacobians (the straight pose).
+    """
+    d = np.atleast_2d(d)
+    N, n = d.shape
+    out = np.empty_like(d)
+    low = np.argmin(d, axis=1)
+    for i in range(N):
+        free = [j for j in range(n) if j != low[i]]
+        A = J[i][:, free]  # (3, n-1)
+        lam = damping * np.trace(A.T @ A) / len(free)
+        delta = np.linalg.solve(A.T @ A + lam * np.eye(len(free)), A.T @ error[i]) * gain
+        step = np.zeros(n)
+        step[free] = delta
+        # Shorten the step (a line search on the rail bound), never clip the result.
+        alpha = 1.0
+        for _ in range(30):
+            new = d[i] + alpha * step
+            new = new - new.min()
+            if new.max() <= rails.max_displacement:
+                break
+            alpha *= 0.5
+        else:
+            new = d[i]
+        out[i] = new
+    return out
+
+
+class FeedbackController(Controller):
+    """Any controller plus up to ``iterations`` corrective moves from the measured tip.
+
+    ``jacobian``: a callable ``(N, n)`` mm -> ``(N, 3, n)`` (a forward model's Jacobian, in the
+    robot's frame). ``tol``: stop when the measured error is below this (mm). ``gain``: fraction of
+    the Gauss-Newton step taken per move (1 = full step).
+    """
+
+    def __init__(self, inner: Controller, jacobian, iterations: int = 3, *, tol: float = 0.02, gain: float = 1.0, damping: float = 1e-3) -> None:
+        if int(iterations) != iterations or iterations < 0:
+            raise ControllerError(f"feedback: iterations must be an integer >= 0, got {iterations}")
+        self.inner = inner
+        self.rails = inner.rails
+        self.jacobian = jacobian
+        self.iterations = int(iterations)
+        self.tol = float(tol)
+        self.gain = float(gain)
+        self.damping = float(damping)
+        self.name = f"{inner.name}+feedback{self.iterations}"
+        self.frame = getattr(inner, "frame", None)
+
+    def predict(self, targets) -> np.ndarray:
+        return self.inner.predict(targets)
+
+    def check_robot(self, robot) -> None:
+        self.inner.check_robot(robot)
+
+    def reach(self, robot, target) -> Reach:
+        target = np.asarray(target, dtype=float)
+        d = robot.move(self.inner.predict(target))
+        commands = [d]
+        tip = robot.measure()
+        best = (np.linalg.norm(tip - target), d, tip)
+        for _ in range(self.iterations):
+            err = target - tip
+            if np.linalg.norm(err) < self.tol:
+                break
+            J = np.asarray(self.jacobian(d[None, :]))
+            new = canonical_step(d[None, :], J, err[None, :], self.rails, damping=self.damping, gain=self.gain)[0]
+            d = robot.move(new)
+            commands.append(d)
+            tip = robot.measure()
+            e = np.linalg.norm(tip - target)
+            if e < best[0]:
+                best = (e, d, tip)
+            elif e > 1.5 * best[0] + 0.05:
+                break  # diverging: stop correcting
+        if not np.array_equal(best[1], d):
+            d = robot.move(best[1])  # go back to the best command measured
+            commands.append(d)
+            tip = robot.measure()
+        return Reach(commands=np.array(commands), tip=tip)
+
+
+def jacobian_of(controller) -> object:
+    """The forward-model Jacobian a controller offers for feedback (``controller.jacobian``)."""
+    jac = getattr(controller, "jacobian", None)
+    if jac is None:
+        raise ControllerError(
+            f"feedback: {getattr(controller, 'name', controller)} has no forward model to take a Jacobian from; "
+            "use a model:PATH or cc controller"
+        )
+    return jac
