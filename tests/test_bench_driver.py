@@ -143,3 +143,17 @@ def test_bad_url_and_missing_tracker():
     with VirtualBench("cc", speed=None, natnet=False) as bench, BenchRobot(bench.url, **FAST) as robot:
         with pytest.raises(BenchError, match="no tracker"):
             robot.measure()
+
+
+def test_after_an_unknown_outcome_the_positions_are_read_back():
+    with VirtualBench("cc", speed=None, natnet=False) as bench:
+        with BenchRobot(bench.url, ack_timeout=0.05, done_margin=0.05, retries=1) as robot:
+            robot.move([1.0, 0.0, 0.0])
+            real = bench._draw_fault
+            bench._draw_fault = lambda: "lost"  # the PLC executes, every reply is lost
+            with pytest.raises(BenchError, match="no valid final reply"):
+                robot.move([4.0, 2.0, 0.0])
+            bench._draw_fault = real
+            np.testing.assert_allclose(bench.plc.position_mm, [4.0, 2.0, 0.0])  # it did move
+            robot.move([3.0, 0.0, 1.0])  # travel from where the PLC is, not from (1, 0, 0)
+            np.testing.assert_allclose(bench.plc.position_mm, [3.0, 0.0, 1.0])

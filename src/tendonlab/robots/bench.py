@@ -36,6 +36,10 @@ class BenchTimeout(BenchError):
     """No valid final reply to a command after every retry."""
 
 
+class _Resynced(Exception):
+    """Internal: the positions were re-read, the relative travel must be computed again."""
+
+
 class PLCError(BenchError):
     """The PLC refused or aborted a command (``ERR``): ``code``, ``motor`` (1-based or None)."""
 
@@ -346,6 +350,7 @@ class BenchRobot(Robot):
         self.tracker = None
         self.identity: PLCIdentity | None = None
         self._plc_pos = np.zeros(self.rails.n_cables)
+        self._sync_needed = False  # after a failed command: re-read the positions before moving
         self._tolerance = 1e-3
 
     # ------------------------------------------------------------------------- lifecycle
@@ -413,17 +418,41 @@ class BenchRobot(Robot):
             )
         return pos
 
+    def _command(self, verb: str, *fields, duration: float, describe: str) -> P.Message:
+        """Send a motion command; after any failure the PLC's positions are read back (STATUS)
+        before the next relative travel is computed, so a command whose outcome was unknown
+        (a timeout, a limit switch) cannot shift every later pose."""
+        if self._sync_needed:
+            self._plc_pos = np.asarray(self.link.status()["position_mm"], dtype=float)
+            self._sync_needed = False
+            if verb == P.MOVE:
+                raise _Resynced()
+        try:
+            return self.link.command(verb, *fields, duration=duration, describe=describe)
+        except BenchError:
+            self._sync_needed = True
+            raise
+
     def _home(self) -> None:
         travel = -self._plc_pos
-        reply = self.link.command(P.HOME, duration=self._duration(travel), describe="all runners to home")
+        reply = self._command(P.HOME, duration=self._duration(travel), describe="all runners to home")  # absolute
         self._plc_pos = self._check_done(reply, np.zeros(self.rails.n_cables), "HOME")
 
     def _move(self, command: np.ndarray) -> None:
-        travel = command - self._plc_pos
-        fields = [P.format_mm(v) for v in travel]
-        describe = "travel " + ",".join(fields) + " mm to " + ",".join(f"{v:g}" for v in command)
-        reply = self.link.command(P.MOVE, *fields, duration=self._duration(travel), describe=describe)
-        self._plc_pos = self._check_done(reply, command, f"MOVE ({describe})")
+        for _ in range(2):
+            travel = command - self._plc_pos
+            fields = [P.format_mm(v) for v in travel]
+            describe = "travel " + ",".join(fields) + " mm to " + ",".join(f"{v:g}" for v in command)
+            try:
+                reply = self._command(P.MOVE, *fields, duration=self._duration(travel), describe=describe)
+                break
+            except _Resynced:
+                continue  # positions re-read: compute the travel again
+        try:
+            self._plc_pos = self._check_done(reply, command, f"MOVE ({describe})")
+        except BenchError:
+            self._sync_needed = True
+            raise
 
     # ------------------------------------------------------------------------- sensing
     def _need_tracker(self):
