@@ -166,3 +166,24 @@ def test_real_data_calibration(armlab_csv):
     assert_allclose(r["parameters"]["straight_tip_in_tracker_mm"], [-43.1, -144.2, 276.6], atol=3.0)
     assert r["after"]["held_out_rows"]["mean"] < 0.5 * r["before"]["held_out_rows"]["mean"]
     assert r["after"]["held_out_rows"]["mean"] < 3.0
+
+
+def test_slack_is_recovered_and_the_interface_holds():
+    slack = np.array([0.3, 0.0, 0.5])  # per data column
+    actions = action_grid(3, 0.5, 10.0)
+    eff = np.maximum(actions - slack, 0.0)
+    tips = TRUE.forward(eff[:, list(MIRROR)]) @ ROT.T + TRANS
+    ds = Dataset(actions, tips + np.random.default_rng(0).normal(0, 0.02, tips.shape), {"frame": "tracker"})
+    cal = calibrate(ds, fit=("length", "cable_radius", "slack"))
+    assert_allclose(cal.report["parameters"]["slack_mm"], slack, atol=0.03)
+    assert cal.report["after"]["fitted_rows"]["mean"] < 0.05
+    m = cal.model
+    d = np.array([[1.0, 0.0, 4.0], [0.0, 7.5, 2.0], [3.0, 3.0, 0.0], [10.0, 0.0, 0.0]])
+    assert_allclose(m.forward(m.inverse(m.forward(d))), m.forward(d), atol=1e-9)
+    inside = np.array([[1.0, 0.2, 4.0], [0.6, 7.5, 2.0]])  # away from the kinks at d = slack
+    eps = 1e-6
+    num = np.stack([(m.forward(inside + eps * e) - m.forward(inside - eps * e)) / (2 * eps) for e in np.eye(3)], axis=-1)
+    assert_allclose(m.jacobian(inside), num, atol=1e-6)
+    # Inside its slack a cable does nothing.
+    assert_allclose(m.forward([0.0, 0.0, 0.4]), m.forward([0.0, 0.0, 0.0]), atol=1e-12)
+    assert_allclose(CalibratedModel.from_dict(m.to_dict()).forward(d), m.forward(d), atol=1e-12)

@@ -9,7 +9,7 @@ from tendonlab.cli._common import print_json
 
 def register(sub) -> None:
     from tendonlab.data.formats import FORMATS
-    from tendonlab.kinematics.calibration import FITTABLE
+    from tendonlab.kinematics.calibration import DEFAULT_FIT, FITTABLE
 
     p = sub.add_parser(
         "calibrate",
@@ -27,9 +27,9 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, metavar="FILE", help="calibration JSON to write (never overwritten)")
     p.add_argument(
         "--fit",
-        default=",".join(FITTABLE),
-        help=f"comma-separated physical parameters to fit, of {','.join(FITTABLE)} (default all); "
-        "the cable mapping and rigid transform are always fitted",
+        default=",".join(DEFAULT_FIT),
+        help=f"comma-separated physical parameters to fit, of {','.join(FITTABLE)} (default {','.join(DEFAULT_FIT)}; "
+        "slack adds a dead band per cable); the cable mapping and rigid transform are always fitted",
     )
     p.add_argument("--holdout", type=float, default=0.0, help="fraction of rows kept out of the fit and reported apart (default 0)")
     p.add_argument("--seed", type=int, default=0, help="seed of the held-out split (default 0)")

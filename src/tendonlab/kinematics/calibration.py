@@ -39,10 +39,13 @@ from tendonlab.kinematics.constant_curvature import ConstantCurvature
 from tendonlab.rails import Rails
 
 #: Parameters of the model that :func:`calibrate` may fit (besides mapping and rigid transform).
-FITTABLE = ("length", "cable_radius")
+#: ``slack`` is one dead band per cable (mm of pull that does not yet act), n parameters.
+FITTABLE = ("length", "cable_radius", "slack")
+#: What :func:`calibrate` fits unless told otherwise.
+DEFAULT_FIT = ("length", "cable_radius")
 CALIBRATION_VERSION = 1
 #: Bounds of the physical parameters during the fit (mm): wide, only to keep the model valid.
-_BOUNDS = {"length": (10.0, 1000.0), "cable_radius": (0.2, 100.0)}
+_BOUNDS = {"length": (10.0, 1000.0), "cable_radius": (0.2, 100.0), "slack": (0.0, 2.0)}
 #: Rows of the subsample on which the cable mapping is chosen (see :func:`calibrate`).
 _PROBE_ROWS = 3000
 
@@ -138,6 +141,7 @@ class CalibratedModel:
     translation: np.ndarray
     cable_order: tuple[int, ...]
     frame: str = "tracker"
+    slack: tuple[float, ...] | None = None
     rails: Rails = field(init=False, repr=False, compare=False)
     _inverse_order: np.ndarray = field(init=False, repr=False, compare=False)
 
@@ -158,6 +162,13 @@ class CalibratedModel:
         object.__setattr__(self, "cable_order", order)
         object.__setattr__(self, "rails", self.model.rails)
         object.__setattr__(self, "_inverse_order", np.argsort(order))
+        if self.slack is not None:
+            slack = tuple(float(v) for v in self.slack)
+            if len(slack) != self.model.n_cables or not all(0.0 <= v < self.model.max_displacement for v in slack):
+                raise CalibrationError(
+                    f"slack must be {self.model.n_cables} values in [0, {self.model.max_displacement:g}) mm, got {list(self.slack)}"
+                )
+            object.__setattr__(self, "slack", slack if any(slack) else None)
 
     # ------------------------------------------------------------------ frames and orders
     @property
@@ -191,23 +202,35 @@ class CalibratedModel:
         return T
 
     # --------------------------------------------------------------- the model interface
+    def effective(self, d) -> np.ndarray:
+        """The pull that acts, in model cable order: ``max(d - slack, 0)`` reordered (mm)."""
+        arr = np.asarray(d, dtype=float)
+        if self.slack is not None:
+            arr = np.maximum(arr - np.asarray(self.slack), 0.0)
+        return self.to_model_order(arr)
+
     def forward(self, d) -> np.ndarray:
         """Tip in the tracker frame: ``(N, n)`` mm (data order) -> ``(N, 3)`` mm."""
-        return self.to_tracker(self.model.forward(self.to_model_order(d)))
+        return self.to_tracker(self.model.forward(self.effective(d)))
 
     def jacobian(self, d) -> np.ndarray:
-        """d(tip, tracker frame)/d(displacements, data order): ``(N, n)`` -> ``(N, 3, n)``."""
-        J = self.model.jacobian(self.to_model_order(d))  # (..., 3, n) in model order
-        J = np.einsum("ij,...jk->...ik", self.rotation, J)
-        return J[..., self._inverse_order]
+        """d(tip, tracker frame)/d(displacements, data order): ``(N, n)`` -> ``(N, 3, n)``.
+
+        Inside a cable's slack its column is zero (the one-sided derivative from above elsewhere).
+        """
+        J = self.model.jacobian(self.effective(d))  # (..., 3, n) in model order
+        J = np.einsum("ij,...jk->...ik", self.rotation, J)[..., self._inverse_order]
+        if self.slack is not None:
+            J = J * (np.asarray(d, dtype=float) > np.asarray(self.slack))[..., None, :]
+        return J
 
     def backbone(self, d, points: int = 20) -> np.ndarray:
         """Points along the arc, tracker frame: ``(N, n)`` mm -> ``(N, points, 3)`` mm."""
-        return self.to_tracker(self.model.backbone(self.to_model_order(d), points=points))
+        return self.to_tracker(self.model.backbone(self.effective(d), points=points))
 
     def pose(self, d) -> np.ndarray:
         """``T_tracker_tip``: ``(N, n)`` mm -> ``(N, 4, 4)``."""
-        return self.T_tracker_base @ self.model.pose(self.to_model_order(d))
+        return self.T_tracker_base @ self.model.pose(self.effective(d))
 
     def canonical(self, d) -> np.ndarray:
         """The same bend with the smallest displacement at zero."""
@@ -220,7 +243,33 @@ class CalibratedModel:
         more than ``tol`` mm or beyond the rails raise :class:`~tendonlab.kinematics.WorkspaceError`
         with ``on_miss="raise"``, or give the nearest reachable point's actions with ``"project"``.
         """
-        return self.to_data_order(self.model.inverse(self.to_base(p), tol=tol, on_miss=on_miss))
+        if self.slack is None:
+            return self.to_data_order(self.model.inverse(self.to_base(p), tol=tol, on_miss=on_miss))
+        # With slack, a cable that acts needs its slack on top; one that does not stays at 0.
+        from tendonlab.kinematics.base import WorkspaceError
+
+        slack = np.asarray(self.slack)
+        q = self.to_base(p)
+        m = self.to_data_order(self.model.inverse(q, tol=tol, on_miss=on_miss))
+        d = np.where(m > 0, m + slack, 0.0)
+        limit = self.model.max_displacement
+        over = d > limit + 1e-9
+        if not over.any():
+            return d
+        if on_miss == "raise":
+            row, col = (int(v) for v in np.argwhere(np.atleast_2d(over))[0])
+            value = np.atleast_2d(d)[row, col]
+            raise WorkspaceError(
+                f"tip position row {row} needs {value:.3f} mm on cable {col + 1} (with its "
+                f"{slack[col]:.3f} mm slack), above the rail maximum {limit:g} mm"
+            )
+        # Projection: onto the rail shortened by the largest slack (conservative by at most that).
+        limited = replace(self.model, max_displacement=limit - float(slack.max()))
+        rows = np.atleast_2d(over).any(axis=1)
+        d2 = np.atleast_2d(d)
+        m2 = self.to_data_order(limited.inverse(np.atleast_2d(q)[rows], tol=tol, on_miss="project"))
+        d2[rows] = np.where(m2 > 0, m2 + slack, 0.0)
+        return d2[0] if d.ndim == 1 else d2
 
     # --------------------------------------------------------------------- persistence
     @property
@@ -237,6 +286,8 @@ class CalibratedModel:
             "rotation": self.rotation.tolist(),
             "translation_mm": self.translation.tolist(),
             "transform_meaning": "p_tracker = rotation @ p_base + translation_mm",
+            "slack_mm": None if self.slack is None else list(self.slack),
+            "slack_meaning": "per data column: pull that does not act yet; effective pull = max(d - slack, 0)",
         }
 
     @classmethod
@@ -256,6 +307,7 @@ class CalibratedModel:
                 np.asarray(data["translation_mm"], dtype=float),
                 tuple(data["cable_order"]),
                 frame=str(data.get("frame", "tracker")),
+                slack=data.get("slack_mm"),
             )
         except KeyError as exc:
             raise CalibrationError(f"{where}: missing field {exc.args[0]!r}") from None
@@ -307,29 +359,38 @@ def _orderings(n: int) -> list[tuple[int, ...]]:
     return [identity, mirror]
 
 
+def _split(x: np.ndarray, names: tuple[str, ...], n: int) -> tuple[dict, np.ndarray | None]:
+    """Parameter vector ``[rotvec(3), t(3), *physical, *slack(n)]`` -> (physical dict, slack)."""
+    scalar = [p for p in names if p != "slack"]
+    params = dict(zip(scalar, (float(v) for v in x[6 : 6 + len(scalar)])))
+    slack = np.asarray(x[6 + len(scalar) :], dtype=float) if "slack" in names else None
+    return params, slack
+
+
 def _compose(base: ConstantCurvature, x: np.ndarray, names: tuple[str, ...], order) -> CalibratedModel:
-    """Parameter vector ``[rotvec(3), t(3), *physical]`` -> calibrated model (swing-twist split)."""
+    """Parameter vector -> calibrated model (rotation split into swing and twist, see module doc)."""
     from scipy.spatial.transform import Rotation
 
     R = Rotation.from_rotvec(x[:3]).as_matrix()
-    params = dict(zip(names, (float(v) for v in x[6:])))
+    params, slack = _split(x, names, base.n_cables)
     swing, twist = swing_twist(R)
     offset = math.remainder(base.cable_angle_offset + twist, 2 * math.pi)
     model = replace(base, cable_angle_offset=offset, **params)
-    return CalibratedModel(model, swing, x[3:6].copy(), order)
+    return CalibratedModel(model, swing, x[3:6].copy(), order, slack=None if slack is None else tuple(slack))
 
 
 def _residual_fn(base: ConstantCurvature, names, order, actions, tips):
     """Residual vector of the parameter vector, without building dataclasses in the loop."""
     from scipy.spatial.transform import Rotation
 
-    m_actions = actions[:, list(order)]
+    order = list(order)
 
     def fn(x: np.ndarray) -> np.ndarray:
-        params = dict(zip(names, x[6:]))
+        params, slack = _split(x, names, base.n_cables)
         model = replace(base, **params)
+        d = actions if slack is None else np.maximum(actions - slack, 0.0)
         R = Rotation.from_rotvec(x[:3]).as_matrix()
-        return (model.forward(m_actions) @ R.T + x[3:6] - tips).ravel()
+        return (model.forward(d[:, order]) @ R.T + x[3:6] - tips).ravel()
 
     return fn
 
@@ -337,7 +398,7 @@ def _residual_fn(base: ConstantCurvature, names, order, actions, tips):
 def calibrate(
     dataset,
     *,
-    fit: tuple[str, ...] = FITTABLE,
+    fit: tuple[str, ...] = DEFAULT_FIT,
     base: ConstantCurvature | None = None,
     holdout: float = 0.0,
     seed: int | np.random.Generator = 0,
@@ -345,8 +406,9 @@ def calibrate(
 ) -> Calibration:
     """Fit the constant-curvature model to a :class:`~tendonlab.data.Dataset` by least squares.
 
-    ``fit``: which of :data:`FITTABLE` to fit (the others stay at ``base``'s values; default
-    the nominal thesis model with the dataset's rail). ``holdout``: fraction of rows (seeded
+    ``fit``: which of :data:`FITTABLE` to fit (default :data:`DEFAULT_FIT`; the others stay at
+    ``base``'s values, default the nominal thesis model with the dataset's rail; ``slack`` adds a
+    dead band per cable, starting from 0). ``holdout``: fraction of rows (seeded
     random) kept out of the fit and reported separately. ``loss``: ``scipy.optimize.least_squares``
     loss (``"linear"``, ``"soft_l1"``, ``"huber"``, ...), robust losses with a 1 mm scale.
 
@@ -369,7 +431,8 @@ def calibrate(
         raise CalibrationError(f"dataset has {dataset.n_cables} cables, the model {base.n_cables}")
     if not 0.0 <= holdout < 1.0:
         raise CalibrationError(f"holdout must be in [0, 1), got {holdout}")
-    needed = 6 + len(names)
+    n_slack = base.n_cables if "slack" in names else 0
+    needed = 6 + len(names) - (1 if n_slack else 0) + n_slack
     if holdout > 0:
         train, test = dataset.split(1.0 - holdout, seed)
     else:
@@ -381,8 +444,9 @@ def calibrate(
         raise CalibrationError("dataset: every row has the same displacements; nothing to calibrate on")
     actions, tips = train.actions, train.tips
 
-    lower = np.r_[[-np.inf] * 6, [_BOUNDS[p][0] for p in names]]
-    upper = np.r_[[np.inf] * 6, [_BOUNDS[p][1] for p in names]]
+    scalar = [p for p in names if p != "slack"]
+    lower = np.r_[[-np.inf] * 6, [_BOUNDS[p][0] for p in scalar], [_BOUNDS["slack"][0]] * n_slack]
+    upper = np.r_[[np.inf] * 6, [_BOUNDS[p][1] for p in scalar], [_BOUNDS["slack"][1]] * n_slack]
     # Stage 1 picks the cable mapping on a seeded subsample (the mapping is obvious from a few
     # thousand rows, and a dense solve over 30,000 rows per candidate is the slow part); stage 2
     # refines the winner on every fitted row.
@@ -394,7 +458,7 @@ def calibrate(
         nominal_tips = base.forward(actions[:, list(order)])
         R0, t0 = kabsch(nominal_tips, tips)
         rigid_residual = nominal_tips @ R0.T + t0 - tips
-        x0 = np.r_[Rotation.from_matrix(R0).as_rotvec(), t0, [getattr(base, p) for p in names]]
+        x0 = np.r_[Rotation.from_matrix(R0).as_rotvec(), t0, [getattr(base, p) for p in scalar], [0.0] * n_slack]
         fn = _residual_fn(base, names, order, actions[probe], tips[probe])
         sol = least_squares(fn, x0, bounds=(lower, upper), x_scale="jac", loss=loss, f_scale=1.0)
         candidates.append(
@@ -432,6 +496,7 @@ def calibrate(
             "phi_offset_rad": model.phi_offset,
             "phi_offset_deg": math.degrees(model.phi_offset),
             "cable_order": list(model.cable_order),
+            "slack_mm": None if model.slack is None else list(model.slack),
             "handedness": "as the model" if list(best["order"]) == list(range(base.n_cables)) else "mirrored",
             "rotation": model.rotation.tolist(),
             "translation_mm": model.translation.tolist(),
