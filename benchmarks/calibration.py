@@ -3,7 +3,8 @@
     python benchmarks/calibration.py [--data ../shared/data/armlab/measured.csv] [--sim]
 
 Fits on 90 % of the rows (seed 0) and reports the per-action error on the other 10 %, before
-(nominal model, rigid registration only) and after calibration; ``--sim`` adds a 0.1 mm grid of
+(nominal model, rigid registration only) and after calibration, with the default fit and with
+per-cable slack added; ``--sim`` adds a 0.1 mm grid of
 sim:structure2 (cable radius 8 mm in the simulation) to show the fit recovering a known gain.
 """
 
@@ -22,16 +23,17 @@ from tendonlab.kinematics.calibration import calibrate
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "armlab" / "measured.csv"
 
 
-def run(dataset) -> dict:
+def run(dataset, fit=("length", "cable_radius")) -> dict:
     started = time.perf_counter()
-    cal = calibrate(dataset, holdout=0.1, seed=0)
+    cal = calibrate(dataset, holdout=0.1, seed=0, fit=fit)
     seconds = time.perf_counter() - started
     r = cal.report
     keep = ("n", "mean", "median", "max", "rms", "p95", "per_axis")
     return {
         "rows": r["rows"],
         "fit_s": round(seconds, 2),
-        "parameters": {k: r["parameters"][k] for k in ("length_mm", "cable_radius_mm", "phi_offset_deg", "cable_order", "handedness", "straight_tip_in_tracker_mm")},
+        "fit": list(fit),
+        "parameters": {k: r["parameters"][k] for k in ("length_mm", "cable_radius_mm", "phi_offset_deg", "cable_order", "slack_mm", "handedness", "straight_tip_in_tracker_mm")},
         "orderings": r["orderings"],
         "before_held_out": {k: r["before"]["held_out_rows"][k] for k in keep},
         "after_held_out": {k: r["after"]["held_out_rows"][k] for k in keep},
@@ -46,7 +48,9 @@ def main() -> None:
     args = parser.parse_args()
     out = {"load_before": os.getloadavg()}
     if Path(args.data).exists():
-        out["real"] = {"data": args.data, **run(read_dataset(args.data))}
+        real = read_dataset(args.data)
+        out["real"] = {"data": args.data, **run(real)}
+        out["real_with_slack"] = {"data": args.data, **run(real, ("length", "cable_radius", "slack"))}
     if args.sim:
         from tendonlab.data.collection import collect
         from tendonlab.robots import make_robot
@@ -56,7 +60,7 @@ def main() -> None:
         out["simulated_structure2"] = {"data": "sim:structure2, 0.1 mm grid", **run(ds)}
     out["load_after"] = os.getloadavg()
     print(json.dumps(out, indent=2))
-    for key in ("real", "simulated_structure2"):
+    for key in ("real", "real_with_slack", "simulated_structure2"):
         if key in out:
             r = out[key]
             b, a = r["before_held_out"], r["after_held_out"]
