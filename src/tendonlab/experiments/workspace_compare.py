@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
-from tendonlab.kinematics.calibration import calibrate, error_stats, kabsch
+from tendonlab.kinematics.calibration import calibrate, kabsch
 
 THESIS = {"mean_mm": 2.93, "max_mm": 7.47, "source": "thesis section 6.2, Fig. 6.7"}
 #: Points drawn in the 3-D plots (a random subset beyond this; the statistics use every point).
