@@ -6,8 +6,10 @@ the measured tip is within ``stop_mm`` of the target. It returns every command s
 measured tip. :meth:`AgentController.predict` is the open-loop use (Algorithm 8): the same
 rollout on the agent's model, returning the final commands.
 
-On a robot measured in a tracker frame the errors are rotated into the model frame first
-(:mod:`.frames`): with ``frame_rotation`` if given, else fitted once per robot from probe moves.
+On a robot measured in a tracker frame the errors are rotated into the model frame and the
+cables relabelled (:mod:`.frames`): with ``frame`` if given, else fitted once per robot from 13
+probe moves (:func:`~.frames.probe_frame`). Base-frame robots (models, simulated structures) are
+used as they are: their frame and labelling are the model's.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ class AgentController(Controller):
         *,
         budget: int | None = None,
         stop_mm: float | None = None,
-        frame_rotation=None,
+        frame: FrameFit | None = None,
         model=None,
         home_first: bool = True,
         name: str = "agent",
@@ -51,7 +53,7 @@ class AgentController(Controller):
         if self.budget < 1 or not self.stop_mm >= 0:
             raise ValueError(f"agent controller: budget must be >= 1 and stop_mm >= 0, got {self.budget}, {self.stop_mm}")
         self.model = model if model is not None else ConstantCurvature(n_cables=task.n_cables, max_displacement=task.max_displacement)
-        self.frame_rotation = None if frame_rotation is None else np.asarray(frame_rotation, dtype=float)
+        self.frame = frame
         self.frame_fits: dict[int, FrameFit] = {}
         self.home_first = home_first
         self.name = name
@@ -74,15 +76,15 @@ class AgentController(Controller):
         return out[0] if single else out
 
     # --------------------------------------------------------------------- closed loop
-    def rotation_for(self, robot: Robot) -> np.ndarray:
-        """Rotation model frame -> the robot's measurement frame (identity for base-frame robots)."""
+    def frame_for(self, robot: Robot) -> FrameFit | None:
+        """How the robot's frame and cables relate to the model's (None for base-frame robots)."""
         if robot.frame == "base":
-            return np.eye(3)
-        if self.frame_rotation is not None:
-            return self.frame_rotation
+            return None
+        if self.frame is not None:
+            return self.frame
         if id(robot) not in self.frame_fits:
             self.frame_fits[id(robot)] = probe_frame(robot, self.model)
-        return self.frame_fits[id(robot)].rotation
+        return self.frame_fits[id(robot)]
 
     def reach(self, robot: Robot, target) -> Reach:
         self.check_robot(robot)
@@ -90,10 +92,13 @@ class AgentController(Controller):
         if target.shape != (3,) or not np.isfinite(target).all():
             raise ControllerError(f"{self.name}: target must be 3 finite coordinates in mm, got {target.tolist()}")
         task = self.agent.task
-        R = self.rotation_for(robot)
-        if self.home_first:
-            robot.home()
-        d = robot.position
+        fit = self.frame_for(robot)
+        R = np.eye(3) if fit is None else fit.rotation
+        to_model = (lambda d: d) if fit is None else fit.to_model_order
+        to_robot = (lambda m: m) if fit is None else fit.to_robot_order
+        if self.home_first and np.any(robot.position != 0):
+            robot.home()  # from home, as Algorithm 8; skipped when the caller has just homed
+        d = to_model(robot.position)  # the agent's own cable labels
         tip = np.asarray(robot.measure(), dtype=float)
         sent: list[np.ndarray] = []
         self.last_steps = 0
@@ -105,8 +110,8 @@ class AgentController(Controller):
             action = self.agent.act(task.observe(err, d[None, :]))
             new, blocked = task.apply(d[None, :], task.deltas(action, err))
             if not blocked[0]:
-                d = robot.move(new[0])
-                sent.append(d)
+                sent.append(robot.move(to_robot(new[0])))
+                d = new[0]
             tip = np.asarray(robot.measure(), dtype=float)
         commands = np.array(sent).reshape(-1, robot.n_cables)
         return Reach(commands=commands, tip=tip)
@@ -115,7 +120,7 @@ class AgentController(Controller):
 def _agent_kind(argument: str | None, options: dict) -> Controller:
     if not argument:
         raise ControllerError("controller SPEC agent:PATH needs the folder of a trained agent (tendonlab train rl --out PATH)")
-    kw = {k: options[k] for k in ("budget", "stop_mm", "frame_rotation") if options.get(k) is not None}
+    kw = {k: options[k] for k in ("budget", "stop_mm", "frame") if options.get(k) is not None}
     return AgentController.load(argument, **kw)
 
 

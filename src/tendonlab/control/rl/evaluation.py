@@ -96,7 +96,8 @@ def plot_learning_curve(episodes, path, *, title: str = "Training") -> None:
     ax2.set_ylabel("final distance [mm]")
     ax2.set_xlabel("environment steps")
     ax1.set_title(title)
-    ax1.legend(loc="lower right", fontsize=8)
+    if episodes:
+        ax1.legend(loc="lower right", fontsize=8)
     ax2.legend(loc="upper right", fontsize=8)
     save(fig, path)
 

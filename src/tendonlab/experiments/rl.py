@@ -1,0 +1,229 @@
+"""Experiment 3: reinforcement-learning control on the model (thesis sections 5.4, 6.3, Figs 6.8-6.9).
+
+The thesis trained a DQN (Algorithm 4) on the constant-curvature model with one fixed target
+and ran it greedily from home to each of the 100 points of Algorithm 7's circle (Algorithm 8):
+six distinct positions, 54.58 mm mean error. This step does the same with the ``thesis-dqn``
+preset, then the improved agent (``goal-sac``: goal-conditioned, continuous incremental actions,
+targets across the workspace) on the same circle and on random reachable targets, and, in the
+full run, the sim-to-real transfer of the model-trained agent to the simulated structures 2 and
+3 (and to the data twin of ``--data``, targets = held-out measured tips).
+
+Reproduce budgets: the full-length presets (600k DQN steps, 30k SAC steps) are measured by
+``benchmarks/rl_agents.py`` and ``benchmarks/rl_thesis_dqn.py``; here both are shortened (see
+:data:`BUDGETS`) and the report says so.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
+
+#: Thesis section 6.3: the DQN on the model circle (mm), and its distinct positions.
+THESIS = {"mean": 54.58, "max": 88.50, "min": 30.87, "distinct_positions": 6}
+
+#: Training steps and evaluation sizes of the reproduce step.
+BUDGETS = {
+    "quick": {"dqn_steps": 1000, "sac_steps": 4000, "random_targets": 200, "transfer_points": 0},
+    "full": {"dqn_steps": 16000, "sac_steps": 25000, "random_targets": 200, "transfer_points": 100},
+}
+
+
+def circle_targets():
+    """Algorithm 7's circle on the nominal model: 100 points (the trajectory of Experiment 3)."""
+    from tendonlab.trajectories import model_circle
+
+    return model_circle()
+
+
+def random_targets(n: int, seed: int = 20_261_213) -> np.ndarray:
+    """``n`` random reachable targets of the nominal model, from a generator no training uses."""
+    from tendonlab.control.rl.targets import ReachableTargets
+    from tendonlab.kinematics import ConstantCurvature
+
+    return ReachableTargets(ConstantCurvature()).sample(np.random.default_rng(seed), n)
+
+
+def heldout_twin(data, *, fraction: float = 0.9, seed: int = 0, targets: int = 200, data_format=None):
+    """A data twin built on ``fraction`` of a measured dataset, and targets from the rest.
+
+    The held-out rows are measured tips the twin never saw: reachable by the real robot, and
+    the honest test of control on the twin (they sit off the twin's surface by its interpolation
+    error and the measurement noise, which bounds what any controller can reach).
+    """
+    from tendonlab.data.dataset import Dataset
+    from tendonlab.robots.twin import DataTwin
+
+    ds = Dataset.load(data, format=data_format)
+    build, rest = ds.split(fraction, seed=seed)
+    twin = DataTwin(build, name=f"twin:{data} ({fraction:.0%} of rows)")
+    pick = np.random.default_rng(seed + 1).choice(len(rest), size=min(targets, len(rest)), replace=False)
+    held = rest.subset(np.sort(pick))
+    # What the twin itself says at the held-out commands: its leave-out error, a floor.
+    floor = np.linalg.norm(twin.predict(held.actions) - held.tips, axis=1)
+    return twin, held, floor
+
+
+def follow_agent(controller, robot, targets, *, progress: bool = False):
+    """:func:`tendonlab.experiments.following.follow` of an agent, with the steps it took."""
+    from tendonlab.experiments.following import follow
+
+    steps: list[int] = []
+    reach = controller.reach
+
+    def counted(robot_, target):
+        r = reach(robot_, target)
+        steps.append(controller.last_steps)
+        return r
+
+    controller.reach = counted
+    try:
+        result = follow(controller, robot, targets, progress=progress)
+    finally:
+        del controller.reach
+    result.metadata["steps_mean"] = float(np.mean(steps))
+    result.metadata["steps_max"] = int(np.max(steps))
+    return result
+
+
+def model_follow(controller, targets):
+    """The follow of ``controller`` on the noise-free nominal model, batched (Algorithm 8).
+
+    Equal to :func:`follow_agent` on ``make_robot("cc")`` (tested in tests/test_rl_agents.py),
+    without a Python loop per step: the reproduce step's budget needs it. Per point only the final
+    command is kept.
+    """
+    from tendonlab.control.rl.rollout import rollout_on_model
+    from tendonlab.experiments.following import FollowResult
+
+    points = np.asarray(getattr(targets, "points", targets), dtype=float)
+    started = time.perf_counter()
+    r = rollout_on_model(controller.agent, controller.model, points, budget=controller.budget, stop_mm=controller.stop_mm)
+    home = np.tile(np.asarray(controller.model.forward(np.zeros(controller.rails.n_cables))), (len(points), 1))
+    meta = {"steps_mean": float(r.steps.mean()), "steps_max": int(r.steps.max()), "rollout": "batched on the model"}
+    return FollowResult(
+        points, r.tips, home, [c[None, :] for c in r.commands], None,
+        controller=controller.name, robot="cc (batched)", seconds=time.perf_counter() - started, metadata=meta,
+    )
+
+
+def distinct_positions(tips: np.ndarray, decimals: int = 3) -> int:
+    return int(len(np.unique(np.round(tips, decimals), axis=0)))
+
+
+def _run(ctx: Context) -> StepResult:
+    from tendonlab.control.rl.agents import train
+    from tendonlab.control.rl.controller import AgentController
+    from tendonlab.control.rl.evaluation import plot_learning_curve
+    from tendonlab.experiments.following import plot_errors, plot_path
+    from tendonlab.robots import make_robot
+
+    budget = BUDGETS["quick" if ctx.quick else "full"]
+    out = ctx.path("rl")
+    out.mkdir(parents=True, exist_ok=True)
+    circle = circle_targets()
+    metrics: dict = {"budgets": budget}
+    rows: list[Row] = []
+    figs: list[Figure] = []
+
+    # ---- the thesis's DQN, shortened -----------------------------------------------------
+    started = time.perf_counter()
+    dqn, dqn_episodes = train("thesis-dqn", timesteps=budget["dqn_steps"], seed=ctx.seed, progress=ctx.progress)
+    dqn_train_s = time.perf_counter() - started
+    plot_learning_curve(dqn_episodes, out / "thesis_dqn_learning.png", title="thesis-dqn (shortened)")
+    dqn_ctrl = AgentController(dqn, name="thesis-dqn")
+    res = model_follow(dqn_ctrl, circle)
+    plot_path(res, ctx.path("fig6_8_dqn_circle.png"), title="Thesis DQN on the model circle")
+    plot_errors(res, ctx.path("fig6_9_dqn_errors.png"), title="Thesis DQN: error per circle point")
+    s = res.summary()
+    metrics["thesis_dqn"] = {
+        "train_steps": dqn.summary["timesteps"],
+        "train_episodes": dqn.summary["episodes"],
+        "train_wall_s": round(dqn_train_s, 2),
+        "circle": {k: s[k] for k in ("mean_mm", "max_mm", "min_mm", "median_mm", "steps_mean")},
+        "distinct_positions": distinct_positions(res.tips),
+    }
+    note = f"shortened: {dqn.summary['timesteps']:,} of 600,000 steps"
+    rows += [
+        Row("thesis DQN, circle mean error", s["mean_mm"], THESIS["mean"], "mm", note),
+        Row("thesis DQN, circle max error", s["max_mm"], THESIS["max"], "mm", note),
+        Row("thesis DQN, circle min error", s["min_mm"], THESIS["min"], "mm", note),
+        Row("thesis DQN, distinct final positions", distinct_positions(res.tips), THESIS["distinct_positions"], "", note),
+    ]
+    figs += [
+        Figure("fig6_8_dqn_circle.png", "Thesis DQN (Algorithm 4, shortened) from home to each circle point (Algorithm 8)", "Fig. 6.8"),
+        Figure("fig6_9_dqn_errors.png", "Thesis DQN: error per circle point", "Fig. 6.9"),
+        Figure("rl/thesis_dqn_learning.png", "Thesis DQN learning curve (one fixed target)"),
+    ]
+
+    # ---- the improved agent ---------------------------------------------------------------
+    started = time.perf_counter()
+    sac, sac_episodes = train("goal-sac", timesteps=budget["sac_steps"], seed=ctx.seed, progress=ctx.progress)
+    sac_train_s = time.perf_counter() - started
+    plot_learning_curve(sac_episodes, out / "goal_sac_learning.png", title="goal-sac (shortened)")
+    sac_ctrl = AgentController(sac, name="goal-sac")
+    res = model_follow(sac_ctrl, circle)
+    plot_path(res, ctx.path("fig6_8_sac_circle.png"), title="Improved agent (goal-sac) on the model circle")
+    plot_errors(res, ctx.path("fig6_9_sac_errors.png"), title="Improved agent: error per circle point")
+    s = res.summary()
+    rnd = model_follow(sac_ctrl, random_targets(budget["random_targets"]))
+    r = rnd.summary()
+    within = float(np.mean(rnd.errors < 0.5))
+    metrics["goal_sac"] = {
+        "train_steps": sac.summary["timesteps"],
+        "train_wall_s": round(sac_train_s, 2),
+        "circle": {k: s[k] for k in ("mean_mm", "max_mm", "min_mm", "median_mm", "steps_mean", "steps_max")},
+        "random": {k: r[k] for k in ("points", "mean_mm", "max_mm", "median_mm", "steps_mean", "steps_max")},
+        "random_within_0.5mm": within,
+    }
+    note = f"shortened: {sac.summary['timesteps']:,} of 30,000 steps, {sac_train_s:.0f} s"
+    rows += [
+        Row("improved agent, circle mean error", s["mean_mm"], "target <= 0.10", "mm", note),
+        Row("improved agent, circle max error", s["max_mm"], "", "mm", note),
+        Row(f"improved agent, {r['points']} random targets mean error", r["mean_mm"], "target <= 0.10", "mm", note),
+        Row(f"improved agent, {r['points']} random targets within 0.5 mm", 100 * within, "target >= 99", "%", note),
+        Row("improved agent, steps per target (mean / max)", f"{r['steps_mean']:.1f} / {r['steps_max']}", "budget 200", "", ""),
+    ]
+    figs += [
+        Figure("fig6_8_sac_circle.png", "Improved agent (goal-sac) from home to each circle point", "Fig. 6.8"),
+        Figure("fig6_9_sac_errors.png", "Improved agent: error per circle point", "Fig. 6.9"),
+        Figure("rl/goal_sac_learning.png", "Improved agent learning curve (random reachable targets)"),
+    ]
+
+    # ---- sim-to-real transfer (full run) ----------------------------------------------------
+    if budget["transfer_points"]:
+        metrics["transfer"] = {}
+        for name in ("structure2", "structure3"):
+            robot = make_robot(f"sim:{name}", seed=ctx.seed)
+            res = follow_agent(sac_ctrl, robot, circle)
+            s = res.summary()
+            metrics["transfer"][name] = {k: s[k] for k in ("mean_mm", "max_mm", "min_mm", "steps_mean")}
+            rows.append(Row(f"improved agent on sim:{name}, circle mean error (measured)", s["mean_mm"], "", "mm", "trained on the model only; noisy tracker"))
+        if ctx.data is not None:
+            twin, held, floor = heldout_twin(ctx.data, targets=budget["transfer_points"], data_format=ctx.data_format)
+            ctrl = AgentController(sac, name="goal-sac")
+            res = follow_agent(ctrl, twin, held.tips)
+            fit = ctrl.frame_for(twin)
+            s = res.summary()
+            metrics["transfer"]["twin"] = {
+                **{k: s[k] for k in ("mean_mm", "max_mm", "median_mm", "steps_mean")},
+                "leave_out_floor_mean_mm": float(floor.mean()),
+                "frame": fit.to_dict() if fit is not None else None,
+            }
+            rows.append(Row("improved agent on the data twin, held-out measured tips, mean error", s["mean_mm"], "target <= 0.3", "mm", f"twin's own leave-out error {floor.mean():.3f} mm"))
+    text = (
+        "The thesis's DQN is Algorithm 4 on the thesis MDP (state = target - tip, 12 actions of "
+        "+/-0.1 and +/-0.2 mm, reward eq. 4.6-4.8, one training target), trained here for a "
+        "shortened run; the full 1500-episode run is in `benchmarks/rl_thesis_dqn.py` and "
+        "docs/results-rl.md. It knows one target: its state says how far away the target is, not "
+        "which target it is, so Algorithm 8 on other points replays the one trajectory it knows. "
+        "The improved agent observes the error at two scales and its own displacements, acts with "
+        "continuous increments that shrink near the target, and trains on targets across the "
+        "workspace."
+    )
+    return StepResult(metrics, rows, figs, text=text)
+
+
+REPRODUCE = Step(key="rl_following", title="Experiment 3: RL control on the model (sections 5.4, 6.3, Figs 6.8-6.9)", order=40, run=_run)

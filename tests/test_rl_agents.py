@@ -1,0 +1,152 @@
+"""RL agents: seeded training, save / load, the agent controller on robots, learning over random."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from tendonlab.control import make_controller
+from tendonlab.control.rl.agents import PRESETS, Agent, get_preset, train
+from tendonlab.control.rl.controller import AgentController
+from tendonlab.control.rl.frames import fit_frame, probe_frame
+from tendonlab.control.rl.rollout import rollout_on_model
+from tendonlab.control.rl.targets import ReachableTargets
+from tendonlab.kinematics import ConstantCurvature
+from tendonlab.robots import make_robot
+from tendonlab.robots.base import Robot
+
+
+def _tiny(name: str, **hyper) -> object:
+    p = get_preset(name)
+    return replace(p, hyper={**p.hyper, **hyper})
+
+
+@pytest.fixture(scope="module")
+def tiny_sac():
+    """A SAC agent after 400 steps (barely trained, but a deterministic policy to roll out)."""
+    agent, episodes = train(_tiny("goal-sac", learning_starts=200), timesteps=400, seed=3, progress=False)
+    return agent
+
+
+def test_thesis_dqn_preset_is_algorithm_4():
+    p = PRESETS["thesis-dqn"]
+    assert p.algo == "dqn" and p.net_arch == (340, 340, 340)
+    assert p.hyper["buffer_size"] == 10_000 and p.hyper["batch_size"] == 100
+    assert p.hyper["train_freq"] == 1 and p.hyper["gradient_steps"] == 1
+    assert p.max_episodes == 1500 and p.reach_task().max_steps == 400 and p.targets == "fixed"
+    agent, episodes = train(p, timesteps=450, seed=0, progress=False)
+    layers = [m for m in agent.model.q_net.q_net if hasattr(m, "weight")]
+    assert [tuple(m.weight.shape) for m in layers] == [(340, 3), (340, 340), (340, 340), (12, 340)]
+    assert agent.model.exploration_rate == pytest.approx(0.995**1)  # one finished episode of 400 steps
+    assert len(episodes) == 1 and episodes[0].length == 400
+
+
+def test_seeded_training_is_reproducible():
+    preset = _tiny("thesis-dqn", learning_starts=50)
+    a, _ = train(preset, timesteps=300, seed=5, progress=False)
+    b, _ = train(preset, timesteps=300, seed=5, progress=False)
+    c, _ = train(preset, timesteps=300, seed=6, progress=False)
+    sa, sb, sc = (x.model.policy.state_dict() for x in (a, b, c))
+    for k in sa:
+        assert_allclose(sa[k].numpy(), sb[k].numpy())
+    assert any(not np.allclose(sa[k].numpy(), sc[k].numpy()) for k in sa)
+
+
+def test_save_load_round_trip(tmp_path, tiny_sac):
+    obs = np.random.default_rng(0).uniform(-1, 1, (20, 9)).astype(np.float32)
+    tiny_sac.save(tmp_path / "agent")
+    loaded = Agent.load(tmp_path / "agent")
+    assert_allclose(loaded.act(obs), tiny_sac.act(obs), atol=1e-6)
+    assert loaded.task == tiny_sac.task and loaded.preset == tiny_sac.preset
+    with pytest.raises(FileExistsError):
+        tiny_sac.save(tmp_path / "agent")
+    with pytest.raises(FileNotFoundError, match="agent.json"):
+        Agent.load(tmp_path / "nothing")
+    ctrl = make_controller(f"agent:{tmp_path / 'agent'}")
+    assert isinstance(ctrl, AgentController) and ctrl.budget == 200
+
+
+def test_reach_on_the_model_robot_matches_the_batched_rollout(tiny_sac):
+    model = ConstantCurvature()
+    targets = ReachableTargets(model).sample(np.random.default_rng(1), 5)
+    ctrl = AgentController(tiny_sac, budget=40, stop_mm=0.5)
+    batched = rollout_on_model(tiny_sac, model, targets, budget=40, stop_mm=0.5)
+    robot = make_robot("cc")
+    for i, t in enumerate(targets):
+        r = ctrl.reach(robot, t)
+        assert len(r.commands) == ctrl.last_steps == batched.steps[i]
+        # float32 network on a batch vs one row: 1e-7 differences, compounded over 40 steps
+        assert_allclose(r.commands[-1], batched.commands[i], atol=1e-5)
+        assert_allclose(r.tip, batched.tips[i], atol=1e-4)
+        assert_allclose(r.commands.min(axis=1), 0.0, atol=1e-12)  # canonical, on the rails
+    assert_allclose(ctrl.predict(targets), batched.commands, atol=1e-9)  # the same batched path
+
+
+class TrackedRobot(Robot):
+    """The model seen by a tracker: rotated, shifted, and with cables 2 and 3 swapped."""
+
+    name = "tracked"
+    frame = "tracker"
+
+    def __init__(self, R, t, order=(0, 2, 1)):
+        self.model = ConstantCurvature()
+        self.rails = self.model.rails
+        self.R, self.t, self.order = R, t, list(order)
+        super().__init__()
+
+    def _home(self):
+        pass
+
+    def _move(self, command):
+        pass
+
+    def measure(self):
+        return self.R @ self.model.forward(self.position[self.order]) + self.t
+
+
+def _rotation():
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec([0.3, -1.2, 0.4]).as_matrix()
+
+
+def test_frame_fit_and_probe_recover_rotation_and_cable_labels(tiny_sac):
+    R, t = _rotation(), np.array([-40.0, -150.0, 270.0])
+    pts = np.random.default_rng(0).normal(size=(10, 3))
+    fit = fit_frame(pts, pts @ R.T + t)
+    assert_allclose(fit.rotation, R, atol=1e-9) and fit.rms_mm < 1e-9
+    robot = TrackedRobot(R, t)
+    fit = probe_frame(robot, ConstantCurvature())
+    assert fit.cable_order == (0, 2, 1) and fit.rms_mm < 1e-6
+    assert_allclose(fit.rotation, R, atol=1e-6)
+    # The agent on the tracked robot does what it does on the model, in the tracker frame.
+    model = ConstantCurvature()
+    target = model.forward(np.array([4.0, 0.0, 7.0]))
+    ctrl = AgentController(tiny_sac, budget=30, stop_mm=0.0)
+    on_model = ctrl.reach(make_robot("cc"), target)
+    on_tracked = ctrl.reach(robot, R @ target + t)
+    assert_allclose(on_tracked.tip, R @ on_model.tip + t, atol=1e-6)
+    assert_allclose(on_tracked.commands[:, [0, 2, 1]], on_model.commands, atol=1e-9)
+
+
+def test_short_training_beats_a_random_policy():
+    """A seeded 6,000-step SAC run must end far closer to unseen targets than random actions."""
+    preset = _tiny("goal-sac", learning_starts=1000)
+    agent, episodes = train(preset, timesteps=6000, seed=0, progress=False)
+    model = ConstantCurvature()
+    targets = ReachableTargets(model).sample(np.random.default_rng(99), 50)
+    trained = rollout_on_model(agent, model, targets, budget=100, stop_mm=0.0).errors(targets)
+
+    class Random:
+        task = agent.task
+        rng = np.random.default_rng(0)
+
+        def act(self, obs):
+            return self.rng.uniform(-1, 1, (len(obs), 3))
+
+    random = rollout_on_model(Random(), model, targets, budget=100, stop_mm=0.0).errors(targets)
+    assert np.mean(trained) < 0.2 * np.mean(random)
+    assert np.mean(trained) < 5.0  # mm; the full preset reaches ~0.01 mm (benchmarks/rl_agents.py)

@@ -1,0 +1,59 @@
+"""``tendonlab train rl`` run folders and the Experiment 3 reproduce step (tiny budgets)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tendonlab.cli import main
+from tendonlab.control import make_controller
+
+
+def test_train_rl_writes_a_run_folder_and_a_loadable_agent(tmp_path, capsys):
+    out = tmp_path / "dqn"
+    code = main(["train", "rl", "--preset", "thesis-dqn", "--timesteps", "420", "--out", str(out), "--no-progress"])
+    assert code == 0
+    for name in ("agent.json", "policy.safetensors", "config.json", "episodes.csv", "learning_curve.png", "evaluation.json", "evaluation_errors.png"):
+        assert (out / name).exists(), name
+    ev = json.loads((out / "evaluation.json").read_text())
+    assert ev["targets"] == 1 and ev["budget_steps"] == 400 and ev["mean_mm"] >= 0
+    assert json.loads(capsys.readouterr().out)["training"]["timesteps"] == 420
+    ctrl = make_controller(f"agent:{out}")
+    assert ctrl.agent.task.kind == "thesis"
+    # a second run into the same folder is refused, nothing is overwritten
+    assert main(["train", "rl", "--preset", "thesis-dqn", "--timesteps", "10", "--out", str(out), "--no-progress"]) == 2
+    assert "already holds an agent" in capsys.readouterr().err
+
+
+def test_train_rl_on_a_noisy_robot_goes_through_the_robot(tmp_path, capsys):
+    out = tmp_path / "sac"
+    code = main(["train", "rl", "--robot", "sim:structure1", "--timesteps", "150", "--eval-targets", "3", "--out", str(out), "--no-progress"])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["training"]["trained_on"] == "robot sim:structure1"
+    assert summary["evaluation"]["targets"] == 3
+
+
+def test_bad_options_are_refused_with_the_field(tmp_path, capsys):
+    assert main(["train", "rl", "--timesteps", "0", "--out", str(tmp_path / "x"), "--no-progress"]) == 2
+    assert "timesteps must be >= 1" in capsys.readouterr().err
+
+
+def test_experiment3_step_reports_thesis_rows_and_figures(tmp_path, monkeypatch):
+    from tendonlab.experiments import rl
+    from tendonlab.experiments.reproduce import Context
+
+    monkeypatch.setitem(rl.BUDGETS, "quick", {"dqn_steps": 300, "sac_steps": 600, "random_targets": 10, "transfer_points": 0})
+    result = rl.REPRODUCE.run(Context(out=tmp_path, quick=True, progress=False))
+    assert rl.REPRODUCE.key == "rl_following" and rl.REPRODUCE.order == 40
+    names = [r.name for r in result.rows]
+    assert "thesis DQN, circle mean error" in names and any("random targets within 0.5 mm" in n for n in names)
+    assert next(r for r in result.rows if r.name == "thesis DQN, circle mean error").thesis == 54.58
+    for fig in result.figures:
+        assert (tmp_path / fig.file).exists(), fig.file
+    assert {f.thesis for f in result.figures} >= {"Fig. 6.8", "Fig. 6.9"}
+    m = result.metrics
+    assert 1 <= m["thesis_dqn"]["distinct_positions"] <= 100
+    assert np.isfinite(m["goal_sac"]["circle"]["mean_mm"])
