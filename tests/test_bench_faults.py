@@ -52,6 +52,8 @@ def test_each_fault_kind_over_socket(kind):
         assert stats.unknown_replies > 0
     elif kind in ("corrupt", "truncate"):
         assert stats.bad_lines > 0
+    elif kind == "noise_in":
+        assert bench.bad_lines > 0 and stats.resends > 0  # the PLC said CHECKSUM, the PC resent
 
 
 @pytest.mark.parametrize("kind", ["garbage", "truncate", "disconnect", "stall"])

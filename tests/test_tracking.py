@@ -132,6 +132,20 @@ def test_tracker_specs():
         make_tracker("natnet:127.0.0.1?bodyy=1")
     with pytest.raises(TrackerSpecError, match="port 'x' is not an integer"):
         make_tracker("natnet:127.0.0.1:x")
+    assert make_tracker("natnet:127.0.0.1?tip_marker=2:6").tip_marker == (2, 6)
+    with pytest.raises(TrackerSpecError, match="tip_marker='6' must be MODEL:MARKER"):
+        make_tracker("natnet:127.0.0.1?tip_marker=6")
+    assert make_tracker("natnet:127.0.0.1?multicast=1").multicast is True
+
+
+def test_tip_as_a_labelled_marker(stream):
+    source, server = stream
+    with tracker_for(server, tip_marker=(2, 6), timeout=0.3) as tracker:
+        np.testing.assert_allclose(tracker.measure(), source.markers[5], atol=1e-4)
+        with source.lock:
+            source.markers[5] = np.nan  # the tip marker is hidden; the rigid body does not count
+        with pytest.raises(OccludedError, match="labelled marker 2:6 occluded"):
+            tracker.measure()
 
 
 # --------------------------------------------------------------------- simulated tracker

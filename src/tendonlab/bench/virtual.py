@@ -18,7 +18,10 @@ from ``faults``):
 * ``unknown``: a valid line with an unknown verb instead of the reply;
 * ``stall``: the PLC freezes ``stall_s`` s before sending (and everything after waits);
 * ``disconnect``: TCP: the connection is closed instead of sending; pty: the PLC goes deaf
-  (drops input and output) for ``disconnect_s`` s, an unplugged cable.
+  (drops input and output) for ``disconnect_s`` s, an unplugged cable;
+* ``noise_in``: line noise on the PC -> PLC wire: one byte of a received chunk flipped, so the
+  PLC drops the command and answers ``$0,ERR,CHECKSUM`` (drawn per received chunk with
+  probability ``fault_rate``, independently of the reply faults).
 """
 
 from __future__ import annotations
@@ -36,7 +39,9 @@ import numpy as np
 from tendonlab.bench import protocol as P
 from tendonlab.bench.plc import VirtualPLC
 
-FAULT_KINDS = ("garbage", "corrupt", "truncate", "lost", "wrongseq", "unknown", "stall", "disconnect")
+FAULT_KINDS = ("garbage", "corrupt", "truncate", "lost", "wrongseq", "unknown", "stall", "disconnect", "noise_in")
+#: Kinds that hit the PLC's replies (drawn per reply line); ``noise_in`` hits what the PC sends.
+REPLY_FAULTS = FAULT_KINDS[:-1]
 
 
 @dataclass
@@ -167,6 +172,7 @@ class VirtualBench:
         )
         self.transport, self.host, self._port = transport, host, port
         self.fault_rate, self.faults = float(fault_rate), faults
+        self._reply_faults = tuple(k for k in faults if k in REPLY_FAULTS)
         self.stall_s, self.disconnect_s = float(stall_s), float(disconnect_s)
         self._fault_rng = np.random.default_rng(seeds[1])
         self.fault_stats = FaultStats()
@@ -187,11 +193,28 @@ class VirtualBench:
 
     # ---------------------------------------------------------------------------- faults
     def _draw_fault(self) -> str | None:
-        if self.fault_rate and self._fault_rng.random() < self.fault_rate:
-            kind = self.faults[int(self._fault_rng.integers(len(self.faults)))]
-            self.fault_stats.injected[kind] = self.fault_stats.injected.get(kind, 0) + 1
+        """The fault (or None) for one reply line."""
+        kinds = self._reply_faults
+        if kinds and self.fault_rate and self._fault_rng.random() < self.fault_rate:
+            kind = kinds[int(self._fault_rng.integers(len(kinds)))]
+            self._count(kind)
             return kind
         return None
+
+    def _count(self, kind: str) -> None:
+        self.fault_stats.injected[kind] = self.fault_stats.injected.get(kind, 0) + 1
+
+    def _noise_in(self, data: bytes) -> bytes:
+        """Line noise on a chunk the PC sent (fault ``noise_in``)."""
+        if "noise_in" not in self.faults or not self.fault_rate or self._fault_rng.random() >= self.fault_rate:
+            return data
+        self._count("noise_in")
+        corrupted = bytearray(data)
+        i = int(self._fault_rng.integers(len(corrupted)))
+        if corrupted[i] in (0x24, 0x0A):  # keep the framing bytes: noise inside the line
+            i = max(0, min(len(corrupted) - 2, i - 1))
+        corrupted[i] ^= 0x01 << int(self._fault_rng.integers(0, 7))
+        return bytes(corrupted)
 
     # ------------------------------------------------------------------------- lifecycle
     def start(self) -> "VirtualBench":
@@ -357,7 +380,7 @@ class VirtualBench:
             if now < link.deaf_until:
                 continue  # unplugged: what the PC sends is lost
             before = reader.bad_lines
-            messages = reader.feed(data)
+            messages = reader.feed(self._noise_in(data))
             if reader.bad_lines > before:
                 self.bad_lines += reader.bad_lines - before
                 link.send(plc.bad_line(reader.last_error or ""), now)

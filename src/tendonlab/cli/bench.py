@@ -93,6 +93,7 @@ def run_serve(args) -> int:
         dropout=args.dropout,
         range_mm=args.range,
         switch_mm=args.switch_at,
+        keep_log=False,  # the audit log is for in-process tests; a served bench may run for days
     )
     stopping = []
     previous = signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))

@@ -1,7 +1,8 @@
 """OptiTrack Motive over NatNet, on the ``natnet`` package's client (unicast by default).
 
-The tip is a rigid body (``body``, the marker cluster at the tip; Motive streams its pivot) and
-the backbone markers are labelled markers of one model (``backbone_model``, marker ids 1..k from
+The tip is a rigid body (``body``, the marker cluster at the tip; Motive streams its pivot) or,
+with ``tip_marker=(model, marker)``, one labelled marker (the thesis's single tip marker); the
+backbone markers are labelled markers of one model (``backbone_model``, marker ids 1..k from
 base to tip). Positions arrive in metres and leave this module in mm (``scale``).
 
 Freshness: :meth:`NatNetTracker.measure` first drains every packet already received (frames
@@ -43,6 +44,7 @@ class NatNetTracker(Tracker):
         port: int = 1510,
         local: str = "127.0.0.1",
         body: int = 1,
+        tip_marker: tuple[int, int] | None = None,
         backbone_model: int = 2,
         markers: int = 6,
         settle_frames: int = 2,
@@ -60,6 +62,9 @@ class NatNetTracker(Tracker):
             raise ValueError(f"timeout must be > 0 s, got {timeout}")
         self.host, self.port, self.local = host, int(port), local
         self.body, self.backbone_model, self.markers = int(body), int(backbone_model), int(markers)
+        if tip_marker is not None:
+            tip_marker = (int(tip_marker[0]), int(tip_marker[1]))
+        self.tip_marker = tip_marker
         self.settle_frames, self.average, self.timeout = int(settle_frames), int(average), float(timeout)
         self.scale = float(scale)
         self.multicast, self.multicast_address, self.data_port = multicast, multicast_address, int(data_port)
@@ -113,16 +118,19 @@ class NatNetTracker(Tracker):
             return
         self._last_number = number
         tip = None
-        for body in frame.rigid_bodies or ():
-            if body.id_num == self.body:
-                if body.tracking_valid is not False:
-                    tip = np.asarray(body.pos, dtype=float) * self.scale
-                break
+        if self.tip_marker is None:
+            for body in frame.rigid_bodies or ():
+                if body.id_num == self.body:
+                    if body.tracking_valid is not False:
+                        tip = np.asarray(body.pos, dtype=float) * self.scale
+                    break
         markers = np.full((self.markers, 3), np.nan)
         for m in frame.labeled_markers or ():
-            if m.model_id == self.backbone_model and 1 <= m.marker_id <= self.markers:
-                if not (m.param is not None and m.param & 0x01):
-                    markers[m.marker_id - 1] = np.asarray(m.pos, dtype=float) * self.scale
+            visible = not (m.param is not None and m.param & 0x01)
+            if self.tip_marker is not None and (m.model_id, m.marker_id) == self.tip_marker and visible:
+                tip = np.asarray(m.pos, dtype=float) * self.scale
+            if m.model_id == self.backbone_model and 1 <= m.marker_id <= self.markers and visible:
+                markers[m.marker_id - 1] = np.asarray(m.pos, dtype=float) * self.scale
         timestamp = float(frame.suffix.timestamp) if frame.suffix is not None else float("nan")
         self._count += 1
         self._frames.append((self._count, Frame(number, timestamp, time.monotonic(), tip, markers)))
@@ -182,7 +190,7 @@ class NatNetTracker(Tracker):
         frames = self.fresh_frames(self.average, accept=lambda f: f.tip is not None)
         if len(frames) < self.average:
             raise OccludedError(
-                f"{self.name}: tip rigid body {self.body} occluded: {len(frames)} of {self.average} tracked frames "
+                f"{self.name}: tip {self._tip_name()} occluded: {len(frames)} of {self.average} tracked frames "
                 f"within {self.timeout:g} s"
             )
         return np.mean([f.tip for f in frames], axis=0)
@@ -193,6 +201,11 @@ class NatNetTracker(Tracker):
             raise StaleFrameError(f"{self.name}: no new NatNet frame within {self.timeout:g} s")
         return frames[0].markers.copy()
 
+    def _tip_name(self) -> str:
+        if self.tip_marker is None:
+            return f"rigid body {self.body}"
+        return f"labelled marker {self.tip_marker[0]}:{self.tip_marker[1]}"
+
     @property
     def last_frame(self) -> Frame | None:
         return self._frames[-1][1] if self._frames else None
@@ -200,7 +213,7 @@ class NatNetTracker(Tracker):
     def describe(self) -> dict:
         return {
             **super().describe(),
-            "body": self.body,
+            "tip": self._tip_name(),
             "backbone_model": self.backbone_model,
             "markers": self.markers,
             "settle_frames": self.settle_frames,
