@@ -131,7 +131,8 @@ def test_busy_range_unknown_malformed():
     assert rng.fields == ("RANGE", "1", "+10.5000", "10")
     assert [r.fields[0] for r in send(p, P.encode(4, "JUMP"))] == ["UNKNOWN"]
     assert [r.fields[0] for r in send(p, P.encode(5, P.MOVE, "1.0", "+0", "+0"))] == ["MALFORMED"]
-    assert [r.fields[0] for r in send(p, P.encode(6, P.MOVE, "+1.0000"))] == ["MALFORMED"]
+    (short,) = send(p, P.encode(6, P.MOVE, "+1.0000"))
+    assert short.fields == ("MALFORMED", "MOVE needs 3 travels; got 1")  # no ',' inside a field
     assert p.steps.tolist() == [400, 0, 0]  # none of them moved anything
 
 
@@ -164,3 +165,33 @@ def test_released_runner_leaves_the_cable_slack():
     send(p, P.encode(1, P.MOVE, "-2.0000", "+3.0000", "+0.0000"))
     np.testing.assert_allclose(p.position_mm, [-2.0, 3.0, 0.0])
     np.testing.assert_allclose(p.robot.position, [0.0, 3.0, 0.0])
+
+
+def test_the_protocol_documents_examples_are_what_the_plc_does():
+    """Replay every example session of docs/bench-protocol.md against the virtual PLC."""
+    import re
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "bench-protocol.md").read_text()
+    section = doc[doc.index("## 7. Example sessions") : doc.index("## 8.")]
+    blocks = re.findall(r"```\n(.*?)```", section, flags=re.S)
+    assert len(blocks) == 3
+    for block, switch in zip(blocks, (None, 6.0, None)):
+        p = VirtualPLC(make_robot("cc"), speed=5.0, switch_mm=switch)
+        now, produced, documented = 0.0, [], []
+        for line in block.splitlines():
+            who, _, rest = line.strip().partition(":")
+            text = rest.strip().split("  ")[0]
+            if who == "PLC":
+                documented.append(text)
+            elif who == "PC":
+                P.decode(text)  # every documented command is a valid line
+                if "flipped" in rest:
+                    produced.append(p.bad_line("checksum").decode().strip())
+                    continue
+                produced += [r.decode().strip() for r in p.handle(P.decode(text), now)]
+                now += 10.0  # let any motion end
+                produced += [r.decode().strip() for r in p.poll(now)]
+        it = iter(produced)
+        assert all(any(d == q for q in it) for d in documented), (documented, produced)
+        assert len(produced) - len(documented) <= 1  # at most the line the session says is lost

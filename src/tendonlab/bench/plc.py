@@ -19,6 +19,12 @@ from tendonlab.bench import protocol as P
 from tendonlab.robots.base import Robot
 
 
+def _field(value) -> str:
+    """A free-text field on the wire: printable ASCII without the framing bytes ``, $ *``."""
+    text = str(value).replace(",", ";").replace("$", "").replace("*", "")
+    return "".join(c for c in text if " " <= c <= "~")[:48]
+
+
 @dataclass
 class _Motion:
     seq: int
@@ -111,7 +117,7 @@ class VirtualPLC:
 
     def _err(self, seq: int, code: str, *fields) -> bytes:
         self.stats.errors[code] = self.stats.errors.get(code, 0) + 1
-        return P.encode(seq, P.ERR, code, *fields)
+        return P.encode(seq, P.ERR, code, *(_field(f) for f in fields))
 
     def _duration(self, start: np.ndarray, target: np.ndarray) -> float:
         if self.speed is None:
@@ -170,11 +176,11 @@ class VirtualPLC:
             if len(msg.fields) != self.n:
                 return [self._err(seq, P.E_MALFORMED, f"MOVE needs {self.n} travels, got {len(msg.fields)}")]
             if self.state == "FAULT":
-                return [self._err(seq, P.E_FAULT, "send HOME")]
+                return [self._err(seq, P.E_FAULT)]
             try:
                 travel = np.array([P.parse_mm(f, f"motor {i + 1}") for i, f in enumerate(msg.fields)])
             except P.ProtocolError as exc:
-                return [self._err(seq, P.E_MALFORMED, str(exc).replace(",", ";")[:60])]
+                return [self._err(seq, P.E_MALFORMED, str(exc))]
             target_mm = self.position_mm + travel
             for m in range(self.n):
                 if abs(target_mm[m]) > self.range_mm + 1e-9:
