@@ -245,7 +245,7 @@ class PLCLink:
                 busy_deadline = busy_deadline or now + self.busy_timeout
                 if now > busy_deadline:
                     raise PLCError(
-                        f"bench PLC at {self.url}: {what}: PLC busy with seq {reply.fields[1:] or '?'} "
+                        f"bench PLC at {self.url}: {what}: PLC busy with seq {','.join(reply.fields[1:]) or '?'} "
                         f"for more than {self.busy_timeout:g} s", code, None, str(reply)
                     )
                 tries -= 1  # waiting for a busy PLC is not a failed try
@@ -258,10 +258,12 @@ class PLCLink:
         deadline = time.monotonic() + self.ack_timeout * stretch
         while True:
             left = deadline - time.monotonic()
-            for msg in self._read_messages(max(left, 0.0)):
+            messages = self._read_messages(max(left, 0.0))
+            for k, msg in enumerate(messages):
                 if msg.seq != seq:
                     if msg.seq == 0 and msg.verb == P.ERR and msg.fields[:1] in ((P.E_CHECKSUM,), (P.E_MALFORMED,)):
                         # The PLC dropped a garbled line: maybe ours. Resend (it is idempotent).
+                        self._pending = messages[k + 1 :]
                         return "resend", f"PLC reported a garbled line ({msg})"
                     self.stats.stale_replies += 1
                     continue
@@ -270,10 +272,9 @@ class PLCLink:
                         acked = True
                         deadline = time.monotonic() + 1.5 * duration + self.done_margin * stretch
                     continue
-                if msg.verb == final_verb:
-                    return "final", msg
-                if msg.verb == P.ERR:
-                    return "error", msg
+                if msg.verb in (final_verb, P.ERR):
+                    self._pending = messages[k + 1 :]  # later lines are judged by the next wait
+                    return ("final" if msg.verb == final_verb else "error"), msg
                 self.stats.unknown_replies += 1
             if time.monotonic() >= deadline:
                 stage = "DONE after ACK" if acked else "ACK"
