@@ -157,3 +157,14 @@ def test_after_an_unknown_outcome_the_positions_are_read_back():
             np.testing.assert_allclose(bench.plc.position_mm, [4.0, 2.0, 0.0])  # it did move
             robot.move([3.0, 0.0, 1.0])  # travel from where the PLC is, not from (1, 0, 0)
             np.testing.assert_allclose(bench.plc.position_mm, [3.0, 0.0, 1.0])
+
+
+def test_marker_dropouts_on_the_stream_are_waited_out():
+    with VirtualBench("sim:structure1", speed=None, dropout=0.4, seed=2, frame_rate=500.0) as bench:
+        with BenchRobot(bench.url, tracker=bench.natnet_spec, **FAST) as robot:
+            robot.move([0.0, 5.0, 0.0])
+            tips = np.array([robot.measure() for _ in range(20)])
+            markers = np.array([robot.measure_markers() for _ in range(20)])
+        assert np.isfinite(tips).all()  # an occluded tip is never a number
+        assert np.linalg.norm(tips - bench.robot.true_tip(), axis=1).max() < TIP_TOL
+        assert 0.2 < np.isnan(markers[..., 0]).mean() < 0.6  # hidden markers are NaN rows

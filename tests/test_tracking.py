@@ -78,6 +78,15 @@ def test_measure_never_returns_a_frame_from_before_the_call(stream):
             np.testing.assert_allclose(tracker.measure(), value, atol=1e-4)
 
 
+def test_settle_time_skips_frames_of_a_swinging_structure(stream):
+    source, server = stream
+    with tracker_for(server, settle_s=0.2) as tracker:
+        t = time.monotonic()
+        tracker.measure()
+        assert tracker.last_frame.received - t >= 0.2
+        assert make_tracker("natnet:127.0.0.1?settle_s=0.5").settle_s == 0.5
+
+
 def test_averaging_frames(stream):
     source, server = stream
     with tracker_for(server, average=4) as tracker:

@@ -9,7 +9,8 @@ Freshness: :meth:`NatNetTracker.measure` first drains every packet already recei
 taken before the call, maybe before the robot moved), then waits for ``settle_frames`` new
 frames and uses the last ``average`` of them in which the tip is tracked. With ``settle_frames
 >= 2`` at least one frame used was both sent and sampled after the call began. A frame whose
-number does not increase is a replay and is ignored. No frame for ``timeout`` s raises
+number does not increase is a replay and is ignored. ``settle_s`` additionally ignores frames
+for that long after the call (a structure that still swings when the motors stop). No frame for ``timeout`` s raises
 :class:`StaleFrameError`; a tip occluded in every fresh frame raises :class:`OccludedError`.
 """
 
@@ -48,6 +49,7 @@ class NatNetTracker(Tracker):
         backbone_model: int = 2,
         markers: int = 6,
         settle_frames: int = 2,
+        settle_s: float = 0.0,
         average: int = 1,
         timeout: float = 1.0,
         scale: float = 1000.0,
@@ -66,6 +68,9 @@ class NatNetTracker(Tracker):
             tip_marker = (int(tip_marker[0]), int(tip_marker[1]))
         self.tip_marker = tip_marker
         self.settle_frames, self.average, self.timeout = int(settle_frames), int(average), float(timeout)
+        if not settle_s >= 0:
+            raise ValueError(f"settle_s must be >= 0 s, got {settle_s}")
+        self.settle_s = float(settle_s)
         self.scale = float(scale)
         self.multicast, self.multicast_address, self.data_port = multicast, multicast_address, int(data_port)
         self.connect_timeout = float(connect_timeout)
@@ -161,14 +166,16 @@ class NatNetTracker(Tracker):
         self._pump(0.0)  # everything already here predates the call
         start = done = self._count
         skip = self.settle_frames - 1
-        deadline = time.monotonic() + self.timeout
+        called = time.monotonic()
+        settled = called + self.settle_s  # a structure that still swings after the motors stop
+        deadline = settled + self.timeout
         chosen: list[Frame] = []
         while True:
             for index, frame in list(self._frames):
                 if index <= done:
                     continue
                 done = index
-                if index - start <= skip:
+                if index - start <= skip or frame.received < settled:
                     continue
                 if accept(frame):
                     chosen.append(frame)
@@ -217,6 +224,7 @@ class NatNetTracker(Tracker):
             "backbone_model": self.backbone_model,
             "markers": self.markers,
             "settle_frames": self.settle_frames,
+            "settle_s": self.settle_s,
             "average": self.average,
             "units_scale": self.scale,
             **({"server": self.server} if hasattr(self, "server") else {}),

@@ -2,7 +2,7 @@
 
 Keys of ``natnet``: ``body`` (tip rigid body id, default 1), ``tip_marker`` (``MODEL:MARKER``:
 track the tip as that labelled marker instead of a rigid body), ``backbone`` (model id of the
-backbone markers, 2), ``markers`` (6), ``settle`` (frames to wait, 2), ``average`` (1),
+backbone markers, 2), ``markers`` (6), ``settle`` (frames to wait, 2), ``settle_s`` (seconds to wait, 0), ``average`` (1),
 ``timeout`` (s, 1.0), ``local`` (local interface, 127.0.0.1), ``multicast`` (0/1, default 0),
 ``scale`` (units to mm, 1000: Motive streams metres).
 """
@@ -35,6 +35,7 @@ _NATNET_KEYS = {
     "backbone": ("backbone_model", int, "an integer model id"),
     "markers": ("markers", int, "an integer number of markers"),
     "settle": ("settle_frames", int, "an integer number of frames"),
+    "settle_s": ("settle_s", float, "a number of seconds"),
     "average": ("average", int, "an integer number of frames"),
     "timeout": ("timeout", float, "a number of seconds"),
     "local": ("local", str, "an address"),
