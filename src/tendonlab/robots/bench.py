@@ -14,10 +14,14 @@ SPEC: ``bench:URL[?ack_timeout=S&done_margin=S&retries=N&...]`` (see :data:`SPEC
 with options ``tracker`` (``natnet:HOST[:PORT]`` or a Tracker) and ``seed`` (unused)::
 
     tendonlab collect --robot bench:socket://127.0.0.1:5020 --tracker natnet:127.0.0.1 --out d.parquet
+
+pyserial's ``spy://`` URLs record the traffic: ``bench:spy:///dev/ttyUSB0?file=trace.txt``.
+Retries and reconnects are logged to the ``tendonlab.bench`` logger.
 """
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 
@@ -26,6 +30,10 @@ import numpy as np
 from tendonlab.bench import protocol as P
 from tendonlab.rails import Rails
 from tendonlab.robots.base import Robot, RobotError
+
+
+#: Retries, reconnects and dropped lines are logged here (INFO / WARNING); errors are raised.
+log = logging.getLogger("tendonlab.bench")
 
 
 class BenchError(RobotError):
@@ -146,6 +154,7 @@ class PLCLink:
         import serial
 
         self.stats.reconnects += 1
+        log.warning("%s: %s: link lost (%s); reconnecting", self.url, what, why)
         self.close()
         deadline = time.monotonic() + self.reconnect_timeout
         while True:
@@ -218,6 +227,7 @@ class PLCLink:
                 )
             if tries:
                 self.stats.resends += 1
+                log.info("%s: %s: resending (%s)", self.url, what, last_problem)
             tries += 1
             try:
                 self._port.write(line)
