@@ -263,12 +263,15 @@ class ReachableSurface:
       patch (outside the workspace) falls back to its nearest sample.
     """
 
-    def __init__(self, *, model=None, tips: np.ndarray | None = None, k: int = 12) -> None:
+    def __init__(self, *, model=None, tips: np.ndarray | None = None, k: int = 12, forward=None, actions=None, rails=None) -> None:
         if (model is None) == (tips is None):
             raise ValueError("ReachableSurface: give exactly one of model= or tips=")
         self.model = model
         self.k = k
         self._tree = None
+        self.forward = forward
+        self.actions = None if actions is None else np.asarray(actions, dtype=float)
+        self.rails = rails
         if tips is not None:
             from scipy.spatial import cKDTree
 
@@ -285,6 +288,17 @@ class ReachableSurface:
     def from_points(cls, tips, k: int = 12) -> "ReachableSurface":
         return cls(tips=tips, k=k)
 
+    @classmethod
+    def from_forward(cls, forward, actions, tips, rails, *, starts: int = 16) -> "ReachableSurface":
+        """The exact reachable set of a noise-free ``forward`` map (a data twin's ``predict``).
+
+        ``actions``/``tips``: samples of it (the measured grid) to start from; the nearest point
+        is refined by Gauss-Newton on ``forward`` from the ``starts`` nearest samples, keeping the
+        best: a measured surface can have steps (drift during collection), so the nearest
+        reachable point is searched, not assumed from a smooth fit.
+        """
+        return cls(tips=tips, k=starts, forward=forward, actions=actions, rails=rails)
+
     def project(self, points) -> np.ndarray:
         """Nearest reachable points ``(N, 3)`` mm for ``points`` ``(N, 3)`` mm."""
         pts = np.atleast_2d(np.asarray(points, dtype=float))
@@ -293,6 +307,8 @@ class ReachableSurface:
             raise TrajectoryError(f"point {row} {pts[row].tolist()} is not finite")
         if self.model is not None:
             return np.asarray(self.model.forward(self.model.inverse(pts, on_miss="project")))
+        if self.forward is not None:
+            return self._project_forward(pts)
         dist, idx = self._tree.query(pts, k=self.k)
         nb = self.tips[idx]  # (N, k, 3)
         c = nb.mean(axis=1)
@@ -306,6 +322,32 @@ class ReachableSurface:
         proj[outside] = nb[outside, 0]
         return proj
 
+    def _project_forward(self, pts: np.ndarray, iterations: int = 8, h: float = 0.02) -> np.ndarray:
+        from tendonlab.control.feedback import canonical_step
+
+        _, idx = self._tree.query(pts, k=self.k)
+        idx = np.atleast_2d(idx.reshape(len(pts), -1))
+        starts = idx.shape[1]
+        target = np.repeat(pts, starts, axis=0)
+        d = self.actions[idx.reshape(-1)].copy()
+        n = d.shape[1]
+        limit = self.rails.max_displacement
+        for _ in range(iterations):
+            tip = self.forward(d)
+            J = np.empty((len(d), 3, n))
+            for j in range(n):
+                e = np.zeros(n)
+                e[j] = h
+                # One-sided differences that stay on the rails, then canonical again.
+                sign = np.where(d[:, j] + h <= limit, 1.0, -1.0)
+                moved = d + sign[:, None] * e
+                moved = moved - moved.min(axis=1, keepdims=True)
+                J[:, :, j] = (self.forward(moved) - tip) / (sign[:, None] * h)
+            d = canonical_step(d, J, target - tip, self.rails)
+        reached = self.forward(d).reshape(len(pts), starts, 3)
+        best = np.argmin(np.linalg.norm(reached - pts[:, None, :], axis=2), axis=1)
+        return reached[np.arange(len(pts)), best]
+
     def distance(self, points) -> np.ndarray:
         """``(N,)`` mm: distance of each point to the reachable workspace (its error floor)."""
         pts = np.atleast_2d(np.asarray(points, dtype=float))
@@ -315,8 +357,8 @@ class ReachableSurface:
 def surface_for(robot, *, step: float = 0.1) -> ReachableSurface:
     """The reachable surface of a robot: its model's exact one, its data, or a forward sampling.
 
-    Order: ``robot.reachable_surface()`` if it has one; a ``dataset`` (a data twin: its measured
-    tips); a model with ``inverse`` (simulated and constant-curvature robots: the model surface,
+    Order: ``robot.reachable_surface()`` if it has one; a ``dataset`` (a data twin: the exact
+    nearest point of its noise-free map, started from its measured tips); a model with ``inverse`` (simulated and constant-curvature robots: the model surface,
     without the structure's non-idealities); else the robot's model forward on the canonical
     grid at ``step`` mm.
     """
@@ -324,6 +366,8 @@ def surface_for(robot, *, step: float = 0.1) -> ReachableSurface:
         return robot.reachable_surface()
     dataset = getattr(robot, "dataset", None)
     if dataset is not None and hasattr(dataset, "tips"):
+        if hasattr(robot, "predict"):  # a data twin: its noise-free map is known exactly
+            return ReachableSurface.from_forward(robot.predict, dataset.actions, dataset.tips, robot.rails)
         return ReachableSurface.from_points(dataset.tips)
     model = getattr(robot, "model", None)
     if model is not None and hasattr(model, "inverse"):

@@ -9,10 +9,12 @@ crossing onto a neighbouring face of the actuation cube) and the step is shorten
 command clipped, so that no cable leaves its rail.
 
 :class:`FeedbackController` wraps any controller: it sends the inner controller's command,
-measures, and makes up to ``K`` corrective moves ``d <- d + step(J(d), target - tip)`` with the
-Jacobian of a forward model (a learned one's, or the constant-curvature model's), stopping when
-the measured error is below ``tol`` mm or stops improving (then it goes back to the best command
-seen).
+measures, and makes up to ``K`` corrective moves ``d <- d_best + step(J, target - tip_best)`` with the
+Jacobian of a forward model (a learned one's, or the constant-curvature model's), updated after
+every move by Broyden's rank-one rule from the measured change of the tip, stopping when
+the measured error is below ``tol`` mm. Each correction starts from the best command measured so
+far; if the last move was worse, one more move goes back to the best command (so a point may see
+``K + 2`` commands in all: the first, ``K`` corrections, the return).
 """
 
 from __future__ import annotations
@@ -63,7 +65,8 @@ class FeedbackController(Controller):
     the Gauss-Newton step taken per move (1 = full step).
     """
 
-    def __init__(self, inner: Controller, jacobian, iterations: int = 3, *, tol: float = 0.02, gain: float = 1.0, damping: float = 1e-3) -> None:
+    def __init__(self, inner: Controller, jacobian, iterations: int = 3, *, tol: float = 0.02, gain: float = 1.0, damping: float = 1e-3,
+                 broyden: bool = True) -> None:
         if int(iterations) != iterations or iterations < 0:
             raise ControllerError(f"feedback: iterations must be an integer >= 0, got {iterations}")
         self.inner = inner
@@ -73,6 +76,7 @@ class FeedbackController(Controller):
         self.tol = float(tol)
         self.gain = float(gain)
         self.damping = float(damping)
+        self.broyden = bool(broyden)
         self.name = f"{inner.name}+feedback{self.iterations}"
         self.frame = getattr(inner, "frame", None)
 
@@ -87,23 +91,31 @@ class FeedbackController(Controller):
         d = robot.move(self.inner.predict(target))
         commands = [d]
         tip = robot.measure()
-        best = (np.linalg.norm(tip - target), d, tip)
+        best_e, best_d, best_tip = np.linalg.norm(tip - target), d, tip
+        J = np.asarray(self.jacobian(d[None, :]))[0]
         for _ in range(self.iterations):
-            err = target - tip
+            err = target - best_tip
             if np.linalg.norm(err) < self.tol:
                 break
-            J = np.asarray(self.jacobian(d[None, :]))
-            new = canonical_step(d[None, :], J, err[None, :], self.rails, damping=self.damping, gain=self.gain)[0]
+            # Every correction starts from the best command measured so far.
+            new = canonical_step(best_d[None, :], J[None], err[None, :], self.rails, damping=self.damping, gain=self.gain)[0]
+            if np.allclose(new, best_d, atol=1e-9):
+                break
             d = robot.move(new)
             commands.append(d)
             tip = robot.measure()
+            if self.broyden:
+                # Broyden's rank-one update: make J agree with the move just measured, so that a
+                # model wrong about this robot (another structure, a step in the data) still converges.
+                step = d - best_d
+                J = J + np.outer((tip - best_tip) - J @ step, step) / (step @ step)
             e = np.linalg.norm(tip - target)
-            if e < best[0]:
-                best = (e, d, tip)
-            elif e > 1.5 * best[0] + 0.05:
-                break  # diverging: stop correcting
-        if not np.array_equal(best[1], d):
-            d = robot.move(best[1])  # go back to the best command measured
+            if e < best_e:
+                best_e, best_d, best_tip = e, d, tip
+                if not self.broyden:
+                    J = np.asarray(self.jacobian(d[None, :]))[0]
+        if not np.array_equal(best_d, d):
+            d = robot.move(best_d)  # the last move made it worse: back to the best command
             commands.append(d)
             tip = robot.measure()
         return Reach(commands=np.array(commands), tip=tip)

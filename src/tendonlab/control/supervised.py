@@ -75,6 +75,8 @@ class TrainConfig:
     ridge: float = 1e-6
     val_fraction: float = 0.1
     refine: int = 3  # Gauss-Newton steps on the forward model at predict time
+    memory: bool = True  # keep the forward network's training residuals (see SupervisedModel)
+    memory_scale: float = 0.1  # mm of command: length scale of the residual memory's weights
     seed: int = 0
     threads: int = 2
 
@@ -207,7 +209,8 @@ class SupervisedModel:
     Single ``(3,)`` / ``(n,)`` inputs give outputs without the batch axis.
     """
 
-    def __init__(self, *, inverse_layers, forward_layers, config: TrainConfig, tip_norm: Normaliser, rails: Rails, frame: str, metadata: dict | None = None) -> None:
+    def __init__(self, *, inverse_layers, forward_layers, config: TrainConfig, tip_norm: Normaliser, rails: Rails, frame: str,
+                 metadata: dict | None = None, memory: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.config = config
         self.tip_norm = tip_norm
         self.rails = rails
@@ -215,6 +218,31 @@ class SupervisedModel:
         self.metadata = dict(metadata or {})
         self._inv = NumpyMLP(inverse_layers, config.inverse.activation)
         self._fwd = NumpyMLP(forward_layers, config.forward.activation)
+        self.memory = None
+        self._tree = None
+        if memory is not None:
+            self.set_memory(*memory)
+
+    # The residual memory: the forward network is smooth, the measured map is not everywhere
+    # (the ARM-Lab data has steps of several mm where the collection drifted). The model keeps
+    # the network's residuals at its training commands and adds their Gaussian-weighted mean
+    # near a command (weights exp(-(distance/scale)^2), fading to zero away from the data).
+    def set_memory(self, actions: np.ndarray, residuals: np.ndarray) -> None:
+        from scipy.spatial import cKDTree
+
+        self.memory = (np.asarray(actions, dtype=float), np.asarray(residuals, dtype=float))
+        self._tree = cKDTree(self.memory[0])
+
+    def _memory_term(self, d: np.ndarray) -> np.ndarray:
+        if self._tree is None:
+            return 0.0
+        h = self.config.memory_scale
+        dist, idx = self._tree.query(d, k=8, distance_upper_bound=3.0 * h)
+        w = np.where(np.isfinite(dist), np.exp(-((np.where(np.isfinite(dist), dist, 0.0) / h) ** 2)), 0.0)
+        idx = np.where(idx >= len(self.memory[0]), 0, idx)
+        r = self.memory[1][idx]  # (N, k, 3)
+        # The +0.05 pulls the correction towards zero where only far rows weigh in.
+        return np.einsum("nk,nkj->nj", w, r) / (w.sum(axis=1, keepdims=True) + 0.05)
 
     @property
     def n_cables(self) -> int:
@@ -235,7 +263,7 @@ class SupervisedModel:
 
     def forward(self, d) -> np.ndarray:
         arr, single = _commands(d, self.n_cables)
-        tip = self._fwd(self._d_in(arr)) * self.tip_norm.std + self.tip_norm.mean
+        tip = self._fwd(self._d_in(arr)) * self.tip_norm.std + self.tip_norm.mean + self._memory_term(arr)
         return tip[0] if single else tip
 
     def jacobian(self, d) -> np.ndarray:
@@ -282,6 +310,9 @@ class SupervisedModel:
             for i, (W, b) in enumerate(net.layers):
                 tensors[f"{prefix}.{i}.weight"] = np.ascontiguousarray(W)
                 tensors[f"{prefix}.{i}.bias"] = np.ascontiguousarray(b)
+        if self.memory is not None:
+            tensors["memory.actions"] = np.ascontiguousarray(self.memory[0])
+            tensors["memory.residuals"] = np.ascontiguousarray(self.memory[1])
         tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
         save_file(tensors, str(tmp), metadata={"tendonlab": json.dumps(self.to_header(), default=_plain)})
         os.replace(tmp, path)
@@ -331,6 +362,7 @@ def load_model(path) -> SupervisedModel:
         rails=rails,
         frame=header.get("frame", "base"),
         metadata={**header.get("metadata", {}), "path": str(path), "format_version": header["version"]},
+        memory=(tensors["memory.actions"], tensors["memory.residuals"]) if "memory.actions" in tensors else None,
     )
 
 
@@ -546,6 +578,8 @@ def train(dataset, config: TrainConfig | None = None, *, progress: bool = False,
         inverse_layers=_to_layers(inv), forward_layers=_to_layers(fwd), config=config,
         tip_norm=tip_norm, rails=rails, frame=frame, metadata=metadata,
     )
+    if config.memory:
+        model.set_memory(train_set.actions, train_set.tips - model.forward(train_set.actions))
     metrics = evaluate_offline(model, validation) if validation is not None and len(validation) else {}
     return TrainResult(model, history, metrics, seconds)
 
