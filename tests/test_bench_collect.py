@@ -97,3 +97,18 @@ def test_killed_collection_resumes_without_duplicates_or_gaps(tmp_path):
     truth = {tuple(np.round(e.position, 3)): np.array(e.tip) for e in moves}
     err = np.array([np.linalg.norm(tip - truth[tuple(np.round(a, 3))]) for a, tip in zip(ds.actions, ds.tips)])
     assert err.max() < 1.0
+
+
+def test_cli_errors_are_one_clear_line(tmp_path, capsys):
+    from tendonlab.cli import main
+
+    code = main(["collect", "--robot", "bench:socket://127.0.0.1:1", "--out", str(tmp_path / "x.csv"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and "cannot open the serial link" in err and "Traceback" not in err
+    with VirtualBench("cc", speed=None, natnet=False) as bench:
+        code = main(["collect", "--robot", f"bench:{bench.url}", "--out", str(tmp_path / "y.csv"), "--step", "5", "--no-progress"])
+        err = capsys.readouterr().err
+        assert code == 2 and "no tracker to measure with; pass --tracker natnet:HOST" in err
+        code = main(["bench", "identify", "--robot", f"bench:{bench.url}?retries=x"])
+        assert code == 2 and "option retries='x' is not a valid int" in capsys.readouterr().err
+    assert not (tmp_path / "x.csv").exists()
