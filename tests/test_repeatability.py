@@ -120,3 +120,18 @@ def test_reproduce_step_is_registered():
 
     (step,) = [s for s in discover_steps() if s.key == "repeatability"]
     assert step.order == 5
+
+
+def test_reproduce_step_quick(tmp_path):
+    from tendonlab.experiments.reproduce import Context
+    from tendonlab.experiments.repeatability import REPRODUCE
+
+    result = REPRODUCE.run(Context(out=tmp_path, quick=True, progress=False))
+    m = result.metrics
+    assert m["seeds"] == [0] and m["moves"] == 100
+    assert m["structure1"]["homing_mean_mm"] < m["structure2"]["homing_mean_mm"] < m["structure3"]["homing_mean_mm"]
+    assert m["structure1_virtual_bench"]["plc_commands"] >= 2 * 100 + 2 * 4
+    for fig in result.figures:
+        assert (tmp_path / fig.file).stat().st_size > 1000
+    assert {f.thesis for f in result.figures} == {"Fig. 6.1", "Fig. 6.2", "Fig. 6.3", "Fig. 6.4"}
+    assert any(r.thesis == 5.3348 for r in result.rows)  # Table 6.1's average for structure 1
