@@ -168,3 +168,10 @@ def test_marker_dropouts_on_the_stream_are_waited_out():
         assert np.isfinite(tips).all()  # an occluded tip is never a number
         assert np.linalg.norm(tips - bench.robot.true_tip(), axis=1).max() < TIP_TOL
         assert 0.2 < np.isnan(markers[..., 0]).mean() < 0.6  # hidden markers are NaN rows
+
+
+def test_two_programs_cannot_drive_one_serial_bench():
+    with VirtualBench("cc", speed=None, transport="pty", natnet=False) as bench:
+        with BenchRobot(bench.url, **FAST):
+            with pytest.raises(BenchError, match="another program driving this bench"):
+                BenchRobot(bench.url, **FAST).connect()

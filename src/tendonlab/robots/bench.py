@@ -127,16 +127,24 @@ class PLCLink:
         self.stats = LinkStats()
 
     # ---------------------------------------------------------------------------- port
+    def _open_port(self):
+        import serial
+
+        # exclusive: two programs must never drive one bench (ignored where the OS cannot lock).
+        port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.05, write_timeout=2.0, exclusive=True)
+        self._port = port
+        self._timeout = 0.05
+        self._reader.reset()
+        self._pending.clear()
+
     def open(self) -> None:
         import serial
 
         try:
-            self._port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.05, write_timeout=2.0)
+            self._open_port()
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise BenchError(f"bench PLC at {self.url}: cannot open the serial link: {exc}") from exc
-        self._timeout = 0.05
-        self._reader.reset()
-        self._pending.clear()
+            hint = " (is another program driving this bench?)" if "lock" in str(exc) else ""
+            raise BenchError(f"bench PLC at {self.url}: cannot open the serial link: {exc}{hint}") from exc
 
     def close(self) -> None:
         if self._port is not None:
@@ -159,10 +167,7 @@ class PLCLink:
         deadline = time.monotonic() + self.reconnect_timeout
         while True:
             try:
-                self._port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.05, write_timeout=2.0)
-                self._timeout = 0.05
-                self._reader.reset()
-                self._pending.clear()
+                self._open_port()
                 return
             except (serial.SerialException, OSError) as exc:
                 if time.monotonic() > deadline:
