@@ -339,6 +339,10 @@ def load_model(path) -> SupervisedModel:
             tensors = {k: f.get_tensor(k) for k in f.keys()}
     except Exception as exc:  # safetensors raises several types on a damaged file
         raise ControllerError(f"{path}: not a readable safetensors model ({exc})") from None
+    if isinstance(header, dict) and header.get("format") == "tendonlab-residual":
+        from tendonlab.control.residual import load_residual
+
+        return load_residual(path, header, tensors)
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise ControllerError(f"{path}: not a tendonlab supervised model (format {header and header.get('format')!r})")
     if header.get("version", 0) > FORMAT_VERSION:

@@ -222,3 +222,140 @@ def plot_errors(result: FollowResult, path, title: str | None = None) -> Path:
     ax.set_title(title or f"Following error, {result.controller} on {result.robot}")
     ax.legend(fontsize=7)
     return save(fig, path)
+
+
+# ------------------------------------------------------------------------------ reproduce
+def _structure1_dataset(ctx: Context):
+    """The simulated structure-1 dataset of the collection step, or a fresh one."""
+    earlier = ctx.results.get("dataset_collection")
+    if earlier is not None and "dataset" in earlier.artifacts:
+        return earlier.artifacts["dataset"]
+    from tendonlab.data.collection import action_grid
+    from tendonlab.data.dataset import Dataset
+    from tendonlab.robots import make_robot
+    from tendonlab.robots.base import run_actions
+
+    actions = action_grid(3, 0.5 if ctx.quick else 0.1, 10.0)
+    with make_robot("sim:structure1", seed=ctx.seed) as robot:
+        tips = run_actions(robot, actions, progress=ctx.progress)
+    return Dataset(actions, tips, {"robot": "sim:structure1", "structure": "structure1", "frame": "base"})
+
+
+def _small_dataset(spec: str, seed: int, step: float):
+    from tendonlab.data.collection import action_grid
+    from tendonlab.data.dataset import Dataset
+    from tendonlab.robots import make_robot
+    from tendonlab.robots.base import run_actions
+
+    actions = action_grid(3, step, 10.0)
+    with make_robot(spec, seed=seed + 101) as robot:
+        tips = run_actions(robot, actions)
+    return Dataset(actions, tips, {"robot": spec, "frame": "base"})
+
+
+def _figures(ctx, result, stem: str, title: str, thesis_figs: tuple[str, str] | None):
+    plot_path(result, ctx.path(f"{stem}_path.png"), title=f"{title}: path")
+    plot_errors(result, ctx.path(f"{stem}_errors.png"), title=f"{title}: error per point")
+    return [
+        Figure(f"{stem}_path.png", f"{title}: measured tips against the target circle", thesis_figs[0] if thesis_figs else ""),
+        Figure(f"{stem}_errors.png", f"{title}: error per trajectory point", thesis_figs[1] if thesis_figs else ""),
+    ]
+
+
+def run_step(ctx: Context) -> StepResult:
+    from dataclasses import replace
+
+    from tendonlab.control.feedback import FeedbackController
+    from tendonlab.control.supervised import PRESETS, SupervisedController, train
+    from tendonlab.robots import make_robot
+    from tendonlab.trajectories import data_circle, onto_surface
+
+    metrics: dict = {}
+    rows: list[Row] = []
+    figures: list[Figure] = []
+    config = PRESETS["fast" if ctx.quick else "default"]
+    config = replace(config, seed=ctx.seed)
+
+    # ------------------------------------------------------------- simulated structures
+    dataset = _structure1_dataset(ctx)
+    trained = train(dataset, config, progress=False)
+    model = trained.model
+    metrics["sim_train_seconds"] = round(trained.seconds, 2)
+    metrics["sim_train_rows"] = model.metadata["train_rows"]
+    controller = SupervisedController(model, name="model (sim structure 1)", max_distance=None)
+    circle = data_circle(dataset, points=100 if not ctx.quick else 50)
+    metrics["circle"] = {k: circle.metadata[k] for k in ("axis", "height_mm", "centre_mm", "radius_mm", "points")}
+    fine_step = 1.0 if ctx.quick else 0.5
+    for structure in ("structure1", "structure2", "structure3"):
+        spec = f"sim:{structure}"
+        with make_robot(spec, seed=ctx.seed) as robot:
+            res = follow(controller, robot, circle, surface="auto")
+            fb = follow(FeedbackController(controller, model.jacobian, 3), robot, circle, surface="auto")
+        entry = {"open_loop": res.summary(), "feedback3": fb.summary()}
+        thesis = THESIS[structure]
+        label = f"sim {structure}"
+        rows += [
+            Row(f"{label}: mean error, open loop", res.errors.mean(), thesis["mean"], "mm", "model trained on structure 1"),
+            Row(f"{label}: max / min error, open loop", f"{res.errors.max():.2f} / {res.errors.min():.2f}", f"{thesis['max']} / {thesis['min']}", "mm"),
+            Row(f"{label}: mean error, --feedback 3", fb.errors.mean(), "", "mm", "thesis future work"),
+            Row(f"{label}: reachability floor of the circle (mean)", res.floor.mean(), "", "mm", "distance of the targets to the model surface"),
+        ]
+        figures += _figures(ctx, res, f"sl_{structure}", f"SL model on simulated {structure}", thesis["figs"])
+        if structure != "structure1":
+            small = _small_dataset(spec, ctx.seed, fine_step)
+            tuned = train(small, replace(config, inverse_epochs=max(5, config.inverse_epochs // 2), ridge=1e-3, val_fraction=0.0), init=model).model
+            tuned_ctrl = SupervisedController(tuned, name=f"fine-tuned on {structure}", max_distance=None)
+            with make_robot(spec, seed=ctx.seed) as robot:
+                ft = follow(tuned_ctrl, robot, circle, surface="auto")
+            entry["fine_tuned"] = {**ft.summary(), "fine_tune_rows": len(small)}
+            rows.append(Row(f"{label}: mean error after fine-tuning on {len(small)} rows", ft.errors.mean(), "", "mm", f"{fine_step:g} mm grid"))
+        metrics[f"sim_{structure}"] = entry
+
+    # ----------------------------------------------------------------- real data twin
+    if ctx.data is not None:
+        from tendonlab.data import Dataset
+        from tendonlab.robots.twin import DataTwin
+        from tendonlab.trajectories import surface_for
+
+        data = Dataset.load(ctx.data, format=ctx.data_format)
+        train_set, test_set = data.split(0.9, seed=ctx.seed)
+        real = train(train_set, config, progress=False, validation=test_set)
+        twin = DataTwin(data)
+        real_ctrl = SupervisedController(real.model, name="model (measured data)", max_distance=None)
+        test = test_set.subset(np.arange(min(len(test_set), 500 if ctx.quick else 2000)))
+        held = np.linalg.norm(twin.predict(real.model.inverse(test.tips)) - test.tips, axis=1)
+        surface = surface_for(twin)
+        thesis_circle = data_circle(data)
+        on_surface = onto_surface(thesis_circle, surface)
+        res = follow(real_ctrl, twin, thesis_circle, surface=surface)
+        res_on = follow(real_ctrl, twin, on_surface, surface=surface)
+        fb_on = follow(FeedbackController(real_ctrl, real.model.jacobian, 3), twin, on_surface, surface=surface)
+        metrics["twin"] = {
+            "train_seconds": round(real.seconds, 2),
+            "train_rows": len(train_set),
+            "heldout_rows": len(test),
+            "heldout_tip_error_mean_mm": float(held.mean()),
+            "heldout_tip_error_median_mm": float(np.median(held)),
+            "thesis_circle": res.summary(),
+            "surface_circle_open_loop": res_on.summary(),
+            "surface_circle_feedback3": fb_on.summary(),
+        }
+        rows += [
+            Row("data twin: held-out measured targets, mean tip error", held.mean(), "", "mm", "target <= 0.25"),
+            Row("data twin: thesis-style circle, mean error", res.errors.mean(), THESIS["structure1"]["mean"], "mm", f"floor {res.floor.mean():.2f} mm"),
+            Row("data twin: thesis-style circle, mean above its floor", res.errors.mean() - res.floor.mean(), "", "mm", "target <= 0.3"),
+            Row("data twin: circle on the reachable surface, open loop", res_on.errors.mean(), "", "mm", "target <= 0.20"),
+            Row("data twin: circle on the reachable surface, --feedback 3", fb_on.errors.mean(), "", "mm", "target <= 0.10"),
+        ]
+        figures += _figures(ctx, res, "sl_twin", "SL model on the data twin (structure 1)", THESIS["structure1"]["figs"])
+    text = (
+        "The inverse model is trained on the simulated structure-1 dataset and follows the section-5.5 "
+        "circle made from that dataset on all three simulated structures (structures 2 and 3 with the "
+        "structure-1 model, as the thesis; then fine-tuned on a small grid of each). Simulated structures "
+        "are settings, not measurements. With --data, the model trained on 90 % of the measured rows follows "
+        "the thesis-style circle and the same circle moved onto the twin's reachable surface."
+    )
+    return StepResult(metrics, rows, figures, text=text)
+
+
+REPRODUCE = Step(key="sl_following", title="Experiment 4: trajectory following with the supervised model (sections 5.5, 6.4)", order=50, run=run_step)

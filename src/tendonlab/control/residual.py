@@ -1,0 +1,178 @@
+"""The model as a prior (thesis future work): calibrated constant curvature plus a learned correction.
+
+``tip(d) = prior(d) + g(d)``: ``prior`` is the constant-curvature model calibrated to the training
+rows (:func:`tendonlab.kinematics.calibration.calibrate`, tracker frame), ``g`` a small network
+fitted to what the prior gets wrong. The inverse starts at the prior's analytic inverse (nearest
+reachable point) and takes Gauss-Newton steps on the corrected forward map
+(:func:`~tendonlab.control.feedback.canonical_step`), so its commands are canonical and on the
+rails by construction. With few measured rows the prior carries the shape of the workspace and
+the network only a smooth, small correction: that is what makes it learn from hundreds of rows
+where a pure network needs thousands.
+
+The correction network is one tanh layer of random features with a ridge-regularised
+least-squares readout (float64), its ridge chosen by a seeded 5-fold cross-validation over a
+short grid; residuals are normalised by their training statistics, saved with the model.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tendonlab.control.base import ControllerError
+from tendonlab.control.supervised import NumpyMLP, Normaliser
+from tendonlab.rails import Rails
+
+FORMAT = "tendonlab-residual"
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class ResidualConfig:
+    width: int = 200
+    init_scale: float = 1.5
+    ridges: tuple = (1e-6, 1e-4, 1e-3, 1e-2, 1e-1)
+    refine: int = 4
+    seed: int = 0
+
+
+class ResidualModel:
+    """Calibrated prior plus correction; same interface as :class:`SupervisedModel`."""
+
+    def __init__(self, prior, correction: NumpyMLP, res_norm: Normaliser, rails: Rails, *, config: ResidualConfig, frame: str = "tracker", metadata: dict | None = None) -> None:
+        self.prior = prior
+        self.correction = correction
+        self.res_norm = res_norm
+        self.rails = rails
+        self.config = config
+        self.frame = frame
+        self.metadata = dict(metadata or {})
+
+    def _d_in(self, d):
+        return d * (2.0 / self.rails.max_displacement) - 1.0
+
+    def forward(self, d) -> np.ndarray:
+        arr = np.atleast_2d(np.asarray(d, dtype=float))
+        tip = np.asarray(self.prior.forward(arr)) + self.correction(self._d_in(arr)) * self.res_norm.std + self.res_norm.mean
+        return tip[0] if np.ndim(d) == 1 else tip
+
+    def jacobian(self, d) -> np.ndarray:
+        arr = np.atleast_2d(np.asarray(d, dtype=float))
+        J = np.asarray(self.prior.jacobian(arr)) + self.correction.jacobian(self._d_in(arr)) * self.res_norm.std[None, :, None] * (2.0 / self.rails.max_displacement)
+        return J[0] if np.ndim(d) == 1 else J
+
+    def inverse(self, targets, *, refine: int | None = None) -> np.ndarray:
+        from tendonlab.control.feedback import canonical_step
+
+        p = np.atleast_2d(np.asarray(targets, dtype=float))
+        d = np.asarray(self.prior.inverse(p, on_miss="project"))
+        for _ in range(self.config.refine if refine is None else int(refine)):
+            d = canonical_step(d, self.jacobian(d), p - self.forward(d), self.rails)
+        return d[0] if np.ndim(targets) == 1 else d
+
+    inverse_raw = inverse
+
+    def check_robot(self, robot) -> None:
+        if robot.rails != self.rails:
+            raise ControllerError(
+                f"residual model made for {self.rails.n_cables} cables on 0..{self.rails.max_displacement:g} mm rails; "
+                f"{robot.name} has {robot.rails.n_cables} cables on 0..{robot.rails.max_displacement:g} mm"
+            )
+
+    # -------------------------------------------------------------------------- files
+    def save(self, path, *, overwrite: bool = False) -> Path:
+        from safetensors.numpy import save_file
+
+        path = Path(path)
+        if path.exists() and not overwrite:
+            raise ControllerError(f"{path}: exists already; not overwriting a model (choose another path)")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tensors = {}
+        for i, (W, b) in enumerate(self.correction.layers):
+            tensors[f"correction.{i}.weight"] = np.ascontiguousarray(W)
+            tensors[f"correction.{i}.bias"] = np.ascontiguousarray(b)
+        header = {
+            "format": FORMAT, "version": FORMAT_VERSION, "units": {"targets": "mm", "commands": "mm"},
+            "frame": self.frame, "rails": self.rails.to_dict(), "config": {**asdict(self.config), "ridges": list(self.config.ridges)},
+            "activation": self.correction.activation, "prior": self.prior.to_dict(),
+            "residual_normalisation": self.res_norm.to_dict(), "metadata": self.metadata,
+        }
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        save_file(tensors, str(tmp), metadata={"tendonlab": json.dumps(header)})
+        os.replace(tmp, path)
+        return path
+
+
+def load_residual(path, header: dict, tensors: dict) -> ResidualModel:
+    from tendonlab.kinematics.calibration import CalibratedModel
+
+    layers, i = [], 0
+    while f"correction.{i}.weight" in tensors:
+        layers.append((tensors[f"correction.{i}.weight"], tensors[f"correction.{i}.bias"]))
+        i += 1
+    cfg = dict(header["config"])
+    cfg["ridges"] = tuple(cfg.get("ridges", ()))
+    return ResidualModel(
+        CalibratedModel.from_dict(header["prior"], where=str(path)),
+        NumpyMLP(layers, header.get("activation", "tanh")),
+        Normaliser.from_dict(header["residual_normalisation"]),
+        Rails(**header["rails"]),
+        config=ResidualConfig(**cfg),
+        frame=header.get("frame", "tracker"),
+        metadata={**header.get("metadata", {}), "path": str(path)},
+    )
+
+
+def _features(X: np.ndarray, A: np.ndarray, c: np.ndarray) -> np.ndarray:
+    return np.tanh(X @ A.T + c)
+
+
+def train_residual(dataset, config: ResidualConfig | None = None, *, prior=None) -> ResidualModel:
+    """Calibrate the prior on ``dataset`` (unless given) and fit the correction to its residuals."""
+    from tendonlab.kinematics.calibration import calibrate
+
+    config = config or ResidualConfig()
+    started = time.perf_counter()
+    if prior is None:
+        prior = calibrate(dataset).model
+    limit = float(dataset.metadata.get("max_displacement", 10.0))
+    rails = Rails(dataset.n_cables, limit)
+    X = dataset.actions * (2.0 / limit) - 1.0
+    R = dataset.tips - np.asarray(prior.forward(dataset.actions))
+    norm = Normaliser.fit(R)
+    Y = (R - norm.mean) / norm.std
+    rng = np.random.default_rng(config.seed)
+    n = dataset.n_cables
+    A = rng.normal(0.0, config.init_scale, (config.width, n))
+    c = rng.uniform(-1.0, 1.0, config.width) * config.init_scale
+    H = np.column_stack([_features(X, A, c), np.ones(len(X))])
+
+    def solve(Hs, Ys, ridge):
+        G = Hs.T @ Hs
+        G[np.diag_indices_from(G)] += ridge * len(Hs)
+        return np.linalg.solve(G, Hs.T @ Ys)
+
+    # Ridge by seeded 5-fold cross-validation: few rows need more regularisation than many.
+    folds = np.array_split(rng.permutation(len(X)), 5)
+    scores = []
+    for ridge in config.ridges:
+        err = 0.0
+        for k in range(5):
+            test = folds[k]
+            fit = np.concatenate([folds[j] for j in range(5) if j != k])
+            W = solve(H[fit], Y[fit], ridge)
+            err += float(((H[test] @ W - Y[test]) ** 2).sum())
+        scores.append(err)
+    ridge = config.ridges[int(np.argmin(scores))]
+    W = solve(H, Y, ridge)
+    net = NumpyMLP([(A, c), (W[:-1].T, W[-1])], "tanh")
+    meta = {
+        "dataset_fingerprint": dataset.fingerprint(), "train_rows": len(dataset), "ridge": ridge,
+        "train_seconds": round(time.perf_counter() - started, 3),
+    }
+    return ResidualModel(prior, net, norm, rails, config=config, frame=str(dataset.metadata.get("frame", "tracker")), metadata=meta)
