@@ -35,7 +35,7 @@ def make_controller(spec: str, **options) -> Controller:
 
 
 #: Modules that register controller kinds when imported (kept lazy: torch loads only when needed).
-BUILTIN_KIND_MODULES: list[str] = ["tendonlab.control.rl.controller"]
+BUILTIN_KIND_MODULES: list[str] = ["tendonlab.control.rl.controller", "tendonlab.control.analytic", "tendonlab.control.supervised"]
 
 
 def _load_builtin_kinds() -> None:
