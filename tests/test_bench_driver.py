@@ -99,7 +99,7 @@ def test_plc_range_shorter_than_the_rails_is_refused_at_connect():
 
 
 def test_realistic_motor_speed_is_waited_for():
-    with VirtualBench("cc", speed=20.0, natnet=False) as bench, BenchRobot(bench.url, **FAST) as robot:
+    with VirtualBench("cc", speed=20.0, natnet=False) as bench, BenchRobot(bench.url, ack_timeout=1.0, done_margin=0.3) as robot:
         started = time.perf_counter()
         robot.move([10.0, 0.0, 0.0])  # 10 mm at 20 mm/s
         assert time.perf_counter() - started >= 0.5
