@@ -42,6 +42,9 @@ def register_train(inner) -> None:
     p.add_argument("--study", default="tendonlab-supervised", help="Optuna study name (default tendonlab-supervised)")
     p.add_argument("--trial-epochs", type=int, default=None, help="cap on a tuning trial's epochs")
     p.add_argument("--tune-only", action="store_true", help="only run the trials (a worker); do not train or write MODEL")
+    p.add_argument("--residual", action="store_true",
+                   help="train the residual model instead: the constant-curvature model calibrated on the rows plus a learned "
+                        "correction (learns from a few hundred rows)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing MODEL")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -84,6 +87,8 @@ def run(args) -> int:
         pick = np.sort(np.random.default_rng(config.seed).permutation(len(train_set))[:rows])
         train_set = train_set.subset(pick)
 
+    if args.residual:
+        return _run_residual(args, dataset, train_set, val_set, out, notes)
     tuning = None
     if args.tune:
         from tendonlab.control.tuning import best_config, tune
@@ -149,3 +154,27 @@ def plot_history(history: dict, path) -> Path:
         if ax.has_data():
             ax.legend(fontsize=7)
     return save(fig, path)
+
+
+def _run_residual(args, dataset, train_set, val_set, out, notes) -> int:
+    from dataclasses import asdict
+
+    from tendonlab.control.residual import ResidualConfig, train_residual
+    from tendonlab.control.supervised import evaluate_offline
+
+    if args.tune or args.init:
+        raise ValueError("--residual: --tune and --init apply to the pure network only")
+    config = ResidualConfig(seed=args.seed)
+    model = train_residual(train_set, config)
+    model.metadata["dataset_fingerprint"] = dataset.fingerprint()
+    model.save(out, overwrite=args.overwrite)
+    run_dir = Path(args.run_dir) if args.run_dir else out.with_suffix(".run")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    metrics = {"train_seconds": model.metadata["train_seconds"], "validation": evaluate_offline(model, val_set) if val_set is not None else {}, "model": str(out)}
+    (run_dir / "config.json").write_text(json.dumps({
+        "command": "train supervised --residual", "data": str(args.data), "rows": len(train_set),
+        "config": {**asdict(config), "ridges": list(config.ridges)}, "ridge_chosen": model.metadata["ridge"], "notes": notes,
+    }, indent=2) + "\n")
+    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    print_json({**metrics, "run_dir": str(run_dir)})
+    return 0
