@@ -175,3 +175,21 @@ def test_two_programs_cannot_drive_one_serial_bench():
         with BenchRobot(bench.url, **FAST):
             with pytest.raises(BenchError, match="another program driving this bench"):
                 BenchRobot(bench.url, **FAST).connect()
+
+
+def test_the_stream_shows_the_robot_on_its_way():
+    import threading
+
+    with VirtualBench("sim:structure1", speed=10.0, seed=0, frame_rate=200.0) as bench:
+        with BenchRobot(bench.url, tracker=bench.natnet_spec, ack_timeout=1.0) as robot:
+            robot.home()
+            start = bench.robot.true_tip()
+            mover = threading.Thread(target=robot.move, args=([10.0, 0.0, 0.0],))
+            mover.start()
+            time.sleep(0.5)  # half way: 5 of 10 mm at 10 mm/s
+            tip, _ = bench._frame()
+            mover.join()
+            end = bench.robot.true_tip()
+    total = np.linalg.norm(end - start)
+    assert total > 20
+    assert 0.15 * total < np.linalg.norm(tip - start) < 0.85 * total

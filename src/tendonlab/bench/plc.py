@@ -33,6 +33,7 @@ class _Motion:
     target: np.ndarray  # steps, where the motion ends (at a switch if one trips)
     finish: float  # time the motion ends
     tripped: int | None  # 0-based motor whose limit switch stops the motion, or None
+    began: float = 0.0  # time the motion started
 
 
 @dataclass
@@ -124,6 +125,22 @@ class VirtualPLC:
             return 0.0
         return float(np.abs(target - start).max(initial=0) * self.mm_per_step / self.speed)
 
+    def travel_so_far(self, now: float) -> np.ndarray | None:
+        """``(n,)`` mm each runner has moved since the running motion began (``None`` if idle).
+
+        All runners start together at ``speed``; each stops at its own target. The virtual
+        bench's NatNet stream shows the robot moving with it.
+        """
+        with self.lock:
+            motion = self._motion
+            if motion is None:
+                return None
+            delta = (motion.target - motion.start) * self.mm_per_step
+            if self.speed is None or now >= motion.finish:
+                return delta
+            run = max(0.0, now - motion.began) * self.speed
+            return np.sign(delta) * np.minimum(np.abs(delta), run)
+
     def next_event(self) -> float | None:
         """When the running motion ends (``None`` if idle): the transport polls then."""
         motion = self._motion
@@ -196,7 +213,7 @@ class VirtualPLC:
             end, tripped = self._limit_switches(start, target)
         finish = now + self._duration(start, end)
         self.last_seq, self._last_body, self._last_final = seq, msg.raw, None
-        self._motion = _Motion(seq, msg.verb, start, end, finish, tripped)
+        self._motion = _Motion(seq, msg.verb, start, end, finish, tripped, began=now)
         self.state = "BUSY"
         return [P.encode(seq, P.ACK)] + self.poll(now)
 

@@ -238,8 +238,24 @@ class VirtualBench:
         if self.sim_tracker is not None:
             from tendonlab.bench.natnet_server import NatNetServer
 
-            self.natnet_server = NatNetServer(self.sim_tracker.sample, **self._natnet_args).start()
+            self.natnet_server = NatNetServer(self._frame, **self._natnet_args).start()
         return self
+
+    def _frame(self):
+        """What the cameras see now: the robot, on its way if a motion is running.
+
+        During a motion the runners' travel so far is added to the pull the structure had before
+        it (a released runner pulls nothing); when the PLC reports DONE the simulated robot's
+        own move (backlash, memory) takes over, so the pose may settle by its non-idealities.
+        """
+        plc = self.plc
+        extra = None
+        with self.lock:
+            travelled = plc.travel_so_far(time.monotonic())
+            if travelled is not None:
+                before = np.maximum(plc.position_mm, 0.0)  # runners at the start (steps not yet updated)
+                extra = np.maximum(plc.position_mm + travelled, 0.0) - before
+            return self.sim_tracker.sample((lambda: extra) if extra is not None else None)
 
     @property
     def natnet_spec(self) -> str | None:

@@ -49,21 +49,29 @@ class SimulatedTracker(Tracker):
         self._lock = lock or threading.RLock()
 
     # ----------------------------------------------------------------- what the cameras see
-    def _true_markers(self) -> np.ndarray:
-        robot = self.robot
-        backbone = getattr(robot.model, "backbone", None)
+    def _true_markers(self, pull: np.ndarray) -> np.ndarray:
+        backbone = getattr(self.robot.model, "backbone", None)
         if backbone is None:
             return np.empty((0, 3))
-        # The noise-free backbone of the pull the structure feels (SimulatedRobot keeps it private:
-        # its measure_markers() would draw noise from the robot's own generator).
-        pull = robot._effective_pull()
         return np.asarray(backbone(pull, points=self.markers + 1)[1:], dtype=float)
 
-    def sample(self) -> tuple[np.ndarray | None, np.ndarray]:
-        """One frame: ``(tip or None if occluded, markers (k, 3) with NaN rows)``, mm."""
+    def sample(self, moving=None) -> tuple[np.ndarray | None, np.ndarray]:
+        """One frame: ``(tip or None if occluded, markers (k, 3) with NaN rows)``, mm.
+
+        ``moving``: a callable giving the extra pull ``(n,)`` mm of a motion in progress (or
+        None when still), so frames taken during a move show the robot on its way.
+        """
         with self._lock:
-            tip = np.asarray(self.robot.true_tip(), dtype=float)
-            markers = self._true_markers()
+            # The noise-free pull the structure feels (SimulatedRobot keeps it private: its
+            # measure() would draw noise from the robot's own generator).
+            pull = np.asarray(self.robot._effective_pull(), dtype=float)
+            extra = moving() if moving is not None else None
+            if extra is not None:
+                pull = np.maximum(pull + extra, 0.0)
+                tip = np.asarray(self.robot.model.forward(pull), dtype=float)
+            else:
+                tip = np.asarray(self.robot.true_tip(), dtype=float)
+            markers = self._true_markers(pull)
         rng = self._rng
         if self.noise_std:
             tip = tip + rng.normal(0.0, self.noise_std, 3)
