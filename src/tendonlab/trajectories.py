@@ -263,7 +263,7 @@ class ReachableSurface:
       patch (outside the workspace) falls back to its nearest sample.
     """
 
-    def __init__(self, *, model=None, tips: np.ndarray | None = None, k: int = 12, forward=None, actions=None, rails=None) -> None:
+    def __init__(self, *, model=None, tips: np.ndarray | None = None, k: int = 12, forward=None, actions=None, rails=None, jacobian=None) -> None:
         if (model is None) == (tips is None):
             raise ValueError("ReachableSurface: give exactly one of model= or tips=")
         self.model = model
@@ -272,6 +272,7 @@ class ReachableSurface:
         self.forward = forward
         self.actions = None if actions is None else np.asarray(actions, dtype=float)
         self.rails = rails
+        self.jacobian = jacobian
         if tips is not None:
             from scipy.spatial import cKDTree
 
@@ -281,8 +282,19 @@ class ReachableSurface:
             self._tree = cKDTree(self.tips)
 
     @classmethod
-    def from_model(cls, model) -> "ReachableSurface":
-        return cls(model=model)
+    def from_model(cls, model, *, step: float = 0.5, starts: int = 4) -> "ReachableSurface":
+        """The model's surface. With ``model.jacobian``, the nearest point is polished by
+        Gauss-Newton on the model (until the residual is normal to the surface) from the model's
+        own projection and from the ``starts`` nearest tips of the canonical grid at ``step`` mm,
+        keeping the best: the analytic projection alone can stop short near the straight pose."""
+        if not hasattr(model, "jacobian"):
+            return cls(model=model)
+        from tendonlab.data.collection import action_grid
+
+        grid = action_grid(model.rails.n_cables, step, model.rails.max_displacement)
+        surf = cls(tips=np.asarray(model.forward(grid)), k=starts, forward=model.forward, actions=grid, rails=model.rails, jacobian=model.jacobian)
+        surf.model_inverse = model.inverse
+        return surf
 
     @classmethod
     def from_points(cls, tips, k: int = 12) -> "ReachableSurface":
@@ -327,13 +339,21 @@ class ReachableSurface:
 
         _, idx = self._tree.query(pts, k=self.k)
         idx = np.atleast_2d(idx.reshape(len(pts), -1))
-        starts = idx.shape[1]
+        d = self.actions[idx].copy()  # (N, starts, n)
+        inverse = getattr(self, "model_inverse", None)
+        if inverse is not None:
+            d = np.concatenate([d, np.asarray(inverse(pts, on_miss="project"))[:, None, :]], axis=1)
+        starts = d.shape[1]
+        n = d.shape[2]
+        d = d.reshape(-1, n)
         target = np.repeat(pts, starts, axis=0)
-        d = self.actions[idx.reshape(-1)].copy()
-        n = d.shape[1]
         limit = self.rails.max_displacement
         for _ in range(iterations):
             tip = self.forward(d)
+            if self.jacobian is not None:
+                new = canonical_step(d, np.asarray(self.jacobian(d)), target - tip, self.rails, damping=1e-9)
+                d = self._backtrack(d, new, tip, target)
+                continue
             J = np.empty((len(d), 3, n))
             for j in range(n):
                 e = np.zeros(n)
@@ -343,10 +363,28 @@ class ReachableSurface:
                 moved = d + sign[:, None] * e
                 moved = moved - moved.min(axis=1, keepdims=True)
                 J[:, :, j] = (self.forward(moved) - tip) / (sign[:, None] * h)
-            d = canonical_step(d, J, target - tip, self.rails)
+            d = self._backtrack(d, canonical_step(d, J, target - tip, self.rails), tip, target)
         reached = self.forward(d).reshape(len(pts), starts, 3)
         best = np.argmin(np.linalg.norm(reached - pts[:, None, :], axis=2), axis=1)
         return reached[np.arange(len(pts)), best]
+
+    def _backtrack(self, d, new, tip, target, tries: int = 6):
+        """Keep a Gauss-Newton step only where it brings the tip closer; else halve it."""
+        old = np.linalg.norm(tip - target, axis=1)
+        out = d.copy()
+        todo = np.ones(len(d), dtype=bool)
+        for _ in range(tries):
+            cand = new[todo]
+            cand = cand - cand.min(axis=1, keepdims=True)
+            better = np.linalg.norm(self.forward(cand) - target[todo], axis=1) < old[todo]
+            rows = np.flatnonzero(todo)
+            out[rows[better]] = cand[better]
+            todo[rows[better]] = False
+            if not todo.any():
+                break
+            new = new.copy()
+            new[todo] = 0.5 * (new[todo] + d[todo])
+        return out
 
     def distance(self, points) -> np.ndarray:
         """``(N,)`` mm: distance of each point to the reachable workspace (its error floor)."""

@@ -1,0 +1,154 @@
+"""Trajectories: circles (Algorithm 7, section 5.5), lines, CSV, reachability distances."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from tendonlab.data.collection import action_grid
+from tendonlab.data.dataset import Dataset, DatasetError
+from tendonlab.kinematics import ConstantCurvature
+from tendonlab.trajectories import (
+    ReachableSurface,
+    Trajectory,
+    TrajectoryError,
+    check_targets,
+    circle_points,
+    data_circle,
+    line,
+    load_trajectory,
+    model_circle,
+    onto_surface,
+    surface_for,
+)
+
+TOL = 1e-9
+
+
+def test_circle_points_closed_form():
+    c = np.array([1.0, -2.0, 3.0])
+    n = np.array([0.0, 1.0, 1.0])
+    pts = circle_points(c, 7.5, n, 100)
+    assert pts.shape == (100, 3)
+    assert_allclose(np.linalg.norm(pts - c, axis=1), 7.5, atol=TOL)
+    assert_allclose((pts - c) @ (n / np.linalg.norm(n)), 0.0, atol=TOL)
+    assert_allclose(pts.mean(axis=0), c, atol=TOL)
+    # No repeated first point, evenly spaced
+    gaps = np.linalg.norm(np.diff(np.vstack([pts, pts[:1]]), axis=0), axis=1)
+    assert_allclose(gaps, 2 * 7.5 * np.sin(np.pi / 100), atol=1e-9)
+
+
+def test_circle_refuses_bad_input():
+    with pytest.raises(TrajectoryError, match="radius"):
+        circle_points([0, 0, 0], -1.0, [0, 0, 1])
+    with pytest.raises(TrajectoryError, match="at least 3"):
+        circle_points([0, 0, 0], 1.0, [0, 0, 1], points=2)
+
+
+def test_model_circle_algorithm7():
+    model = ConstantCurvature()
+    traj = model_circle(model, plane=8.0)
+    meta = traj.metadata
+    assert len(traj) == 100
+    # The straight tip is the top: the plane lies 8 mm below the length.
+    assert_allclose(traj.points[:, 2], model.length - 8.0, atol=TOL)
+    # Three-fold symmetric workspace: the centre of the saved ring is on the axis.
+    assert_allclose(meta["centre_mm"][:2], [0.0, 0.0], atol=1e-6)
+    # The saved grid tips really are at the plane, and the radius is their mean distance.
+    actions = action_grid(3, 0.5, 10.0)
+    tips = model.forward(actions)
+    near = np.abs(tips[:, 2] - (model.length - 8.0)) <= meta["plane_tolerance_mm"]
+    assert near.sum() == meta["saved_points"] >= 6
+    assert_allclose(meta["radius_mm"], np.hypot(tips[near, 0], tips[near, 1]).mean(), rtol=1e-12)
+    with pytest.raises(TrajectoryError, match="workspace spans"):
+        model_circle(model, plane=500.0)
+
+
+def test_data_circle_section55_on_simulated_data():
+    model = ConstantCurvature()
+    actions = action_grid(3, 0.25, 10.0)
+    ds = Dataset(actions, model.forward(actions), {"frame": "base"})
+    traj = data_circle(ds, height=95.0, tol=0.3)
+    meta = traj.metadata
+    assert meta["axis"] == "z"  # the axis the data spans least
+    assert_allclose(traj.points[:, 2], 95.0, atol=TOL)
+    ext = np.array(meta["extreme_points_mm"])
+    centre = np.array(meta["centre_mm"])
+    assert_allclose(centre[:2], ext[:, :2].mean(axis=0), atol=TOL)
+    assert_allclose(meta["radius_mm"], np.linalg.norm(ext[:, :2] - centre[:2], axis=1).mean(), rtol=1e-12)
+    with pytest.raises(TrajectoryError, match="only 0 measured tips"):
+        data_circle(ds, height=500.0)
+
+
+def test_reachable_surface_closed_forms():
+    model = ConstantCurvature()
+    surf = ReachableSurface.from_model(model)
+    # Above the straight tip: the nearest reachable point is the straight tip itself.
+    assert_allclose(surf.distance([[0.0, 0.0, model.length + 5.0]]), [5.0], atol=1e-6)
+    # Reachable points are at distance zero.
+    d = np.array([[3.0, 0.0, 1.0], [0.0, 7.5, 0.0], [10.0, 2.0, 0.0]])
+    assert_allclose(surf.distance(model.forward(d)), 0.0, atol=1e-6)
+
+
+def test_sampled_surface_agrees_with_exact():
+    model = ConstantCurvature()
+    exact = ReachableSurface.from_model(model)
+    sampled = ReachableSurface.from_points(model.forward(action_grid(3, 0.2, 10.0)))
+    traj = model_circle(model)
+    grid_tips = model.forward(action_grid(3, 0.2, 10.0))
+    exact_d = exact.distance(traj.points)
+    nearest_sample = np.min(np.linalg.norm(grid_tips[None, :, :] - traj.points[:, None, :], axis=2), axis=1)
+    # The exact nearest point is never farther than any reachable sample...
+    assert (exact_d <= nearest_sample + 1e-9).all()
+    # ...and the plane fit through samples agrees with it (it extends the surface a little
+    # beyond the rail edge, so only the median is tight).
+    diff = np.abs(sampled.distance(traj.points) - exact_d)
+    assert np.median(diff) < 0.03 and diff.max() < 0.15
+    moved = onto_surface(traj, exact)
+    assert exact.distance(moved.points).max() < 1e-6
+    assert moved.metadata["projection_mean_mm"] > 0.1
+
+
+def test_twin_surface_projection_is_exact():
+    from tendonlab.robots.twin import DataTwin
+
+    model = ConstantCurvature()
+    actions = action_grid(3, 0.5, 10.0)
+    rng = np.random.default_rng(0)
+    tips = model.forward(actions) + rng.normal(0, 0.1, (len(actions), 3))
+    twin = DataTwin(Dataset(actions, tips, {"frame": "base"}))
+    surf = surface_for(twin)
+    d = rng.uniform(0, 10, (40, 3))
+    d = d - d.min(axis=1, keepdims=True)
+    p = twin.predict(d)
+    assert np.percentile(surf.distance(p), 90) < 1e-3
+
+
+def test_line_and_csv_round_trip(tmp_path):
+    traj = line([0, 0, 100], [10, -5, 90], 11)
+    assert_allclose(traj.points[0], [0, 0, 100])
+    assert_allclose(traj.points[-1], [10, -5, 90])
+    path = traj.save(tmp_path / "line.csv")
+    back = load_trajectory(path)
+    assert_allclose(back.points, traj.points, atol=0)
+    assert back.metadata["kind"] == "line"
+    with pytest.raises(TrajectoryError, match="exists"):
+        traj.save(path)
+
+
+def test_bad_csv_and_nan_targets(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("x,y,z\n1,2,3\n1,2\n")
+    with pytest.raises(DatasetError, match="line 3"):
+        load_trajectory(bad)
+    nan = tmp_path / "nan.csv"
+    nan.write_text("x,y,z\n1,2,3\nnan,2,3\n")
+    pts = load_trajectory(nan).points
+    with pytest.raises(DatasetError, match="row 1"):
+        check_targets(pts)
+    surf = ReachableSurface.from_model(ConstantCurvature())
+    with pytest.raises(DatasetError, match="row 0.*outside the reachable"):
+        check_targets([[0.0, 0.0, 300.0]], surf, max_distance=10.0)
+    with pytest.raises(TrajectoryError, match="not finite"):
+        Trajectory([[0.0, np.nan, 1.0]])
