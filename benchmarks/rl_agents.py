@@ -99,7 +99,7 @@ def main() -> None:
     from tendonlab.control.rl.agents import Agent, train
     from tendonlab.control.rl.controller import AgentController
     from tendonlab.control.rl.targets import ReachableTargets
-    from tendonlab.experiments.rl import circle_targets, heldout_twin, random_targets
+    from tendonlab.experiments.rl import circle_targets, heldout_twin, random_targets, reach_floor, reachable_circle
     from tendonlab.robots import STRUCTURES, make_robot
 
     report: dict = {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "cpus": os.cpu_count()}
@@ -122,6 +122,17 @@ def main() -> None:
         _eval(ctrl, make_robot("cc"), circle, "model circle (Algorithm 7, 100 points)"),
         _eval(ctrl, make_robot("cc"), random_targets(args.targets), f"{args.targets} random reachable targets"),
     ]
+    on_surface = reachable_circle()
+    results.append(_eval(ctrl, make_robot("cc"), on_surface, "model circle moved onto the reachable surface"))
+    # Part of Algorithm 7's circle lies off the reachable set: no controller beats this floor.
+    model = make_robot("cc").model
+    floor3 = reach_floor(model, circle)
+    floor2 = reach_floor(model, circle, canonical=True)
+    results[0]["floor_any_command_mean_mm"] = round(float(floor3.mean()), 4)
+    results[0]["floor_any_command_max_mm"] = round(float(floor3.max()), 4)
+    results[0]["floor_canonical_mean_mm"] = round(float(floor2.mean()), 4)
+    results[0]["circle_points_reachable_within_0.01mm"] = int(np.sum(floor3 < 0.01))
+    results[0]["task_compresses"] = bool(agent.task.compress)
     if not args.skip_transfer:
         for name in ("structure2", "structure3"):
             robot = make_robot(f"sim:{name}", seed=args.seed)
@@ -146,6 +157,11 @@ def main() -> None:
         if "true" in r:
             t = r["true"]
             print(f"{'  (true tip)':<28} {'':<58} {t['mean_mm']:>8.4f} {t['p99_mm']:>8.4f} {t['max_mm']:>8.3f} {t['within_0.5mm']:>6.3f}")
+    c = results[0]
+    print(
+        f"model circle floor (nearest reachable point): any command {c['floor_any_command_mean_mm']:.4f} mm mean, "
+        f"canonical commands {c['floor_canonical_mean_mm']:.4f} mm mean; {c['circle_points_reachable_within_0.01mm']} of 100 points reachable"
+    )
     print(json.dumps(report, indent=1))
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)

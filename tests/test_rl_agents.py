@@ -69,6 +69,18 @@ def test_save_load_round_trip(tmp_path, tiny_sac):
     assert isinstance(ctrl, AgentController) and ctrl.budget == 200
 
 
+@pytest.mark.parametrize("name", ["goal-sac", "goal-td3", "thesis-dqn"])
+def test_numpy_policy_equals_the_torch_policy(name):
+    agent, _ = train(_tiny(name, learning_starts=100), timesteps=300, seed=1, progress=False)
+    dim = agent.task.observation_space.shape[0]
+    obs = np.random.default_rng(2).uniform(-3, 3, (64, dim)).astype(np.float32)
+    if name == "thesis-dqn":
+        obs = obs * 20  # raw mm errors
+        assert (agent.act(obs) == agent.act_torch(obs)).mean() > 0.98  # argmax ties aside
+    else:
+        assert_allclose(agent.act(obs), agent.act_torch(obs), atol=1e-5)
+
+
 def test_reach_on_the_model_robot_matches_the_batched_rollout(tiny_sac):
     model = ConstantCurvature()
     targets = ReachableTargets(model).sample(np.random.default_rng(1), 5)

@@ -38,6 +38,19 @@ def circle_targets():
     return model_circle()
 
 
+def reachable_circle():
+    """Algorithm 7's circle moved onto the model's reachable (canonical) surface point by point.
+
+    Part of the circle lies off the reachable set (see :func:`reach_floor`); this is the same
+    trajectory with each point replaced by its nearest reachable point
+    (:func:`tendonlab.trajectories.onto_surface`), so it measures the controller, not the circle.
+    """
+    from tendonlab.trajectories import ReachableSurface, onto_surface
+    from tendonlab.kinematics import ConstantCurvature
+
+    return onto_surface(circle_targets(), ReachableSurface.from_model(ConstantCurvature()))
+
+
 def random_targets(n: int, seed: int = 20_261_213) -> np.ndarray:
     """``n`` random reachable targets of the nominal model, from a generator no training uses."""
     from tendonlab.control.rl.targets import ReachableTargets
@@ -109,6 +122,32 @@ def model_follow(controller, targets):
     )
 
 
+def reach_floor(model, targets, *, canonical: bool = False) -> np.ndarray:
+    """Distance ``(N,)`` mm of each target to the nearest tip the model reaches on its rails.
+
+    ``canonical=False``: any command in the rail cube (compression included), found by bounded
+    least squares (scipy) from three starts around the canonical inverse; ``canonical=True``:
+    the canonical surface only (smallest pull zero). No controller on the model gets closer.
+    """
+    from scipy.optimize import least_squares
+
+    pts = np.atleast_2d(np.asarray(getattr(targets, "points", targets), dtype=float))
+    limit = model.rails.max_displacement
+    start = model.inverse(pts, on_miss="project")
+    out = np.empty(len(pts))
+    for i, (p, d0) in enumerate(zip(pts, start)):
+        if canonical:
+            out[i] = np.linalg.norm(model.forward(d0) - p)
+            continue
+        best = np.inf
+        for shift in (0.0, 0.3, 1.0):
+            x0 = np.clip(d0 + shift, 0.0, limit)
+            r = least_squares(lambda x: model.forward(x) - p, x0, bounds=(0.0, limit), xtol=1e-12, ftol=1e-12)
+            best = min(best, float(np.linalg.norm(r.fun)))
+        out[i] = best
+    return out
+
+
 def distinct_positions(tips: np.ndarray, decimals: int = 3) -> int:
     return int(len(np.unique(np.round(tips, decimals), axis=0)))
 
@@ -171,17 +210,23 @@ def _run(ctx: Context) -> StepResult:
     rnd = model_follow(sac_ctrl, random_targets(budget["random_targets"]))
     r = rnd.summary()
     within = float(np.mean(rnd.errors < 0.5))
+    onto = model_follow(sac_ctrl, reachable_circle()).summary()
+    floor = float(reachable_circle().metadata["projection_mean_mm"])
     metrics["goal_sac"] = {
         "train_steps": sac.summary["timesteps"],
         "train_wall_s": round(sac_train_s, 2),
         "circle": {k: s[k] for k in ("mean_mm", "max_mm", "min_mm", "median_mm", "steps_mean", "steps_max")},
         "random": {k: r[k] for k in ("points", "mean_mm", "max_mm", "median_mm", "steps_mean", "steps_max")},
         "random_within_0.5mm": within,
+        "circle_on_surface": {k: onto[k] for k in ("mean_mm", "max_mm", "steps_mean")},
+        "circle_off_surface_mean_mm": floor,
     }
     note = f"shortened: {sac.summary['timesteps']:,} of 30,000 steps, {sac_train_s:.0f} s"
     rows += [
         Row("improved agent, circle mean error", s["mean_mm"], "target <= 0.10", "mm", note),
         Row("improved agent, circle max error", s["max_mm"], "", "mm", note),
+        Row("  circle points' distance to the reachable surface (floor)", floor, "", "mm", "part of Algorithm 7's circle is unreachable"),
+        Row("improved agent, circle moved onto the reachable surface, mean error", onto["mean_mm"], "target <= 0.10", "mm", note),
         Row(f"improved agent, {r['points']} random targets mean error", r["mean_mm"], "target <= 0.10", "mm", note),
         Row(f"improved agent, {r['points']} random targets within 0.5 mm", 100 * within, "target >= 99", "%", note),
         Row("improved agent, steps per target (mean / max)", f"{r['steps_mean']:.1f} / {r['steps_max']}", "budget 200", "", ""),

@@ -32,7 +32,7 @@ import numpy as np
 
 from tendonlab import __version__
 from tendonlab.control.rl.mdp import ReachTask
-from tendonlab.control.rl.targets import FixedTarget, ReachableTargets
+from tendonlab.control.rl.targets import FixedTarget, MixedTargets, ReachableTargets
 
 FORMAT = "tendonlab-rl-agent"
 FORMAT_VERSION = 1
@@ -46,7 +46,9 @@ class AgentPreset:
     name: str
     algo: str
     task: dict
-    targets: str  # "fixed" (the thesis's one target) or "reachable" (across the workspace)
+    #: "fixed" (the thesis's one target), "reachable" (the canonical surface) or "mixed"
+    #: (surface and compressed volume, jittered off the reachable set: :class:`MixedTargets`)
+    targets: str
     timesteps: int
     description: str
     n_envs: int = 1
@@ -95,6 +97,26 @@ PRESETS: dict[str, AgentPreset] = {
         timesteps=30_000,
         n_envs=8,
         description="SAC, goal-conditioned error+displacement observation, incremental shrinking steps, random reachable targets",
+        net_arch=(256, 256),
+        hyper={
+            "learning_rate": 1e-3,
+            "buffer_size": 200_000,
+            "batch_size": 256,
+            "learning_starts": 2000,
+            "gamma": 0.9,
+            "tau": 0.01,
+            "train_freq": 1,
+            "gradient_steps": 2,
+        },
+    ),
+    "goal-sac-3d": AgentPreset(
+        name="goal-sac-3d",
+        algo="sac",
+        task=ReachTask.goal(compress=True).to_dict(),
+        targets="mixed",
+        timesteps=30_000,
+        n_envs=8,
+        description="goal-sac that may also compress the backbone, trained on surface, volume and off-surface targets",
         net_arch=(256, 256),
         hyper={
             "learning_rate": 1e-3,
@@ -207,12 +229,35 @@ class Agent:
         self.summary = summary or {}
         self.config = config or {}
 
+        self._layers: list | None = None
+
     @property
     def rails(self):
         return self.task.rails
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Greedy / deterministic actions for observations ``(N, k)``: ``(N,)`` indices or ``(N, n)``."""
+        """Greedy / deterministic actions for observations ``(N, k)``: ``(N,)`` indices or ``(N, n)``.
+
+        Runs the policy's layers in numpy (float32): a rollout asks for one action at a time, and
+        a torch call costs far more than these small matrix products. Equal to the torch policy
+        (tested); the weights are read on first use, so train before acting.
+        """
+        x = np.asarray(obs, dtype=np.float32)
+        if self._layers is None:
+            self._layers = _numpy_layers(self.model, self.preset.algo)
+        for kind, w, b in self._layers:
+            if kind == "linear":
+                x = x @ w + b
+            elif kind == "relu":
+                x = np.maximum(x, 0.0)
+            else:
+                x = np.tanh(x)
+        if self.preset.algo == "dqn":
+            return x.argmax(axis=1)
+        return np.clip(x, -1.0, 1.0)
+
+    def act_torch(self, obs: np.ndarray) -> np.ndarray:
+        """The same as :meth:`act` through SB3's torch policy (the reference for the tests)."""
         import torch
 
         obs = np.asarray(obs, dtype=np.float32)
@@ -266,6 +311,29 @@ class Agent:
         model.policy.load_state_dict(load_file(str(path / "policy.safetensors")), strict=True)
         model.policy.set_training_mode(False)
         return cls(preset, model, summary=meta.get("summary", {}), config=meta.get("config", {}))
+
+
+def _numpy_layers(model, algo: str) -> list:
+    """The deterministic policy as ``[(kind, W, b)]`` numpy layers (``x @ W + b``, ReLU, tanh)."""
+    import torch
+
+    if algo == "dqn":
+        modules = list(model.q_net.q_net)
+    elif algo == "sac":
+        modules = [*model.actor.latent_pi, model.actor.mu, torch.nn.Tanh()]  # mean action, squashed
+    else:
+        modules = list(model.actor.mu)  # TD3: Linear/ReLU ... Tanh
+    layers = []
+    for m in modules:
+        if isinstance(m, torch.nn.Linear):
+            layers.append(("linear", m.weight.detach().cpu().numpy().T.copy(), m.bias.detach().cpu().numpy().copy()))
+        elif isinstance(m, torch.nn.ReLU):
+            layers.append(("relu", None, None))
+        elif isinstance(m, torch.nn.Tanh):
+            layers.append(("tanh", None, None))
+        else:
+            raise TypeError(f"policy layer {type(m).__name__} has no numpy form")
+    return layers
 
 
 def _spaces_env(preset: AgentPreset):
@@ -356,6 +424,8 @@ def training_env(preset: AgentPreset, robot=None, *, seed: int = 0, n_envs: int 
     model = _model_of(robot)
     if preset.targets == "fixed":
         targets = FixedTarget(tuple(thesis_target(model)))
+    elif model is not None and preset.targets == "mixed":
+        targets = MixedTargets(model, task.n_cables, task.max_displacement)
     elif model is not None:
         targets = ReachableTargets(model, task.n_cables, task.max_displacement)
     else:

@@ -37,7 +37,8 @@ task keeps commands on the rails without changing the bend the agent chose:
 * ``thesis``: ``d + delta`` is raised by the least equal pull that brings every cable to ``>= 0``
   (the compression it adds is kept, as on the thesis's model with cable lengths).
 * ``goal``: ``d + delta`` is made canonical (smallest pull at zero), the form of the measured
-  datasets and of the model's reachable surface.
+  datasets and of the model's reachable surface; with ``compress=True`` it is raised like the
+  thesis task instead, so the agent may also compress the backbone (reach below the surface).
 
 A step that would take a cable above the rail maximum is refused: the robot does not move and the
 step's ``info["blocked"]`` is True. No command is ever clipped.
@@ -118,6 +119,10 @@ class ReachTask:
     step_max: float = 0.5
     shrink_radius: float = 2.0
     shrink_min: float = 0.02
+    #: Goal task: keep the equal pull (compression) the increments ask for, as the thesis task
+    #: does, instead of making every command canonical. Compression lowers the tip along the
+    #: backbone, so targets below the canonical surface become reachable.
+    compress: bool = False
     rails: Rails = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -191,7 +196,7 @@ class ReachTask:
 
     def apply(self, d: np.ndarray, deltas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Commands after the increments, kept on the rails; and which steps were refused."""
-        return keep_on_rails(d, deltas, self.rails, canonical=self.kind == "goal")
+        return keep_on_rails(d, deltas, self.rails, canonical=self.kind == "goal" and not self.compress)
 
     def observe(self, errors: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Observations ``(N, k)`` float32 from errors ``(N, 3)`` mm (target - tip) and commands."""

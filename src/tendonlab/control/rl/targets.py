@@ -82,3 +82,31 @@ class PointSetTargets(TargetSampler):
 
     def to_dict(self):
         return {"type": "points", "count": int(len(self.points))}
+
+
+@dataclass(frozen=True)
+class MixedTargets(TargetSampler):
+    """Targets that teach an agent the whole reachable volume and what to do off it.
+
+    ``surface`` of the draws are tips of canonical commands (:class:`ReachableTargets`), the rest
+    tips of commands uniform in the rail cube (every cable pulled: a compressed backbone, below
+    the surface); every target is then moved by Gaussian noise of ``jitter_mm`` per axis, so some
+    lie just off the reachable set and the agent learns to settle on the nearest point.
+    """
+
+    model: object
+    n_cables: int = 3
+    max_displacement: float = 10.0
+    surface: float = 0.5
+    jitter_mm: float = 0.2
+
+    def sample(self, rng, n):
+        d = rng.uniform(0.0, self.max_displacement, (n, self.n_cables))
+        canonical = rng.random(n) < self.surface
+        rows = np.flatnonzero(canonical)
+        d[rows, rng.integers(0, self.n_cables, len(rows))] = 0.0
+        tips = np.asarray(self.model.forward(d), dtype=float).reshape(n, 3)
+        return tips + rng.normal(0.0, self.jitter_mm, (n, 3)) if self.jitter_mm else tips
+
+    def to_dict(self):
+        return {"type": "mixed", "surface_fraction": self.surface, "jitter_mm": self.jitter_mm, "max_displacement_mm": self.max_displacement}
