@@ -334,7 +334,13 @@ class ReachableSurface:
         proj[outside] = nb[outside, 0]
         return proj
 
-    def _project_forward(self, pts: np.ndarray, iterations: int = 8, h: float = 0.02) -> np.ndarray:
+    def nearest_actions(self, points) -> np.ndarray:
+        """Canonical commands ``(N, n)`` mm of the nearest reachable points (forward-map surfaces)."""
+        if self.forward is None:
+            raise ValueError("nearest_actions: this surface is a point sample without commands")
+        return self._project_forward(np.atleast_2d(np.asarray(points, dtype=float)), actions=True)
+
+    def _project_forward(self, pts: np.ndarray, iterations: int = 8, h: float = 0.02, actions: bool = False) -> np.ndarray:
         from tendonlab.control.feedback import canonical_step
 
         _, idx = self._tree.query(pts, k=self.k)
@@ -366,6 +372,8 @@ class ReachableSurface:
             d = self._backtrack(d, canonical_step(d, J, target - tip, self.rails), tip, target)
         reached = self.forward(d).reshape(len(pts), starts, 3)
         best = np.argmin(np.linalg.norm(reached - pts[:, None, :], axis=2), axis=1)
+        if actions:
+            return d.reshape(len(pts), starts, n)[np.arange(len(pts)), best]
         return reached[np.arange(len(pts)), best]
 
     def _backtrack(self, d, new, tip, target, tries: int = 6):

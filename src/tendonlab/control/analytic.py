@@ -47,8 +47,19 @@ class AnalyticController(Controller):
         arr = np.asarray(targets, dtype=float)
         pts = check_targets(np.atleast_2d(arr))
         d = self.model.inverse(pts, on_miss="project")
+        miss = np.linalg.norm(self.model.forward(d) - pts, axis=1) > 1e-6
+        if miss.any():
+            # Off the surface: the polished nearest reachable point (see ReachableSurface.from_model).
+            d[miss] = self._surface().nearest_actions(pts[miss])
         refuse_far(pts, self.model.forward(d), self.max_distance, self.name)
         return d[0] if arr.ndim == 1 else d
+
+    def _surface(self):
+        if getattr(self, "_surf", None) is None:
+            from tendonlab.trajectories import ReachableSurface
+
+            self._surf = ReachableSurface.from_model(self.model)
+        return self._surf
 
     def forward(self, d) -> np.ndarray:
         return self.model.forward(d)

@@ -1,0 +1,155 @@
+"""Experiment 4 through the library and the CLI: follow, predict, trajectory, reproduce step."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from tendonlab.cli import main
+from tendonlab.control.analytic import AnalyticController
+from tendonlab.control.feedback import FeedbackController
+from tendonlab.data.collection import action_grid
+from tendonlab.data.dataset import Dataset
+from tendonlab.data.tables import read_table
+from tendonlab.experiments.following import follow
+from tendonlab.kinematics import ConstantCurvature
+from tendonlab.robots import make_robot
+from tendonlab.trajectories import ReachableSurface, load_trajectory, model_circle, onto_surface
+
+
+def test_follow_on_the_exact_model_reaches_the_floor():
+    model = ConstantCurvature()
+    circle = model_circle(model)
+    ctrl = AnalyticController(model, max_distance=None)
+    with make_robot("cc") as robot:
+        res = follow(ctrl, robot, circle, surface="auto")
+    # Noise-free model, exact inverse: every tip is the target's nearest reachable point.
+    assert_allclose(res.errors_to_reachable, 0.0, atol=1e-6)
+    assert_allclose(res.errors, res.floor, atol=1e-6)
+    on = onto_surface(circle, ReachableSurface.from_model(model))
+    with make_robot("cc") as robot:
+        res_on = follow(ctrl, robot, on, surface="auto")
+    assert res_on.errors.max() < 1e-6
+    s = res.summary()
+    assert s["points"] == 100 and s["moves_per_point_mean"] == 1.0
+    assert s["mean_above_floor_mm"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_follow_records_every_command_with_feedback():
+    robot = make_robot("sim:structure3", seed=0)
+    ctrl = AnalyticController(ConstantCurvature(), max_distance=None)
+    circle = model_circle(ConstantCurvature(), points=12)
+    open_loop = follow(ctrl, robot, circle, surface="auto")
+    closed = follow(FeedbackController(ctrl, ctrl.jacobian, 3), robot, circle, surface="auto")
+    assert all(1 <= len(c) <= 5 for c in closed.commands)
+    assert closed.errors.mean() < 0.5 * open_loop.errors.mean()
+    js = closed.to_json()
+    assert len(js["points"]) == 12 and "commands" in js["points"][0] and "tip" in js["points"][0]
+    # The last command sent is the one whose tip is reported.
+    for p in js["points"]:
+        robot.home()
+        robot.move(p["commands"][-1])
+
+
+def test_trajectory_predict_follow_cli(tmp_path, capsys):
+    circle = tmp_path / "circle.csv"
+    assert main(["trajectory", "circle", "--from", "model", "--points", "20", "--out", str(circle)]) == 0
+    meta = json.loads(capsys.readouterr().out)
+    assert meta["points"] == 20 and meta["floor_mean_mm"] > 0
+    out = tmp_path / "d.csv"
+    assert main(["predict", "--controller", "cc", "--targets", str(circle), "--out", str(out)]) == 0
+    capsys.readouterr()
+    d = read_table(out, ["d1", "d2", "d3"])
+    assert d.shape == (20, 3) and (d.min(axis=1) == 0).all()
+    assert main(["follow", "--controller", "cc", "--robot", "cc", "--trajectory", str(circle), "--json", "--out", str(tmp_path / "f")]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["summary"]["points"] == 20
+    assert_allclose(res["summary"]["reachable_mean_mm"], 0.0, atol=1e-6)
+    assert_allclose(np.array(res["points"][0]["commands"][-1]), d[0], atol=1e-9)
+    for name in ("follow.csv", "summary.json", "points.json", "path.png", "errors.png"):
+        assert (tmp_path / "f" / name).stat().st_size > 0
+
+
+def test_predict_refuses_nan_and_far_targets_naming_the_row(tmp_path, capsys):
+    targets = tmp_path / "t.csv"
+    targets.write_text("x,y,z\n0,0,105\n0,0,400\n")
+    out = tmp_path / "d.csv"
+    assert main(["predict", "--controller", "cc", "--targets", str(targets), "--out", str(out)]) == 2
+    assert "row 1" in capsys.readouterr().err
+    assert main(["predict", "--controller", "cc", "--targets", str(targets), "--out", str(out), "--nearest"]) == 0
+    capsys.readouterr()
+    d = read_table(out, ["d1", "d2", "d3"])
+    assert_allclose(d[1], 0.0, atol=1e-9)  # straight up: the nearest reachable point is home
+    nan = tmp_path / "nan.csv"
+    nan.write_text("x,y,z\n0,0,105\n0,nan,105\n")
+    assert main(["predict", "--controller", "cc", "--targets", str(nan), "--out", str(tmp_path / "e.csv")]) == 2
+    assert "row 1" in capsys.readouterr().err
+
+
+def test_train_predict_follow_with_a_learned_model(tmp_path, capsys):
+    model = ConstantCurvature()
+    actions = action_grid(3, 0.5, 10.0)
+    tips = model.forward(actions) + np.random.default_rng(0).normal(0, 0.05, (len(actions), 3))
+    data = tmp_path / "data.parquet"
+    Dataset(actions, tips, {"frame": "base"}).save(data)
+    ckpt = tmp_path / "m.safetensors"
+    assert main(["train", "supervised", "--data", str(data), "--out", str(ckpt), "--preset", "fast", "--no-progress"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    run = tmp_path / "m.run"
+    for name in ("config.json", "metrics.json", "history.json", "loss.png"):
+        assert (run / name).stat().st_size > 0
+    assert report["validation"]["rows"] > 0
+    assert main(["train", "supervised", "--data", str(data), "--out", str(ckpt), "--preset", "fast", "--no-progress"]) == 2
+    assert "exists" in capsys.readouterr().err
+    circle = tmp_path / "c.csv"
+    main(["trajectory", "circle", "--from", "model", "--on-surface", "--points", "30", "--out", str(circle)])
+    capsys.readouterr()
+    assert main(["follow", "--controller", f"model:{ckpt}", "--robot", "cc", "--trajectory", str(circle), "--feedback", "2", "--no-progress"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["mean_mm"] < 0.3, summary["mean_mm"]
+    # A model trained on base-frame data refuses a robot that measures in the tracker frame.
+    tracker = tmp_path / "tracker.parquet"
+    Dataset(actions, tips, {"frame": "tracker"}).save(tracker)
+    assert main(["follow", "--controller", f"model:{ckpt}", "--robot", f"twin:{tracker}", "--trajectory", str(circle), "--no-progress"]) == 2
+    assert "frame" in capsys.readouterr().err
+
+
+def test_data_circle_cli_and_trajectory_file(tmp_path, capsys):
+    model = ConstantCurvature()
+    actions = action_grid(3, 0.25, 10.0)
+    data = tmp_path / "data.parquet"
+    Dataset(actions, model.forward(actions), {"frame": "base"}).save(data)
+    out = tmp_path / "dc.csv"
+    assert main(["trajectory", "circle", "--from", f"data:{data}", "--height", "95", "--tol", "0.3", "--out", str(out)]) == 0
+    meta = json.loads(capsys.readouterr().out)
+    assert meta["axis"] == "z" and meta["source"].startswith("measured data")
+    traj = load_trajectory(out)
+    assert_allclose(traj.points[:, 2], 95.0, atol=1e-9)
+    assert main(["trajectory", "circle", "--from", f"data:{data}", "--out", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err
+
+
+def test_reproduce_discovers_experiment4():
+    from tendonlab.experiments.reproduce import discover_steps
+
+    keys = {s.key: s.order for s in discover_steps()}
+    assert keys["sl_following"] == 50
+
+
+def test_armlab_twin_heldout_accuracy(armlab_csv):
+    """Real data: the fast preset on 90 % of the rows, held-out targets through the data twin."""
+    from dataclasses import replace
+
+    from tendonlab.control.supervised import PRESETS, train
+    from tendonlab.robots.twin import DataTwin
+
+    data = Dataset.load(armlab_csv)
+    train_set, test_set = data.split(0.9, seed=0)
+    model = train(train_set, replace(PRESETS["fast"], val_fraction=0.0)).model
+    twin = DataTwin(data)
+    test = test_set.subset(np.arange(500))
+    err = np.linalg.norm(twin.predict(model.inverse(test.tips)) - test.tips, axis=1)
+    assert err.mean() < 0.3, err.mean()
