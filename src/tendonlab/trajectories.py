@@ -191,7 +191,8 @@ def robot_axis(tips: np.ndarray) -> int:
     return int(np.argmin(span))
 
 
-def data_circle(data, *, height: float | None = None, axis: int | str | None = None, points: int = 100, tol: float = 0.5) -> Trajectory:
+def data_circle(data, *, height: float | None = None, axis: int | str | None = None, points: int = 100, tol: float = 0.5,
+                radius_scale: float = 1.0) -> Trajectory:
     """Section 5.5: a circle in the measured workspace at ``height`` mm along the robot axis.
 
     ``data``: a :class:`~tendonlab.data.Dataset` or tips ``(N, 3)`` mm (the data's frame).
@@ -199,7 +200,8 @@ def data_circle(data, *, height: float | None = None, axis: int | str | None = N
     ``height``: the plane's coordinate along that axis, mm (default: halfway between the straight
     tip and the most bent one). The four extreme tips (max and min of each other coordinate) among
     those within ``tol`` mm of the plane give the centre (their mean) and radius (their mean
-    distance from it).
+    distance from it). ``radius_scale`` shrinks (or grows) that radius: 0.8 keeps the circle off the
+    rim of the measured workspace.
     """
     tips = np.asarray(getattr(data, "tips", data), dtype=float)
     if tips.ndim != 2 or tips.shape[1] != 3 or len(tips) < 4:
@@ -226,7 +228,7 @@ def data_circle(data, *, height: float | None = None, axis: int | str | None = N
     extremes = np.array([ring[np.argmax(ring[:, j])] for j in others] + [ring[np.argmin(ring[:, j])] for j in others])
     centre = extremes.mean(axis=0)
     centre[k] = height
-    radius = float(np.linalg.norm((extremes - centre)[:, others], axis=1).mean())
+    radius = float(np.linalg.norm((extremes - centre)[:, others], axis=1).mean()) * radius_scale
     normal = np.eye(3)[k]
     pts = circle_points(centre, radius, normal, points, start=np.eye(3)[others[0]])
     meta = {
@@ -240,6 +242,7 @@ def data_circle(data, *, height: float | None = None, axis: int | str | None = N
         "extreme_points_mm": extremes.tolist(),
         "centre_mm": centre.tolist(),
         "radius_mm": radius,
+        "radius_scale": radius_scale,
         "normal": normal.tolist(),
         "points": points,
     }

@@ -27,6 +27,7 @@ def register(sub) -> None:
     c.add_argument("--step", type=float, default=0.5, help="model: grid step, mm (default 0.5)")
     c.add_argument("--tol", type=float, default=None, help="plane tolerance, mm (model default step/4, data default 0.5)")
     c.add_argument("--model", default="cc", metavar="SPEC", help="model: the model-based robot SPEC to take the model of (default cc)")
+    c.add_argument("--radius-scale", type=float, default=1.0, help="data: scale the radius (e.g. 0.8 keeps off the rim; default 1)")
     c.add_argument("--on-surface", action="store_true", help="move every point onto the reachable surface (its nearest reachable point)")
     c.add_argument("--out", required=True, metavar="FILE", help="CSV to write")
     c.add_argument("--overwrite", action="store_true", help="replace an existing file")
@@ -53,7 +54,8 @@ def run_circle(args) -> int:
         from tendonlab.data import Dataset
 
         data = Dataset.load(args.source[len("data:"):])
-        traj = data_circle(data, height=args.height, axis=args.axis, points=args.points, tol=0.5 if args.tol is None else args.tol)
+        traj = data_circle(data, height=args.height, axis=args.axis, points=args.points, tol=0.5 if args.tol is None else args.tol,
+                           radius_scale=args.radius_scale)
         surface = ReachableSurface.from_points(data.tips)
     else:
         raise ValueError(f"--from {args.source!r}: use model or data:FILE")
