@@ -211,3 +211,19 @@ def test_two_workers_share_one_optuna_study(tmp_path):
     done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     assert len(done) == 4
     assert all(t.value > 0 for t in done)
+
+
+def test_thesis_preset_is_algorithm5(tmp_path, capsys):
+    from tendonlab.cli import main
+
+    cfg = PRESETS["thesis"]
+    assert (cfg.inverse.depth, cfg.inverse_epochs, cfg.readout, cfg.refine) == (3, 2000, "adam", 0)
+    data = cc_dataset(step=1.0)
+    path = tmp_path / "d.parquet"
+    data.save(path)
+    out = tmp_path / "t.safetensors"
+    assert main(["train", "supervised", "--data", str(path), "--out", str(out), "--preset", "thesis", "--epochs", "1", "--no-progress"]) == 0
+    report = __import__("json").loads(capsys.readouterr().out)
+    assert any("29600" in note for note in report["notes"])
+    m = load_model(out)
+    assert m.config.refine == 0 and m.config.inverse.activation == "relu"
