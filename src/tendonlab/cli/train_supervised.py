@@ -34,7 +34,7 @@ def register_train(inner) -> None:
     p.add_argument("--rows", type=int, default=None, help="train on this many rows (seeded subset; validation rows stay apart)")
     p.add_argument("--val-fraction", type=float, default=None, help="validation split (default 0.1)")
     p.add_argument("--refine", type=int, default=None, help="Gauss-Newton refinement steps at predict time (default 3; thesis 0)")
-    p.add_argument("--init", metavar="MODEL", default=None, help="fine-tune this checkpoint on --data (keeps its normalisation)")
+    p.add_argument("--init", metavar="MODEL", default=None, help="fine-tune this checkpoint on --data (keeps its normalisation and architecture; readout ridge >= 1e-3)")
     p.add_argument("--tune", type=int, default=0, metavar="N", help="run N Optuna trials first, then train the best config")
     p.add_argument("--storage", metavar="URL", default=None,
                    help="Optuna storage shared by workers: journal:PATH (file) or an RDB URL (sqlite:///s.db, postgresql://...); "
@@ -111,6 +111,10 @@ def run(args) -> int:
         config = best_config(study, config)
 
     init = load_model(args.init) if args.init else None
+    if init is not None and config.readout == "lstsq" and config.ridge < 1e-3:
+        # A small dataset of a new structure cannot pin down a wide least-squares readout alone.
+        config = replace(config, ridge=1e-3)
+        notes.append("fine-tuning: forward readout ridge raised to 1e-3")
     result = train(train_set, config, progress=not args.no_progress, init=init, validation=val_set)
     result.model.metadata["dataset_fingerprint"] = dataset.fingerprint()
     result.model.metadata["dataset_path"] = str(args.data)
