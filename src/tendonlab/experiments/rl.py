@@ -26,9 +26,12 @@ THESIS = {"mean": 54.58, "max": 88.50, "min": 30.87, "distinct_positions": 6}
 
 #: Training steps and evaluation sizes of the reproduce step.
 BUDGETS = {
-    "quick": {"dqn_steps": 1000, "sac_steps": 4000, "random_targets": 200, "transfer_points": 0},
+    "quick": {"dqn_steps": 400, "sac_steps": 1600, "random_targets": 200, "transfer_points": 0},
     "full": {"dqn_steps": 16000, "sac_steps": 25000, "random_targets": 200, "transfer_points": 100},
 }
+#: ``--quick`` trains a smaller, faster-learning SAC (128x128, lr 3e-3, four gradient steps per
+#: batched step, learning from step 200): far from the full preset, but it learns in seconds.
+QUICK_SAC = {"net_arch": (128, 128), "hyper": {"learning_rate": 3e-3, "learning_starts": 200, "gradient_steps": 4}}
 
 
 def circle_targets():
@@ -153,7 +156,9 @@ def distinct_positions(tips: np.ndarray, decimals: int = 3) -> int:
 
 
 def _run(ctx: Context) -> StepResult:
-    from tendonlab.control.rl.agents import train
+    from dataclasses import replace
+
+    from tendonlab.control.rl.agents import get_preset, train
     from tendonlab.control.rl.controller import AgentController
     from tendonlab.control.rl.evaluation import plot_learning_curve
     from tendonlab.experiments.following import plot_errors, plot_path
@@ -199,7 +204,10 @@ def _run(ctx: Context) -> StepResult:
 
     # ---- the improved agent ---------------------------------------------------------------
     started = time.perf_counter()
-    sac, sac_episodes = train("goal-sac", timesteps=budget["sac_steps"], seed=ctx.seed, progress=ctx.progress)
+    sac_preset = get_preset("goal-sac")
+    if ctx.quick:
+        sac_preset = replace(sac_preset, net_arch=QUICK_SAC["net_arch"], hyper={**sac_preset.hyper, **QUICK_SAC["hyper"]})
+    sac, sac_episodes = train(sac_preset, timesteps=budget["sac_steps"], seed=ctx.seed, progress=ctx.progress)
     sac_train_s = time.perf_counter() - started
     plot_learning_curve(sac_episodes, out / "goal_sac_learning.png", title="goal-sac (shortened)")
     sac_ctrl = AgentController(sac, name="goal-sac")
@@ -210,8 +218,9 @@ def _run(ctx: Context) -> StepResult:
     rnd = model_follow(sac_ctrl, random_targets(budget["random_targets"]))
     r = rnd.summary()
     within = float(np.mean(rnd.errors < 0.5))
-    onto = model_follow(sac_ctrl, reachable_circle()).summary()
-    floor = float(reachable_circle().metadata["projection_mean_mm"])
+    on_surface = reachable_circle()
+    onto = model_follow(sac_ctrl, on_surface).summary()
+    floor = float(on_surface.metadata["projection_mean_mm"])
     metrics["goal_sac"] = {
         "train_steps": sac.summary["timesteps"],
         "train_wall_s": round(sac_train_s, 2),
@@ -221,7 +230,7 @@ def _run(ctx: Context) -> StepResult:
         "circle_on_surface": {k: onto[k] for k in ("mean_mm", "max_mm", "steps_mean")},
         "circle_off_surface_mean_mm": floor,
     }
-    note = f"shortened: {sac.summary['timesteps']:,} of 30,000 steps, {sac_train_s:.0f} s"
+    note = f"shortened: {sac.summary['timesteps']:,} of 30,000 steps, {sac_train_s:.0f} s" + (", 128x128 quick variant" if ctx.quick else "")
     rows += [
         Row("improved agent, circle mean error", s["mean_mm"], "target <= 0.10", "mm", note),
         Row("improved agent, circle max error", s["max_mm"], "", "mm", note),
