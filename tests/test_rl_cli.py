@@ -57,3 +57,26 @@ def test_experiment3_step_reports_thesis_rows_and_figures(tmp_path, monkeypatch)
     m = result.metrics
     assert 1 <= m["thesis_dqn"]["distinct_positions"] <= 100
     assert np.isfinite(m["goal_sac"]["circle"]["mean_mm"])
+
+
+def test_follow_with_an_agent_controller_reports_every_command(tmp_path, capsys):
+    from tendonlab.kinematics import ConstantCurvature
+
+    agent = tmp_path / "agent"
+    assert main(["train", "rl", "--timesteps", "150", "--eval-targets", "2", "--out", str(agent), "--no-progress"]) == 0
+    m = ConstantCurvature()
+    start, end = m.forward(np.array([3.0, 0.0, 0.0])), m.forward(np.array([0.0, 3.0, 0.0]))
+    traj = tmp_path / "line.csv"
+    assert main(["trajectory", "line", "--start", *map(str, start), "--end", *map(str, end), "--points", "4", "--out", str(traj)]) == 0
+    capsys.readouterr()
+    out = tmp_path / "follow"
+    code = main(["follow", "--controller", f"agent:{agent}", "--robot", "cc", "--trajectory", str(traj), "--out", str(out), "--no-progress", "--nearest"])
+    assert code == 0
+    points = json.loads((out / "points.json").read_text())
+    assert len(points) == 4
+    for p in points:
+        commands = np.array(p["commands"])
+        assert commands.ndim == 2 and 1 <= len(commands) <= 200  # the agent's step budget
+        assert (commands >= 0).all() and (commands <= 10).all()
+        # the final tip is the model's tip at the last command sent
+        np.testing.assert_allclose(m.forward(commands[-1]), p["tip"], atol=1e-9)
