@@ -27,7 +27,7 @@ THESIS = {"mean": 54.58, "max": 88.50, "min": 30.87, "distinct_positions": 6}
 #: Training steps and evaluation sizes of the reproduce step.
 BUDGETS = {
     "quick": {"dqn_steps": 400, "sac_steps": 1600, "random_targets": 200, "transfer_points": 0},
-    "full": {"dqn_steps": 16000, "sac_steps": 25000, "random_targets": 200, "transfer_points": 100},
+    "full": {"dqn_steps": 6000, "sac_steps": 20000, "random_targets": 200, "transfer_points": 100},
 }
 #: ``--quick`` trains a smaller, faster-learning SAC (128x128, lr 3e-3, four gradient steps per
 #: batched step, learning from step 200): far from the full preset, but it learns in seconds.
