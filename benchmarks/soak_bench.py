@@ -1,8 +1,8 @@
 """Soak: a full 30,301-move collection through the virtual bench with faults, killed and resumed.
 
-    python benchmarks/soak_bench.py [--step 0.1] [--fault-rate 0.01] [--kills 0.3,0.7] [--out DIR]
+    python benchmarks/soak_bench.py [--step 0.1] [--fault-rate 0.01] [--kills 0.3,0.7] [--transport tcp|pty] [--out DIR]
 
-The virtual bench (PLC on TCP, instant motors, NatNet stream) runs in this process; the
+The virtual bench (PLC on TCP or a pty, instant motors, NatNet stream) runs in this process; the
 collection runs as ``tendonlab collect --robot bench:socket://... --tracker natnet:...`` in a
 child process, which is killed (SIGKILL) when the journal holds each fraction of ``--kills`` of
 the grid, and started again with the same command until it finishes. Every reply line of the
@@ -50,6 +50,7 @@ def main() -> int:
     parser.add_argument("--kills", default="0.3,0.7", help="fractions of the grid at which the collection is killed")
     parser.add_argument("--frame-rate", type=float, default=500.0, help="NatNet frame rate, Hz")
     parser.add_argument("--link", default="ack_timeout=0.15&done_margin=0.2&retries=8", help="bench SPEC link options")
+    parser.add_argument("--transport", choices=("tcp", "pty"), default="tcp", help="the PLC's link (default tcp)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="folder for the dataset and report (default: a temporary one)")
     args = parser.parse_args()
@@ -67,7 +68,7 @@ def main() -> int:
     runs = []
     with VirtualBench(
         "sim:structure1", seed=args.seed, speed=None, fault_rate=args.fault_rate, stall_s=0.3, disconnect_s=0.2,
-        frame_rate=args.frame_rate,
+        frame_rate=args.frame_rate, transport=args.transport,
     ) as bench:
         cmd = [
             sys.executable, "-m", "tendonlab", "collect", "--robot", f"bench:{bench.url}?{args.link}",
@@ -110,6 +111,7 @@ def main() -> int:
     assert err.max() < 1.0, f"row {int(err.argmax())}: tip {err.max():.2f} mm from the pose the PLC was in"
     exchanges = stats["moves_executed"] + stats["homes_executed"]
     report = {
+        "transport": args.transport,
         "grid_moves": len(grid),
         "rows": len(ds),
         "runs": runs,
