@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 
 from tendonlab.cli import main
 from tendonlab.control import make_controller
