@@ -30,31 +30,59 @@ def canonical_step(d: np.ndarray, J: np.ndarray, error: np.ndarray, rails: Rails
 
     ``d``: ``(N, n)`` mm canonical commands; ``J``: ``(N, 3, n)`` d(tip)/d(d) at ``d``;
     ``error``: ``(N, 3)`` mm, target minus tip. Returns new canonical ``(N, n)`` mm commands.
-    ``damping`` (mm^2 per mm^2 of gain) regularises nearly singular Jacobians (the straight pose).
+    ``damping`` (relative to the mean squared column norm) regularises nearly singular Jacobians
+    (the straight pose). Vectorised over the batch.
     """
-    d = np.atleast_2d(d)
+    d = np.atleast_2d(np.asarray(d, dtype=float))
+    J = np.asarray(J, dtype=float).reshape(len(d), 3, d.shape[1])
+    error = np.atleast_2d(error)
     N, n = d.shape
-    out = np.empty_like(d)
-    low = np.argmin(d, axis=1)
-    for i in range(N):
-        free = [j for j in range(n) if j != low[i]]
-        A = J[i][:, free]  # (3, n-1)
-        lam = damping * np.trace(A.T @ A) / len(free)
-        delta = np.linalg.solve(A.T @ A + lam * np.eye(len(free)), A.T @ error[i]) * gain
-        step = np.zeros(n)
-        step[free] = delta
-        # Shorten the step (a line search on the rail bound), never clip the result.
-        alpha = 1.0
-        for _ in range(30):
-            new = d[i] + alpha * step
-            new = new - new.min()
-            if new.max() <= rails.max_displacement:
-                break
-            alpha *= 0.5
-        else:
-            new = d[i]
-        out[i] = new
-    return out
+    if N == 1:
+        return _canonical_step_one(d[0], J[0], error[0], rails, damping, gain)[None, :]
+    # The lowest cable stays at zero: zero its Jacobian column; with the damping on the diagonal
+    # its row of the normal equations then reads lam * delta_low = 0.
+    keep = np.ones((N, n))
+    keep[np.arange(N), np.argmin(d, axis=1)] = 0.0
+    A = J * keep[:, None, :]
+    AtA = np.matmul(A.transpose(0, 2, 1), A)
+    lam = damping * np.trace(AtA, axis1=1, axis2=2) / (n - 1) + 1e-12
+    AtA = AtA + lam[:, None, None] * np.eye(n)
+    step = np.linalg.solve(AtA, np.matmul(A.transpose(0, 2, 1), error[:, :, None]))[..., 0] * gain * keep
+    # Shorten the step (a line search on the rail bound), never clip the result.
+    alpha = np.ones(N)
+    out = d.copy()
+    todo = np.ones(N, dtype=bool)
+    for _ in range(30):
+        new = d[todo] + alpha[todo, None] * step[todo]
+        new = new - new.min(axis=1, keepdims=True)
+        ok = new.max(axis=1) <= rails.max_displacement
+        rows = np.flatnonzero(todo)
+        out[rows[ok]] = new[ok]
+        todo[rows[ok]] = False
+        if not todo.any():
+            break
+        alpha[todo] *= 0.5
+    return out  # rows that never fit (already on a rail edge, step outwards) keep their command
+
+
+def _canonical_step_one(d, J, error, rails, damping, gain):
+    """:func:`canonical_step` for one command, without batched linear algebra (latency)."""
+    low = int(np.argmin(d))
+    A = J.copy()
+    A[:, low] = 0.0
+    AtA = A.T @ A
+    n = len(d)
+    AtA[np.diag_indices(n)] += damping * np.trace(AtA) / (n - 1) + 1e-12
+    step = np.linalg.solve(AtA, A.T @ error) * gain
+    step[low] = 0.0
+    alpha = 1.0
+    for _ in range(30):
+        new = d + alpha * step
+        new = new - new.min()
+        if new.max() <= rails.max_displacement:
+            return new
+        alpha *= 0.5
+    return d.copy()
 
 
 class FeedbackController(Controller):

@@ -77,6 +77,7 @@ class TrainConfig:
     refine: int = 3  # Gauss-Newton steps on the forward model at predict time
     memory: bool = True  # keep the forward network's training residuals (see SupervisedModel)
     memory_scale: float = 0.1  # mm of command: length scale of the residual memory's weights
+    starts: int = 3  # refinement starts: the inverse network's answer + the nearest training rows
     seed: int = 0
     threads: int = 2
 
@@ -127,6 +128,10 @@ PRESETS: dict[str, TrainConfig] = {
 }
 #: Training rows of the thesis (section 4.3): 29,600, the rest for testing.
 THESIS_TRAIN_ROWS = 29600
+#: Refinement: predicted misses below this are converged (mm); above RESTART_MM, restart from
+#: the nearest training rows.
+CONVERGED_MM = 1e-4
+RESTART_MM = 0.3
 
 
 # ------------------------------------------------------------------------------ numpy MLP
@@ -174,12 +179,14 @@ class NumpyMLP:
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         """``(N, out, in)`` d(output)/d(input)."""
         h = x
-        J = np.broadcast_to(np.eye(x.shape[1]), (x.shape[0], x.shape[1], x.shape[1]))
+        J = None  # d(h)/d(x), (N, width, in); the identity before the first layer
         for W, b in self.layers[:-1]:
             z = h @ W.T + b
-            J = _dact(self.activation, z)[:, :, None] * np.einsum("oi,nij->noj", W, J)
+            WJ = W[None, :, :] if J is None else np.matmul(W, J)
+            J = _dact(self.activation, z)[:, :, None] * WJ
             h = _act(self.activation, z)
-        return np.einsum("oi,nij->noj", self.layers[-1][0], J)
+        W = self.layers[-1][0]
+        return np.broadcast_to(W, (x.shape[0],) + W.shape).copy() if J is None else np.matmul(W, J)
 
 
 # ----------------------------------------------------------------------------- the model
@@ -220,6 +227,7 @@ class SupervisedModel:
         self._fwd = NumpyMLP(forward_layers, config.forward.activation)
         self.memory = None
         self._tree = None
+        self._tip_tree = None
         if memory is not None:
             self.set_memory(*memory)
 
@@ -232,6 +240,8 @@ class SupervisedModel:
 
         self.memory = (np.asarray(actions, dtype=float), np.asarray(residuals, dtype=float))
         self._tree = cKDTree(self.memory[0])
+        # The training tips (network + residual): extra starting points of the refinement.
+        self._tip_tree = cKDTree(self._fwd(self._d_in(self.memory[0])) * self.tip_norm.std + self.tip_norm.mean + self.memory[1])
 
     def _memory_term(self, d: np.ndarray) -> np.ndarray:
         if self._tree is None:
@@ -273,15 +283,61 @@ class SupervisedModel:
 
     def inverse(self, targets, *, refine: int | None = None) -> np.ndarray:
         """Commands for targets: the inverse network, then ``refine`` Gauss-Newton steps on the
-        forward network's predicted tip (default: the trained config's ``refine``)."""
-        from tendonlab.control.feedback import canonical_step
+        forward model's predicted tip (default: the trained config's ``refine``).
 
+        Where the refined command still misses the target on the model by more than
+        :data:`RESTART_MM`, the refinement is run again from the commands of the
+        ``config.starts - 1`` training rows whose tips are nearest the target, and the command
+        whose predicted tip is closest is kept: near a step in the measured map the network's
+        start can be caught on the wrong side. A step that makes the predicted error worse is
+        halved once, then refused.
+        """
         p, single = _points(targets)
         d = self.inverse_raw(p)
         steps = self.config.refine if refine is None else int(refine)
-        for _ in range(steps):
-            d = canonical_step(d, self.jacobian(d), p - self.forward(d), self.rails)
+        if steps == 0:
+            return d[0] if single else d
+        d, err = self._refine(d, p, steps)
+        k = getattr(self.config, "starts", 1) - 1
+        again = err > RESTART_MM
+        if self._tip_tree is not None and k > 0 and again.any():
+            q = p[again]
+            _, idx = self._tip_tree.query(q, k=k)
+            starts = self.memory[0][np.asarray(idx).reshape(len(q), k)].reshape(-1, self.n_cables)
+            D, E = self._refine(starts, np.repeat(q, k, axis=0), steps)
+            D, E = D.reshape(len(q), k, -1), E.reshape(len(q), k)
+            best = np.argmin(E, axis=1)
+            better = E[np.arange(len(q)), best] < err[again]
+            rows = np.flatnonzero(again)[better]
+            d[rows] = D[np.flatnonzero(better), best[better]]
         return d[0] if single else d
+
+    def _refine(self, D: np.ndarray, P: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """Gauss-Newton on the forward model from commands ``D`` towards targets ``P``."""
+        from tendonlab.control.feedback import canonical_step
+
+        D = D.copy()
+        tips = self.forward(D)
+        err = np.linalg.norm(tips - P, axis=1)
+        for _ in range(steps):
+            live = err > CONVERGED_MM
+            if not live.any():
+                break
+            Dl, Pl, tl, el = D[live], P[live], tips[live], err[live]
+            new = canonical_step(Dl, self.jacobian(Dl), Pl - tl, self.rails)
+            new_tips = self.forward(new)
+            new_err = np.linalg.norm(new_tips - Pl, axis=1)
+            worse = new_err > el
+            if worse.any():
+                half = 0.5 * (new[worse] + Dl[worse])
+                half = half - half.min(axis=1, keepdims=True)
+                half_tips = self.forward(half)
+                new[worse], new_tips[worse] = half, half_tips
+                new_err[worse] = np.linalg.norm(half_tips - Pl[worse], axis=1)
+                still = new_err > el
+                new[still], new_tips[still], new_err[still] = Dl[still], tl[still], el[still]
+            D[live], tips[live], err[live] = new, new_tips, new_err
+        return D, err
 
     # -------------------------------------------------------------------------- files
     def to_header(self) -> dict:
