@@ -20,7 +20,8 @@ def register_train(inner) -> None:
             "Train an RL agent on the reaching MDP (thesis section 4.2) and write a run folder: the "
             "agent (agent.json + policy.safetensors, load with --controller agent:OUT), config.json, "
             "episodes.csv, learning_curve.png, evaluation.json and an error histogram. Without "
-            f"--preset it trains the improved agent ({DEFAULT_PRESET}). Presets: {presets}."
+            f"--preset it trains the improved agent ({DEFAULT_PRESET}). --seed seeds the training (SB3, "
+            f"targets) as well as the robot's non-idealities. Presets: {presets}."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
