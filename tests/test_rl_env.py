@@ -195,3 +195,21 @@ def test_batched_model_env_matches_the_robot_env(kind):
                 assert infos[i]["TimeLimit.truncated"] == (trunc and not term)
                 e.reset(seed=0, options={"target": vec.target[i]})
     assert done.all()  # the 50-step budget ends every episode together
+
+
+def test_goal_task_may_compress_and_mixed_targets_cover_the_volume():
+    from tendonlab.control.rl.targets import MixedTargets
+
+    d = np.array([[1.0, 2.0, 3.0]])
+    delta = np.array([[-0.5, 0.5, 0.0]])
+    assert_allclose(ReachTask.goal().apply(d, delta)[0], [[0.0, 2.0, 2.5]])  # canonical
+    assert_allclose(ReachTask.goal(compress=True).apply(d, delta)[0], [[0.5, 2.5, 3.0]])  # equal pull kept
+    model = ConstantCurvature()
+    rng = np.random.default_rng(0)
+    plain = MixedTargets(model, jitter_mm=0.0).sample(rng, 2000)
+    # Canonical tips lie on the surface (inverse round trip), compressed ones below it.
+    d_inv = model.inverse(plain, on_miss="project")
+    off = np.linalg.norm(model.forward(d_inv) - plain, axis=1)
+    assert 0.4 < np.mean(off < 1e-6) < 0.6  # about half on the surface
+    jittered = MixedTargets(model, jitter_mm=0.2).sample(np.random.default_rng(0), 2000)
+    assert_allclose(np.std(jittered - plain, axis=0), 0.2, rtol=0.1)
