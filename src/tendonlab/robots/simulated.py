@@ -110,13 +110,14 @@ class SimulatedRobot(Robot):
         if ni.move_std:
             self._offset = self._offset + self._rng.normal(0.0, ni.move_std, self.rails.n_cables)
 
-    def _effective_pull(self) -> np.ndarray:
+    def effective_pull(self) -> np.ndarray:
+        """The pull the structure feels (mm): command through the backlash plus its homing error."""
         return self._effective + self._offset
 
     # ------------------------------------------------------------------------- sensing
     def true_tip(self) -> np.ndarray:
         """The tip without measurement noise (mm): for tests and for judging a tracker."""
-        return np.asarray(self.model.forward(self._effective_pull()), dtype=float)
+        return np.asarray(self.model.forward(self.effective_pull()), dtype=float)
 
     def measure(self) -> np.ndarray:
         tip = self.true_tip()
@@ -128,7 +129,7 @@ class SimulatedRobot(Robot):
         backbone = getattr(self.model, "backbone", None)
         if backbone is None:
             return super().measure_markers()
-        pts = np.asarray(backbone(self._effective_pull(), points=self.markers + 1)[1:], dtype=float)
+        pts = np.asarray(backbone(self.effective_pull(), points=self.markers + 1)[1:], dtype=float)
         if self.nonideal.noise_std:
             pts = pts + self._rng.normal(0.0, self.nonideal.noise_std, pts.shape)
         return pts

@@ -62,9 +62,9 @@ class SimulatedTracker(Tracker):
         None when still), so frames taken during a move show the robot on its way.
         """
         with self._lock:
-            # The noise-free pull the structure feels (SimulatedRobot keeps it private: its
-            # measure() would draw noise from the robot's own generator).
-            pull = np.asarray(self.robot._effective_pull(), dtype=float)
+            # The noise-free pull the structure feels (not measure(): that would draw noise from
+            # the robot's own generator).
+            pull = np.asarray(self.robot.effective_pull(), dtype=float)
             extra = moving() if moving is not None else None
             if extra is not None:
                 pull = np.maximum(pull + extra, 0.0)
