@@ -79,7 +79,9 @@ class TrainConfig:
     memory_scale: float = 0.1  # mm of command: length scale of the residual memory's weights
     starts: int = 3  # refinement starts: the inverse network's answer + the nearest training rows
     seed: int = 0
-    threads: int = 2
+    # One torch thread: on a 2-core machine shared with other jobs, two OpenMP threads spin and
+    # wait on each other (measured: 40 epochs of the default in 5 s with 1 thread, 40-80 s with 2).
+    threads: int = 1
 
     def __post_init__(self) -> None:
         if self.readout not in ("lstsq", "adam"):
