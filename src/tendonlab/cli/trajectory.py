@@ -28,7 +28,8 @@ def register(sub) -> None:
     c.add_argument("--tol", type=float, default=None, help="plane tolerance, mm (model default step/4, data default 0.5)")
     c.add_argument("--model", default="cc", metavar="SPEC", help="model: the model-based robot SPEC to take the model of (default cc)")
     c.add_argument("--radius-scale", type=float, default=1.0, help="data: scale the radius (e.g. 0.8 keeps off the rim; default 1)")
-    c.add_argument("--on-surface", action="store_true", help="move every point onto the reachable surface (its nearest reachable point)")
+    c.add_argument("--on-surface", action="store_true",
+                   help="move every point onto the reachable surface (its nearest reachable point; for grid data, on the data twin)")
     c.add_argument("--out", required=True, metavar="FILE", help="CSV to write")
     c.add_argument("--overwrite", action="store_true", help="replace an existing file")
     c.set_defaults(func=run_circle)
@@ -56,7 +57,7 @@ def run_circle(args) -> int:
         data = Dataset.load(args.source[len("data:"):])
         traj = data_circle(data, height=args.height, axis=args.axis, points=args.points, tol=0.5 if args.tol is None else args.tol,
                            radius_scale=args.radius_scale)
-        surface = ReachableSurface.from_points(data.tips)
+        surface = _data_surface(data)
     else:
         raise ValueError(f"--from {args.source!r}: use model or data:FILE")
     if surface is not None:
@@ -76,3 +77,16 @@ def run_line(args) -> int:
     traj.save(args.out, overwrite=args.overwrite)
     print_json({"out": args.out, **traj.metadata})
     return 0
+
+
+def _data_surface(data):
+    """The data twin's exact surface for a grid dataset; the plane fit of the tips otherwise."""
+    from tendonlab.data.dataset import DatasetError
+    from tendonlab.trajectories import ReachableSurface, surface_for
+
+    try:
+        from tendonlab.robots.twin import DataTwin
+
+        return surface_for(DataTwin(data))
+    except DatasetError:
+        return ReachableSurface.from_points(data.tips)
