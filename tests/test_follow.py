@@ -48,10 +48,15 @@ def test_follow_records_every_command_with_feedback():
     assert closed.errors.mean() < 0.5 * open_loop.errors.mean()
     js = closed.to_json()
     assert len(js["points"]) == 12 and "commands" in js["points"][0] and "tip" in js["points"][0]
-    # The last command sent is the one whose tip is reported.
-    for p in js["points"]:
-        robot.home()
-        robot.move(p["commands"][-1])
+    # On a noise-free robot the reported tip is the tip of the last command sent.
+    exact = make_robot("cc")
+    wrong = AnalyticController(ConstantCurvature(cable_radius=6.0), max_distance=None)
+    res = follow(FeedbackController(wrong, wrong.jacobian, 2), exact, circle)
+    for cmds, tip in zip(res.commands, res.tips):
+        exact.home()
+        exact.move(cmds[-1])
+        assert_allclose(exact.measure(), tip, atol=1e-12)
+    assert max(len(c) for c in res.commands) > 1
 
 
 def test_trajectory_predict_follow_cli(tmp_path, capsys):
