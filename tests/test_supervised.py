@@ -227,3 +227,22 @@ def test_thesis_preset_is_algorithm5(tmp_path, capsys):
     assert any("29600" in note for note in report["notes"])
     m = load_model(out)
     assert m.config.refine == 0 and m.config.inverse.activation == "relu"
+
+
+def test_canonical_step_property_valid_for_any_input():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+    from hypothesis.extra.numpy import arrays
+
+    rails = Rails(3, 10.0)
+    finite = st.floats(-50, 50, allow_nan=False)
+
+    @settings(max_examples=200, deadline=None)
+    @given(arrays(float, (4, 3), elements=st.floats(0, 10)), arrays(float, (4, 3, 3), elements=finite), arrays(float, (4, 3), elements=finite))
+    def check(d, J, e):
+        d = d - d.min(axis=1, keepdims=True)
+        for out in (canonical_step(d, J, e, rails), canonical_step(d[:1], J[:1], e[:1], rails)):
+            assert np.isfinite(out).all()
+            assert (out.min(axis=1) == 0).all() and (out <= 10.0).all()
+
+    check()
