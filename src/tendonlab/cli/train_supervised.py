@@ -146,16 +146,22 @@ def plot_history(history: dict, path) -> Path:
             curve = history.get(f"{net}_{split}") or []
             if curve:
                 ax.plot(range(1, len(curve) + 1), curve, style, label=split)
-        for split, marker in (("train", "o"), ("val", "s")):
-            value = history.get(f"{net}_readout_{split}")
-            if value is not None:
-                n = len(history.get(f"{net}_train") or [])
-                ax.plot([max(n, 1)], [value], marker, label=f"{split} after least-squares readout")
-        ax.set_yscale("log")
-        ax.set_xlabel("epoch")
+        readout = {split: history.get(f"{net}_readout_{split}") for split in ("train", "val")}
+        readout = {k: v for k, v in readout.items() if v is not None}
+        if readout and not history.get(f"{net}_train"):
+            # No epochs: the output layer was solved in closed form; show its two losses as bars.
+            ax.bar(list(readout), list(readout.values()), color=["tab:blue", "tab:orange"][: len(readout)])
+            ax.set_xlabel("least-squares readout (no epochs)")
+        else:
+            for split, marker in (("train", "o"), ("val", "s")):
+                if split in readout:
+                    n = len(history.get(f"{net}_train") or [])
+                    ax.plot([max(n, 1)], [readout[split]], marker, label=f"{split} after least-squares readout")
+            ax.set_yscale("log")
+            ax.set_xlabel("epoch")
         ax.set_ylabel(f"MSE [{unit}]")
         ax.set_title(f"{net} network")
-        if ax.has_data():
+        if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
     return save(fig, path)
 
