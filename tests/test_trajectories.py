@@ -152,3 +152,16 @@ def test_bad_csv_and_nan_targets(tmp_path):
         check_targets([[0.0, 0.0, 300.0]], surf, max_distance=10.0)
     with pytest.raises(TrajectoryError, match="not finite"):
         Trajectory([[0.0, np.nan, 1.0]])
+
+
+def test_floor_column_round_trip(tmp_path):
+    model = ConstantCurvature()
+    traj = model_circle(model, points=30).with_floor(ReachableSurface.from_model(model), what="model")
+    assert traj.floor.shape == (30,) and traj.floor.mean() == pytest.approx(traj.metadata["floor_mean_mm"])
+    back = load_trajectory(traj.save(tmp_path / "c.csv"))
+    assert_allclose(back.floor, traj.floor, atol=0)
+    assert_allclose(back.points, traj.points, atol=0)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("x,y,q\n1,2,3\n")
+    with pytest.raises(DatasetError, match="header"):
+        load_trajectory(bad)

@@ -34,10 +34,15 @@ class TrajectoryError(ValueError):
 
 @dataclass
 class Trajectory:
-    """``points`` ``(N, 3)`` mm with a description (``kind``, centre, radius, plane, frame...)."""
+    """``points`` ``(N, 3)`` mm with a description (``kind``, centre, radius, plane, frame...).
+
+    ``floor``: optional ``(N,)`` mm, each target's distance to the reachable workspace of the
+    robot it was judged against (see :meth:`with_floor`); saved as a fourth column ``floor_mm``.
+    """
 
     points: np.ndarray
     metadata: dict = field(default_factory=dict)
+    floor: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.points = np.atleast_2d(np.asarray(self.points, dtype=float))
@@ -52,6 +57,14 @@ class Trajectory:
     def __len__(self) -> int:
         return int(self.points.shape[0])
 
+    def with_floor(self, surface: "ReachableSurface", what: str = "") -> "Trajectory":
+        """The same trajectory with each target's distance to ``surface`` (its error floor)."""
+        floor = surface.distance(self.points)
+        meta = {**self.metadata, "floor_mean_mm": float(floor.mean()), "floor_max_mm": float(floor.max())}
+        if what:
+            meta["floor_against"] = what
+        return Trajectory(self.points, meta, floor)
+
     def save(self, path, *, overwrite: bool = False) -> Path:
         """CSV: a ``# tendonlab-trajectory: {json}`` line, a header ``x,y,z``, one point a line."""
         path = Path(path)
@@ -60,8 +73,13 @@ class Trajectory:
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "w", newline="") as f:
             f.write(f"{_META_PREFIX} {json.dumps(self.metadata, default=_plain)}\n")
-            f.write("x,y,z\n")
-            for p in self.points:
+            if self.floor is None:
+                f.write("x,y,z\n")
+                rows = self.points
+            else:
+                f.write("x,y,z,floor_mm\n")
+                rows = np.column_stack([self.points, self.floor])
+            for p in rows:
                 f.write(",".join(repr(float(v)) for v in p) + "\n")
         return path
 
@@ -92,13 +110,23 @@ def load_trajectory(path) -> Trajectory:
                 metadata = json.loads(first[len(_META_PREFIX):])
             except json.JSONDecodeError as exc:
                 raise TrajectoryError(f"{path}: line 1: metadata is not valid JSON ({exc})") from exc
-    points = read_table(path, ["x", "y", "z"], allow_nan=True)
+    header = ""
+    if path.exists():
+        with open(path) as f:
+            header = next((line.strip() for line in f if line.strip() and not line.startswith("#")), "")
+    has_floor = header.replace(" ", "") == "x,y,z,floor_mm"
+    if has_floor:
+        table = read_table(path, ["x", "y", "z", "floor_mm"], allow_nan=True)
+        points, floor = table[:, :3], table[:, 3].copy()
+    else:
+        points, floor = read_table(path, ["x", "y", "z"], allow_nan=True), None
     if len(points) == 0:
         raise TrajectoryError(f"{path}: no points")
     metadata.setdefault("source", str(path))
     traj = Trajectory.__new__(Trajectory)  # keep NaN rows: the consumer names them
     traj.points = points
     traj.metadata = {"units": "mm", **metadata}
+    traj.floor = floor
     return traj
 
 

@@ -16,7 +16,8 @@ def register(sub) -> None:
             "--from model: Algorithm 7, the model's tips on the 0.5 mm canonical grid at a plane --height mm below the "
             "top of the workspace (default 8), their centre and mean radius (base frame). --from data:FILE: section "
             "5.5, measured tips within --tol of the plane at --height mm along the robot axis (default: halfway), the "
-            "four extreme points, their centre and radius (the data's frame). Writes x,y,z (mm) with a metadata line."
+            "four extreme points, their centre and radius (the data's frame). Writes x,y,z (mm) and each point's distance to "
+            "the reachable workspace of that model or data (floor_mm, the error no controller can remove), with a metadata line."
         ),
     )
     c.add_argument("--from", dest="source", default="model", metavar="model|data:FILE", help="where the circle comes from (default model)")
@@ -61,10 +62,9 @@ def run_circle(args) -> int:
     else:
         raise ValueError(f"--from {args.source!r}: use model or data:FILE")
     if surface is not None:
-        floor = surface.distance(traj.points)
-        traj.metadata.update({"floor_mean_mm": float(floor.mean()), "floor_max_mm": float(floor.max())})
         if args.on_surface:
-            traj = onto_surface(traj, surface)
+            traj = onto_surface(traj.with_floor(surface), surface)
+        traj = traj.with_floor(surface, what="the model's surface" if args.source == "model" else "the data's surface")
     traj.save(args.out, overwrite=args.overwrite)
     print_json({"out": args.out, **traj.metadata})
     return 0
