@@ -246,3 +246,24 @@ def test_canonical_step_property_valid_for_any_input():
             assert (out.min(axis=1) == 0).all() and (out <= 10.0).all()
 
     check()
+
+
+def test_residual_model_through_the_cli_and_model_spec(tmp_path, capsys):
+    import json
+
+    from tendonlab.cli import main
+    from tendonlab.control import make_controller
+
+    truth = ConstantCurvature(cable_radius=5.6)
+    data = cc_dataset(step=0.5, noise=0.05, model=truth)
+    path = tmp_path / "d.parquet"
+    data.save(path)
+    out = tmp_path / "r.safetensors"
+    assert main(["train", "supervised", "--data", str(path), "--residual", "--rows", "300", "--out", str(out), "--no-progress"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["validation"]["rows"] > 0
+    ctrl = make_controller(f"model:{out}")
+    targets = data.tips[:50]
+    d = ctrl.predict(targets)
+    assert (d.min(axis=1) == 0).all() and (d <= 10).all()
+    assert np.linalg.norm(truth.forward(d) - targets, axis=1).mean() < 0.5
