@@ -210,3 +210,12 @@ def test_property_equal_pull_only_shortens_the_arc(d, extra):
     b = model.arc_parameters((d + extra)[None])
     assert_allclose(b.theta, a.theta, atol=1e-12)
     assert_allclose(b.length, a.length - extra, atol=1e-9)
+
+
+def test_project_above_the_straight_tip_stays_straight():
+    # The straight pose is a kink where three faces meet: no step off it comes closer.
+    for height in (115.0, 130.0):
+        d = model.inverse([0.0, 0.0, height], on_miss="project")
+        assert_allclose(d, 0.0, atol=1e-12)
+    d = model.inverse([0.5, 0.0, 115.0], on_miss="project")
+    assert np.linalg.norm(model.forward(d) - [0.5, 0.0, 115.0]) <= np.hypot(0.5, 5.0) + 1e-9

@@ -317,26 +317,47 @@ class ConstantCurvature:
     def _project(self, pts: np.ndarray, b: np.ndarray, iterations: int = 50) -> np.ndarray:
         """Canonical actions of the reachable points nearest ``pts``: Gauss-Newton over the bend.
 
-        The canonical action is piecewise linear in ``b``; each step is kept on the rails by
-        shrinking the bend, which keeps the direction and moves along the rail boundary.
+        The canonical action is piecewise linear in ``b`` with kinks where the slack cable
+        changes (the straight pose is where all three faces meet), so a linearised step can point
+        the wrong way: each step is kept only if it brings the tip closer, else halved
+        (backtracking). Two starts, the chord-direction guess and the straight pose, and the
+        closer result wins. Each step is kept on the rails by shrinking the bend, which keeps the
+        direction and moves along the rail boundary.
         """
-        n = self.n_cables
-        limit = self.max_displacement
+        N = len(pts)
+        starts = np.concatenate([b, np.zeros_like(b)])
+        targets = np.concatenate([pts, pts])
+        bend = self._clamp_bend(starts)
+        dist = np.linalg.norm(self.forward(self._bend_to_canonical(bend)) - targets, axis=1)
         for _ in range(iterations):
-            b = self._clamp_bend(b)
-            d = self._bend_to_canonical(b)
-            r = self.forward(d) - pts
-            v = (2.0 / n) * (b @ self._cable_dirs.T)
-            lowest = v.argmin(axis=1)
-            dd_db = (2.0 / n) * (self._cable_dirs[None, :, :] - self._cable_dirs[lowest][:, None, :])
-            Jb = self.jacobian(d) @ dd_db  # (N, 3, 2)
-            JtJ = Jb.transpose(0, 2, 1) @ Jb + 1e-9 * np.eye(2)
-            step = np.linalg.solve(JtJ, (Jb.transpose(0, 2, 1) @ r[:, :, None]))[..., 0]
-            b = b - step
-            if np.abs(step).max() < 1e-10:
+            step = self._gauss_newton_step(bend, targets)
+            moved = np.zeros(len(bend), dtype=bool)
+            for _halving in range(12):
+                trial = self._clamp_bend(bend - step)
+                trial_dist = np.linalg.norm(self.forward(self._bend_to_canonical(trial)) - targets, axis=1)
+                better = (trial_dist < dist - 1e-13) & ~moved
+                bend[better], dist[better] = trial[better], trial_dist[better]
+                moved |= better
+                step = np.where(moved[:, None], 0.0, 0.5 * step)
+                if moved.all():
+                    break
+            if not moved.any():
                 break
-        d = self._bend_to_canonical(self._clamp_bend(b))
-        return np.minimum(d, limit)  # _clamp_bend leaves only float round-off above the limit
+        best = np.where((dist[:N] <= dist[N:])[:, None], bend[:N], bend[N:])
+        d = self._bend_to_canonical(best)
+        return np.minimum(d, self.max_displacement)  # _clamp_bend leaves only float round-off above
+
+    def _gauss_newton_step(self, b: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        """The Gauss-Newton step in the bend ``b`` (N, 2) towards ``pts``, on the current face."""
+        n = self.n_cables
+        d = self._bend_to_canonical(b)
+        r = self.forward(d) - pts
+        v = (2.0 / n) * (b @ self._cable_dirs.T)
+        lowest = v.argmin(axis=1)
+        dd_db = (2.0 / n) * (self._cable_dirs[None, :, :] - self._cable_dirs[lowest][:, None, :])
+        Jb = self.jacobian(d) @ dd_db  # (N, 3, 2)
+        JtJ = Jb.transpose(0, 2, 1) @ Jb + 1e-9 * np.eye(2)
+        return np.linalg.solve(JtJ, (Jb.transpose(0, 2, 1) @ r[:, :, None]))[..., 0]
 
     def _clamp_bend(self, b: np.ndarray) -> np.ndarray:
         """Shrink bends whose canonical action leaves the rail, keeping their direction."""
