@@ -16,21 +16,12 @@ import json
 
 import numpy as np
 
+from tendonlab.experiments.repeatability import homing_test
 from tendonlab.robots import STRUCTURES, make_robot
 
 
 def homing(spec: str, seed: int, moves: int = 100) -> np.ndarray:
-    robot = make_robot(spec, seed=seed)
-    rng = np.random.default_rng(1000 + seed)
-    robot.home()
-    first = robot.measure()
-    errors = []
-    for _ in range(moves):
-        d = rng.uniform(0, 10, 3)
-        robot.move(d - d.min())
-        robot.home()
-        errors.append(np.linalg.norm(robot.measure() - first))
-    return np.array(errors)
+    return homing_test(make_robot(spec, seed=seed), moves, seed=1000 + seed).errors
 
 
 def circle_miss(spec: str, seed: int) -> float:

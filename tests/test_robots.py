@@ -100,18 +100,10 @@ def test_ideal_robot_repeats_exactly():
 
 
 def _homing_errors(spec: str, moves: int = 100, seed: int = 0) -> np.ndarray:
-    """Mean error of the home position to the first home after random moves (Experiment 1)."""
-    robot = make_robot(spec, seed=seed)
-    rng = np.random.default_rng(seed)
-    robot.home()
-    first = robot.measure()
-    errors = []
-    for _ in range(moves):
-        d = rng.uniform(0, 10, 3)
-        robot.move(d - d.min())
-        robot.home()
-        errors.append(np.linalg.norm(robot.measure() - first))
-    return np.array(errors)
+    """Errors of the home positions to the first home after random moves (Experiment 1)."""
+    from tendonlab.experiments.repeatability import homing_test
+
+    return homing_test(make_robot(spec, seed=seed), moves, seed=seed).errors
 
 
 def test_presets_order_their_homing_errors_like_the_thesis():

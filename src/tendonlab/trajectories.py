@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab.data.dataset import DatasetError
+from tendonlab.jsonutil import to_jsonable
 
 _META_PREFIX = "# tendonlab-trajectory:"
 AXES = "xyz"
@@ -72,7 +73,7 @@ class Trajectory:
             raise TrajectoryError(f"{path}: exists already; not overwriting (choose another path)")
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "w", newline="") as f:
-            f.write(f"{_META_PREFIX} {json.dumps(self.metadata, default=_plain)}\n")
+            f.write(f"{_META_PREFIX} {json.dumps(self.metadata, default=to_jsonable)}\n")
             if self.floor is None:
                 f.write("x,y,z\n")
                 rows = self.points
@@ -82,14 +83,6 @@ class Trajectory:
             for p in rows:
                 f.write(",".join(repr(float(v)) for v in p) + "\n")
         return path
-
-
-def _plain(value):
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    return str(value)
 
 
 def load_trajectory(path) -> Trajectory:

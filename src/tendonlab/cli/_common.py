@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from tendonlab.jsonutil import to_jsonable
 from tendonlab.robots.spec import robot_kinds
 
 
@@ -37,15 +38,6 @@ def robot_from_args(args: argparse.Namespace):
 
 
 def print_json(obj) -> None:
-    json.dump(obj, sys.stdout, indent=2, default=_jsonable)
+    json.dump(obj, sys.stdout, indent=2, default=to_jsonable)
     sys.stdout.write("\n")
 
-
-def _jsonable(value):
-    import numpy as np
-
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    return str(value)

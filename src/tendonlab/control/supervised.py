@@ -34,6 +34,7 @@ import numpy as np
 
 from tendonlab.control.base import Controller, ControllerError
 from tendonlab.rails import Rails
+from tendonlab.jsonutil import to_jsonable
 
 FORMAT = "tendonlab-supervised"
 FORMAT_VERSION = 1
@@ -372,7 +373,7 @@ class SupervisedModel:
             tensors["memory.actions"] = np.ascontiguousarray(self.memory[0])
             tensors["memory.residuals"] = np.ascontiguousarray(self.memory[1])
         tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        save_file(tensors, str(tmp), metadata={"tendonlab": json.dumps(self.to_header(), default=_plain)})
+        save_file(tensors, str(tmp), metadata={"tendonlab": json.dumps(self.to_header(), default=to_jsonable)})
         os.replace(tmp, path)
         return path
 
@@ -432,14 +433,6 @@ def _version() -> str:
     from tendonlab import __version__
 
     return __version__
-
-
-def _plain(value):
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    return str(value)
 
 
 def _points(p) -> tuple[np.ndarray, bool]:

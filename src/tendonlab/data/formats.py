@@ -35,7 +35,8 @@ def column_names(n_cables: int) -> list[str]:
     return [f"d{i + 1}" for i in range(n_cables)] + ["x", "y", "z"]
 
 
-def _is_number(text: str) -> bool:
+def is_number(text: str) -> bool:
+    """Whether a CSV field parses as a float."""
     try:
         float(text)
     except ValueError:
@@ -57,7 +58,7 @@ def detect_format(path) -> str:
                 for line in f:
                     if line.strip() and not line.startswith("#"):
                         fields = next(csv.reader([line]))
-                        headerless = all(_is_number(x) for x in fields)
+                        headerless = all(is_number(x) for x in fields)
                         return "armlab" if headerless and len(fields) == 6 else "csv"
         return "csv"
     raise DatasetError(f"{path}: cannot tell the format from the extension {suffix!r}; use .parquet, .csv or --format")
@@ -112,7 +113,7 @@ def _read_text(path: Path, *, armlab: bool, max_displacement: float | None) -> D
                     except json.JSONDecodeError as exc:
                         raise DatasetError(f"{path}: line {lineno}: metadata is not valid JSON ({exc})") from exc
                 continue
-            if not rows and width is None and not all(_is_number(x) for x in fields):
+            if not rows and width is None and not all(is_number(x) for x in fields):
                 if armlab:
                     raise DatasetError(f"{path}: line {lineno}: ARM-Lab files have no header, found {fields}")
                 n = len(fields) - 3
@@ -132,7 +133,7 @@ def _read_text(path: Path, *, armlab: bool, max_displacement: float | None) -> D
             try:
                 rows.append([float(x) for x in fields])
             except ValueError:
-                bad = next(x for x in fields if not _is_number(x))
+                bad = next(x for x in fields if not is_number(x))
                 raise DatasetError(f"{path}: line {lineno}: {bad!r} is not a number") from None
             lines.append(lineno)
     if not rows:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab.data.dataset import DatasetError
+from tendonlab.data.formats import is_number
 
 
 def action_columns(n_cables: int = 3) -> list[str]:
@@ -38,7 +39,7 @@ def read_table(path, columns: list[str] | None = None, *, allow_nan: bool = Fals
                 values = [float(x) for x in fields]
             except ValueError:
                 if seen_data:
-                    bad = next(x for x in fields if not _number(x))
+                    bad = next(x for x in fields if not is_number(x))
                     raise DatasetError(f"{path}: line {lineno}: {bad!r} is not a number") from None
                 if columns and fields[: len(columns)] != columns:
                     raise DatasetError(f"{path}: line {lineno}: header {fields} is not {','.join(columns)}")
@@ -57,14 +58,6 @@ def read_table(path, columns: list[str] | None = None, *, allow_nan: bool = Fals
         raise DatasetError(f"{path}: {width} columns, expected {','.join(columns)}")
     arr = np.asarray(rows, dtype=float).reshape(-1, width or (len(columns) if columns else 0))
     return arr[:, : len(columns)] if columns else arr
-
-
-def _number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def write_table(path, values, columns: list[str], *, overwrite: bool = True) -> None:

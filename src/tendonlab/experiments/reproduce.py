@@ -22,6 +22,7 @@ import numpy as np
 
 from tendonlab import __version__
 from tendonlab.data.dataset import now_iso
+from tendonlab.jsonutil import to_jsonable
 
 
 @dataclass
@@ -132,7 +133,7 @@ def reproduce(
         metrics[step.key] = result.metrics
         sections.append(_section(step, result, seconds))
         print(f"[reproduce] {step.title}: done in {seconds:.1f} s", flush=True)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_plain) + "\n")
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=to_jsonable) + "\n")
     (out / "report.md").write_text(_report(config, sections))
     return metrics
 
@@ -141,14 +142,6 @@ def _cpus() -> int:
     import os
 
     return os.cpu_count() or 0
-
-
-def _plain(value):
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return str(value)
 
 
 def _fmt(value) -> str:
