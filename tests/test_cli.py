@@ -93,3 +93,14 @@ def test_reproduce_foundation_steps_write_a_report(tmp_path):
 def test_console_script_runs():
     result = subprocess.run([sys.executable, "-m", "tendonlab.cli", "--version"], capture_output=True, text=True)
     assert result.returncode == 0 and "tendonlab" in result.stdout
+
+
+def test_workspace_of_a_twin_samples_the_twin_itself(tmp_path, armlab_csv):
+    assert main(["workspace", "--model", f"twin:{armlab_csv}", "--step", "5", "--out", str(tmp_path / "ws")]) == 0
+    table = read_table(tmp_path / "ws" / "workspace.csv")
+    data = read_dataset(armlab_csv)
+    row = np.flatnonzero((np.abs(data.actions - [0.0, 5.0, 10.0]) < 1e-9).all(axis=1))
+    node = np.flatnonzero((np.abs(table[:, :3] - [0.0, 5.0, 10.0]) < 1e-9).all(axis=1))
+    if len(row):  # the grid node was measured: the twin returns the measurement there
+        assert_allclose(table[node[0], 3:], data.tips[row[0]], atol=1e-9)
+    assert table.shape == (27, 6)

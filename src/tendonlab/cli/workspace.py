@@ -72,10 +72,13 @@ def run_compare(args) -> int:
 
 
 def model_from_spec(spec: str):
-    """The kinematic model behind a model-based robot SPEC (``cc``, ``cc:FILE``, ``sim:...``)."""
+    """The noise-free map behind a robot SPEC: the twin's own (``twin:FILE``), else the robot's
+    kinematic model (``cc``, ``cc:FILE``, ``sim:...``)."""
     from tendonlab.robots import make_robot
 
     robot = make_robot(spec)
+    if callable(getattr(robot, "forward", None)):  # a data twin is its own noise-free map
+        return robot
     model = getattr(robot, "model", None)
     if model is None:
         raise ValueError(f"--model {spec!r}: this robot has no kinematic model to sample")
