@@ -101,6 +101,6 @@ def test_workspace_of_a_twin_samples_the_twin_itself(tmp_path, armlab_csv):
     data = read_dataset(armlab_csv)
     row = np.flatnonzero((np.abs(data.actions - [0.0, 5.0, 10.0]) < 1e-9).all(axis=1))
     node = np.flatnonzero((np.abs(table[:, :3] - [0.0, 5.0, 10.0]) < 1e-9).all(axis=1))
-    if len(row):  # the grid node was measured: the twin returns the measurement there
-        assert_allclose(table[node[0], 3:], data.tips[row[0]], atol=1e-9)
+    assert len(row) == 1 and len(node) == 1  # a measured node: the twin returns the measurement
+    assert_allclose(table[node[0], 3:], data.tips[row[0]], atol=1e-9)
     assert table.shape == (27, 6)
