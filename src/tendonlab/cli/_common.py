@@ -19,7 +19,12 @@ def add_robot_options(parser: argparse.ArgumentParser, *, required: bool = True,
         metavar="SPEC",
         help=f"robot to drive ({kinds})",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated non-idealities (default 0)")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of everything random: simulated non-idealities, and training where the command trains (default 0)",
+    )
     parser.add_argument(
         "--tracker",
         metavar="SPEC",

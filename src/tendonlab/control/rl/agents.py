@@ -33,6 +33,7 @@ import numpy as np
 from tendonlab import __version__
 from tendonlab.control.rl.mdp import ReachTask
 from tendonlab.control.rl.targets import FixedTarget, MixedTargets, ReachableTargets
+from tendonlab.jsonutil import to_jsonable
 
 FORMAT = "tendonlab-rl-agent"
 FORMAT_VERSION = 1
@@ -287,7 +288,7 @@ class Agent:
             "summary": self.summary,
             "config": self.config,
         }
-        (path / "agent.json").write_text(json.dumps(meta, indent=2, default=_plain) + "\n")
+        (path / "agent.json").write_text(json.dumps(meta, indent=2, default=to_jsonable) + "\n")
         return path
 
     @classmethod
@@ -344,14 +345,6 @@ def _spaces_env(preset: AgentPreset):
     task = preset.reach_task()
     model = ConstantCurvature(n_cables=task.n_cables, max_displacement=task.max_displacement)
     return ModelVecEnv(model, task, ReachableTargets(model, task.n_cables, task.max_displacement), n_envs=1, seed=0)
-
-
-def _plain(value):
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return str(value)
 
 
 # ------------------------------------------------------------------------------ training
