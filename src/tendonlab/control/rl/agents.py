@@ -69,6 +69,18 @@ class AgentPreset:
         return out
 
 
+#: Off-policy settings shared by the goal-conditioned agents (chosen by benchmarks/rl_compare.py).
+_GOAL_HYPER = {
+    "learning_rate": 1e-3,
+    "buffer_size": 200_000,
+    "batch_size": 256,
+    "learning_starts": 2000,
+    "gamma": 0.9,
+    "tau": 0.01,
+    "train_freq": 1,
+    "gradient_steps": 2,
+}
+
 PRESETS: dict[str, AgentPreset] = {
     "thesis-dqn": AgentPreset(
         name="thesis-dqn",
@@ -99,16 +111,7 @@ PRESETS: dict[str, AgentPreset] = {
         n_envs=8,
         description="SAC, goal-conditioned error+displacement observation, incremental shrinking steps, random reachable targets",
         net_arch=(256, 256),
-        hyper={
-            "learning_rate": 1e-3,
-            "buffer_size": 200_000,
-            "batch_size": 256,
-            "learning_starts": 2000,
-            "gamma": 0.9,
-            "tau": 0.01,
-            "train_freq": 1,
-            "gradient_steps": 2,
-        },
+        hyper=dict(_GOAL_HYPER),
     ),
     "goal-sac-3d": AgentPreset(
         name="goal-sac-3d",
@@ -119,16 +122,7 @@ PRESETS: dict[str, AgentPreset] = {
         n_envs=8,
         description="goal-sac that may also compress the backbone, trained on surface, volume and off-surface targets",
         net_arch=(256, 256),
-        hyper={
-            "learning_rate": 1e-3,
-            "buffer_size": 200_000,
-            "batch_size": 256,
-            "learning_starts": 2000,
-            "gamma": 0.9,
-            "tau": 0.01,
-            "train_freq": 1,
-            "gradient_steps": 2,
-        },
+        hyper=dict(_GOAL_HYPER),
     ),
     "goal-td3": AgentPreset(
         name="goal-td3",
@@ -139,16 +133,7 @@ PRESETS: dict[str, AgentPreset] = {
         n_envs=8,
         description="TD3 on the goal task (the alternative to goal-sac)",
         net_arch=(256, 256),
-        hyper={
-            "learning_rate": 1e-3,
-            "buffer_size": 200_000,
-            "batch_size": 256,
-            "learning_starts": 2000,
-            "gamma": 0.9,
-            "tau": 0.01,
-            "train_freq": 1,
-            "gradient_steps": 2,
-        },
+        hyper=dict(_GOAL_HYPER),
     ),
 }
 DEFAULT_PRESET = "goal-sac"
