@@ -35,6 +35,7 @@ import numpy as np
 from tendonlab.control.base import Controller, ControllerError
 from tendonlab.rails import Rails
 from tendonlab.jsonutil import to_jsonable
+from tendonlab.kinematics.base import as_batch
 
 FORMAT = "tendonlab-supervised"
 FORMAT_VERSION = 1
@@ -436,12 +437,7 @@ def _version() -> str:
 
 
 def _points(p) -> tuple[np.ndarray, bool]:
-    arr = np.asarray(p, dtype=float)
-    single = arr.ndim == 1
-    arr = np.atleast_2d(arr)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"targets: expected shape (N, 3) mm, got {np.shape(p)}")
-    return arr, single
+    return as_batch(p, 3, "targets (mm)")
 
 
 def _commands(d, n: int) -> tuple[np.ndarray, bool]:

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tendonlab.kinematics.base import WorkspaceError
+from tendonlab.kinematics.base import WorkspaceError, as_batch
 from tendonlab.rails import Rails
 
 #: Below this half bending angle (rad) the series of sin(u)/u is used (error < 1e-17).
@@ -121,21 +121,11 @@ class ConstantCurvature:
         }
 
     def _actions(self, d) -> tuple[np.ndarray, bool]:
-        arr = np.asarray(d, dtype=float)
-        single = arr.ndim == 1
-        arr = np.atleast_2d(arr)
-        if arr.ndim != 2 or arr.shape[1] != self.n_cables:
-            raise ValueError(f"displacements: expected shape (N, {self.n_cables}), got {np.shape(d)}")
-        return arr, single
+        return as_batch(d, self.n_cables, "displacements")
 
     @staticmethod
     def _points(p) -> tuple[np.ndarray, bool]:
-        arr = np.asarray(p, dtype=float)
-        single = arr.ndim == 1
-        arr = np.atleast_2d(arr)
-        if arr.ndim != 2 or arr.shape[1] != 3:
-            raise ValueError(f"tip positions: expected shape (N, 3), got {np.shape(p)}")
-        return arr, single
+        return as_batch(p, 3, "tip positions")
 
     def _bend(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Bending vector ``b`` (N, 2), half bending angle ``u`` (N,), arc length ``s`` (N,)."""
