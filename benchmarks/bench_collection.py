@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from tendonlab.data.collection import collect
+from tendonlab.control.collect import collect
 from tendonlab.robots import make_robot
 
 

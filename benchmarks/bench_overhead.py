@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from tendonlab.bench.virtual import VirtualBench
 from tendonlab.robots import make_robot
 from tendonlab.robots.bench import BenchRobot
+from tendonlab.virtual.bench import VirtualBench
 
 
 def _stats(samples: list[float]) -> dict:

@@ -52,7 +52,7 @@ def main() -> None:
         out["real"] = {"data": args.data, **run(real)}
         out["real_with_slack"] = {"data": args.data, **run(real, ("length", "cable_radius", "slack"))}
     if args.sim:
-        from tendonlab.data.collection import collect
+        from tendonlab.control.collect import collect
         from tendonlab.robots import make_robot
 
         with tempfile.TemporaryDirectory() as tmp, make_robot("sim:structure2", seed=0) as robot:

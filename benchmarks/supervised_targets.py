@@ -38,7 +38,7 @@ def main() -> None:
     from tendonlab.experiments.following import follow
     from tendonlab.kinematics.calibration import calibrate
     from tendonlab.robots.twin import DataTwin
-    from tendonlab.trajectories import data_circle, onto_surface, surface_for
+    from tendonlab.trajectories import data_circle, onto_surface
 
     load = os.getloadavg()
     data = Dataset.load(args.data)
@@ -51,7 +51,7 @@ def main() -> None:
     held_raw = np.linalg.norm(twin.predict(model.inverse_raw(test.tips)) - test.tips, axis=1)
 
     ctrl = SupervisedController(model, name="model", max_distance=None)
-    surface = surface_for(twin)
+    surface = twin.reachable_surface()
     circle = data_circle(data)
     on = onto_surface(circle, surface)
     thesis = follow(ctrl, twin, circle, surface=surface)

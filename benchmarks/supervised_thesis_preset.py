@@ -29,14 +29,14 @@ def main() -> None:
     from tendonlab.data import Dataset
     from tendonlab.experiments.following import follow
     from tendonlab.robots.twin import DataTwin
-    from tendonlab.trajectories import data_circle, surface_for
+    from tendonlab.trajectories import data_circle
 
     load = os.getloadavg()
     data = Dataset.load(args.data)
     train_set, test_set = data.split(0.9, seed=0)
     test = test_set.subset(np.arange(2000))
     twin = DataTwin(data)
-    surface = surface_for(twin)
+    surface = twin.reachable_surface()
     circle = data_circle(data)
     out = {"loadavg_before": [round(x, 2) for x in load], "epochs": args.epochs, "train_rows": len(train_set), "models": {}}
     cfg = replace(PRESETS["thesis"], inverse_epochs=args.epochs, forward_epochs=args.epochs)

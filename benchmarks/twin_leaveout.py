@@ -26,7 +26,7 @@ DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "armlab
 
 
 def simulated_grid(step: float = 0.1) -> Dataset:
-    from tendonlab.data.collection import collect
+    from tendonlab.control.collect import collect
     from tendonlab.robots import make_robot
 
     with tempfile.TemporaryDirectory() as tmp, make_robot("sim:structure1", seed=0) as robot:

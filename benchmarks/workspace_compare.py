@@ -37,7 +37,7 @@ def main() -> None:
     if Path(args.data).exists():
         out["real"] = {"data": args.data, **run(read_dataset(args.data))}
     if args.sim:
-        from tendonlab.data.collection import collect
+        from tendonlab.control.collect import collect
         from tendonlab.robots import make_robot
 
         with tempfile.TemporaryDirectory() as tmp, make_robot("sim:structure1", seed=0) as robot:

@@ -13,9 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from tendonlab.bench.virtual import VirtualBench
-from tendonlab.data.collection import action_grid, journal_path
-from tendonlab.data.formats import read_dataset
+from tendonlab.control.collect import journal_path
+from tendonlab.data import read_dataset
+from tendonlab.kinematics.grid import action_grid
+from tendonlab.virtual.bench import VirtualBench
 
 LINK = "ack_timeout=0.1&done_margin=0.15&retries=8"
 

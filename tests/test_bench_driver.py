@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from tendonlab.bench import protocol as P
-from tendonlab.bench.virtual import VirtualBench
+from tendonlab.bench.link import BenchError, PLCError
 from tendonlab.rails import RailError
 from tendonlab.robots import make_robot
-from tendonlab.robots.bench import BenchError, BenchRobot, PLCError
+from tendonlab.robots.bench import BenchRobot
+from tendonlab.virtual.bench import VirtualBench
 
 FAST = dict(ack_timeout=0.2, done_margin=0.3, retries=6, reconnect_timeout=2.0)
 TIP_TOL = 1.0  # mm: 0.1 mm noise per axis, 2 frames; a wrong pose is several mm away

@@ -6,9 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tendonlab.bench.virtual import FAULT_KINDS, VirtualBench
-from tendonlab.data.collection import action_grid, collect
-from tendonlab.robots.bench import BenchRobot, BenchTimeout
+from tendonlab.bench.link import BenchTimeout
+from tendonlab.control.collect import collect
+from tendonlab.kinematics.grid import action_grid
+from tendonlab.robots.bench import BenchRobot
+from tendonlab.virtual.bench import FAULT_KINDS, VirtualBench
 
 FAST = dict(ack_timeout=0.1, done_margin=0.15, retries=8, reconnect_timeout=3.0)
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from tendonlab.bench import protocol as P
-from tendonlab.bench.plc import VirtualPLC
 from tendonlab.robots import make_robot
+from tendonlab.virtual.plc import VirtualPLC
 
 
 def test_checksum_is_the_xor_of_the_body():

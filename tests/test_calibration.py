@@ -12,7 +12,6 @@ from scipy.spatial.transform import Rotation
 
 from tendonlab.cli import main
 from tendonlab.data import Dataset, read_dataset
-from tendonlab.data.collection import action_grid
 from tendonlab.kinematics import ConstantCurvature, WorkspaceError
 from tendonlab.kinematics.calibration import (
     CalibratedModel,
@@ -23,6 +22,7 @@ from tendonlab.kinematics.calibration import (
     load_calibrated_model,
     swing_twist,
 )
+from tendonlab.kinematics.grid import action_grid
 from tendonlab.robots import make_robot
 
 ROT = Rotation.from_euler("xyz", [-92.0, 3.0, 118.0], degrees=True).as_matrix()  # axis roughly along -y

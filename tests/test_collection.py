@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from tendonlab.control.collect import collect, journal_path
 from tendonlab.data import DatasetError, read_dataset
-from tendonlab.data.collection import action_grid, collect, journal_path
+from tendonlab.kinematics.grid import action_grid
 from tendonlab.robots import make_robot
 from tendonlab.robots.simulated import SimulatedRobot
 

@@ -11,13 +11,14 @@ from numpy.testing import assert_allclose
 from tendonlab.cli import main
 from tendonlab.control.analytic import AnalyticController
 from tendonlab.control.feedback import FeedbackController
-from tendonlab.data.collection import action_grid
-from tendonlab.data.dataset import Dataset
+from tendonlab.data import Dataset
 from tendonlab.data.tables import read_table
 from tendonlab.experiments.following import follow
 from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.grid import action_grid
+from tendonlab.kinematics.reachability import ReachableSurface
 from tendonlab.robots import make_robot
-from tendonlab.trajectories import ReachableSurface, load_trajectory, model_circle, onto_surface
+from tendonlab.trajectories import load_trajectory, model_circle, onto_surface
 
 
 def test_follow_on_the_exact_model_reaches_the_floor():

@@ -83,8 +83,8 @@ def test_seeded_runs_repeat():
 
 
 def test_experiment_through_the_virtual_bench():
-    from tendonlab.bench.virtual import VirtualBench
     from tendonlab.robots.bench import BenchRobot
+    from tendonlab.virtual.bench import VirtualBench
 
     with VirtualBench("sim:structure1", speed=None, seed=1, frame_rate=500.0) as bench:
         homing, shape = run_experiment(lambda: BenchRobot(bench.url, tracker=bench.natnet_spec), moves=15, seed=1)
@@ -123,8 +123,8 @@ def test_reproduce_step_is_registered():
 
 
 def test_reproduce_step_quick(tmp_path):
-    from tendonlab.experiments.reproduce import Context
     from tendonlab.experiments.repeatability import REPRODUCE
+    from tendonlab.experiments.reproduce import Context
 
     result = REPRODUCE.run(Context(out=tmp_path, quick=True, progress=False))
     m = result.metrics

@@ -8,7 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from numpy.testing import assert_allclose
 
-from tendonlab.control.rl import ENV_IDS, FixedTarget, ReachEnv, ReachTask, ReachableTargets, keep_on_rails, thesis_actions
+from tendonlab.control.rl import ENV_IDS, FixedTarget, ReachableTargets, ReachEnv, ReachTask, keep_on_rails, thesis_actions
 from tendonlab.control.rl.mdp import _mixed_signs_are_complete
 from tendonlab.control.rl.vec_env import ModelVecEnv
 from tendonlab.kinematics import ConstantCurvature

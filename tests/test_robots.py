@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from tendonlab.control.collect import run_actions
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.rails import RailError, Rails
-from tendonlab.robots import STRUCTURES, NonIdealities, SimulatedRobot, SpecError, make_robot, run_actions
+from tendonlab.robots import STRUCTURES, NonIdealities, SimulatedRobot, SpecError, make_robot
 
 
 @pytest.mark.parametrize(

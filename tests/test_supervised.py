@@ -12,7 +12,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from tendonlab.control.base import ControllerError
-from tendonlab.control.feedback import FeedbackController, canonical_step
+from tendonlab.control.feedback import FeedbackController
 from tendonlab.control.supervised import (
     PRESETS,
     NumpyMLP,
@@ -21,9 +21,10 @@ from tendonlab.control.supervised import (
     load_model,
     train,
 )
-from tendonlab.data.collection import action_grid
-from tendonlab.data.dataset import Dataset
+from tendonlab.data import Dataset
 from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.canonical import canonical_step
+from tendonlab.kinematics.grid import action_grid
 from tendonlab.rails import Rails
 from tendonlab.robots.simulated import NonIdealities, SimulatedRobot
 

@@ -8,14 +8,13 @@ import time
 
 import numpy as np
 import pytest
-
 from natnet import DataFrame, Version
 from natnet.packet_buffer import PacketBuffer
 
-from tendonlab.bench.natnet_server import NatNetServer, frame_packet
 from tendonlab.robots import make_robot
 from tendonlab.tracking import OccludedError, SimulatedTracker, StaleFrameError, TrackerError, TrackerSpecError, make_tracker
 from tendonlab.tracking.natnet import NatNetTracker
+from tendonlab.virtual.natnet_server import NatNetServer, frame_packet
 
 
 class Source:

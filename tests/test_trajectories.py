@@ -6,21 +6,19 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from tendonlab.data.collection import action_grid
-from tendonlab.data.dataset import Dataset, DatasetError
+from tendonlab.data import Dataset, DatasetError
 from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.grid import action_grid
+from tendonlab.kinematics.reachability import ReachableSurface, check_targets
 from tendonlab.trajectories import (
-    ReachableSurface,
     Trajectory,
     TrajectoryError,
-    check_targets,
     circle_points,
     data_circle,
     line,
     load_trajectory,
     model_circle,
     onto_surface,
-    surface_for,
 )
 
 TOL = 1e-9
@@ -118,7 +116,7 @@ def test_twin_surface_projection_is_exact():
     rng = np.random.default_rng(0)
     tips = model.forward(actions) + rng.normal(0, 0.1, (len(actions), 3))
     twin = DataTwin(Dataset(actions, tips, {"frame": "base"}))
-    surf = surface_for(twin)
+    surf = twin.reachable_surface()
     d = rng.uniform(0, 10, (40, 3))
     d = d - d.min(axis=1, keepdims=True)
     p = twin.predict(d)

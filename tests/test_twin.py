@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from tendonlab.control.collect import run_actions
 from tendonlab.data import Dataset, DatasetError
-from tendonlab.data.collection import action_grid
 from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.grid import action_grid
 from tendonlab.rails import RailError
-from tendonlab.robots import make_robot, run_actions
+from tendonlab.robots import make_robot
 from tendonlab.robots.twin import DataTwin, parse_twin_argument
 
 MODEL = ConstantCurvature()

@@ -11,7 +11,6 @@ from scipy.spatial.transform import Rotation
 
 from tendonlab.cli import main
 from tendonlab.data import Dataset, read_dataset
-from tendonlab.data.collection import action_grid
 from tendonlab.experiments.reproduce import reproduce
 from tendonlab.experiments.workspace_compare import (
     compare_workspaces,
@@ -20,6 +19,7 @@ from tendonlab.experiments.workspace_compare import (
     write_outputs,
 )
 from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.grid import action_grid
 
 ROT = Rotation.from_euler("x", -90.0, degrees=True).as_matrix()  # robot axis along -y
 SHIFT = np.array([-43.0, -34.0, 276.0])

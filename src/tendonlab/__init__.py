@@ -4,4 +4,6 @@ Millimetres for lengths and displacements, radians for angles, seconds for time,
 function. Arrays are batch-first: actions ``(N, n_cables)``, points ``(N, 3)``.
 """
 
-__version__ = "0.1.0"
+from tendonlab._version import __version__
+
+__all__ = ["__version__"]

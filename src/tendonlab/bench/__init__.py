@@ -1,9 +1,9 @@
-"""The test bench: the PC <-> PLC line protocol and a virtual bench that plays the PLC and Motive.
+"""The PC side of the test bench: the PC <-> PLC line protocol and the link that speaks it.
 
 * :mod:`tendonlab.bench.protocol`: message framing, checksums, the line reader (pure);
-* :mod:`tendonlab.bench.plc`: the PLC's logic (the virtual bench's firmware);
-* :mod:`tendonlab.bench.virtual`: :class:`VirtualBench` on a pty or TCP, with fault injection;
-* :mod:`tendonlab.bench.natnet_server`: the NatNet stream of the simulated robot.
+* :mod:`tendonlab.bench.link`: :class:`~tendonlab.bench.link.PLCLink`, the serial link with safe
+  retries and reconnects.
 
-The driver that talks to a real (or virtual) PLC is :class:`tendonlab.robots.bench.BenchRobot`.
+The robot that drives a PLC through the link is :class:`tendonlab.robots.bench.BenchRobot`; the
+virtual bench that plays the PLC and Motive for it is :mod:`tendonlab.virtual`.
 """

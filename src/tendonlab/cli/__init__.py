@@ -14,7 +14,7 @@ import os
 import pkgutil
 import sys
 
-from tendonlab import __version__
+from tendonlab._version import __version__
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -24,7 +24,7 @@ def _speed(text: str):
 
 
 def register(sub) -> None:
-    from tendonlab.bench.virtual import FAULT_KINDS
+    from tendonlab.virtual.bench import FAULT_KINDS
 
     p = sub.add_parser("bench", help="the test bench: run a virtual bench, or query / home a bench PLC")
     inner = p.add_subparsers(dest="bench_command", metavar="SUBCOMMAND")
@@ -73,7 +73,7 @@ def register(sub) -> None:
 
 
 def run_serve(args) -> int:
-    from tendonlab.bench.virtual import VirtualBench
+    from tendonlab.virtual.bench import VirtualBench
 
     faults = [k.strip() for k in args.faults.split(",") if k.strip()]
     bench = VirtualBench(

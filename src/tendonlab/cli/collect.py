@@ -25,7 +25,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from tendonlab.data.collection import collect
+    from tendonlab.control.collect import collect
 
     with robot_from_args(args) as robot:
         dataset = collect(

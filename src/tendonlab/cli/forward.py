@@ -19,8 +19,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from tendonlab.control.collect import run_actions
     from tendonlab.data.tables import POINT_COLUMNS, action_columns, read_table, write_table
-    from tendonlab.robots import run_actions
 
     with robot_from_args(args) as robot:
         actions = read_table(args.actions, action_columns(robot.n_cables))

@@ -51,7 +51,8 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from tendonlab.data.tables import action_columns, write_table
-    from tendonlab.trajectories import check_targets, load_trajectory
+    from tendonlab.kinematics.reachability import check_targets
+    from tendonlab.trajectories import load_trajectory
 
     out = Path(args.out)
     if out.exists() and not args.overwrite:

@@ -29,8 +29,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from tendonlab import __version__
-    from tendonlab.data.dataset import now_iso
+    from tendonlab._version import __version__
+    from tendonlab.data import now_iso
     from tendonlab.experiments.repeatability import plot_homing, plot_shapes, run_experiment, write_results
 
     out = Path(args.out)

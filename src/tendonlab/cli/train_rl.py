@@ -40,10 +40,10 @@ def _run(args) -> int:
     from tendonlab.cli._common import robot_from_args
     from tendonlab.control.rl.agents import get_preset, train
     from tendonlab.control.rl.controller import AgentController
-    from tendonlab.control.rl.evaluation import evaluate, plot_error_histogram, plot_learning_curve
     from tendonlab.control.rl.env import thesis_target
+    from tendonlab.control.rl.evaluation import evaluate, plot_error_histogram, plot_learning_curve
     from tendonlab.control.rl.targets import ReachableTargets
-    from tendonlab.data.dataset import now_iso
+    from tendonlab.data import now_iso
 
     out = Path(args.out)
     if (out / "agent.json").exists():

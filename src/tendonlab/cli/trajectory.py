@@ -44,7 +44,8 @@ def register(sub) -> None:
 
 
 def run_circle(args) -> int:
-    from tendonlab.trajectories import ReachableSurface, data_circle, model_circle, onto_surface
+    from tendonlab.kinematics.reachability import ReachableSurface
+    from tendonlab.trajectories import data_circle, model_circle, onto_surface
 
     if args.source == "model":
         from tendonlab.cli.workspace import model_from_spec
@@ -81,12 +82,12 @@ def run_line(args) -> int:
 
 def _data_surface(data):
     """The data twin's exact surface for a grid dataset; the plane fit of the tips otherwise."""
-    from tendonlab.data.dataset import DatasetError
-    from tendonlab.trajectories import ReachableSurface, surface_for
+    from tendonlab.data import DatasetError
+    from tendonlab.kinematics.reachability import ReachableSurface
 
     try:
         from tendonlab.robots.twin import DataTwin
 
-        return surface_for(DataTwin(data))
+        return DataTwin(data).reachable_surface()
     except DatasetError:
         return ReachableSurface.from_points(data.tips)

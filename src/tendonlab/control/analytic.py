@@ -42,7 +42,7 @@ class AnalyticController(Controller):
         self.max_distance = max_distance
 
     def predict(self, targets) -> np.ndarray:
-        from tendonlab.trajectories import check_targets
+        from tendonlab.kinematics.reachability import check_targets
 
         arr = np.asarray(targets, dtype=float)
         pts = check_targets(np.atleast_2d(arr))
@@ -56,7 +56,7 @@ class AnalyticController(Controller):
 
     def _surface(self):
         if getattr(self, "_surf", None) is None:
-            from tendonlab.trajectories import ReachableSurface
+            from tendonlab.kinematics.reachability import ReachableSurface
 
             self._surf = ReachableSurface.from_model(self.model)
         return self._surf

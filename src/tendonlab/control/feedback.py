@@ -1,12 +1,5 @@
-"""Closed-loop feedback (the thesis's proposed future work) and the canonical Gauss-Newton step.
-
-:func:`canonical_step` is the one correction rule used everywhere a command is improved from a
-tip error: the measured tip in :class:`FeedbackController`, a model's predicted tip in the
-supervised model's refinement and the residual model's inverse. It works in the *canonical*
-coordinates (the smallest cable stays at zero): the free cables move by damped least squares on
-the Jacobian columns of those cables, the result is made canonical again (subtract its minimum:
-crossing onto a neighbouring face of the actuation cube) and the step is shortened, never the
-command clipped, so that no cable leaves its rail.
+"""Closed-loop feedback (the thesis's proposed future work), on the canonical Gauss-Newton step of
+:func:`tendonlab.kinematics.canonical.canonical_step`.
 
 :class:`FeedbackController` wraps any controller: it sends the inner controller's command,
 measures, and makes up to ``K`` corrective moves ``d <- d_best + step(J, target - tip_best)`` with the
@@ -22,67 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from tendonlab.control.base import Controller, ControllerError, Reach
-from tendonlab.rails import Rails
-
-
-def canonical_step(d: np.ndarray, J: np.ndarray, error: np.ndarray, rails: Rails, *, damping: float = 1e-3, gain: float = 1.0) -> np.ndarray:
-    """One damped Gauss-Newton correction of canonical commands, kept on the rails.
-
-    ``d``: ``(N, n)`` mm canonical commands; ``J``: ``(N, 3, n)`` d(tip)/d(d) at ``d``;
-    ``error``: ``(N, 3)`` mm, target minus tip. Returns new canonical ``(N, n)`` mm commands.
-    ``damping`` (relative to the mean squared column norm) regularises nearly singular Jacobians
-    (the straight pose). Vectorised over the batch.
-    """
-    d = np.atleast_2d(np.asarray(d, dtype=float))
-    J = np.asarray(J, dtype=float).reshape(len(d), 3, d.shape[1])
-    error = np.atleast_2d(error)
-    N, n = d.shape
-    if N == 1:
-        return _canonical_step_one(d[0], J[0], error[0], rails, damping, gain)[None, :]
-    # The lowest cable stays at zero: zero its Jacobian column; with the damping on the diagonal
-    # its row of the normal equations then reads lam * delta_low = 0.
-    keep = np.ones((N, n))
-    keep[np.arange(N), np.argmin(d, axis=1)] = 0.0
-    A = J * keep[:, None, :]
-    AtA = np.matmul(A.transpose(0, 2, 1), A)
-    lam = damping * np.trace(AtA, axis1=1, axis2=2) / (n - 1) + 1e-12
-    AtA = AtA + lam[:, None, None] * np.eye(n)
-    step = np.linalg.solve(AtA, np.matmul(A.transpose(0, 2, 1), error[:, :, None]))[..., 0] * gain * keep
-    # Shorten the step (a line search on the rail bound), never clip the result.
-    alpha = np.ones(N)
-    out = d.copy()
-    todo = np.ones(N, dtype=bool)
-    for _ in range(30):
-        new = d[todo] + alpha[todo, None] * step[todo]
-        new = new - new.min(axis=1, keepdims=True)
-        ok = new.max(axis=1) <= rails.max_displacement
-        rows = np.flatnonzero(todo)
-        out[rows[ok]] = new[ok]
-        todo[rows[ok]] = False
-        if not todo.any():
-            break
-        alpha[todo] *= 0.5
-    return out  # rows that never fit (already on a rail edge, step outwards) keep their command
-
-
-def _canonical_step_one(d, J, error, rails, damping, gain):
-    """:func:`canonical_step` for one command, without batched linear algebra (latency)."""
-    low = int(np.argmin(d))
-    A = J.copy()
-    A[:, low] = 0.0
-    AtA = A.T @ A
-    n = len(d)
-    AtA[np.diag_indices(n)] += damping * np.trace(AtA) / (n - 1) + 1e-12
-    step = np.linalg.solve(AtA, A.T @ error) * gain
-    step[low] = 0.0
-    alpha = 1.0
-    for _ in range(30):
-        new = d + alpha * step
-        new = new - new.min()
-        if new.max() <= rails.max_displacement:
-            return new
-        alpha *= 0.5
-    return d.copy()
+from tendonlab.kinematics.canonical import canonical_step
 
 
 class FeedbackController(Controller):

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab.control.base import ControllerError
-from tendonlab.control.supervised import NumpyMLP, Normaliser
+from tendonlab.control.supervised import Normaliser, NumpyMLP
 from tendonlab.rails import Rails
 
 FORMAT = "tendonlab-residual"
@@ -67,7 +67,7 @@ class ResidualModel:
         return J[0] if np.ndim(d) == 1 else J
 
     def inverse(self, targets, *, refine: int | None = None) -> np.ndarray:
-        from tendonlab.control.feedback import canonical_step
+        from tendonlab.kinematics.canonical import canonical_step
 
         p = np.atleast_2d(np.asarray(targets, dtype=float))
         d = np.asarray(self.prior.inverse(p, on_miss="project"))

@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab.control.base import Controller, ControllerError
-from tendonlab.rails import Rails
 from tendonlab.jsonutil import to_jsonable
 from tendonlab.kinematics.base import as_batch
+from tendonlab.rails import Rails
 
 FORMAT = "tendonlab-supervised"
 FORMAT_VERSION = 1
@@ -318,7 +318,7 @@ class SupervisedModel:
 
     def _refine(self, D: np.ndarray, P: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
         """Gauss-Newton on the forward model from commands ``D`` towards targets ``P``."""
-        from tendonlab.control.feedback import canonical_step
+        from tendonlab.kinematics.canonical import canonical_step
 
         D = D.copy()
         tips = self.forward(D)
@@ -431,7 +431,7 @@ def load_model(path) -> SupervisedModel:
 
 
 def _version() -> str:
-    from tendonlab import __version__
+    from tendonlab._version import __version__
 
     return __version__
 
@@ -664,9 +664,8 @@ class SupervisedController(Controller):
         self.name = name
 
     def predict(self, targets) -> np.ndarray:
-        from tendonlab.trajectories import check_targets
-
         from tendonlab.control.analytic import refuse_far
+        from tendonlab.kinematics.reachability import check_targets
 
         arr = np.asarray(targets, dtype=float)
         pts = check_targets(np.atleast_2d(arr))

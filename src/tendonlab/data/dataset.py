@@ -9,17 +9,11 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 
 import numpy as np
 
-
-class DatasetError(ValueError):
-    """A dataset (or a file holding one) that breaks the rules: names the file, line and reason."""
-
-
-def now_iso() -> str:
-    return datetime.now(timezone.utc).replace(microsecond=0).isoformat()
+from tendonlab.data.formats import read_arrays, write_dataset
+from tendonlab.data.validation import now_iso, validate
 
 
 @dataclass
@@ -89,53 +83,15 @@ class Dataset:
     # -------------------------------------------------------------------------- files
     @classmethod
     def load(cls, path, format: str | None = None, **kwargs) -> "Dataset":
-        from tendonlab.data.formats import read_dataset
-
+        """Read a dataset file (Parquet, CSV or ARM-Lab; see :mod:`tendonlab.data.formats`)."""
         return read_dataset(path, format=format, **kwargs)
 
     def save(self, path, format: str | None = None, *, overwrite: bool = False) -> None:
-        from tendonlab.data.formats import write_dataset
-
+        """Write the dataset (format from ``format`` or the extension); never overwrites unless asked."""
         write_dataset(self, path, format=format, overwrite=overwrite)
 
 
-def validate(
-    actions: np.ndarray,
-    tips: np.ndarray,
-    *,
-    max_displacement: float = 10.0,
-    where: str = "dataset",
-    line_of=lambda i: f"row {i}",
-) -> None:
-    """Raise :class:`DatasetError` for the first broken rule, naming ``where`` and the line."""
-    if actions.ndim != 2 or actions.shape[1] < 3:
-        raise DatasetError(f"{where}: actions must be (N, n_cables >= 3), got shape {actions.shape}")
-    if tips.ndim != 2 or tips.shape[1] != 3 or tips.shape[0] != actions.shape[0]:
-        raise DatasetError(f"{where}: tips must be (N, 3) with N = {actions.shape[0]}, got shape {tips.shape}")
-    for name, values in (("displacement", actions), ("tip coordinate", tips)):
-        bad = ~np.isfinite(values)
-        if bad.any():
-            i, j = np.argwhere(bad)[0]
-            raise DatasetError(f"{where}: {line_of(i)}: {name} in column {j + 1} is not a number ({values[i, j]})")
-    low = actions < 0
-    if low.any():
-        i, j = np.argwhere(low)[0]
-        raise DatasetError(f"{where}: {line_of(i)}: displacement d{j + 1} = {actions[i, j]:g} mm is negative")
-    high = actions > max_displacement + 1e-9
-    if high.any():
-        i, j = np.argwhere(high)[0]
-        raise DatasetError(
-            f"{where}: {line_of(i)}: displacement d{j + 1} = {actions[i, j]:g} mm is above the "
-            f"maximum {max_displacement:g} mm"
-        )
-    if actions.shape[0] > 1:
-        # Round to a micrometre so that 0.1 + 0.2 and 0.3 count as the same action.
-        key = np.round(actions, 6)
-        order = np.lexsort(key.T[::-1])
-        same = (key[order[1:]] == key[order[:-1]]).all(axis=1)
-        if same.any():
-            pairs = np.sort(np.stack([order[:-1][same], order[1:][same]], axis=1), axis=1)
-            a, b = (int(v) for v in pairs[np.argmin(pairs[:, 1])])  # the repeat met first in the file
-            raise DatasetError(
-                f"{where}: {line_of(b)}: action {actions[b].tolist()} repeats the action of {line_of(a)}"
-            )
+def read_dataset(path, format: str | None = None, *, max_displacement: float | None = None) -> Dataset:
+    """Read a dataset file, refusing malformed ones with the file, line and reason."""
+    actions, tips, metadata = read_arrays(path, format, max_displacement=max_displacement)
+    return Dataset(actions, tips, metadata)

@@ -29,7 +29,7 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
-from tendonlab.data.dataset import DatasetError, now_iso
+from tendonlab.data.validation import DatasetError, now_iso
 
 #: ``HEAD`` is the repository's default branch (raw.githubusercontent.com resolves it).
 ARMLAB_URL = (
@@ -76,7 +76,7 @@ def download_armlab(
     Returns the manifest (also written to ``out/download.json``): url, bytes, sha256, expected
     digest, whether it was verified, rows, and the files written.
     """
-    from tendonlab.data.formats import read_dataset
+    from tendonlab.data.dataset import read_dataset
 
     expected = _check_digest(sha256)
     out = Path(out)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tendonlab.data.dataset import Dataset, DatasetError, validate
+from tendonlab.data.validation import DatasetError, validate
 
 FORMATS = ("parquet", "csv", "armlab")
 #: ARM-Lab files store displacements in units of 0.1 mm: ten units per mm (divide, so 3 -> 0.3 exactly).
@@ -65,8 +65,9 @@ def detect_format(path) -> str:
 
 
 # ----------------------------------------------------------------------------------- reading
-def read_dataset(path, format: str | None = None, *, max_displacement: float | None = None) -> Dataset:
-    """Read a dataset file, refusing malformed ones with the file, line and reason."""
+def read_arrays(path, format: str | None = None, *, max_displacement: float | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Read a dataset file as ``(actions (N, n) mm, tips (N, 3) mm, metadata)``, refusing malformed
+    ones with the file, line and reason (:func:`tendonlab.data.read_dataset` wraps it in a Dataset)."""
     path = Path(path)
     if not path.exists():
         raise DatasetError(f"{path}: no such file")
@@ -78,7 +79,7 @@ def read_dataset(path, format: str | None = None, *, max_displacement: float | N
     return _read_text(path, armlab=(fmt == "armlab"), max_displacement=max_displacement)
 
 
-def _read_parquet(path: Path, max_displacement: float | None) -> Dataset:
+def _read_parquet(path: Path, max_displacement: float | None) -> tuple[np.ndarray, np.ndarray, dict]:
     import pyarrow.parquet as pq
 
     try:
@@ -95,7 +96,7 @@ def _read_parquet(path: Path, max_displacement: float | None) -> Dataset:
     return _finish(path, values[:, :n], values[:, n:], metadata, max_displacement, lambda i: f"row {i}")
 
 
-def _read_text(path: Path, *, armlab: bool, max_displacement: float | None) -> Dataset:
+def _read_text(path: Path, *, armlab: bool, max_displacement: float | None) -> tuple[np.ndarray, np.ndarray, dict]:
     metadata: dict = {}
     rows: list[list[float]] = []
     lines: list[int] = []
@@ -156,16 +157,16 @@ def _read_text(path: Path, *, armlab: bool, max_displacement: float | None) -> D
     return _finish(path, actions, tips, metadata, max_displacement, lambda i: f"line {lines[i]}")
 
 
-def _finish(path, actions, tips, metadata, max_displacement, line_of) -> Dataset:
+def _finish(path, actions, tips, metadata, max_displacement, line_of) -> tuple[np.ndarray, np.ndarray, dict]:
     limit = max_displacement if max_displacement is not None else float(metadata.get("max_displacement", 10.0))
     metadata["max_displacement"] = limit
     # Validate here with the file's line numbers; the Dataset constructor checks again cheaply.
     validate(actions, tips, max_displacement=limit, where=str(path), line_of=line_of)
-    return Dataset(actions, tips, metadata)
+    return actions, tips, metadata
 
 
 # ----------------------------------------------------------------------------------- writing
-def write_dataset(dataset: Dataset, path, format: str | None = None, *, overwrite: bool = False) -> None:
+def write_dataset(dataset, path, format: str | None = None, *, overwrite: bool = False) -> None:
     """Write ``dataset`` to ``path``; refuses to replace an existing file unless ``overwrite``."""
     path = Path(path)
     fmt = format or _format_for_writing(path)
@@ -197,7 +198,7 @@ def _format_for_writing(path: Path) -> str:
     return formats[suffix]
 
 
-def _write_parquet(dataset: Dataset, path: Path) -> None:
+def _write_parquet(dataset, path: Path) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -208,7 +209,7 @@ def _write_parquet(dataset: Dataset, path: Path) -> None:
     pq.write_table(table, path)
 
 
-def _write_csv(dataset: Dataset, path: Path) -> None:
+def _write_csv(dataset, path: Path) -> None:
     with open(path, "w", newline="") as f:
         f.write(f"{_META_PREFIX} {json.dumps(dataset.metadata)}\n")
         f.write(",".join(column_names(dataset.n_cables)) + "\n")
@@ -216,7 +217,7 @@ def _write_csv(dataset: Dataset, path: Path) -> None:
             f.write(",".join(repr(float(v)) for v in row) + "\n")
 
 
-def _write_armlab(dataset: Dataset, path: Path) -> None:
+def _write_armlab(dataset, path: Path) -> None:
     if dataset.n_cables != 3:
         raise DatasetError(f"{path}: the ARM-Lab format holds 3 cables, this dataset has {dataset.n_cables}")
     units = dataset.actions * ARMLAB_UNITS_PER_MM

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tendonlab.data.dataset import DatasetError
+from tendonlab.data.validation import DatasetError
 from tendonlab.data.formats import is_number
 
 

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import time
 
-from tendonlab.data.collection import action_grid, collect
+from tendonlab.control.collect import collect
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
 from tendonlab.experiments.workspace import extents
+from tendonlab.kinematics.grid import action_grid
 from tendonlab.plotting import scatter3d
 
 

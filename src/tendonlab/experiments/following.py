@@ -141,9 +141,9 @@ def follow(controller, robot, trajectory, *, surface=None, progress: bool = Fals
     For each target (Algorithm 9): ``robot.home()``, measure home, ``controller.reach(robot,
     target)`` (every command goes through ``Robot.move``), keep the commands and final tip.
     ``surface``: a :class:`~tendonlab.trajectories.ReachableSurface` to judge the targets against
-    (``"auto"`` for :func:`~tendonlab.trajectories.surface_for` the robot; None for none).
+    (``"auto"`` for the robot's ``reachable_surface()``; None for none).
     """
-    from tendonlab.trajectories import check_targets, surface_for
+    from tendonlab.kinematics.reachability import check_targets
 
     points = getattr(trajectory, "points", trajectory)
     targets = check_targets(points)
@@ -152,7 +152,7 @@ def follow(controller, robot, trajectory, *, surface=None, progress: bool = Fals
     if isinstance(surface, str):
         if surface != "auto":
             raise ValueError(f"surface must be a ReachableSurface, 'auto' or None, got {surface!r}")
-        surface = surface_for(robot)
+        surface = robot.reachable_surface()
     tips = np.empty_like(targets)
     homes = np.empty_like(targets)
     commands: list[np.ndarray] = []
@@ -230,10 +230,10 @@ def _structure1_dataset(ctx: Context):
     earlier = ctx.results.get("dataset_collection")
     if earlier is not None and "dataset" in earlier.artifacts:
         return earlier.artifacts["dataset"]
-    from tendonlab.data.collection import action_grid
-    from tendonlab.data.dataset import Dataset
+    from tendonlab.control.collect import run_actions
+    from tendonlab.data import Dataset
+    from tendonlab.kinematics.grid import action_grid
     from tendonlab.robots import make_robot
-    from tendonlab.robots.base import run_actions
 
     actions = action_grid(3, 0.5 if ctx.quick else 0.1, 10.0)
     with make_robot("sim:structure1", seed=ctx.seed) as robot:
@@ -242,10 +242,10 @@ def _structure1_dataset(ctx: Context):
 
 
 def _small_dataset(spec: str, seed: int, step: float):
-    from tendonlab.data.collection import action_grid
-    from tendonlab.data.dataset import Dataset
+    from tendonlab.control.collect import run_actions
+    from tendonlab.data import Dataset
+    from tendonlab.kinematics.grid import action_grid
     from tendonlab.robots import make_robot
-    from tendonlab.robots.base import run_actions
 
     actions = action_grid(3, step, 10.0)
     with make_robot(spec, seed=seed + 101) as robot:
@@ -315,7 +315,6 @@ def run_step(ctx: Context) -> StepResult:
     if ctx.data is not None:
         from tendonlab.data import Dataset
         from tendonlab.robots.twin import DataTwin
-        from tendonlab.trajectories import surface_for
 
         data = Dataset.load(ctx.data, format=ctx.data_format)
         train_set, test_set = data.split(0.9, seed=ctx.seed)
@@ -324,7 +323,7 @@ def run_step(ctx: Context) -> StepResult:
         real_ctrl = SupervisedController(real.model, name="model (measured data)", max_distance=None)
         test = test_set.subset(np.arange(min(len(test_set), 500 if ctx.quick else 2000)))
         held = np.linalg.norm(twin.predict(real.model.inverse(test.tips)) - test.tips, axis=1)
-        surface = surface_for(twin)
+        surface = twin.reachable_surface()
         thesis_circle = data_circle(data)
         on_surface = onto_surface(thesis_circle, surface)
         res = follow(real_ctrl, twin, thesis_circle, surface=surface)

@@ -304,8 +304,8 @@ def _structure_run(name: str, seed: int, moves: int) -> tuple[HomingResult, Shap
 
 def _bench_run(seed: int, moves: int) -> tuple[HomingResult, ShapeResult, dict]:
     """Structure 1 behind the virtual bench: PLC on TCP (instant motors), tip over NatNet."""
-    from tendonlab.bench.virtual import VirtualBench
     from tendonlab.robots.bench import BenchRobot
+    from tendonlab.virtual.bench import VirtualBench
 
     with VirtualBench("sim:structure1", seed=seed, speed=None, frame_rate=500.0, keep_log=False) as bench:
         homing, shape = run_experiment(lambda: BenchRobot(bench.url, tracker=bench.natnet_spec), moves=moves, seed=seed)

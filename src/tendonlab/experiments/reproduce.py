@@ -20,8 +20,8 @@ from typing import Callable
 
 import numpy as np
 
-from tendonlab import __version__
-from tendonlab.data.dataset import now_iso
+from tendonlab._version import __version__
+from tendonlab.data import now_iso
 from tendonlab.jsonutil import to_jsonable
 
 

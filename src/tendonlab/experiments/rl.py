@@ -48,8 +48,9 @@ def reachable_circle():
     trajectory with each point replaced by its nearest reachable point
     (:func:`tendonlab.trajectories.onto_surface`), so it measures the controller, not the circle.
     """
-    from tendonlab.trajectories import ReachableSurface, onto_surface
     from tendonlab.kinematics import ConstantCurvature
+    from tendonlab.kinematics.reachability import ReachableSurface
+    from tendonlab.trajectories import onto_surface
 
     return onto_surface(circle_targets(), ReachableSurface.from_model(ConstantCurvature()))
 
@@ -69,7 +70,7 @@ def heldout_twin(data, *, fraction: float = 0.9, seed: int = 0, targets: int = 2
     the honest test of control on the twin (they sit off the twin's surface by its interpolation
     error and the measurement noise, which bounds what any controller can reach).
     """
-    from tendonlab.data.dataset import Dataset
+    from tendonlab.data import Dataset
     from tendonlab.robots.twin import DataTwin
 
     ds = Dataset.load(data, format=data_format)

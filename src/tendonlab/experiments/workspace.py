@@ -2,27 +2,17 @@
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
+from tendonlab.kinematics.grid import action_grid
 from tendonlab.plotting import scatter3d
-
-
-def full_grid(n_cables: int = 3, step: float = 0.5, max_displacement: float = 10.0) -> np.ndarray:
-    """Every combination of ``0, step, ..., max`` on every cable (Algorithm 7's three loops)."""
-    k = max_displacement / step
-    if abs(k - round(k)) > 1e-9:
-        raise ValueError(f"max {max_displacement} mm is not a whole number of steps of {step} mm")
-    values = np.round(np.arange(int(round(k)) + 1) * step, 9)
-    return np.array(list(itertools.product(values, repeat=n_cables)))
 
 
 def sample_workspace(model, step: float = 0.5, max_displacement: float | None = None):
     """``(actions, tips)`` of the model on the full grid: ``(N, n)`` and ``(N, 3)`` mm."""
     limit = model.rails.max_displacement if max_displacement is None else max_displacement
-    actions = full_grid(model.rails.n_cables, step, limit)
+    actions = action_grid(model.rails.n_cables, step, limit, canonical=False)
     return actions, model.forward(actions)
 
 

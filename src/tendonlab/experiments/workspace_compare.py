@@ -292,7 +292,7 @@ def _dataset_for(ctx: Context):
     earlier = ctx.results.get("dataset_collection")
     if earlier is not None and "dataset" in earlier.artifacts:
         return earlier.artifacts["dataset"], "simulated structure 1 (dataset collection step)"
-    from tendonlab.data.collection import collect
+    from tendonlab.control.collect import collect
     from tendonlab.robots import make_robot
 
     out = ctx.path("workspace_compare_sim_structure1.parquet")

@@ -1,7 +1,7 @@
 """Robots: one interface (:class:`Robot`) for simulated robots, data twins and the real bench."""
 
 from tendonlab.rails import RailError, Rails
-from tendonlab.robots.base import Robot, RobotError, run_actions
+from tendonlab.robots.base import Robot, RobotError
 from tendonlab.robots.simulated import STRUCTURES, NonIdealities, SimulatedRobot, StructurePreset
 from tendonlab.robots.spec import SpecError, make_robot, register_robot_kind, robot_kinds
 
@@ -18,5 +18,4 @@ __all__ = [
     "make_robot",
     "register_robot_kind",
     "robot_kinds",
-    "run_actions",
 ]

@@ -15,11 +15,12 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from tendonlab.errors import RobotError
+from tendonlab.kinematics.grid import action_grid
+from tendonlab.kinematics.reachability import ReachableSurface
 from tendonlab.rails import Rails
 
-
-class RobotError(RuntimeError):
-    """A robot could not do what it was asked (hardware fault, lost link, capability missing)."""
+__all__ = ["Robot", "RobotError"]
 
 
 class Robot(ABC):
@@ -98,19 +99,19 @@ class Robot(ABC):
         """Metadata that identifies this robot in a dataset or a report."""
         return {"robot": self.name, "frame": self.frame, **self.rails.to_dict()}
 
+    # ----------------------------------------------------------------------- reachability
+    def reachable_surface(self, *, step: float = 0.1) -> ReachableSurface:
+        """The reachable set of this robot, to judge targets against (their error floor).
 
-def run_actions(robot: Robot, actions, *, home_each: bool = True, progress: bool = False) -> np.ndarray:
-    """Tip positions ``(N, 3)`` for actions ``(N, n)``, homing before each move (Algorithm 6)."""
-    actions = robot.rails.check(np.atleast_2d(np.asarray(actions, dtype=float)), what="actions")
-    tips = np.empty((actions.shape[0], 3))
-    iterator = range(actions.shape[0])
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(iterator, desc=f"moves on {robot.name}", unit="move")
-    for i in iterator:
-        if home_each:
-            robot.home()
-        robot.move(actions[i])
-        tips[i] = robot.measure()
-    return tips
+        The default uses the robot's noise-free model (``self.model``): its exact canonical
+        surface if it can be inverted, else its tips on the canonical grid at ``step`` mm. A
+        data twin overrides it with the exact surface of its measured map. Raises
+        :class:`RobotError` for a robot with no model (a bench without calibration).
+        """
+        model = getattr(self, "model", None)
+        if model is not None and hasattr(model, "inverse"):
+            return ReachableSurface.from_model(model)
+        if model is not None and hasattr(model, "forward"):
+            grid = action_grid(self.rails.n_cables, step, self.rails.max_displacement)
+            return ReachableSurface.from_points(np.asarray(model.forward(grid)))
+        raise RobotError(f"{self.name}: no model, data or surface to judge reachability with")

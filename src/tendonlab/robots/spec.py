@@ -11,15 +11,12 @@ from __future__ import annotations
 
 from typing import Callable
 
+from tendonlab.errors import SpecError
 from tendonlab.robots.base import Robot
 from tendonlab.robots.simulated import STRUCTURES, NonIdealities, SimulatedRobot
 
 RobotFactory = Callable[[str | None, dict], Robot]
 _KINDS: dict[str, tuple[RobotFactory, str]] = {}
-
-
-class SpecError(ValueError):
-    """A SPEC string that names no known robot (or controller)."""
 
 
 def register_robot_kind(kind: str, factory: RobotFactory, help: str) -> None:

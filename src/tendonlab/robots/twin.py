@@ -41,7 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tendonlab.data.dataset import Dataset, DatasetError
+from tendonlab.data import Dataset, DatasetError
+from tendonlab.kinematics.reachability import ReachableSurface
 from tendonlab.rails import Rails
 from tendonlab.robots.base import Robot
 
@@ -308,6 +309,10 @@ class DataTwin(Robot):
         self._offset = np.zeros(3)
 
     # ----------------------------------------------------------------------- prediction
+    def reachable_surface(self, *, step: float = 0.1) -> ReachableSurface:
+        """The exact reachable set of the twin's noise-free map, searched from its measured tips."""
+        return ReachableSurface.from_forward(self.predict, self.dataset.actions, self.dataset.tips, self.rails)
+
     def predict(self, d) -> np.ndarray:
         """Noise-free tip ``(N, 3)`` mm for displacements ``(N, 3)`` mm on the rails (``(3,)`` -> ``(3,)``)."""
         arr = self.rails.check(d, what=f"{self.name} prediction")

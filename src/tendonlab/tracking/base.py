@@ -15,11 +15,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from tendonlab.robots.base import RobotError
-
-
-class TrackerError(RobotError):
-    """The tracker could not give a valid measurement (no frames, lost link, capability missing)."""
+from tendonlab.errors import TrackerError
 
 
 class OccludedError(TrackerError):

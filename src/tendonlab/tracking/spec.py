@@ -13,6 +13,7 @@ from urllib.parse import parse_qsl
 
 from tendonlab.tracking.base import Tracker
 
+
 def _flag(value: str) -> bool:
     if value.lower() in ("1", "true", "yes"):
         return True

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tendonlab import __version__
+from tendonlab._version import __version__
 from tendonlab.control.rl.mdp import ReachTask
 from tendonlab.control.rl.targets import FixedTarget, MixedTargets, ReachableTargets
 from tendonlab.jsonutil import to_jsonable

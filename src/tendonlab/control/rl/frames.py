@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+
 #: Probe commands (mm): home, then one and two cables pulled 3 and 6 mm (12 bends in 6 directions).
 def probe_commands(n_cables: int = 3, pulls=(3.0, 6.0)) -> np.ndarray:
     rows = [np.zeros(n_cables)]
@@ -84,7 +85,7 @@ def probe_frame(robot, model, commands=None) -> FrameFit:
     and the cable labelling (every permutation of the cables; the least residual wins)."""
     import itertools
 
-    from tendonlab.robots.base import run_actions
+    from tendonlab.control.collect import run_actions
 
     commands = probe_commands(robot.n_cables) if commands is None else np.asarray(commands, dtype=float)
     measured = run_actions(robot, commands, home_each=True)

@@ -53,6 +53,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from gymnasium import spaces
 
+from tendonlab.kinematics.grid import action_grid
 from tendonlab.rails import Rails
 
 TASKS = ("thesis", "goal")
@@ -238,8 +239,7 @@ class ReachTask:
 
 def workspace_delta_max(model, target, rails: Rails, step: float = 1.0) -> float:
     """Eq. 4.7's ``delta_max`` for one target: its largest distance to the model's grid tips."""
-    from tendonlab.experiments.workspace import full_grid
 
-    grid = full_grid(rails.n_cables, step, rails.max_displacement)
+    grid = action_grid(rails.n_cables, step, rails.max_displacement, canonical=False)
     tips = np.asarray(model.forward(grid))
     return float(np.linalg.norm(tips - np.asarray(target, dtype=float)[None, :], axis=1).max())

@@ -15,6 +15,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from tendonlab.control.rl.mdp import ReachTask
 from tendonlab.control.rl.targets import TargetSampler
+from tendonlab.kinematics.grid import action_grid
 
 
 class ModelVecEnv(VecEnv):
@@ -48,9 +49,8 @@ class ModelVecEnv(VecEnv):
         if self.task.kind != "thesis":
             return np.full(len(targets), self.task.delta_max)
         if self._grid_tips is None:
-            from tendonlab.experiments.workspace import full_grid
 
-            grid = full_grid(self.task.n_cables, 1.0, self.task.max_displacement)
+            grid = action_grid(self.task.n_cables, 1.0, self.task.max_displacement, canonical=False)
             self._grid_tips = np.asarray(self.model.forward(grid), dtype=float)
         diff = self._grid_tips[None, :, :] - targets[:, None, :]
         return np.sqrt((diff * diff).sum(axis=2)).max(axis=1)

@@ -13,7 +13,6 @@ measured; every action ends up measured exactly once. Only when all are done is 
 
 from __future__ import annotations
 
-import itertools
 import json
 import os
 import time
@@ -21,28 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from tendonlab.data.dataset import Dataset, DatasetError, now_iso
-from tendonlab.data.formats import write_dataset
+from tendonlab.data import Dataset, DatasetError, now_iso, write_dataset
+from tendonlab.kinematics.grid import action_grid
 from tendonlab.robots.base import Robot
 
 JOURNAL_SUFFIX = ".partial"
-
-
-def action_grid(n_cables: int = 3, step: float = 0.1, max_displacement: float = 10.0) -> np.ndarray:
-    """``(N, n)`` mm: every combination of ``0, step, ..., max`` with at least one cable at zero.
-
-    Lexicographic order (cable 1 slowest), as in the ARM-Lab file. ``max`` must be a whole number
-    of steps. For 3 cables, 0.1 mm and 10 mm: ``101**3 - 100**3 = 30301`` actions.
-    """
-    if not step > 0:
-        raise ValueError(f"step must be > 0 mm, got {step}")
-    k = max_displacement / step
-    if abs(k - round(k)) > 1e-9 or round(k) < 1:
-        raise ValueError(f"max {max_displacement} mm is not a whole number (>= 1) of steps of {step} mm")
-    k = int(round(k))
-    idx = np.array(list(itertools.product(range(k + 1), repeat=n_cables)), dtype=np.int64)
-    idx = idx[(idx == 0).any(axis=1)]
-    return np.round(idx * step, 9)
 
 
 def journal_path(out) -> Path:
@@ -160,3 +142,18 @@ def _dataset_from_journal(journal: Path, actions: np.ndarray) -> Dataset:
         bad = int(np.argmax(~np.isclose(rows[:, 1 : n + 1], actions, atol=1e-9).all(axis=1)))
         raise DatasetError(f"{journal}: line {bad + 2}: action {rows[bad, 1:n + 1]} is not grid action {actions[bad]}")
     return Dataset(rows[:, 1 : n + 1], rows[:, n + 1 :], dict(head["metadata"]))
+def run_actions(robot: Robot, actions, *, home_each: bool = True, progress: bool = False) -> np.ndarray:
+    """Tip positions ``(N, 3)`` for actions ``(N, n)``, homing before each move (Algorithm 6)."""
+    actions = robot.rails.check(np.atleast_2d(np.asarray(actions, dtype=float)), what="actions")
+    tips = np.empty((actions.shape[0], 3))
+    iterator = range(actions.shape[0])
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc=f"moves on {robot.name}", unit="move")
+    for i in iterator:
+        if home_each:
+            robot.home()
+        robot.move(actions[i])
+        tips[i] = robot.measure()
+    return tips

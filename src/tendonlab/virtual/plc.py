@@ -3,7 +3,7 @@
 :class:`VirtualPLC` holds what a PLC holds (step counters, the state IDLE/BUSY/FAULT, the last
 sequence number and its final reply), executes MOVE/HOME on a :class:`~tendonlab.robots.Robot`
 with realistic timing, trips limit switches, and answers ID/STATUS. It does no I/O: a transport
-(:mod:`tendonlab.bench.virtual`) feeds it decoded messages and sends what it returns.
+(:mod:`tendonlab.virtual.bench`) feeds it decoded messages and sends what it returns.
 
 Time is passed in (``now``, seconds on any monotonic clock), so tests drive it step by step.
 """

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tendonlab.bench import protocol as P
-from tendonlab.bench.plc import VirtualPLC
+from tendonlab.virtual.plc import VirtualPLC
 
 FAULT_KINDS = ("garbage", "corrupt", "truncate", "lost", "wrongseq", "unknown", "stall", "disconnect", "noise_in")
 #: Kinds that hit the PLC's replies (drawn per reply line); ``noise_in`` hits what the PC sends.
@@ -236,7 +236,7 @@ class VirtualBench:
             self.url = os.ttyname(slave)
             self._spawn(self._pty_loop, "bench-pty")
         if self.sim_tracker is not None:
-            from tendonlab.bench.natnet_server import NatNetServer
+            from tendonlab.virtual.natnet_server import NatNetServer
 
             self.natnet_server = NatNetServer(self._frame, **self._natnet_args).start()
         return self

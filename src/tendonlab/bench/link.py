@@ -1,0 +1,335 @@
+"""The PC side of the PLC line protocol: :class:`PLCLink` opens the serial line (any pyserial URL),
+sends checksummed commands with sequence numbers and waits for ``ACK`` and ``DONE``.
+
+It retries safely: a retry resends the *same* line with the *same* sequence number, which the PLC
+never executes twice; a lost connection is reopened and the line resent. Whatever cannot be
+recovered ends in a :class:`BenchError` naming the command, the motor and what the PLC said.
+Protocol: ``docs/bench-protocol.md``. The robot that uses the link is
+:class:`tendonlab.robots.bench.BenchRobot`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+from tendonlab.bench import protocol as P
+from tendonlab.errors import RobotError
+
+__all__ = ["BenchError", "BenchTimeout", "LinkStats", "PLCError", "PLCIdentity", "PLCLink"]
+
+
+#: Retries, reconnects and dropped lines are logged here (INFO / WARNING); errors are raised.
+log = logging.getLogger("tendonlab.bench")
+
+
+class BenchError(RobotError):
+    """The bench could not do a command: names the command, motor and the PLC's reply."""
+
+
+class BenchTimeout(BenchError):
+    """No valid final reply to a command after every retry."""
+
+
+class Resynced(Exception):
+    """Internal: the positions were re-read, the relative travel must be computed again."""
+
+
+class PLCError(BenchError):
+    """The PLC refused or aborted a command (``ERR``): ``code``, ``motor`` (1-based or None)."""
+
+    def __init__(self, message: str, code: str, motor: int | None, reply: str) -> None:
+        super().__init__(message)
+        self.code, self.motor, self.reply = code, motor, reply
+
+
+@dataclass
+class LinkStats:
+    commands: int = 0
+    resends: int = 0  # same line sent again (timeout, PLC saw a bad checksum, busy)
+    timeouts: int = 0
+    reconnects: int = 0
+    stale_replies: int = 0  # valid lines for another sequence number (late or wrong)
+    unknown_replies: int = 0  # valid lines with our number but a verb we did not expect
+    busy: int = 0
+    bad_lines: int = 0  # dropped by the line reader (checksum, framing)
+    garbage_bytes: int = 0
+    errors: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.__dict__.items()}
+
+
+@dataclass(frozen=True)
+class PLCIdentity:
+    name: str
+    protocol: str
+    motors: int
+    mm_per_rev: float
+    steps_per_rev: int
+    range_mm: float
+    speed: float | None  # mm/s, None: instant
+
+
+class PLCLink:
+    """One serial link to a bench PLC: numbered commands, replies, safe retries, reconnects.
+
+    Timeouts (s): ``ack_timeout`` for the first reply to any line; after ``ACK`` the final
+    reply is awaited for ``1.5 * expected_duration + done_margin``; each retry stretches both
+    waits by ``backoff`` (default 1.5) so that a stalled PLC gets time to recover. ``retries``: how many times
+    one command's line is resent before :class:`BenchTimeout`; ``busy_timeout``: how long a
+    ``BUSY`` PLC (finishing an earlier motion) is waited for.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        baudrate: int = 115200,
+        ack_timeout: float = 0.5,
+        done_margin: float = 2.0,
+        retries: int = 5,
+        busy_timeout: float = 30.0,
+        reconnect_timeout: float = 5.0,
+        backoff: float = 1.5,
+    ) -> None:
+        for name, value in (("ack_timeout", ack_timeout), ("done_margin", done_margin), ("busy_timeout", busy_timeout)):
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0 s, got {value}")
+        if int(retries) != retries or retries < 0:
+            raise ValueError(f"retries must be an integer >= 0, got {retries}")
+        self.url = url
+        self.baudrate = baudrate
+        self.ack_timeout, self.done_margin = float(ack_timeout), float(done_margin)
+        self.retries, self.busy_timeout = int(retries), float(busy_timeout)
+        self.reconnect_timeout = float(reconnect_timeout)
+        if not backoff >= 1.0:
+            raise ValueError(f"backoff must be >= 1 (the factor by which each retry waits longer), got {backoff}")
+        self.backoff = float(backoff)
+        self._port = None
+        self._timeout: float | None = None
+        self._reader = P.LineReader()
+        self._pending: list[P.Message] = []
+        self.seq = 0
+        self.stats = LinkStats()
+
+    # ---------------------------------------------------------------------------- port
+    def _open_port(self):
+        import serial
+
+        # exclusive: two programs must never drive one bench (ignored where the OS cannot lock).
+        port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.05, write_timeout=2.0, exclusive=True)
+        self._port = port
+        self._timeout = 0.05
+        self._reader.reset()
+        self._pending.clear()
+
+    def open(self) -> None:
+        import serial
+
+        try:
+            self._open_port()
+        except (serial.SerialException, OSError, ValueError) as exc:
+            hint = " (is another program driving this bench?)" if "lock" in str(exc) else ""
+            raise BenchError(f"bench PLC at {self.url}: cannot open the serial link: {exc}{hint}") from exc
+
+    def close(self) -> None:
+        if self._port is not None:
+            try:
+                self._port.close()
+            except Exception:  # noqa: BLE001 - closing a dead link must not mask the real error
+                pass
+            self._port = None
+
+    @property
+    def is_open(self) -> bool:
+        return self._port is not None
+
+    def _reconnect(self, what: str, why) -> None:
+        import serial
+
+        self.stats.reconnects += 1
+        log.warning("%s: %s: link lost (%s); reconnecting", self.url, what, why)
+        self.close()
+        deadline = time.monotonic() + self.reconnect_timeout
+        while True:
+            try:
+                self._open_port()
+                return
+            except (serial.SerialException, OSError) as exc:
+                if time.monotonic() > deadline:
+                    raise BenchError(
+                        f"bench PLC at {self.url}: {what}: link lost ({why}) and not back within "
+                        f"{self.reconnect_timeout:g} s: {exc}"
+                    ) from exc
+                time.sleep(0.1)
+
+    def _set_timeout(self, value: float) -> None:
+        if value != self._timeout:
+            self._port.timeout = value
+            self._timeout = value
+
+    def _read_messages(self, wait: float) -> list[P.Message]:
+        """Valid messages received within ``wait`` s (returns as soon as one line is complete)."""
+        if self._pending:
+            out, self._pending = self._pending, []
+            return out
+        port = self._port
+        self._set_timeout(0)
+        data = port.read(4096)
+        if not data and wait > 0:
+            self._set_timeout(min(wait, 0.05))
+            data = port.read(1)
+            if data:
+                self._set_timeout(0)
+                data += port.read(4096)
+        if not data:
+            return []
+        before_bad, before_garbage = self._reader.bad_lines, self._reader.garbage_bytes
+        out = self._reader.feed(data)
+        self.stats.bad_lines += self._reader.bad_lines - before_bad
+        self.stats.garbage_bytes += self._reader.garbage_bytes - before_garbage
+        return out
+
+    # ------------------------------------------------------------------------ commands
+    def command(self, verb: str, *fields, duration: float = 0.0, describe: str = "") -> P.Message:
+        """Send one command and return its final reply (``DONE``, ``ID`` or ``STAT``).
+
+        Raises :class:`PLCError` for an ``ERR`` reply that a retry cannot fix and
+        :class:`BenchTimeout` when every retry went unanswered.
+        """
+        import serial
+
+        if self._port is None:
+            raise BenchError(f"bench PLC at {self.url}: not connected (use the robot as a context manager)")
+        self.seq = P.next_seq(self.seq)
+        seq = self.seq
+        line = P.encode(seq, verb, *fields)
+        what = f"{verb} seq {seq}" + (f" ({describe})" if describe else "")
+        self.stats.commands += 1
+        final_verb = verb if verb == P.ID else (P.STAT if verb == P.STATUS else P.DONE)
+        tries = 0
+        busy_deadline = None
+        last_problem = "no reply"
+        while True:
+            if tries > self.retries:
+                raise BenchTimeout(
+                    f"bench PLC at {self.url}: {what}: no valid final reply after {tries} tries "
+                    f"(last problem: {last_problem}); the PLC's state is unknown: check the bench, then home"
+                )
+            if tries:
+                self.stats.resends += 1
+                log.info("%s: %s: resending (%s)", self.url, what, last_problem)
+            tries += 1
+            try:
+                self._port.write(line)
+                # Each retry waits longer (x1.5): a PLC that stalled gets time to come back.
+                outcome, reply = self._await(seq, final_verb, duration, self.backoff ** (tries - 1))
+            except (serial.SerialException, OSError) as exc:
+                last_problem = f"link error: {exc}"
+                self._reconnect(what, exc)
+                continue
+            if outcome == "final":
+                return reply
+            if outcome == "timeout":
+                self.stats.timeouts += 1
+                last_problem = reply
+                continue
+            if outcome == "resend":
+                last_problem = reply
+                continue
+            # an ERR with our number
+            code = reply.fields[0] if reply.fields else "?"
+            self.stats.errors[code] = self.stats.errors.get(code, 0) + 1
+            if code == P.E_BUSY:
+                self.stats.busy += 1
+                now = time.monotonic()
+                busy_deadline = busy_deadline or now + self.busy_timeout
+                if now > busy_deadline:
+                    raise PLCError(
+                        f"bench PLC at {self.url}: {what}: PLC busy with seq {','.join(reply.fields[1:]) or '?'} "
+                        f"for more than {self.busy_timeout:g} s", code, None, str(reply)
+                    )
+                tries -= 1  # waiting for a busy PLC is not a failed try
+                time.sleep(0.05)
+                continue
+            raise plc_error(self.url, what, reply)
+
+    def _await(self, seq: int, final_verb: str, duration: float, stretch: float = 1.0) -> tuple[str, object]:
+        acked = False
+        deadline = time.monotonic() + self.ack_timeout * stretch
+        while True:
+            left = deadline - time.monotonic()
+            messages = self._read_messages(max(left, 0.0))
+            for k, msg in enumerate(messages):
+                if msg.seq != seq:
+                    if msg.seq == 0 and msg.verb == P.ERR and msg.fields[:1] in ((P.E_CHECKSUM,), (P.E_MALFORMED,)):
+                        # The PLC dropped a garbled line: maybe ours. Resend (it is idempotent).
+                        self._pending = messages[k + 1 :]
+                        return "resend", f"PLC reported a garbled line ({msg})"
+                    self.stats.stale_replies += 1
+                    continue
+                if msg.verb == P.ACK and final_verb == P.DONE:
+                    if not acked:
+                        acked = True
+                        deadline = time.monotonic() + 1.5 * duration + self.done_margin * stretch
+                    continue
+                if msg.verb in (final_verb, P.ERR):
+                    self._pending = messages[k + 1 :]  # later lines are judged by the next wait
+                    return ("final" if msg.verb == final_verb else "error"), msg
+                self.stats.unknown_replies += 1
+            if time.monotonic() >= deadline:
+                stage = "DONE after ACK" if acked else "ACK"
+                return "timeout", f"timed out waiting for {stage}"
+
+    # ------------------------------------------------------------------------ queries
+    def identify(self) -> PLCIdentity:
+        msg = self.command(P.ID)
+        f = msg.fields
+        try:
+            return PLCIdentity(
+                name=f[0], protocol=f[1], motors=int(f[2]), mm_per_rev=float(f[3]), steps_per_rev=int(f[4]),
+                range_mm=float(f[5]), speed=None if f[6] == "instant" else float(f[6]),
+            )
+        except (IndexError, ValueError):
+            raise BenchError(f"bench PLC at {self.url}: ID reply {msg} does not have the 7 fields of protocol {P.PROTOCOL_VERSION}") from None
+
+    def status(self) -> dict:
+        msg = self.command(P.STATUS)
+        f = msg.fields
+        try:
+            return {
+                "state": f[0],
+                "last_seq": int(f[1]),
+                "position_mm": [float(v) for v in f[2:-1]],
+                "switches": f[-1],
+            }
+        except (IndexError, ValueError):
+            raise BenchError(f"bench PLC at {self.url}: STAT reply {msg} is malformed") from None
+
+
+def plc_error(url: str, what: str, reply: P.Message) -> PLCError:
+    f = reply.fields
+    code = f[0] if f else "?"
+    motor = None
+    if code == P.E_LIMIT:
+        motor = int(f[1]) if len(f) > 1 and f[1].isdigit() else None
+        text = (
+            f"limit switch hit on motor {f[1] if len(f) > 1 else '?'} at {f[2] if len(f) > 2 else '?'} mm; "
+            "the PLC is in FAULT and accepts only HOME"
+        )
+    elif code == P.E_RANGE:
+        motor = int(f[1]) if len(f) > 1 and f[1].isdigit() else None
+        text = f"motor {f[1] if len(f) > 1 else '?'}: target {f[2] if len(f) > 2 else '?'} mm is outside the PLC's range +-{f[3] if len(f) > 3 else '?'} mm"
+    elif code == P.E_FAULT:
+        text = "the PLC is in FAULT (a limit switch tripped earlier); send the robot home"
+    elif code == P.E_SEQ:
+        text = f"the PLC already executed a different command with this sequence number (its last: {f[1] if len(f) > 1 else '?'})"
+    elif code == P.E_UNKNOWN:
+        text = "the PLC does not know this command (protocol version mismatch?)"
+    elif code == P.E_MALFORMED:
+        text = f"the PLC could not parse the command: {','.join(f[1:]) or '?'}"
+    else:
+        text = f"error {code}"
+    return PLCError(f"bench PLC at {url}: {what}: {text} (PLC said {reply})", code, motor, str(reply))

@@ -1,0 +1,10 @@
+"""The virtual bench: a PLC and a Motive NatNet stream played by a simulated robot.
+
+* :mod:`tendonlab.virtual.plc`: the PLC's logic (the virtual bench's firmware);
+* :mod:`tendonlab.virtual.bench`: :class:`~tendonlab.virtual.bench.VirtualBench` on a pty or TCP,
+  with fault injection (``tendonlab bench serve``);
+* :mod:`tendonlab.virtual.natnet_server`: the NatNet stream of the simulated robot.
+
+It sits above :mod:`tendonlab.robots` (it drives a simulated robot) and talks the protocol of
+:mod:`tendonlab.bench`, so a :class:`~tendonlab.robots.bench.BenchRobot` cannot tell it from a real PLC.
+"""
