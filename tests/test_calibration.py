@@ -18,7 +18,6 @@ from tendonlab.kinematics.calibration import (
     CalibrationError,
     calibrate,
     error_stats,
-    kabsch,
     load_calibrated_model,
     swing_twist,
 )
@@ -42,13 +41,6 @@ def synthetic(step=1.0, noise=0.0, seed=0) -> Dataset:
 @pytest.fixture(scope="module")
 def cal():
     return calibrate(synthetic(noise=0.05), holdout=0.2, seed=1)
-
-
-def test_kabsch_recovers_a_known_transform():
-    p = np.random.default_rng(0).normal(size=(50, 3)) * 20
-    R, t = kabsch(p, p @ ROT.T + TRANS)
-    assert_allclose(R, ROT, atol=1e-12)
-    assert_allclose(t, TRANS, atol=1e-10)
 
 
 def test_swing_twist_splits_a_rotation():

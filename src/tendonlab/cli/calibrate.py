@@ -68,15 +68,15 @@ def plot_residuals(cal, dataset, path) -> None:
     """Histogram of the per-row error before (rigid registration only) and after calibration."""
     import numpy as np
 
+    from tendonlab.geometry import RigidTransform
     from tendonlab.kinematics import ConstantCurvature
-    from tendonlab.kinematics.calibration import kabsch
     from tendonlab.plotting import new_figure, save
 
     order = list(cal.model.cable_order)
     base = ConstantCurvature(max_displacement=cal.model.rails.max_displacement)
     nominal = base.forward(dataset.actions[:, order])
-    R, t = kabsch(nominal, dataset.tips)
-    before = np.linalg.norm(nominal @ R.T + t - dataset.tips, axis=1)
+    rigid = RigidTransform.fit(nominal, dataset.tips)
+    before = np.linalg.norm(rigid.residuals(nominal, dataset.tips), axis=1)
     after = np.linalg.norm(cal.model.forward(dataset.actions) - dataset.tips, axis=1)
     fig = new_figure((6.4, 4.2))
     ax = fig.add_subplot()

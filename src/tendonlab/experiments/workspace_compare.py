@@ -30,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
-from tendonlab.kinematics.calibration import calibrate, kabsch
+from tendonlab.geometry import RigidTransform
+from tendonlab.kinematics.calibration import calibrate
 
 THESIS = {"mean_mm": 2.93, "max_mm": 7.47, "source": "thesis section 6.2, Fig. 6.7"}
 #: Points drawn in the 3-D plots (a random subset beyond this; the statistics use every point).
@@ -89,8 +90,9 @@ def _best_rigid(model, actions: np.ndarray, tips: np.ndarray):
     best = None
     for order in (tuple(range(n)), (0, *range(n - 1, 0, -1))):
         pred = np.asarray(model.forward(actions[:, list(order)]), dtype=float)
-        R, t = kabsch(pred, tips)
-        err = np.linalg.norm(pred @ R.T + t - tips, axis=1)
+        rigid = RigidTransform.fit(pred, tips)
+        R, t = rigid.rotation, rigid.translation
+        err = np.linalg.norm(rigid.residuals(pred, tips), axis=1)
         if best is None or err.mean() < best[0].mean():
             best = (err, R, t, order, pred)
     return best

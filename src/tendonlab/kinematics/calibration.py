@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tendonlab.geometry import CableOrder, RigidTransform
+from tendonlab.kinematics.base import WorkspaceError
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
 from tendonlab.rails import Rails
 
@@ -84,23 +86,6 @@ def error_stats(residuals: np.ndarray) -> dict:
 
 
 # ------------------------------------------------------------------------------- geometry
-def kabsch(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rigid transform ``(R, t)`` minimising ``sum |R @ source_i + t - target_i|^2`` (no scaling).
-
-    ``source``, ``target``: ``(N, 3)`` corresponding points. ``R`` is a proper rotation.
-    """
-    src = np.asarray(source, dtype=float)
-    dst = np.asarray(target, dtype=float)
-    if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 3 or len(src) < 3:
-        raise ValueError(f"kabsch: need two (N >= 3, 3) arrays of corresponding points, got {src.shape} and {dst.shape}")
-    sc, dc = src.mean(axis=0), dst.mean(axis=0)
-    H = (src - sc).T @ (dst - dc)
-    U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0)])
-    R = Vt.T @ D @ U.T
-    return R, dc - R @ sc
-
-
 def _rotz(angle: float) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -143,7 +128,8 @@ class CalibratedModel:
     frame: str = "tracker"
     slack: tuple[float, ...] | None = None
     rails: Rails = field(init=False, repr=False, compare=False)
-    _inverse_order: np.ndarray = field(init=False, repr=False, compare=False)
+    transform: RigidTransform = field(init=False, repr=False, compare=False)
+    order: CableOrder = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         R = np.asarray(self.rotation, dtype=float)
@@ -161,7 +147,8 @@ class CalibratedModel:
         object.__setattr__(self, "translation", t)
         object.__setattr__(self, "cable_order", order)
         object.__setattr__(self, "rails", self.model.rails)
-        object.__setattr__(self, "_inverse_order", np.argsort(order))
+        object.__setattr__(self, "transform", RigidTransform(R, t))
+        object.__setattr__(self, "order", CableOrder(order))
         if self.slack is not None:
             slack = tuple(float(v) for v in self.slack)
             if len(slack) != self.model.n_cables or not all(0.0 <= v < self.model.max_displacement for v in slack):
@@ -177,29 +164,24 @@ class CalibratedModel:
 
     def to_model_order(self, d) -> np.ndarray:
         """Displacements in data column order -> in model cable order (same shape)."""
-        arr = np.asarray(d, dtype=float)
-        return arr[..., list(self.cable_order)]
+        return self.order.to_model(d)
 
     def to_data_order(self, m) -> np.ndarray:
         """Displacements in model cable order -> in data column order (same shape)."""
-        arr = np.asarray(m, dtype=float)
-        return arr[..., self._inverse_order]
+        return self.order.to_robot(m)
 
     def to_tracker(self, p_base) -> np.ndarray:
         """Points ``(..., 3)`` in the base frame -> tracker frame (mm)."""
-        return np.asarray(p_base, dtype=float) @ self.rotation.T + self.translation
+        return self.transform.apply(p_base)
 
     def to_base(self, p_tracker) -> np.ndarray:
         """Points ``(..., 3)`` in the tracker frame -> base frame (mm)."""
-        return (np.asarray(p_tracker, dtype=float) - self.translation) @ self.rotation
+        return self.transform.apply_inverse(p_tracker)
 
     @property
     def T_tracker_base(self) -> np.ndarray:
         """``(4, 4)`` homogeneous transform from the base frame to the tracker frame."""
-        T = np.eye(4)
-        T[:3, :3] = self.rotation
-        T[:3, 3] = self.translation
-        return T
+        return self.transform.matrix
 
     # --------------------------------------------------------------- the model interface
     def effective(self, d) -> np.ndarray:
@@ -219,7 +201,7 @@ class CalibratedModel:
         Inside a cable's slack its column is zero (the one-sided derivative from above elsewhere).
         """
         J = self.model.jacobian(self.effective(d))  # (..., 3, n) in model order
-        J = np.einsum("ij,...jk->...ik", self.rotation, J)[..., self._inverse_order]
+        J = self.order.jacobian_to_robot(np.einsum("ij,...jk->...ik", self.rotation, J))
         if self.slack is not None:
             J = J * (np.asarray(d, dtype=float) > np.asarray(self.slack))[..., None, :]
         return J
@@ -246,8 +228,6 @@ class CalibratedModel:
         if self.slack is None:
             return self.to_data_order(self.model.inverse(self.to_base(p), tol=tol, on_miss=on_miss))
         # With slack, a cable that acts needs its slack on top; one that does not stays at 0.
-        from tendonlab.kinematics.base import WorkspaceError
-
         slack = np.asarray(self.slack)
         q = self.to_base(p)
         m = self.to_data_order(self.model.inverse(q, tol=tol, on_miss=on_miss))
@@ -456,8 +436,9 @@ def calibrate(
     for order in _orderings(base.n_cables):
         # Start: the nominal model registered rigidly on the correspondences (closed form).
         nominal_tips = base.forward(actions[:, list(order)])
-        R0, t0 = kabsch(nominal_tips, tips)
-        rigid_residual = nominal_tips @ R0.T + t0 - tips
+        rigid = RigidTransform.fit(nominal_tips, tips)
+        R0, t0 = rigid.rotation, rigid.translation
+        rigid_residual = rigid.residuals(nominal_tips, tips)
         x0 = np.r_[Rotation.from_matrix(R0).as_rotvec(), t0, [getattr(base, p) for p in scalar], [0.0] * n_slack]
         fn = _residual_fn(base, names, order, actions[probe], tips[probe])
         sol = least_squares(fn, x0, bounds=(lower, upper), x_scale="jac", loss=loss, f_scale=1.0)

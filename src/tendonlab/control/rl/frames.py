@@ -9,7 +9,7 @@ error is rotated into the model's base frame with ``R.T`` and commands are relab
 
 Both come from :func:`probe_frame`: 13 probe moves on the robot (home, one and two cables pulled
 3 and 6 mm), aligned with the same commands on the nominal model for every labelling of the
-cables (Kabsch, ``scipy.spatial.transform.Rotation.align_vectors``); the labelling with the least
+cables (Kabsch, :meth:`tendonlab.geometry.RigidTransform.fit`); the labelling with the least
 residual wins (equal fits, which the model's 3-fold symmetry makes come in threes, are broken
 by lexicographic order). Only the rotation and the labelling are used; the residual (which also holds the
 model's shape error) is reported. Probing costs 13 moves once per robot; a known calibration
@@ -18,13 +18,18 @@ can be passed instead (``AgentController(frame=FrameFit(...))``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import itertools
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from tendonlab.control.collect import run_actions
+from tendonlab.geometry import CableOrder, RigidTransform
 
-#: Probe commands (mm): home, then one and two cables pulled 3 and 6 mm (12 bends in 6 directions).
+
 def probe_commands(n_cables: int = 3, pulls=(3.0, 6.0)) -> np.ndarray:
+    """Probe commands ``(1 + 2 n len(pulls), n)`` mm: home, then one and two cables pulled by each
+    of ``pulls`` mm (for 3 cables and two pulls, 12 bends in 6 directions)."""
     rows = [np.zeros(n_cables)]
     for p in pulls:
         for i in range(n_cables):
@@ -47,12 +52,24 @@ class FrameFit:
     rms_mm: float
     probes: int
     cable_order: tuple[int, ...] = (0, 1, 2)
+    order: CableOrder = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "order", CableOrder(self.cable_order))
+        object.__setattr__(self, "cable_order", self.order.order)
+
+    @property
+    def transform(self) -> RigidTransform:
+        """``tracker = transform.apply(model tip)``."""
+        return RigidTransform(self.rotation, self.translation)
 
     def to_model_order(self, d: np.ndarray) -> np.ndarray:
-        return np.asarray(d)[..., list(self.cable_order)]
+        """Displacements ``(..., n)`` mm in the robot's cable order -> the model's."""
+        return self.order.to_model(d)
 
     def to_robot_order(self, m: np.ndarray) -> np.ndarray:
-        return np.asarray(m)[..., np.argsort(self.cable_order)]
+        """Displacements ``(..., n)`` mm in the model's cable order -> the robot's."""
+        return self.order.to_robot(m)
 
     def to_dict(self) -> dict:
         return {
@@ -66,27 +83,13 @@ class FrameFit:
 
 def fit_frame(base_points, tracker_points, cable_order=(0, 1, 2)) -> FrameFit:
     """Rigid transform base -> tracker from matched points ``(N, 3)`` mm (N >= 3, not collinear)."""
-    from scipy.spatial.transform import Rotation
-
-    a = np.asarray(base_points, dtype=float)
-    b = np.asarray(tracker_points, dtype=float)
-    if a.shape != b.shape or a.ndim != 2 or a.shape[1] != 3 or len(a) < 3:
-        raise ValueError(f"frame fit needs two matching (N >= 3, 3) point sets, got {a.shape} and {b.shape}")
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
-    rot, _ = Rotation.align_vectors(b - cb, a - ca)
-    R = rot.as_matrix()
-    t = cb - R @ ca
-    rms = float(np.sqrt(np.mean(np.sum((a @ R.T + t - b) ** 2, axis=1))))
-    return FrameFit(R, t, rms, len(a), tuple(int(k) for k in cable_order))
+    T = RigidTransform.fit(base_points, tracker_points)
+    return FrameFit(T.rotation, T.translation, T.rms(base_points, tracker_points), len(np.asarray(base_points)), tuple(int(k) for k in cable_order))
 
 
 def probe_frame(robot, model, commands=None) -> FrameFit:
     """Move ``robot`` through probe commands (homing before each, Algorithm 6) and fit the frame
     and the cable labelling (every permutation of the cables; the least residual wins)."""
-    import itertools
-
-    from tendonlab.control.collect import run_actions
-
     commands = probe_commands(robot.n_cables) if commands is None else np.asarray(commands, dtype=float)
     measured = run_actions(robot, commands, home_each=True)
     robot.home()
