@@ -125,3 +125,14 @@ def test_tables_accept_header_or_not(tmp_path):
     (tmp_path / "s.csv").write_text("x,y,z\n1,nan,3\n")
     with pytest.raises(DatasetError, match="line 2"):
         read_table(tmp_path / "s.csv", ["x", "y", "z"])
+
+
+def test_rails_and_frame_come_from_the_metadata():
+    from tendonlab.rails import Rails
+
+    actions = np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 2.5]])
+    tips = np.array([[0.0, 0.0, 110.0], [1.0, 2.0, 109.0]])
+    measured = Dataset(actions, tips, {"frame": "tracker", "max_displacement": 2.5})
+    assert measured.rails == Rails(3, 2.5) and measured.frame == "tracker"
+    default = Dataset(actions, tips)
+    assert default.rails == Rails(3, 10.0) and default.frame == "base"

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tendonlab.data import Dataset
 from tendonlab.data.tables import read_table
 from tendonlab.jsonutil import to_jsonable
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
@@ -223,7 +224,8 @@ def data_circle(data, *, height: float | None = None, axis: int | str | None = N
     distance from it). ``radius_scale`` shrinks (or grows) that radius: 0.8 keeps the circle off the
     rim of the measured workspace.
     """
-    tips = np.asarray(getattr(data, "tips", data), dtype=float)
+    dataset = data if isinstance(data, Dataset) else None
+    tips = np.asarray(data.tips if dataset is not None else data, dtype=float)
     if tips.ndim != 2 or tips.shape[1] != 3 or len(tips) < 4:
         raise TrajectoryError(f"data circle: need measured tips (N >= 4, 3), got shape {tips.shape}")
     if axis is None:
@@ -254,7 +256,7 @@ def data_circle(data, *, height: float | None = None, axis: int | str | None = N
     meta = {
         "kind": "circle",
         "source": "measured data (section 5.5)",
-        "frame": str(getattr(data, "metadata", {}).get("frame", "data")),
+        "frame": dataset.frame if dataset is not None else "data",
         "axis": AXES[k],
         "height_mm": float(height),
         "plane_tolerance_mm": tol,
@@ -266,8 +268,8 @@ def data_circle(data, *, height: float | None = None, axis: int | str | None = N
         "normal": normal.tolist(),
         "points": points,
     }
-    if hasattr(data, "fingerprint"):
-        meta["data_fingerprint"] = data.fingerprint()
+    if dataset is not None:
+        meta["data_fingerprint"] = dataset.fingerprint()
     return Trajectory(pts, meta)
 
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from tendonlab.data.formats import read_arrays, write_dataset
 from tendonlab.data.validation import now_iso, validate
+from tendonlab.rails import Rails
 
 
 @dataclass
@@ -46,7 +47,18 @@ class Dataset:
 
     @property
     def n_cables(self) -> int:
+        """Number of cables (columns of :attr:`actions`)."""
         return int(self.actions.shape[1])
+
+    @property
+    def rails(self) -> Rails:
+        """The rails the rows were collected on: ``n_cables`` cables, ``0..max_displacement`` mm."""
+        return Rails(self.n_cables, float(self.metadata["max_displacement"]))
+
+    @property
+    def frame(self) -> str:
+        """The frame of :attr:`tips`: ``"base"`` (a model or simulation) or ``"tracker"`` (measured)."""
+        return str(self.metadata["frame"])
 
     def fingerprint(self) -> str:
         """SHA-256 of the rows (not the metadata): identifies the data a model was trained on."""

@@ -109,7 +109,7 @@ def compare_workspaces(dataset, model=None, *, holdout: float = 0.1, seed: int =
     from tendonlab.kinematics import ConstantCurvature
 
     if model is None:
-        model = ConstantCurvature(max_displacement=float(dataset.metadata.get("max_displacement", 10.0)))
+        model = ConstantCurvature(max_displacement=dataset.rails.max_displacement)
     if len(dataset) < 10:
         raise ValueError(f"dataset: {len(dataset)} rows; a workspace comparison needs at least 10")
     actions, measured = dataset.actions, dataset.tips
@@ -127,7 +127,7 @@ def compare_workspaces(dataset, model=None, *, holdout: float = 0.1, seed: int =
 
     if calibration_base is None:
         calibration_base = model if isinstance(model, ConstantCurvature) else ConstantCurvature(
-            max_displacement=float(dataset.metadata.get("max_displacement", 10.0))
+            max_displacement=dataset.rails.max_displacement
         )
     cal = calibrate(dataset, base=calibration_base, holdout=holdout, seed=seed)
     calibrated_err = np.linalg.norm(cal.model.forward(actions) - measured, axis=1)
@@ -167,7 +167,7 @@ def compare_workspaces(dataset, model=None, *, holdout: float = 0.1, seed: int =
         "dataset": {
             "source": str(dataset.metadata.get("source", "")),
             "rows": len(dataset),
-            "frame": dataset.metadata.get("frame", ""),
+            "frame": dataset.frame,
             "fingerprint": dataset.fingerprint(),
         },
         "model": model_name,

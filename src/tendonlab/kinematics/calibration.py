@@ -405,7 +405,7 @@ def calibrate(
     names = tuple(p for p in FITTABLE if p in fit)
     if base is None:
         base = ConstantCurvature(
-            n_cables=dataset.n_cables, max_displacement=float(dataset.metadata.get("max_displacement", 10.0))
+            n_cables=dataset.n_cables, max_displacement=dataset.rails.max_displacement
         )
     if dataset.n_cables != base.n_cables:
         raise CalibrationError(f"dataset has {dataset.n_cables} cables, the model {base.n_cables}")

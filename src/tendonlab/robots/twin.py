@@ -285,7 +285,7 @@ class DataTwin(Robot):
                 raise ValueError(f"data twin: {label} must be a finite number of mm >= 0, got {value}")
         self.dataset = dataset
         self.grid = GridTwinData(dataset)
-        limit = float(dataset.metadata.get("max_displacement", self.grid.max_displacement))
+        limit = dataset.rails.max_displacement
         if self.grid.max_displacement > limit + 1e-9:
             raise DatasetError(
                 f"data twin: the grid reaches {self.grid.max_displacement:g} mm, above the dataset's rail {limit:g} mm"
@@ -303,7 +303,7 @@ class DataTwin(Robot):
         self.noise_std = float(noise_std)
         self.repeat_std = float(repeat_std)
         self._rng = np.random.default_rng(seed)
-        self.frame = str(dataset.metadata.get("frame", "tracker"))
+        self.frame = dataset.frame
         self.name = name or f"twin:{source or dataset.metadata.get('source', 'dataset')}"
         super().__init__()
         self._offset = np.zeros(3)
