@@ -12,9 +12,10 @@ from natnet import DataFrame, Version
 from natnet.packet_buffer import PacketBuffer
 
 from tendonlab.robots import make_robot
-from tendonlab.tracking import OccludedError, SimulatedTracker, StaleFrameError, TrackerError, TrackerSpecError, make_tracker
+from tendonlab.tracking import OccludedError, StaleFrameError, TrackerError, TrackerSpecError, make_tracker
 from tendonlab.tracking.natnet import NatNetTracker
 from tendonlab.virtual.natnet_server import NatNetServer, frame_packet
+from tendonlab.virtual.tracker import SimulatedTracker
 
 
 class Source:

@@ -1,12 +1,11 @@
-"""Motion capture: the :class:`Tracker` interface, OptiTrack over NatNet, and a simulated tracker."""
+"""Motion capture: the :class:`Tracker` interface and OptiTrack over NatNet. The simulated tracker
+that watches a simulated robot is :class:`tendonlab.virtual.tracker.SimulatedTracker`."""
 
 from tendonlab.tracking.base import OccludedError, StaleFrameError, Tracker, TrackerError
-from tendonlab.tracking.simulated import SimulatedTracker
 from tendonlab.tracking.spec import TrackerSpecError, make_tracker
 
 __all__ = [
     "OccludedError",
-    "SimulatedTracker",
     "StaleFrameError",
     "Tracker",
     "TrackerError",

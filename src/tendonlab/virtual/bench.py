@@ -37,7 +37,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tendonlab.bench import protocol as P
+from tendonlab.robots import make_robot
+from tendonlab.virtual.natnet_server import NatNetServer
 from tendonlab.virtual.plc import VirtualPLC
+from tendonlab.virtual.tracker import SimulatedTracker
 
 FAULT_KINDS = ("garbage", "corrupt", "truncate", "lost", "wrongseq", "unknown", "stall", "disconnect", "noise_in")
 #: Kinds that hit the PLC's replies (drawn per reply line); ``noise_in`` hits what the PC sends.
@@ -161,8 +164,6 @@ class VirtualBench:
             raise ValueError(f"faults {sorted(unknown) or faults}: choose from {', '.join(FAULT_KINDS)}")
         seeds = np.random.SeedSequence(seed).spawn(3)
         if isinstance(robot, str):
-            from tendonlab.robots import make_robot
-
             robot = make_robot(robot, seed=np.random.default_rng(seeds[0]))
         self.robot = robot
         self.lock = threading.RLock()
@@ -186,8 +187,6 @@ class VirtualBench:
         self.natnet_server = None
         self.sim_tracker = None
         if natnet:
-            from tendonlab.tracking.simulated import SimulatedTracker
-
             self.sim_tracker = SimulatedTracker(robot, dropout=dropout, seed=np.random.default_rng(seeds[2]), lock=self.lock)
             self._natnet_args = dict(port=natnet_port, frame_rate=frame_rate, host=host)
 
@@ -236,8 +235,6 @@ class VirtualBench:
             self.url = os.ttyname(slave)
             self._spawn(self._pty_loop, "bench-pty")
         if self.sim_tracker is not None:
-            from tendonlab.virtual.natnet_server import NatNetServer
-
             self.natnet_server = NatNetServer(self._frame, **self._natnet_args).start()
         return self
 

@@ -1,4 +1,5 @@
-"""A simulated motion-capture system watching a :class:`~tendonlab.robots.SimulatedRobot`.
+"""A simulated motion-capture system watching a :class:`~tendonlab.robots.SimulatedRobot`: the
+Motive side of the virtual bench (its NatNet server streams this tracker's frames).
 
 It reads the robot's noise-free tip and backbone and adds its own seeded Gaussian noise and
 dropouts (a marker hidden from the cameras in a frame), so it does not draw from the robot's
@@ -12,7 +13,10 @@ import threading
 
 import numpy as np
 
+from tendonlab.robots.simulated import SimulatedRobot
 from tendonlab.tracking.base import OccludedError, Tracker
+
+__all__ = ["SimulatedTracker"]
 
 
 class SimulatedTracker(Tracker):
@@ -22,7 +26,7 @@ class SimulatedTracker(Tracker):
 
     def __init__(
         self,
-        robot,
+        robot: SimulatedRobot,
         *,
         noise_std: float | None = None,
         dropout: float = 0.0,
@@ -33,18 +37,17 @@ class SimulatedTracker(Tracker):
     ) -> None:
         if not 0.0 <= dropout < 1.0:
             raise ValueError(f"dropout must be a probability in [0, 1), got {dropout}")
-        if not hasattr(robot, "true_tip"):
-            raise TypeError(f"a simulated tracker needs a simulated robot (with true_tip), got {type(robot).__name__}")
+        if not isinstance(robot, SimulatedRobot):
+            raise TypeError(f"a simulated tracker needs a simulated robot (with a true tip), got {type(robot).__name__}")
         self.robot = robot
-        nonideal = getattr(robot, "nonideal", None)
-        self.noise_std = float(noise_std if noise_std is not None else getattr(nonideal, "noise_std", 0.0))
+        self.noise_std = float(noise_std if noise_std is not None else robot.nonideal.noise_std)
         if not self.noise_std >= 0:
             raise ValueError(f"noise_std must be >= 0 mm, got {self.noise_std}")
         self.dropout = float(dropout)
-        self.markers = int(markers if markers is not None else getattr(robot, "markers", 6))
+        self.markers = int(markers if markers is not None else robot.markers)
         self.max_frames = int(max_frames)
-        self.name = f"simulated tracker on {getattr(robot, 'name', 'robot')}"
-        self.frame = getattr(robot, "frame", "base")
+        self.name = f"simulated tracker on {robot.name}"
+        self.frame = robot.frame
         self._rng = np.random.default_rng(seed)
         self._lock = lock or threading.RLock()
 
