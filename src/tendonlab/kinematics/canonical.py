@@ -12,9 +12,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from tendonlab.kinematics.solver import backtrack
 from tendonlab.rails import Rails
 
-__all__ = ["canonical_step"]
+__all__ = ["canonical_step", "canonical_step_rule", "to_canonical"]
+
+#: Halvings of a step that would leave the rail before it is refused.
+_RAIL_TRIES = 30
+
+
+def to_canonical(d: np.ndarray) -> np.ndarray:
+    """``(N, n)`` mm commands with the same bend and the smallest cable at zero."""
+    return d - d.min(axis=1, keepdims=True)
 
 
 def canonical_step(d: np.ndarray, J: np.ndarray, error: np.ndarray, rails: Rails, *, damping: float = 1e-3, gain: float = 1.0) -> np.ndarray:
@@ -30,35 +39,26 @@ def canonical_step(d: np.ndarray, J: np.ndarray, error: np.ndarray, rails: Rails
     error = np.atleast_2d(error)
     N, n = d.shape
     if N == 1:
-        return _canonical_step_one(d[0], J[0], error[0], rails, damping, gain)[None, :]
-    # The lowest cable stays at zero: zero its Jacobian column; with the damping on the diagonal
-    # its row of the normal equations then reads lam * delta_low = 0.
-    keep = np.ones((N, n))
-    keep[np.arange(N), np.argmin(d, axis=1)] = 0.0
-    A = J * keep[:, None, :]
-    AtA = np.matmul(A.transpose(0, 2, 1), A)
-    lam = damping * np.trace(AtA, axis1=1, axis2=2) / (n - 1) + 1e-12
-    AtA = AtA + lam[:, None, None] * np.eye(n)
-    step = np.linalg.solve(AtA, np.matmul(A.transpose(0, 2, 1), error[:, :, None]))[..., 0] * gain * keep
-    # Shorten the step (a line search on the rail bound), never clip the result.
-    alpha = np.ones(N)
-    out = d.copy()
-    todo = np.ones(N, dtype=bool)
-    for _ in range(30):
-        new = d[todo] + alpha[todo, None] * step[todo]
-        new = new - new.min(axis=1, keepdims=True)
-        ok = new.max(axis=1) <= rails.max_displacement
-        rows = np.flatnonzero(todo)
-        out[rows[ok]] = new[ok]
-        todo[rows[ok]] = False
-        if not todo.any():
-            break
-        alpha[todo] *= 0.5
-    return out  # rows that never fit (already on a rail edge, step outwards) keep their command
+        step = _canonical_direction_one(d[0], J[0], error[0], damping, gain)[None, :]
+    else:
+        # The lowest cable stays at zero: zero its Jacobian column; with the damping on the
+        # diagonal its row of the normal equations then reads lam * delta_low = 0.
+        keep = np.ones((N, n))
+        keep[np.arange(N), np.argmin(d, axis=1)] = 0.0
+        A = J * keep[:, None, :]
+        AtA = np.matmul(A.transpose(0, 2, 1), A)
+        lam = damping * np.trace(AtA, axis1=1, axis2=2) / (n - 1) + 1e-12
+        AtA = AtA + lam[:, None, None] * np.eye(n)
+        step = np.linalg.solve(AtA, np.matmul(A.transpose(0, 2, 1), error[:, :, None]))[..., 0] * gain * keep
+    # Shorten the step (a line search on the rail bound), never clip the result. Rows that never
+    # fit (already on a rail edge, step outwards) keep their command.
+    limit = rails.max_displacement
+    out, _ = backtrack(d, step, lambda trial, idx: trial.max(axis=1) <= limit, project=to_canonical, tries=_RAIL_TRIES)
+    return out
 
 
-def _canonical_step_one(d, J, error, rails, damping, gain):
-    """:func:`canonical_step` for one command, without batched linear algebra (latency)."""
+def _canonical_direction_one(d, J, error, damping, gain):
+    """The step of :func:`canonical_step` for one command ``(n,)``, without batched linear algebra."""
     low = int(np.argmin(d))
     A = J.copy()
     A[:, low] = 0.0
@@ -67,11 +67,17 @@ def _canonical_step_one(d, J, error, rails, damping, gain):
     AtA[np.diag_indices(n)] += damping * np.trace(AtA) / (n - 1) + 1e-12
     step = np.linalg.solve(AtA, A.T @ error) * gain
     step[low] = 0.0
-    alpha = 1.0
-    for _ in range(30):
-        new = d + alpha * step
-        new = new - new.min()
-        if new.max() <= rails.max_displacement:
-            return new
-        alpha *= 0.5
-    return d.copy()
+    return step
+
+
+def canonical_step_rule(rails: Rails, *, damping: float = 1e-3, gain: float = 1.0):
+    """:func:`canonical_step` as the ``step`` of :func:`tendonlab.kinematics.solver.solve`.
+
+    Unknowns: canonical commands ``(M, n)`` mm; residual: tip minus target ``(M, 3)`` mm. Use with
+    ``project=to_canonical``.
+    """
+
+    def step(d, r, J, rows):
+        return canonical_step(d, J, -r, rails, damping=damping, gain=gain)
+
+    return step

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tendonlab.kinematics.base import WorkspaceError, as_batch
+from tendonlab.kinematics.solver import solve
 from tendonlab.rails import Rails
 
 #: Below this half bending angle (rad) the series of sin(u)/u is used (error < 1e-17).
@@ -307,6 +308,7 @@ class ConstantCurvature:
     def _project(self, pts: np.ndarray, b: np.ndarray, iterations: int = 50) -> np.ndarray:
         """Canonical actions of the reachable points nearest ``pts``: Gauss-Newton over the bend.
 
+        ``pts`` ``(N, 3)`` mm, ``b`` ``(N, 2)`` their chord-direction bends -> ``(N, n)`` mm.
         The canonical action is piecewise linear in ``b`` with kinks where the slack cable
         changes (the straight pose is where all three faces meet), so a linearised step can point
         the wrong way: each step is kept only if it brings the tip closer, else halved
@@ -314,43 +316,30 @@ class ConstantCurvature:
         closer result wins. Each step is kept on the rails by shrinking the bend, which keeps the
         direction and moves along the rail boundary.
         """
-        N = len(pts)
-        starts = np.concatenate([b, np.zeros_like(b)])
-        targets = np.concatenate([pts, pts])
-        bend = self._clamp_bend(starts)
-        dist = np.linalg.norm(self.forward(self._bend_to_canonical(bend)) - targets, axis=1)
-        for _ in range(iterations):
-            step = self._gauss_newton_step(bend, targets)
-            moved = np.zeros(len(bend), dtype=bool)
-            for _halving in range(12):
-                trial = self._clamp_bend(bend - step)
-                trial_dist = np.linalg.norm(self.forward(self._bend_to_canonical(trial)) - targets, axis=1)
-                better = (trial_dist < dist - 1e-13) & ~moved
-                bend[better], dist[better] = trial[better], trial_dist[better]
-                moved |= better
-                step = np.where(moved[:, None], 0.0, 0.5 * step)
-                if moved.all():
-                    break
-            if not moved.any():
-                break
-        best = np.where((dist[:N] <= dist[N:])[:, None], bend[:N], bend[N:])
-        d = self._bend_to_canonical(best)
+        result = solve(
+            lambda bend, rows: self.forward(self._bend_to_canonical(bend)) - pts[rows],
+            np.stack([b, np.zeros_like(b)], axis=1),
+            jacobian=self._bend_jacobian,
+            project=self._clamp_bend,
+            damping=1e-9,
+            max_iterations=iterations,
+            tries=12,
+            min_decrease=1e-13,
+        )
+        d = self._bend_to_canonical(result.solution)
         return np.minimum(d, self.max_displacement)  # _clamp_bend leaves only float round-off above
 
-    def _gauss_newton_step(self, b: np.ndarray, pts: np.ndarray) -> np.ndarray:
-        """The Gauss-Newton step in the bend ``b`` (N, 2) towards ``pts``, on the current face."""
+    def _bend_jacobian(self, b: np.ndarray, rows=None) -> np.ndarray:
+        """d(tip)/d(bend) ``(N, 3, 2)`` (mm/mm) of the canonical action of bends ``b`` ``(N, 2)``,
+        on the face of the current slack cable."""
         n = self.n_cables
-        d = self._bend_to_canonical(b)
-        r = self.forward(d) - pts
         v = (2.0 / n) * (b @ self._cable_dirs.T)
         lowest = v.argmin(axis=1)
         dd_db = (2.0 / n) * (self._cable_dirs[None, :, :] - self._cable_dirs[lowest][:, None, :])
-        Jb = self.jacobian(d) @ dd_db  # (N, 3, 2)
-        JtJ = Jb.transpose(0, 2, 1) @ Jb + 1e-9 * np.eye(2)
-        return np.linalg.solve(JtJ, (Jb.transpose(0, 2, 1) @ r[:, :, None]))[..., 0]
+        return self.jacobian(v - v.min(axis=1, keepdims=True)) @ dd_db
 
     def _clamp_bend(self, b: np.ndarray) -> np.ndarray:
-        """Shrink bends whose canonical action leaves the rail, keeping their direction."""
+        """Shrink bends ``(N, 2)`` whose canonical action leaves the rail, keeping their direction."""
         span = self._bend_to_canonical(b).max(axis=1)
         scale = np.where(span > self.max_displacement, self.max_displacement / np.maximum(span, 1e-300), 1.0)
         return b * scale[:, None]

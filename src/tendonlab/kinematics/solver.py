@@ -1,0 +1,231 @@
+"""One batch-first damped Gauss-Newton solver: backtracking line search, projection, multi-start.
+
+Every search in the library that drives a residual to zero (mm, a tip minus its target) from
+several starts uses :func:`solve`: the nearest reachable point of a model (in the 2-D bend) and of
+a forward map (in canonical commands), the floor of a target over the rail box, and learned-model
+refinement. Each problem ``i`` of a batch of ``N`` has ``S`` starts ``(N, S, m)``; every start is
+improved by Gauss-Newton steps of ``m`` unknowns on ``k`` residuals, each step kept only if it
+reduces ``|residual|``, else halved (:func:`backtrack`, the one backtracking loop of the
+library); the start that ends closest wins.
+
+Functions given to the solver see a batch of ``M`` candidates ``x`` ``(M, m)`` and ``rows``
+``(M,)``, the index (``0 .. N-1``) of the problem each candidate belongs to (to look up its
+target): ``residual(x, rows) -> (M, k)``, ``jacobian(x, rows) -> (M, k, m)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["SolveResult", "backtrack", "box_step", "damped_step", "forward_differences", "solve"]
+
+#: ``f(x (M, m), rows (M,)) -> (M, ...)``: a residual or Jacobian of a batch of candidates.
+BatchFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """What :func:`solve` found for each of ``N`` problems (from its best start).
+
+    ``solution`` ``(N, m)``; ``residual`` ``(N, k)`` there (mm for a tip); ``error`` ``(N,)`` its
+    norm; ``converged`` ``(N,)`` bool, ``error <= tolerance``; ``iterations`` ``(N,)`` int, the
+    Gauss-Newton steps kept from that start; ``start`` ``(N,)`` int, which start won (``S + j``
+    for restart ``j``).
+    """
+
+    solution: np.ndarray
+    residual: np.ndarray
+    error: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+    start: np.ndarray
+
+
+def backtrack(x: np.ndarray, step: np.ndarray, accept, *, project=None, tries: int = 12, full: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Backtracking line search from ``x`` ``(M, m)`` along ``step`` ``(M, m)``.
+
+    Tries ``x + a step`` for ``a = 1, 1/2, 1/4, ...`` (``tries`` points in all), each through
+    ``project`` if given, and keeps per row the first that ``accept(trial (K, m), idx (K,)) ->
+    (K,) bool`` takes (``idx``: the rows of ``x`` they are for). ``full`` ``(M, m)``: the point of
+    the full step when it is known exactly (``x + (full - x)`` can differ from it in the last bit,
+    enough to cross a bound ``full`` respects); it is the first trial. Returns the new points
+    ``(M, m)`` (rows never accepted keep ``x``) and which rows moved ``(M,)`` bool.
+    """
+    open_ = np.arange(len(x))
+    out = None
+    alpha = 1.0
+    for _ in range(tries):
+        if out is None:  # the full step, for every row
+            trial = x + step if full is None else full
+        else:
+            trial = x[open_] + alpha * step[open_]
+        if project is not None:
+            trial = project(trial)
+        ok = np.asarray(accept(trial, open_), dtype=bool)
+        if out is None:
+            if ok.all():
+                return trial, ok
+            out = x.copy()
+        out[open_[ok]] = trial[ok]
+        open_ = open_[~ok]
+        if not open_.size:
+            break
+        alpha *= 0.5
+    moved = np.ones(len(x), dtype=bool)
+    moved[open_] = False
+    return out, moved
+
+
+def damped_step(r: np.ndarray, J: np.ndarray, damping: float) -> np.ndarray:
+    """The damped Gauss-Newton step ``-(J^T J + damping I)^-1 J^T r``, ``(M, m)``.
+
+    ``r`` ``(M, k)``, ``J`` ``(M, k, m)``; ``damping`` in the squared units of ``J``.
+    """
+    Jt = J.transpose(0, 2, 1)
+    JtJ = Jt @ J + damping * np.eye(J.shape[2])
+    return -np.linalg.solve(JtJ, Jt @ r[:, :, None])[..., 0]
+
+
+def box_step(lower, upper, damping: float = 1e-9):
+    """A ``step`` for :func:`solve` on the box ``lower <= x <= upper`` (scalars or ``(m,)``).
+
+    A damped Gauss-Newton step on the free unknowns: one on a bound whose gradient ``J^T r``
+    points out of the box stays there (its Jacobian column is zeroed; with ``damping > 0`` on the
+    diagonal its row reads ``damping * dx = 0``). Use with ``project`` clipping to the box.
+    """
+
+    def step(x, r, J, rows):
+        g = np.einsum("nkm,nk->nm", J, r)
+        fixed = ((x <= lower) & (g > 0)) | ((x >= upper) & (g < 0))
+        return x + damped_step(r, J * ~fixed[:, None, :], damping)
+
+    return step
+
+
+def forward_differences(residual: BatchFunction, x: np.ndarray, rows: np.ndarray, r: np.ndarray, *, h: float, project=None, upper=None) -> np.ndarray:
+    """One-sided finite-difference Jacobian ``(M, k, m)`` of ``residual`` at ``x`` ``(M, m)``.
+
+    ``r`` ``(M, k)``: the residual at ``x``. Each unknown moves by ``+h``, or by ``-h`` where
+    ``x + h`` would pass ``upper`` (scalar or ``(m,)``); the moved point goes through
+    ``project`` so the residual is only evaluated at feasible points.
+    """
+    M, m = x.shape
+    top = None if upper is None else np.broadcast_to(np.asarray(upper, dtype=float), (m,))
+    J = np.empty((M, r.shape[1], m))
+    for j in range(m):
+        sign = np.ones(M) if top is None else np.where(x[:, j] + h <= top[j], 1.0, -1.0)
+        moved = x.copy()
+        moved[:, j] += sign * h
+        if project is not None:
+            moved = project(moved)
+        J[:, :, j] = (residual(moved, rows) - r) / (sign[:, None] * h)
+    return J
+
+
+def _keep_better(residual, x, r, step, full, rows, bar, project, tries):
+    """:func:`backtrack` from ``x`` (residual ``r``) keeping trials whose error is below ``bar``
+    ``(M,)``; returns the new points, which moved, and their residuals and errors."""
+    kept_r = np.empty_like(r)
+    kept_e = np.empty(len(x))
+
+    def accept(trial, idx):
+        rt = np.asarray(residual(trial, rows[idx]), dtype=float)
+        et = np.linalg.norm(rt, axis=1)
+        ok = et < bar[idx]
+        kept_r[idx[ok]], kept_e[idx[ok]] = rt[ok], et[ok]
+        return ok
+
+    new, moved = backtrack(x, step, accept, project=project, tries=tries, full=full)
+    return new, moved, kept_r, kept_e
+
+
+def solve(
+    residual: BatchFunction,
+    starts,
+    *,
+    jacobian: BatchFunction | None = None,
+    project=None,
+    step=None,
+    damping: float = 1e-9,
+    max_iterations: int = 50,
+    tolerance: float = 0.0,
+    tries: int = 12,
+    min_decrease: float = 0.0,
+    fd_step: float = 1e-6,
+    upper=None,
+    restarts=None,
+    restart_above: float = np.inf,
+) -> SolveResult:
+    """Damped Gauss-Newton from ``starts`` ``(N, S, m)``, keeping the best start of each problem.
+
+    ``residual(x, rows) -> (M, k)``; ``jacobian(x, rows) -> (M, k, m)``, or None for
+    :func:`forward_differences` (step ``fd_step``, backwards where ``x`` would pass ``upper``).
+    ``project(x (M, m)) -> (M, m)`` keeps points feasible (starts and every trial go through it).
+    ``step(x, r, J, rows) -> (M, m)``: where a full step lands (default ``x +``
+    :func:`damped_step` with ``damping``); the solver backtracks from it (``tries`` points, halving) and keeps a trial only
+    if its error is below the current one by more than ``min_decrease``. A start stops when its
+    error is at most ``tolerance`` (converged), when no trial is kept (a minimum to working
+    precision), or after ``max_iterations`` steps.
+
+    ``restarts(problems (R,)) -> (R, S2, m)``: more starts for the problems whose best error is
+    above ``restart_above``, solved the same way; a restart wins only if strictly better.
+    """
+    starts = np.asarray(starts, dtype=float)
+    if starts.ndim != 3 or 0 in starts.shape:
+        raise ValueError(f"starts must be (N, S, m) with N, S, m >= 1, got shape {starts.shape}")
+    for name, value, low in (("damping", damping, 0.0), ("tolerance", tolerance, 0.0), ("min_decrease", min_decrease, 0.0)):
+        if not value >= low:
+            raise ValueError(f"{name} must be >= {low:g}, got {value}")
+    if int(tries) != tries or tries < 1 or int(max_iterations) != max_iterations or max_iterations < 0:
+        raise ValueError(f"tries must be an integer >= 1 and max_iterations >= 0, got {tries} and {max_iterations}")
+    if not fd_step > 0:
+        raise ValueError(f"fd_step must be > 0, got {fd_step}")
+    N, S, m = starts.shape
+
+    def descend(x: np.ndarray, rows: np.ndarray):
+        """Improve every start ``x`` ``(M, m)`` (problem ``rows``); returns x, r, error, steps."""
+        if project is not None:
+            x = project(x)
+        r = np.array(residual(x, rows), dtype=float)
+        err = np.linalg.norm(r, axis=1)
+        steps = np.zeros(len(x), dtype=int)
+        live = np.flatnonzero(err > tolerance)
+        for _ in range(int(max_iterations)):
+            if not live.size:
+                break
+            xl, rl, pl = x[live], r[live], rows[live]
+            J = jacobian(xl, pl) if jacobian is not None else forward_differences(residual, xl, pl, rl, h=fd_step, project=project, upper=upper)
+            J = np.asarray(J, dtype=float)
+            if step is None:
+                full, dx = None, damped_step(rl, J, damping)
+            else:
+                full = np.asarray(step(xl, rl, J, pl), dtype=float)
+                dx = full - xl
+            new, moved, kept_r, kept_e = _keep_better(residual, xl, rl, dx, full, pl, err[live] - min_decrease, project, tries)
+            rows_moved = live[moved]
+            x[rows_moved], r[rows_moved], err[rows_moved] = new[moved], kept_r[moved], kept_e[moved]
+            steps[rows_moved] += 1
+            live = rows_moved[err[rows_moved] > tolerance]
+        return x, r, err, steps
+
+    x, r, err, steps = descend(starts.reshape(N * S, m).copy(), np.repeat(np.arange(N), S))
+    best = np.argmin(err.reshape(N, S), axis=1)
+    pick = np.arange(N) * S + best
+    solution, res, error, iterations, start = x[pick], r[pick], err[pick], steps[pick], best
+    again = np.flatnonzero(error > restart_above) if restarts is not None else np.empty(0, dtype=int)
+    if again.size:
+        extra = np.asarray(restarts(again), dtype=float)
+        if extra.ndim != 3 or extra.shape[0] != len(again) or extra.shape[2] != m:
+            raise ValueError(f"restarts must give ({len(again)}, S, {m}) starts, got shape {extra.shape}")
+        S2 = extra.shape[1]
+        x2, r2, e2, s2 = descend(extra.reshape(-1, m).copy(), np.repeat(again, S2))
+        best2 = np.argmin(e2.reshape(len(again), S2), axis=1)
+        pick2 = np.arange(len(again)) * S2 + best2
+        better = e2[pick2] < error[again]
+        rows, p = again[better], pick2[better]
+        solution[rows], res[rows], error[rows], iterations[rows] = x2[p], r2[p], e2[p], s2[p]
+        start[rows] = S + best2[better]
+    return SolveResult(solution, res, error, error <= tolerance, iterations, start)
