@@ -99,7 +99,8 @@ def main() -> None:
     from tendonlab.control.rl.agents import Agent, train
     from tendonlab.control.rl.controller import AgentController
     from tendonlab.control.rl.targets import ReachableTargets
-    from tendonlab.experiments.rl import circle_targets, heldout_twin, random_targets, reach_floor, reachable_circle
+    from tendonlab.experiments.rl import circle_targets, heldout_twin, random_targets, reachable_circle
+    from tendonlab.kinematics.reachability import reach_floor
     from tendonlab.robots import STRUCTURES, make_robot
 
     report: dict = {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "cpus": os.cpu_count()}

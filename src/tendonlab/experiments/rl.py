@@ -44,7 +44,8 @@ def circle_targets():
 def reachable_circle():
     """Algorithm 7's circle moved onto the model's reachable (canonical) surface point by point.
 
-    Part of the circle lies off the reachable set (see :func:`reach_floor`); this is the same
+    Part of the circle lies off the reachable set (see
+    :func:`tendonlab.kinematics.reachability.reach_floor`); this is the same
     trajectory with each point replaced by its nearest reachable point
     (:func:`tendonlab.trajectories.onto_surface`), so it measures the controller, not the circle.
     """
@@ -124,32 +125,6 @@ def model_follow(controller, targets):
         points, r.tips, home, [c[None, :] for c in r.commands], None,
         controller=controller.name, robot="cc (batched)", seconds=time.perf_counter() - started, metadata=meta,
     )
-
-
-def reach_floor(model, targets, *, canonical: bool = False) -> np.ndarray:
-    """Distance ``(N,)`` mm of each target to the nearest tip the model reaches on its rails.
-
-    ``canonical=False``: any command in the rail cube (compression included), found by bounded
-    least squares (scipy) from three starts around the canonical inverse; ``canonical=True``:
-    the canonical surface only (smallest pull zero). No controller on the model gets closer.
-    """
-    from scipy.optimize import least_squares
-
-    pts = np.atleast_2d(np.asarray(getattr(targets, "points", targets), dtype=float))
-    limit = model.rails.max_displacement
-    start = model.inverse(pts, on_miss="project")
-    out = np.empty(len(pts))
-    for i, (p, d0) in enumerate(zip(pts, start)):
-        if canonical:
-            out[i] = np.linalg.norm(model.forward(d0) - p)
-            continue
-        best = np.inf
-        for shift in (0.0, 0.3, 1.0):
-            x0 = np.clip(d0 + shift, 0.0, limit)
-            r = least_squares(lambda x: model.forward(x) - p, x0, bounds=(0.0, limit), xtol=1e-12, ftol=1e-12)
-            best = min(best, float(np.linalg.norm(r.fun)))
-        out[i] = best
-    return out
 
 
 def distinct_positions(tips: np.ndarray, decimals: int = 3) -> int:

@@ -10,10 +10,14 @@ from __future__ import annotations
 import numpy as np
 
 from tendonlab.errors import DatasetError
-from tendonlab.kinematics.canonical import canonical_step
+from tendonlab.kinematics.canonical import canonical_step_rule, to_canonical
 from tendonlab.kinematics.grid import action_grid
+from tendonlab.kinematics.solver import box_step, solve
 
-__all__ = ["ReachableSurface", "check_targets"]
+__all__ = ["FLOOR_SHIFTS_MM", "ReachableSurface", "check_targets", "reach_floor"]
+
+#: Shifts (mm, every cable) of the canonical inverse that start :func:`reach_floor`'s search.
+FLOOR_SHIFTS_MM = (0.0, 0.3, 1.0)
 
 
 class ReachableSurface:
@@ -106,61 +110,63 @@ class ReachableSurface:
         return self._project_forward(np.atleast_2d(np.asarray(points, dtype=float)), actions=True)
 
     def _project_forward(self, pts: np.ndarray, iterations: int = 8, h: float = 0.02, actions: bool = False) -> np.ndarray:
+        """Nearest reachable tips ``(N, 3)`` mm (``actions``: their commands ``(N, n)`` mm) of
+        ``pts`` ``(N, 3)`` mm: canonical Gauss-Newton on the forward map from the nearest samples
+        (and the model's own projection), analytic Jacobian if given, else one-sided differences
+        of ``h`` mm that stay on the rails; each step backtracked until the tip gets closer."""
         _, idx = self._tree.query(pts, k=self.k)
-        idx = np.atleast_2d(idx.reshape(len(pts), -1))
-        d = self.actions[idx].copy()  # (N, starts, n)
+        starts = self.actions[np.atleast_2d(idx.reshape(len(pts), -1))]  # (N, starts, n)
         inverse = getattr(self, "model_inverse", None)
         if inverse is not None:
-            d = np.concatenate([d, np.asarray(inverse(pts, on_miss="project"))[:, None, :]], axis=1)
-        starts = d.shape[1]
-        n = d.shape[2]
-        d = d.reshape(-1, n)
-        target = np.repeat(pts, starts, axis=0)
-        limit = self.rails.max_displacement
-        for _ in range(iterations):
-            tip = self.forward(d)
-            if self.jacobian is not None:
-                new = canonical_step(d, np.asarray(self.jacobian(d)), target - tip, self.rails, damping=1e-9)
-                d = self._backtrack(d, new, tip, target)
-                continue
-            J = np.empty((len(d), 3, n))
-            for j in range(n):
-                e = np.zeros(n)
-                e[j] = h
-                # One-sided differences that stay on the rails, then canonical again.
-                sign = np.where(d[:, j] + h <= limit, 1.0, -1.0)
-                moved = d + sign[:, None] * e
-                moved = moved - moved.min(axis=1, keepdims=True)
-                J[:, :, j] = (self.forward(moved) - tip) / (sign[:, None] * h)
-            d = self._backtrack(d, canonical_step(d, J, target - tip, self.rails), tip, target)
-        reached = self.forward(d).reshape(len(pts), starts, 3)
-        best = np.argmin(np.linalg.norm(reached - pts[:, None, :], axis=2), axis=1)
-        if actions:
-            return d.reshape(len(pts), starts, n)[np.arange(len(pts)), best]
-        return reached[np.arange(len(pts)), best]
-
-    def _backtrack(self, d, new, tip, target, tries: int = 6):
-        """Keep a Gauss-Newton step only where it brings the tip closer; else halve it."""
-        old = np.linalg.norm(tip - target, axis=1)
-        out = d.copy()
-        todo = np.ones(len(d), dtype=bool)
-        for _ in range(tries):
-            cand = new[todo]
-            cand = cand - cand.min(axis=1, keepdims=True)
-            better = np.linalg.norm(self.forward(cand) - target[todo], axis=1) < old[todo]
-            rows = np.flatnonzero(todo)
-            out[rows[better]] = cand[better]
-            todo[rows[better]] = False
-            if not todo.any():
-                break
-            new = new.copy()
-            new[todo] = 0.5 * (new[todo] + d[todo])
-        return out
+            starts = np.concatenate([starts, np.asarray(inverse(pts, on_miss="project"))[:, None, :]], axis=1)
+        analytic = self.jacobian is not None
+        result = solve(
+            lambda d, rows: self.forward(d) - pts[rows],
+            starts,
+            jacobian=(lambda d, rows: self.jacobian(d)) if analytic else None,
+            project=to_canonical,
+            step=canonical_step_rule(self.rails, damping=1e-9 if analytic else 1e-3),
+            max_iterations=iterations,
+            tries=6,
+            fd_step=h,
+            upper=self.rails.max_displacement,
+        )
+        return result.solution if actions else np.asarray(self.forward(result.solution))
 
     def distance(self, points) -> np.ndarray:
         """``(N,)`` mm: distance of each point to the reachable workspace (its error floor)."""
         pts = np.atleast_2d(np.asarray(points, dtype=float))
         return np.linalg.norm(self.project(pts) - pts, axis=1)
+
+
+def reach_floor(model, targets, *, canonical: bool = False) -> np.ndarray:
+    """Distance ``(N,)`` mm of each target to the nearest tip the model reaches on its rails.
+
+    ``model``: ``forward``, ``inverse(p, on_miss="project")``, ``rails`` (and ``jacobian`` if it
+    has one; else finite differences); ``targets``: ``(N, 3)`` mm or a trajectory (``.points``).
+    ``canonical=False``: any command in the rail cube (compression included), found by
+    box-bounded Gauss-Newton from three starts, the canonical inverse plus
+    :data:`FLOOR_SHIFTS_MM` on every cable (clipped to the rails); ``canonical=True``: the
+    canonical surface only (smallest pull zero). No controller on the model gets closer.
+    """
+    pts = np.atleast_2d(np.asarray(getattr(targets, "points", targets), dtype=float))
+    start = np.asarray(model.inverse(pts, on_miss="project"))
+    if canonical:
+        return np.linalg.norm(np.asarray(model.forward(start)) - pts, axis=1)
+    limit = model.rails.max_displacement
+    jacobian = getattr(model, "jacobian", None)
+    result = solve(
+        lambda d, rows: np.asarray(model.forward(d)) - pts[rows],
+        start[:, None, :] + np.asarray(FLOOR_SHIFTS_MM)[None, :, None],
+        jacobian=None if jacobian is None else (lambda d, rows: np.asarray(jacobian(d))),
+        project=lambda d: np.clip(d, 0.0, limit),
+        step=box_step(0.0, limit),
+        max_iterations=100,
+        tolerance=1e-12,
+        tries=30,
+        upper=limit,
+    )
+    return result.error
 
 
 def check_targets(points, surface: ReachableSurface | None = None, *, max_distance: float | None = None, what: str = "target") -> np.ndarray:
