@@ -280,7 +280,7 @@ def ref_reach_floor(model, pts, *, canonical=False):
         best = np.inf
         for shift in (0.0, 0.3, 1.0):
             x0 = np.clip(d0 + shift, 0.0, limit)
-            r = least_squares(lambda x: model.forward(x) - p, x0, bounds=(0.0, limit), xtol=1e-12, ftol=1e-12)
+            r = least_squares(lambda x: model.forward(x) - p, x0, bounds=(0.0, limit), xtol=1e-12, ftol=1e-12)  # noqa: B023 (called at once)
             best = min(best, float(np.linalg.norm(r.fun)))
         out[i] = best
     return out
@@ -328,8 +328,8 @@ def compare(inp: dict, new: dict, old: dict) -> dict:
     """Per output: the largest |difference| of values, and of distances (largest increase too)."""
     dn, do = distances(inp, new), distances(inp, old)
     report = {}
-    for key in new:
-        row = {"max_abs_diff": float(np.abs(np.asarray(new[key]) - np.asarray(old[key])).max())}
+    for key, value in new.items():
+        row = {"max_abs_diff": float(np.abs(np.asarray(value) - np.asarray(old[key])).max())}
         if key in dn:
             diff = dn[key] - do[key]
             row["distance_max_abs_diff_mm"] = float(np.abs(diff).max())

@@ -41,7 +41,7 @@ def test_linear_least_squares_in_one_step():
 
 
 def test_finite_differences_solve_a_linear_problem_like_the_jacobian():
-    residual, jacobian, A, B = linear_problem(1)
+    residual, jacobian, _, B = linear_problem(1)
     exact = solve(residual, np.zeros((len(B), 1, 3)), jacobian=jacobian, damping=0.0)
     fd = solve(residual, np.zeros((len(B), 1, 3)), damping=0.0, fd_step=1e-3)
     assert_allclose(fd.solution, exact.solution, atol=1e-8)
@@ -156,7 +156,7 @@ def test_batch_equals_loop():
     rng = np.random.default_rng(3)
     targets = MODEL.forward(to_canonical(rng.uniform(0, 10, (12, 3)))) + rng.normal(0, 1.0, (12, 3))
     starts = to_canonical(rng.uniform(0, 10, (12, 3, 3)).reshape(-1, 3)).reshape(12, 3, 3)
-    kw = dict(project=to_canonical, step=canonical_step_rule(MODEL.rails), fd_step=0.02, upper=10.0, tries=6, max_iterations=8)
+    kw = {"project": to_canonical, "step": canonical_step_rule(MODEL.rails), "fd_step": 0.02, "upper": 10.0, "tries": 6, "max_iterations": 8}
     batch = solve(tip_problem(targets), starts, **kw)
     for i in range(12):
         one = solve(tip_problem(targets[i : i + 1]), starts[i : i + 1], **kw)
@@ -177,7 +177,7 @@ def test_backtrack_halves_until_accepted():
 
 
 def test_bad_input_is_refused_with_the_value():
-    residual, jacobian, _, _ = linear_problem()
+    residual, _, _, _ = linear_problem()
     with pytest.raises(ValueError, match=r"starts must be \(N, S, m\).*\(6, 3\)"):
         solve(residual, np.zeros((6, 3)))
     with pytest.raises(ValueError, match="tries must be an integer >= 1.*got 0"):

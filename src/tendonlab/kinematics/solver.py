@@ -15,8 +15,8 @@ target): ``residual(x, rows) -> (M, k)``, ``jacobian(x, rows) -> (M, k, m)``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -67,7 +67,7 @@ def backtrack(x: np.ndarray, step: np.ndarray, accept, *, project=None, tries: i
         ok = np.asarray(accept(trial, open_), dtype=bool)
         if out is None:
             if ok.all():
-                return trial, ok
+                return (trial.copy() if trial is full else trial), ok
             out = x.copy()
         out[open_[ok]] = trial[ok]
         open_ = open_[~ok]
@@ -165,10 +165,10 @@ def solve(
     :func:`forward_differences` (step ``fd_step``, backwards where ``x`` would pass ``upper``).
     ``project(x (M, m)) -> (M, m)`` keeps points feasible (starts and every trial go through it).
     ``step(x, r, J, rows) -> (M, m)``: where a full step lands (default ``x +``
-    :func:`damped_step` with ``damping``); the solver backtracks from it (``tries`` points, halving) and keeps a trial only
-    if its error is below the current one by more than ``min_decrease``. A start stops when its
-    error is at most ``tolerance`` (converged), when no trial is kept (a minimum to working
-    precision), or after ``max_iterations`` steps.
+    :func:`damped_step` with ``damping``). The solver backtracks from it (``tries`` points,
+    halving) and keeps a trial only if its error is below the current one by more than
+    ``min_decrease``. A start stops when its error is at most ``tolerance`` (converged), when no
+    trial is kept (a minimum to working precision), or after ``max_iterations`` steps.
 
     ``restarts(problems (R,)) -> (R, S2, m)``: more starts for the problems whose best error is
     above ``restart_above``, solved the same way; a restart wins only if strictly better.
@@ -179,8 +179,9 @@ def solve(
     for name, value, low in (("damping", damping, 0.0), ("tolerance", tolerance, 0.0), ("min_decrease", min_decrease, 0.0)):
         if not value >= low:
             raise ValueError(f"{name} must be >= {low:g}, got {value}")
-    if int(tries) != tries or tries < 1 or int(max_iterations) != max_iterations or max_iterations < 0:
-        raise ValueError(f"tries must be an integer >= 1 and max_iterations >= 0, got {tries} and {max_iterations}")
+    for name, value, low in (("tries", tries, 1), ("max_iterations", max_iterations, 0)):
+        if int(value) != value or value < low:
+            raise ValueError(f"{name} must be an integer >= {low}, got {value}")
     if not fd_step > 0:
         raise ValueError(f"fd_step must be > 0, got {fd_step}")
     N, S, m = starts.shape
