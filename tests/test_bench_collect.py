@@ -111,5 +111,5 @@ def test_cli_errors_are_one_clear_line(tmp_path, capsys):
         err = capsys.readouterr().err
         assert code == 2 and "no tracker to measure with; pass --tracker natnet:HOST" in err
         code = main(["bench", "identify", "--robot", f"bench:{bench.url}?retries=x"])
-        assert code == 2 and "option retries='x' is not a valid int" in capsys.readouterr().err
+        assert code == 2 and "option retries='x' must be an integer" in capsys.readouterr().err
     assert not (tmp_path / "x.csv").exists()

@@ -8,11 +8,12 @@ from numpy.testing import assert_allclose
 
 from tendonlab.control.collect import run_actions
 from tendonlab.data import Dataset, DatasetError
+from tendonlab.errors import SpecError
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.rails import RailError
-from tendonlab.robots import make_robot
-from tendonlab.robots.twin import DataTwin, parse_twin_argument
+from tendonlab.robots import ROBOTS, make_robot
+from tendonlab.robots.twin import DataTwin
 
 MODEL = ConstantCurvature()
 
@@ -77,7 +78,8 @@ def test_calibrates_by_default_and_lands_in_the_data_frame():
     actions = action_grid(3, 1.0, 10.0)
     tips = MODEL.forward(actions) @ rot.T + [-43.0, -30.0, 276.0]
     twin = DataTwin(Dataset(actions, tips, {"frame": "tracker"}))
-    assert isinstance(twin.model, CalibratedModel)
+    assert isinstance(twin.calibration_model, CalibratedModel)
+    assert twin.model is twin  # the twin is its own noise-free map
     assert twin.frame == "tracker"
     d = np.array([2.0, 3.0, 4.0])
     assert_allclose(twin.predict(d), MODEL.forward(d) @ rot.T + [-43.0, -30.0, 276.0], atol=1e-6)
@@ -115,11 +117,12 @@ def test_refuses_datasets_that_are_not_a_grid():
 
 
 def test_spec_options():
-    assert parse_twin_argument("a/b.csv?noise=0.1&repeat=0.05") == ("a/b.csv", {"noise": 0.1, "repeat": 0.05})
-    with pytest.raises(ValueError, match="unknown option 'nois=1'"):
-        parse_twin_argument("a.csv?nois=1")
-    with pytest.raises(ValueError, match="noise='x' is not a number"):
-        parse_twin_argument("a.csv?noise=x")
+    spec = ROBOTS.parse("twin:a/b.csv?noise=0.1&repeat=0.05")
+    assert (spec.argument, spec.options) == ("a/b.csv", {"noise_std": 0.1, "repeat_std": 0.05})
+    with pytest.raises(SpecError, match="unknown option 'nois'"):
+        make_robot("twin:a.csv?nois=1")
+    with pytest.raises(SpecError, match="noise='x' must be a number"):
+        make_robot("twin:a.csv?noise=x")
 
 
 def test_spec_builds_a_twin_from_a_file(tmp_path):

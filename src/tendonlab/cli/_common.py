@@ -7,11 +7,11 @@ import json
 import sys
 
 from tendonlab.jsonutil import to_jsonable
-from tendonlab.robots.spec import robot_kinds
+from tendonlab.robots.spec import ROBOTS, make_robot
 
 
 def add_robot_options(parser: argparse.ArgumentParser, *, required: bool = True, default: str | None = None) -> None:
-    kinds = "; ".join(f"{k}: {h}" for k, h in robot_kinds().items())
+    kinds = "; ".join(f"{k}: {h}" for k, h in ROBOTS.kinds().items())
     parser.add_argument(
         "--robot",
         required=required and default is None,
@@ -34,8 +34,6 @@ def add_robot_options(parser: argparse.ArgumentParser, *, required: bool = True,
 
 
 def robot_from_args(args: argparse.Namespace):
-    from tendonlab.robots import make_robot
-
     options = {"seed": args.seed}
     if getattr(args, "tracker", None):
         options["tracker"] = args.tracker

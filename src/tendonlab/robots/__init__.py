@@ -3,9 +3,10 @@
 from tendonlab.rails import RailError, Rails
 from tendonlab.robots.base import Robot, RobotError
 from tendonlab.robots.simulated import STRUCTURES, NonIdealities, SimulatedRobot, StructurePreset
-from tendonlab.robots.spec import SpecError, make_robot, register_robot_kind, robot_kinds
+from tendonlab.robots.spec import ROBOTS, SpecError, make_robot, model_for
 
 __all__ = [
+    "ROBOTS",
     "STRUCTURES",
     "NonIdealities",
     "RailError",
@@ -16,6 +17,5 @@ __all__ = [
     "SpecError",
     "StructurePreset",
     "make_robot",
-    "register_robot_kind",
-    "robot_kinds",
+    "model_for",
 ]

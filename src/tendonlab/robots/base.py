@@ -29,12 +29,15 @@ class Robot(ABC):
     Subclasses set ``rails`` and ``name`` and implement :meth:`_home`, :meth:`_move` and
     :meth:`measure`; :meth:`move` checks the rails first, so no subclass sees a bad command.
     ``frame`` names the frame of :meth:`measure`: ``"base"`` for models, ``"tracker"`` for
-    measured robots.
+    measured robots. ``model`` is the robot's noise-free forward map in that frame
+    (``forward(d)``: ``(N, n)`` mm -> ``(N, 3)`` mm), or None for a robot known only by
+    measuring it (the bench).
     """
 
     rails: Rails
     name: str = "robot"
     frame: str = "base"
+    model = None
 
     def __init__(self) -> None:
         self._position = np.zeros(self.rails.n_cables)
@@ -108,7 +111,7 @@ class Robot(ABC):
         data twin overrides it with the exact surface of its measured map. Raises
         :class:`RobotError` for a robot with no model (a bench without calibration).
         """
-        model = getattr(self, "model", None)
+        model = self.model
         if model is not None and hasattr(model, "inverse"):
             return ReachableSurface.from_model(model)
         if model is not None and hasattr(model, "forward"):

@@ -10,7 +10,8 @@ connection is reopened and the line resent. Whatever cannot be recovered ends in
 the PLC's runner positions, which must equal the command (to half a motor step), so a row is
 never recorded for a pose the robot is not in.
 
-SPEC: ``bench:URL[?ack_timeout=S&done_margin=S&retries=N&...]`` (see :data:`SPEC_OPTIONS`)
+SPEC: ``bench:URL[?ack_timeout=S&done_margin=S&retries=N&...]`` (see
+:data:`tendonlab.robots.spec.BENCH_OPTIONS`; other ``?key=value`` items stay in the URL for pyserial)
 with options ``tracker`` (``natnet:HOST[:PORT]`` or a Tracker) and ``seed`` (unused)::
 
     tendonlab collect --robot bench:socket://127.0.0.1:5020 --tracker natnet:127.0.0.1 --out d.parquet
@@ -25,7 +26,6 @@ import numpy as np
 
 from tendonlab.bench import protocol as P
 from tendonlab.bench.link import BenchError, PLCIdentity, PLCLink, Resynced
-from tendonlab.errors import SpecError
 from tendonlab.rails import Rails
 from tendonlab.robots.base import Robot
 
@@ -174,43 +174,10 @@ class BenchRobot(Robot):
         return out
 
 
-#: Link options a ``bench:URL?key=value`` SPEC may carry (the rest of the query goes to pyserial).
-SPEC_OPTIONS = {
-    "ack_timeout": float,
-    "done_margin": float,
-    "retries": int,
-    "busy_timeout": float,
-    "reconnect_timeout": float,
-    "backoff": float,
-    "baudrate": int,
-}
-
-
-def split_spec_options(url: str) -> tuple[str, dict]:
-    """``socket://h:p?retries=8&logging=debug`` -> (``socket://h:p?logging=debug``, {retries: 8})."""
-    from urllib.parse import parse_qsl, urlencode
-
-    base, sep, query = url.partition("?")
-    if not sep:
-        return url, {}
-    ours, theirs = {}, []
-    for key, value in parse_qsl(query, keep_blank_values=True):
-        if key in SPEC_OPTIONS:
-            try:
-                ours[key] = SPEC_OPTIONS[key](value)
-            except ValueError:
-                raise ValueError(f"robot SPEC bench:{url}: option {key}={value!r} is not a valid {SPEC_OPTIONS[key].__name__}") from None
-        else:
-            theirs.append((key, value))
-    return (base + "?" + urlencode(theirs)) if theirs else base, ours
-
-
-def bench_factory(argument: str | None, options: dict) -> BenchRobot:
-    """``bench:URL[?ack_timeout=S&retries=N...]`` for :func:`~tendonlab.robots.make_robot`;
-    options ``tracker`` and ``seed`` (unused: the bench is not random)."""
-    if not argument:
-        raise SpecError("robot SPEC 'bench': give the PLC's serial URL, e.g. bench:/dev/ttyUSB0 or bench:socket://127.0.0.1:5020")
-    url, link = split_spec_options(argument)
+def bench_factory(argument: str, options: dict) -> BenchRobot:
+    """Factory of the ``bench`` robot kind (:data:`tendonlab.robots.spec.ROBOTS`): ``argument`` the
+    pyserial URL (its own ``?...`` options kept), ``options`` the link options of the SPEC,
+    ``name``, ``tracker`` and ``seed`` (unused: the bench is not random)."""
     options = dict(options)
     options.pop("seed", None)
-    return BenchRobot(url, name=f"bench:{argument}", **link, **options)
+    return BenchRobot(argument, **options)

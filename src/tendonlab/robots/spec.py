@@ -1,89 +1,119 @@
-"""Robot SPEC strings of the CLI: ``KIND`` or ``KIND:ARGUMENT``.
+"""Robot SPEC strings of the CLI: ``KIND[:ARGUMENT][?key=value&...]``, one table (:data:`ROBOTS`).
 
-* ``cc``                  the nominal constant-curvature model, noise-free
+* ``cc``                  the nominal constant-curvature model, noise-free (``cc:CAL.json``: calibrated)
 * ``sim:structure1..3``   the simulated thesis structures (see :data:`STRUCTURES`)
+* ``twin:PATH``           a data twin of a measured grid dataset (:mod:`tendonlab.robots.twin`)
+* ``bench:URL``           the test bench's PLC at a pyserial URL (:mod:`tendonlab.robots.bench`)
 
-Each kind is a factory ``(argument, options) -> Robot``; other modules add theirs with
-:func:`register_robot_kind`. ``options`` holds ``seed`` and whatever the CLI passes (``tracker``).
+A factory gets ``(argument, options)``: ``options`` holds ``name`` (the SPEC), the SPEC's typed
+options, ``seed`` and whatever the caller passes (``tracker``). The twin and the bench modules are
+imported only when such a robot is built.
 """
 
 from __future__ import annotations
 
-from typing import Callable
-
 from tendonlab.errors import SpecError
+from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.calibration import load_calibrated_model
 from tendonlab.robots.base import Robot
 from tendonlab.robots.simulated import STRUCTURES, NonIdealities, SimulatedRobot
-
-RobotFactory = Callable[[str | None, dict], Robot]
-_KINDS: dict[str, tuple[RobotFactory, str]] = {}
+from tendonlab.spec import Kind, Option, Registry
 
 
-def register_robot_kind(kind: str, factory: RobotFactory, help: str) -> None:
-    _KINDS[kind] = (factory, help)
+def _structure(name: str) -> str:
+    """The ``sim:`` argument: a key of :data:`STRUCTURES`."""
+    if name not in STRUCTURES:
+        raise ValueError(f"unknown structure {name!r}")
+    return name
 
 
-def robot_kinds() -> dict[str, str]:
-    """Known kinds and their one-line help, for ``--help`` texts and error messages."""
-    return {kind: help for kind, (_, help) in _KINDS.items()}
+#: Link options of ``bench:URL?key=value`` (the rest of the query stays in the URL, for pyserial).
+BENCH_OPTIONS = (
+    Option("ack_timeout", float, "s to wait for the first reply, default 0.5"),
+    Option("done_margin", float, "s added to 1.5 x a move's duration to wait for DONE, default 2"),
+    Option("retries", int, "resends of one command's line, default 5"),
+    Option("busy_timeout", float, "s to wait for a BUSY PLC, default 30"),
+    Option("reconnect_timeout", float, "s to reopen a lost link, default 5"),
+    Option("backoff", float, "factor stretching the waits on each retry, default 1.5"),
+    Option("baudrate", int, "serial baud rate, default 115200"),
+)
+
+ROBOTS = Registry(
+    "robot",
+    (
+        Kind(
+            "cc",
+            "tendonlab.robots.spec:_cc",
+            "constant-curvature model, noise-free; cc:CALIBRATION.json for a calibrated one",
+            argument=Option("CALIBRATION", help="a calibration JSON of tendonlab calibrate"),
+        ),
+        Kind(
+            "sim",
+            "tendonlab.robots.spec:_sim",
+            "simulated thesis structure: sim:structure1, sim:structure2, sim:structure3",
+            argument=Option("STRUCTURE", _structure, metavar="STRUCTURE", what=f"one of {', '.join(STRUCTURES)}"),
+            required=True,
+        ),
+        Kind(
+            "twin",
+            "tendonlab.robots.twin:make_twin",
+            "data twin of a measured grid dataset: twin:PATH (any dataset file, ARM-Lab included), "
+            "options twin:PATH?noise=MM&repeat=MM&calibration=CAL.json",
+            argument=Option("PATH", help="a dataset path, e.g. twin:../shared/data/armlab/measured.csv"),
+            required=True,
+            options=(
+                Option("noise", float, "mm, Gaussian tracker noise per axis on every measurement", dest="noise_std"),
+                Option("repeat", float, "mm, Gaussian pose scatter drawn once per move", dest="repeat_std"),
+                Option("calibration", str, "calibration JSON of the equal-pull model"),
+                Option("format", str, "dataset format, default: from the file"),
+            ),
+        ),
+        Kind(
+            "bench",
+            "tendonlab.robots.bench:bench_factory",
+            "the test bench's PLC at a pyserial URL: bench:/dev/ttyUSB0 or bench:socket://127.0.0.1:PORT; "
+            "measure with --tracker natnet:HOST",
+            argument=Option("URL", help="the PLC's pyserial URL, e.g. bench:/dev/ttyUSB0 or bench:socket://127.0.0.1:5020"),
+            required=True,
+            options=BENCH_OPTIONS,
+            pass_unknown=True,
+        ),
+    ),
+)
 
 
 def make_robot(spec: str, **options) -> Robot:
-    """Build the robot a SPEC names, e.g. ``make_robot("sim:structure2", seed=0)``."""
-    kind, _, argument = spec.partition(":")
-    if kind not in _KINDS:
-        known = ", ".join(f"{k} ({h})" for k, h in robot_kinds().items())
-        raise SpecError(f"robot SPEC {spec!r}: unknown kind {kind!r}; known kinds: {known}")
-    factory, _ = _KINDS[kind]
-    return factory(argument or None, options)
+    """Build the robot a SPEC names, e.g. ``make_robot("sim:structure2", seed=0)``.
+
+    ``options``: ``seed`` (simulated non-idealities, twin noise) and ``tracker`` (bench).
+    Raises :class:`SpecError` naming the SPEC and the valid kinds or options.
+    """
+    return ROBOTS.make(spec, **options)
+
+
+def model_for(spec: str):
+    """The noise-free map behind a robot SPEC (:attr:`Robot.model`): the kinematic model of
+    ``cc``, ``cc:FILE`` and ``sim:...`` robots, the data twin itself for ``twin:PATH``.
+
+    The map takes displacements ``(N, n)`` mm to tips ``(N, 3)`` mm in the robot's frame.
+    Raises :class:`SpecError` for a robot without one (the bench).
+    """
+    robot = make_robot(spec)
+    if robot.model is None:
+        raise SpecError(f"robot SPEC {spec!r}: {robot.name} has no kinematic model (only measurements)")
+    return robot.model
 
 
 def _cc(argument: str | None, options: dict) -> Robot:
-    from tendonlab.kinematics import ConstantCurvature
-
+    """``cc`` (nominal, base frame) or ``cc:CALIBRATION.json`` (calibrated, tracker frame)."""
     if argument is None:
-        return SimulatedRobot(ConstantCurvature(), NonIdealities.ideal(), seed=options.get("seed"), name="cc")
-    from tendonlab.kinematics.calibration import load_calibrated_model  # added by the calibration work
-
+        return SimulatedRobot(ConstantCurvature(), NonIdealities.ideal(), seed=options.get("seed"), name=options["name"])
     model = load_calibrated_model(argument)
-    robot = SimulatedRobot(model, NonIdealities.ideal(), seed=options.get("seed"), name=f"cc:{argument}")
-    robot.frame = getattr(model, "frame", robot.frame)  # calibrated models answer in the tracker frame
+    robot = SimulatedRobot(model, NonIdealities.ideal(), seed=options.get("seed"), name=options["name"])
+    robot.frame = model.frame  # calibrated models answer in the tracker frame
     return robot
 
 
-def _sim(argument: str | None, options: dict) -> Robot:
-    if argument not in STRUCTURES:
-        raise SpecError(f"robot SPEC 'sim:{argument}': unknown structure; choose one of {', '.join(STRUCTURES)}")
+def _sim(argument: str, options: dict) -> Robot:
+    """``sim:structure1..3``: a simulated thesis structure, seeded by ``seed``."""
     return STRUCTURES[argument].robot(seed=options.get("seed"))
-
-
-register_robot_kind("cc", _cc, "constant-curvature model, noise-free; cc:CALIBRATION.json for a calibrated one")
-register_robot_kind("sim", _sim, "simulated thesis structure: sim:structure1, sim:structure2, sim:structure3")
-
-
-def _twin(argument: str | None, options: dict) -> Robot:
-    from tendonlab.robots.twin import make_twin  # imported on use: scipy only when a twin is built
-
-    return make_twin(argument, options)
-
-
-register_robot_kind(
-    "twin",
-    _twin,
-    "data twin of a measured grid dataset: twin:PATH (any dataset file, ARM-Lab included), "
-    "options twin:PATH?noise=MM&repeat=MM&calibration=CAL.json",
-)
-
-
-def _bench(argument: str | None, options: dict) -> Robot:
-    from tendonlab.robots.bench import bench_factory  # pyserial loads only when a bench is built
-
-    return bench_factory(argument, options)
-
-
-register_robot_kind(
-    "bench",
-    _bench,
-    "the test bench's PLC at a pyserial URL: bench:/dev/ttyUSB0 or bench:socket://127.0.0.1:PORT; "
-    "measure with --tracker natnet:HOST",
-)

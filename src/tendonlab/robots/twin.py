@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab.data import Dataset, DatasetError
+from tendonlab.kinematics.calibration import load_calibrated_model
 from tendonlab.kinematics.reachability import ReachableSurface
 from tendonlab.rails import Rails
 from tendonlab.robots.base import Robot
@@ -258,8 +259,9 @@ class DataTwin(Robot):
     """A Robot whose tip comes from a measured grid dataset (see the module docstring).
 
     ``dataset``: a :class:`Dataset` on a canonical 3-cable grid (ARM-Lab layout) or a path to one.
-    ``model``: the model of the equal-pull part in the data's frame; default: calibrated on
-    ``dataset`` (:func:`tendonlab.kinematics.calibration.calibrate`). ``noise_std``,
+    ``model``: the model of the equal-pull part in the data's frame, kept as
+    :attr:`calibration_model`; default: calibrated on ``dataset``
+    (:func:`tendonlab.kinematics.calibration.calibrate`). :attr:`model` is the twin itself. ``noise_std``,
     ``repeat_std``: mm, seeded by ``seed``.
     """
 
@@ -299,7 +301,7 @@ class DataTwin(Robot):
             model = self.calibration.model
         else:
             self.calibration = None
-        self.model = model
+        self.calibration_model = model
         self.noise_std = float(noise_std)
         self.repeat_std = float(repeat_std)
         self._rng = np.random.default_rng(seed)
@@ -324,10 +326,16 @@ class DataTwin(Robot):
         pulled = equal[:, 0] > 0
         if pulled.any():
             # The equal pull only compresses the backbone: its effect from the model.
-            tips[pulled] += np.asarray(self.model.forward(arr[pulled])) - np.asarray(self.model.forward(c[pulled]))
+            cal = self.calibration_model
+            tips[pulled] += np.asarray(cal.forward(arr[pulled])) - np.asarray(cal.forward(c[pulled]))
         return tips[0] if single else tips
 
     forward = predict  # so that the twin can stand where a model's forward map is expected
+
+    @property
+    def model(self) -> "DataTwin":
+        """The twin's noise-free map is the twin itself (:meth:`predict`, in the data's frame)."""
+        return self
 
     # ------------------------------------------------------------------------ the Robot
     def _home(self) -> None:
@@ -361,7 +369,8 @@ class DataTwin(Robot):
         }
 
     def describe(self) -> dict:
-        model = self.model.to_dict() if hasattr(self.model, "to_dict") else {"type": type(self.model).__name__}
+        cal = self.calibration_model
+        model = cal.to_dict() if hasattr(cal, "to_dict") else {"type": type(cal).__name__}
         report = self.fill_report(list_limit=0)
         report.pop("filled_actions_mm")
         return {
@@ -378,44 +387,17 @@ class DataTwin(Robot):
 
 
 # --------------------------------------------------------------------------- robot SPEC
-_TWIN_OPTIONS = {"noise": "noise_std (mm)", "repeat": "repeat_std (mm)", "calibration": "calibration JSON", "format": "dataset format"}
-
-
-def parse_twin_argument(argument: str | None) -> tuple[str, dict]:
-    """``PATH[?key=value&...]`` -> ``(path, options)``; keys: noise, repeat, calibration, format."""
-    if not argument:
-        raise ValueError("robot SPEC 'twin': needs a dataset path, e.g. twin:../shared/data/armlab/measured.csv")
-    path, _, query = argument.partition("?")
-    options: dict = {}
-    for item in filter(None, query.split("&")):
-        key, sep, value = item.partition("=")
-        if not sep or key not in _TWIN_OPTIONS:
-            known = ", ".join(f"{k}=<{v}>" for k, v in _TWIN_OPTIONS.items())
-            raise ValueError(f"robot SPEC 'twin:{argument}': unknown option {item!r}; options: {known}")
-        if key in ("noise", "repeat"):
-            try:
-                options[key] = float(value)
-            except ValueError:
-                raise ValueError(f"robot SPEC 'twin:{argument}': {key}={value!r} is not a number of mm") from None
-        else:
-            options[key] = value
-    return path, options
-
-
-def make_twin(argument: str | None, options: dict) -> DataTwin:
-    """Factory of the ``twin`` robot kind (see :func:`tendonlab.robots.spec.register_robot_kind`)."""
-    path, opts = parse_twin_argument(argument)
-    model = None
-    if "calibration" in opts:
-        from tendonlab.kinematics.calibration import load_calibrated_model
-
-        model = load_calibrated_model(opts["calibration"])
+def make_twin(argument: str, options: dict) -> DataTwin:
+    """Factory of the ``twin`` robot kind (:data:`tendonlab.robots.spec.ROBOTS`): ``argument`` the
+    dataset path; ``options`` the SPEC's ``noise_std``, ``repeat_std`` (mm), ``calibration`` (JSON
+    of the equal-pull model), ``format``, and ``name``, ``seed``."""
+    calibration = options.get("calibration")
     return DataTwin(
-        path,
-        model=model,
-        noise_std=opts.get("noise", 0.0),
-        repeat_std=opts.get("repeat", 0.0),
+        argument,
+        model=load_calibrated_model(calibration) if calibration else None,
+        noise_std=options.get("noise_std", 0.0),
+        repeat_std=options.get("repeat_std", 0.0),
         seed=options.get("seed"),
-        name=f"twin:{argument}",
-        format=opts.get("format"),
+        name=options.get("name"),
+        format=options.get("format"),
     )
