@@ -89,11 +89,3 @@ def _cc_kind(argument: str | None, options: dict) -> Controller:
     model = load_calibrated_model(argument)
     return AnalyticController(model, name=f"cc:{argument}", frame="tracker", max_distance=max_distance)
 
-
-def _register() -> None:
-    from tendonlab.control.spec import register_controller_kind
-
-    register_controller_kind("cc", _cc_kind, "analytic constant-curvature IK: cc (nominal, base frame) or cc:CALIBRATION.json (tracker frame)")
-
-
-_register()

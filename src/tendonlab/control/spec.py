@@ -1,45 +1,52 @@
-"""Controller SPEC strings of the CLI: ``KIND`` or ``KIND:ARGUMENT`` (e.g. ``model:PATH``).
+"""Controller SPEC strings of the CLI: ``KIND[:ARGUMENT]``, one table (:data:`CONTROLLERS`).
 
-Modules add their kinds with :func:`register_controller_kind`; the factory gets the argument and
-an options dict (``robot`` may hold the robot the controller will drive).
+* ``cc``, ``cc:CALIBRATION.json``  analytic constant-curvature IK (:mod:`tendonlab.control.analytic`)
+* ``model:PATH[?refine=K]``        a learned inverse model (:mod:`tendonlab.control.supervised`)
+* ``agent:PATH``                   a trained RL agent (:mod:`tendonlab.control.rl.controller`)
+
+Each factory's module is imported only when its kind is built: ``make_controller("cc")``
+imports neither torch nor gymnasium. A factory gets ``(argument, options)``; ``options`` holds
+``name`` (the SPEC) and what the caller passes: ``robot`` (the robot it will drive),
+``nearest``, ``max_distance`` (mm), and for agents ``budget``, ``stop_mm``, ``frame``.
 """
 
 from __future__ import annotations
 
-from typing import Callable
-
 from tendonlab.control.base import Controller
-from tendonlab.robots.spec import SpecError
+from tendonlab.spec import Kind, Option, Registry
 
-ControllerFactory = Callable[[str | None, dict], Controller]
-_KINDS: dict[str, tuple[ControllerFactory, str]] = {}
-
-
-def register_controller_kind(kind: str, factory: ControllerFactory, help: str) -> None:
-    _KINDS[kind] = (factory, help)
-
-
-def controller_kinds() -> dict[str, str]:
-    _load_builtin_kinds()
-    return {kind: help for kind, (_, help) in _KINDS.items()}
+CONTROLLERS = Registry(
+    "controller",
+    (
+        Kind(
+            "cc",
+            "tendonlab.control.analytic:_cc_kind",
+            "analytic constant-curvature IK: cc (nominal, base frame) or cc:CALIBRATION.json (tracker frame)",
+            argument=Option("CALIBRATION", help="a calibration JSON of tendonlab calibrate"),
+        ),
+        Kind(
+            "model",
+            # The factory reads its own ``?refine=K`` from the argument (pass_unknown keeps it there).
+            "tendonlab.control.supervised:_model_kind",
+            "learned inverse model: model:PATH.safetensors (option ?refine=K)",
+            argument=Option("PATH", help="a checkpoint, e.g. model:runs/sl/model.safetensors"),
+            required=True,
+            pass_unknown=True,
+        ),
+        Kind(
+            "agent",
+            "tendonlab.control.rl.controller:_agent_kind",
+            "a trained RL agent folder: agent:PATH (closed loop, step budget)",
+            argument=Option("PATH", help="the folder of a trained agent (tendonlab train rl --out PATH)"),
+            required=True,
+        ),
+    ),
+)
 
 
 def make_controller(spec: str, **options) -> Controller:
-    _load_builtin_kinds()
-    kind, _, argument = spec.partition(":")
-    if kind not in _KINDS:
-        known = ", ".join(f"{k} ({h})" for k, h in controller_kinds().items())
-        raise SpecError(f"controller SPEC {spec!r}: unknown kind {kind!r}; known kinds: {known}")
-    factory, _ = _KINDS[kind]
-    return factory(argument or None, options)
+    """Build the controller a SPEC names, e.g. ``make_controller("cc", robot=robot)``.
 
-
-#: Modules that register controller kinds when imported (kept lazy: torch loads only when needed).
-BUILTIN_KIND_MODULES: list[str] = ["tendonlab.control.rl.controller", "tendonlab.control.analytic", "tendonlab.control.supervised"]
-
-
-def _load_builtin_kinds() -> None:
-    import importlib
-
-    for name in BUILTIN_KIND_MODULES:
-        importlib.import_module(name)
+    Raises :class:`~tendonlab.errors.SpecError` naming the SPEC and the valid kinds or options.
+    """
+    return CONTROLLERS.make(spec, **options)

@@ -708,11 +708,3 @@ def _model_kind(argument: str | None, options: dict) -> Controller:
     max_distance = None if options.get("nearest") else options.get("max_distance", 10.0)
     return SupervisedController(load_model(path), refine=refine, name=f"model:{argument}", max_distance=max_distance)
 
-
-def _register() -> None:
-    from tendonlab.control.spec import register_controller_kind
-
-    register_controller_kind("model", _model_kind, "learned inverse model: model:PATH.safetensors (option ?refine=K)")
-
-
-_register()

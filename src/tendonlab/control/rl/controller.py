@@ -123,11 +123,3 @@ def _agent_kind(argument: str | None, options: dict) -> Controller:
     kw = {k: options[k] for k in ("budget", "stop_mm", "frame") if options.get(k) is not None}
     return AgentController.load(argument, **kw)
 
-
-def register() -> None:
-    from tendonlab.control.spec import register_controller_kind
-
-    register_controller_kind("agent", _agent_kind, "a trained RL agent folder: agent:PATH (closed loop, step budget)")
-
-
-register()
