@@ -11,8 +11,9 @@ import pytest
 from natnet import DataFrame, Version
 from natnet.packet_buffer import PacketBuffer
 
+from tendonlab.errors import SpecError
 from tendonlab.robots import make_robot
-from tendonlab.tracking import OccludedError, SimulatedTracker, StaleFrameError, TrackerError, TrackerSpecError, make_tracker
+from tendonlab.tracking import OccludedError, SimulatedTracker, StaleFrameError, TrackerError, make_tracker
 from tendonlab.tracking.natnet import NatNetTracker
 from tendonlab.virtual.natnet_server import NatNetServer, frame_packet
 
@@ -134,14 +135,14 @@ def test_tracker_specs():
     t = make_tracker("natnet:10.0.0.5:1600?body=3&markers=4&average=2&timeout=0.5")
     assert (t.host, t.port, t.body, t.markers, t.average, t.timeout) == ("10.0.0.5", 1600, 3, 4, 2, 0.5)
     assert make_tracker("natnet:127.0.0.1").port == 1510
-    with pytest.raises(TrackerSpecError, match="unknown kind 'vicon'"):
+    with pytest.raises(SpecError, match="unknown kind 'vicon'"):
         make_tracker("vicon:1.2.3.4")
-    with pytest.raises(TrackerSpecError, match="unknown option 'bodyy'"):
+    with pytest.raises(SpecError, match="unknown option 'bodyy'"):
         make_tracker("natnet:127.0.0.1?bodyy=1")
-    with pytest.raises(TrackerSpecError, match="port 'x' is not an integer"):
+    with pytest.raises(SpecError, match="port 'x' is not an integer"):
         make_tracker("natnet:127.0.0.1:x")
     assert make_tracker("natnet:127.0.0.1?tip_marker=2:6").tip_marker == (2, 6)
-    with pytest.raises(TrackerSpecError, match="tip_marker='6' must be MODEL:MARKER"):
+    with pytest.raises(SpecError, match="tip_marker='6' must be MODEL:MARKER"):
         make_tracker("natnet:127.0.0.1?tip_marker=6")
     assert make_tracker("natnet:127.0.0.1?multicast=1").multicast is True
 

@@ -2,14 +2,14 @@
 
 from tendonlab.tracking.base import OccludedError, StaleFrameError, Tracker, TrackerError
 from tendonlab.tracking.simulated import SimulatedTracker
-from tendonlab.tracking.spec import TrackerSpecError, make_tracker
+from tendonlab.tracking.spec import TRACKERS, make_tracker
 
 __all__ = [
     "OccludedError",
     "SimulatedTracker",
     "StaleFrameError",
+    "TRACKERS",
     "Tracker",
     "TrackerError",
-    "TrackerSpecError",
     "make_tracker",
 ]
