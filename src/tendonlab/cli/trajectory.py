@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from tendonlab.cli._common import print_json
+from tendonlab.robots.spec import model_for
 
 
 def register(sub) -> None:
@@ -48,9 +49,7 @@ def run_circle(args) -> int:
     from tendonlab.trajectories import data_circle, model_circle, onto_surface
 
     if args.source == "model":
-        from tendonlab.cli.workspace import model_from_spec
-
-        model = model_from_spec(args.model)
+        model = model_for(args.model)
         traj = model_circle(model, plane=8.0 if args.height is None else args.height, step=args.step, points=args.points, tol=args.tol)
         surface = ReachableSurface.from_model(model) if hasattr(model, "inverse") else None
     elif args.source.startswith("data:"):

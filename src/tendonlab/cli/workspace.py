@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from tendonlab.cli._common import print_json
+from tendonlab.robots.spec import model_for
 
 
 def register(sub) -> None:
@@ -55,12 +56,7 @@ def run_compare(args) -> int:
     from tendonlab.experiments.workspace_compare import compare_workspaces, table, write_outputs
 
     dataset = read_dataset(args.data, format=args.format)
-    if args.model.startswith("twin:"):
-        from tendonlab.robots import make_robot
-
-        model = make_robot(args.model)  # the twin itself maps displacements to tips (forward = predict)
-    else:
-        model = model_from_spec(args.model)
+    model = model_for(args.model)  # a twin is its own noise-free map
     result = compare_workspaces(dataset, model, holdout=args.holdout, seed=args.seed)
     files = write_outputs(result, args.out)
     if args.json:
@@ -71,27 +67,13 @@ def run_compare(args) -> int:
     return 0
 
 
-def model_from_spec(spec: str):
-    """The noise-free map behind a robot SPEC: the twin's own (``twin:FILE``), else the robot's
-    kinematic model (``cc``, ``cc:FILE``, ``sim:...``)."""
-    from tendonlab.robots import make_robot
-
-    robot = make_robot(spec)
-    if callable(getattr(robot, "forward", None)):  # a data twin is its own noise-free map
-        return robot
-    model = getattr(robot, "model", None)
-    if model is None:
-        raise ValueError(f"--model {spec!r}: this robot has no kinematic model to sample")
-    return model
-
-
 def run(args) -> int:
     import numpy as np
 
     from tendonlab.data.tables import POINT_COLUMNS, action_columns, write_table
     from tendonlab.experiments.workspace import extents, plot_workspace, sample_workspace
 
-    model = model_from_spec(args.model)
+    model = model_for(args.model)
     actions, tips = sample_workspace(model, args.step, args.max)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
