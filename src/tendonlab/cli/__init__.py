@@ -1,20 +1,36 @@
 """The ``tendonlab`` command: thin commands over the library.
 
-Each module in this package (not starting with ``_``) that defines ``register(subparsers)`` adds its
-commands there; the command's function gets the parsed arguments and returns an exit
-code. Known errors (bad input, unknown SPEC, a robot fault) print one line and exit with 2
-(set ``TENDONLAB_DEBUG=1`` for the traceback).
+Each module of :data:`COMMANDS` defines ``register(subparsers)`` that adds its command there;
+the command's function gets the parsed arguments and returns an exit code. Known errors (bad
+input, unknown SPEC, a robot fault) print one line and exit with 2 (set ``TENDONLAB_DEBUG=1``
+for the traceback).
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
-import pkgutil
 import sys
 
 from tendonlab._version import __version__
+from tendonlab.cli import (
+    bench,
+    calibrate,
+    collect,
+    dataset,
+    follow,
+    forward,
+    predict,
+    repeatability,
+    reproduce,
+    train,
+    trajectory,
+    twin,
+    workspace,
+)
+
+#: The command modules, in the order ``tendonlab --help`` lists them.
+COMMANDS = (bench, calibrate, collect, dataset, follow, forward, predict, repeatability, reproduce, train, trajectory, twin, workspace)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -28,12 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"tendonlab {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"{__name__}.{info.name}")
-        if hasattr(module, "register"):  # train_KIND modules register under ``train`` instead
-            module.register(sub)
+    for module in COMMANDS:
+        module.register(sub)
     return parser
 
 
