@@ -138,11 +138,11 @@ def test_data_circle_cli_and_trajectory_file(tmp_path, capsys):
     assert "exists" in capsys.readouterr().err
 
 
-def test_reproduce_discovers_experiment4():
-    from tendonlab.experiments.reproduce import discover_steps
+def test_reproduce_experiment4_runs_after_the_dataset_collection_it_needs():
+    from tendonlab.experiments.reproduce import load_steps, plan
 
-    keys = {s.key: s.order for s in discover_steps()}
-    assert keys["sl_following"] == 50
+    planned = [(s.key, asked) for s, asked in plan(load_steps(), ["sl_following"])]
+    assert planned == [("dataset_collection", False), ("sl_following", True)]
 
 
 def test_armlab_twin_heldout_accuracy(armlab_csv):

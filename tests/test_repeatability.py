@@ -115,11 +115,10 @@ def test_cli_writes_a_run_folder_and_never_overwrites(tmp_path, capsys):
     assert "refuses to overwrite" in capsys.readouterr().err
 
 
-def test_reproduce_step_is_registered():
-    from tendonlab.experiments.reproduce import discover_steps
+def test_reproduce_step_runs_alone():
+    from tendonlab.experiments.reproduce import load_steps, plan
 
-    (step,) = [s for s in discover_steps() if s.key == "repeatability"]
-    assert step.order == 5
+    assert [(s.key, asked) for s, asked in plan(load_steps(), ["repeatability"])] == [("repeatability", True)]
 
 
 def test_reproduce_step_quick(tmp_path):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from tendonlab.data.formats import FORMATS
+from tendonlab.experiments.reproduce import reproduce, step_keys
 
 
 def register(sub) -> None:
@@ -21,14 +22,18 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of every simulated and learned part (default 0)")
     p.add_argument("--data", default=None, help="real measured dataset to use where a step can (e.g. ARM-Lab measured.csv)")
     p.add_argument("--format", choices=FORMATS, default=None, help="format of --data (default: from the file)")
-    p.add_argument("--only", nargs="+", default=None, metavar="STEP", help="run only these steps (by key)")
+    p.add_argument(
+        "--only",
+        nargs="+",
+        default=None,
+        metavar="STEP",
+        help=f"run only these steps, after the steps they need (which the report marks): {', '.join(step_keys())}",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from tendonlab.experiments.reproduce import reproduce
-
     reproduce(
         args.out,
         quick=args.quick,

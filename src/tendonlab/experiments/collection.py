@@ -1,27 +1,47 @@
-"""Simulated dataset collection (Algorithm 6, section 5.3, Fig. 6.5) as a reproduce step."""
+"""Simulated dataset collection (Algorithm 6, section 5.3, Fig. 6.5) as a reproduce step.
+
+:func:`structure1_dataset` is the one recipe of the report's simulated structure-1 dataset; the
+steps that train or compare on it read it from this step (``needs=("dataset_collection",)``).
+"""
 
 from __future__ import annotations
 
 import time
 
 from tendonlab.control.collect import collect
+from tendonlab.data import Dataset
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
 from tendonlab.experiments.workspace import extents
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.plotting import scatter3d
+from tendonlab.robots import make_robot
+
+#: The file of the structure-1 dataset in the report folder.
+STRUCTURE1_FILE = "dataset_sim_structure1.parquet"
+
+
+def structure1_step(ctx: Context) -> float:
+    """The grid step of the report's structure-1 dataset: 0.5 mm quick, else 0.1 mm (the thesis's)."""
+    return 0.5 if ctx.quick else 0.1
+
+
+def structure1_dataset(ctx: Context) -> Dataset:
+    """Collect the simulated structure-1 dataset (Algorithm 6): every canonical action of the
+    0..10 mm grid at :func:`structure1_step`, seeded by ``ctx.seed``; written to
+    :data:`STRUCTURE1_FILE` in the report folder (replacing an earlier run's) and returned:
+    actions ``(N, 3)`` mm, tips ``(N, 3)`` mm, base frame."""
+    out = ctx.path(STRUCTURE1_FILE)
+    if out.exists():
+        out.unlink()  # the report folder is ours: a rerun replaces its own dataset
+    with make_robot("sim:structure1", seed=ctx.seed) as robot:
+        return collect(robot, out, step=structure1_step(ctx), metadata={"robot_spec": "sim:structure1"}, progress=ctx.progress)
 
 
 def _run(ctx: Context) -> StepResult:
-    from tendonlab.robots import make_robot
-
-    step = 0.5 if ctx.quick else 0.1
-    out = ctx.path("dataset_sim_structure1.parquet")
-    if out.exists():
-        out.unlink()  # the report folder is ours: a rerun replaces its own dataset
-    robot = make_robot("sim:structure1", seed=ctx.seed)
+    step = structure1_step(ctx)
+    out = ctx.path(STRUCTURE1_FILE)
     started = time.perf_counter()
-    with robot:
-        dataset = collect(robot, out, step=step, metadata={"robot_spec": "sim:structure1"}, progress=ctx.progress)
+    dataset = structure1_dataset(ctx)
     seconds = time.perf_counter() - started
     scatter3d(
         ctx.path("fig6_5_collected_workspace.png"),
@@ -47,4 +67,4 @@ def _run(ctx: Context) -> StepResult:
     return StepResult(metrics, rows, figs, artifacts={"dataset": dataset, "dataset_path": out})
 
 
-REPRODUCE = Step(key="dataset_collection", title="Dataset collection (Algorithm 6, section 5.3)", order=20, run=_run)
+REPRODUCE = Step(key="dataset_collection", title="Dataset collection (Algorithm 6, section 5.3)", run=_run)

@@ -226,19 +226,8 @@ def plot_errors(result: FollowResult, path, title: str | None = None) -> Path:
 
 # ------------------------------------------------------------------------------ reproduce
 def _structure1_dataset(ctx: Context):
-    """The simulated structure-1 dataset of the collection step, or a fresh one."""
-    earlier = ctx.results.get("dataset_collection")
-    if earlier is not None and "dataset" in earlier.artifacts:
-        return earlier.artifacts["dataset"]
-    from tendonlab.control.collect import run_actions
-    from tendonlab.data import Dataset
-    from tendonlab.kinematics.grid import action_grid
-    from tendonlab.robots import make_robot
-
-    actions = action_grid(3, 0.5 if ctx.quick else 0.1, 10.0)
-    with make_robot("sim:structure1", seed=ctx.seed) as robot:
-        tips = run_actions(robot, actions, progress=ctx.progress)
-    return Dataset(actions, tips, {"robot": "sim:structure1", "structure": "structure1", "frame": "base"})
+    """The simulated structure-1 dataset of the collection step (a prerequisite of this step)."""
+    return ctx.artifact("dataset_collection", "dataset")
 
 
 def _small_dataset(spec: str, seed: int, step: float):
@@ -357,4 +346,9 @@ def run_step(ctx: Context) -> StepResult:
     return StepResult(metrics, rows, figures, text=text)
 
 
-REPRODUCE = Step(key="sl_following", title="Experiment 4: trajectory following with the supervised model (sections 5.5, 6.4)", order=50, run=run_step)
+REPRODUCE = Step(
+    key="sl_following",
+    title="Experiment 4: trajectory following with the supervised model (sections 5.5, 6.4)",
+    run=run_step,
+    needs=("dataset_collection",),
+)

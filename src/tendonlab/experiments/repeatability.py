@@ -379,4 +379,4 @@ def _run(ctx: Context) -> StepResult:
     return StepResult(metrics, rows, figs, text=text, artifacts={"shapes": shapes_first})
 
 
-REPRODUCE = Step(key="repeatability", title="Experiment 1: repeatability and homing (section 6.1, Table 6.1)", order=5, run=_run)
+REPRODUCE = Step(key="repeatability", title="Experiment 1: repeatability and homing (section 6.1, Table 6.1)", run=_run)

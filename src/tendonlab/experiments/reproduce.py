@@ -1,17 +1,16 @@
 """``tendonlab reproduce``: the thesis pipeline on the embedded default, as a report folder.
 
-Each experiment module in :mod:`tendonlab.experiments` that defines ``REPRODUCE`` (a
-:class:`Step`, or a list of them) takes part; steps run in ``order``. A step gets a
-:class:`Context` and returns a :class:`StepResult`: metrics, a table of our figures next to the
-thesis's, and PNG figures with captions that name the thesis figure they mirror. The report
-folder holds ``report.md``, ``metrics.json``, ``config.json`` and the figures.
+The steps are listed in :data:`STEPS` (key -> ``"module:attribute"`` of a :class:`Step`,
+imported when the run starts) and run in that order. A step declares the steps whose results it
+reads (``needs``); ``only=[...]`` runs those prerequisites first. A step gets a :class:`Context`
+and returns a :class:`StepResult`: metrics, a table of our figures next to the thesis's, and PNG
+figures with captions that name the thesis figure they mirror. The report folder holds
+``report.md``, ``metrics.json``, ``config.json`` and the figures.
 """
 
 from __future__ import annotations
 
-import importlib
 import json
-import pkgutil
 import platform
 import time
 from dataclasses import asdict, dataclass, field
@@ -23,6 +22,18 @@ import numpy as np
 from tendonlab._version import __version__
 from tendonlab.data import now_iso
 from tendonlab.jsonutil import to_jsonable
+from tendonlab.spec import load_target
+
+#: The steps of ``tendonlab reproduce`` in run order: key -> the module attribute holding its Step.
+#: A step comes after every step it ``needs``.
+STEPS: tuple[tuple[str, str], ...] = (
+    ("repeatability", "tendonlab.experiments.repeatability:REPRODUCE"),
+    ("model_workspace", "tendonlab.experiments.workspace:REPRODUCE"),
+    ("dataset_collection", "tendonlab.experiments.collection:REPRODUCE"),
+    ("workspace_compare", "tendonlab.experiments.workspace_compare:REPRODUCE"),
+    ("rl_following", "tendonlab.experiments.rl:REPRODUCE"),
+    ("sl_following", "tendonlab.experiments.following:REPRODUCE"),
+)
 
 
 @dataclass
@@ -35,11 +46,24 @@ class Context:
     data: Path | None = None
     data_format: str | None = None
     progress: bool = True
-    #: Results of the steps run so far, by key: later steps may reuse earlier outputs.
+    #: Results of the steps run so far, by key; a step reads them with :meth:`artifact`.
     results: dict = field(default_factory=dict)
+    #: The step now running (set by :func:`reproduce`).
+    step: Step | None = None
 
     def path(self, name: str) -> Path:
         return self.out / name
+
+    def artifact(self, key: str, name: str):
+        """The in-memory output ``name`` of step ``key``, which the running step must ``need``."""
+        if self.step is not None and key not in self.step.needs:
+            raise RuntimeError(f"reproduce step {self.step.key!r} reads {key!r}, which is not in its needs {list(self.step.needs)}")
+        if key not in self.results:
+            raise RuntimeError(f"reproduce step {key!r} has not run; run it first (declare it in needs)")
+        artifacts = self.results[key].artifacts
+        if name not in artifacts:
+            raise RuntimeError(f"reproduce step {key!r} has no artifact {name!r}; it has {sorted(artifacts)}")
+        return artifacts[name]
 
 
 @dataclass
@@ -71,25 +95,57 @@ class StepResult:
 
 @dataclass
 class Step:
+    """One step of the report: ``key``, ``title``, ``run(ctx) -> StepResult``, and the keys of
+    the steps whose results it reads (``needs``: they run first)."""
+
     key: str
     title: str
-    order: int
     run: Callable[[Context], StepResult]
+    needs: tuple[str, ...] = ()
 
 
-def discover_steps() -> list[Step]:
-    import tendonlab.experiments as pkg
+def step_keys() -> list[str]:
+    """The keys of :data:`STEPS` in run order (no step module is imported)."""
+    return [key for key, _ in STEPS]
 
-    steps: list[Step] = []
-    for info in pkgutil.iter_modules(pkg.__path__):
-        if info.name.startswith("_") or info.name == "reproduce":
-            continue
-        module = importlib.import_module(f"{pkg.__name__}.{info.name}")
-        found = getattr(module, "REPRODUCE", None)
-        if found is None:
-            continue
-        steps.extend(found if isinstance(found, (list, tuple)) else [found])
-    return sorted(steps, key=lambda s: (s.order, s.key))
+
+def load_steps() -> list[Step]:
+    """The :class:`Step` objects of :data:`STEPS`, in run order (imports the experiment modules)."""
+    steps = []
+    for key, target in STEPS:
+        step = load_target(target)
+        if step.key != key:
+            raise RuntimeError(f"reproduce: {target} holds step {step.key!r}, listed as {key!r}")
+        steps.append(step)
+    return steps
+
+
+def plan(steps: list[Step], only: list[str] | None = None) -> list[tuple[Step, bool]]:
+    """The steps to run, in order, each with whether it was asked for (False: a prerequisite).
+
+    ``steps`` in run order; ``only``: keys to run (None: all); every step a chosen step needs,
+    directly or not, runs too, before it. Raises ValueError for an unknown key and for a step
+    that needs an unknown or later step.
+    """
+    by_key = {s.key: s for s in steps}
+    position = {s.key: i for i, s in enumerate(steps)}
+    for s in steps:
+        for need in s.needs:
+            if need not in by_key or position[need] >= position[s.key]:
+                raise ValueError(f"reproduce step {s.key!r} needs {need!r}, which is not a step listed before it")
+    if only is None:
+        return [(s, True) for s in steps]
+    unknown = set(only) - set(by_key)
+    if unknown:
+        raise ValueError(f"unknown step(s) {sorted(unknown)}; known: {list(by_key)}")
+    chosen = set()
+    todo = list(only)
+    while todo:
+        key = todo.pop()
+        if key not in chosen:
+            chosen.add(key)
+            todo.extend(by_key[key].needs)
+    return [(s, s.key in only) for s in steps if s.key in chosen]
 
 
 def reproduce(
@@ -102,15 +158,14 @@ def reproduce(
     only: list[str] | None = None,
     progress: bool = True,
 ) -> dict:
-    """Run every step (or those in ``only``) and write the report; returns all metrics."""
+    """Run every step (or those in ``only`` and their prerequisites) and write the report;
+    returns all metrics."""
     out = Path(out)
+    scheduled = plan(load_steps(), only or None)
     out.mkdir(parents=True, exist_ok=True)
     ctx = Context(out=out, quick=quick, seed=seed, data=Path(data) if data else None, data_format=data_format, progress=progress)
-    steps = [s for s in discover_steps() if not only or s.key in only]
-    if only:
-        unknown = set(only) - {s.key for s in steps}
-        if unknown:
-            raise ValueError(f"unknown step(s) {sorted(unknown)}; known: {[s.key for s in discover_steps()]}")
+    steps = [s for s, _ in scheduled]
+    prerequisites = {s.key: [t.key for t, _ in scheduled if s.key in t.needs] for s, asked in scheduled if not asked}
     config = {
         "tendonlab": __version__,
         "started": now_iso(),
@@ -118,20 +173,24 @@ def reproduce(
         "seed": seed,
         "data": str(data) if data else None,
         "steps": [s.key for s in steps],
+        **({"prerequisites": list(prerequisites)} if prerequisites else {}),
         "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": _cpus()},
     }
     (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     metrics: dict = {}
     sections: list[str] = []
     for step in steps:
-        print(f"[reproduce] {step.title} ...", flush=True)
+        why = f" (needed by {', '.join(prerequisites[step.key])})" if step.key in prerequisites else ""
+        print(f"[reproduce] {step.title}{why} ...", flush=True)
+        ctx.step = step
         started = time.perf_counter()
         result = step.run(ctx)
         seconds = time.perf_counter() - started
+        ctx.step = None
         result.metrics["wall_time_s"] = round(seconds, 2)
         ctx.results[step.key] = result
         metrics[step.key] = result.metrics
-        sections.append(_section(step, result, seconds))
+        sections.append(_section(step, result, seconds, needed_by=prerequisites.get(step.key)))
         print(f"[reproduce] {step.title}: done in {seconds:.1f} s", flush=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=to_jsonable) + "\n")
     (out / "report.md").write_text(_report(config, sections))
@@ -150,8 +209,10 @@ def _fmt(value) -> str:
     return str(value)
 
 
-def _section(step: Step, result: StepResult, seconds: float) -> str:
+def _section(step: Step, result: StepResult, seconds: float, needed_by: list[str] | None = None) -> str:
     lines = [f"## {step.title}", ""]
+    if needed_by:
+        lines += [f"Run as a prerequisite of {', '.join(needed_by)} (not asked for with `--only`).", ""]
     if result.text:
         lines += [result.text.strip(), ""]
     if result.rows:

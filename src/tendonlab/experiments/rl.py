@@ -281,4 +281,4 @@ def _run(ctx: Context) -> StepResult:
     return StepResult(metrics, rows, figs, text=text)
 
 
-REPRODUCE = Step(key="rl_following", title="Experiment 3: RL control on the model (sections 5.4, 6.3, Figs 6.8-6.9)", order=40, run=_run)
+REPRODUCE = Step(key="rl_following", title="Experiment 3: RL control on the model (sections 5.4, 6.3, Figs 6.8-6.9)", run=_run)

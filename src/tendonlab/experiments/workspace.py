@@ -43,4 +43,4 @@ def _run(ctx: Context) -> StepResult:
     return StepResult(metrics, rows, figs, artifacts={"model_tips": tips})
 
 
-REPRODUCE = Step(key="model_workspace", title="Model workspace (section 4.1, Fig. 4.3)", order=10, run=_run)
+REPRODUCE = Step(key="model_workspace", title="Model workspace (section 4.1, Fig. 4.3)", run=_run)

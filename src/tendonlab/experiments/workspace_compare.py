@@ -289,18 +289,7 @@ def _dataset_for(ctx: Context):
 
     if ctx.data is not None:
         return Dataset.load(ctx.data, format=ctx.data_format), str(ctx.data)
-    earlier = ctx.results.get("dataset_collection")
-    if earlier is not None and "dataset" in earlier.artifacts:
-        return earlier.artifacts["dataset"], "simulated structure 1 (dataset collection step)"
-    from tendonlab.control.collect import collect
-    from tendonlab.robots import make_robot
-
-    out = ctx.path("workspace_compare_sim_structure1.parquet")
-    if out.exists():
-        out.unlink()  # the report folder is ours: a rerun replaces its own dataset
-    with make_robot("sim:structure1", seed=ctx.seed) as robot:
-        ds = collect(robot, out, step=0.5 if ctx.quick else 0.1, progress=ctx.progress)
-    return ds, "simulated structure 1 (collected for this step)"
+    return ctx.artifact("dataset_collection", "dataset"), "simulated structure 1 (dataset collection step)"
 
 
 def _twin_leaveout(dataset, seed: int, fraction: float = 0.1) -> dict | None:
@@ -359,5 +348,8 @@ def _run(ctx: Context) -> StepResult:
 
 
 REPRODUCE = Step(
-    key="workspace_compare", title="Experiment 2: measured vs model workspace (section 6.2, Figs 6.5-6.7)", order=30, run=_run
+    key="workspace_compare",
+    title="Experiment 2: measured vs model workspace (section 6.2, Figs 6.5-6.7)",
+    run=_run,
+    needs=("dataset_collection",),
 )
