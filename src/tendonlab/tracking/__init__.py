@@ -2,13 +2,13 @@
 that watches a simulated robot is :class:`tendonlab.virtual.tracker.SimulatedTracker`."""
 
 from tendonlab.tracking.base import OccludedError, StaleFrameError, Tracker, TrackerError
-from tendonlab.tracking.spec import TrackerSpecError, make_tracker
+from tendonlab.tracking.spec import TRACKERS, make_tracker
 
 __all__ = [
     "OccludedError",
     "StaleFrameError",
+    "TRACKERS",
     "Tracker",
     "TrackerError",
-    "TrackerSpecError",
     "make_tracker",
 ]
