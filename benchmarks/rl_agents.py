@@ -96,7 +96,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="folder for results.json (and the trained agent)")
     args = ap.parse_args()
 
-    from tendonlab.control.rl.agents import Agent, train
+    from tendonlab.control.rl.agents import Agent, train_agent
     from tendonlab.control.rl.controller import AgentController
     from tendonlab.control.rl.targets import ReachableTargets
     from tendonlab.experiments.rl import circle_targets, heldout_twin, random_targets, reachable_circle
@@ -110,7 +110,7 @@ def main() -> None:
         report["training"] = agent.summary
     else:
         load_before = os.getloadavg()
-        agent, _ = train(args.preset, timesteps=args.timesteps, seed=args.seed, progress=True)
+        agent, _ = train_agent(args.preset, timesteps=args.timesteps, seed=args.seed, progress=True)
         load_after = os.getloadavg()
         report["training"] = {**agent.summary, "preset": args.preset, "loadavg_before": load_before, "loadavg_after": load_after}
         if args.out:

@@ -27,7 +27,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
 
-    from tendonlab.control.rl.agents import train
+    from tendonlab.control.rl.agents import train_agent
     from tendonlab.control.rl.rollout import rollout_on_model
     from tendonlab.control.rl.targets import ReachableTargets
     from tendonlab.experiments.rl import circle_targets, reachable_circle
@@ -44,7 +44,7 @@ def main() -> None:
     for name in args.presets:
         before = os.getloadavg()
         started = time.perf_counter()
-        agent, _ = train(name, timesteps=args.timesteps, seed=args.seed, progress=True)
+        agent, _ = train_agent(name, timesteps=args.timesteps, seed=args.seed, progress=True)
         seconds = time.perf_counter() - started
         entry = {"preset": name, "timesteps": agent.summary["timesteps"], "train_wall_s": round(seconds, 1), "loadavg_before": before, "loadavg_after": os.getloadavg(), "results": {}}
         for label, targets in sets.items():

@@ -35,7 +35,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="folder for results.json and figures")
     args = ap.parse_args()
 
-    from tendonlab.control.rl.agents import Agent, train
+    from tendonlab.control.rl.agents import Agent, train_agent
     from tendonlab.control.rl.controller import AgentController
     from tendonlab.control.rl.env import thesis_target
     from tendonlab.experiments.following import plot_errors, plot_path
@@ -49,7 +49,7 @@ def main() -> None:
         episodes_csv = args.agent / "episodes.csv"
     else:
         before = os.getloadavg()
-        agent, episodes = train("thesis-dqn", timesteps=args.timesteps, seed=args.seed, progress=True)
+        agent, episodes = train_agent("thesis-dqn", timesteps=args.timesteps, seed=args.seed, progress=True)
         agent.summary["loadavg_before"], agent.summary["loadavg_after"] = before, os.getloadavg()
         episodes_csv = None
         if args.out:

@@ -29,8 +29,9 @@ def main() -> None:
 
     from dataclasses import replace
 
-    from tendonlab.control.residual import train_residual
-    from tendonlab.control.supervised import PRESETS, train
+    from tendonlab.control.learned.config import PRESETS
+    from tendonlab.control.learned.residual import train_residual
+    from tendonlab.control.learned.training import train_supervised
     from tendonlab.data import Dataset
     from tendonlab.robots.twin import DataTwin
 
@@ -48,7 +49,7 @@ def main() -> None:
         t_res = time.perf_counter() - t0
         e_res = np.linalg.norm(twin.predict(res.inverse(test.tips)) - test.tips, axis=1)
         t0 = time.perf_counter()
-        pure = train(sub, replace(PRESETS["default"], seed=args.seed, val_fraction=0.0)).model
+        pure = train_supervised(sub, replace(PRESETS["default"], seed=args.seed, val_fraction=0.0)).model
         t_pure = time.perf_counter() - t0
         e_pure = np.linalg.norm(twin.predict(pure.inverse(test.tips)) - test.tips, axis=1)
         row = {"rows": n, "pure_mean_mm": float(e_pure.mean()), "pure_median_mm": float(np.median(e_pure)), "pure_train_s": round(t_pure, 1),

@@ -33,7 +33,9 @@ def main() -> None:
 
     from tendonlab.control.analytic import AnalyticController
     from tendonlab.control.feedback import FeedbackController
-    from tendonlab.control.supervised import PRESETS, SupervisedController, train
+    from tendonlab.control.learned.config import PRESETS
+    from tendonlab.control.learned.controller import SupervisedController
+    from tendonlab.control.learned.training import train_supervised
     from tendonlab.data import Dataset
     from tendonlab.experiments.following import follow
     from tendonlab.kinematics.calibration import calibrate
@@ -43,7 +45,7 @@ def main() -> None:
     load = os.getloadavg()
     data = Dataset.load(args.data)
     train_set, test_set = data.split(0.9, seed=args.seed)
-    result = train(train_set, replace(PRESETS["default"], seed=args.seed), progress=True, validation=test_set)
+    result = train_supervised(train_set, replace(PRESETS["default"], seed=args.seed), progress=True, validation=test_set)
     model = result.model
     twin = DataTwin(data)
     test = test_set.subset(np.arange(min(args.heldout, len(test_set))))

@@ -25,7 +25,9 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=20)
     args = ap.parse_args()
 
-    from tendonlab.control.supervised import PRESETS, SupervisedController, train
+    from tendonlab.control.learned.config import PRESETS
+    from tendonlab.control.learned.controller import SupervisedController
+    from tendonlab.control.learned.training import train_supervised
     from tendonlab.data import Dataset
     from tendonlab.experiments.following import follow
     from tendonlab.robots.twin import DataTwin
@@ -41,7 +43,7 @@ def main() -> None:
     out = {"loadavg_before": [round(x, 2) for x in load], "epochs": args.epochs, "train_rows": len(train_set), "models": {}}
     cfg = replace(PRESETS["thesis"], inverse_epochs=args.epochs, forward_epochs=args.epochs)
     for name, config in (("thesis", cfg), ("default", PRESETS["default"])):
-        result = train(train_set, config, validation=test_set)
+        result = train_supervised(train_set, config, validation=test_set)
         m = result.model
         held = np.linalg.norm(twin.predict(m.inverse(test.tips)) - test.tips, axis=1)
         res = follow(SupervisedController(m, max_distance=None), twin, circle, surface=surface).summary()

@@ -32,8 +32,9 @@ def main() -> None:
 
     import optuna
 
-    from tendonlab.control.supervised import PRESETS, train
-    from tendonlab.control.tuning import best_config, make_storage
+    from tendonlab.control.learned.config import PRESETS
+    from tendonlab.control.learned.training import train_supervised
+    from tendonlab.control.learned.tuning import best_config, make_storage
     from tendonlab.data import Dataset
     from tendonlab.robots.twin import DataTwin
     from tendonlab.trajectories import data_circle, onto_surface
@@ -64,7 +65,7 @@ def main() -> None:
     out = {"loadavg_before": [round(x, 2) for x in load], "workers": 2, "trials": len(trials), "tuning_wall_s": round(tune_seconds, 1),
            "best_value_command_error_mm": best_value, "best_params": best_params, "models": {}}
     for name, cfg in (("default", PRESETS["default"]), ("tuned", config)):
-        result = train(train_set, cfg, validation=test_set)
+        result = train_supervised(train_set, cfg, validation=test_set)
         m = result.model
         held = np.linalg.norm(twin.predict(m.inverse(test.tips)) - test.tips, axis=1)
         circ = np.linalg.norm(twin.predict(m.inverse(on)) - on, axis=1)

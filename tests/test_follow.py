@@ -149,12 +149,13 @@ def test_armlab_twin_heldout_accuracy(armlab_csv):
     """Real data: the fast preset on 90 % of the rows, held-out targets through the data twin."""
     from dataclasses import replace
 
-    from tendonlab.control.supervised import PRESETS, train
+    from tendonlab.control.learned.config import PRESETS
+    from tendonlab.control.learned.training import train_supervised
     from tendonlab.robots.twin import DataTwin
 
     data = Dataset.load(armlab_csv)
     train_set, test_set = data.split(0.9, seed=0)
-    model = train(train_set, replace(PRESETS["fast"], val_fraction=0.0)).model
+    model = train_supervised(train_set, replace(PRESETS["fast"], val_fraction=0.0)).model
     twin = DataTwin(data)
     test = test_set.subset(np.arange(500))
     err = np.linalg.norm(twin.predict(model.inverse(test.tips)) - test.tips, axis=1)

@@ -9,7 +9,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from tendonlab.control import make_controller
-from tendonlab.control.rl.agents import PRESETS, Agent, get_preset, train
+from tendonlab.control.rl.agents import PRESETS, Agent, get_preset, train_agent
 from tendonlab.control.rl.controller import AgentController
 from tendonlab.control.rl.frames import fit_frame, probe_frame
 from tendonlab.control.rl.rollout import rollout_on_model
@@ -27,7 +27,7 @@ def _tiny(name: str, **hyper) -> object:
 @pytest.fixture(scope="module")
 def tiny_sac():
     """A SAC agent after 400 steps (barely trained, but a deterministic policy to roll out)."""
-    agent, episodes = train(_tiny("goal-sac", learning_starts=200), timesteps=400, seed=3, progress=False)
+    agent, episodes = train_agent(_tiny("goal-sac", learning_starts=200), timesteps=400, seed=3, progress=False)
     return agent
 
 
@@ -37,7 +37,7 @@ def test_thesis_dqn_preset_is_algorithm_4():
     assert p.hyper["buffer_size"] == 10_000 and p.hyper["batch_size"] == 100
     assert p.hyper["train_freq"] == 1 and p.hyper["gradient_steps"] == 1
     assert p.max_episodes == 1500 and p.reach_task().max_steps == 400 and p.targets == "fixed"
-    agent, episodes = train(p, timesteps=450, seed=0, progress=False)
+    agent, episodes = train_agent(p, timesteps=450, seed=0, progress=False)
     layers = [m for m in agent.model.q_net.q_net if hasattr(m, "weight")]
     assert [tuple(m.weight.shape) for m in layers] == [(340, 3), (340, 340), (340, 340), (12, 340)]
     assert agent.model.exploration_rate == pytest.approx(0.995**1)  # one finished episode of 400 steps
@@ -46,9 +46,9 @@ def test_thesis_dqn_preset_is_algorithm_4():
 
 def test_seeded_training_is_reproducible():
     preset = _tiny("thesis-dqn", learning_starts=50)
-    a, _ = train(preset, timesteps=300, seed=5, progress=False)
-    b, _ = train(preset, timesteps=300, seed=5, progress=False)
-    c, _ = train(preset, timesteps=300, seed=6, progress=False)
+    a, _ = train_agent(preset, timesteps=300, seed=5, progress=False)
+    b, _ = train_agent(preset, timesteps=300, seed=5, progress=False)
+    c, _ = train_agent(preset, timesteps=300, seed=6, progress=False)
     sa, sb, sc = (x.model.policy.state_dict() for x in (a, b, c))
     for k in sa:
         assert_allclose(sa[k].numpy(), sb[k].numpy())
@@ -71,7 +71,7 @@ def test_save_load_round_trip(tmp_path, tiny_sac):
 
 @pytest.mark.parametrize("name", ["goal-sac", "goal-td3", "thesis-dqn"])
 def test_numpy_policy_equals_the_torch_policy(name):
-    agent, _ = train(_tiny(name, learning_starts=100), timesteps=300, seed=1, progress=False)
+    agent, _ = train_agent(_tiny(name, learning_starts=100), timesteps=300, seed=1, progress=False)
     dim = agent.task.observation_space.shape[0]
     obs = np.random.default_rng(2).uniform(-3, 3, (64, dim)).astype(np.float32)
     if name == "thesis-dqn":
@@ -147,7 +147,7 @@ def test_frame_fit_and_probe_recover_rotation_and_cable_labels(tiny_sac):
 def test_short_training_beats_a_random_policy():
     """A seeded 6,000-step SAC run must end far closer to unseen targets than random actions."""
     preset = _tiny("goal-sac", learning_starts=1000)
-    agent, episodes = train(preset, timesteps=6000, seed=0, progress=False)
+    agent, episodes = train_agent(preset, timesteps=6000, seed=0, progress=False)
     model = ConstantCurvature()
     targets = ReachableTargets(model).sample(np.random.default_rng(99), 50)
     trained = rollout_on_model(agent, model, targets, budget=100, stop_mm=0.0).errors(targets)

@@ -13,14 +13,11 @@ from numpy.testing import assert_allclose
 
 from tendonlab.control.base import ControllerError
 from tendonlab.control.feedback import FeedbackController
-from tendonlab.control.supervised import (
-    PRESETS,
-    NumpyMLP,
-    SupervisedController,
-    TrainConfig,
-    load_model,
-    train,
-)
+from tendonlab.control.learned.config import PRESETS
+from tendonlab.control.learned.controller import SupervisedController
+from tendonlab.control.learned.mlp import NumpyMLP
+from tendonlab.control.learned.model import load_model
+from tendonlab.control.learned.training import train_supervised
 from tendonlab.data import Dataset
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.canonical import canonical_step
@@ -42,7 +39,7 @@ def cc_dataset(step=0.25, noise=0.05, seed=0, model=None):
 def trained():
     data = cc_dataset()
     train_set, test_set = data.split(0.9, seed=1)
-    return train(train_set, FAST), test_set
+    return train_supervised(train_set, FAST), test_set
 
 
 def test_small_training_run_is_accurate(trained):
@@ -72,7 +69,7 @@ def test_outputs_are_valid_commands_by_construction(trained):
 def test_normalisation_comes_from_the_training_split_only():
     data = cc_dataset(step=1.0)
     cfg = replace(FAST, inverse_epochs=1, val_fraction=0.2)
-    result = train(data, cfg)
+    result = train_supervised(data, cfg)
     train_part, _ = data.split(0.8, seed=cfg.seed)
     assert_allclose(result.model.tip_norm.mean, train_part.tips.mean(axis=0))
     assert result.model.metadata["train_rows"] == len(train_part)
@@ -81,7 +78,7 @@ def test_normalisation_comes_from_the_training_split_only():
 def test_seeded_training_is_reproducible():
     data = cc_dataset(step=1.0)
     cfg = replace(FAST, inverse_epochs=3)
-    a, b = train(data, cfg).model, train(data, cfg).model
+    a, b = train_supervised(data, cfg).model, train_supervised(data, cfg).model
     pts = data.tips[:20]
     assert_allclose(a.inverse(pts), b.inverse(pts), atol=0)
 
@@ -167,7 +164,7 @@ def test_feedback_corrects_a_wrong_model():
 
 
 def test_residual_model_learns_from_300_rows():
-    from tendonlab.control.residual import load_residual, train_residual  # noqa: F401
+    from tendonlab.control.learned.residual import load_residual, train_residual  # noqa: F401
 
     truth = ConstantCurvature(cable_radius=5.6, length=112.0)
     data = cc_dataset(step=0.2, noise=0.1, model=truth)
@@ -184,7 +181,7 @@ def test_fine_tuning_on_a_new_structure(trained):
     result, _ = trained
     new = ConstantCurvature(cable_radius=6.5)
     small = cc_dataset(step=1.0, noise=0.05, model=new, seed=4)
-    tuned = train(small, replace(FAST, ridge=1e-3, val_fraction=0.0), init=result.model).model
+    tuned = train_supervised(small, replace(FAST, ridge=1e-3, val_fraction=0.0), init=result.model).model
     assert tuned.metadata["fine_tuned_from"] is not None
     targets = new.forward(np.random.default_rng(5).uniform(0, 8, (100, 3)) * np.array([1, 1, 0]))
     before = np.linalg.norm(new.forward(result.model.inverse(targets)) - targets, axis=1).mean()
@@ -195,7 +192,7 @@ def test_fine_tuning_on_a_new_structure(trained):
 def test_two_workers_share_one_optuna_study(tmp_path):
     import optuna
 
-    from tendonlab.control.tuning import make_storage
+    from tendonlab.control.learned.tuning import make_storage
 
     data = cc_dataset(step=1.0)
     path = tmp_path / "data.parquet"
@@ -268,3 +265,4 @@ def test_residual_model_through_the_cli_and_model_spec(tmp_path, capsys):
     d = ctrl.predict(targets)
     assert (d.min(axis=1) == 0).all() and (d <= 10).all()
     assert np.linalg.norm(truth.forward(d) - targets, axis=1).mean() < 0.5
+

@@ -23,7 +23,6 @@ def add_controller_option(parser, *, required: bool = True) -> None:
 def controller_from_args(args, robot=None):
     """The controller a SPEC names (learned and analytic kinds registered here, torch-free)."""
     import tendonlab.control.analytic  # noqa: F401  (registers cc)
-    import tendonlab.control.supervised  # noqa: F401  (registers model)
     from tendonlab.control import make_controller
 
     options = {"nearest": args.nearest, "max_distance": args.max_distance}

@@ -3,15 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 from tendonlab.cli._common import add_robot_options, print_json
+from tendonlab.control.rl.agents import DEFAULT_PRESET, PRESETS
 
 
 def register_train(inner) -> None:
-    from tendonlab.control.rl.agents import DEFAULT_PRESET, PRESETS
-
     presets = "; ".join(f"{name}: {p.description} ({p.timesteps:,} steps)" for name, p in PRESETS.items())
     p = inner.add_parser(
         "rl",
@@ -35,67 +32,10 @@ def register_train(inner) -> None:
 
 
 def _run(args) -> int:
-    import numpy as np
+    from tendonlab.control.rl.protocol import train_run  # lazy: matplotlib (keeps every command's start-up fast)
 
-    from tendonlab.cli._common import robot_from_args
-    from tendonlab.control.rl.agents import get_preset, train
-    from tendonlab.control.rl.controller import AgentController
-    from tendonlab.control.rl.env import thesis_target
-    from tendonlab.control.rl.evaluation import evaluate, plot_error_histogram, plot_learning_curve
-    from tendonlab.control.rl.targets import ReachableTargets
-    from tendonlab.data import now_iso
-
-    out = Path(args.out)
-    if (out / "agent.json").exists():
-        raise FileExistsError(f"--out {out} already holds an agent; choose a new folder")
-    if args.eval_targets < 1:
-        raise ValueError(f"--eval-targets must be >= 1, got {args.eval_targets}")
-    preset = get_preset(args.preset)
-    robot = robot_from_args(args)
-    out.mkdir(parents=True, exist_ok=True)
-    config = {
-        "command": "train rl",
-        "started": now_iso(),
-        "preset": preset.to_dict(),
-        "robot": args.robot,
-        "robot_describe": robot.describe(),
-        "timesteps": args.timesteps or preset.timesteps,
-        "seed": args.seed,
-        "eval_targets": args.eval_targets,
-    }
-    (out / "config.json").write_text(json.dumps(config, indent=2, default=str) + "\n")
-    agent, episodes = train(preset, robot=robot, timesteps=args.timesteps, seed=args.seed, progress=not args.no_progress)
-    agent.save(out)
-    with open(out / "episodes.csv", "w") as f:
-        f.write("episode,timestep,return,final_distance_mm,length\n")
-        for i, e in enumerate(episodes):
-            f.write(f"{i},{e.timestep},{e.ret:.6g},{e.final_mm:.6g},{e.length}\n")
-    plot_learning_curve(episodes, out / "learning_curve.png", title=f"{preset.name} on {args.robot}")
-
-    # Evaluation on the model robot, from home, on targets never used in training.
-    from tendonlab.robots import make_robot
-
-    controller = AgentController(agent)
-    eval_robot = make_robot("cc")
-    if agent.task.kind == "thesis":
-        targets = thesis_target()[None, :]
-        label = "the training target"
-    else:
-        model = eval_robot.model
-        targets = ReachableTargets(model, agent.task.n_cables, agent.task.max_displacement).sample(
-            np.random.default_rng(10_000 + args.seed), args.eval_targets
-        )
-        label = f"{args.eval_targets} random reachable targets (seed {10_000 + args.seed})"
-    results = evaluate(controller, eval_robot, targets, progress=not args.no_progress, desc="evaluate")
-    evaluation = {
-        "robot": "cc",
-        "targets": label,
-        "budget_steps": controller.budget,
-        "stop_mm": controller.stop_mm,
-        **results.summary(),
-        "training": agent.summary,
-    }
-    (out / "evaluation.json").write_text(json.dumps(evaluation, indent=2) + "\n")
-    plot_error_histogram({"cc model": results.errors}, out / "evaluation_errors.png", title=f"{preset.name}: final error on {label}")
-    print_json({"out": str(out), "training": agent.summary, "evaluation": {k: v for k, v in evaluation.items() if k != "training"}})
+    print_json(train_run(
+        args.preset, args.out, robot=args.robot, tracker=args.tracker, timesteps=args.timesteps, seed=args.seed,
+        eval_targets=args.eval_targets, progress=not args.no_progress,
+    ))
     return 0

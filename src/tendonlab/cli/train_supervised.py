@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import json
-from dataclasses import replace
-from pathlib import Path
-
 from tendonlab.cli._common import print_json
 
 
@@ -51,140 +47,12 @@ def register_train(inner) -> None:
 
 
 def run(args) -> int:
-    import numpy as np
+    from tendonlab.control.learned.runs import run_supervised  # lazy: matplotlib (keeps every command's start-up fast)
 
-    from tendonlab.control.supervised import PRESETS, THESIS_TRAIN_ROWS, load_model, train
-    from tendonlab.data import Dataset
-
-    out = Path(args.out)
-    if out.exists() and not args.overwrite and not args.tune_only:
-        raise ValueError(f"--out {out}: exists already; pass --overwrite to replace it")
-    dataset = Dataset.load(args.data, format=args.format)
-    config = PRESETS[args.preset]
-    changes = {"seed": args.seed}
-    if args.epochs is not None:
-        changes["inverse_epochs"] = args.epochs
-        if config.readout == "adam":
-            changes["forward_epochs"] = args.epochs
-    if args.val_fraction is not None:
-        changes["val_fraction"] = args.val_fraction
-    if args.refine is not None:
-        changes["refine"] = args.refine
-    config = replace(config, **changes)
-    notes = []
-
-    # The validation rows are split off first, so that --rows never borrows from them.
-    train_set, val_set = dataset.split(1.0 - config.val_fraction, seed=config.seed) if config.val_fraction > 0 else (dataset, None)
-    rows = args.rows
-    if rows is None and args.preset == "thesis":
-        rows = THESIS_TRAIN_ROWS
-        if rows > len(train_set):
-            notes.append(f"thesis preset: {THESIS_TRAIN_ROWS} training rows asked, the dataset has {len(train_set)} after the validation split; using all")
-            rows = None
-    if rows is not None:
-        if rows < 10 or rows > len(train_set):
-            raise ValueError(f"--rows {rows}: must be between 10 and the {len(train_set)} training rows")
-        pick = np.sort(np.random.default_rng(config.seed).permutation(len(train_set))[:rows])
-        train_set = train_set.subset(pick)
-
-    if args.residual:
-        return _run_residual(args, dataset, train_set, val_set, out, notes)
-    tuning = None
-    if args.tune:
-        from tendonlab.control.tuning import best_config, tune
-
-        study = tune(
-            train_set, args.tune, base=config, storage=args.storage, study_name=args.study,
-            sampler="random" if args.preset == "thesis" else "tpe", seed=config.seed,
-            progress=not args.no_progress, trial_epochs=args.trial_epochs,
-        )
-        tuning = {
-            "study": args.study,
-            "storage": args.storage or "memory",
-            "trials": len(study.trials),
-            "best_value_mm": study.best_value,
-            "best_params": study.best_params,
-        }
-        if args.tune_only:
-            print_json(tuning)
-            return 0
-        config = best_config(study, config)
-
-    init = load_model(args.init) if args.init else None
-    if init is not None and config.readout == "lstsq" and config.ridge < 1e-3:
-        # A small dataset of a new structure cannot pin down a wide least-squares readout alone.
-        config = replace(config, ridge=1e-3)
-        notes.append("fine-tuning: forward readout ridge raised to 1e-3")
-    result = train(train_set, config, progress=not args.no_progress, init=init, validation=val_set)
-    result.model.metadata["dataset_fingerprint"] = dataset.fingerprint()
-    result.model.metadata["dataset_path"] = str(args.data)
-    result.model.save(out, overwrite=args.overwrite)
-
-    run_dir = Path(args.run_dir) if args.run_dir else out.with_suffix(".run")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.json").write_text(json.dumps({
-        "command": "train supervised", "data": str(args.data), "preset": args.preset, "rows": len(train_set),
-        "validation_rows": 0 if val_set is None else len(val_set), "init": args.init, "config": config.to_dict(),
-        "tuning": tuning, "notes": notes,
-    }, indent=2) + "\n")
-    (run_dir / "history.json").write_text(json.dumps(result.history) + "\n")
-    metrics = {"train_seconds": round(result.seconds, 2), "validation": result.metrics, "model": str(out)}
-    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    plot_history(result.history, run_dir / "loss.png")
-    print_json({**metrics, "run_dir": str(run_dir), "notes": notes, "tuning": tuning})
-    return 0
-
-
-def plot_history(history: dict, path) -> Path:
-    """Loss curves of both networks (log scale), train and validation."""
-    from tendonlab.plotting import new_figure, save
-
-    fig = new_figure((7.2, 3.6))
-    for k, (net, unit) in enumerate((("inverse", "mm^2 (command)"), ("forward", "normalised tip"))):
-        ax = fig.add_subplot(1, 2, k + 1)
-        for split, style in (("train", "-"), ("val", "--")):
-            curve = history.get(f"{net}_{split}") or []
-            if curve:
-                ax.plot(range(1, len(curve) + 1), curve, style, label=split)
-        readout = {split: history.get(f"{net}_readout_{split}") for split in ("train", "val")}
-        readout = {k: v for k, v in readout.items() if v is not None}
-        if readout and not history.get(f"{net}_train"):
-            # No epochs: the output layer was solved in closed form; show its two losses as bars.
-            ax.bar(list(readout), list(readout.values()), color=["tab:blue", "tab:orange"][: len(readout)])
-            ax.set_xlabel("least-squares readout (no epochs)")
-        else:
-            for split, marker in (("train", "o"), ("val", "s")):
-                if split in readout:
-                    n = len(history.get(f"{net}_train") or [])
-                    ax.plot([max(n, 1)], [readout[split]], marker, label=f"{split} after least-squares readout")
-            ax.set_yscale("log")
-            ax.set_xlabel("epoch")
-        ax.set_ylabel(f"MSE [{unit}]")
-        ax.set_title(f"{net} network")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
-    return save(fig, path)
-
-
-def _run_residual(args, dataset, train_set, val_set, out, notes) -> int:
-    from dataclasses import asdict
-
-    from tendonlab.control.residual import ResidualConfig, train_residual
-    from tendonlab.control.supervised import evaluate_offline
-
-    if args.tune or args.init:
-        raise ValueError("--residual: --tune and --init apply to the pure network only")
-    config = ResidualConfig(seed=args.seed)
-    model = train_residual(train_set, config)
-    model.metadata["dataset_fingerprint"] = dataset.fingerprint()
-    model.save(out, overwrite=args.overwrite)
-    run_dir = Path(args.run_dir) if args.run_dir else out.with_suffix(".run")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    metrics = {"train_seconds": model.metadata["train_seconds"], "validation": evaluate_offline(model, val_set) if val_set is not None else {}, "model": str(out)}
-    (run_dir / "config.json").write_text(json.dumps({
-        "command": "train supervised --residual", "data": str(args.data), "rows": len(train_set),
-        "config": {**asdict(config), "ridges": list(config.ridges)}, "ridge_chosen": model.metadata["ridge"], "notes": notes,
-    }, indent=2) + "\n")
-    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    print_json({**metrics, "run_dir": str(run_dir)})
+    print_json(run_supervised(
+        args.data, args.out, data_format=args.format, run_dir=args.run_dir, preset=args.preset, seed=args.seed,
+        epochs=args.epochs, rows=args.rows, val_fraction=args.val_fraction, refine=args.refine, init=args.init,
+        tune_trials=args.tune, storage=args.storage, study=args.study, trial_epochs=args.trial_epochs,
+        tune_only=args.tune_only, residual=args.residual, overwrite=args.overwrite, progress=not args.no_progress,
+    ))
     return 0

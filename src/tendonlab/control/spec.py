@@ -35,7 +35,11 @@ def make_controller(spec: str, **options) -> Controller:
 
 
 #: Modules that register controller kinds when imported (kept lazy: torch loads only when needed).
-BUILTIN_KIND_MODULES: list[str] = ["tendonlab.control.rl.controller", "tendonlab.control.analytic", "tendonlab.control.supervised"]
+BUILTIN_KIND_MODULES: list[str] = ["tendonlab.control.rl.controller", "tendonlab.control.analytic"]
+#: Kinds named by their factory "module:function", imported on first use.
+BUILTIN_KIND_FACTORIES: dict[str, tuple[str, str]] = {
+    "model": ("tendonlab.control.learned.controller:model_controller", "learned inverse model: model:PATH.safetensors (option ?refine=K)"),
+}
 
 
 def _load_builtin_kinds() -> None:
@@ -43,3 +47,7 @@ def _load_builtin_kinds() -> None:
 
     for name in BUILTIN_KIND_MODULES:
         importlib.import_module(name)
+    for kind, (target, help) in BUILTIN_KIND_FACTORIES.items():
+        if kind not in _KINDS:
+            module, _, attr = target.partition(":")
+            register_controller_kind(kind, getattr(importlib.import_module(module), attr), help)

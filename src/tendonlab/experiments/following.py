@@ -266,7 +266,9 @@ def run_step(ctx: Context) -> StepResult:
     from dataclasses import replace
 
     from tendonlab.control.feedback import FeedbackController
-    from tendonlab.control.supervised import PRESETS, SupervisedController, train
+    from tendonlab.control.learned.config import PRESETS
+    from tendonlab.control.learned.controller import SupervisedController
+    from tendonlab.control.learned.training import train_supervised
     from tendonlab.robots import make_robot
     from tendonlab.trajectories import data_circle, onto_surface
 
@@ -278,7 +280,7 @@ def run_step(ctx: Context) -> StepResult:
 
     # ------------------------------------------------------------- simulated structures
     dataset = _structure1_dataset(ctx)
-    trained = train(dataset, config, progress=False)
+    trained = train_supervised(dataset, config, progress=False)
     model = trained.model
     metrics["sim_train_seconds"] = round(trained.seconds, 2)
     metrics["sim_train_rows"] = model.metadata["train_rows"]
@@ -303,7 +305,7 @@ def run_step(ctx: Context) -> StepResult:
         figures += _figures(ctx, res, f"sl_{structure}", f"SL model on simulated {structure}", thesis["figs"])
         if structure != "structure1":
             small = _small_dataset(spec, ctx.seed, fine_step)
-            tuned = train(small, replace(config, inverse_epochs=max(5, config.inverse_epochs // 2), ridge=1e-3, val_fraction=0.0), init=model).model
+            tuned = train_supervised(small, replace(config, inverse_epochs=max(5, config.inverse_epochs // 2), ridge=1e-3, val_fraction=0.0), init=model).model
             tuned_ctrl = SupervisedController(tuned, name=f"fine-tuned on {structure}", max_distance=None)
             with make_robot(spec, seed=ctx.seed) as robot:
                 ft = follow(tuned_ctrl, robot, circle, surface="auto")
@@ -318,7 +320,7 @@ def run_step(ctx: Context) -> StepResult:
 
         data = Dataset.load(ctx.data, format=ctx.data_format)
         train_set, test_set = data.split(0.9, seed=ctx.seed)
-        real = train(train_set, config, progress=False, validation=test_set)
+        real = train_supervised(train_set, config, progress=False, validation=test_set)
         twin = DataTwin(data)
         real_ctrl = SupervisedController(real.model, name="model (measured data)", max_distance=None)
         test = test_set.subset(np.arange(min(len(test_set), 500 if ctx.quick else 2000)))

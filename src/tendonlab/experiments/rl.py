@@ -134,7 +134,7 @@ def distinct_positions(tips: np.ndarray, decimals: int = 3) -> int:
 def _run(ctx: Context) -> StepResult:
     from dataclasses import replace
 
-    from tendonlab.control.rl.agents import get_preset, train
+    from tendonlab.control.rl.agents import get_preset, train_agent
     from tendonlab.control.rl.controller import AgentController
     from tendonlab.control.rl.evaluation import plot_learning_curve
     from tendonlab.experiments.following import plot_errors, plot_path
@@ -150,7 +150,7 @@ def _run(ctx: Context) -> StepResult:
 
     # ---- the thesis's DQN, shortened -----------------------------------------------------
     started = time.perf_counter()
-    dqn, dqn_episodes = train("thesis-dqn", timesteps=budget["dqn_steps"], seed=ctx.seed, progress=ctx.progress)
+    dqn, dqn_episodes = train_agent("thesis-dqn", timesteps=budget["dqn_steps"], seed=ctx.seed, progress=ctx.progress)
     dqn_train_s = time.perf_counter() - started
     plot_learning_curve(dqn_episodes, out / "thesis_dqn_learning.png", title="thesis-dqn (shortened)")
     dqn_ctrl = AgentController(dqn, name="thesis-dqn")
@@ -183,7 +183,7 @@ def _run(ctx: Context) -> StepResult:
     sac_preset = get_preset("goal-sac")
     if ctx.quick:
         sac_preset = replace(sac_preset, net_arch=QUICK_SAC["net_arch"], hyper={**sac_preset.hyper, **QUICK_SAC["hyper"]})
-    sac, sac_episodes = train(sac_preset, timesteps=budget["sac_steps"], seed=ctx.seed, progress=ctx.progress)
+    sac, sac_episodes = train_agent(sac_preset, timesteps=budget["sac_steps"], seed=ctx.seed, progress=ctx.progress)
     sac_train_s = time.perf_counter() - started
     plot_learning_curve(sac_episodes, out / "goal_sac_learning.png", title="goal-sac (shortened)")
     sac_ctrl = AgentController(sac, name="goal-sac")

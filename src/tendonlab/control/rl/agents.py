@@ -17,13 +17,13 @@ Presets
     measurement against TD3 and the thesis DQN (``docs/results-rl.md``).
 
 Checkpoints are folders: ``agent.json`` (preset, task, network, training summary, units,
-version) and ``policy.safetensors`` (the policy's weights); loading rebuilds the network from the
-JSON and loads the weights, with no pickle.
+version) and ``policy.safetensors`` (the policy's weights), read and written by
+:mod:`tendonlab.control.learned.checkpoint`; loading rebuilds the network from the JSON and loads
+the weights, with no pickle.
 """
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -31,12 +31,10 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab._version import __version__
+from tendonlab.control.learned.checkpoint import read_agent, write_agent
 from tendonlab.control.rl.mdp import ReachTask
 from tendonlab.control.rl.targets import FixedTarget, MixedTargets, ReachableTargets
-from tendonlab.jsonutil import to_jsonable
 
-FORMAT = "tendonlab-rl-agent"
-FORMAT_VERSION = 1
 ALGOS = ("dqn", "sac", "td3")
 
 
@@ -256,45 +254,28 @@ class Agent:
     # ----------------------------------------------------------------------- save / load
     def save(self, path) -> Path:
         """Write ``path/agent.json`` and ``path/policy.safetensors``; refuses to overwrite."""
-        from safetensors.torch import save_file
-
-        path = Path(path)
-        if (path / "agent.json").exists():
-            raise FileExistsError(f"agent folder {path} already holds an agent; choose a new folder")
-        path.mkdir(parents=True, exist_ok=True)
-        state = {k: v.detach().cpu().contiguous() for k, v in self.model.policy.state_dict().items()}
-        save_file(state, str(path / "policy.safetensors"))
+        state = {k: v.detach().cpu().contiguous().numpy() for k, v in self.model.policy.state_dict().items()}
         meta = {
-            "format": FORMAT,
-            "format_version": FORMAT_VERSION,
             "tendonlab": __version__,
             "units": {"lengths": "mm", "observation": "see task", "action": "see task"},
             "preset": self.preset.to_dict(),
             "summary": self.summary,
             "config": self.config,
         }
-        (path / "agent.json").write_text(json.dumps(meta, indent=2, default=to_jsonable) + "\n")
-        return path
+        return write_agent(path, meta, state)
 
     @classmethod
     def load(cls, path) -> "Agent":
-        from safetensors.torch import load_file
+        """The agent of a folder written by :meth:`save` (no pickle)."""
+        import torch
 
-        path = Path(path)
-        meta_file = path / "agent.json"
-        if not meta_file.exists():
-            raise FileNotFoundError(f"agent folder {path}: no agent.json (train one with `tendonlab train rl --out {path}`)")
-        meta = json.loads(meta_file.read_text())
-        if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
-            raise ValueError(
-                f"agent {path}: format {meta.get('format')!r} v{meta.get('format_version')}, expected {FORMAT!r} v{FORMAT_VERSION}"
-            )
+        meta, tensors = read_agent(path)
         p = dict(meta["preset"])
         p["net_arch"] = tuple(p["net_arch"])
         preset = AgentPreset(**p)
         env = _spaces_env(preset)
         model = _build(preset, env, seed=0)
-        model.policy.load_state_dict(load_file(str(path / "policy.safetensors")), strict=True)
+        model.policy.load_state_dict({k: torch.from_numpy(v) for k, v in tensors.items()}, strict=True)
         model.policy.set_training_mode(False)
         return cls(preset, model, summary=meta.get("summary", {}), config=meta.get("config", {}))
 
@@ -418,7 +399,7 @@ def training_env(preset: AgentPreset, robot=None, *, seed: int = 0, n_envs: int 
     return DummyVecEnv([lambda: env]), f"robot {robot.name}"
 
 
-def train(
+def train_agent(
     preset: AgentPreset | str = DEFAULT_PRESET,
     *,
     robot=None,

@@ -16,8 +16,6 @@ short grid; residuals are normalised by their training statistics, saved with th
 
 from __future__ import annotations
 
-import json
-import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -25,15 +23,18 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab.control.base import ControllerError
-from tendonlab.control.supervised import Normaliser, NumpyMLP
+from tendonlab.control.learned.checkpoint import RESIDUAL, pack_layers, unpack_layers, write_checkpoint
+from tendonlab.control.learned.mlp import Normaliser, NumpyMLP
+from tendonlab.kinematics.calibration import CalibratedModel, calibrate
+from tendonlab.kinematics.canonical import canonical_step
 from tendonlab.rails import Rails
-
-FORMAT = "tendonlab-residual"
-FORMAT_VERSION = 1
 
 
 @dataclass(frozen=True)
 class ResidualConfig:
+    """The correction network: ``width`` random tanh features scaled by ``init_scale``, the
+    ``ridges`` tried by cross-validation, ``refine`` Gauss-Newton steps at predict time, ``seed``."""
+
     width: int = 200
     init_scale: float = 1.5
     ridges: tuple = (1e-6, 1e-4, 1e-3, 1e-2, 1e-1)
@@ -42,7 +43,9 @@ class ResidualConfig:
 
 
 class ResidualModel:
-    """Calibrated prior plus correction; same interface as :class:`SupervisedModel`."""
+    """Calibrated prior plus correction; same interface as
+    :class:`~tendonlab.control.learned.model.SupervisedModel`: ``forward`` ``(N, n)`` mm ->
+    ``(N, 3)`` mm, ``jacobian`` ``(N, 3, n)``, ``inverse`` ``(N, 3)`` mm -> ``(N, n)`` mm."""
 
     def __init__(self, prior, correction: NumpyMLP, res_norm: Normaliser, rails: Rails, *, config: ResidualConfig, frame: str = "tracker", metadata: dict | None = None) -> None:
         self.prior = prior
@@ -57,18 +60,20 @@ class ResidualModel:
         return d * (2.0 / self.rails.max_displacement) - 1.0
 
     def forward(self, d) -> np.ndarray:
+        """Tips ``(N, 3)`` mm of commands ``(N, n)`` mm: prior plus correction."""
         arr = np.atleast_2d(np.asarray(d, dtype=float))
         tip = np.asarray(self.prior.forward(arr)) + self.correction(self._d_in(arr)) * self.res_norm.std + self.res_norm.mean
         return tip[0] if np.ndim(d) == 1 else tip
 
     def jacobian(self, d) -> np.ndarray:
+        """``(N, 3, n)`` d(tip)/d(command) (mm/mm) of :meth:`forward`."""
         arr = np.atleast_2d(np.asarray(d, dtype=float))
         J = np.asarray(self.prior.jacobian(arr)) + self.correction.jacobian(self._d_in(arr)) * self.res_norm.std[None, :, None] * (2.0 / self.rails.max_displacement)
         return J[0] if np.ndim(d) == 1 else J
 
     def inverse(self, targets, *, refine: int | None = None) -> np.ndarray:
-        from tendonlab.kinematics.canonical import canonical_step
-
+        """Commands ``(N, n)`` mm for targets ``(N, 3)`` mm: the prior's nearest reachable answer,
+        then ``refine`` Gauss-Newton steps on :meth:`forward` (default: the config's)."""
         p = np.atleast_2d(np.asarray(targets, dtype=float))
         d = np.asarray(self.prior.inverse(p, on_miss="project"))
         for _ in range(self.config.refine if refine is None else int(refine)):
@@ -78,6 +83,7 @@ class ResidualModel:
     inverse_raw = inverse
 
     def check_robot(self, robot) -> None:
+        """Refuse a robot with other cables or rails than the model was made for."""
         if robot.rails != self.rails:
             raise ControllerError(
                 f"residual model made for {self.rails.n_cables} cables on 0..{self.rails.max_displacement:g} mm rails; "
@@ -86,40 +92,24 @@ class ResidualModel:
 
     # -------------------------------------------------------------------------- files
     def save(self, path, *, overwrite: bool = False) -> Path:
-        from safetensors.numpy import save_file
-
-        path = Path(path)
-        if path.exists() and not overwrite:
-            raise ControllerError(f"{path}: exists already; not overwriting a model (choose another path)")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tensors = {}
-        for i, (W, b) in enumerate(self.correction.layers):
-            tensors[f"correction.{i}.weight"] = np.ascontiguousarray(W)
-            tensors[f"correction.{i}.bias"] = np.ascontiguousarray(b)
+        """One ``.safetensors`` file; refuses to replace an existing one unless ``overwrite``."""
         header = {
-            "format": FORMAT, "version": FORMAT_VERSION, "units": {"targets": "mm", "commands": "mm"},
+            "units": {"targets": "mm", "commands": "mm"},
             "frame": self.frame, "rails": self.rails.to_dict(), "config": {**asdict(self.config), "ridges": list(self.config.ridges)},
             "activation": self.correction.activation, "prior": self.prior.to_dict(),
             "residual_normalisation": self.res_norm.to_dict(), "metadata": self.metadata,
         }
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        save_file(tensors, str(tmp), metadata={"tendonlab": json.dumps(header)})
-        os.replace(tmp, path)
-        return path
+        return write_checkpoint(path, RESIDUAL, header, pack_layers("correction", self.correction.layers), overwrite=overwrite)
 
 
 def load_residual(path, header: dict, tensors: dict) -> ResidualModel:
-    from tendonlab.kinematics.calibration import CalibratedModel
-
-    layers, i = [], 0
-    while f"correction.{i}.weight" in tensors:
-        layers.append((tensors[f"correction.{i}.weight"], tensors[f"correction.{i}.bias"]))
-        i += 1
+    """The residual model of a checkpoint's header and tensors (read by
+    :func:`~tendonlab.control.learned.checkpoint.read_checkpoint`)."""
     cfg = dict(header["config"])
     cfg["ridges"] = tuple(cfg.get("ridges", ()))
     return ResidualModel(
         CalibratedModel.from_dict(header["prior"], where=str(path)),
-        NumpyMLP(layers, header.get("activation", "tanh")),
+        NumpyMLP(unpack_layers(tensors, "correction"), header.get("activation", "tanh")),
         Normaliser.from_dict(header["residual_normalisation"]),
         Rails(**header["rails"]),
         config=ResidualConfig(**cfg),
@@ -134,8 +124,6 @@ def _features(X: np.ndarray, A: np.ndarray, c: np.ndarray) -> np.ndarray:
 
 def train_residual(dataset, config: ResidualConfig | None = None, *, prior=None) -> ResidualModel:
     """Calibrate the prior on ``dataset`` (unless given) and fit the correction to its residuals."""
-    from tendonlab.kinematics.calibration import calibrate
-
     config = config or ResidualConfig()
     started = time.perf_counter()
     if prior is None:

@@ -16,7 +16,9 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from tendonlab.control.supervised import NetConfig, TrainConfig, evaluate_offline, train
+from tendonlab.control.learned.config import NetConfig, TrainConfig
+from tendonlab.control.learned.model import evaluate_offline
+from tendonlab.control.learned.training import train_supervised
 
 OBJECTIVE = "refined_command_error_mean_mm"
 
@@ -86,7 +88,7 @@ def tune(dataset, trials: int, *, base: TrainConfig | None = None, storage: str 
         cfg = suggest(trial, base)
         if trial_epochs is not None:
             cfg = replace(cfg, inverse_epochs=min(cfg.inverse_epochs, trial_epochs), forward_epochs=min(cfg.forward_epochs, trial_epochs))
-        result = train(train_set, cfg, validation=val_set)
+        result = train_supervised(train_set, cfg, validation=val_set)
         metrics = evaluate_offline(result.model, val_set)
         for key, value in metrics.items():
             trial.set_user_attr(key, value)

@@ -1,0 +1,111 @@
+"""What decides a supervised training run: the network and training configs, the named presets,
+and the constants of the refinement (all lengths mm)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+ACTIVATIONS = ("tanh", "silu", "gelu", "relu", "softplus")
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """One network: ``depth`` hidden layers of ``width`` units with ``activation``.
+
+    ``init_scale`` multiplies PyTorch's default initialisation of the first layer (a random-
+    feature network wants features that vary across the input range: 2-4).
+    """
+
+    depth: int = 2
+    width: int = 128
+    activation: str = "tanh"
+    init_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation {self.activation!r} is not one of {', '.join(ACTIVATIONS)}")
+        if int(self.depth) != self.depth or self.depth < 1 or int(self.width) != self.width or self.width < 1:
+            raise ValueError(f"depth and width must be integers >= 1, got depth={self.depth}, width={self.width}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that decides a training run (saved in the checkpoint and the run folder).
+
+    ``lr`` is Adam's learning rate, ``batch`` rows per mini-batch, ``ridge`` the relative ridge of
+    the closed-form readout, ``memory_scale`` mm of command, ``refine`` Gauss-Newton steps at
+    predict time.
+    """
+
+    inverse: NetConfig = field(default_factory=lambda: NetConfig(depth=2, width=96, activation="tanh"))
+    forward: NetConfig = field(default_factory=lambda: NetConfig(depth=1, width=1500, activation="tanh", init_scale=5.0))
+    inverse_epochs: int = 40
+    forward_epochs: int = 0
+    lr: float = 3e-3
+    batch: int = 512
+    weight_decay: float = 0.0
+    readout: str = "lstsq"  # forward output layer: "lstsq" (closed form) or "adam"
+    ridge: float = 1e-6
+    val_fraction: float = 0.1
+    refine: int = 3  # Gauss-Newton steps on the forward model at predict time
+    memory: bool = True  # keep the forward network's training residuals (see SupervisedModel)
+    memory_scale: float = 0.1  # mm of command: length scale of the residual memory's weights
+    starts: int = 3  # refinement starts: the inverse network's answer + the nearest training rows
+    seed: int = 0
+    # One torch thread: on a 2-core machine shared with other jobs, two OpenMP threads spin and
+    # wait on each other (measured: 40 epochs of the default in 5 s with 1 thread, 40-80 s with 2).
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.readout not in ("lstsq", "adam"):
+            raise ValueError(f"readout must be 'lstsq' or 'adam', got {self.readout!r}")
+        for name in ("inverse_epochs", "forward_epochs", "batch", "refine", "threads"):
+            value = getattr(self, name)
+            if int(value) != value or value < (1 if name in ("batch", "threads") else 0):
+                raise ValueError(f"{name} must be an integer >= {1 if name in ('batch', 'threads') else 0}, got {value}")
+        if not (self.lr > 0):
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+
+    def to_dict(self) -> dict:
+        """The config as plain JSON values (nested dicts for the two networks)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "TrainConfig":
+        """The inverse of :meth:`to_dict`."""
+        data = dict(data)
+        for key in ("inverse", "forward"):
+            if isinstance(data.get(key), dict):
+                data[key] = NetConfig(**data[key])
+        return cls(**data)
+
+
+#: Named recipes. ``thesis``: Algorithm 5 -- Adam, MSE, 2000 epochs, three hidden layers, no
+#: closed-form readout and no refinement (the open-loop network of the thesis).
+PRESETS: dict[str, TrainConfig] = {
+    "default": TrainConfig(),
+    "thesis": TrainConfig(
+        inverse=NetConfig(depth=3, width=64, activation="relu"),
+        forward=NetConfig(depth=3, width=64, activation="relu"),
+        inverse_epochs=2000,
+        forward_epochs=2000,
+        lr=1e-3,
+        batch=32,
+        readout="adam",
+        refine=0,
+    ),
+    "fast": TrainConfig(
+        inverse=NetConfig(depth=2, width=64, activation="tanh"),
+        forward=NetConfig(depth=1, width=600, activation="tanh", init_scale=5.0),
+        inverse_epochs=15,
+        refine=3,
+    ),
+}
+#: Training rows of the thesis (section 4.3): 29,600, the rest for testing.
+THESIS_TRAIN_ROWS = 29600
+#: Refinement: predicted misses below this are converged (mm); above RESTART_MM, restart from
+#: the nearest training rows.
+CONVERGED_MM = 1e-4
+RESTART_MM = 0.3

@@ -1,0 +1,77 @@
+"""The ``model:PATH`` controller: a learned model's inverse (refined) as commands.
+
+:func:`model_controller` is the factory of the controller SPEC ``model:PATH[?refine=K]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tendonlab.control.analytic import refuse_far
+from tendonlab.control.base import Controller, ControllerError
+from tendonlab.control.learned.model import SupervisedModel, load_model
+from tendonlab.control.learned.residual import ResidualModel
+from tendonlab.kinematics.reachability import check_targets
+
+
+class SupervisedController(Controller):
+    """A :class:`SupervisedModel` (or residual model) as a controller: targets ``(N, 3)`` mm ->
+    commands ``(N, n)`` mm, refused when the model's tip of the command is farther than
+    ``max_distance`` mm from the target (None: never refused)."""
+
+    def __init__(self, model: SupervisedModel | ResidualModel, *, refine: int | None = None, name: str = "model",
+                 max_distance: float | None = 10.0) -> None:
+        self.model = model
+        self.max_distance = max_distance
+        self.rails = model.rails
+        self.frame = model.frame
+        self.refine = refine
+        self.name = name
+
+    def predict(self, targets) -> np.ndarray:
+        """Commands ``(N, n)`` mm for targets ``(N, 3)`` mm (``(3,)`` gives ``(n,)``)."""
+        arr = np.asarray(targets, dtype=float)
+        pts = check_targets(np.atleast_2d(arr))
+        d = self.model.inverse(pts, refine=self.refine)
+        if self.max_distance is not None:
+            # The forward network's tip of the command: how far the target is from what it can reach.
+            refuse_far(pts, self.model.forward(d), self.max_distance, self.name)
+        return d[0] if arr.ndim == 1 else d
+
+    def jacobian(self, d) -> np.ndarray:
+        """``(N, 3, n)`` d(tip)/d(command) of the model (mm/mm)."""
+        return self.model.jacobian(d)
+
+    def forward(self, d) -> np.ndarray:
+        """The model's tips ``(N, 3)`` mm of commands ``(N, n)`` mm."""
+        return self.model.forward(d)
+
+    def check_robot(self, robot) -> None:
+        """Refuse a robot with other rails than the model's, or measured in another frame."""
+        self.model.check_robot(robot)
+        _check_frame(self, robot)
+
+
+def _check_frame(controller, robot) -> None:
+    frame = getattr(controller, "frame", None)
+    if frame and getattr(robot, "frame", frame) != frame:
+        raise ControllerError(
+            f"{controller.name} works in the {frame!r} frame; {robot.name} measures in the {robot.frame!r} frame "
+            "(a model trained on measured data drives the data twin or the bench; a simulated one a simulated robot)"
+        )
+
+
+def model_controller(argument: str | None, options: dict) -> Controller:
+    """The controller of the SPEC ``model:ARGUMENT``: ``ARGUMENT`` is ``PATH[?refine=K]``, a model
+    file; ``options`` may hold ``nearest`` (never refuse far targets) and ``max_distance`` (mm)."""
+    if not argument:
+        raise ControllerError("controller SPEC 'model': needs a checkpoint path, e.g. model:runs/sl/model.safetensors")
+    path, _, query = argument.partition("?")
+    refine = None
+    for item in filter(None, query.split("&")):
+        key, _, value = item.partition("=")
+        if key != "refine":
+            raise ControllerError(f"controller SPEC 'model:{argument}': unknown option {item!r} (known: refine=K)")
+        refine = int(value)
+    max_distance = None if options.get("nearest") else options.get("max_distance", 10.0)
+    return SupervisedController(load_model(path), refine=refine, name=f"model:{argument}", max_distance=max_distance)

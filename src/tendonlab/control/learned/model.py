@@ -1,0 +1,252 @@
+"""Learned inverse and forward models (thesis section 4.3, Algorithm 5), inference in numpy.
+
+A :class:`SupervisedModel` holds two small multilayer perceptrons trained on a
+:class:`~tendonlab.data.Dataset` (:func:`~tendonlab.control.learned.training.train_supervised`):
+
+* the **inverse** network, target ``(N, 3)`` mm -> commands ``(N, n)`` mm. Its output layer is
+  ``d = M * (sigmoid(r) - min_i sigmoid(r_i))`` (``M`` the rail): every output is on the rails and
+  its smallest cable is exactly at zero by construction, nothing is clipped afterwards.
+* the **forward** network, commands -> tip, used to refine the inverse's answer (``refine``
+  Gauss-Newton steps on the predicted tip, :func:`~tendonlab.kinematics.canonical.canonical_step`,
+  open loop: no measurement) and to give Jacobians for closed-loop feedback.
+
+Checkpoints (:meth:`SupervisedModel.save`, :func:`load_model`) are one ``.safetensors`` file:
+tensors plus a JSON header (config, normalisation, rails, frame, units, dataset fingerprint,
+version; :mod:`~tendonlab.control.learned.checkpoint`); loading never unpickles.
+:func:`load_model` reads either kind of model file, supervised or residual.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from tendonlab._version import __version__
+from tendonlab.control.base import ControllerError
+from tendonlab.control.learned.checkpoint import RESIDUAL, SUPERVISED, pack_layers, read_checkpoint, unpack_layers, write_checkpoint
+from tendonlab.control.learned.config import CONVERGED_MM, RESTART_MM, TrainConfig
+from tendonlab.control.learned.mlp import Normaliser, NumpyMLP
+from tendonlab.control.learned.residual import ResidualModel, load_residual
+from tendonlab.kinematics.base import as_batch
+from tendonlab.kinematics.canonical import canonical_step
+from tendonlab.rails import Rails
+
+
+class SupervisedModel:
+    """Trained inverse and forward networks with their normalisation, rails and frame.
+
+    ``inverse(targets)``: ``(N, 3)`` mm -> ``(N, n)`` mm canonical commands on the rails.
+    ``forward(d)``: ``(N, n)`` mm -> ``(N, 3)`` mm; ``jacobian(d)``: ``(N, 3, n)``.
+    Single ``(3,)`` / ``(n,)`` inputs give outputs without the batch axis.
+    """
+
+    def __init__(self, *, inverse_layers, forward_layers, config: TrainConfig, tip_norm: Normaliser, rails: Rails, frame: str,
+                 metadata: dict | None = None, memory: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        self.config = config
+        self.tip_norm = tip_norm
+        self.rails = rails
+        self.frame = frame
+        self.metadata = dict(metadata or {})
+        self._inv = NumpyMLP(inverse_layers, config.inverse.activation)
+        self._fwd = NumpyMLP(forward_layers, config.forward.activation)
+        self.memory = None
+        self._tree = None
+        self._tip_tree = None
+        if memory is not None:
+            self.set_memory(*memory)
+
+    # The residual memory: the forward network is smooth, the measured map is not everywhere
+    # (the ARM-Lab data has steps of several mm where the collection drifted). The model keeps
+    # the network's residuals at its training commands and adds their Gaussian-weighted mean
+    # near a command (weights exp(-(distance/scale)^2), fading to zero away from the data).
+    def set_memory(self, actions: np.ndarray, residuals: np.ndarray) -> None:
+        """Keep the residuals ``(N, 3)`` mm of the forward network at training commands ``(N, n)`` mm."""
+        from scipy.spatial import cKDTree
+
+        self.memory = (np.asarray(actions, dtype=float), np.asarray(residuals, dtype=float))
+        self._tree = cKDTree(self.memory[0])
+        # The training tips (network + residual): extra starting points of the refinement.
+        self._tip_tree = cKDTree(self._fwd(self._d_in(self.memory[0])) * self.tip_norm.std + self.tip_norm.mean + self.memory[1])
+
+    def _memory_term(self, d: np.ndarray) -> np.ndarray:
+        if self._tree is None:
+            return 0.0
+        h = self.config.memory_scale
+        dist, idx = self._tree.query(d, k=8, distance_upper_bound=3.0 * h)
+        w = np.where(np.isfinite(dist), np.exp(-((np.where(np.isfinite(dist), dist, 0.0) / h) ** 2)), 0.0)
+        idx = np.where(idx >= len(self.memory[0]), 0, idx)
+        r = self.memory[1][idx]  # (N, k, 3)
+        # The +0.05 pulls the correction towards zero where only far rows weigh in.
+        return np.einsum("nk,nkj->nj", w, r) / (w.sum(axis=1, keepdims=True) + 0.05)
+
+    @property
+    def n_cables(self) -> int:
+        """Number of cables ``n``."""
+        return self.rails.n_cables
+
+    # Inputs of both networks: targets normalised by the training statistics; commands mapped
+    # from 0..M to -1..1 (the rail is known, so no statistics are needed).
+    def _d_in(self, d: np.ndarray) -> np.ndarray:
+        return d * (2.0 / self.rails.max_displacement) - 1.0
+
+    def inverse_raw(self, targets) -> np.ndarray:
+        """The inverse network alone (no refinement): ``(N, 3)`` mm -> ``(N, n)`` mm."""
+        p, single = _points(targets)
+        r = self._inv((p - self.tip_norm.mean) / self.tip_norm.std)
+        s = 1.0 / (1.0 + np.exp(-r))
+        d = self.rails.max_displacement * (s - s.min(axis=1, keepdims=True))
+        return d[0] if single else d
+
+    def forward(self, d) -> np.ndarray:
+        """Predicted tips ``(N, 3)`` mm of commands ``(N, n)`` mm (network + residual memory)."""
+        arr, single = _commands(d, self.n_cables)
+        tip = self._fwd(self._d_in(arr)) * self.tip_norm.std + self.tip_norm.mean + self._memory_term(arr)
+        return tip[0] if single else tip
+
+    def jacobian(self, d) -> np.ndarray:
+        """``(N, 3, n)`` d(tip)/d(command) of the forward network (mm/mm) at commands ``(N, n)`` mm."""
+        arr, single = _commands(d, self.n_cables)
+        J = self._fwd.jacobian(self._d_in(arr)) * self.tip_norm.std[None, :, None] * (2.0 / self.rails.max_displacement)
+        return J[0] if single else J
+
+    def inverse(self, targets, *, refine: int | None = None) -> np.ndarray:
+        """Commands for targets: the inverse network, then ``refine`` Gauss-Newton steps on the
+        forward model's predicted tip (default: the trained config's ``refine``).
+
+        Where the refined command still misses the target on the model by more than
+        :data:`RESTART_MM`, the refinement is run again from the commands of the
+        ``config.starts - 1`` training rows whose tips are nearest the target, and the command
+        whose predicted tip is closest is kept: near a step in the measured map the network's
+        start can be caught on the wrong side. A step that makes the predicted error worse is
+        halved once, then refused.
+        """
+        p, single = _points(targets)
+        d = self.inverse_raw(p)
+        steps = self.config.refine if refine is None else int(refine)
+        if steps == 0:
+            return d[0] if single else d
+        d, err = self._refine(d, p, steps)
+        k = getattr(self.config, "starts", 1) - 1
+        again = err > RESTART_MM
+        if self._tip_tree is not None and k > 0 and again.any():
+            q = p[again]
+            _, idx = self._tip_tree.query(q, k=k)
+            starts = self.memory[0][np.asarray(idx).reshape(len(q), k)].reshape(-1, self.n_cables)
+            D, E = self._refine(starts, np.repeat(q, k, axis=0), steps)
+            D, E = D.reshape(len(q), k, -1), E.reshape(len(q), k)
+            best = np.argmin(E, axis=1)
+            better = E[np.arange(len(q)), best] < err[again]
+            rows = np.flatnonzero(again)[better]
+            d[rows] = D[np.flatnonzero(better), best[better]]
+        return d[0] if single else d
+
+    def _refine(self, D: np.ndarray, P: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """Gauss-Newton on the forward model from commands ``D`` towards targets ``P``."""
+        D = D.copy()
+        tips = self.forward(D)
+        err = np.linalg.norm(tips - P, axis=1)
+        for _ in range(steps):
+            live = err > CONVERGED_MM
+            if not live.any():
+                break
+            Dl, Pl, tl, el = D[live], P[live], tips[live], err[live]
+            new = canonical_step(Dl, self.jacobian(Dl), Pl - tl, self.rails)
+            new_tips = self.forward(new)
+            new_err = np.linalg.norm(new_tips - Pl, axis=1)
+            worse = new_err > el
+            if worse.any():
+                half = 0.5 * (new[worse] + Dl[worse])
+                half = half - half.min(axis=1, keepdims=True)
+                half_tips = self.forward(half)
+                new[worse], new_tips[worse] = half, half_tips
+                new_err[worse] = np.linalg.norm(half_tips - Pl[worse], axis=1)
+                still = new_err > el
+                new[still], new_tips[still], new_err[still] = Dl[still], tl[still], el[still]
+            D[live], tips[live], err[live] = new, new_tips, new_err
+        return D, err
+
+    # -------------------------------------------------------------------------- files
+    def to_header(self) -> dict:
+        """The checkpoint's JSON header: format, version, units, frame, rails, config, normalisation."""
+        return SUPERVISED.stamp({
+            "tendonlab": __version__,
+            "units": {"targets": "mm", "commands": "mm"},
+            "frame": self.frame,
+            "rails": self.rails.to_dict(),
+            "config": self.config.to_dict(),
+            "tip_normalisation": self.tip_norm.to_dict(),
+            "metadata": self.metadata,
+        })
+
+    def save(self, path, *, overwrite: bool = False) -> Path:
+        """One ``.safetensors`` file; refuses to replace an existing one unless ``overwrite``."""
+        tensors = {**pack_layers("inverse", self._inv.layers), **pack_layers("forward", self._fwd.layers)}
+        if self.memory is not None:
+            tensors["memory.actions"] = self.memory[0]
+            tensors["memory.residuals"] = self.memory[1]
+        return write_checkpoint(path, SUPERVISED, self.to_header(), tensors, overwrite=overwrite)
+
+    def check_robot(self, robot) -> None:
+        """Refuse a robot with other cables or rails than the model was trained for."""
+        if robot.rails != self.rails:
+            raise ControllerError(
+                f"model trained for {self.rails.n_cables} cables on 0..{self.rails.max_displacement:g} mm rails; "
+                f"{robot.name} has {robot.rails.n_cables} cables on 0..{robot.rails.max_displacement:g} mm"
+            )
+
+
+def load_model(path) -> SupervisedModel | ResidualModel:
+    """Load a model file written by :meth:`SupervisedModel.save` or :meth:`ResidualModel.save`
+    (no pickle)."""
+    path = Path(path)
+    fmt, header, tensors = read_checkpoint(path)
+    if fmt == RESIDUAL:
+        return load_residual(path, header, tensors)
+
+    def layers(prefix: str):
+        out = unpack_layers(tensors, prefix)
+        if not out:
+            raise ControllerError(f"{path}: no {prefix} network in the file")
+        return out
+
+    rails = Rails(**header["rails"])
+    return SupervisedModel(
+        inverse_layers=layers("inverse"),
+        forward_layers=layers("forward"),
+        config=TrainConfig.from_dict(header["config"]),
+        tip_norm=Normaliser.from_dict(header["tip_normalisation"]),
+        rails=rails,
+        frame=header.get("frame", "base"),
+        metadata={**header.get("metadata", {}), "path": str(path), "format_version": header["version"]},
+        memory=(tensors["memory.actions"], tensors["memory.residuals"]) if "memory.actions" in tensors else None,
+    )
+
+
+def evaluate_offline(model: SupervisedModel | ResidualModel, dataset) -> dict:
+    """Errors on a dataset without a robot: command error of the inverse (raw and refined, mm)
+    and tip error of the forward network (mm), and the forward-predicted tip error of the inverse."""
+    raw = model.inverse_raw(dataset.tips)
+    refined = model.inverse(dataset.tips)
+    fwd = model.forward(dataset.actions)
+    return {
+        "rows": len(dataset),
+        "inverse_command_error_mean_mm": float(np.linalg.norm(raw - dataset.actions, axis=1).mean()),
+        "refined_command_error_mean_mm": float(np.linalg.norm(refined - dataset.actions, axis=1).mean()),
+        "forward_tip_error_mean_mm": float(np.linalg.norm(fwd - dataset.tips, axis=1).mean()),
+        "forward_tip_error_max_mm": float(np.linalg.norm(fwd - dataset.tips, axis=1).max()),
+        "refined_model_tip_error_mean_mm": float(np.linalg.norm(model.forward(refined) - dataset.tips, axis=1).mean()),
+    }
+
+
+def _points(p) -> tuple[np.ndarray, bool]:
+    return as_batch(p, 3, "targets (mm)")
+
+
+def _commands(d, n: int) -> tuple[np.ndarray, bool]:
+    arr = np.asarray(d, dtype=float)
+    single = arr.ndim == 1
+    arr = np.atleast_2d(arr)
+    if arr.ndim != 2 or arr.shape[1] != n:
+        raise ValueError(f"commands: expected shape (N, {n}) mm, got {np.shape(d)}")
+    return arr, single

@@ -1,0 +1,192 @@
+"""A training run of ``tendonlab train supervised``: which rows train, the fine-tuning rule, and the
+run folder (``config.json``, ``history.json``, ``metrics.json``, ``loss.png``) beside the model.
+
+:func:`run_supervised` is the whole run (optionally tuning first, or training the residual model
+instead); the pieces are public for scripts that want one of them.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+
+from tendonlab.control.learned.config import PRESETS, THESIS_TRAIN_ROWS, TrainConfig
+from tendonlab.control.learned.model import SupervisedModel, evaluate_offline, load_model
+from tendonlab.control.learned.residual import ResidualConfig, train_residual
+from tendonlab.control.learned.training import TrainResult, train_supervised
+from tendonlab.control.learned.tuning import best_config, tune
+from tendonlab.data import Dataset
+from tendonlab.plotting import new_figure, save
+
+#: Smallest readout ridge when fine-tuning a least-squares readout on a new dataset.
+FINE_TUNE_RIDGE = 1e-3
+
+
+def preset_config(preset: str, *, seed: int = 0, epochs: int | None = None, val_fraction: float | None = None,
+                  refine: int | None = None) -> TrainConfig:
+    """The config of a named preset with the run's seed and overrides (``epochs`` sets the inverse
+    network's epochs, and the forward network's too where that one trains by Adam)."""
+    config = PRESETS[preset]
+    changes: dict = {"seed": seed}
+    if epochs is not None:
+        changes["inverse_epochs"] = epochs
+        if config.readout == "adam":
+            changes["forward_epochs"] = epochs
+    if val_fraction is not None:
+        changes["val_fraction"] = val_fraction
+    if refine is not None:
+        changes["refine"] = refine
+    return replace(config, **changes)
+
+
+def select_rows(dataset: Dataset, config: TrainConfig, *, rows: int | None = None, thesis: bool = False) -> tuple[Dataset, Dataset | None, list[str]]:
+    """``(train_set, validation_set or None, notes)``.
+
+    The validation rows (``config.val_fraction``, seeded) are split off first, so that ``rows``
+    never borrows from them; ``rows`` then takes a seeded subset of the training part (10 or more,
+    at most all of it). ``thesis``: without ``rows``, the thesis's 29,600 training rows where the
+    dataset has them (all rows otherwise, with a note).
+    """
+    notes: list[str] = []
+    train_set, val_set = dataset.split(1.0 - config.val_fraction, seed=config.seed) if config.val_fraction > 0 else (dataset, None)
+    if rows is None and thesis:
+        rows = THESIS_TRAIN_ROWS
+        if rows > len(train_set):
+            notes.append(f"thesis preset: {THESIS_TRAIN_ROWS} training rows asked, the dataset has {len(train_set)} after the validation split; using all")
+            rows = None
+    if rows is not None:
+        if rows < 10 or rows > len(train_set):
+            raise ValueError(f"--rows {rows}: must be between 10 and the {len(train_set)} training rows")
+        pick = np.sort(np.random.default_rng(config.seed).permutation(len(train_set))[:rows])
+        train_set = train_set.subset(pick)
+    return train_set, val_set, notes
+
+
+def fine_tuning_config(config: TrainConfig, init: SupervisedModel | None) -> tuple[TrainConfig, list[str]]:
+    """The config for fine-tuning ``init`` (None: ``config`` as it is) and the notes on changes.
+
+    A small dataset of a new structure cannot pin down a wide least-squares readout alone: its
+    ridge is raised to at least :data:`FINE_TUNE_RIDGE`.
+    """
+    if init is not None and config.readout == "lstsq" and config.ridge < FINE_TUNE_RIDGE:
+        return replace(config, ridge=FINE_TUNE_RIDGE), ["fine-tuning: forward readout ridge raised to 1e-3"]
+    return config, []
+
+
+def write_run(run_dir, result: TrainResult, *, record: dict, model_path) -> dict:
+    """Write the run folder of a training run: ``config.json`` (``record``), ``history.json`` (loss
+    curves), ``metrics.json`` (validation, returned) and ``loss.png``."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.json").write_text(json.dumps(record, indent=2) + "\n")
+    (run_dir / "history.json").write_text(json.dumps(result.history) + "\n")
+    metrics = {"train_seconds": round(result.seconds, 2), "validation": result.metrics, "model": str(model_path)}
+    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    plot_history(result.history, run_dir / "loss.png")
+    return metrics
+
+
+def plot_history(history: dict, path) -> Path:
+    """Loss curves of both networks (log scale), train and validation."""
+    fig = new_figure((7.2, 3.6))
+    for k, (net, unit) in enumerate((("inverse", "mm^2 (command)"), ("forward", "normalised tip"))):
+        ax = fig.add_subplot(1, 2, k + 1)
+        for split, style in (("train", "-"), ("val", "--")):
+            curve = history.get(f"{net}_{split}") or []
+            if curve:
+                ax.plot(range(1, len(curve) + 1), curve, style, label=split)
+        readout = {split: history.get(f"{net}_readout_{split}") for split in ("train", "val")}
+        readout = {k: v for k, v in readout.items() if v is not None}
+        if readout and not history.get(f"{net}_train"):
+            # No epochs: the output layer was solved in closed form; show its two losses as bars.
+            ax.bar(list(readout), list(readout.values()), color=["tab:blue", "tab:orange"][: len(readout)])
+            ax.set_xlabel("least-squares readout (no epochs)")
+        else:
+            for split, marker in (("train", "o"), ("val", "s")):
+                if split in readout:
+                    n = len(history.get(f"{net}_train") or [])
+                    ax.plot([max(n, 1)], [readout[split]], marker, label=f"{split} after least-squares readout")
+            ax.set_yscale("log")
+            ax.set_xlabel("epoch")
+        ax.set_ylabel(f"MSE [{unit}]")
+        ax.set_title(f"{net} network")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    return save(fig, path)
+
+
+def run_supervised(data, out, *, data_format: str | None = None, run_dir=None, preset: str = "default", seed: int = 0,
+                   epochs: int | None = None, rows: int | None = None, val_fraction: float | None = None, refine: int | None = None,
+                   init=None, tune_trials: int = 0, storage: str | None = None, study: str = "tendonlab-supervised",
+                   trial_epochs: int | None = None, tune_only: bool = False, residual: bool = False, overwrite: bool = False,
+                   progress: bool = True) -> dict:
+    """Train on the dataset file ``data`` and write the model file ``out`` and its run folder
+    (default: ``out`` with ``.run`` for its suffix); returns the run's report (validation metrics
+    in mm, run folder, notes, tuning).
+
+    ``tune_trials``: Optuna trials first (``storage``/``study`` share them between processes),
+    then train the best config; ``tune_only``: only the trials, the report is the tuning's.
+    ``init``: a model file to fine-tune. ``residual``: train the residual model instead.
+    """
+    out = Path(out)
+    if out.exists() and not overwrite and not tune_only:
+        raise ValueError(f"--out {out}: exists already; pass --overwrite to replace it")
+    dataset = Dataset.load(data, format=data_format)
+    config = preset_config(preset, seed=seed, epochs=epochs, val_fraction=val_fraction, refine=refine)
+    train_set, val_set, notes = select_rows(dataset, config, rows=rows, thesis=preset == "thesis")
+    run_dir = Path(run_dir) if run_dir else out.with_suffix(".run")
+    if residual:
+        if tune_trials or init:
+            raise ValueError("--residual: --tune and --init apply to the pure network only")
+        return _run_residual(data, dataset, train_set, val_set, out, run_dir, notes, seed=seed, overwrite=overwrite)
+    tuning = None
+    if tune_trials:
+        found = tune(
+            train_set, tune_trials, base=config, storage=storage, study_name=study,
+            sampler="random" if preset == "thesis" else "tpe", seed=config.seed,
+            progress=progress, trial_epochs=trial_epochs,
+        )
+        tuning = {
+            "study": study,
+            "storage": storage or "memory",
+            "trials": len(found.trials),
+            "best_value_mm": found.best_value,
+            "best_params": found.best_params,
+        }
+        if tune_only:
+            return tuning
+        config = best_config(found, config)
+
+    start = load_model(init) if init else None
+    config, more = fine_tuning_config(config, start)
+    notes += more
+    result = train_supervised(train_set, config, progress=progress, init=start, validation=val_set)
+    result.model.metadata["dataset_fingerprint"] = dataset.fingerprint()
+    result.model.metadata["dataset_path"] = str(data)
+    result.model.save(out, overwrite=overwrite)
+    record = {
+        "command": "train supervised", "data": str(data), "preset": preset, "rows": len(train_set),
+        "validation_rows": 0 if val_set is None else len(val_set), "init": init, "config": config.to_dict(),
+        "tuning": tuning, "notes": notes,
+    }
+    metrics = write_run(run_dir, result, record=record, model_path=out)
+    return {**metrics, "run_dir": str(run_dir), "notes": notes, "tuning": tuning}
+
+
+def _run_residual(data, dataset, train_set, val_set, out: Path, run_dir: Path, notes: list[str], *, seed: int, overwrite: bool) -> dict:
+    config = ResidualConfig(seed=seed)
+    model = train_residual(train_set, config)
+    model.metadata["dataset_fingerprint"] = dataset.fingerprint()
+    model.save(out, overwrite=overwrite)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    metrics = {"train_seconds": model.metadata["train_seconds"], "validation": evaluate_offline(model, val_set) if val_set is not None else {},
+               "model": str(out)}
+    (run_dir / "config.json").write_text(json.dumps({
+        "command": "train supervised --residual", "data": str(data), "rows": len(train_set),
+        "config": {**asdict(config), "ridges": list(config.ridges)}, "ridge_chosen": model.metadata["ridge"], "notes": notes,
+    }, indent=2) + "\n")
+    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    return {**metrics, "run_dir": str(run_dir)}

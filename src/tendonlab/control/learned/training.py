@@ -1,0 +1,215 @@
+"""Training of the supervised models in PyTorch (thesis section 4.3, Algorithm 5).
+
+Inputs and outputs are normalised with statistics of the training split only (saved with the
+model), Adam on mini-batches with a cosine learning-rate schedule, MSE loss; the forward network's
+output layer is then solved in closed form (``readout="lstsq"``: linear least squares on the last
+hidden features, float64), which gives the accuracy the targets need in seconds instead of
+thousands of epochs. ``epochs=0`` with a wide single layer makes that a random-feature network.
+The thesis's own recipe is the ``thesis`` preset (:data:`~tendonlab.control.learned.config.PRESETS`).
+
+Torch is imported when training starts, not with this module.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from tendonlab.control.base import ControllerError
+from tendonlab.control.learned.config import NetConfig, TrainConfig
+from tendonlab.control.learned.mlp import Normaliser
+from tendonlab.control.learned.model import SupervisedModel, evaluate_offline
+from tendonlab.rails import Rails
+
+
+@dataclass
+class TrainResult:
+    """A training run: the model, its loss curves per epoch, validation metrics (mm), seconds."""
+
+    model: SupervisedModel
+    history: dict  # loss curves: {"inverse_train": [...], "inverse_val": [...], "forward_train": ..., ...}
+    metrics: dict
+    seconds: float
+
+
+def _torch_mlp(cfg: NetConfig, n_in: int, n_out: int, torch):
+    acts = {"tanh": torch.nn.Tanh, "silu": torch.nn.SiLU, "gelu": torch.nn.GELU, "relu": torch.nn.ReLU, "softplus": torch.nn.Softplus}
+    layers, width_in = [], n_in
+    for _ in range(cfg.depth):
+        layers += [torch.nn.Linear(width_in, cfg.width), acts[cfg.activation]()]
+        width_in = cfg.width
+    layers.append(torch.nn.Linear(width_in, n_out))
+    net = torch.nn.Sequential(*layers)
+    with torch.no_grad():
+        first = net[0]
+        first.weight.mul_(cfg.init_scale)
+        first.bias.mul_(cfg.init_scale)
+    return net
+
+
+def _to_layers(net) -> list[tuple[np.ndarray, np.ndarray]]:
+    import torch
+
+    return [(m.weight.detach().double().numpy().copy(), m.bias.detach().double().numpy().copy()) for m in net if isinstance(m, torch.nn.Linear)]
+
+
+def _from_layers(net, layers) -> None:
+    import torch
+
+    linears = [m for m in net if isinstance(m, torch.nn.Linear)]
+    if len(linears) != len(layers):
+        raise ControllerError(f"fine-tuning: the checkpoint has {len(layers)} layers, the config {len(linears)}")
+    with torch.no_grad():
+        for m, (W, b) in zip(linears, layers):
+            if tuple(m.weight.shape) != W.shape:
+                raise ControllerError(f"fine-tuning: layer shape {W.shape} in the checkpoint, {tuple(m.weight.shape)} in the config")
+            m.weight.copy_(torch.as_tensor(W, dtype=m.weight.dtype))
+            m.bias.copy_(torch.as_tensor(b, dtype=m.bias.dtype))
+
+
+def _adam(net, loss_fn, X, Y, Xv, Yv, *, epochs, lr, batch, weight_decay, generator, torch, bar=None, label=""):
+    """Mini-batch Adam with a cosine schedule; returns (train curve, val curve) per epoch."""
+    opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(epochs, 1), eta_min=lr * 0.01)
+    n = len(X)
+    train_curve, val_curve = [], []
+    for _ in range(epochs):
+        perm = torch.randperm(n, generator=generator)
+        total = 0.0
+        for j in range(0, n, batch):
+            idx = perm[j:j + batch]
+            opt.zero_grad()
+            loss = loss_fn(net(X[idx]), Y[idx])
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        sched.step()
+        train_curve.append(total / n)
+        if Xv is not None and len(Xv):
+            with torch.no_grad():
+                val_curve.append(float(loss_fn(net(Xv), Yv)))
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix_str(f"{label} loss {train_curve[-1]:.2e}")
+    return train_curve, val_curve
+
+
+def _lstsq_readout(net, X, Y, ridge, torch) -> None:
+    """Solve the output layer of ``net`` for inputs ``X`` and targets ``Y`` (float64 ridge)."""
+    with torch.no_grad():
+        H = net[:-1](X).double()
+        H1 = torch.cat([H, torch.ones(len(H), 1, dtype=torch.float64)], dim=1)
+        G = H1.T @ H1
+        G += ridge * torch.trace(G) / len(G) * torch.eye(len(G), dtype=torch.float64)
+        sol = torch.linalg.solve(G, H1.T @ Y.double())
+        net[-1].weight.copy_(sol[:-1].T.to(net[-1].weight.dtype))
+        net[-1].bias.copy_(sol[-1].to(net[-1].bias.dtype))
+
+
+def train_supervised(dataset, config: TrainConfig | None = None, *, progress: bool = False, init: SupervisedModel | None = None,
+                     validation=None) -> TrainResult:
+    """Train inverse and forward networks on ``dataset`` (a :class:`~tendonlab.data.Dataset`:
+    commands ``(N, n)`` mm, tips ``(N, 3)`` mm).
+
+    ``validation``: a dataset for the validation curves and metrics; default: a seeded
+    ``config.val_fraction`` split of ``dataset`` (statistics come from the training part only).
+    ``init``: a model to fine-tune (its normalisation and architecture are kept).
+    """
+    import torch
+
+    config = config or TrainConfig()
+    started = time.perf_counter()
+    torch.set_num_threads(max(1, min(config.threads, os.cpu_count() or 1)))
+    torch.manual_seed(config.seed)
+    generator = torch.Generator().manual_seed(config.seed)
+    if validation is None and config.val_fraction > 0 and len(dataset) >= 20:
+        train_set, validation = dataset.split(1.0 - config.val_fraction, seed=config.seed)
+    else:
+        train_set = dataset
+    limit = float(dataset.metadata.get("max_displacement", 10.0))
+    rails = Rails(dataset.n_cables, limit)
+    if init is not None:
+        if init.rails != rails:
+            raise ControllerError(f"fine-tuning: the model has rails {init.rails}, the dataset {rails}")
+        config = replace(config, inverse=init.config.inverse, forward=init.config.forward)
+        tip_norm = init.tip_norm
+    else:
+        tip_norm = Normaliser.fit(train_set.tips)
+    frame = str(dataset.metadata.get("frame", "base"))
+
+    dtype = torch.float32
+    P = torch.as_tensor((train_set.tips - tip_norm.mean) / tip_norm.std, dtype=dtype)
+    D = torch.as_tensor(train_set.actions, dtype=dtype)
+    Din = D * (2.0 / limit) - 1.0
+    if validation is not None and len(validation):
+        Pv = torch.as_tensor((validation.tips - tip_norm.mean) / tip_norm.std, dtype=dtype)
+        Dv = torch.as_tensor(validation.actions, dtype=dtype)
+        Dvin = Dv * (2.0 / limit) - 1.0
+    else:
+        Pv = Dv = Dvin = None
+
+    inv = _torch_mlp(config.inverse, 3, dataset.n_cables, torch)
+    fwd = _torch_mlp(config.forward, dataset.n_cables, 3, torch)
+    if init is not None:
+        _from_layers(inv, init._inv.layers)
+        _from_layers(fwd, init._fwd.layers)
+
+    def inv_out(r):
+        s = torch.sigmoid(r)
+        return limit * (s - s.min(dim=1, keepdim=True).values)
+
+    def inv_loss(r, d):  # MSE in mm^2 of the valid command
+        return ((inv_out(r) - d) ** 2).mean()
+
+    def fwd_loss(y, p):  # MSE of the normalised tip
+        return ((y - p) ** 2).mean()
+
+    total = config.inverse_epochs + (config.forward_epochs if config.readout == "adam" or config.forward_epochs else 0)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=max(total, 1), desc="train supervised", unit="epoch")
+    history = {}
+    history["inverse_train"], history["inverse_val"] = _adam(
+        inv, inv_loss, P, D, Pv, Dv, epochs=config.inverse_epochs, lr=config.lr, batch=config.batch,
+        weight_decay=config.weight_decay, generator=generator, torch=torch, bar=bar, label="inverse",
+    )
+    history["forward_train"], history["forward_val"] = _adam(
+        fwd, fwd_loss, Din, P, Dvin, Pv, epochs=config.forward_epochs, lr=config.lr, batch=config.batch,
+        weight_decay=config.weight_decay, generator=generator, torch=torch, bar=bar, label="forward",
+    )
+    if config.readout == "lstsq":
+        _lstsq_readout(fwd, Din, P, config.ridge, torch)
+        with torch.no_grad():
+            history["forward_readout_train"] = float(fwd_loss(fwd(Din), P))
+            if Pv is not None:
+                history["forward_readout_val"] = float(fwd_loss(fwd(Dvin), Pv))
+    if bar is not None:
+        if total == 0:
+            bar.update(1)
+        bar.close()
+    seconds = time.perf_counter() - started
+    metadata = {
+        "dataset_fingerprint": dataset.fingerprint(),
+        "train_fingerprint": train_set.fingerprint(),
+        "train_rows": len(train_set),
+        "validation_rows": 0 if validation is None else len(validation),
+        "dataset_source": str(dataset.metadata.get("source", "")),
+        "robot": str(dataset.metadata.get("robot", "")),
+        "structure": str(dataset.metadata.get("structure", "")),
+        "train_seconds": round(seconds, 2),
+        "fine_tuned_from": (init.metadata.get("path") or init.metadata.get("dataset_fingerprint")) if init is not None else None,
+    }
+    model = SupervisedModel(
+        inverse_layers=_to_layers(inv), forward_layers=_to_layers(fwd), config=config,
+        tip_norm=tip_norm, rails=rails, frame=frame, metadata=metadata,
+    )
+    if config.memory:
+        model.set_memory(train_set.actions, train_set.tips - model.forward(train_set.actions))
+    metrics = evaluate_offline(model, validation) if validation is not None and len(validation) else {}
+    return TrainResult(model, history, metrics, seconds)
+

@@ -1,0 +1,95 @@
+"""The protocol of ``tendonlab train rl``: train a preset, write the run folder, and evaluate the
+trained agent on the model robot from home, on targets never used in training.
+
+Run folder: ``config.json``, the agent (``agent.json`` + ``policy.safetensors``),
+``episodes.csv``, ``learning_curve.png``, ``evaluation.json`` and ``evaluation_errors.png``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from tendonlab.control.rl.agents import Agent, get_preset, train_agent
+from tendonlab.control.rl.controller import AgentController
+from tendonlab.control.rl.env import thesis_target
+from tendonlab.control.rl.evaluation import evaluate, plot_error_histogram, plot_learning_curve
+from tendonlab.control.rl.targets import ReachableTargets
+from tendonlab.data import now_iso
+from tendonlab.robots import make_robot
+
+#: Evaluation targets of a run with seed S are drawn with seed EVAL_SEED + S (apart from training's).
+EVAL_SEED = 10_000
+
+
+def evaluate_trained(agent: Agent, *, eval_targets: int = 200, seed: int = 0, progress: bool = False, histogram=None) -> dict:
+    """Evaluate ``agent`` on the noise-free model robot ``cc``, from home: the thesis agent on its
+    training target, a goal agent on ``eval_targets`` random reachable targets (seed
+    ``EVAL_SEED + seed``). Returns the evaluation record (errors in mm, steps, the training
+    summary); ``histogram``: a path for the figure of the final errors.
+    """
+    controller = AgentController(agent)
+    eval_robot = make_robot("cc")
+    if agent.task.kind == "thesis":
+        targets = thesis_target()[None, :]
+        label = "the training target"
+    else:
+        model = eval_robot.model
+        targets = ReachableTargets(model, agent.task.n_cables, agent.task.max_displacement).sample(
+            np.random.default_rng(EVAL_SEED + seed), eval_targets
+        )
+        label = f"{eval_targets} random reachable targets (seed {EVAL_SEED + seed})"
+    results = evaluate(controller, eval_robot, targets, progress=progress, desc="evaluate")
+    evaluation = {
+        "robot": "cc",
+        "targets": label,
+        "budget_steps": controller.budget,
+        "stop_mm": controller.stop_mm,
+        **results.summary(),
+        "training": agent.summary,
+    }
+    if histogram is not None:
+        plot_error_histogram({"cc model": results.errors}, histogram, title=f"{agent.preset.name}: final error on {label}")
+    return evaluation
+
+
+def train_run(preset: str, out, *, robot: str = "cc", tracker: str | None = None, timesteps: int | None = None, seed: int = 0,
+              eval_targets: int = 200, progress: bool = True) -> dict:
+    """Train ``preset`` on the robot SPEC ``robot`` (``seed`` seeds training and the robot's
+    non-idealities), write the run folder ``out`` (refused if it holds an agent) and evaluate the
+    agent (:func:`evaluate_trained`). Returns the report: folder, training summary, evaluation.
+    """
+    out = Path(out)
+    if (out / "agent.json").exists():
+        raise FileExistsError(f"--out {out} already holds an agent; choose a new folder")
+    if eval_targets < 1:
+        raise ValueError(f"--eval-targets must be >= 1, got {eval_targets}")
+    chosen = get_preset(preset)
+    options: dict = {"seed": seed}
+    if tracker:
+        options["tracker"] = tracker
+    driven = make_robot(robot, **options)
+    out.mkdir(parents=True, exist_ok=True)
+    config = {
+        "command": "train rl",
+        "started": now_iso(),
+        "preset": chosen.to_dict(),
+        "robot": robot,
+        "robot_describe": driven.describe(),
+        "timesteps": timesteps or chosen.timesteps,
+        "seed": seed,
+        "eval_targets": eval_targets,
+    }
+    (out / "config.json").write_text(json.dumps(config, indent=2, default=str) + "\n")
+    agent, episodes = train_agent(chosen, robot=driven, timesteps=timesteps, seed=seed, progress=progress)
+    agent.save(out)
+    with open(out / "episodes.csv", "w") as f:
+        f.write("episode,timestep,return,final_distance_mm,length\n")
+        for i, e in enumerate(episodes):
+            f.write(f"{i},{e.timestep},{e.ret:.6g},{e.final_mm:.6g},{e.length}\n")
+    plot_learning_curve(episodes, out / "learning_curve.png", title=f"{chosen.name} on {robot}")
+    evaluation = evaluate_trained(agent, eval_targets=eval_targets, seed=seed, progress=progress, histogram=out / "evaluation_errors.png")
+    (out / "evaluation.json").write_text(json.dumps(evaluation, indent=2) + "\n")
+    return {"out": str(out), "training": agent.summary, "evaluation": {k: v for k, v in evaluation.items() if k != "training"}}
