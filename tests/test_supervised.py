@@ -266,3 +266,56 @@ def test_residual_model_through_the_cli_and_model_spec(tmp_path, capsys):
     assert (d.min(axis=1) == 0).all() and (d <= 10).all()
     assert np.linalg.norm(truth.forward(d) - targets, axis=1).mean() < 0.5
 
+
+def test_loading_a_model_for_inference_does_not_import_torch(trained, tmp_path):
+    result, test = trained
+    path = result.model.save(tmp_path / "m.safetensors")
+    code = (
+        "import sys, numpy as np\n"
+        "from tendonlab.control.learned.controller import model_controller\n"
+        f"ctrl = model_controller({str(path)!r}, {{}})\n"
+        f"ctrl.predict(np.array({test.tips[:3].tolist()!r}))\n"
+        "print('torch' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "False"
+
+
+def test_checkpoint_files_name_their_format_and_newer_versions_are_refused(tmp_path):
+    from safetensors import safe_open
+
+    from tendonlab.control.learned.checkpoint import SUPERVISED, CheckpointFormat, read_checkpoint, write_checkpoint
+
+    path = write_checkpoint(tmp_path / "a.safetensors", SUPERVISED, {"frame": "base"}, {"w": np.eye(2)})
+    with safe_open(str(path), framework="numpy") as f:
+        header = __import__("json").loads(f.metadata()["tendonlab"])
+    assert list(header)[:2] == ["format", "version"] and header["format"] == "tendonlab-supervised"
+    fmt, back, tensors = read_checkpoint(path)
+    assert fmt == SUPERVISED and back["frame"] == "base" and np.array_equal(tensors["w"], np.eye(2))
+    newer = CheckpointFormat(SUPERVISED.name, SUPERVISED.version + 1, SUPERVISED.what)
+    write_checkpoint(tmp_path / "b.safetensors", newer, {}, {"w": np.eye(2)})
+    with pytest.raises(ControllerError, match="newer than this tendonlab reads"):
+        load_model(tmp_path / "b.safetensors")
+    other = CheckpointFormat("something-else", 1, "thing")
+    write_checkpoint(tmp_path / "c.safetensors", other, {}, {"w": np.eye(2)})
+    with pytest.raises(ControllerError, match="not a tendonlab supervised model"):
+        load_model(tmp_path / "c.safetensors")
+
+
+def test_run_rows_keep_the_validation_rows_apart_and_fine_tuning_raises_the_ridge(trained):
+    from tendonlab.control.learned.runs import fine_tuning_config, select_rows
+
+    result, _ = trained
+    data = cc_dataset(step=1.0)
+    _, val_all, _ = select_rows(data, FAST)
+    train_set, val_set, notes = select_rows(data, FAST, rows=50)
+    assert len(train_set) == 50 and val_set.fingerprint() == val_all.fingerprint() and notes == []
+    assert not set(map(tuple, train_set.tips)) & set(map(tuple, val_set.tips))
+    _, _, notes = select_rows(data, FAST, thesis=True)
+    assert any("29600" in note for note in notes)
+    with pytest.raises(ValueError, match="--rows 5: must be between 10"):
+        select_rows(data, FAST, rows=5)
+    tuned, notes = fine_tuning_config(FAST, result.model)
+    assert tuned.ridge == 1e-3 and notes
+    assert fine_tuning_config(FAST, None) == (FAST, [])
