@@ -13,14 +13,11 @@ from numpy.testing import assert_allclose
 
 from tendonlab.control.base import ControllerError
 from tendonlab.control.feedback import FeedbackController
-from tendonlab.control.supervised import (
-    PRESETS,
-    NumpyMLP,
-    SupervisedController,
-    TrainConfig,
-    load_model,
-    train,
-)
+from tendonlab.control.learned.config import PRESETS
+from tendonlab.control.learned.controller import SupervisedController
+from tendonlab.control.learned.mlp import NumpyMLP
+from tendonlab.control.learned.model import load_model
+from tendonlab.control.learned.training import train_supervised
 from tendonlab.data import Dataset
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.canonical import canonical_step
@@ -42,7 +39,7 @@ def cc_dataset(step=0.25, noise=0.05, seed=0, model=None):
 def trained():
     data = cc_dataset()
     train_set, test_set = data.split(0.9, seed=1)
-    return train(train_set, FAST), test_set
+    return train_supervised(train_set, FAST), test_set
 
 
 def test_small_training_run_is_accurate(trained):
@@ -72,7 +69,7 @@ def test_outputs_are_valid_commands_by_construction(trained):
 def test_normalisation_comes_from_the_training_split_only():
     data = cc_dataset(step=1.0)
     cfg = replace(FAST, inverse_epochs=1, val_fraction=0.2)
-    result = train(data, cfg)
+    result = train_supervised(data, cfg)
     train_part, _ = data.split(0.8, seed=cfg.seed)
     assert_allclose(result.model.tip_norm.mean, train_part.tips.mean(axis=0))
     assert result.model.metadata["train_rows"] == len(train_part)
@@ -81,7 +78,7 @@ def test_normalisation_comes_from_the_training_split_only():
 def test_seeded_training_is_reproducible():
     data = cc_dataset(step=1.0)
     cfg = replace(FAST, inverse_epochs=3)
-    a, b = train(data, cfg).model, train(data, cfg).model
+    a, b = train_supervised(data, cfg).model, train_supervised(data, cfg).model
     pts = data.tips[:20]
     assert_allclose(a.inverse(pts), b.inverse(pts), atol=0)
 
@@ -167,7 +164,7 @@ def test_feedback_corrects_a_wrong_model():
 
 
 def test_residual_model_learns_from_300_rows():
-    from tendonlab.control.residual import load_residual, train_residual  # noqa: F401
+    from tendonlab.control.learned.residual import load_residual, train_residual  # noqa: F401
 
     truth = ConstantCurvature(cable_radius=5.6, length=112.0)
     data = cc_dataset(step=0.2, noise=0.1, model=truth)
@@ -184,7 +181,7 @@ def test_fine_tuning_on_a_new_structure(trained):
     result, _ = trained
     new = ConstantCurvature(cable_radius=6.5)
     small = cc_dataset(step=1.0, noise=0.05, model=new, seed=4)
-    tuned = train(small, replace(FAST, ridge=1e-3, val_fraction=0.0), init=result.model).model
+    tuned = train_supervised(small, replace(FAST, ridge=1e-3, val_fraction=0.0), init=result.model).model
     assert tuned.metadata["fine_tuned_from"] is not None
     targets = new.forward(np.random.default_rng(5).uniform(0, 8, (100, 3)) * np.array([1, 1, 0]))
     before = np.linalg.norm(new.forward(result.model.inverse(targets)) - targets, axis=1).mean()
@@ -195,7 +192,7 @@ def test_fine_tuning_on_a_new_structure(trained):
 def test_two_workers_share_one_optuna_study(tmp_path):
     import optuna
 
-    from tendonlab.control.tuning import make_storage
+    from tendonlab.control.learned.tuning import make_storage
 
     data = cc_dataset(step=1.0)
     path = tmp_path / "data.parquet"
@@ -268,3 +265,57 @@ def test_residual_model_through_the_cli_and_model_spec(tmp_path, capsys):
     d = ctrl.predict(targets)
     assert (d.min(axis=1) == 0).all() and (d <= 10).all()
     assert np.linalg.norm(truth.forward(d) - targets, axis=1).mean() < 0.5
+
+
+def test_loading_a_model_for_inference_does_not_import_torch(trained, tmp_path):
+    result, test = trained
+    path = result.model.save(tmp_path / "m.safetensors")
+    code = (
+        "import sys, numpy as np\n"
+        "from tendonlab.control.learned.controller import model_controller\n"
+        f"ctrl = model_controller({str(path)!r}, {{}})\n"
+        f"ctrl.predict(np.array({test.tips[:3].tolist()!r}))\n"
+        "print('torch' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "False"
+
+
+def test_checkpoint_files_name_their_format_and_newer_versions_are_refused(tmp_path):
+    from safetensors import safe_open
+
+    from tendonlab.control.learned.checkpoint import SUPERVISED, CheckpointFormat, read_checkpoint, write_checkpoint
+
+    path = write_checkpoint(tmp_path / "a.safetensors", SUPERVISED, {"frame": "base"}, {"w": np.eye(2)})
+    with safe_open(str(path), framework="numpy") as f:
+        header = __import__("json").loads(f.metadata()["tendonlab"])
+    assert list(header)[:2] == ["format", "version"] and header["format"] == "tendonlab-supervised"
+    fmt, back, tensors = read_checkpoint(path)
+    assert fmt == SUPERVISED and back["frame"] == "base" and np.array_equal(tensors["w"], np.eye(2))
+    newer = CheckpointFormat(SUPERVISED.name, SUPERVISED.version + 1, SUPERVISED.what)
+    write_checkpoint(tmp_path / "b.safetensors", newer, {}, {"w": np.eye(2)})
+    with pytest.raises(ControllerError, match="newer than this tendonlab reads"):
+        load_model(tmp_path / "b.safetensors")
+    other = CheckpointFormat("something-else", 1, "thing")
+    write_checkpoint(tmp_path / "c.safetensors", other, {}, {"w": np.eye(2)})
+    with pytest.raises(ControllerError, match="not a tendonlab supervised model"):
+        load_model(tmp_path / "c.safetensors")
+
+
+def test_run_rows_keep_the_validation_rows_apart_and_fine_tuning_raises_the_ridge(trained):
+    from tendonlab.control.learned.runs import fine_tuning_config, select_rows
+
+    result, _ = trained
+    data = cc_dataset(step=1.0)
+    _, val_all, _ = select_rows(data, FAST)
+    train_set, val_set, notes = select_rows(data, FAST, rows=50)
+    assert len(train_set) == 50 and val_set.fingerprint() == val_all.fingerprint() and notes == []
+    assert not set(map(tuple, train_set.tips)) & set(map(tuple, val_set.tips))
+    _, _, notes = select_rows(data, FAST, thesis=True)
+    assert any("29600" in note for note in notes)
+    with pytest.raises(ValueError, match="--rows 5: must be between 10"):
+        select_rows(data, FAST, rows=5)
+    tuned, notes = fine_tuning_config(FAST, result.model)
+    assert tuned.ridge == 1e-3 and notes
+    assert fine_tuning_config(FAST, None) == (FAST, [])

@@ -1,7 +1,7 @@
 """Controller SPEC strings of the CLI: ``KIND[:ARGUMENT]``, one table (:data:`CONTROLLERS`).
 
 * ``cc``, ``cc:CALIBRATION.json``  analytic constant-curvature IK (:mod:`tendonlab.control.analytic`)
-* ``model:PATH[?refine=K]``        a learned inverse model (:mod:`tendonlab.control.supervised`)
+* ``model:PATH[?refine=K]``        a learned inverse model (:mod:`tendonlab.control.learned`)
 * ``agent:PATH``                   a trained RL agent (:mod:`tendonlab.control.rl.controller`)
 
 Each factory's module is imported only when its kind is built: ``make_controller("cc")``
@@ -26,12 +26,11 @@ CONTROLLERS = Registry(
         ),
         Kind(
             "model",
-            # The factory reads its own ``?refine=K`` from the argument (pass_unknown keeps it there).
-            "tendonlab.control.supervised:_model_kind",
+            "tendonlab.control.learned.controller:model_controller",
             "learned inverse model: model:PATH.safetensors (option ?refine=K)",
             argument=Option("PATH", help="a checkpoint, e.g. model:runs/sl/model.safetensors"),
             required=True,
-            pass_unknown=True,
+            options=(Option("refine", int, "Gauss-Newton refinement steps on the model's forward net"),),
         ),
         Kind(
             "agent",
