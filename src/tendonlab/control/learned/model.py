@@ -29,7 +29,8 @@ from tendonlab.control.learned.config import CONVERGED_MM, RESTART_MM, TrainConf
 from tendonlab.control.learned.mlp import Normaliser, NumpyMLP
 from tendonlab.control.learned.residual import ResidualModel, load_residual
 from tendonlab.kinematics.base import as_batch
-from tendonlab.kinematics.canonical import canonical_step
+from tendonlab.kinematics.canonical import canonical_step_rule, to_canonical
+from tendonlab.kinematics.solver import solve
 from tendonlab.rails import Rails
 
 
@@ -126,45 +127,27 @@ class SupervisedModel:
         steps = self.config.refine if refine is None else int(refine)
         if steps == 0:
             return d[0] if single else d
-        d, err = self._refine(d, p, steps)
-        k = getattr(self.config, "starts", 1) - 1
-        again = err > RESTART_MM
-        if self._tip_tree is not None and k > 0 and again.any():
-            q = p[again]
-            _, idx = self._tip_tree.query(q, k=k)
-            starts = self.memory[0][np.asarray(idx).reshape(len(q), k)].reshape(-1, self.n_cables)
-            D, E = self._refine(starts, np.repeat(q, k, axis=0), steps)
-            D, E = D.reshape(len(q), k, -1), E.reshape(len(q), k)
-            best = np.argmin(E, axis=1)
-            better = E[np.arange(len(q)), best] < err[again]
-            rows = np.flatnonzero(again)[better]
-            d[rows] = D[np.flatnonzero(better), best[better]]
-        return d[0] if single else d
+        k = self.config.starts - 1
+        restarts = None
+        if self._tip_tree is not None and k > 0:
 
-    def _refine(self, D: np.ndarray, P: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
-        """Gauss-Newton on the forward model from commands ``D`` towards targets ``P``."""
-        D = D.copy()
-        tips = self.forward(D)
-        err = np.linalg.norm(tips - P, axis=1)
-        for _ in range(steps):
-            live = err > CONVERGED_MM
-            if not live.any():
-                break
-            Dl, Pl, tl, el = D[live], P[live], tips[live], err[live]
-            new = canonical_step(Dl, self.jacobian(Dl), Pl - tl, self.rails)
-            new_tips = self.forward(new)
-            new_err = np.linalg.norm(new_tips - Pl, axis=1)
-            worse = new_err > el
-            if worse.any():
-                half = 0.5 * (new[worse] + Dl[worse])
-                half = half - half.min(axis=1, keepdims=True)
-                half_tips = self.forward(half)
-                new[worse], new_tips[worse] = half, half_tips
-                new_err[worse] = np.linalg.norm(half_tips - Pl[worse], axis=1)
-                still = new_err > el
-                new[still], new_tips[still], new_err[still] = Dl[still], tl[still], el[still]
-            D[live], tips[live], err[live] = new, new_tips, new_err
-        return D, err
+            def restarts(rows: np.ndarray) -> np.ndarray:
+                _, idx = self._tip_tree.query(p[rows], k=k)
+                return self.memory[0][np.asarray(idx).reshape(len(rows), k)]
+
+        result = solve(
+            lambda x, rows: self.forward(x) - p[rows],
+            d[:, None, :],
+            jacobian=lambda x, rows: self.jacobian(x),
+            project=to_canonical,
+            step=canonical_step_rule(self.rails),
+            max_iterations=steps,
+            tries=2,
+            tolerance=CONVERGED_MM,
+            restarts=restarts,
+            restart_above=RESTART_MM,
+        )
+        return result.solution[0] if single else result.solution
 
     # -------------------------------------------------------------------------- files
     def to_header(self) -> dict:
