@@ -96,7 +96,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="folder for results.json (and the trained agent)")
     args = ap.parse_args()
 
-    from tendonlab.control.rl.agents import Agent, train_agent
+    from tendonlab.control.rl.agents import Agent
+    from tendonlab.control.rl.training import train_agent
     from tendonlab.control.rl.controller import AgentController
     from tendonlab.control.rl.targets import ReachableTargets
     from tendonlab.experiments.rl import circle_targets, heldout_twin, random_targets, reachable_circle

@@ -35,7 +35,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="folder for results.json and figures")
     args = ap.parse_args()
 
-    from tendonlab.control.rl.agents import Agent, train_agent
+    from tendonlab.control.rl.agents import Agent
+    from tendonlab.control.rl.training import train_agent
     from tendonlab.control.rl.controller import AgentController
     from tendonlab.control.rl.env import thesis_target
     from tendonlab.experiments.following import plot_errors, plot_path

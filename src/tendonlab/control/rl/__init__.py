@@ -5,7 +5,8 @@
   ``tendonlab/GoalReach-v0``
 * :mod:`.vec_env`  the same MDP on a kinematic model, batched, for fast training
 * :mod:`.targets`  target samplers (fixed, reachable set, point sets)
-* :mod:`.agents`   presets (``thesis-dqn``, ``goal-sac``), training, save / load
+* :mod:`.agents`   presets (``thesis-dqn``, ``goal-sac``), the Agent, save / load
+* :mod:`.training` the environment a preset trains on and :func:`~.training.train_agent`
 * :mod:`.protocol` a training run of ``tendonlab train rl`` and the evaluation of its agent
 * :mod:`.controller` the ``agent:PATH`` controller (closed-loop rollouts on a robot)
 * :mod:`.frames`   the rotation between the agent's frame and a tracker frame

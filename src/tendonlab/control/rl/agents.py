@@ -24,8 +24,7 @@ the weights, with no pickle.
 
 from __future__ import annotations
 
-import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +32,7 @@ import numpy as np
 from tendonlab._version import __version__
 from tendonlab.control.learned.checkpoint import read_agent, write_agent
 from tendonlab.control.rl.mdp import ReachTask
-from tendonlab.control.rl.targets import FixedTarget, MixedTargets, ReachableTargets
+from tendonlab.control.rl.targets import ReachableTargets
 
 ALGOS = ("dqn", "sac", "td3")
 
@@ -189,7 +188,7 @@ def _policy_kwargs(preset: AgentPreset) -> dict:
     return {"net_arch": list(preset.net_arch), "activation_fn": torch.nn.ReLU}
 
 
-def _build(preset: AgentPreset, env, seed: int | None, *, verbose: int = 0):
+def build_model(preset: AgentPreset, env, seed: int | None, *, verbose: int = 0):
     cls = _algo_class(preset.algo)
     kwargs = dict(preset.hyper)
     if preset.algo == "dqn":
@@ -274,7 +273,7 @@ class Agent:
         p["net_arch"] = tuple(p["net_arch"])
         preset = AgentPreset(**p)
         env = _spaces_env(preset)
-        model = _build(preset, env, seed=0)
+        model = build_model(preset, env, seed=0)
         model.policy.load_state_dict({k: torch.from_numpy(v) for k, v in tensors.items()}, strict=True)
         model.policy.set_training_mode(False)
         return cls(preset, model, summary=meta.get("summary", {}), config=meta.get("config", {}))
@@ -311,133 +310,3 @@ def _spaces_env(preset: AgentPreset):
     task = preset.reach_task()
     model = ConstantCurvature(n_cables=task.n_cables, max_displacement=task.max_displacement)
     return ModelVecEnv(model, task, ReachableTargets(model, task.n_cables, task.max_displacement), n_envs=1, seed=0)
-
-
-# ------------------------------------------------------------------------------ training
-@dataclass
-class EpisodeLog:
-    """One finished training episode: when it ended, its return, final distance, length."""
-
-    timestep: int
-    ret: float
-    final_mm: float
-    length: int
-
-
-def _callbacks(total: int, progress: bool, episodes: list[EpisodeLog], max_episodes: int | None):
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class Recorder(BaseCallback):
-        """Logs each finished episode and draws the tqdm bar; stops after ``max_episodes``."""
-
-        def _on_training_start(self) -> None:
-            n = self.training_env.num_envs
-            self._ret = np.zeros(n)
-            self._len = np.zeros(n, dtype=int)
-            self._bar = None
-            if progress:
-                from tqdm import tqdm
-
-                self._bar = tqdm(total=total, desc="train rl", unit="step", smoothing=0.05)
-
-        def _on_step(self) -> bool:
-            rewards = self.locals["rewards"]
-            dones = self.locals["dones"]
-            infos = self.locals["infos"]
-            self._ret += rewards
-            self._len += 1
-            for i in np.flatnonzero(dones):
-                episodes.append(EpisodeLog(int(self.num_timesteps), float(self._ret[i]), float(infos[i].get("distance", np.nan)), int(self._len[i])))
-                self._ret[i] = 0.0
-                self._len[i] = 0
-            if self._bar is not None:
-                self._bar.update(self.training_env.num_envs)
-                if dones.any() and episodes:
-                    recent = episodes[-50:]
-                    self._bar.set_postfix(
-                        episodes=len(episodes), final_mm=f"{np.median([e.final_mm for e in recent]):.3g}", refresh=False
-                    )
-            if max_episodes is not None and len(episodes) >= max_episodes:
-                return False
-            return True
-
-        def _on_training_end(self) -> None:
-            if self._bar is not None:
-                self._bar.close()
-
-    return Recorder()
-
-
-def training_env(preset: AgentPreset, robot=None, *, seed: int = 0, n_envs: int | None = None):
-    """The environment a preset trains on: batched on the model for noise-free model robots,
-    else the robot itself (one episode at a time, every command through ``Robot.move``)."""
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    from tendonlab.control.rl.env import ReachEnv, _model_of, thesis_target
-    from tendonlab.control.rl.vec_env import ModelVecEnv
-    from tendonlab.robots import make_robot
-    from tendonlab.robots.simulated import SimulatedRobot
-
-    robot = robot if robot is not None else make_robot("cc")
-    task = preset.reach_task()
-    model = _model_of(robot)
-    if preset.targets == "fixed":
-        targets = FixedTarget(tuple(thesis_target(model)))
-    elif model is not None and preset.targets == "mixed":
-        targets = MixedTargets(model, task.n_cables, task.max_displacement)
-    elif model is not None:
-        targets = ReachableTargets(model, task.n_cables, task.max_displacement)
-    else:
-        raise ValueError(f"preset {preset.name} draws targets from a model; robot {robot.name} has none in its frame")
-    noise_free = isinstance(robot, SimulatedRobot) and all(
-        v == 0 for k, v in asdict(robot.nonideal).items() if k != "sag_direction"
-    )
-    if model is not None and noise_free:
-        return ModelVecEnv(model, task, targets, n_envs=n_envs or preset.n_envs, seed=seed), "batched model"
-    env = ReachEnv(robot, task, targets)
-    env.reset(seed=seed)
-    return DummyVecEnv([lambda: env]), f"robot {robot.name}"
-
-
-def train_agent(
-    preset: AgentPreset | str = DEFAULT_PRESET,
-    *,
-    robot=None,
-    timesteps: int | None = None,
-    seed: int = 0,
-    progress: bool = True,
-    threads: int | None = 1,
-) -> tuple[Agent, list[EpisodeLog]]:
-    """Train a preset; returns the agent and its episode log.
-
-    ``threads``: torch CPU threads for the run (1 is fastest for these small networks on a shared
-    machine); the previous setting is restored afterwards.
-    """
-    import torch
-
-    preset = get_preset(preset) if isinstance(preset, str) else preset
-    if timesteps is not None:
-        if timesteps < 1:
-            raise ValueError(f"timesteps must be >= 1, got {timesteps}")
-        preset = replace(preset, timesteps=int(timesteps))
-    env, where = training_env(preset, robot, seed=seed)
-    old_threads = torch.get_num_threads()
-    if threads:
-        torch.set_num_threads(threads)
-    try:
-        model = _build(preset, env, seed)
-        episodes: list[EpisodeLog] = []
-        started = time.perf_counter()
-        model.learn(total_timesteps=preset.timesteps, callback=_callbacks(preset.timesteps, progress, episodes, preset.max_episodes))
-        seconds = time.perf_counter() - started
-    finally:
-        torch.set_num_threads(old_threads)
-    summary = {
-        "timesteps": int(model.num_timesteps),
-        "episodes": len(episodes),
-        "wall_time_s": round(seconds, 2),
-        "trained_on": where,
-        "seed": seed,
-    }
-    agent = Agent(preset, model, summary=summary, config={"preset": preset.name, "seed": seed, "timesteps": preset.timesteps})
-    return agent, episodes

@@ -32,10 +32,9 @@ def thesis_target(model=None) -> np.ndarray:
     return np.asarray(model.forward(np.asarray(THESIS_TARGET_COMMAND_MM)), dtype=float)
 
 
-def _model_of(robot: Robot):
-    """The kinematic model behind a model-based robot in the base frame, else None."""
-    model = getattr(robot, "model", None)
-    return model if model is not None and robot.frame == "base" and hasattr(model, "forward") else None
+def base_frame_model(robot: Robot):
+    """The noise-free map behind a robot that measures in the base frame (the agent's), else None."""
+    return robot.model if robot.frame == "base" else None
 
 
 class ReachEnv(gym.Env):
@@ -73,7 +72,7 @@ class ReachEnv(gym.Env):
         if task.rails != self.robot.rails:
             raise ValueError(f"task rails {task.rails} do not match robot {self.robot.name} rails {self.robot.rails}")
         self.task = task
-        model = _model_of(self.robot)
+        model = base_frame_model(self.robot)
         if targets is None:
             if task.kind == "thesis":
                 targets = FixedTarget(tuple(thesis_target(model)))

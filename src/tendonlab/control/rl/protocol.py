@@ -12,11 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from tendonlab.control.rl.agents import Agent, get_preset, train_agent
+from tendonlab.control.rl.agents import Agent, get_preset
 from tendonlab.control.rl.controller import AgentController
 from tendonlab.control.rl.env import thesis_target
 from tendonlab.control.rl.evaluation import evaluate, plot_error_histogram, plot_learning_curve
 from tendonlab.control.rl.targets import ReachableTargets
+from tendonlab.control.rl.training import train_agent
 from tendonlab.data import now_iso
 from tendonlab.robots import make_robot
 
