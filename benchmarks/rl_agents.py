@@ -128,8 +128,8 @@ def main() -> None:
     results.append(_eval(ctrl, make_robot("cc"), on_surface, "model circle moved onto the reachable surface"))
     # Part of Algorithm 7's circle lies off the reachable set: no controller beats this floor.
     model = make_robot("cc").model
-    floor3 = reach_floor(model, circle)
-    floor2 = reach_floor(model, circle, canonical=True)
+    floor3 = reach_floor(model, circle.points)
+    floor2 = reach_floor(model, circle.points, canonical=True)
     results[0]["floor_any_command_mean_mm"] = round(float(floor3.mean()), 4)
     results[0]["floor_any_command_max_mm"] = round(float(floor3.max()), 4)
     results[0]["floor_canonical_mean_mm"] = round(float(floor2.mean()), 4)

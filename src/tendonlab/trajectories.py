@@ -25,6 +25,7 @@ import numpy as np
 from tendonlab.data import Dataset
 from tendonlab.data.tables import read_table
 from tendonlab.jsonutil import to_jsonable
+from tendonlab.kinematics.base import ForwardMap, KinematicModel
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.kinematics.reachability import ReachableSurface
@@ -158,11 +159,12 @@ def line(start, end, points: int = 100) -> Trajectory:
     return Trajectory(a + f * (b - a), {"kind": "line", "start": a.tolist(), "end": b.tolist(), "points": points})
 
 
-def model_circle(model=None, *, plane: float = 8.0, step: float = 0.5, points: int = 100, tol: float | None = None) -> Trajectory:
+def model_circle(model: ForwardMap | None = None, *, plane: float = 8.0, step: float = 0.5, points: int = 100, tol: float | None = None) -> Trajectory:
     """Algorithm 7: a circle through the model's workspace ``plane`` mm below its top.
 
-    ``model``: a kinematic model (default the nominal :class:`ConstantCurvature`), base frame with
-    z along the straight robot. The grid is every canonical action ``0..max`` at ``step`` (at least
+    ``model``: a forward map (default the nominal :class:`ConstantCurvature`), base frame with z
+    along the straight robot; the metadata records a kinematic model's ``to_dict()``, else the
+    map's type name (a data twin). The grid is every canonical action ``0..max`` at ``step`` (at least
     one cable at zero); the tips within ``tol`` (default ``step / 4`` mm) of the plane
     ``z = z_top - plane`` are "the saved points"; the circle has their centre and their mean
     distance from it as radius, in that plane. Raises :class:`TrajectoryError` when fewer than 6
@@ -188,7 +190,7 @@ def model_circle(model=None, *, plane: float = 8.0, step: float = 0.5, points: i
     meta = {
         "kind": "circle",
         "source": "model (Algorithm 7)",
-        "model": model.to_dict() if hasattr(model, "to_dict") else type(model).__name__,
+        "model": model.to_dict() if isinstance(model, KinematicModel) else type(model).__name__,
         "frame": "base",
         "plane_below_top_mm": plane,
         "grid_step_mm": step,

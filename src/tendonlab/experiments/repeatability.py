@@ -34,8 +34,14 @@ from typing import Callable
 import numpy as np
 
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
+from tendonlab.kinematics.constant_curvature import cable_layout
 from tendonlab.plotting import new_figure, save
+from tendonlab.rails import Rails
+from tendonlab.robots import make_robot
 from tendonlab.robots.base import Robot
+from tendonlab.robots.bench import BenchRobot
+from tendonlab.robots.simulated import SimulatedRobot
+from tendonlab.virtual.bench import VirtualBench
 
 #: The thesis's numbers (section 6.1): homing errors (mm), the box the homes fit in (mm), Table 6.1.
 THESIS = {
@@ -65,13 +71,11 @@ STRUCTURE_COLOURS = {"structure1": "tab:red", "structure2": "tab:green", "struct
 
 # ------------------------------------------------------------------------------ geometry
 def cable_angles(robot: Robot) -> np.ndarray:
-    """``(n,)`` rad: the cable angles of the robot's model, or the thesis layout (90 deg + 120 deg steps)."""
-    model = getattr(robot, "model", None)
-    angles = getattr(model, "cable_angles", None)
-    if angles is not None:
-        return np.asarray(angles, dtype=float)
-    n = robot.n_cables
-    return np.pi / 2 + 2 * np.pi * np.arange(n) / n
+    """``(n,)`` rad: a simulated robot's cable angles (its model's layout), else the thesis layout
+    (90 deg + 120 deg steps)."""
+    if isinstance(robot, SimulatedRobot):
+        return np.asarray(robot.cable_angles, dtype=float)
+    return cable_layout(robot.n_cables)
 
 
 def motion_command(angles: np.ndarray, direction: float, amplitude: float) -> np.ndarray:
@@ -121,6 +125,7 @@ class HomingResult:
 
     @property
     def errors(self) -> np.ndarray:
+        """``(N,)`` mm: distance of each home to the first one."""
         return np.linalg.norm(self.homes - self.first, axis=1)
 
     @property
@@ -130,6 +135,7 @@ class HomingResult:
         return pts.max(axis=0) - pts.min(axis=0)
 
     def summary(self) -> dict:
+        """Moves, mean / max / min / std of the homing errors and the box (mm, rounded)."""
         e = self.errors
         return {
             "moves": int(len(e)),
@@ -141,7 +147,7 @@ class HomingResult:
         }
 
 
-def random_moves(n: int, rails, rng: np.random.Generator) -> np.ndarray:
+def random_moves(n: int, rails: Rails, rng: np.random.Generator) -> np.ndarray:
     """``(n, n_cables)`` mm: uniform pulls on the rail made canonical (smallest at zero)."""
     d = rng.uniform(0.0, rails.max_displacement, (n, rails.n_cables))
     return np.round(d - d.min(axis=1, keepdims=True), 4)
@@ -184,9 +190,12 @@ class ShapeResult:
             self.line = fit_line(self.reference)
 
     def distances(self, motion: str) -> np.ndarray:
+        """``(k,)`` mm: distance of each marker after ``motion`` from the straight line (NaN if occluded)."""
         return line_distances(self.shapes[motion], self.line)
 
     def summary(self) -> dict:
+        """Mean and max marker distance per motion, their average, the reference's straightness
+        and the occluded markers (mm, rounded)."""
         per = {m: round(float(np.nanmean(self.distances(m))), 4) for m in self.shapes}
         worst = {m: round(float(np.nanmax(self.distances(m))), 4) for m in self.shapes}
         return {
@@ -296,17 +305,12 @@ def write_results(out: Path, homing: HomingResult, shape: ShapeResult | None, co
 
 
 def _structure_run(name: str, seed: int, moves: int) -> tuple[HomingResult, ShapeResult]:
-    from tendonlab.robots import make_robot
-
     seeds = iter(np.random.SeedSequence(seed).spawn(2))
     return run_experiment(lambda: make_robot(f"sim:{name}", seed=np.random.default_rng(next(seeds))), moves=moves, seed=seed)
 
 
 def _bench_run(seed: int, moves: int) -> tuple[HomingResult, ShapeResult, dict]:
     """Structure 1 behind the virtual bench: PLC on TCP (instant motors), tip over NatNet."""
-    from tendonlab.robots.bench import BenchRobot
-    from tendonlab.virtual.bench import VirtualBench
-
     with VirtualBench("sim:structure1", seed=seed, speed=None, frame_rate=500.0, keep_log=False) as bench:
         homing, shape = run_experiment(lambda: BenchRobot(bench.url, tracker=bench.natnet_spec), moves=moves, seed=seed)
         stats = bench.stats()

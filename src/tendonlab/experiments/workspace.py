@@ -2,32 +2,40 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
+from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.plotting import scatter3d
 
 
-def sample_workspace(model, step: float = 0.5, max_displacement: float | None = None):
-    """``(actions, tips)`` of the model on the full grid: ``(N, n)`` and ``(N, 3)`` mm."""
+def sample_workspace(model: ForwardMap, step: float = 0.5, max_displacement: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(actions, tips)`` of the model on the full grid: ``(N, n)`` and ``(N, 3)`` mm.
+
+    Every combination of ``0, step, ..., max_displacement`` (default the model's rail) on every
+    cable (Algorithm 7's grid, not only the canonical one).
+    """
     limit = model.rails.max_displacement if max_displacement is None else max_displacement
     actions = action_grid(model.rails.n_cables, step, limit, canonical=False)
     return actions, model.forward(actions)
 
 
 def extents(points: np.ndarray) -> dict:
+    """Per-axis ``min_mm``, ``max_mm`` and ``span_mm`` of points ``(N, 3)`` mm (rounded to um)."""
     lo, hi = points.min(axis=0), points.max(axis=0)
     return {"min_mm": lo.round(3).tolist(), "max_mm": hi.round(3).tolist(), "span_mm": (hi - lo).round(3).tolist()}
 
 
-def plot_workspace(points: np.ndarray, path, title: str = "Workspace of the constant-curvature model"):
+def plot_workspace(points: np.ndarray, path, title: str = "Workspace of the constant-curvature model") -> Path:
+    """3-D scatter of the workspace tips ``(N, 3)`` mm, coloured by z; saved as a PNG at ``path``."""
     return scatter3d(path, [(points, "", {"c": points[:, 2], "cmap": "viridis", "s": 1})], title=title)
 
 
 def _run(ctx: Context) -> StepResult:
-    from tendonlab.kinematics import ConstantCurvature
-
     model = ConstantCurvature()
     actions, tips = sample_workspace(model, step=0.5)
     plot_workspace(tips, ctx.path("fig4_3_model_workspace.png"))

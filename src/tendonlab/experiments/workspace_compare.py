@@ -28,10 +28,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from tendonlab.data import Dataset, DatasetError
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
 from tendonlab.geometry import RigidTransform
-from tendonlab.kinematics.calibration import calibrate
+from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.base import ForwardMap, KinematicModel
+from tendonlab.kinematics.calibration import Calibration, calibrate
+from tendonlab.plotting import new_figure, save, scatter3d
+from tendonlab.robots.twin import DataTwin
 
 THESIS = {"mean_mm": 2.93, "max_mm": 7.47, "source": "thesis section 6.2, Fig. 6.7"}
 #: Points drawn in the 3-D plots (a random subset beyond this; the statistics use every point).
@@ -48,10 +54,11 @@ class WorkspaceComparison:
     thesis_distances: np.ndarray  # (N,) mm
     rigid_errors: np.ndarray  # (N,) mm
     calibrated_errors: np.ndarray  # (N,) mm, calibrated model on every row
-    calibration: object = None
+    calibration: Calibration | None = None
     extra: dict = field(default_factory=dict)
 
     def method(self, key: str) -> dict:
+        """The summary's statistics row of one method (``"thesis"``, ``"rigid"``, ``"calibrated"``...)."""
         return next(m for m in self.summary["methods"] if m["key"] == key)
 
 
@@ -72,8 +79,6 @@ def _stats_row(key: str, method: str, distances: np.ndarray, **more) -> dict:
 
 def nearest_distances(points: np.ndarray, cloud: np.ndarray) -> np.ndarray:
     """Distance from each of ``points`` ``(N, 3)`` to the nearest point of ``cloud`` ``(M, 3)`` (mm)."""
-    from scipy.spatial import cKDTree
-
     dist, _ = cKDTree(np.asarray(cloud, dtype=float)).query(np.asarray(points, dtype=float))
     return dist
 
@@ -84,7 +89,7 @@ def highest_point_alignment(measured: np.ndarray, model: np.ndarray, axis: np.nd
     return measured[np.argmax(measured @ axis)] - model[np.argmax(model @ axis)]
 
 
-def _best_rigid(model, actions: np.ndarray, tips: np.ndarray):
+def _best_rigid(model: ForwardMap, actions: np.ndarray, tips: np.ndarray):
     """Rigid registration of the model's tips on the measured ones, over both cable handednesses."""
     n = actions.shape[1]
     best = None
@@ -98,16 +103,22 @@ def _best_rigid(model, actions: np.ndarray, tips: np.ndarray):
     return best
 
 
-def compare_workspaces(dataset, model=None, *, holdout: float = 0.1, seed: int = 0, calibration_base=None) -> WorkspaceComparison:
+def compare_workspaces(
+    dataset: Dataset,
+    model: ForwardMap | None = None,
+    *,
+    holdout: float = 0.1,
+    seed: int = 0,
+    calibration_base: ConstantCurvature | None = None,
+) -> WorkspaceComparison:
     """Compare a measured :class:`~tendonlab.data.Dataset` with a model's workspace (see module doc).
 
-    ``model``: anything with ``forward(d)`` (default the nominal constant-curvature model).
+    ``model``: a forward map, a model or a data twin (default the nominal constant-curvature
+    model); the summary records a kinematic model's ``to_dict()``, else the map's type name.
     ``holdout``: fraction of rows the calibration does not see; its errors are reported on them.
     ``calibration_base``: the :class:`ConstantCurvature` to calibrate (default: ``model`` if it is
     one, else the nominal model).
     """
-    from tendonlab.kinematics import ConstantCurvature
-
     if model is None:
         model = ConstantCurvature(max_displacement=dataset.rails.max_displacement)
     if len(dataset) < 10:
@@ -138,7 +149,7 @@ def compare_workspaces(dataset, model=None, *, holdout: float = 0.1, seed: int =
     else:
         held_err = calibrated_err
 
-    model_name = model.to_dict() if hasattr(model, "to_dict") else {"type": type(model).__name__}
+    model_name = model.to_dict() if isinstance(model, KinematicModel) else {"type": type(model).__name__}
     methods = [
         _stats_row(
             "thesis",
@@ -202,8 +213,6 @@ def _subset(n: int, limit: int, seed: int = 0) -> np.ndarray:
 
 def plot_overlay(result: WorkspaceComparison, path, *, title: str = "Measured vs model workspace") -> Path:
     """The two clouds after the thesis's highest-point alignment (cf. Fig. 6.6)."""
-    from tendonlab.plotting import scatter3d
-
     k = _subset(len(result.measured), _PLOT_POINTS)
     return scatter3d(
         path,
@@ -217,8 +226,6 @@ def plot_overlay(result: WorkspaceComparison, path, *, title: str = "Measured vs
 
 def plot_histogram(result: WorkspaceComparison, path) -> Path:
     """Distances of the thesis method next to the per-action errors (cf. Fig. 6.7)."""
-    from tendonlab.plotting import new_figure, save
-
     fig = new_figure((7.0, 4.4))
     ax = fig.add_subplot()
     series = [
@@ -240,8 +247,6 @@ def plot_histogram(result: WorkspaceComparison, path) -> Path:
 
 def plot_error_map(result: WorkspaceComparison, path, *, errors=None, label="calibrated per-action error") -> Path:
     """Each measured point coloured by its error (default: the calibrated model's)."""
-    from tendonlab.plotting import new_figure, save
-
     errors = result.calibrated_errors if errors is None else errors
     k = _subset(len(result.measured), _PLOT_POINTS)
     fig = new_figure((6.8, 5.6))
@@ -287,8 +292,6 @@ def table(summary: dict) -> str:
 
 # -------------------------------------------------------------------------- reproduce
 def _dataset_for(ctx: Context):
-    from tendonlab.data import Dataset
-
     if ctx.data is not None:
         return Dataset.load(ctx.data, format=ctx.data_format), str(ctx.data)
     return ctx.artifact("dataset_collection", "dataset"), "simulated structure 1 (dataset collection step)"
@@ -296,9 +299,6 @@ def _dataset_for(ctx: Context):
 
 def _twin_leaveout(dataset, seed: int, fraction: float = 0.1) -> dict | None:
     """Leave-out accuracy of the data twin; None when the dataset is not a grid."""
-    from tendonlab.data import DatasetError
-    from tendonlab.robots.twin import DataTwin
-
     held, kept = dataset.split(fraction, seed)
     try:
         twin = DataTwin(kept)

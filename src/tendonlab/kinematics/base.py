@@ -1,4 +1,17 @@
-"""What every kinematic model offers: displacements in, tip positions out, batch-first."""
+"""What kinematic models offer: displacements in, tip positions out, batch-first.
+
+Four interfaces, each a runtime-checkable :class:`typing.Protocol` (``isinstance`` tells whether
+an object offers it):
+
+* :class:`ForwardMap`: ``rails`` and ``forward``; anything that maps cable displacements to tips
+  (every model, and a data twin, whose measured map stands where a model's is expected);
+* :class:`KinematicModel`: a forward map with its Jacobian and a JSON description;
+* :class:`InvertibleModel`: a kinematic model with an inverse onto its canonical surface;
+* :class:`BackboneModel`: a kinematic model that also gives points along the backbone.
+
+:class:`~tendonlab.kinematics.ConstantCurvature` and
+:class:`~tendonlab.kinematics.calibration.CalibratedModel` offer all four.
+"""
 
 from __future__ import annotations
 
@@ -10,16 +23,68 @@ from tendonlab.rails import Rails
 
 
 @runtime_checkable
-class KinematicModel(Protocol):
-    """A forward map from cable displacements to tip positions.
+class ForwardMap(Protocol):
+    """A map from cable displacements to tip positions on given rails.
 
-    ``rails``: the travel limits the model is meant for.
+    ``rails``: the travel limits the map is meant for.
     ``forward(d)``: ``(N, n_cables)`` mm -> ``(N, 3)`` mm (a ``(n_cables,)`` input gives ``(3,)``).
     """
 
     rails: Rails
 
-    def forward(self, d) -> np.ndarray: ...
+    def forward(self, d) -> np.ndarray:
+        """Tip positions ``(N, 3)`` mm of displacements ``d`` ``(N, n_cables)`` mm."""
+        ...
+
+
+@runtime_checkable
+class KinematicModel(ForwardMap, Protocol):
+    """A forward map with its Jacobian and a JSON description.
+
+    ``jacobian(d)``: ``(N, n_cables)`` mm -> ``(N, 3, n_cables)`` mm/mm, d(tip)/d(displacements).
+    ``to_dict()``: the model's type and parameters, JSON-ready (for metadata and reports).
+    """
+
+    def jacobian(self, d) -> np.ndarray:
+        """d(tip)/d(displacements) ``(N, 3, n_cables)`` (mm/mm) at ``d`` ``(N, n_cables)`` mm."""
+        ...
+
+    def to_dict(self) -> dict:
+        """The model's type and parameters as a JSON-ready dict."""
+        ...
+
+
+@runtime_checkable
+class InvertibleModel(KinematicModel, Protocol):
+    """A kinematic model that can be inverted onto its canonical surface.
+
+    ``inverse(p, tol=, on_miss=)``: tips ``(N, 3)`` mm -> canonical displacements ``(N, n)`` mm
+    (smallest at zero); a tip more than ``tol`` mm off the reachable surface raises
+    :class:`WorkspaceError` (``on_miss="raise"``) or gives the nearest reachable point's
+    displacements (``on_miss="project"``). ``canonical(d)``: the same bend with the smallest
+    displacement at zero, ``(N, n)`` mm -> ``(N, n)`` mm.
+    """
+
+    def inverse(self, p, *, tol: float = 1e-3, on_miss: str = "raise") -> np.ndarray:
+        """Canonical displacements ``(N, n_cables)`` mm whose tips are ``p`` ``(N, 3)`` mm."""
+        ...
+
+    def canonical(self, d) -> np.ndarray:
+        """``(N, n_cables)`` mm: the same bend as ``d`` with the smallest displacement at zero."""
+        ...
+
+
+@runtime_checkable
+class BackboneModel(KinematicModel, Protocol):
+    """A kinematic model that gives points along the backbone, base to tip.
+
+    ``backbone(d, points)``: ``(N, n_cables)`` mm -> ``(N, points, 3)`` mm (the first point is
+    the base, the last the tip).
+    """
+
+    def backbone(self, d, points: int = 20) -> np.ndarray:
+        """``points`` points ``(N, points, 3)`` mm along the backbone of ``d`` ``(N, n_cables)`` mm."""
+        ...
 
 
 class WorkspaceError(ValueError):
@@ -37,3 +102,4 @@ def as_batch(values, width: int, what: str) -> tuple[np.ndarray, bool]:
     if arr.ndim != 2 or arr.shape[1] != width:
         raise ValueError(f"{what}: expected shape (N, {width}), got {np.shape(values)}")
     return arr, single
+

@@ -46,6 +46,15 @@ _FORWARD_BLOCK = 8192
 _RAIL_ROUNDOFF_MM = 1e-9
 
 
+def cable_layout(n_cables: int, offset: float = 0.0) -> np.ndarray:
+    """``(n,)`` rad: the angle of each cable about z, cable 1 first (see the module docstring).
+
+    ``psi_i = pi/2 + offset + 2*pi*(i-1)/n``; with ``offset = 0`` the thesis layout (90, 210 and
+    330 degrees for three cables).
+    """
+    return np.pi / 2 + offset + 2 * np.pi * np.arange(n_cables) / n_cables
+
+
 def _sinc(u: np.ndarray) -> np.ndarray:
     """sin(u)/u, exact at 0."""
     safe = np.where(u < _SMALL_U, 1.0, u)
@@ -109,9 +118,10 @@ class ConstantCurvature:
     @property
     def cable_angles(self) -> np.ndarray:
         """``(n,)`` angle of each cable about z (rad), cable 1 first."""
-        return np.pi / 2 + self.cable_angle_offset + 2 * np.pi * np.arange(self.n_cables) / self.n_cables
+        return cable_layout(self.n_cables, self.cable_angle_offset)
 
     def to_dict(self) -> dict:
+        """``{"type": "ConstantCurvature", **constructor parameters}`` (mm, rad), JSON-ready."""
         return {
             "type": "ConstantCurvature",
             "n_cables": int(self.n_cables),

@@ -7,12 +7,16 @@ the model or data the surface was built from.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from tendonlab.errors import DatasetError
+from tendonlab.kinematics.base import InvertibleModel
 from tendonlab.kinematics.canonical import canonical_step_rule, to_canonical
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.kinematics.solver import box_step, solve
+from tendonlab.rails import Rails
 
 __all__ = ["FLOOR_SHIFTS_MM", "ReachableSurface", "check_targets", "reach_floor"]
 
@@ -23,60 +27,95 @@ FLOOR_SHIFTS_MM = (0.0, 0.3, 1.0)
 class ReachableSurface:
     """The reachable set of a robot, for distances and nearest reachable points.
 
-    Two kinds:
+    Built from a dense sample of reachable tips ``tips`` ``(M, 3)`` mm (the measured data, or a
+    fine sampling of a twin or model), in one of two kinds:
 
-    * ``ReachableSurface.from_model(model)``: a model with ``inverse(p, on_miss="project")``
-      (constant curvature): the exact nearest point on the canonical surface.
-    * ``ReachableSurface.from_points(tips)``: a dense sample of reachable tips ``(M, 3)`` mm (the
-      measured data, or a fine sampling of a twin or model). The nearest reachable point is the
-      projection onto the plane fitted through the ``k`` nearest samples, which averages the
-      measurement noise of the samples and removes the grid's gaps; a target beyond the sampled
-      patch (outside the workspace) falls back to its nearest sample.
+    * a point sample (:meth:`from_points`): the nearest reachable point is the projection onto
+      the plane fitted through the ``k`` nearest samples, which averages the measurement noise
+      of the samples and removes the grid's gaps; a target beyond the sampled patch (outside the
+      workspace) falls back to its nearest sample;
+    * a forward map (:meth:`from_model`, :meth:`from_forward`): ``forward`` with the commands
+      ``actions`` ``(M, n)`` mm of the samples and the ``rails``; the nearest point is searched by
+      canonical Gauss-Newton on ``forward`` from the ``k`` nearest samples (and from
+      ``model_inverse(p, on_miss="project")``, a model's own projection, if given), with the
+      analytic ``jacobian`` if given, else finite differences.
     """
 
-    def __init__(self, *, model=None, tips: np.ndarray | None = None, k: int = 12, forward=None, actions=None, rails=None, jacobian=None) -> None:
-        if (model is None) == (tips is None):
-            raise ValueError("ReachableSurface: give exactly one of model= or tips=")
-        self.model = model
+    def __init__(
+        self,
+        *,
+        tips: np.ndarray,
+        k: int = 12,
+        forward: Callable[[np.ndarray], np.ndarray] | None = None,
+        actions: np.ndarray | None = None,
+        rails: Rails | None = None,
+        jacobian: Callable[[np.ndarray], np.ndarray] | None = None,
+        model_inverse: Callable[..., np.ndarray] | None = None,
+    ) -> None:
+        from scipy.spatial import cKDTree
+
         self.k = k
-        self._tree = None
+        self.tips = np.asarray(tips, dtype=float)
+        if self.tips.ndim != 2 or self.tips.shape[1] != 3 or len(self.tips) < k:
+            raise ValueError(f"ReachableSurface: tips must be (M >= {k}, 3) mm, got {self.tips.shape}")
         self.forward = forward
         self.actions = None if actions is None else np.asarray(actions, dtype=float)
         self.rails = rails
         self.jacobian = jacobian
-        if tips is not None:
-            from scipy.spatial import cKDTree
-
-            self.tips = np.asarray(tips, dtype=float)
-            if self.tips.ndim != 2 or self.tips.shape[1] != 3 or len(self.tips) < k:
-                raise ValueError(f"ReachableSurface: tips must be (M >= {k}, 3) mm, got {self.tips.shape}")
-            self._tree = cKDTree(self.tips)
+        self.model_inverse = model_inverse
+        if forward is None and any(v is not None for v in (actions, rails, jacobian, model_inverse)):
+            raise ValueError("ReachableSurface: actions=, rails=, jacobian= and model_inverse= need forward=")
+        if forward is not None:
+            if self.actions is None or rails is None:
+                raise ValueError("ReachableSurface: a forward-map surface needs the actions= of its tips and the rails=")
+            if self.actions.shape != (len(self.tips), rails.n_cables):
+                raise ValueError(
+                    f"ReachableSurface: actions must be ({len(self.tips)}, {rails.n_cables}) mm, one per tip, "
+                    f"got {self.actions.shape}"
+                )
+        self._tree = cKDTree(self.tips)
 
     @classmethod
-    def from_model(cls, model, *, step: float = 0.5, starts: int = 4) -> "ReachableSurface":
-        """The model's surface. With ``model.jacobian``, the nearest point is polished by
-        Gauss-Newton on the model (until the residual is normal to the surface) from the model's
-        own projection and from the ``starts`` nearest tips of the canonical grid at ``step`` mm,
-        keeping the best: the analytic projection alone can stop short near the straight pose."""
-        if not hasattr(model, "jacobian"):
-            return cls(model=model)
+    def from_model(cls, model: InvertibleModel, *, step: float = 0.5, starts: int = 4) -> "ReachableSurface":
+        """The exact canonical surface of an invertible model.
+
+        The nearest point is polished by Gauss-Newton on the model, with its analytic Jacobian
+        (until the residual is normal to the surface), from the model's own projection
+        (``inverse(p, on_miss="project")``) and from the ``starts`` nearest tips of the canonical
+        grid at ``step`` mm, keeping the best: the analytic projection alone can stop short near
+        the straight pose. A model without an inverse: sample its tips on the grid and use
+        :meth:`from_points`.
+        """
+        if not isinstance(model, InvertibleModel):
+            raise TypeError(
+                "ReachableSurface.from_model: needs an invertible model (rails, forward, jacobian, to_dict, "
+                f"inverse, canonical), got {type(model).__name__}"
+            )
         grid = action_grid(model.rails.n_cables, step, model.rails.max_displacement)
-        surf = cls(tips=np.asarray(model.forward(grid)), k=starts, forward=model.forward, actions=grid, rails=model.rails, jacobian=model.jacobian)
-        surf.model_inverse = model.inverse
-        return surf
+        return cls(
+            tips=np.asarray(model.forward(grid)),
+            k=starts,
+            forward=model.forward,
+            actions=grid,
+            rails=model.rails,
+            jacobian=model.jacobian,
+            model_inverse=model.inverse,
+        )
 
     @classmethod
     def from_points(cls, tips, k: int = 12) -> "ReachableSurface":
+        """A point-sampled surface: reachable tips ``(M, 3)`` mm, planes fitted through ``k`` neighbours."""
         return cls(tips=tips, k=k)
 
     @classmethod
-    def from_forward(cls, forward, actions, tips, rails, *, starts: int = 16) -> "ReachableSurface":
+    def from_forward(cls, forward, actions, tips, rails: Rails, *, starts: int = 16) -> "ReachableSurface":
         """The exact reachable set of a noise-free ``forward`` map (a data twin's ``predict``).
 
-        ``actions``/``tips``: samples of it (the measured grid) to start from; the nearest point
-        is refined by Gauss-Newton on ``forward`` from the ``starts`` nearest samples, keeping the
-        best: a measured surface can have steps (drift during collection), so the nearest
-        reachable point is searched, not assumed from a smooth fit.
+        ``actions`` ``(M, n)`` mm / ``tips`` ``(M, 3)`` mm: samples of it (the measured grid) to
+        start from; the nearest point is refined by Gauss-Newton on ``forward`` (finite
+        differences) from the ``starts`` nearest samples, keeping the best: a measured surface
+        can have steps (drift during collection), so the nearest reachable point is searched,
+        not assumed from a smooth fit.
         """
         return cls(tips=tips, k=starts, forward=forward, actions=actions, rails=rails)
 
@@ -86,8 +125,6 @@ class ReachableSurface:
         if not np.isfinite(pts).all():
             row = int(np.argmax(~np.isfinite(pts).all(axis=1)))
             raise DatasetError(f"point {row} {pts[row].tolist()} is not finite")
-        if self.model is not None:
-            return np.asarray(self.model.forward(self.model.inverse(pts, on_miss="project")))
         if self.forward is not None:
             return self._project_forward(pts)
         dist, idx = self._tree.query(pts, k=self.k)
@@ -116,9 +153,8 @@ class ReachableSurface:
         of ``h`` mm that stay on the rails; each step backtracked until the tip gets closer."""
         _, idx = self._tree.query(pts, k=self.k)
         starts = self.actions[np.atleast_2d(idx.reshape(len(pts), -1))]  # (N, starts, n)
-        inverse = getattr(self, "model_inverse", None)
-        if inverse is not None:
-            starts = np.concatenate([starts, np.asarray(inverse(pts, on_miss="project"))[:, None, :]], axis=1)
+        if self.model_inverse is not None:
+            starts = np.concatenate([starts, np.asarray(self.model_inverse(pts, on_miss="project"))[:, None, :]], axis=1)
         analytic = self.jacobian is not None
         result = solve(
             lambda d, rows: self.forward(d) - pts[rows],
@@ -139,26 +175,23 @@ class ReachableSurface:
         return np.linalg.norm(self.project(pts) - pts, axis=1)
 
 
-def reach_floor(model, targets, *, canonical: bool = False) -> np.ndarray:
-    """Distance ``(N,)`` mm of each target to the nearest tip the model reaches on its rails.
+def reach_floor(model: InvertibleModel, targets, *, canonical: bool = False) -> np.ndarray:
+    """Distance ``(N,)`` mm of each target ``(N, 3)`` mm to the nearest tip the model reaches on its rails.
 
-    ``model``: ``forward``, ``inverse(p, on_miss="project")``, ``rails`` (and ``jacobian`` if it
-    has one; else finite differences); ``targets``: ``(N, 3)`` mm or a trajectory (``.points``).
     ``canonical=False``: any command in the rail cube (compression included), found by
-    box-bounded Gauss-Newton from three starts, the canonical inverse plus
-    :data:`FLOOR_SHIFTS_MM` on every cable (clipped to the rails); ``canonical=True``: the
+    box-bounded Gauss-Newton on the model's Jacobian from three starts, the canonical inverse
+    plus :data:`FLOOR_SHIFTS_MM` on every cable (clipped to the rails); ``canonical=True``: the
     canonical surface only (smallest pull zero). No controller on the model gets closer.
     """
-    pts = np.atleast_2d(np.asarray(getattr(targets, "points", targets), dtype=float))
+    pts = np.atleast_2d(np.asarray(targets, dtype=float))
     start = np.asarray(model.inverse(pts, on_miss="project"))
     if canonical:
         return np.linalg.norm(np.asarray(model.forward(start)) - pts, axis=1)
     limit = model.rails.max_displacement
-    jacobian = getattr(model, "jacobian", None)
     result = solve(
         lambda d, rows: np.asarray(model.forward(d)) - pts[rows],
         start[:, None, :] + np.asarray(FLOOR_SHIFTS_MM)[None, :, None],
-        jacobian=None if jacobian is None else (lambda d, rows: np.asarray(jacobian(d))),
+        jacobian=lambda d, rows: np.asarray(model.jacobian(d)),
         project=lambda d: np.clip(d, 0.0, limit),
         step=box_step(0.0, limit),
         max_iterations=100,

@@ -23,7 +23,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from tendonlab.kinematics.base import KinematicModel
+from tendonlab.kinematics.base import BackboneModel, KinematicModel
+from tendonlab.kinematics.constant_curvature import ConstantCurvature, cable_layout
 from tendonlab.robots.base import Robot
 
 
@@ -47,15 +48,18 @@ class NonIdealities:
 
     @classmethod
     def ideal(cls) -> "NonIdealities":
+        """No non-ideality at all: the robot is its model, noise-free."""
         return cls(noise_std=0.0)
 
 
 class SimulatedRobot(Robot):
     """A Robot whose tip comes from ``model.forward`` of the effective cable pulls.
 
-    The effective pull is the command passed through the backlash dead band plus the structure's
-    current offset (homing error). ``measure()`` adds motion-capture noise; ``measure_markers()``
-    gives ``markers`` points along the backbone when the model has ``backbone``.
+    ``model``: a :class:`~tendonlab.kinematics.KinematicModel` in the robot's frame (its rails
+    are the robot's). The effective pull is the command passed through the backlash dead band
+    plus the structure's current offset (homing error). ``measure()`` adds motion-capture noise;
+    ``measure_markers()`` gives ``markers`` points along the backbone when the model is a
+    :class:`~tendonlab.kinematics.BackboneModel`.
     """
 
     frame = "base"
@@ -69,6 +73,11 @@ class SimulatedRobot(Robot):
         name: str = "simulated",
         markers: int = 6,
     ) -> None:
+        if not isinstance(model, KinematicModel):
+            raise TypeError(
+                f"simulated robot {name!r}: model must be a kinematic model (rails, forward, jacobian, to_dict), "
+                f"got {type(model).__name__}"
+            )
         self.model = model
         self.rails = model.rails
         self.name = name
@@ -99,8 +108,7 @@ class SimulatedRobot(Robot):
         if not ni.sag or not self._has_moved:
             return np.zeros(self.rails.n_cables)
         n = self.rails.n_cables
-        angles = getattr(self.model, "cable_angles", np.pi / 2 + 2 * np.pi * np.arange(n) / n)
-        return (2.0 / n) * ni.sag * np.cos(np.asarray(angles) - ni.sag_direction)
+        return (2.0 / n) * ni.sag * np.cos(self.cable_angles - ni.sag_direction)
 
     def _move(self, command: np.ndarray) -> None:
         ni = self.nonideal
@@ -109,6 +117,17 @@ class SimulatedRobot(Robot):
         self._offset = ni.carryover * self._offset
         if ni.move_std:
             self._offset = self._offset + self._rng.normal(0.0, ni.move_std, self.rails.n_cables)
+
+    @property
+    def cable_angles(self) -> np.ndarray:
+        """``(n,)`` rad: each cable's angle about the model's z axis, cable 1 first.
+
+        The constant-curvature model's own layout; for other models (a calibrated model, whose
+        columns are the data's, in a turned frame) the thesis layout (90 degrees, 120 degree steps).
+        """
+        if isinstance(self.model, ConstantCurvature):
+            return self.model.cable_angles
+        return cable_layout(self.rails.n_cables)
 
     def effective_pull(self) -> np.ndarray:
         """The pull the structure feels (mm): command through the backlash plus its homing error."""
@@ -120,23 +139,25 @@ class SimulatedRobot(Robot):
         return np.asarray(self.model.forward(self.effective_pull()), dtype=float)
 
     def measure(self) -> np.ndarray:
+        """The true tip ``(3,)`` mm plus the motion-capture noise (``noise_std`` per axis)."""
         tip = self.true_tip()
         if self.nonideal.noise_std:
             tip = tip + self._rng.normal(0.0, self.nonideal.noise_std, 3)
         return tip
 
     def measure_markers(self) -> np.ndarray:
-        backbone = getattr(self.model, "backbone", None)
-        if backbone is None:
+        """``markers`` points ``(markers, 3)`` mm along the backbone, base excluded, with the
+        motion-capture noise; a model without a backbone raises :class:`~tendonlab.errors.RobotError`."""
+        if not isinstance(self.model, BackboneModel):
             return super().measure_markers()
-        pts = np.asarray(backbone(self.effective_pull(), points=self.markers + 1)[1:], dtype=float)
+        pts = np.asarray(self.model.backbone(self.effective_pull(), points=self.markers + 1)[1:], dtype=float)
         if self.nonideal.noise_std:
             pts = pts + self._rng.normal(0.0, self.nonideal.noise_std, pts.shape)
         return pts
 
     def describe(self) -> dict:
-        model = self.model.to_dict() if hasattr(self.model, "to_dict") else {"type": type(self.model).__name__}
-        return {**super().describe(), "model": model, "nonidealities": asdict(self.nonideal)}
+        """The robot's metadata with its model's :meth:`to_dict` and its non-idealities (mm)."""
+        return {**super().describe(), "model": self.model.to_dict(), "nonidealities": asdict(self.nonideal)}
 
 
 @dataclass(frozen=True)
@@ -153,12 +174,12 @@ class StructurePreset:
     nonideal: NonIdealities
     targets: dict = field(default_factory=dict)
 
-    def model(self):
-        from tendonlab.kinematics import ConstantCurvature
-
+    def model(self) -> ConstantCurvature:
+        """The structure's kinematic model (base frame)."""
         return ConstantCurvature(**self.model_kwargs)
 
     def robot(self, seed=None) -> SimulatedRobot:
+        """A fresh simulated robot of this structure, named ``sim:<name>``, seeded by ``seed``."""
         return SimulatedRobot(self.model(), self.nonideal, seed=seed, name=f"sim:{self.name}")
 
 

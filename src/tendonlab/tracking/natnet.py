@@ -38,6 +38,16 @@ class Frame:
 
 
 class NatNetTracker(Tracker):
+    """Motive's NatNet stream from ``host`` (command ``port``), tip and backbone markers in mm.
+
+    ``body``: the tip's rigid body id, or ``tip_marker=(model, marker)`` for one labelled
+    marker; ``backbone_model``: the model whose ``markers`` labelled markers (ids 1..k, base to
+    tip) are the backbone. ``settle_frames``, ``settle_s``, ``average`` and ``timeout`` (s) set
+    what a fresh measurement is (see the module docstring); ``scale``: mm per streamed unit
+    (1000 for metres). ``multicast`` streams on ``multicast_address`` and ``data_port``.
+    ``server``: the server's application and NatNet version once connected, else None.
+    """
+
     def __init__(
         self,
         host: str = "127.0.0.1",
@@ -76,6 +86,7 @@ class NatNetTracker(Tracker):
         self.connect_timeout = float(connect_timeout)
         self.name = f"natnet:{host}:{port}"
         self._client = None
+        self.server: dict | None = None
         self._frames: deque[tuple[int, Frame]] = deque(maxlen=256)
         self._count = 0  # frames accepted since connect
         self._last_number = -1
@@ -84,6 +95,10 @@ class NatNetTracker(Tracker):
 
     # ------------------------------------------------------------------------- lifecycle
     def connect(self) -> None:
+        """Connect to the NatNet server (unicast unless ``multicast``); a no-op when connected.
+
+        Raises :class:`TrackerError` when no server answers within ``connect_timeout`` s.
+        """
         if self._client is not None:
             return
         import natnet
@@ -111,6 +126,7 @@ class NatNetTracker(Tracker):
         self.server = {"application": info.application_name, "natnet": str(info.nat_net_protocol_version)}
 
     def close(self) -> None:
+        """Shut the NatNet client down (its sockets and threads)."""
         if self._client is not None:
             self._client.shutdown()
             self._client = None
@@ -194,6 +210,10 @@ class NatNetTracker(Tracker):
 
     # --------------------------------------------------------------------------- measures
     def measure(self) -> np.ndarray:
+        """The tip ``(3,)`` mm: the mean of ``average`` fresh frames in which it is tracked.
+
+        Raises :class:`OccludedError` when fewer are tracked before the timeout.
+        """
         frames = self.fresh_frames(self.average, accept=lambda f: f.tip is not None)
         if len(frames) < self.average:
             raise OccludedError(
@@ -203,6 +223,7 @@ class NatNetTracker(Tracker):
         return np.mean([f.tip for f in frames], axis=0)
 
     def measure_markers(self) -> np.ndarray:
+        """Backbone markers ``(markers, 3)`` mm of one fresh frame, NaN rows where occluded."""
         frames = self.fresh_frames(1)
         if not frames:
             raise StaleFrameError(f"{self.name}: no new NatNet frame within {self.timeout:g} s")
@@ -215,9 +236,11 @@ class NatNetTracker(Tracker):
 
     @property
     def last_frame(self) -> Frame | None:
+        """The newest frame received (None before the first)."""
         return self._frames[-1][1] if self._frames else None
 
     def describe(self) -> dict:
+        """The tracker's metadata: tip, backbone markers, freshness settings and, once connected, the server."""
         return {
             **super().describe(),
             "tip": self._tip_name(),
@@ -227,5 +250,5 @@ class NatNetTracker(Tracker):
             "settle_s": self.settle_s,
             "average": self.average,
             "units_scale": self.scale,
-            **({"server": self.server} if hasattr(self, "server") else {}),
+            **({"server": self.server} if self.server is not None else {}),
         }

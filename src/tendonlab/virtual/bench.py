@@ -26,6 +26,7 @@ from ``faults``):
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import select
@@ -37,7 +38,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tendonlab.bench import protocol as P
+from tendonlab.errors import SpecError
 from tendonlab.robots import make_robot
+from tendonlab.robots.simulated import SimulatedRobot
 from tendonlab.virtual.natnet_server import NatNetServer
 from tendonlab.virtual.plc import VirtualPLC
 from tendonlab.virtual.tracker import SimulatedTracker
@@ -49,12 +52,15 @@ REPLY_FAULTS = FAULT_KINDS[:-1]
 
 @dataclass
 class FaultStats:
+    """Counts of the reply lines, the faults injected (kind -> count) and the PC's connections."""
+
     replies: int = 0  # reply lines the PLC produced
     injected: dict = field(default_factory=dict)  # kind -> count
     connections: int = 0
 
     @property
     def faults(self) -> int:
+        """Faults injected, all kinds together."""
         return sum(self.injected.values())
 
 
@@ -127,14 +133,14 @@ class _Link:
 
 
 class VirtualBench:
-    """A virtual test bench. ``robot``: a SPEC (``make_robot``) or a Robot; ``transport``:
+    """A virtual test bench. ``robot``: a simulated robot or its SPEC (``make_robot``); ``transport``:
     ``"tcp"`` (``port``, 0 = a free one) or ``"pty"``; ``speed`` mm/s or ``None`` (instant);
     ``natnet``: also stream NatNet frames (``natnet_port``, ``frame_rate`` Hz, ``dropout``).
     """
 
     def __init__(
         self,
-        robot="sim:structure1",
+        robot: str | SimulatedRobot = "sim:structure1",
         *,
         seed: int | None = 0,
         transport: str = "tcp",
@@ -164,7 +170,9 @@ class VirtualBench:
             raise ValueError(f"faults {sorted(unknown) or faults}: choose from {', '.join(FAULT_KINDS)}")
         seeds = np.random.SeedSequence(seed).spawn(3)
         if isinstance(robot, str):
-            robot = make_robot(robot, seed=np.random.default_rng(seeds[0]))
+            spec, robot = robot, make_robot(robot, seed=np.random.default_rng(seeds[0]))
+            if not isinstance(robot, SimulatedRobot):
+                raise SpecError(f"robot SPEC {spec!r}: the virtual bench plays a simulated robot (cc, sim:NAME), not a {type(robot).__name__}")
         self.robot = robot
         self.lock = threading.RLock()
         self.plc = VirtualPLC(
@@ -217,6 +225,7 @@ class VirtualBench:
 
     # ------------------------------------------------------------------------- lifecycle
     def start(self) -> "VirtualBench":
+        """Open the port (TCP) or pseudo-terminal (pty), serve it on a thread, start NatNet; sets :attr:`url`."""
         if self.transport == "tcp":
             self._listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
             self._listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -262,6 +271,7 @@ class VirtualBench:
         return f"natnet:{self.host}:{self.natnet_server.port}"
 
     def stop(self) -> None:
+        """Stop serving: join the threads, close the port or pty and the NatNet server."""
         self._stop.set()
         for t in self._threads:
             t.join(timeout=3.0)
@@ -271,10 +281,8 @@ class VirtualBench:
             self._listener.close()
         if self._pty is not None:
             for fd in self._pty:
-                try:
+                with contextlib.suppress(OSError):
                     os.close(fd)
-                except OSError:
-                    pass
         if self.natnet_server is not None:
             self.natnet_server.stop()
 
@@ -291,6 +299,7 @@ class VirtualBench:
         return t
 
     def stats(self) -> dict:
+        """What the PLC received and executed, the faults injected and the NatNet frames sent."""
         s = self.plc.stats
         return {
             "commands_received": s.received,
@@ -403,11 +412,8 @@ class VirtualBench:
 
 
 def _close(sock: socket.socket) -> None:
-    try:
+    """Shut a socket down and close it; a peer already gone is no error."""
+    with contextlib.suppress(OSError):
         sock.shutdown(socket.SHUT_RDWR)
-    except OSError:
-        pass
-    try:
+    with contextlib.suppress(OSError):
         sock.close()
-    except OSError:
-        pass

@@ -1,9 +1,10 @@
 """The PLC's side of the bench protocol as pure logic: the virtual bench's firmware.
 
 :class:`VirtualPLC` holds what a PLC holds (step counters, the state IDLE/BUSY/FAULT, the last
-sequence number and its final reply), executes MOVE/HOME on a :class:`~tendonlab.robots.Robot`
-with realistic timing, trips limit switches, and answers ID/STATUS. It does no I/O: a transport
-(:mod:`tendonlab.virtual.bench`) feeds it decoded messages and sends what it returns.
+sequence number and its final reply), executes MOVE/HOME on a
+:class:`~tendonlab.robots.SimulatedRobot` with realistic timing, trips limit switches, and
+answers ID/STATUS. It does no I/O: a transport (:mod:`tendonlab.virtual.bench`) feeds it decoded
+messages and sends what it returns.
 
 Time is passed in (``now``, seconds on any monotonic clock), so tests drive it step by step.
 """
@@ -16,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tendonlab.bench import protocol as P
-from tendonlab.robots.base import Robot
+from tendonlab.robots.simulated import SimulatedRobot
 
 
 def _field(value) -> str:
@@ -43,12 +44,14 @@ class ExecutedCommand:
     seq: int
     verb: str
     position: tuple  # mm from home after it, per motor
-    tip: tuple | None  # true tip of the simulated robot after it (mm), if the robot tells
+    tip: tuple  # true tip of the simulated robot after it (mm)
     ok: bool
 
 
 @dataclass
 class PLCStats:
+    """Counts of what the PLC received, executed and refused (``errors``: ERR code -> count)."""
+
     received: int = 0
     executed_moves: int = 0
     executed_homes: int = 0
@@ -57,7 +60,10 @@ class PLCStats:
 
 
 class VirtualPLC:
-    """The PLC: ``n`` motors on threaded rods, ``mm_per_rev`` mm per revolution.
+    """The PLC: ``n`` motors on threaded rods, ``mm_per_rev`` mm per revolution, driving ``robot``.
+
+    ``robot``: the :class:`SimulatedRobot` behind the motors (its rail bounds the range; its
+    true tip is logged after each command).
 
     ``speed``: runner speed in mm/s (``None``: instant, for tests). ``range_mm``: the travel the
     PLC accepts either side of home (default the robot's rail). ``switch_mm``: where the limit
@@ -70,7 +76,7 @@ class VirtualPLC:
 
     def __init__(
         self,
-        robot: Robot,
+        robot: SimulatedRobot,
         *,
         speed: float | None = 5.0,
         mm_per_rev: float = 8.0,
@@ -84,6 +90,8 @@ class VirtualPLC:
             raise ValueError(f"speed must be > 0 mm/s or None (instant), got {speed}")
         if not mm_per_rev > 0 or int(steps_per_rev) != steps_per_rev or steps_per_rev < 1:
             raise ValueError(f"mm_per_rev must be > 0 and steps_per_rev a positive integer, got {mm_per_rev}, {steps_per_rev}")
+        if not isinstance(robot, SimulatedRobot):
+            raise TypeError(f"the virtual PLC drives a simulated robot, got {type(robot).__name__} ({robot.name})")
         self.robot = robot
         self.n = robot.n_cables
         self.speed = speed
@@ -111,6 +119,7 @@ class VirtualPLC:
     # ---------------------------------------------------------------------------- helpers
     @property
     def position_mm(self) -> np.ndarray:
+        """``(n,)`` mm: each runner's position from home (steps times mm per step)."""
         return self.steps * self.mm_per_step
 
     def _positions(self) -> list[str]:
@@ -264,7 +273,6 @@ class VirtualPLC:
                     ok = False
             self._last_final = reply
             if self.keep_log:
-                true_tip = getattr(self.robot, "true_tip", None)
-                tip = tuple(float(v) for v in true_tip()) if callable(true_tip) else None
+                tip = tuple(float(v) for v in self.robot.true_tip())
                 self.log.append(ExecutedCommand(motion.seq, motion.verb, tuple(self.position_mm.tolist()), tip, ok))
             return [reply]

@@ -13,6 +13,7 @@ import threading
 
 import numpy as np
 
+from tendonlab.kinematics.base import BackboneModel
 from tendonlab.robots.simulated import SimulatedRobot
 from tendonlab.tracking.base import OccludedError, Tracker
 
@@ -20,9 +21,14 @@ __all__ = ["SimulatedTracker"]
 
 
 class SimulatedTracker(Tracker):
-    """``noise_std`` mm per axis (default: the robot's motion-capture noise), ``dropout`` the
+    """A tracker watching ``robot``, a :class:`SimulatedRobot`, in the robot's frame.
+
+    ``noise_std`` mm per axis (default: the robot's motion-capture noise), ``dropout`` the
     probability that a marker is occluded in a frame; ``max_frames`` frames are tried before an
-    occluded tip raises :class:`OccludedError`."""
+    occluded tip raises :class:`OccludedError`. ``markers`` backbone markers (default the
+    robot's) when the robot's model is a :class:`~tendonlab.kinematics.BackboneModel`, else none.
+    ``lock``: shared with whatever moves the robot from another thread (the virtual PLC).
+    """
 
     def __init__(
         self,
@@ -45,6 +51,8 @@ class SimulatedTracker(Tracker):
             raise ValueError(f"noise_std must be >= 0 mm, got {self.noise_std}")
         self.dropout = float(dropout)
         self.markers = int(markers if markers is not None else robot.markers)
+        # The protocol check is slow (tens of microseconds): once here, not in every frame.
+        self._backbone: BackboneModel | None = robot.model if isinstance(robot.model, BackboneModel) else None
         self.max_frames = int(max_frames)
         self.name = f"simulated tracker on {robot.name}"
         self.frame = robot.frame
@@ -53,10 +61,10 @@ class SimulatedTracker(Tracker):
 
     # ----------------------------------------------------------------- what the cameras see
     def _true_markers(self, pull: np.ndarray) -> np.ndarray:
-        backbone = getattr(self.robot.model, "backbone", None)
-        if backbone is None:
+        """Noise-free markers ``(markers, 3)`` mm of the pull ``(n,)`` mm; ``(0, 3)`` without a backbone."""
+        if self._backbone is None:
             return np.empty((0, 3))
-        return np.asarray(backbone(pull, points=self.markers + 1)[1:], dtype=float)
+        return np.asarray(self._backbone.backbone(pull, points=self.markers + 1)[1:], dtype=float)
 
     def sample(self, moving=None) -> tuple[np.ndarray | None, np.ndarray]:
         """One frame: ``(tip or None if occluded, markers (k, 3) with NaN rows)``, mm.
@@ -88,6 +96,7 @@ class SimulatedTracker(Tracker):
         return tip, markers
 
     def measure(self) -> np.ndarray:
+        """The tip ``(3,)`` mm of the first frame in which it is visible (up to ``max_frames``)."""
         for _ in range(self.max_frames):
             tip, _ = self.sample()
             if tip is not None:
@@ -95,7 +104,9 @@ class SimulatedTracker(Tracker):
         raise OccludedError(f"{self.name}: tip occluded in {self.max_frames} consecutive frames")
 
     def measure_markers(self) -> np.ndarray:
+        """Backbone markers ``(markers, 3)`` mm of one frame, NaN rows where occluded."""
         return self.sample()[1]
 
     def describe(self) -> dict:
+        """The tracker's metadata with its noise (mm), dropout probability and marker count."""
         return {**super().describe(), "noise_std_mm": self.noise_std, "dropout": self.dropout, "markers": self.markers}

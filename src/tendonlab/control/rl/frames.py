@@ -25,6 +25,8 @@ import numpy as np
 
 from tendonlab.control.collect import run_actions
 from tendonlab.geometry import CableOrder, RigidTransform
+from tendonlab.kinematics.base import ForwardMap
+from tendonlab.robots.base import Robot
 
 
 def probe_commands(n_cables: int = 3, pulls=(3.0, 6.0)) -> np.ndarray:
@@ -72,6 +74,7 @@ class FrameFit:
         return self.order.to_robot(m)
 
     def to_dict(self) -> dict:
+        """Rotation, translation (mm), cable order, residual (mm) and probe count, JSON-ready."""
         return {
             "rotation": self.rotation.round(6).tolist(),
             "translation_mm": self.translation.round(4).tolist(),
@@ -87,9 +90,13 @@ def fit_frame(base_points, tracker_points, cable_order=(0, 1, 2)) -> FrameFit:
     return FrameFit(T.rotation, T.translation, T.rms(base_points, tracker_points), len(np.asarray(base_points)), tuple(int(k) for k in cable_order))
 
 
-def probe_frame(robot, model, commands=None) -> FrameFit:
+def probe_frame(robot: Robot, model: ForwardMap, commands=None) -> FrameFit:
     """Move ``robot`` through probe commands (homing before each, Algorithm 6) and fit the frame
-    and the cable labelling (every permutation of the cables; the least residual wins)."""
+    and the cable labelling (every permutation of the cables; the least residual wins).
+
+    ``model``: the map the agent acts in (base frame); ``commands``: ``(M, n)`` mm, default
+    :func:`probe_commands`.
+    """
     commands = probe_commands(robot.n_cables) if commands is None else np.asarray(commands, dtype=float)
     measured = run_actions(robot, commands, home_each=True)
     robot.home()

@@ -10,14 +10,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tendonlab.kinematics.base import ForwardMap, KinematicModel
+
 
 class TargetSampler:
     """Draws targets ``(N, 3)`` mm in the frame the robot measures in."""
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:  # pragma: no cover - interface
+        """``n`` targets ``(n, 3)`` mm drawn with ``rng``."""
         raise NotImplementedError
 
     def to_dict(self) -> dict:  # pragma: no cover - interface
+        """The sampler's kind and settings, JSON-ready (for run metadata)."""
         raise NotImplementedError
 
 
@@ -33,10 +37,12 @@ class FixedTarget(TargetSampler):
             raise ValueError(f"fixed target must be 3 finite coordinates in mm, got {self.point}")
         object.__setattr__(self, "point", tuple(float(v) for v in p))
 
-    def sample(self, rng, n):
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """The point, ``n`` times: ``(n, 3)`` mm."""
         return np.tile(np.asarray(self.point), (n, 1))
 
-    def to_dict(self):
+    def to_dict(self) -> dict:
+        """``{"type": "fixed", "point_mm": [x, y, z]}``."""
         return {"type": "fixed", "point_mm": list(self.point)}
 
 
@@ -48,21 +54,23 @@ class ReachableTargets(TargetSampler):
     model's reachable surface from the straight pose to the rail limits.
     """
 
-    model: object
+    model: KinematicModel
     n_cables: int = 3
     max_displacement: float = 10.0
 
     def commands(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``(n, n_cables)`` mm: uniform pulls on the rail with one random cable at zero."""
         d = rng.uniform(0.0, self.max_displacement, (n, self.n_cables))
         d[np.arange(n), rng.integers(0, self.n_cables, n)] = 0.0
         return d
 
-    def sample(self, rng, n):
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """The model's tips ``(n, 3)`` mm of :meth:`commands`."""
         return np.asarray(self.model.forward(self.commands(rng, n)), dtype=float).reshape(n, 3)
 
-    def to_dict(self):
-        model = self.model.to_dict() if hasattr(self.model, "to_dict") else type(self.model).__name__
-        return {"type": "reachable", "model": model, "max_displacement_mm": self.max_displacement}
+    def to_dict(self) -> dict:
+        """``{"type": "reachable", "model": model.to_dict(), "max_displacement_mm": ...}``."""
+        return {"type": "reachable", "model": self.model.to_dict(), "max_displacement_mm": self.max_displacement}
 
 
 @dataclass(frozen=True)
@@ -77,10 +85,12 @@ class PointSetTargets(TargetSampler):
             raise ValueError(f"target points must be a non-empty finite (M, 3) array, got shape {p.shape}")
         object.__setattr__(self, "points", p)
 
-    def sample(self, rng, n):
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` of the points ``(n, 3)`` mm, drawn uniformly with replacement."""
         return self.points[rng.integers(0, len(self.points), n)]
 
-    def to_dict(self):
+    def to_dict(self) -> dict:
+        """``{"type": "points", "count": M}``."""
         return {"type": "points", "count": int(len(self.points))}
 
 
@@ -94,13 +104,14 @@ class MixedTargets(TargetSampler):
     lie just off the reachable set and the agent learns to settle on the nearest point.
     """
 
-    model: object
+    model: ForwardMap
     n_cables: int = 3
     max_displacement: float = 10.0
     surface: float = 0.5
     jitter_mm: float = 0.2
 
-    def sample(self, rng, n):
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` targets ``(n, 3)`` mm: surface and volume tips, jittered (see the class docstring)."""
         d = rng.uniform(0.0, self.max_displacement, (n, self.n_cables))
         canonical = rng.random(n) < self.surface
         rows = np.flatnonzero(canonical)
@@ -108,5 +119,6 @@ class MixedTargets(TargetSampler):
         tips = np.asarray(self.model.forward(d), dtype=float).reshape(n, 3)
         return tips + rng.normal(0.0, self.jitter_mm, (n, 3)) if self.jitter_mm else tips
 
-    def to_dict(self):
+    def to_dict(self) -> dict:
+        """``{"type": "mixed", ...}`` with the surface fraction, the jitter (mm) and the rail (mm)."""
         return {"type": "mixed", "surface_fraction": self.surface, "jitter_mm": self.jitter_mm, "max_displacement_mm": self.max_displacement}
