@@ -119,6 +119,7 @@ class CableOrder:
 
     @property
     def n_cables(self) -> int:
+        """Number of cables the order relabels."""
         return len(self.order)
 
     def to_model(self, d) -> np.ndarray:

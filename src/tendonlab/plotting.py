@@ -9,10 +9,12 @@ from matplotlib.figure import Figure
 
 
 def new_figure(size=(6.4, 4.8)) -> Figure:
+    """A matplotlib Figure of ``size`` inches (width, height), 110 dpi, constrained layout."""
     return Figure(figsize=size, dpi=110, layout="constrained")
 
 
 def save(fig: Figure, path) -> Path:
+    """Write ``fig`` to ``path`` (PNG by its suffix), creating the folder; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)

@@ -56,4 +56,5 @@ class Rails:
         return arr
 
     def to_dict(self) -> dict:
+        """``{"n_cables", "max_displacement"}`` (mm), JSON-ready."""
         return {"n_cables": int(self.n_cables), "max_displacement": float(self.max_displacement)}

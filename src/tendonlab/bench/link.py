@@ -46,6 +46,8 @@ class PLCError(BenchError):
 
 @dataclass
 class LinkStats:
+    """Counts of what the link sent, resent, timed out on and dropped (``errors``: ERR code -> count)."""
+
     commands: int = 0
     resends: int = 0  # same line sent again (timeout, PLC saw a bad checksum, busy)
     timeouts: int = 0
@@ -58,11 +60,15 @@ class LinkStats:
     errors: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
+        """The counters as a plain dict, JSON-ready."""
         return {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.__dict__.items()}
 
 
 @dataclass(frozen=True)
 class PLCIdentity:
+    """What the PLC's ID reply says: its name, protocol version, motors, ``mm_per_rev`` mm per
+    revolution, ``steps_per_rev``, the travel ``range_mm`` it accepts and its runner ``speed``."""
+
     name: str
     protocol: str
     motors: int
@@ -126,6 +132,7 @@ class PLCLink:
         self._pending.clear()
 
     def open(self) -> None:
+        """Open the serial link (pyserial URL, exclusive); raises :class:`BenchError` if it cannot."""
         import serial
 
         try:
@@ -135,6 +142,7 @@ class PLCLink:
             raise BenchError(f"bench PLC at {self.url}: cannot open the serial link: {exc}{hint}") from exc
 
     def close(self) -> None:
+        """Close the serial link (never raises: closing a dead link must not mask the real error)."""
         if self._port is not None:
             try:
                 self._port.close()
@@ -144,6 +152,7 @@ class PLCLink:
 
     @property
     def is_open(self) -> bool:
+        """Whether the serial link is open."""
         return self._port is not None
 
     def _reconnect(self, what: str, why) -> None:
@@ -285,6 +294,7 @@ class PLCLink:
 
     # ------------------------------------------------------------------------ queries
     def identify(self) -> PLCIdentity:
+        """Ask the PLC who it is (ID); raises :class:`BenchError` for a malformed reply."""
         msg = self.command(P.ID)
         f = msg.fields
         try:
@@ -296,6 +306,7 @@ class PLCLink:
             raise BenchError(f"bench PLC at {self.url}: ID reply {msg} does not have the 7 fields of protocol {P.PROTOCOL_VERSION}") from None
 
     def status(self) -> dict:
+        """The PLC's STATUS: ``state``, ``last_seq``, ``position_mm`` per motor and the ``switches`` flags."""
         msg = self.command(P.STATUS)
         f = msg.fields
         try:
@@ -310,6 +321,7 @@ class PLCLink:
 
 
 def plc_error(url: str, what: str, reply: P.Message) -> PLCError:
+    """The :class:`PLCError` of an ERR reply to ``what``, in words (the code, the motor, what to do)."""
     f = reply.fields
     code = f[0] if f else "?"
     motor = None

@@ -46,6 +46,7 @@ class ProtocolError(ValueError):
 
 
 def checksum(body: str) -> str:
+    """The XOR of the body's bytes as two upper-case hex digits (NMEA style)."""
     value = 0
     for byte in body.encode("ascii"):
         value ^= byte
@@ -65,6 +66,7 @@ def format_mm(value: float) -> str:
 
 
 def parse_mm(field: str, what: str) -> float:
+    """A signed travel/position field in mm; :class:`ProtocolError` naming ``what`` if it is not one."""
     if not field or field[0] not in "+-":
         raise ProtocolError(f"{what}: {field!r} has no direction sign (+ pull, - release)")
     try:
@@ -113,6 +115,7 @@ def decode(line: bytes | str) -> Message:
 
 
 def next_seq(seq: int) -> int:
+    """The sequence number after ``seq`` (1 after :data:`SEQ_MAX`; 0 is reserved)."""
     return 1 if seq >= SEQ_MAX else seq + 1
 
 
@@ -137,6 +140,7 @@ class LineReader:
         self._in_line = False
 
     def feed(self, data: bytes) -> list[Message]:
+        """The valid messages that ``data`` completes (a partial line waits for the next call)."""
         out: list[Message] = []
         buf = self._buf
         for byte in data:

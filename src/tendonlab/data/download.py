@@ -29,6 +29,7 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+from tendonlab.data.dataset import read_dataset
 from tendonlab.data.validation import DatasetError, now_iso
 
 #: ``HEAD`` is the repository's default branch (raw.githubusercontent.com resolves it).
@@ -47,6 +48,7 @@ class DownloadError(RuntimeError):
 
 
 def sha256_of(path, chunk: int = 1 << 20) -> str:
+    """The SHA-256 of a file as lower-case hex, read ``chunk`` bytes at a time."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(chunk), b""):
@@ -76,8 +78,6 @@ def download_armlab(
     Returns the manifest (also written to ``out/download.json``): url, bytes, sha256, expected
     digest, whether it was verified, rows, and the files written.
     """
-    from tendonlab.data.dataset import read_dataset
-
     expected = _check_digest(sha256)
     out = Path(out)
     raw, converted, manifest_path = out / RAW_NAME, out / CONVERTED_NAME, out / MANIFEST_NAME

@@ -32,6 +32,7 @@ _META_PREFIX = "# tendonlab:"
 
 
 def column_names(n_cables: int) -> list[str]:
+    """Dataset columns: ``d1..dn`` (mm of pull) then ``x, y, z`` (mm)."""
     return [f"d{i + 1}" for i in range(n_cables)] + ["x", "y", "z"]
 
 

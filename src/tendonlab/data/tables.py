@@ -11,11 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
-from tendonlab.data.validation import DatasetError
 from tendonlab.data.formats import is_number
+from tendonlab.data.validation import DatasetError
 
 
 def action_columns(n_cables: int = 3) -> list[str]:
+    """Displacement columns ``d1..dn`` (mm), cable 1 first."""
     return [f"d{i + 1}" for i in range(n_cables)]
 
 

@@ -160,6 +160,7 @@ class CalibratedModel:
     # ------------------------------------------------------------------ frames and orders
     @property
     def n_cables(self) -> int:
+        """Number of cables (the nominal model's)."""
         return self.model.n_cables
 
     def to_model_order(self, d) -> np.ndarray:
@@ -254,9 +255,11 @@ class CalibratedModel:
     # --------------------------------------------------------------------- persistence
     @property
     def phi_offset(self) -> float:
+        """The fitted bending-plane offset (rad): the nominal model's ``cable_angle_offset``."""
         return float(self.model.cable_angle_offset)
 
     def to_dict(self) -> dict:
+        """Model, cable order, rotation, translation (mm) and slack (mm), with their meanings; JSON-ready."""
         return {
             "type": "CalibratedModel",
             "frame": self.frame,
@@ -272,6 +275,7 @@ class CalibratedModel:
 
     @classmethod
     def from_dict(cls, data: dict, *, where: str = "calibration") -> "CalibratedModel":
+        """The model that :meth:`to_dict` wrote; :class:`CalibrationError` naming ``where`` and the field."""
         try:
             m = data["model"]
             model = ConstantCurvature(
@@ -303,6 +307,7 @@ class Calibration:
     report: dict
 
     def to_dict(self) -> dict:
+        """The calibration file's content: format version, calibrated model and report."""
         return {"tendonlab_calibration": CALIBRATION_VERSION, "calibrated_model": self.model.to_dict(), "report": self.report}
 
     def save(self, path, *, overwrite: bool = False) -> Path:

@@ -27,6 +27,10 @@ class StaleFrameError(TrackerError):
 
 
 class Tracker(ABC):
+    """Base class of every tracker: implement :meth:`measure` (and :meth:`measure_markers` if it
+    tracks the backbone); ``frame`` names the frame of the points, ``name`` the tracker in
+    messages. Use it as a context manager (:meth:`connect` / :meth:`close`)."""
+
     frame = "tracker"
     name = "tracker"
 
@@ -52,4 +56,5 @@ class Tracker(ABC):
         raise TrackerError(f"{self.name} tracks no backbone markers")
 
     def describe(self) -> dict:
+        """Metadata that identifies this tracker in a dataset or a report."""
         return {"tracker": self.name, "frame": self.frame}

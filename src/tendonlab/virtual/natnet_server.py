@@ -41,6 +41,7 @@ def _packet(message_id: int, payload: bytes) -> bytes:
 
 
 def server_info_packet(name: str = "tendonlab virtual bench") -> bytes:
+    """The ``NAT_SERVERINFO`` reply to a client's connect request, naming the server ``name``."""
     raw = name.encode("utf-8")[:255]
     return _packet(NAT_SERVERINFO, raw + b"\0" * (256 - len(raw)) + bytes(SERVER_VERSION) + bytes(PROTOCOL))
 
@@ -115,14 +116,17 @@ class NatNetServer:
 
     @property
     def clients(self) -> list[tuple]:
+        """``(host, port)`` of every client that connected and has not timed out."""
         return list(self._clients)
 
     def start(self) -> "NatNetServer":
+        """Start streaming frames (and answering requests) on a background thread."""
         self._thread = threading.Thread(target=self._run, name="natnet-server", daemon=True)
         self._thread.start()
         return self
 
     def stop(self) -> None:
+        """Stop the thread and close the socket."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
