@@ -328,7 +328,7 @@ def _run(ctx: Context) -> StepResult:
     ]
     if twin is not None:
         metrics["twin_leaveout"] = {k: twin[k] for k in ("mean", "median", "max", "n")}
-        rows.append(Row("data twin leave-out error, mean (10 % rows)", twin["mean"], "target < 0.25", "mm", "issue 3 target"))
+        rows.append(Row("data twin leave-out error, mean (10 % rows)", twin["mean"], "target < 0.25", "mm", "the data twin's accuracy target"))
     p = result.summary["calibration"]["parameters"]
     text = (
         f"Data: {origin}, {len(dataset)} rows. Calibrated: length {p['length_mm']:.2f} mm, cable radius "

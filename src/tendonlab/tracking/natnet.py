@@ -44,7 +44,8 @@ class NatNetTracker(Tracker):
     marker; ``backbone_model``: the model whose ``markers`` labelled markers (ids 1..k, base to
     tip) are the backbone. ``settle_frames``, ``settle_s``, ``average`` and ``timeout`` (s) set
     what a fresh measurement is (see the module docstring); ``scale``: mm per streamed unit
-    (1000 for metres). ``multicast`` streams on ``multicast_address`` and ``data_port``.
+    (1000 for metres). ``data_port``: the server's data port; ``multicast``: receive the frames
+    on ``multicast_address`` instead of unicast.
     ``server``: the server's application and NatNet version once connected, else None.
     """
 
