@@ -190,6 +190,7 @@ def test_the_virtual_plc_drives_only_a_simulated_robot(tmp_path):
 def test_target_samplers_record_their_model():
     targets = ReachableTargets(CC)
     assert targets.to_dict()["model"] == CC.to_dict()
+    assert ReachableTargets(ForwardOnly()).to_dict()["model"] == "ForwardOnly"
     assert targets.sample(np.random.default_rng(0), 4).shape == (4, 3)
     assert MixedTargets(ForwardOnly()).sample(np.random.default_rng(0), 4).shape == (4, 3)
 

@@ -48,13 +48,14 @@ class FixedTarget(TargetSampler):
 
 @dataclass(frozen=True)
 class ReachableTargets(TargetSampler):
-    """Tips of random canonical commands on a model: one random cable at zero, the others uniform.
+    """Tips of random canonical commands on a forward map (a model or a data twin): one random
+    cable at zero, the others uniform.
 
     That is the thesis's dataset rule (at least one cable at zero), so the targets cover the
     model's reachable surface from the straight pose to the rail limits.
     """
 
-    model: KinematicModel
+    model: ForwardMap
     n_cables: int = 3
     max_displacement: float = 10.0
 
@@ -69,8 +70,10 @@ class ReachableTargets(TargetSampler):
         return np.asarray(self.model.forward(self.commands(rng, n)), dtype=float).reshape(n, 3)
 
     def to_dict(self) -> dict:
-        """``{"type": "reachable", "model": model.to_dict(), "max_displacement_mm": ...}``."""
-        return {"type": "reachable", "model": self.model.to_dict(), "max_displacement_mm": self.max_displacement}
+        """``{"type": "reachable", "model": ..., "max_displacement_mm": ...}``: a kinematic model's
+        ``to_dict()``, else the map's type name (a data twin)."""
+        model = self.model.to_dict() if isinstance(self.model, KinematicModel) else type(self.model).__name__
+        return {"type": "reachable", "model": model, "max_displacement_mm": self.max_displacement}
 
 
 @dataclass(frozen=True)
