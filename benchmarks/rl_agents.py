@@ -97,9 +97,9 @@ def main() -> None:
     args = ap.parse_args()
 
     from tendonlab.control.rl.agents import Agent
-    from tendonlab.control.rl.training import train_agent
     from tendonlab.control.rl.controller import AgentController
     from tendonlab.control.rl.targets import ReachableTargets
+    from tendonlab.control.rl.training import train_agent
     from tendonlab.experiments.rl import circle_targets, heldout_twin, random_targets, reachable_circle
     from tendonlab.kinematics.reachability import reach_floor
     from tendonlab.robots import STRUCTURES, make_robot

@@ -27,9 +27,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
 
-    from tendonlab.control.rl.training import train_agent
     from tendonlab.control.rl.rollout import rollout_on_model
     from tendonlab.control.rl.targets import ReachableTargets
+    from tendonlab.control.rl.training import train_agent
     from tendonlab.experiments.rl import circle_targets, reachable_circle
     from tendonlab.kinematics import ConstantCurvature
 

@@ -36,9 +36,9 @@ def main() -> None:
     args = ap.parse_args()
 
     from tendonlab.control.rl.agents import Agent
-    from tendonlab.control.rl.training import train_agent
     from tendonlab.control.rl.controller import AgentController
     from tendonlab.control.rl.env import thesis_target
+    from tendonlab.control.rl.training import train_agent
     from tendonlab.experiments.following import plot_errors, plot_path
     from tendonlab.experiments.rl import circle_targets, distinct_positions, follow_agent
     from tendonlab.robots import make_robot

@@ -13,14 +13,8 @@ from scipy.spatial.transform import Rotation
 from tendonlab.cli import main
 from tendonlab.data import Dataset, read_dataset
 from tendonlab.kinematics import ConstantCurvature, WorkspaceError
-from tendonlab.kinematics.calibration import (
-    CalibratedModel,
-    CalibrationError,
-    calibrate,
-    error_stats,
-    load_calibrated_model,
-    swing_twist,
-)
+from tendonlab.kinematics.calibrated import CalibratedModel, CalibrationError, load_calibrated_model, swing_twist
+from tendonlab.kinematics.calibration import calibrate, error_stats
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.robots import make_robot
 

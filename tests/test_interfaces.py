@@ -12,7 +12,7 @@ from tendonlab.data import Dataset
 from tendonlab.errors import RobotError, SpecError
 from tendonlab.experiments.repeatability import cable_angles
 from tendonlab.kinematics import BackboneModel, ConstantCurvature, ForwardMap, InvertibleModel, KinematicModel
-from tendonlab.kinematics.calibration import CalibratedModel
+from tendonlab.kinematics.calibrated import CalibratedModel
 from tendonlab.kinematics.constant_curvature import cable_layout
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.kinematics.reachability import ReachableSurface, reach_floor

@@ -10,11 +10,11 @@ from numpy.testing import assert_allclose
 
 from tendonlab.control import make_controller
 from tendonlab.control.rl.agents import PRESETS, Agent, get_preset
-from tendonlab.control.rl.training import train_agent
 from tendonlab.control.rl.controller import AgentController
 from tendonlab.control.rl.frames import fit_frame, probe_frame
 from tendonlab.control.rl.rollout import rollout_on_model
 from tendonlab.control.rl.targets import ReachableTargets
+from tendonlab.control.rl.training import train_agent
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.robots import make_robot
 from tendonlab.robots.base import Robot

@@ -72,7 +72,7 @@ def test_missing_nodes_are_filled_and_reported():
 
 
 def test_calibrates_by_default_and_lands_in_the_data_frame():
-    from tendonlab.kinematics.calibration import CalibratedModel
+    from tendonlab.kinematics.calibrated import CalibratedModel
 
     rot = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # tracker: robot axis along -y
     actions = action_grid(3, 1.0, 10.0)

@@ -36,7 +36,7 @@ def run(args) -> int:
 
     model = None
     if args.calibration:
-        from tendonlab.kinematics.calibration import load_calibrated_model
+        from tendonlab.kinematics.calibrated import load_calibrated_model
 
         model = load_calibrated_model(args.calibration)
     twin = DataTwin(args.data, model=model, format=args.format, name=f"twin:{args.data}")

@@ -84,7 +84,7 @@ def _cc_kind(argument: str | None, options: dict) -> Controller:
         robot = options.get("robot")
         limit = robot.rails.max_displacement if robot is not None else 10.0
         return AnalyticController(ConstantCurvature(max_displacement=limit), name="cc", frame="base", max_distance=max_distance)
-    from tendonlab.kinematics.calibration import load_calibrated_model
+    from tendonlab.kinematics.calibrated import load_calibrated_model
 
     model = load_calibrated_model(argument)
     return AnalyticController(model, name=f"cc:{argument}", frame="tracker", max_distance=max_distance)

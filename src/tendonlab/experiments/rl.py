@@ -135,9 +135,9 @@ def _run(ctx: Context) -> StepResult:
     from dataclasses import replace
 
     from tendonlab.control.rl.agents import get_preset
-    from tendonlab.control.rl.training import train_agent
     from tendonlab.control.rl.controller import AgentController
     from tendonlab.control.rl.evaluation import plot_learning_curve
+    from tendonlab.control.rl.training import train_agent
     from tendonlab.experiments.following import plot_errors, plot_path
     from tendonlab.robots import make_robot
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from tendonlab.errors import SpecError
 from tendonlab.kinematics import ConstantCurvature
-from tendonlab.kinematics.calibration import load_calibrated_model
+from tendonlab.kinematics.calibrated import load_calibrated_model
 from tendonlab.robots.base import Robot
 from tendonlab.robots.simulated import STRUCTURES, NonIdealities, SimulatedRobot
 from tendonlab.spec import Kind, Option, Registry

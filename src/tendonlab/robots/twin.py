@@ -42,11 +42,12 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab.data import Dataset, DatasetError
-from tendonlab.kinematics.calibration import load_calibrated_model
+from tendonlab.kinematics.calibrated import load_calibrated_model
 from tendonlab.kinematics.reachability import ReachableSurface
 from tendonlab.rails import Rails
 from tendonlab.robots.base import Robot
 from tendonlab.robots.twin_grid import GridTwinData
+
 
 class DataTwin(Robot):
     """A Robot whose tip comes from a measured grid dataset (see the module docstring).

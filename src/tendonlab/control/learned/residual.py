@@ -25,7 +25,8 @@ import numpy as np
 from tendonlab.control.base import ControllerError
 from tendonlab.control.learned.checkpoint import RESIDUAL, pack_layers, unpack_layers, write_checkpoint
 from tendonlab.control.learned.mlp import Normaliser, NumpyMLP
-from tendonlab.kinematics.calibration import CalibratedModel, calibrate
+from tendonlab.kinematics.calibrated import CalibratedModel
+from tendonlab.kinematics.calibration import calibrate
 from tendonlab.kinematics.canonical import canonical_step
 from tendonlab.rails import Rails
 
