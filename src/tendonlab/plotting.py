@@ -1,15 +1,24 @@
-"""Figures without pyplot's global state: each function builds a Figure and saves a PNG."""
+"""Figures without pyplot's global state: each function builds a Figure and saves a PNG.
+
+matplotlib is imported when the first figure is made, not when this module is: every command
+and library module that can draw imports this module, and most runs draw nothing.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.figure import Figure
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def new_figure(size=(6.4, 4.8)) -> Figure:
     """A matplotlib Figure of ``size`` inches (width, height), 110 dpi, constrained layout."""
+    from matplotlib.figure import Figure
+
     return Figure(figsize=size, dpi=110, layout="constrained")
 
 
