@@ -29,57 +29,31 @@ from pathlib import Path
 
 import numpy as np
 
+from tendonlab.control.follow import follow
+from tendonlab.metrics import error_stats
+
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "armlab" / "measured.csv"
 
 
 def _stats(e) -> dict:
-    e = np.asarray(e, dtype=float)
-    return {
-        "mean_mm": round(float(e.mean()), 5),
-        "median_mm": round(float(np.median(e)), 5),
-        "p99_mm": round(float(np.quantile(e, 0.99)), 5),
-        "max_mm": round(float(e.max()), 5),
-        "within_0.5mm": round(float(np.mean(e < 0.5)), 4),
-        "within_0.1mm": round(float(np.mean(e < 0.1)), 4),
-    }
+    """Mean / median / p99 / max (mm, 5 decimals) and the fractions within 0.5 and 0.1 mm (4 decimals)."""
+    s = error_stats(e, quantiles=(0.99,), within=(0.5, 0.1))
+    keys = ("mean_mm", "median_mm", "p99_mm", "max_mm", "within_0.5mm", "within_0.1mm")
+    return {k: round(s[k], 4 if k.startswith("within") else 5) for k in keys}
 
 
 def _eval(controller, robot, targets, label: str, *, surface=None) -> dict:
-    from tendonlab.experiments.following import follow
-
-    steps: list[int] = []
-    reach = controller.reach
-
-    def counted(r, t):
-        out = reach(r, t)
-        steps.append(controller.last_steps)
-        return out
-
-    controller.reach = counted
-    true: list[np.ndarray] = []
-    try:
-        if hasattr(robot, "true_tip"):
-            original = counted
-
-            def with_true(r, t):
-                out = original(r, t)
-                true.append(r.true_tip())
-                return out
-
-            controller.reach = with_true
-        started = time.perf_counter()
-        res = follow(controller, robot, targets, surface=surface, progress=True)
-        seconds = time.perf_counter() - started
-    finally:
-        del controller.reach
+    started = time.perf_counter()
+    res = follow(controller, robot, targets, surface=surface, progress=True)
+    seconds = time.perf_counter() - started
     out = {"robot": robot.name, "targets": label, "points": len(res.errors), "measured": _stats(res.errors)}
-    if true:
-        out["true"] = _stats(np.linalg.norm(np.array(true) - res.targets, axis=1))
+    if res.true_tips is not None:
+        out["true"] = _stats(res.true_errors)
     if res.floor is not None:
         out["reachability_floor_mean_mm"] = round(float(res.floor.mean()), 4)
         out["error_to_reachable_mean_mm"] = round(float(res.errors_to_reachable.mean()), 4)
-    out["steps_mean"] = round(float(np.mean(steps)), 2)
-    out["steps_max"] = int(np.max(steps))
+    out["steps_mean"] = round(float(np.mean(res.steps)), 2)
+    out["steps_max"] = int(np.max(res.steps))
     out["seconds"] = round(seconds, 2)
     return out
 

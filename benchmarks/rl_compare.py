@@ -19,6 +19,9 @@ import time
 
 import numpy as np
 
+from tendonlab.control.follow import follow
+from tendonlab.metrics import error_stats
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -27,7 +30,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
 
-    from tendonlab.control.rl.rollout import rollout_on_model
+    from tendonlab.control.rl.controller import AgentController
     from tendonlab.control.rl.targets import ReachableTargets
     from tendonlab.control.rl.training import train_agent
     from tendonlab.experiments.rl import circle_targets, reachable_circle
@@ -48,15 +51,15 @@ def main() -> None:
         seconds = time.perf_counter() - started
         entry = {"preset": name, "timesteps": agent.summary["timesteps"], "train_wall_s": round(seconds, 1), "loadavg_before": before, "loadavg_after": os.getloadavg(), "results": {}}
         for label, targets in sets.items():
-            r = rollout_on_model(agent, model, targets, budget=200, stop_mm=0.02)
-            e = r.errors(targets)
+            r = follow(AgentController(agent, budget=200, stop_mm=0.02), model, targets)  # batched on the model
+            s = error_stats(r.errors, quantiles=(0.99,), within=(0.5,))
             entry["results"][label] = {
-                "mean_mm": round(float(e.mean()), 4),
-                "p99_mm": round(float(np.quantile(e, 0.99)), 4),
-                "within_0.5mm": round(float(np.mean(e < 0.5)), 3),
+                "mean_mm": round(s["mean_mm"], 4),
+                "p99_mm": round(s["p99_mm"], 4),
+                "within_0.5mm": round(s["within_0.5mm"], 3),
                 "steps_mean": round(float(r.steps.mean()), 1),
             }
-            print(f"{name:<12} {seconds:6.0f} s  {label:<30} mean {e.mean():.4f}  p99 {np.quantile(e, 0.99):.4f}  <0.5 {np.mean(e < 0.5):.3f}  steps {r.steps.mean():.1f}", flush=True)
+            print(f"{name:<12} {seconds:6.0f} s  {label:<30} mean {s['mean_mm']:.4f}  p99 {s['p99_mm']:.4f}  <0.5 {s['within_0.5mm']:.3f}  steps {r.steps.mean():.1f}", flush=True)
         report.append(entry)
     print(json.dumps(report, indent=1))
 

@@ -35,12 +35,12 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="folder for results.json and figures")
     args = ap.parse_args()
 
+    from tendonlab.control.follow import follow, plot_errors, plot_path
     from tendonlab.control.rl.agents import Agent
     from tendonlab.control.rl.controller import AgentController
     from tendonlab.control.rl.env import thesis_target
     from tendonlab.control.rl.training import train_agent
-    from tendonlab.experiments.following import plot_errors, plot_path
-    from tendonlab.experiments.rl import circle_targets, distinct_positions, follow_agent
+    from tendonlab.experiments.rl import circle_targets, distinct_positions
     from tendonlab.robots import make_robot
 
     report: dict = {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "cpus": os.cpu_count(), "thesis": THESIS}
@@ -74,9 +74,9 @@ def main() -> None:
     robot = make_robot("cc")
     tgt = thesis_target()
     r = ctrl.reach(robot, tgt)
-    report["training_target"] = {"target_mm": tgt.tolist(), "final_error_mm": float(np.linalg.norm(r.tip - tgt)), "steps": ctrl.last_steps}
-    res = follow_agent(ctrl, make_robot("cc"), circle_targets(), progress=True)
-    s = res.summary()
+    report["training_target"] = {"target_mm": tgt.tolist(), "final_error_mm": float(np.linalg.norm(r.tip - tgt)), "steps": r.steps}
+    res = follow(ctrl, make_robot("cc"), circle_targets(), progress=True)
+    s = res.summary(steps=True)
     report["experiment3"] = {
         **{k: s[k] for k in ("mean_mm", "max_mm", "min_mm", "median_mm", "steps_mean", "steps_max")},
         "distinct_positions": distinct_positions(res.tips),

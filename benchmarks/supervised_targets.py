@@ -33,11 +33,11 @@ def main() -> None:
 
     from tendonlab.control.analytic import AnalyticController
     from tendonlab.control.feedback import FeedbackController
+    from tendonlab.control.follow import follow
     from tendonlab.control.learned.config import PRESETS
     from tendonlab.control.learned.controller import SupervisedController
     from tendonlab.control.learned.training import train_supervised
     from tendonlab.data import Dataset
-    from tendonlab.experiments.following import follow
     from tendonlab.kinematics.calibration import calibrate
     from tendonlab.robots.twin import DataTwin
     from tendonlab.trajectories import data_circle, onto_surface

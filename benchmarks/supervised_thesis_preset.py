@@ -25,11 +25,11 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=20)
     args = ap.parse_args()
 
+    from tendonlab.control.follow import follow
     from tendonlab.control.learned.config import PRESETS
     from tendonlab.control.learned.controller import SupervisedController
     from tendonlab.control.learned.training import train_supervised
     from tendonlab.data import Dataset
-    from tendonlab.experiments.following import follow
     from tendonlab.robots.twin import DataTwin
     from tendonlab.trajectories import data_circle
 

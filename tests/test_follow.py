@@ -2,22 +2,28 @@
 
 from __future__ import annotations
 
+import ast
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 
+import tendonlab
 from tendonlab.cli import main
+from tendonlab.control import ControllerError, Reach, make_controller
 from tendonlab.control.analytic import AnalyticController
 from tendonlab.control.feedback import FeedbackController
+from tendonlab.control.follow import follow
 from tendonlab.data import Dataset
 from tendonlab.data.tables import read_table
-from tendonlab.experiments.following import follow
+from tendonlab.jsonutil import to_jsonable
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.kinematics.reachability import ReachableSurface
 from tendonlab.robots import make_robot
+from tendonlab.robots.base import Robot
 from tendonlab.trajectories import load_trajectory, model_circle, onto_surface
 
 
@@ -58,6 +64,95 @@ def test_follow_records_every_command_with_feedback():
         exact.move(cmds[-1])
         assert_allclose(exact.measure(), tip, atol=1e-12)
     assert max(len(c) for c in res.commands) > 1
+
+
+def test_follow_on_a_model_batches_open_loop_controllers():
+    """An open-loop controller on a noise-free model: one batch, equal to the loop on the cc robot."""
+    model = ConstantCurvature()
+    circle = model_circle(model, points=15)
+    ctrl = AnalyticController(model, max_distance=None)
+    batched = follow(ctrl, model, circle)
+    looped = follow(ctrl, make_robot("cc"), circle)
+    assert batched.robot == "ConstantCurvature (batched)"
+    assert_allclose(batched.tips, looped.tips, atol=1e-12)
+    assert_allclose(batched.true_tips, looped.true_tips, atol=1e-12)
+    assert_allclose(np.vstack(batched.commands), np.vstack(looped.commands), atol=1e-12)
+    assert (batched.steps == 1).all() and (looped.steps == 1).all()
+    with pytest.raises(ValueError, match="auto"):
+        follow(ctrl, model, circle, surface="auto")
+    with_surface = follow(ctrl, model, circle, surface=ReachableSurface.from_model(model))
+    assert_allclose(with_surface.errors_to_reachable, 0.0, atol=1e-6)
+    # A closed-loop controller has no batched episode: it is refused, not run open loop.
+    with pytest.raises(ControllerError, match="no batched episode"):
+        follow(FeedbackController(ctrl, ctrl.jacobian, 2), model, circle)
+    with pytest.raises(TypeError, match="Robot or a kinematic model"):
+        follow(ctrl, object(), circle)
+
+
+class _NoTruth(Robot):
+    """A robot with no ground truth: the base class's ``true_tip`` (None)."""
+
+    name = "no-truth"
+
+    def __init__(self):
+        self.model = ConstantCurvature()
+        self.rails = self.model.rails
+        super().__init__()
+
+    def _home(self):
+        pass
+
+    def _move(self, command):
+        pass
+
+    def measure(self):
+        return self.model.forward(self.position)
+
+
+def test_follow_records_steps_and_true_tips_where_the_robot_has_them():
+    circle = model_circle(ConstantCurvature(), points=8)
+    ctrl = FeedbackController(AnalyticController(ConstantCurvature(cable_radius=6.0), max_distance=None), ConstantCurvature().jacobian, 2)
+    res = follow(ctrl, make_robot("sim:structure2", seed=1), circle)
+    assert_array_equal(res.steps, [len(c) for c in res.commands])  # Reach.steps defaults to the commands sent
+    assert res.true_tips is not None and res.true_tips.shape == (8, 3)
+    assert res.summary(steps=True)["steps_mean"] == res.summary()["moves_per_point_mean"]
+    assert "steps_mean" not in res.summary()
+    bare = follow(ctrl, _NoTruth(), circle)
+    assert bare.true_tips is None and bare.true_errors is None
+    assert Reach(np.zeros((2, 3)), np.zeros(3)).steps == 2 and Reach(np.zeros((0, 3)), np.zeros(3), steps=5).steps == 5
+
+
+def test_follow_cli_is_the_library_follow(tmp_path, capsys):
+    """The command prints what follow() gives for the same controller, robot and trajectory."""
+    circle = tmp_path / "circle.csv"
+    assert main(["trajectory", "circle", "--from", "model", "--points", "10", "--out", str(circle)]) == 0
+    capsys.readouterr()
+    argv = ["follow", "--controller", "cc", "--robot", "sim:structure2", "--seed", "4", "--feedback", "1", "--trajectory", str(circle), "--json"]
+    assert main(argv) == 0
+    printed = json.loads(capsys.readouterr().out)
+    ctrl = make_controller("cc")
+    with make_robot("sim:structure2", seed=4) as robot:
+        res = follow(FeedbackController(ctrl, ctrl.jacobian, 1), robot, load_trajectory(circle), surface="auto")
+    direct = json.loads(json.dumps(res.to_json(), default=to_jsonable))
+    for js in (printed, direct):
+        js["summary"].pop("seconds")
+    assert printed == direct
+
+
+def test_only_follow_runs_a_controller_over_targets():
+    """No module but control/follow.py calls ``reach`` / ``reach_many`` (the controller's own
+    ``predict`` is its batched episode on its model)."""
+    src = Path(tendonlab.__file__).parent
+    callers = set()
+    for path in src.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr in ("reach", "reach_many"):
+                callers.add((path.relative_to(src).as_posix(), ast.unparse(node.func)))
+    assert callers == {
+        ("control/follow.py", "controller.reach"),
+        ("control/follow.py", "controller.reach_many"),
+        ("control/rl/controller.py", "self.reach_many"),
+    }
 
 
 def test_trajectory_predict_follow_cli(tmp_path, capsys):

@@ -6,11 +6,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 
 from tendonlab.control import make_controller
+from tendonlab.control.follow import follow
 from tendonlab.control.rl.agents import PRESETS, Agent, get_preset
 from tendonlab.control.rl.controller import AgentController
+from tendonlab.control.rl.evaluation import evaluate
 from tendonlab.control.rl.frames import fit_frame, probe_frame
 from tendonlab.control.rl.rollout import rollout_on_model
 from tendonlab.control.rl.targets import ReachableTargets
@@ -90,12 +92,53 @@ def test_reach_on_the_model_robot_matches_the_batched_rollout(tiny_sac):
     robot = make_robot("cc")
     for i, t in enumerate(targets):
         r = ctrl.reach(robot, t)
-        assert len(r.commands) == ctrl.last_steps == batched.steps[i]
+        assert len(r.commands) == r.steps == batched.steps[i]
         # float32 network on a batch vs one row: 1e-7 differences, compounded over 40 steps
         assert_allclose(r.commands[-1], batched.commands[i], atol=1e-5)
         assert_allclose(r.tip, batched.tips[i], atol=1e-4)
         assert_allclose(r.commands.min(axis=1), 0.0, atol=1e-12)  # canonical, on the rails
     assert_allclose(ctrl.predict(targets), batched.commands, atol=1e-9)  # the same batched path
+
+
+def test_follow_on_the_model_is_batched_and_equals_follow_on_the_model_robot(tiny_sac):
+    """follow(controller, model, ...) runs the episodes as one batch; one by one on cc it is the same."""
+    model = ConstantCurvature()
+    targets = ReachableTargets(model).sample(np.random.default_rng(4), 6)
+    ctrl = AgentController(tiny_sac, budget=40, stop_mm=0.5)
+    batched = follow(ctrl, model, targets)
+    one_by_one = follow(ctrl, make_robot("cc"), targets)
+    assert batched.metadata["rollout"] == "batched on the model"
+    assert_array_equal(batched.steps, one_by_one.steps)
+    assert_allclose(batched.tips, one_by_one.tips, atol=1e-4)
+    assert_allclose(batched.true_tips, one_by_one.true_tips, atol=1e-4)
+    assert_allclose(batched.home_tips, one_by_one.home_tips, atol=1e-12)
+    assert_allclose([c[-1] for c in batched.commands], [c[-1] for c in one_by_one.commands], atol=1e-5)
+    assert batched.summary(steps=True)["steps_max"] == one_by_one.summary(steps=True)["steps_max"]
+    # The batch is the controller's own rollout on the model.
+    direct = rollout_on_model(tiny_sac, model, targets, budget=40, stop_mm=0.5)
+    assert_array_equal(batched.tips, direct.tips)
+    assert_array_equal(batched.steps, direct.steps)
+
+
+def test_evaluate_is_follow_without_homing(tiny_sac):
+    """The RL evaluation is the one follow loop: same tips, true tips, commands and steps."""
+    model = ConstantCurvature()
+    targets = ReachableTargets(model).sample(np.random.default_rng(6), 4)
+    ctrl = AgentController(tiny_sac, budget=25, stop_mm=0.3)
+    ev = evaluate(ctrl, make_robot("sim:structure2", seed=3), targets)
+    fo = follow(ctrl, make_robot("sim:structure2", seed=3), targets, home=False)
+    assert fo.home_tips is None
+    assert_array_equal(ev.tips, fo.tips)
+    assert_array_equal(ev.true_tips, fo.true_tips)
+    assert_array_equal(ev.steps, fo.steps)
+    for a, b in zip(ev.commands, fo.commands):
+        assert_array_equal(a, b)
+    s = ev.summary()
+    assert s["targets"] == 4 and s["steps_max"] == int(fo.steps.max())
+    assert s["mean_mm"] == fo.summary()["mean_mm"] and s["true"]["mean_mm"] == float(fo.true_errors.mean())
+    assert set(s) >= {"mean_mm", "median_mm", "max_mm", "min_mm", "p99_mm", "within_0.5mm", "distinct_final_commands"}
+    # The noise-free tips differ from the measured ones on a noisy robot.
+    assert not np.allclose(ev.true_tips, ev.tips)
 
 
 class TrackedRobot(Robot):

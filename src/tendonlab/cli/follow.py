@@ -30,7 +30,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from tendonlab.control.feedback import FeedbackController, jacobian_of
-    from tendonlab.experiments.following import follow
+    from tendonlab.control.follow import follow
     from tendonlab.trajectories import load_trajectory
 
     if args.feedback < 0:

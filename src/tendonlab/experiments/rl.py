@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from tendonlab.control.follow import follow, plot_errors, plot_path
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
 
 #: Thesis section 6.3: the DQN on the model circle (mm), and its distinct positions.
@@ -84,49 +85,6 @@ def heldout_twin(data, *, fraction: float = 0.9, seed: int = 0, targets: int = 2
     return twin, held, floor
 
 
-def follow_agent(controller, robot, targets, *, progress: bool = False):
-    """:func:`tendonlab.experiments.following.follow` of an agent, with the steps it took."""
-    from tendonlab.experiments.following import follow
-
-    steps: list[int] = []
-    reach = controller.reach
-
-    def counted(robot_, target):
-        r = reach(robot_, target)
-        steps.append(controller.last_steps)
-        return r
-
-    controller.reach = counted
-    try:
-        result = follow(controller, robot, targets, progress=progress)
-    finally:
-        del controller.reach
-    result.metadata["steps_mean"] = float(np.mean(steps))
-    result.metadata["steps_max"] = int(np.max(steps))
-    return result
-
-
-def model_follow(controller, targets):
-    """The follow of ``controller`` on the noise-free nominal model, batched (Algorithm 8).
-
-    Equal to :func:`follow_agent` on ``make_robot("cc")`` (tested in tests/test_rl_agents.py),
-    without a Python loop per step: the reproduce step's budget needs it. Per point only the final
-    command is kept.
-    """
-    from tendonlab.control.rl.rollout import rollout_on_model
-    from tendonlab.experiments.following import FollowResult
-
-    points = np.asarray(getattr(targets, "points", targets), dtype=float)
-    started = time.perf_counter()
-    r = rollout_on_model(controller.agent, controller.model, points, budget=controller.budget, stop_mm=controller.stop_mm)
-    home = np.tile(np.asarray(controller.model.forward(np.zeros(controller.rails.n_cables))), (len(points), 1))
-    meta = {"steps_mean": float(r.steps.mean()), "steps_max": int(r.steps.max()), "rollout": "batched on the model"}
-    return FollowResult(
-        points, r.tips, home, [c[None, :] for c in r.commands], None,
-        controller=controller.name, robot="cc (batched)", seconds=time.perf_counter() - started, metadata=meta,
-    )
-
-
 def distinct_positions(tips: np.ndarray, decimals: int = 3) -> int:
     return int(len(np.unique(np.round(tips, decimals), axis=0)))
 
@@ -138,7 +96,6 @@ def _run(ctx: Context) -> StepResult:
     from tendonlab.control.rl.controller import AgentController
     from tendonlab.control.rl.evaluation import plot_learning_curve
     from tendonlab.control.rl.training import train_agent
-    from tendonlab.experiments.following import plot_errors, plot_path
     from tendonlab.robots import make_robot
 
     budget = BUDGETS["quick" if ctx.quick else "full"]
@@ -155,10 +112,10 @@ def _run(ctx: Context) -> StepResult:
     dqn_train_s = time.perf_counter() - started
     plot_learning_curve(dqn_episodes, out / "thesis_dqn_learning.png", title="thesis-dqn (shortened)")
     dqn_ctrl = AgentController(dqn, name="thesis-dqn")
-    res = model_follow(dqn_ctrl, circle)
+    res = follow(dqn_ctrl, dqn_ctrl.model, circle)  # batched on the noise-free model (Algorithm 8)
     plot_path(res, ctx.path("fig6_8_dqn_circle.png"), title="Thesis DQN on the model circle")
     plot_errors(res, ctx.path("fig6_9_dqn_errors.png"), title="Thesis DQN: error per circle point")
-    s = res.summary()
+    s = res.summary(steps=True)
     metrics["thesis_dqn"] = {
         "train_steps": dqn.summary["timesteps"],
         "train_episodes": dqn.summary["episodes"],
@@ -188,15 +145,15 @@ def _run(ctx: Context) -> StepResult:
     sac_train_s = time.perf_counter() - started
     plot_learning_curve(sac_episodes, out / "goal_sac_learning.png", title="goal-sac (shortened)")
     sac_ctrl = AgentController(sac, name="goal-sac")
-    res = model_follow(sac_ctrl, circle)
+    res = follow(sac_ctrl, sac_ctrl.model, circle)
     plot_path(res, ctx.path("fig6_8_sac_circle.png"), title="Improved agent (goal-sac) on the model circle")
     plot_errors(res, ctx.path("fig6_9_sac_errors.png"), title="Improved agent: error per circle point")
-    s = res.summary()
-    rnd = model_follow(sac_ctrl, random_targets(budget["random_targets"]))
-    r = rnd.summary()
+    s = res.summary(steps=True)
+    rnd = follow(sac_ctrl, sac_ctrl.model, random_targets(budget["random_targets"]))
+    r = rnd.summary(steps=True)
     within = float(np.mean(rnd.errors < 0.5))
     on_surface = reachable_circle()
-    onto = model_follow(sac_ctrl, on_surface).summary()
+    onto = follow(sac_ctrl, sac_ctrl.model, on_surface).summary(steps=True)
     floor = float(on_surface.metadata["projection_mean_mm"])
     metrics["goal_sac"] = {
         "train_steps": sac.summary["timesteps"],
@@ -228,16 +185,16 @@ def _run(ctx: Context) -> StepResult:
         metrics["transfer"] = {}
         for name in ("structure2", "structure3"):
             robot = make_robot(f"sim:{name}", seed=ctx.seed)
-            res = follow_agent(sac_ctrl, robot, circle)
-            s = res.summary()
+            res = follow(sac_ctrl, robot, circle)
+            s = res.summary(steps=True)
             metrics["transfer"][name] = {k: s[k] for k in ("mean_mm", "max_mm", "min_mm", "steps_mean")}
             rows.append(Row(f"improved agent on sim:{name}, circle mean error (measured)", s["mean_mm"], "", "mm", "trained on the model only; noisy tracker"))
         if ctx.data is not None:
             twin, held, floor = heldout_twin(ctx.data, targets=budget["transfer_points"], data_format=ctx.data_format)
             ctrl = AgentController(sac, name="goal-sac")
-            res = follow_agent(ctrl, twin, held.tips)
+            res = follow(ctrl, twin, held.tips)
             fit = ctrl.frame_for(twin)
-            s = res.summary()
+            s = res.summary(steps=True)
             metrics["transfer"]["twin"] = {
                 **{k: s[k] for k in ("mean_mm", "max_mm", "median_mm", "steps_mean")},
                 "leave_out_floor_mean_mm": float(floor.mean()),

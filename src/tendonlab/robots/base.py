@@ -94,6 +94,11 @@ class Robot(ABC):
     def measure(self) -> np.ndarray:
         """Tip position ``(3,)`` mm in :attr:`frame`."""
 
+    def true_tip(self) -> np.ndarray | None:
+        """The tip ``(3,)`` mm without measurement noise, or None for a robot with no ground truth
+        (measured robots, data twins); simulated robots override it."""
+        return None
+
     def measure_markers(self) -> np.ndarray:
         """Markers along the backbone ``(k, 3)`` mm, base to tip; NaN rows are occluded markers."""
         raise RobotError(f"{self.name} has no backbone markers to measure")

@@ -135,7 +135,7 @@ class SimulatedRobot(Robot):
 
     # ------------------------------------------------------------------------- sensing
     def true_tip(self) -> np.ndarray:
-        """The tip without measurement noise (mm): for tests and for judging a tracker."""
+        """The tip ``(3,)`` mm without measurement noise: for tests, evaluation and judging a tracker."""
         return np.asarray(self.model.forward(self.effective_pull()), dtype=float)
 
     def measure(self) -> np.ndarray:

@@ -2,9 +2,10 @@
 
 :meth:`AgentController.reach` homes the robot, then repeats *measure the tip, observe, act* for
 at most ``budget`` steps, sending every command through :meth:`Robot.move`; it stops early when
-the measured tip is within ``stop_mm`` of the target. It returns every command sent and the final
-measured tip. :meth:`AgentController.predict` is the open-loop use (Algorithm 8): the same
-rollout on the agent's model, returning the final commands.
+the measured tip is within ``stop_mm`` of the target. It returns every command sent, the final
+measured tip and the steps taken (refused steps included). :meth:`AgentController.predict` is
+the open-loop use (Algorithm 8): the same rollout on the agent's model, returning the final
+commands; :meth:`AgentController.reach_many` is that rollout on a given noise-free model.
 
 On a robot measured in a tracker frame the errors are rotated into the model frame and the
 cables relabelled (:mod:`.frames`): with ``frame`` if given, else fitted once per robot from 13
@@ -16,10 +17,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from tendonlab.control.base import Controller, ControllerError, Reach
+from tendonlab.control.base import BatchReach, Controller, ControllerError, Reach
 from tendonlab.control.rl.agents import Agent
 from tendonlab.control.rl.frames import FrameFit, probe_frame
 from tendonlab.control.rl.rollout import rollout_on_model
+from tendonlab.kinematics import ConstantCurvature
 from tendonlab.robots.base import Robot
 
 #: Default stop tolerance of the goal agent (mm): well below the 0.1 mm target on the model; on
@@ -42,8 +44,6 @@ class AgentController(Controller):
         home_first: bool = True,
         name: str = "agent",
     ) -> None:
-        from tendonlab.kinematics import ConstantCurvature
-
         self.agent = agent
         task = agent.task
         self.rails = task.rails
@@ -57,8 +57,6 @@ class AgentController(Controller):
         self.frame_fits: dict[int, FrameFit] = {}
         self.home_first = home_first
         self.name = name
-        #: Steps taken by the last :meth:`reach` (refused steps included; commands sent may be fewer).
-        self.last_steps = 0
 
     @classmethod
     def load(cls, path, **kw) -> "AgentController":
@@ -69,11 +67,16 @@ class AgentController(Controller):
         """Final commands of rollouts on the agent's model (base frame): ``(N, 3)`` -> ``(N, n)``."""
         pts = np.asarray(targets, dtype=float)
         single = pts.ndim == 1
-        pts = np.atleast_2d(pts)
-        if pts.shape[1] != 3 or not np.isfinite(pts).all():
-            raise ControllerError(f"{self.name}: targets must be finite (N, 3) mm, got shape {np.shape(targets)}")
-        out = rollout_on_model(self.agent, self.model, pts, budget=self.budget, stop_mm=self.stop_mm).commands
+        out = self.reach_many(self.model, pts).commands
         return out[0] if single else out
+
+    def reach_many(self, model, targets) -> BatchReach:
+        """The greedy rollout from home for each target ``(N, 3)`` mm on a noise-free ``model``
+        (base frame), batched: final commands ``(N, n)`` mm, final tips ``(N, 3)`` mm, steps ``(N,)``."""
+        pts = np.atleast_2d(np.asarray(targets, dtype=float))
+        if pts.ndim != 2 or pts.shape[1] != 3 or not np.isfinite(pts).all():
+            raise ControllerError(f"{self.name}: targets must be finite (N, 3) mm, got shape {np.shape(targets)}")
+        return rollout_on_model(self.agent, model, pts, budget=self.budget, stop_mm=self.stop_mm)
 
     # --------------------------------------------------------------------- closed loop
     def frame_for(self, robot: Robot) -> FrameFit | None:
@@ -87,6 +90,7 @@ class AgentController(Controller):
         return self.frame_fits[id(robot)]
 
     def reach(self, robot: Robot, target) -> Reach:
+        """The closed-loop rollout towards ``target`` ``(3,)`` mm on ``robot`` (module docstring)."""
         self.check_robot(robot)
         target = np.asarray(target, dtype=float)
         if target.shape != (3,) or not np.isfinite(target).all():
@@ -101,11 +105,11 @@ class AgentController(Controller):
         d = to_model(robot.position)  # the agent's own cable labels
         tip = np.asarray(robot.measure(), dtype=float)
         sent: list[np.ndarray] = []
-        self.last_steps = 0
+        steps = 0
         for _ in range(self.budget):
             if np.linalg.norm(target - tip) < self.stop_mm:
                 break
-            self.last_steps += 1
+            steps += 1
             err = ((target - tip) @ R)[None, :]  # R.T @ error: into the model frame
             action = self.agent.act(task.observe(err, d[None, :]))
             new, blocked = task.apply(d[None, :], task.deltas(action, err))
@@ -114,7 +118,7 @@ class AgentController(Controller):
                 d = new[0]
             tip = np.asarray(robot.measure(), dtype=float)
         commands = np.array(sent).reshape(-1, robot.n_cables)
-        return Reach(commands=commands, tip=tip)
+        return Reach(commands=commands, tip=tip, steps=steps)
 
 
 def _agent_kind(argument: str | None, options: dict) -> Controller:

@@ -1,4 +1,8 @@
-"""Evaluation of an agent on a robot, and the figures of a training run (learning curves)."""
+"""Evaluation of an agent on a robot, and the figures of a training run (learning curves).
+
+:func:`evaluate` is :func:`tendonlab.control.follow.follow` without homing (the agent starts
+from home by itself); :class:`ReachResults` summarises it as the training report prints it.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tendonlab.control.follow import FollowResult, follow
+from tendonlab.metrics import error_stats
 from tendonlab.plotting import new_figure, save
 
 
@@ -21,57 +27,39 @@ class ReachResults:
     commands: list[np.ndarray]
     steps: np.ndarray
 
+    @classmethod
+    def from_follow(cls, result: FollowResult) -> "ReachResults":
+        """The per-target records of a :func:`~tendonlab.control.follow.follow` run."""
+        return cls(result.targets, result.tips, result.true_tips, result.commands, result.steps)
+
     @property
     def errors(self) -> np.ndarray:
-        """Distance of the final *measured* tip to each target (mm)."""
+        """Distance ``(N,)`` mm of the final *measured* tip to each target."""
         return np.linalg.norm(self.tips - self.targets, axis=1)
 
     @property
     def true_errors(self) -> np.ndarray | None:
+        """Distance ``(N,)`` mm of the final noise-free tip to each target (None without one)."""
         return None if self.true_tips is None else np.linalg.norm(self.true_tips - self.targets, axis=1)
 
     def summary(self, tolerance_mm: float = 0.5) -> dict:
-        out = {"targets": int(len(self.targets)), **error_stats(self.errors, tolerance_mm)}
+        """Error statistics (mm, with p99 and the fraction within ``tolerance_mm``), steps, the
+        number of distinct final commands, and the same statistics of the true tips if known."""
+        out = {"targets": int(len(self.targets)), **error_stats(self.errors, quantiles=(0.99,), within=(tolerance_mm,))}
         out["steps_mean"] = float(self.steps.mean())
         out["steps_max"] = int(self.steps.max())
         out["distinct_final_commands"] = int(len(np.unique(np.round(np.array([c[-1] if len(c) else np.zeros(3) for c in self.commands]), 6), axis=0)))
         if self.true_tips is not None:
-            out["true"] = error_stats(self.true_errors, tolerance_mm)
+            out["true"] = error_stats(self.true_errors, quantiles=(0.99,), within=(tolerance_mm,))
         return out
 
 
-def error_stats(errors: np.ndarray, tolerance_mm: float = 0.5) -> dict:
-    e = np.asarray(errors, dtype=float)
-    return {
-        "mean_mm": float(e.mean()),
-        "median_mm": float(np.median(e)),
-        "max_mm": float(e.max()),
-        "min_mm": float(e.min()),
-        "p99_mm": float(np.quantile(e, 0.99)),
-        f"within_{tolerance_mm:g}mm": float(np.mean(e < tolerance_mm)),
-    }
-
-
 def evaluate(controller, robot, targets, *, progress: bool = False, desc: str = "reach") -> ReachResults:
-    """``controller.reach`` on ``robot`` for each target ``(N, 3)`` mm, in order."""
+    """``controller.reach`` on ``robot`` for each target ``(N, 3)`` mm, in order, without homing
+    in between (:func:`~tendonlab.control.follow.follow` with ``home=False``); ``desc`` labels
+    the progress bar."""
     targets = np.atleast_2d(np.asarray(targets, dtype=float))
-    tips = np.empty_like(targets)
-    true = np.empty_like(targets) if hasattr(robot, "true_tip") else None
-    commands: list[np.ndarray] = []
-    steps = np.zeros(len(targets), dtype=np.int64)
-    iterator = range(len(targets))
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(iterator, desc=desc, unit="target", leave=False)
-    for i in iterator:
-        r = controller.reach(robot, targets[i])
-        tips[i] = r.tip
-        if true is not None:
-            true[i] = robot.true_tip()
-        commands.append(r.commands)
-        steps[i] = getattr(controller, "last_steps", len(r.commands))
-    return ReachResults(targets, tips, true, commands, steps)
+    return ReachResults.from_follow(follow(controller, robot, targets, progress=desc if progress else False, home=False))
 
 
 def plot_learning_curve(episodes, path, *, title: str = "Training") -> None:

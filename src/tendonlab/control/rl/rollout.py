@@ -1,4 +1,4 @@
-"""Greedy rollouts of an agent, batched on a model (fast evaluation, ``predict``).
+"""Greedy rollouts of an agent, batched on a model (fast evaluation, ``predict``, ``reach_many``).
 
 The rollout on a robot, one command at a time through ``Robot.move``, is
 :meth:`tendonlab.control.rl.controller.AgentController.reach`; this batched form gives the same
@@ -7,27 +7,16 @@ commands on a noise-free model (tested) and is used where many targets are evalu
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-
-@dataclass
-class Rollouts:
-    """Final commands ``(N, n)`` mm, final tips ``(N, 3)`` mm, steps used ``(N,)``."""
-
-    commands: np.ndarray
-    tips: np.ndarray
-    steps: np.ndarray
-
-    def errors(self, targets) -> np.ndarray:
-        return np.linalg.norm(self.tips - np.asarray(targets, dtype=float), axis=1)
+from tendonlab.control.base import BatchReach
 
 
-def rollout_on_model(agent, model, targets, *, budget: int, stop_mm: float) -> Rollouts:
+def rollout_on_model(agent, model, targets, *, budget: int, stop_mm: float) -> BatchReach:
     """Run ``agent`` greedily from home towards each target ``(N, 3)`` mm on ``model``.
 
-    A row stops when its distance is below ``stop_mm`` or after ``budget`` steps.
+    A row stops when its distance is below ``stop_mm`` or after ``budget`` steps. Returns the
+    final commands ``(N, n)`` mm, final tips ``(N, 3)`` mm and steps taken ``(N,)``.
     """
     task = agent.task
     targets = np.atleast_2d(np.asarray(targets, dtype=float))
@@ -47,4 +36,4 @@ def rollout_on_model(agent, model, targets, *, budget: int, stop_mm: float) -> R
         tips[rows] = np.asarray(model.forward(new), dtype=float).reshape(len(rows), 3)
         steps[rows] += 1
         active[rows] = np.linalg.norm(targets[rows] - tips[rows], axis=1) >= stop_mm
-    return Rollouts(d, tips, steps)
+    return BatchReach(d, tips, steps)

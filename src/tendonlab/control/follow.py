@@ -1,0 +1,283 @@
+"""Following targets with a controller: the one loop that runs a controller over targets.
+
+:func:`follow` drives any :class:`~tendonlab.control.Controller` on any
+:class:`~tendonlab.robots.Robot` through a trajectory (thesis Algorithm 9): for each target it
+homes the robot, measures home, lets the controller reach the target (``controller.reach``: one
+command for an open-loop controller, several for feedback or an agent) and records every command,
+the steps taken, the final measured tip and, on simulated robots, the noise-free tip. Given a
+noise-free kinematic model instead of a robot, it runs the same episodes as one batch
+(``controller.reach_many``), for speed.
+
+:class:`FollowResult` gives the errors (to the target, to its reachable projection, per axis),
+a JSON form and the thesis's plots (Figs 6.10-6.15).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tendonlab.control.base import ControllerError
+from tendonlab.data.tables import write_table
+from tendonlab.kinematics.reachability import check_targets
+from tendonlab.metrics import error_stats
+from tendonlab.plotting import new_figure, save
+from tendonlab.robots.base import Robot
+
+#: Trajectory metadata kept in a result's summary.
+_TRAJECTORY_KEYS = ("kind", "source", "centre_mm", "radius_mm", "points", "height_mm", "plane_below_top_mm")
+
+
+@dataclass
+class FollowResult:
+    """What one following run gives, all mm: ``targets`` ``(N, 3)``, ``tips`` ``(N, 3)`` (final
+    measured tips), ``home_tips`` ``(N, 3)`` (measured at home before each target; None when the
+    robot was not homed), ``commands`` (a list of ``(k_i, n)`` arrays: every command sent for
+    target i), ``projections`` ``(N, 3)`` (the nearest reachable point of each target) or None,
+    ``steps`` ``(N,)`` (steps the controller took per target; by default the commands sent) and
+    ``true_tips`` ``(N, 3)`` (noise-free final tips, robots with a ground truth only) or None."""
+
+    targets: np.ndarray
+    tips: np.ndarray
+    home_tips: np.ndarray | None
+    commands: list[np.ndarray]
+    projections: np.ndarray | None = None
+    controller: str = ""
+    robot: str = ""
+    seconds: float = 0.0
+    metadata: dict = field(default_factory=dict)
+    steps: np.ndarray | None = None
+    true_tips: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.steps is None:
+            self.steps = np.array([len(c) for c in self.commands], dtype=np.int64)
+
+    @property
+    def errors(self) -> np.ndarray:
+        """``(N,)`` mm: Euclidean distance of the final tip to its target (the thesis's error)."""
+        return np.linalg.norm(self.tips - self.targets, axis=1)
+
+    @property
+    def true_errors(self) -> np.ndarray | None:
+        """``(N,)`` mm: distance of the noise-free final tip to its target (None without one)."""
+        return None if self.true_tips is None else np.linalg.norm(self.true_tips - self.targets, axis=1)
+
+    @property
+    def floor(self) -> np.ndarray | None:
+        """``(N,)`` mm: distance of each target to the reachable workspace (no controller beats it)."""
+        if self.projections is None:
+            return None
+        return np.linalg.norm(self.projections - self.targets, axis=1)
+
+    @property
+    def errors_to_reachable(self) -> np.ndarray | None:
+        """``(N,)`` mm: distance of the final tip to the target's reachable projection."""
+        if self.projections is None:
+            return None
+        return np.linalg.norm(self.tips - self.projections, axis=1)
+
+    def summary(self, *, steps: bool = False) -> dict:
+        """Error statistics (mm), per-axis errors, moves per point, wall time; against the
+        reachable projections when known; ``steps=True`` adds ``steps_mean`` and ``steps_max``."""
+        e = self.errors
+        deviation = np.abs(self.tips - self.targets)
+        out = {
+            "controller": self.controller,
+            "robot": self.robot,
+            "points": int(len(e)),
+            **error_stats(e),
+            "per_axis_mean_abs_mm": dict(zip("xyz", deviation.mean(axis=0).tolist())),
+            "per_axis_max_abs_mm": dict(zip("xyz", deviation.max(axis=0).tolist())),
+            "moves_per_point_mean": float(np.mean([len(c) for c in self.commands])),
+            "seconds": round(self.seconds, 3),
+        }
+        if self.projections is not None:
+            r, f = error_stats(self.errors_to_reachable), error_stats(self.floor)
+            out.update(
+                {
+                    "reachable_mean_mm": r["mean_mm"],
+                    "reachable_max_mm": r["max_mm"],
+                    "reachable_min_mm": r["min_mm"],
+                    "floor_mean_mm": f["mean_mm"],
+                    "floor_max_mm": f["max_mm"],
+                    "mean_above_floor_mm": float(e.mean() - self.floor.mean()),
+                }
+            )
+        if steps:
+            out.update({"steps_mean": float(self.steps.mean()), "steps_max": int(self.steps.max())})
+        return {**out, **self.metadata}
+
+    def to_json(self) -> dict:
+        """The summary and, per point, the target, every command sent and the final measured tip."""
+        points = []
+        for i in range(len(self.targets)):
+            p = {
+                "target": self.targets[i].tolist(),
+                "commands": self.commands[i].tolist(),
+                "tip": self.tips[i].tolist(),
+            }
+            if self.home_tips is not None:
+                p["home_tip"] = self.home_tips[i].tolist()
+            p["error_mm"] = float(self.errors[i])
+            if self.projections is not None:
+                p["reachable_target"] = self.projections[i].tolist()
+                p["floor_mm"] = float(self.floor[i])
+            points.append(p)
+        return {"summary": self.summary(), "points": points}
+
+    def save(self, out) -> dict:
+        """Write ``follow.csv`` (per point), ``summary.json``, ``points.json`` and the two plots
+        to the folder ``out``; returns the summary."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        n = self.commands[0].shape[1] if self.commands else 3
+        final = np.array([c[-1] for c in self.commands])
+        cols = ["tx", "ty", "tz", "x", "y", "z"] + [f"d{i + 1}" for i in range(n)] + ["moves", "error_mm"]
+        values = [self.targets, self.tips, final, np.array([[len(c)] for c in self.commands]), self.errors[:, None]]
+        if self.projections is not None:
+            cols += ["px", "py", "pz", "floor_mm"]
+            values += [self.projections, self.floor[:, None]]
+        write_table(out / "follow.csv", np.column_stack(values), cols)
+        (out / "summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n")
+        (out / "points.json").write_text(json.dumps(self.to_json()["points"]) + "\n")
+        plot_path(self, out / "path.png")
+        plot_errors(self, out / "errors.png")
+        return self.summary()
+
+
+def follow(controller, robot, trajectory, *, surface=None, progress: bool | str = False, home: bool = True) -> FollowResult:
+    """Follow ``trajectory`` (a :class:`~tendonlab.trajectories.Trajectory` or ``(N, 3)`` mm).
+
+    On a :class:`~tendonlab.robots.Robot`, for each target (Algorithm 9): ``robot.home()`` and
+    measure home (``home=False``: neither; the controller starts where the last target left the
+    robot, or homes itself), ``controller.reach(robot, target)`` (every command goes through
+    ``Robot.move``), keep the commands, steps, final tip and ``robot.true_tip()``; home at the end.
+
+    On a noise-free kinematic model (an object with ``rails`` and ``forward``, not a Robot): the
+    same episodes from home, as one batch, ``controller.reach_many(model, targets)``; only the
+    final command of each target is kept. ``surface``: a
+    :class:`~tendonlab.kinematics.reachability.ReachableSurface` to judge the targets against
+    (``"auto"`` for the robot's ``reachable_surface()``; None for none). ``progress``: a
+    progress bar over the targets on a robot (a string: the bar's label).
+    """
+    targets = check_targets(getattr(trajectory, "points", trajectory))
+    on_robot = isinstance(robot, Robot)
+    if on_robot:
+        if hasattr(controller, "check_robot"):
+            controller.check_robot(robot)
+    elif not (callable(getattr(robot, "forward", None)) and hasattr(robot, "rails")):
+        raise TypeError(f"follow: robot must be a Robot or a kinematic model with rails and forward(d), got {type(robot).__name__}")
+    elif controller.rails != robot.rails:
+        raise ControllerError(
+            f"{controller.name} was made for {controller.rails.n_cables} cables on 0..{controller.rails.max_displacement:g} mm "
+            f"rails; the model has {robot.rails.n_cables} cables on 0..{robot.rails.max_displacement:g} mm"
+        )
+    if isinstance(surface, str):
+        if surface != "auto":
+            raise ValueError(f"surface must be a ReachableSurface, 'auto' or None, got {surface!r}")
+        if not on_robot:
+            raise ValueError("surface='auto' needs a Robot; pass a ReachableSurface to follow on a model")
+        surface = robot.reachable_surface()
+    if on_robot:
+        result = _follow_robot(controller, robot, targets, progress=progress, home=home)
+    else:
+        result = _follow_model(controller, robot, targets)
+    if surface is not None:
+        result.projections = surface.project(targets)
+    if hasattr(trajectory, "metadata"):
+        result.metadata["trajectory"] = {k: v for k, v in trajectory.metadata.items() if k in _TRAJECTORY_KEYS}
+    return result
+
+
+def _follow_robot(controller, robot: Robot, targets: np.ndarray, *, progress: bool | str, home: bool) -> FollowResult:
+    """The loop of :func:`follow` on a robot; ``targets`` ``(N, 3)`` mm, checked."""
+    tips = np.empty_like(targets)
+    homes = np.empty_like(targets) if home else None
+    true_tips: np.ndarray | None = np.empty_like(targets)
+    steps = np.zeros(len(targets), dtype=np.int64)
+    commands: list[np.ndarray] = []
+    iterator = range(len(targets))
+    if progress:
+        from tqdm import tqdm
+
+        label = progress if isinstance(progress, str) else f"follow on {robot.name}"
+        iterator = tqdm(iterator, desc=label, unit="pt")
+    started = time.perf_counter()
+    for i in iterator:
+        if home:
+            robot.home()
+            homes[i] = robot.measure()
+        reach = controller.reach(robot, targets[i])
+        commands.append(np.atleast_2d(np.asarray(reach.commands, dtype=float)))
+        tips[i] = reach.tip
+        steps[i] = getattr(reach, "steps", len(commands[-1]))
+        true = robot.true_tip()
+        if true is None:
+            true_tips = None
+        elif true_tips is not None:
+            true_tips[i] = true
+    seconds = time.perf_counter() - started
+    if home:
+        robot.home()
+    return FollowResult(
+        targets, tips, homes, commands,
+        controller=getattr(controller, "name", type(controller).__name__),
+        robot=getattr(robot, "name", type(robot).__name__),
+        seconds=seconds, steps=steps, true_tips=true_tips,
+    )
+
+
+def _follow_model(controller, model, targets: np.ndarray) -> FollowResult:
+    """The batched episodes of :func:`follow` on a noise-free model; ``targets`` ``(N, 3)`` mm."""
+    started = time.perf_counter()
+    batch = controller.reach_many(model, targets)
+    home = np.tile(np.asarray(model.forward(np.zeros(model.rails.n_cables)), dtype=float), (len(targets), 1))
+    name = getattr(model, "name", type(model).__name__)
+    return FollowResult(
+        targets, batch.tips, home, [c[None, :] for c in batch.commands],
+        controller=getattr(controller, "name", type(controller).__name__),
+        robot=f"{name} (batched)", seconds=time.perf_counter() - started,
+        metadata={"rollout": "batched on the model"},
+        steps=np.asarray(batch.steps, dtype=np.int64), true_tips=batch.tips.copy(),
+    )
+
+
+# ------------------------------------------------------------------------------------- plots
+def plot_path(result: FollowResult, path, title: str | None = None) -> Path:
+    """3-D path of the measured tips against the target trajectory (Figs 6.10, 6.12, 6.14)."""
+    fig = new_figure((6.4, 5.6))
+    ax = fig.add_subplot(projection="3d")
+    t, m = result.targets, result.tips
+    ax.plot(*np.vstack([t, t[:1]]).T, "-", color="tab:blue", lw=1.2, label="target")
+    ax.plot(*m.T, "o", color="tab:red", ms=2.5, label="measured tip")
+    if result.projections is not None and result.floor.max() > 1e-6:
+        ax.plot(*result.projections.T, ".", color="tab:green", ms=1.5, label="reachable target")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z [mm]")
+    ax.set_title(title or f"{result.controller} on {result.robot}")
+    ax.legend(loc="upper left")
+    return save(fig, path)
+
+
+def plot_errors(result: FollowResult, path, title: str | None = None) -> Path:
+    """Error per trajectory point, with mean/max/min (Figs 6.11, 6.13, 6.15), and the floor."""
+    fig = new_figure((6.4, 3.8))
+    ax = fig.add_subplot()
+    e = result.errors
+    k = np.arange(1, len(e) + 1)
+    ax.plot(k, e, "-o", ms=2.5, lw=1, label=f"error to target (mean {e.mean():.2f}, max {e.max():.2f}, min {e.min():.2f} mm)")
+    if result.projections is not None:
+        ax.plot(k, result.errors_to_reachable, "-", lw=1, label=f"error to reachable target (mean {result.errors_to_reachable.mean():.2f} mm)")
+        ax.plot(k, result.floor, ":", lw=1, color="gray", label=f"reachability floor (mean {result.floor.mean():.2f} mm)")
+    ax.axhline(e.mean(), color="tab:blue", lw=0.6, ls="--")
+    ax.set_xlabel("trajectory point")
+    ax.set_ylabel("error [mm]")
+    ax.set_title(title or f"Following error, {result.controller} on {result.robot}")
+    ax.legend(fontsize=7)
+    return save(fig, path)
