@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab.data import Dataset, read_dataset
+from tendonlab.metrics import error_stats
 from tendonlab.robots.twin import DataTwin
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "armlab" / "measured.csv"
@@ -43,16 +44,13 @@ def leaveout(dataset: Dataset, seeds: int, fraction: float = 0.1) -> dict:
         started = time.perf_counter()
         pred = twin.predict(held.actions)
         rate = len(held) / (time.perf_counter() - started)
-        err = np.linalg.norm(pred - held.tips, axis=1)
+        stats = error_stats(np.linalg.norm(pred - held.tips, axis=1), quantiles=(0.95,))
         runs.append(
             {
                 "seed": seed,
                 "held_out": len(held),
                 "filled_nodes": twin.fill_report(list_limit=0)["filled_nodes"],
-                "mean_mm": float(err.mean()),
-                "median_mm": float(np.median(err)),
-                "p95_mm": float(np.percentile(err, 95)),
-                "max_mm": float(err.max()),
+                **{k: stats[k] for k in ("mean_mm", "median_mm", "p95_mm", "max_mm")},
                 "build_s": round(build, 2),
                 "predictions_per_s": round(rate),
             }

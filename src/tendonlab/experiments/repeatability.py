@@ -35,6 +35,7 @@ import numpy as np
 
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
 from tendonlab.kinematics.constant_curvature import cable_layout
+from tendonlab.metrics import error_stats
 from tendonlab.plotting import new_figure, save
 from tendonlab.rails import Rails
 from tendonlab.robots import make_robot
@@ -137,11 +138,10 @@ class HomingResult:
     def summary(self) -> dict:
         """Moves, mean / max / min / std of the homing errors and the box (mm, rounded)."""
         e = self.errors
+        stats = error_stats(e)
         return {
             "moves": int(len(e)),
-            "mean_mm": round(float(e.mean()), 4),
-            "max_mm": round(float(e.max()), 4),
-            "min_mm": round(float(e.min()), 4),
+            **{k: round(stats[k], 4) for k in ("mean_mm", "max_mm", "min_mm")},
             "std_mm": round(float(e.std()), 4),
             "box_mm": np.round(self.box, 3).tolist(),
         }
