@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from tendonlab.cli._common import add_robot_options, print_json, robot_from_args
 from tendonlab.cli.predict import add_controller_option, controller_from_args
+from tendonlab.control.feedback import FeedbackController, jacobian_of
+from tendonlab.control.follow import follow
+from tendonlab.trajectories import load_trajectory
 
 
 def register(sub) -> None:
@@ -29,10 +32,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from tendonlab.control.feedback import FeedbackController, jacobian_of
-    from tendonlab.control.follow import follow
-    from tendonlab.trajectories import load_trajectory
-
     if args.feedback < 0:
         raise ValueError(f"--feedback {args.feedback}: must be >= 0")
     trajectory = load_trajectory(args.trajectory)
