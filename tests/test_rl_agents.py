@@ -186,6 +186,10 @@ def test_frame_fit_and_probe_recover_rotation_and_cable_labels(tiny_sac):
     on_tracked = ctrl.reach(robot, R @ target + t)
     assert_allclose(on_tracked.tip, R @ on_model.tip + t, atol=1e-6)
     assert_allclose(on_tracked.commands[:, [0, 2, 1]], on_model.commands, atol=1e-9)
+    # A known fit is used as given: no probe moves, the same rollout.
+    known = AgentController(tiny_sac, budget=30, stop_mm=0.0, frame_fit=fit)
+    assert known.frame == ctrl.frame == "base" and known.frame_for(robot) is fit and not known.frame_fits
+    assert_allclose(known.reach(robot, R @ target + t).commands, on_tracked.commands, atol=1e-9)
 
 
 def test_short_training_beats_a_random_policy():

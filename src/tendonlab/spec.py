@@ -5,7 +5,7 @@ typed options the kind accepts. The factory's module is imported on first use on
 Gymnasium's entry points), so naming a kind costs nothing until it is built::
 
     ROBOTS = Registry("robot", (
-        Kind("twin", "tendonlab.robots.twin:make_twin", "data twin of a grid dataset",
+        Kind("twin", "tendonlab.robots.twin:twin_robot", "data twin of a grid dataset",
              argument=Option("PATH", help="a dataset file"), required=True,
              options=(Option("noise", float, "mm of measurement noise", dest="noise_std"),)),
     ))

@@ -12,13 +12,19 @@ from __future__ import annotations
 import numpy as np
 
 from tendonlab.control.base import Controller, ControllerError
+from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.base import InvertibleModel
+from tendonlab.kinematics.calibrated import load_calibrated_model
+from tendonlab.kinematics.reachability import ReachableSurface, check_targets
+from tendonlab.robots.base import Robot
 
 #: Targets farther than this from the reachable workspace are refused by default (mm).
 DEFAULT_MAX_DISTANCE = 10.0
 
 
 def refuse_far(targets: np.ndarray, reached: np.ndarray, max_distance: float | None, name: str) -> None:
-    """Raise naming the first target whose nearest reachable point is farther than ``max_distance``."""
+    """Raise :class:`ControllerError` naming the first target ``(N, 3)`` mm farther than
+    ``max_distance`` mm from its reached tip ``(N, 3)`` mm (None: never refuse)."""
     if max_distance is None:
         return
     miss = np.linalg.norm(np.atleast_2d(reached) - np.atleast_2d(targets), axis=1)
@@ -32,18 +38,22 @@ def refuse_far(targets: np.ndarray, reached: np.ndarray, max_distance: float | N
 
 
 class AnalyticController(Controller):
-    """Inverse kinematics of a model with ``inverse(p, on_miss="project")``, ``forward``, ``jacobian``."""
+    """Inverse kinematics of an invertible model (``inverse(p, on_miss="project")``, ``forward``,
+    ``jacobian``): targets ``(N, 3)`` mm in ``frame`` -> commands ``(N, n)`` mm; targets farther
+    than ``max_distance`` mm from the reachable surface are refused (None: never)."""
 
-    def __init__(self, model, *, name: str = "cc", frame: str = "base", max_distance: float | None = DEFAULT_MAX_DISTANCE) -> None:
+    def __init__(self, model: InvertibleModel, *, name: str = "cc", frame: str = "base",
+                 max_distance: float | None = DEFAULT_MAX_DISTANCE) -> None:
         self.model = model
         self.rails = model.rails
         self.name = name
         self.frame = frame
         self.max_distance = max_distance
+        self._surf: ReachableSurface | None = None  # built on the first target off the surface
 
     def predict(self, targets) -> np.ndarray:
-        from tendonlab.kinematics.reachability import check_targets
-
+        """Commands ``(N, n)`` mm for targets ``(N, 3)`` mm (``(3,)`` gives ``(n,)``); a target off
+        the surface gets the commands of its nearest reachable point."""
         arr = np.asarray(targets, dtype=float)
         pts = check_targets(np.atleast_2d(arr))
         d = self.model.inverse(pts, on_miss="project")
@@ -54,38 +64,39 @@ class AnalyticController(Controller):
         refuse_far(pts, self.model.forward(d), self.max_distance, self.name)
         return d[0] if arr.ndim == 1 else d
 
-    def _surface(self):
-        if getattr(self, "_surf", None) is None:
-            from tendonlab.kinematics.reachability import ReachableSurface
-
+    def _surface(self) -> ReachableSurface:
+        if self._surf is None:
             self._surf = ReachableSurface.from_model(self.model)
         return self._surf
 
     def forward(self, d) -> np.ndarray:
+        """The model's tips ``(N, 3)`` mm of commands ``(N, n)`` mm."""
         return self.model.forward(d)
 
     def jacobian(self, d) -> np.ndarray:
+        """``(N, 3, n)`` d(tip)/d(command) of the model (mm/mm) at commands ``(N, n)`` mm."""
         return self.model.jacobian(d)
 
-    def check_robot(self, robot) -> None:
+    def check_robot(self, robot: Robot) -> None:
+        """Refuse a robot with other rails than the model's, or measured in another frame."""
         super().check_robot(robot)
-        if getattr(robot, "frame", self.frame) != self.frame:
+        if robot.frame != self.frame:
             raise ControllerError(
                 f"{self.name} works in the {self.frame!r} frame; {robot.name} measures in the {robot.frame!r} frame "
                 "(use cc:CALIBRATION.json, calibrated to the robot's data, for a measured robot)"
             )
 
 
-def _cc_kind(argument: str | None, options: dict) -> Controller:
+def cc_controller(argument: str | None, options: dict) -> AnalyticController:
+    """Factory of the controller SPEC ``cc[:CALIBRATION.json]``: no ``argument`` gives the nominal
+    model (base frame, rails of ``options["robot"]`` if given, else 10 mm), a calibration JSON path
+    the calibrated model (tracker frame). ``options``: ``nearest`` (never refuse far targets),
+    ``max_distance`` (mm)."""
     max_distance = None if options.get("nearest") else options.get("max_distance", DEFAULT_MAX_DISTANCE)
     if argument is None:
-        from tendonlab.kinematics import ConstantCurvature
-
         robot = options.get("robot")
         limit = robot.rails.max_displacement if robot is not None else 10.0
         return AnalyticController(ConstantCurvature(max_displacement=limit), name="cc", frame="base", max_distance=max_distance)
-    from tendonlab.kinematics.calibrated import load_calibrated_model
-
     model = load_calibrated_model(argument)
     return AnalyticController(model, name=f"cc:{argument}", frame="tracker", max_distance=max_distance)
 

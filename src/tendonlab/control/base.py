@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tendonlab.kinematics.base import ForwardMap
 from tendonlab.rails import Rails
 from tendonlab.robots.base import Robot
 
@@ -52,8 +53,17 @@ class BatchReach:
 
 
 class Controller(ABC):
+    """Base class of every controller: targets ``(N, 3)`` mm in, commands ``(N, n)`` mm out.
+
+    Subclasses set ``rails`` (the cables and travel they command) and ``name``, and implement
+    :meth:`predict`. ``frame`` names the frame of the targets: ``"base"`` for a controller made
+    on a model, ``"tracker"`` for one made on measured data. A controller with a forward model
+    overrides :meth:`jacobian` (feedback refinement needs it).
+    """
+
     rails: Rails
     name: str = "controller"
+    frame: str = "base"
 
     @abstractmethod
     def predict(self, targets) -> np.ndarray:
@@ -67,12 +77,23 @@ class Controller(ABC):
                 f"rails; {robot.name} has {robot.rails.n_cables} cables on 0..{robot.rails.max_displacement:g} mm"
             )
 
+    @property
+    def has_forward_model(self) -> bool:
+        """Whether this controller overrides :meth:`jacobian` (has a forward model to differentiate)."""
+        return type(self).jacobian is not Controller.jacobian
+
+    def jacobian(self, d) -> np.ndarray:
+        """``(N, 3, n)`` d(tip)/d(command) (mm/mm) of the controller's forward model at commands
+        ``(N, n)`` mm, in :attr:`frame`. This default raises :class:`ControllerError`: the
+        controller has no forward model."""
+        raise ControllerError(f"{self.name} has no forward model to take a Jacobian from; use a model:PATH or cc controller")
+
     def reach(self, robot: Robot, target) -> Reach:
         """Send ``predict(target)`` once (``target`` ``(3,)`` mm) and measure the tip."""
         command = robot.move(self.predict(np.asarray(target, dtype=float)))
         return Reach(commands=command[None, :], tip=robot.measure())
 
-    def reach_many(self, model, targets) -> BatchReach:
+    def reach_many(self, model: ForwardMap, targets) -> BatchReach:
         """:meth:`reach` from home for each target ``(N, 3)`` mm on a noise-free ``model`` (with
         ``forward`` ``(N, n)`` mm -> ``(N, 3)`` mm), as one batch; each row is one step.
 

@@ -28,6 +28,7 @@ JOURNAL_SUFFIX = ".partial"
 
 
 def journal_path(out) -> Path:
+    """The journal of a collection into ``out``: ``OUT.partial`` next to it."""
     out = Path(out)
     return out.with_name(out.name + JOURNAL_SUFFIX)
 

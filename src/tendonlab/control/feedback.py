@@ -12,10 +12,13 @@ far; if the last move was worse, one more move goes back to the best command (so
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from tendonlab.control.base import Controller, ControllerError, Reach
 from tendonlab.kinematics.canonical import canonical_step
+from tendonlab.robots.base import Robot
 
 
 class FeedbackController(Controller):
@@ -26,34 +29,42 @@ class FeedbackController(Controller):
     the Gauss-Newton step taken per move (1 = full step).
     """
 
-    def __init__(self, inner: Controller, jacobian, iterations: int = 3, *, tol: float = 0.02, gain: float = 1.0, damping: float = 1e-3,
-                 broyden: bool = True) -> None:
+    def __init__(self, inner: Controller, jacobian: Callable[[np.ndarray], np.ndarray], iterations: int = 3, *,
+                 tol: float = 0.02, gain: float = 1.0, damping: float = 1e-3, broyden: bool = True) -> None:
         if int(iterations) != iterations or iterations < 0:
             raise ControllerError(f"feedback: iterations must be an integer >= 0, got {iterations}")
         self.inner = inner
         self.rails = inner.rails
-        self.jacobian = jacobian
+        self._jacobian = jacobian
         self.iterations = int(iterations)
         self.tol = float(tol)
         self.gain = float(gain)
         self.damping = float(damping)
         self.broyden = bool(broyden)
         self.name = f"{inner.name}+feedback{self.iterations}"
-        self.frame = getattr(inner, "frame", None)
+        self.frame = inner.frame
 
     def predict(self, targets) -> np.ndarray:
+        """The inner controller's open-loop commands ``(N, n)`` mm for targets ``(N, 3)`` mm."""
         return self.inner.predict(targets)
 
-    def check_robot(self, robot) -> None:
+    def jacobian(self, d) -> np.ndarray:
+        """``(N, 3, n)`` d(tip)/d(command) (mm/mm) at commands ``(N, n)`` mm: the Jacobian given."""
+        return self._jacobian(d)
+
+    def check_robot(self, robot: Robot) -> None:
+        """The inner controller's check (rails, frame)."""
         self.inner.check_robot(robot)
 
-    def reach(self, robot, target) -> Reach:
+    def reach(self, robot: Robot, target) -> Reach:
+        """The inner command, then up to ``iterations`` corrections towards ``target`` ``(3,)`` mm
+        (module docstring): every command sent ``(k, n)`` mm and the final measured tip."""
         target = np.asarray(target, dtype=float)
         d = robot.move(self.inner.predict(target))
         commands = [d]
         tip = robot.measure()
         best_e, best_d, best_tip = np.linalg.norm(tip - target), d, tip
-        J = np.asarray(self.jacobian(d[None, :]))[0]
+        J = np.asarray(self._jacobian(d[None, :]))[0]
         for _ in range(self.iterations):
             err = target - best_tip
             if np.linalg.norm(err) < self.tol:
@@ -74,7 +85,7 @@ class FeedbackController(Controller):
             if e < best_e:
                 best_e, best_d, best_tip = e, d, tip
                 if not self.broyden:
-                    J = np.asarray(self.jacobian(d[None, :]))[0]
+                    J = np.asarray(self._jacobian(d[None, :]))[0]
         if not np.array_equal(best_d, d):
             d = robot.move(best_d)  # the last move made it worse: back to the best command
             commands.append(d)
@@ -82,12 +93,11 @@ class FeedbackController(Controller):
         return Reach(commands=np.array(commands), tip=tip)
 
 
-def jacobian_of(controller) -> object:
-    """The forward-model Jacobian a controller offers for feedback (``controller.jacobian``)."""
-    jac = getattr(controller, "jacobian", None)
-    if jac is None:
+def jacobian_of(controller: Controller) -> Callable[[np.ndarray], np.ndarray]:
+    """The forward-model Jacobian a controller offers for feedback (``controller.jacobian``:
+    ``(N, n)`` mm -> ``(N, 3, n)`` mm/mm); refused up front for a controller without one."""
+    if not controller.has_forward_model:
         raise ControllerError(
-            f"feedback: {getattr(controller, 'name', controller)} has no forward model to take a Jacobian from; "
-            "use a model:PATH or cc controller"
+            f"feedback: {controller.name} has no forward model to take a Jacobian from; use a model:PATH or cc controller"
         )
-    return jac
+    return controller.jacobian

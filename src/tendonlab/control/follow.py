@@ -21,12 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from tendonlab.control.base import ControllerError
+from tendonlab.control.base import Controller, ControllerError
 from tendonlab.data.tables import write_table
-from tendonlab.kinematics.reachability import check_targets
+from tendonlab.kinematics.base import ForwardMap
+from tendonlab.kinematics.reachability import ReachableSurface, check_targets
 from tendonlab.metrics import error_stats
 from tendonlab.plotting import new_figure, save
 from tendonlab.robots.base import Robot
+from tendonlab.trajectories import Trajectory
 
 #: Trajectory metadata kept in a result's summary.
 _TRAJECTORY_KEYS = ("kind", "source", "centre_mm", "radius_mm", "points", "height_mm", "plane_below_top_mm")
@@ -150,7 +152,8 @@ class FollowResult:
         return self.summary()
 
 
-def follow(controller, robot, trajectory, *, surface=None, progress: bool | str = False, home: bool = True) -> FollowResult:
+def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajectory | np.ndarray, *,
+           surface: ReachableSurface | str | None = None, progress: bool | str = False, home: bool = True) -> FollowResult:
     """Follow ``trajectory`` (a :class:`~tendonlab.trajectories.Trajectory` or ``(N, 3)`` mm).
 
     On a :class:`~tendonlab.robots.Robot`, for each target (Algorithm 9): ``robot.home()`` and
@@ -165,12 +168,11 @@ def follow(controller, robot, trajectory, *, surface=None, progress: bool | str 
     (``"auto"`` for the robot's ``reachable_surface()``; None for none). ``progress``: a
     progress bar over the targets on a robot (a string: the bar's label).
     """
-    targets = check_targets(getattr(trajectory, "points", trajectory))
+    targets = check_targets(trajectory.points if isinstance(trajectory, Trajectory) else trajectory)
     on_robot = isinstance(robot, Robot)
     if on_robot:
-        if hasattr(controller, "check_robot"):
-            controller.check_robot(robot)
-    elif not (callable(getattr(robot, "forward", None)) and hasattr(robot, "rails")):
+        controller.check_robot(robot)
+    elif not isinstance(robot, ForwardMap):
         raise TypeError(f"follow: robot must be a Robot or a kinematic model with rails and forward(d), got {type(robot).__name__}")
     elif controller.rails != robot.rails:
         raise ControllerError(
@@ -189,12 +191,12 @@ def follow(controller, robot, trajectory, *, surface=None, progress: bool | str 
         result = _follow_model(controller, robot, targets)
     if surface is not None:
         result.projections = surface.project(targets)
-    if hasattr(trajectory, "metadata"):
+    if isinstance(trajectory, Trajectory):
         result.metadata["trajectory"] = {k: v for k, v in trajectory.metadata.items() if k in _TRAJECTORY_KEYS}
     return result
 
 
-def _follow_robot(controller, robot: Robot, targets: np.ndarray, *, progress: bool | str, home: bool) -> FollowResult:
+def _follow_robot(controller: Controller, robot: Robot, targets: np.ndarray, *, progress: bool | str, home: bool) -> FollowResult:
     """The loop of :func:`follow` on a robot; ``targets`` ``(N, 3)`` mm, checked."""
     tips = np.empty_like(targets)
     homes = np.empty_like(targets) if home else None
@@ -215,7 +217,7 @@ def _follow_robot(controller, robot: Robot, targets: np.ndarray, *, progress: bo
         reach = controller.reach(robot, targets[i])
         commands.append(np.atleast_2d(np.asarray(reach.commands, dtype=float)))
         tips[i] = reach.tip
-        steps[i] = getattr(reach, "steps", len(commands[-1]))
+        steps[i] = reach.steps
         true = robot.true_tip()
         if true is None:
             true_tips = None
@@ -226,22 +228,21 @@ def _follow_robot(controller, robot: Robot, targets: np.ndarray, *, progress: bo
         robot.home()
     return FollowResult(
         targets, tips, homes, commands,
-        controller=getattr(controller, "name", type(controller).__name__),
-        robot=getattr(robot, "name", type(robot).__name__),
+        controller=controller.name,
+        robot=robot.name,
         seconds=seconds, steps=steps, true_tips=true_tips,
     )
 
 
-def _follow_model(controller, model, targets: np.ndarray) -> FollowResult:
+def _follow_model(controller: Controller, model: ForwardMap, targets: np.ndarray) -> FollowResult:
     """The batched episodes of :func:`follow` on a noise-free model; ``targets`` ``(N, 3)`` mm."""
     started = time.perf_counter()
     batch = controller.reach_many(model, targets)
     home = np.tile(np.asarray(model.forward(np.zeros(model.rails.n_cables)), dtype=float), (len(targets), 1))
-    name = getattr(model, "name", type(model).__name__)
     return FollowResult(
         targets, batch.tips, home, [c[None, :] for c in batch.commands],
-        controller=getattr(controller, "name", type(controller).__name__),
-        robot=f"{name} (batched)", seconds=time.perf_counter() - started,
+        controller=controller.name,
+        robot=f"{type(model).__name__} (batched)", seconds=time.perf_counter() - started,
         metadata={"rollout": "batched on the model"},
         steps=np.asarray(batch.steps, dtype=np.int64), true_tips=batch.tips.copy(),
     )

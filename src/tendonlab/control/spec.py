@@ -7,7 +7,7 @@
 Each factory's module is imported only when its kind is built: ``make_controller("cc")``
 imports neither torch nor gymnasium. A factory gets ``(argument, options)``; ``options`` holds
 ``name`` (the SPEC) and what the caller passes: ``robot`` (the robot it will drive),
-``nearest``, ``max_distance`` (mm), and for agents ``budget``, ``stop_mm``, ``frame``.
+``nearest``, ``max_distance`` (mm), and for agents ``budget``, ``stop_mm``, ``frame_fit``.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ CONTROLLERS = Registry(
     (
         Kind(
             "cc",
-            "tendonlab.control.analytic:_cc_kind",
+            "tendonlab.control.analytic:cc_controller",
             "analytic constant-curvature IK: cc (nominal, base frame) or cc:CALIBRATION.json (tracker frame)",
             argument=Option("CALIBRATION", help="a calibration JSON of tendonlab calibrate"),
         ),
@@ -34,7 +34,7 @@ CONTROLLERS = Registry(
         ),
         Kind(
             "agent",
-            "tendonlab.control.rl.controller:_agent_kind",
+            "tendonlab.control.rl.controller:agent_controller",
             "a trained RL agent folder: agent:PATH (closed loop, step budget)",
             argument=Option("PATH", help="the folder of a trained agent (tendonlab train rl --out PATH)"),
             required=True,

@@ -16,6 +16,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from tendonlab.errors import RobotError
+from tendonlab.kinematics.base import ForwardMap, InvertibleModel
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.kinematics.reachability import ReachableSurface
 from tendonlab.rails import Rails
@@ -37,7 +38,7 @@ class Robot(ABC):
     rails: Rails
     name: str = "robot"
     frame: str = "base"
-    model = None
+    model: ForwardMap | None = None
 
     def __init__(self) -> None:
         self._position = np.zeros(self.rails.n_cables)
@@ -59,6 +60,7 @@ class Robot(ABC):
     # --------------------------------------------------------------------------- commands
     @property
     def n_cables(self) -> int:
+        """The number of cables (of :attr:`rails`)."""
         return self.rails.n_cables
 
     @property
@@ -117,9 +119,9 @@ class Robot(ABC):
         :class:`RobotError` for a robot with no model (a bench without calibration).
         """
         model = self.model
-        if model is not None and hasattr(model, "inverse"):
+        if isinstance(model, InvertibleModel):
             return ReachableSurface.from_model(model)
-        if model is not None and hasattr(model, "forward"):
+        if isinstance(model, ForwardMap):
             grid = action_grid(self.rails.n_cables, step, self.rails.max_displacement)
             return ReachableSurface.from_points(np.asarray(model.forward(grid)))
         raise RobotError(f"{self.name}: no model, data or surface to judge reachability with")

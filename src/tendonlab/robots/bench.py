@@ -28,6 +28,7 @@ from tendonlab.bench import protocol as P
 from tendonlab.bench.link import BenchError, PLCIdentity, PLCLink, Resynced
 from tendonlab.rails import Rails
 from tendonlab.robots.base import Robot
+from tendonlab.tracking import make_tracker
 
 
 class BenchRobot(Robot):
@@ -54,6 +55,8 @@ class BenchRobot(Robot):
 
     # ------------------------------------------------------------------------- lifecycle
     def connect(self) -> None:
+        """Open the link, check the PLC (protocol, motors, travel range), read its positions and
+        connect the tracker; on any failure the link is closed again. A no-op when open."""
         if self.link.is_open:
             return
         self.link.open()
@@ -81,8 +84,6 @@ class BenchRobot(Robot):
             self._plc_pos = np.asarray(status["position_mm"], dtype=float)
             self._position = np.maximum(self._plc_pos, 0.0)
             if self._tracker_spec is not None:
-                from tendonlab.tracking import make_tracker
-
                 self.tracker = make_tracker(self._tracker_spec)
                 self.tracker.connect()
         except BaseException:
@@ -90,6 +91,7 @@ class BenchRobot(Robot):
             raise
 
     def close(self) -> None:
+        """Close the tracker and the link."""
         if self.tracker is not None:
             self.tracker.close()
             self.tracker = None
@@ -160,12 +162,15 @@ class BenchRobot(Robot):
         return self.tracker
 
     def measure(self) -> np.ndarray:
+        """The tracker's tip position ``(3,)`` mm (tracker frame)."""
         return np.asarray(self._need_tracker().measure(), dtype=float)
 
     def measure_markers(self) -> np.ndarray:
+        """The tracker's backbone markers ``(k, 3)`` mm, base to tip (NaN rows: occluded)."""
         return np.asarray(self._need_tracker().measure_markers(), dtype=float)
 
     def describe(self) -> dict:
+        """The robot's metadata with the URL, the PLC's identity and the tracker's description."""
         out = {**super().describe(), "url": self.url}
         if self.identity is not None:
             out["plc"] = self.identity.__dict__.copy()
@@ -174,7 +179,7 @@ class BenchRobot(Robot):
         return out
 
 
-def bench_factory(argument: str, options: dict) -> BenchRobot:
+def bench_robot(argument: str, options: dict) -> BenchRobot:
     """Factory of the ``bench`` robot kind (:data:`tendonlab.robots.spec.ROBOTS`): ``argument`` the
     pyserial URL (its own ``?...`` options kept), ``options`` the link options of the SPEC,
     ``name``, ``tracker`` and ``seed`` (unused: the bench is not random)."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from tendonlab.errors import SpecError
 from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.calibrated import load_calibrated_model
 from tendonlab.robots.base import Robot
 from tendonlab.robots.simulated import STRUCTURES, NonIdealities, SimulatedRobot
@@ -43,20 +44,20 @@ ROBOTS = Registry(
     (
         Kind(
             "cc",
-            "tendonlab.robots.spec:_cc",
+            "tendonlab.robots.spec:cc_robot",
             "constant-curvature model, noise-free; cc:CALIBRATION.json for a calibrated one",
             argument=Option("CALIBRATION", help="a calibration JSON of tendonlab calibrate"),
         ),
         Kind(
             "sim",
-            "tendonlab.robots.spec:_sim",
+            "tendonlab.robots.spec:sim_robot",
             "simulated thesis structure: sim:structure1, sim:structure2, sim:structure3",
             argument=Option("STRUCTURE", _structure, metavar="STRUCTURE", what=f"one of {', '.join(STRUCTURES)}"),
             required=True,
         ),
         Kind(
             "twin",
-            "tendonlab.robots.twin:make_twin",
+            "tendonlab.robots.twin:twin_robot",
             "data twin of a measured grid dataset: twin:PATH (any dataset file, ARM-Lab included), "
             "options twin:PATH?noise=MM&repeat=MM&calibration=CAL.json",
             argument=Option("PATH", help="a dataset path, e.g. twin:../shared/data/armlab/measured.csv"),
@@ -70,7 +71,7 @@ ROBOTS = Registry(
         ),
         Kind(
             "bench",
-            "tendonlab.robots.bench:bench_factory",
+            "tendonlab.robots.bench:bench_robot",
             "the test bench's PLC at a pyserial URL: bench:/dev/ttyUSB0 or bench:socket://127.0.0.1:PORT; "
             "measure with --tracker natnet:HOST",
             argument=Option("URL", help="the PLC's pyserial URL, e.g. bench:/dev/ttyUSB0 or bench:socket://127.0.0.1:5020"),
@@ -91,7 +92,7 @@ def make_robot(spec: str, **options) -> Robot:
     return ROBOTS.make(spec, **options)
 
 
-def model_for(spec: str):
+def model_for(spec: str) -> ForwardMap:
     """The noise-free map behind a robot SPEC (:attr:`Robot.model`): the kinematic model of
     ``cc``, ``cc:FILE`` and ``sim:...`` robots, the data twin itself for ``twin:PATH``.
 
@@ -104,8 +105,10 @@ def model_for(spec: str):
     return robot.model
 
 
-def _cc(argument: str | None, options: dict) -> Robot:
-    """``cc`` (nominal, base frame) or ``cc:CALIBRATION.json`` (calibrated, tracker frame)."""
+def cc_robot(argument: str | None, options: dict) -> SimulatedRobot:
+    """Factory of the robot SPEC ``cc[:CALIBRATION.json]``: the nominal constant-curvature model
+    (base frame), or the calibrated one of a calibration JSON (tracker frame), noise-free;
+    ``options``: ``name``, ``seed``."""
     if argument is None:
         return SimulatedRobot(ConstantCurvature(), NonIdealities.ideal(), seed=options.get("seed"), name=options["name"])
     model = load_calibrated_model(argument)
@@ -114,6 +117,7 @@ def _cc(argument: str | None, options: dict) -> Robot:
     return robot
 
 
-def _sim(argument: str, options: dict) -> Robot:
-    """``sim:structure1..3``: a simulated thesis structure, seeded by ``seed``."""
+def sim_robot(argument: str, options: dict) -> SimulatedRobot:
+    """Factory of the robot SPEC ``sim:structure1..3``: a simulated thesis structure (``argument``
+    a key of :data:`STRUCTURES`), its non-idealities seeded by ``options["seed"]``."""
     return STRUCTURES[argument].robot(seed=options.get("seed"))

@@ -42,7 +42,9 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab.data import Dataset, DatasetError
+from tendonlab.kinematics.base import ForwardMap, KinematicModel
 from tendonlab.kinematics.calibrated import load_calibrated_model
+from tendonlab.kinematics.calibration import calibrate
 from tendonlab.kinematics.reachability import ReachableSurface
 from tendonlab.rails import Rails
 from tendonlab.robots.base import Robot
@@ -65,7 +67,7 @@ class DataTwin(Robot):
         self,
         dataset: Dataset | str | Path,
         *,
-        model=None,
+        model: ForwardMap | None = None,
         noise_std: float = 0.0,
         repeat_std: float = 0.0,
         seed: int | np.random.Generator | None = None,
@@ -89,8 +91,6 @@ class DataTwin(Robot):
         # The twin knows only what was measured: its rails end where the grid ends.
         self.rails = Rails(3, self.grid.max_displacement)
         if model is None:
-            from tendonlab.kinematics.calibration import calibrate
-
             self.calibration = calibrate(dataset)
             model = self.calibration.model
         else:
@@ -139,6 +139,8 @@ class DataTwin(Robot):
         self._offset = self._rng.normal(0.0, self.repeat_std, 3) if self.repeat_std else np.zeros(3)
 
     def measure(self) -> np.ndarray:
+        """The tip ``(3,)`` mm of the last command (data frame), with the pose scatter of the move
+        and, if set, fresh tracker noise."""
         tip = self.predict(self._position) + self._offset
         if self.noise_std:
             tip = tip + self._rng.normal(0.0, self.noise_std, 3)
@@ -163,8 +165,10 @@ class DataTwin(Robot):
         }
 
     def describe(self) -> dict:
+        """The robot's metadata with the dataset's fingerprint, the grid fill report, the noise
+        (mm) and the equal-pull model."""
         cal = self.calibration_model
-        model = cal.to_dict() if hasattr(cal, "to_dict") else {"type": type(cal).__name__}
+        model = cal.to_dict() if isinstance(cal, KinematicModel) else {"type": type(cal).__name__}
         report = self.fill_report(list_limit=0)
         report.pop("filled_actions_mm")
         return {
@@ -181,7 +185,7 @@ class DataTwin(Robot):
 
 
 # --------------------------------------------------------------------------- robot SPEC
-def make_twin(argument: str, options: dict) -> DataTwin:
+def twin_robot(argument: str, options: dict) -> DataTwin:
     """Factory of the ``twin`` robot kind (:data:`tendonlab.robots.spec.ROBOTS`): ``argument`` the
     dataset path; ``options`` the SPEC's ``noise_std``, ``repeat_std`` (mm), ``calibration`` (JSON
     of the equal-pull model), ``format``, and ``name``, ``seed``."""

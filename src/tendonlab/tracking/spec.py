@@ -44,7 +44,7 @@ TRACKERS = Registry(
     (
         Kind(
             "natnet",
-            "tendonlab.tracking.spec:_natnet",
+            "tendonlab.tracking.spec:natnet_tracker",
             "OptiTrack Motive over NatNet: natnet:HOST[:PORT][?body=1&markers=6...]",
             argument=Option("HOST[:PORT]", _host_port, "Motive's address and command port (default 1510)",
                             metavar="HOST[:PORT]", what="HOST or HOST:PORT"),
@@ -79,8 +79,9 @@ def make_tracker(spec) -> Tracker:
     return TRACKERS.make(spec)
 
 
-def _natnet(argument: tuple[str, int | None], options: dict) -> NatNetTracker:
-    """Factory of the ``natnet`` kind: ``argument`` ``(host, port or None)``, ``options`` the SPEC's."""
+def natnet_tracker(argument: tuple[str, int | None], options: dict) -> NatNetTracker:
+    """Factory of the tracker SPEC ``natnet:HOST[:PORT]``: ``argument`` ``(host, port or None)``,
+    ``options`` the SPEC's typed options (keywords of :class:`NatNetTracker`) and ``name``."""
     host, port = argument
     kwargs = {k: v for k, v in options.items() if k != "name"}
     if port is not None:

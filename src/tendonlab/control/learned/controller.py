@@ -12,6 +12,7 @@ from tendonlab.control.base import Controller, ControllerError
 from tendonlab.control.learned.model import SupervisedModel, load_model
 from tendonlab.control.learned.residual import ResidualModel
 from tendonlab.kinematics.reachability import check_targets
+from tendonlab.robots.base import Robot
 
 
 class SupervisedController(Controller):
@@ -46,22 +47,17 @@ class SupervisedController(Controller):
         """The model's tips ``(N, 3)`` mm of commands ``(N, n)`` mm."""
         return self.model.forward(d)
 
-    def check_robot(self, robot) -> None:
+    def check_robot(self, robot: Robot) -> None:
         """Refuse a robot with other rails than the model's, or measured in another frame."""
         self.model.check_robot(robot)
-        _check_frame(self, robot)
+        if robot.frame != self.frame:
+            raise ControllerError(
+                f"{self.name} works in the {self.frame!r} frame; {robot.name} measures in the {robot.frame!r} frame "
+                "(a model trained on measured data drives the data twin or the bench; a simulated one a simulated robot)"
+            )
 
 
-def _check_frame(controller, robot) -> None:
-    frame = getattr(controller, "frame", None)
-    if frame and getattr(robot, "frame", frame) != frame:
-        raise ControllerError(
-            f"{controller.name} works in the {frame!r} frame; {robot.name} measures in the {robot.frame!r} frame "
-            "(a model trained on measured data drives the data twin or the bench; a simulated one a simulated robot)"
-        )
-
-
-def model_controller(argument: str | None, options: dict) -> Controller:
+def model_controller(argument: str | None, options: dict) -> SupervisedController:
     """The controller of the SPEC ``model:PATH[?refine=K]``: ``PATH`` is a model file; ``options``
     holds the SPEC's typed ``refine`` (steps, default the model's own) and what the caller passes:
     ``nearest`` (never refuse far targets) and ``max_distance`` (mm)."""

@@ -25,6 +25,8 @@ import numpy as np
 from tendonlab.control.base import ControllerError
 from tendonlab.control.learned.checkpoint import RESIDUAL, pack_layers, unpack_layers, write_checkpoint
 from tendonlab.control.learned.mlp import Normaliser, NumpyMLP
+from tendonlab.data import Dataset
+from tendonlab.kinematics.base import InvertibleModel
 from tendonlab.kinematics.calibrated import CalibratedModel
 from tendonlab.kinematics.calibration import calibrate
 from tendonlab.kinematics.canonical import canonical_step
@@ -48,7 +50,8 @@ class ResidualModel:
     :class:`~tendonlab.control.learned.model.SupervisedModel`: ``forward`` ``(N, n)`` mm ->
     ``(N, 3)`` mm, ``jacobian`` ``(N, 3, n)``, ``inverse`` ``(N, 3)`` mm -> ``(N, n)`` mm."""
 
-    def __init__(self, prior, correction: NumpyMLP, res_norm: Normaliser, rails: Rails, *, config: ResidualConfig, frame: str = "tracker", metadata: dict | None = None) -> None:
+    def __init__(self, prior: InvertibleModel, correction: NumpyMLP, res_norm: Normaliser, rails: Rails, *, config: ResidualConfig,
+                 frame: str = "tracker", metadata: dict | None = None) -> None:
         self.prior = prior
         self.correction = correction
         self.res_norm = res_norm
@@ -123,7 +126,7 @@ def _features(X: np.ndarray, A: np.ndarray, c: np.ndarray) -> np.ndarray:
     return np.tanh(X @ A.T + c)
 
 
-def train_residual(dataset, config: ResidualConfig | None = None, *, prior=None) -> ResidualModel:
+def train_residual(dataset: Dataset, config: ResidualConfig | None = None, *, prior: InvertibleModel | None = None) -> ResidualModel:
     """Calibrate the prior on ``dataset`` (unless given) and fit the correction to its residuals."""
     config = config or ResidualConfig()
     started = time.perf_counter()

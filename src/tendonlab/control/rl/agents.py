@@ -33,6 +33,8 @@ from tendonlab._version import __version__
 from tendonlab.control.learned.checkpoint import read_agent, write_agent
 from tendonlab.control.rl.mdp import ReachTask
 from tendonlab.control.rl.targets import ReachableTargets
+from tendonlab.kinematics import ConstantCurvature
+from tendonlab.rails import Rails
 
 ALGOS = ("dqn", "sac", "td3")
 
@@ -58,9 +60,11 @@ class AgentPreset:
     eps_min: float = 0.01
 
     def reach_task(self) -> ReachTask:
+        """The preset's :class:`ReachTask` (actions, rails, observations, rewards)."""
         return ReachTask.from_dict(self.task)
 
     def to_dict(self) -> dict:
+        """The preset as a JSON-ready dict (stored in an agent's ``agent.json``)."""
         out = asdict(self)
         out["net_arch"] = list(self.net_arch)
         return out
@@ -137,6 +141,7 @@ DEFAULT_PRESET = "goal-sac"
 
 
 def get_preset(name: str) -> AgentPreset:
+    """The preset named ``name`` (a key of :data:`PRESETS`); ValueError listing them otherwise."""
     if name not in PRESETS:
         raise ValueError(f"RL preset {name!r}: unknown; choose one of {', '.join(PRESETS)}")
     return PRESETS[name]
@@ -189,6 +194,8 @@ def _policy_kwargs(preset: AgentPreset) -> dict:
 
 
 def build_model(preset: AgentPreset, env, seed: int | None, *, verbose: int = 0):
+    """A fresh Stable-Baselines3 model of ``preset`` (algorithm, network, hyper-parameters) on
+    ``env``, seeded, on the CPU."""
     cls = _algo_class(preset.algo)
     kwargs = dict(preset.hyper)
     if preset.algo == "dqn":
@@ -215,7 +222,8 @@ class Agent:
         self._layers: list | None = None
 
     @property
-    def rails(self):
+    def rails(self) -> Rails:
+        """The rails of the agent's task (cables and travel, mm)."""
         return self.task.rails
 
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -304,8 +312,7 @@ def _numpy_layers(model, algo: str) -> list:
 
 def _spaces_env(preset: AgentPreset):
     """A one-episode model environment: only its spaces are used, to rebuild a network."""
-    from tendonlab.control.rl.vec_env import ModelVecEnv
-    from tendonlab.kinematics import ConstantCurvature
+    from tendonlab.control.rl.vec_env import ModelVecEnv  # lazy: stable_baselines3
 
     task = preset.reach_task()
     model = ConstantCurvature(n_cables=task.n_cables, max_displacement=task.max_displacement)

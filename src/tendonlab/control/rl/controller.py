@@ -8,7 +8,7 @@ the open-loop use (Algorithm 8): the same rollout on the agent's model, returnin
 commands; :meth:`AgentController.reach_many` is that rollout on a given noise-free model.
 
 On a robot measured in a tracker frame the errors are rotated into the model frame and the
-cables relabelled (:mod:`.frames`): with ``frame`` if given, else fitted once per robot from 13
+cables relabelled (:mod:`.frames`): with ``frame_fit`` if given, else fitted once per robot from 13
 probe moves (:func:`~.frames.probe_frame`). Base-frame robots (models, simulated structures) are
 used as they are: their frame and labelling are the model's.
 """
@@ -22,6 +22,7 @@ from tendonlab.control.rl.agents import Agent
 from tendonlab.control.rl.frames import FrameFit, probe_frame
 from tendonlab.control.rl.rollout import rollout_on_model
 from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.base import ForwardMap
 from tendonlab.robots.base import Robot
 
 #: Default stop tolerance of the goal agent (mm): well below the 0.1 mm target on the model; on
@@ -31,7 +32,15 @@ GOAL_BUDGET = 200
 
 
 class AgentController(Controller):
-    """Roll an :class:`Agent` out per target; see the module docstring."""
+    """Roll an :class:`Agent` out per target; see the module docstring.
+
+    ``budget``: most steps per target (default the task's or :data:`GOAL_BUDGET`); ``stop_mm``:
+    stop once the measured tip is this close (mm); ``frame_fit``: a known relation between a
+    tracker-frame robot and the agent's model (default: probed once per robot); ``model``: the
+    noise-free map of :meth:`predict` (default the nominal constant-curvature model); ``home_first``:
+    home the robot before each rollout unless it is home already. Targets are in the base frame
+    of the model (``frame == "base"``); tracker-frame robots are handled by the fit.
+    """
 
     def __init__(
         self,
@@ -39,8 +48,8 @@ class AgentController(Controller):
         *,
         budget: int | None = None,
         stop_mm: float | None = None,
-        frame: FrameFit | None = None,
-        model=None,
+        frame_fit: FrameFit | None = None,
+        model: ForwardMap | None = None,
         home_first: bool = True,
         name: str = "agent",
     ) -> None:
@@ -53,13 +62,15 @@ class AgentController(Controller):
         if self.budget < 1 or not self.stop_mm >= 0:
             raise ValueError(f"agent controller: budget must be >= 1 and stop_mm >= 0, got {self.budget}, {self.stop_mm}")
         self.model = model if model is not None else ConstantCurvature(n_cables=task.n_cables, max_displacement=task.max_displacement)
-        self.frame = frame
+        self.frame_fit = frame_fit
         self.frame_fits: dict[int, FrameFit] = {}
         self.home_first = home_first
         self.name = name
 
     @classmethod
     def load(cls, path, **kw) -> "AgentController":
+        """The controller of the agent folder ``path`` (:meth:`Agent.load`), named ``agent:PATH``;
+        ``kw`` as for the constructor."""
         return cls(Agent.load(path), name=f"agent:{path}", **kw)
 
     # ---------------------------------------------------------------------- open loop
@@ -70,7 +81,7 @@ class AgentController(Controller):
         out = self.reach_many(self.model, pts).commands
         return out[0] if single else out
 
-    def reach_many(self, model, targets) -> BatchReach:
+    def reach_many(self, model: ForwardMap, targets) -> BatchReach:
         """The greedy rollout from home for each target ``(N, 3)`` mm on a noise-free ``model``
         (base frame), batched: final commands ``(N, n)`` mm, final tips ``(N, 3)`` mm, steps ``(N,)``."""
         pts = np.atleast_2d(np.asarray(targets, dtype=float))
@@ -83,8 +94,8 @@ class AgentController(Controller):
         """How the robot's frame and cables relate to the model's (None for base-frame robots)."""
         if robot.frame == "base":
             return None
-        if self.frame is not None:
-            return self.frame
+        if self.frame_fit is not None:
+            return self.frame_fit
         if id(robot) not in self.frame_fits:
             self.frame_fits[id(robot)] = probe_frame(robot, self.model)
         return self.frame_fits[id(robot)]
@@ -121,9 +132,11 @@ class AgentController(Controller):
         return Reach(commands=commands, tip=tip, steps=steps)
 
 
-def _agent_kind(argument: str | None, options: dict) -> Controller:
+def agent_controller(argument: str | None, options: dict) -> AgentController:
+    """Factory of the controller SPEC ``agent:PATH``: ``argument`` the folder of a trained agent;
+    ``options`` may hold ``budget`` (steps), ``stop_mm`` (mm) and ``frame_fit`` (a :class:`FrameFit`)."""
     if not argument:
         raise ControllerError("controller SPEC agent:PATH needs the folder of a trained agent (tendonlab train rl --out PATH)")
-    kw = {k: options[k] for k in ("budget", "stop_mm", "frame") if options.get(k) is not None}
+    kw = {k: options[k] for k in ("budget", "stop_mm", "frame_fit") if options.get(k) is not None}
     return AgentController.load(argument, **kw)
 

@@ -17,6 +17,9 @@ import numpy as np
 
 from tendonlab.control.rl.mdp import ReachTask, workspace_delta_max
 from tendonlab.control.rl.targets import FixedTarget, ReachableTargets, TargetSampler
+from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.base import ForwardMap
+from tendonlab.robots import make_robot
 from tendonlab.robots.base import Robot
 
 #: The thesis does not say where its one training target was; we use the model's tip at
@@ -24,15 +27,14 @@ from tendonlab.robots.base import Robot
 THESIS_TARGET_COMMAND_MM = (8.0, 0.0, 0.0)
 
 
-def thesis_target(model=None) -> np.ndarray:
-    """The fixed training target of the thesis preset (mm, base frame of the model)."""
-    from tendonlab.kinematics import ConstantCurvature
-
+def thesis_target(model: ForwardMap | None = None) -> np.ndarray:
+    """The fixed training target ``(3,)`` mm of the thesis preset, in the base frame of ``model``
+    (default the nominal constant-curvature model)."""
     model = model if model is not None else ConstantCurvature()
     return np.asarray(model.forward(np.asarray(THESIS_TARGET_COMMAND_MM)), dtype=float)
 
 
-def base_frame_model(robot: Robot):
+def base_frame_model(robot: Robot) -> ForwardMap | None:
     """The noise-free map behind a robot that measures in the base frame (the agent's), else None."""
     return robot.model if robot.frame == "base" else None
 
@@ -64,8 +66,6 @@ class ReachEnv(gym.Env):
         *,
         frame_rotation=None,
     ) -> None:
-        from tendonlab.robots import make_robot
-
         self.robot = robot if robot is not None else make_robot("cc")
         if isinstance(task, str):
             task = ReachTask.thesis() if task == "thesis" else ReachTask.goal() if task == "goal" else ReachTask(kind=task)
@@ -124,6 +124,8 @@ class ReachEnv(gym.Env):
 
     # ---------------------------------------------------------------------- gymnasium
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode: draw a target (or ``options["target"]``, ``(3,)`` mm), home the robot,
+        measure; returns the observation and the info dict (target, tip, command, distance mm)."""
         super().reset(seed=seed)
         options = options or {}
         if "target" in options:
@@ -143,6 +145,8 @@ class ReachEnv(gym.Env):
         return self._obs(), self._info()
 
     def step(self, action):
+        """Apply one action (an index or ``(n,)`` in [-1, 1], per the task), measure; returns
+        observation, reward, terminated, truncated and the info dict."""
         delta = self.task.deltas(np.asarray(action)[None, ...], self._error()[None, :])
         new, blocked = self.task.apply(self.command[None, :], delta)
         if not blocked[0]:

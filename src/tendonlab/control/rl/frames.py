@@ -13,7 +13,7 @@ cables (Kabsch, :meth:`tendonlab.geometry.RigidTransform.fit`); the labelling wi
 residual wins (equal fits, which the model's 3-fold symmetry makes come in threes, are broken
 by lexicographic order). Only the rotation and the labelling are used; the residual (which also holds the
 model's shape error) is reported. Probing costs 13 moves once per robot; a known calibration
-can be passed instead (``AgentController(frame=FrameFit(...))``).
+can be passed instead (``AgentController(frame_fit=FrameFit(...))``).
 """
 
 from __future__ import annotations

@@ -53,6 +53,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from gymnasium import spaces
 
+from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.rails import Rails
 
@@ -141,19 +142,23 @@ class ReachTask:
 
     @classmethod
     def thesis(cls, **kw) -> "ReachTask":
+        """The thesis's task (section 4.2); ``kw`` overrides fields."""
         return cls(kind="thesis", **kw)
 
     @classmethod
     def goal(cls, **kw) -> "ReachTask":
+        """The goal-conditioned task (100 steps, no early end on reaching); ``kw`` overrides fields."""
         kw.setdefault("max_steps", 100)
         kw.setdefault("terminate_on_reach", False)
         return cls(kind="goal", **kw)
 
     def to_dict(self) -> dict:
+        """The task's fields, JSON-ready (``rails`` follows from them)."""
         return {k: v for k, v in asdict(self).items() if k != "rails"}
 
     @classmethod
     def from_dict(cls, data: dict) -> "ReachTask":
+        """The task of :meth:`to_dict`'s output; ValueError naming unknown fields."""
         known = {f for f in cls.__dataclass_fields__ if f != "rails"}
         unknown = set(data) - known
         if unknown:
@@ -163,12 +168,15 @@ class ReachTask:
     # ------------------------------------------------------------------------- spaces
     @property
     def action_space(self) -> spaces.Space:
+        """The 12 thesis actions (``Discrete``), or ``Box(-1, 1, (n,))`` increments for the goal task."""
         if self.kind == "thesis":
             return spaces.Discrete(len(thesis_actions()))
         return spaces.Box(-1.0, 1.0, (self.n_cables,), dtype=np.float32)
 
     @property
     def observation_space(self) -> spaces.Box:
+        """The bounds of :meth:`observe`: the raw error ``(3,)`` mm (thesis), or the scaled
+        error at two scales and the scaled displacements ``(6 + n,)`` (goal)."""
         if self.kind == "thesis":
             # A tip-to-target difference cannot exceed the rail-limited workspace; the bound is
             # loose on purpose (the thesis feeds raw mm).
@@ -237,8 +245,9 @@ class ReachTask:
         return r, terminated, truncated
 
 
-def workspace_delta_max(model, target, rails: Rails, step: float = 1.0) -> float:
-    """Eq. 4.7's ``delta_max`` for one target: its largest distance to the model's grid tips."""
+def workspace_delta_max(model: ForwardMap, target, rails: Rails, step: float = 1.0) -> float:
+    """Eq. 4.7's ``delta_max`` (mm) for one target ``(3,)`` mm: its largest distance to the
+    model's tips on the full grid at ``step`` mm."""
 
     grid = action_grid(rails.n_cables, step, rails.max_displacement, canonical=False)
     tips = np.asarray(model.forward(grid))

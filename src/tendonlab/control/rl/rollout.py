@@ -10,9 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from tendonlab.control.base import BatchReach
+from tendonlab.kinematics.base import ForwardMap
 
 
-def rollout_on_model(agent, model, targets, *, budget: int, stop_mm: float) -> BatchReach:
+def rollout_on_model(agent, model: ForwardMap, targets, *, budget: int, stop_mm: float) -> BatchReach:
     """Run ``agent`` greedily from home towards each target ``(N, 3)`` mm on ``model``.
 
     A row stops when its distance is below ``stop_mm`` or after ``budget`` steps. Returns the

@@ -15,16 +15,18 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from tendonlab.control.rl.mdp import ReachTask
 from tendonlab.control.rl.targets import TargetSampler
+from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.grid import action_grid
 
 
 class ModelVecEnv(VecEnv):
-    """``n_envs`` reaching episodes on ``model`` (any batched ``forward``), from home (all zero)."""
+    """``n_envs`` reaching episodes on ``model`` (a forward map, batched: ``(n_envs, n)`` mm ->
+    ``(n_envs, 3)`` mm), from home (all zero), with targets from ``targets``."""
 
-    def __init__(self, model, task: ReachTask, targets: TargetSampler, n_envs: int = 8, seed: int | None = None) -> None:
+    def __init__(self, model: ForwardMap, task: ReachTask, targets: TargetSampler, n_envs: int = 8, seed: int | None = None) -> None:
         if n_envs < 1:
             raise ValueError(f"n_envs must be >= 1, got {n_envs}")
-        if getattr(model, "rails", task.rails) != task.rails:
+        if model.rails != task.rails:
             raise ValueError(f"task rails {task.rails} do not match the model's {model.rails}")
         self.render_mode = None  # SB3 asks every VecEnv for it
         super().__init__(n_envs, task.observation_space, task.action_space)
@@ -71,6 +73,7 @@ class ModelVecEnv(VecEnv):
 
     # ---------------------------------------------------------------------------- VecEnv
     def reset(self):
+        """Start every episode afresh; observations ``(n_envs, k)`` float32."""
         if self._seeds[0] is not None:
             self._rng = np.random.default_rng(self._seeds[0])
         self._reset_seeds()
@@ -79,9 +82,12 @@ class ModelVecEnv(VecEnv):
         return self._obs()
 
     def step_async(self, actions: np.ndarray) -> None:
+        """Keep the batch of actions for :meth:`step_wait`."""
         self._actions = actions
 
     def step_wait(self):
+        """One step of every episode: observations ``(n_envs, k)``, rewards ``(n_envs,)``, dones
+        ``(n_envs,)`` and one info dict per episode (finished ones reset at once)."""
         task = self.task
         delta = task.deltas(self._actions, self.target - self.tip)
         self.command, blocked = task.apply(self.command, delta)
@@ -109,16 +115,21 @@ class ModelVecEnv(VecEnv):
         return obs, reward.astype(np.float32), done, infos
 
     def close(self) -> None:
+        """Nothing to release: the episodes are arrays."""
         pass
 
     def get_attr(self, attr_name, indices=None):
+        """The attribute ``attr_name`` of this one object, once per requested episode."""
         return [getattr(self, attr_name) for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name, value, indices=None) -> None:
+        """Set ``attr_name`` on this object (shared by all episodes)."""
         setattr(self, attr_name, value)
 
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        """Call ``method_name`` on this object, once per requested episode."""
         return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None):
+        """False for every episode: no Gymnasium wrappers here."""
         return [False for _ in self._get_indices(indices)]
