@@ -3,10 +3,16 @@ each consumer does with a model that offers less."""
 
 from __future__ import annotations
 
+import importlib
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from tendonlab.control import Controller, ControllerError, FeedbackController, make_controller
+from tendonlab.control.feedback import jacobian_of
 from tendonlab.control.rl.targets import MixedTargets, ReachableTargets
 from tendonlab.data import Dataset
 from tendonlab.errors import RobotError, SpecError
@@ -199,3 +205,64 @@ def test_natnet_tracker_names_its_server_only_once_connected():
     tracker = NatNetTracker("127.0.0.1")
     assert tracker.server is None and "server" not in tracker.describe()
     assert make_robot("cc").describe()["model"] == CC.to_dict()
+
+
+# ------------------------------------------------------------------------ controllers, exports
+class Lookup(Controller):
+    """An open-loop controller with no forward model: the home command for every target."""
+
+    name = "lookup"
+
+    def __init__(self) -> None:
+        self.rails = Rails(3, 10.0)
+
+    def predict(self, targets):
+        return np.zeros((len(np.atleast_2d(targets)), 3)) if np.ndim(targets) == 2 else np.zeros(3)
+
+
+def test_every_controller_names_its_frame_and_says_whether_it_has_a_forward_model():
+    cc = make_controller("cc")
+    fb = FeedbackController(cc, jacobian_of(cc), 2)
+    assert cc.frame == fb.frame == Lookup().frame == "base"
+    assert cc.has_forward_model and fb.has_forward_model and not Lookup().has_forward_model
+    d = np.array([[2.0, 0.0, 1.0]])
+    assert_allclose(fb.jacobian(d), CC.jacobian(d)) and jacobian_of(cc)(d).shape == (1, 3, 3)
+    with pytest.raises(ControllerError, match="lookup has no forward model"):
+        Lookup().jacobian(d)
+    with pytest.raises(ControllerError, match="feedback: lookup has no forward model"):
+        jacobian_of(Lookup())
+
+
+def test_a_controller_refuses_a_robot_in_another_frame():
+    robot = make_robot("cc")
+    robot.frame = "tracker"
+    with pytest.raises(ControllerError, match="works in the 'base' frame"):
+        make_controller("cc").check_robot(robot)
+
+
+@pytest.mark.parametrize("package", ["tendonlab.control", "tendonlab.robots"])
+def test_the_exported_names_resolve(package):
+    module = importlib.import_module(package)
+    for name in module.__all__:
+        value = getattr(module, name)
+        assert getattr(value, "__name__", name) == name or name.isupper(), name
+    assert set(module.__all__) <= set(dir(module))
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        getattr(module, "nope")
+
+
+def test_lazy_exports_load_their_module_on_first_use_only():
+    code = (
+        "import sys\n"
+        "import tendonlab.control as control, tendonlab.robots as robots\n"
+        "mods = ('gymnasium', 'tendonlab.control.learned.controller', 'tendonlab.robots.twin', 'tendonlab.robots.bench')\n"
+        "before = [m for m in mods if m in sys.modules]\n"
+        "names = [control.AgentController.__module__, control.SupervisedController.__module__,\n"
+        "         robots.DataTwin.__module__, robots.BenchRobot.__module__]\n"
+        "print(before, names, [m for m in mods if m in sys.modules] == list(mods))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == (
+        "[] ['tendonlab.control.rl.controller', 'tendonlab.control.learned.controller', "
+        "'tendonlab.robots.twin', 'tendonlab.robots.bench'] True"
+    )

@@ -121,7 +121,7 @@ def test_building_cc_imports_neither_torch_nor_gymnasium_nor_other_kinds():
         "robot = make_robot('cc')\n"
         "make_controller('cc', robot=robot)\n"
         "print(sorted(m for m in ('torch', 'gymnasium', 'tendonlab.robots.twin', 'tendonlab.robots.bench', "
-        "'tendonlab.control.supervised', 'tendonlab.control.rl') if m in sys.modules))\n"
+        "'tendonlab.control.learned', 'tendonlab.control.rl') if m in sys.modules))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

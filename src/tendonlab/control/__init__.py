@@ -1,6 +1,58 @@
-"""Controllers: analytic inverse kinematics, learned models, feedback refinement, RL agents."""
+"""Controllers: analytic inverse kinematics, learned models, feedback refinement, RL agents.
 
-from tendonlab.control.base import Controller, ControllerError, Reach
+The main types import with the package; the learned and RL controllers load on first use
+(PEP 562), like their SPEC kinds: ``import tendonlab.control`` and ``make_controller("cc")``
+load neither the learned models nor gymnasium.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+from tendonlab.control.analytic import AnalyticController
+from tendonlab.control.base import BatchReach, Controller, ControllerError, Reach
+from tendonlab.control.collect import collect
+from tendonlab.control.feedback import FeedbackController
+from tendonlab.control.follow import FollowResult, follow
 from tendonlab.control.spec import CONTROLLERS, make_controller
 
-__all__ = ["CONTROLLERS", "Controller", "ControllerError", "Reach", "make_controller"]
+#: Public names that load on first use -> the module that defines them.
+_LAZY = {
+    "AgentController": "tendonlab.control.rl.controller",
+    "SupervisedController": "tendonlab.control.learned.controller",
+}
+
+__all__ = [
+    "CONTROLLERS",
+    "AgentController",
+    "AnalyticController",
+    "BatchReach",
+    "Controller",
+    "ControllerError",
+    "FeedbackController",
+    "FollowResult",
+    "Reach",
+    "SupervisedController",
+    "collect",
+    "follow",
+    "make_controller",
+]
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'tendonlab.control' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
+
+if TYPE_CHECKING:  # for type checkers and IDEs: the lazy names, imported eagerly
+    from tendonlab.control.learned.controller import SupervisedController
+    from tendonlab.control.rl.controller import AgentController
