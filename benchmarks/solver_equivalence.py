@@ -37,7 +37,7 @@ from tendonlab.kinematics.grid import action_grid
 from tendonlab.kinematics.reachability import ReachableSurface, reach_floor
 from tendonlab.robots import make_robot
 from tendonlab.robots.twin import DataTwin
-from tendonlab.trajectories import model_circle
+from tendonlab.trajectories import circle_from_model
 
 
 # ------------------------------------------------------------------------------------ inputs
@@ -79,7 +79,7 @@ def inputs(seed: int = 0) -> dict:
         "step_error": rng.normal(0.0, 2.0, (n, 3)),
         "twin": twin,
         "twin_points": twin_points,
-        "floor_points": np.vstack([model_circle().points, cc[:200]]),
+        "floor_points": np.vstack([circle_from_model().points, cc[:200]]),
     }
 
 

@@ -40,7 +40,7 @@ def main() -> None:
     from tendonlab.data import Dataset
     from tendonlab.kinematics.calibration import calibrate
     from tendonlab.robots.twin import DataTwin
-    from tendonlab.trajectories import data_circle, onto_surface
+    from tendonlab.trajectories import circle_from_data, onto_surface
 
     load = os.getloadavg()
     data = Dataset.load(args.data)
@@ -54,7 +54,7 @@ def main() -> None:
 
     ctrl = SupervisedController(model, name="model", max_distance=None)
     surface = twin.reachable_surface()
-    circle = data_circle(data)
+    circle = circle_from_data(data)
     on = onto_surface(circle, surface)
     thesis = follow(ctrl, twin, circle, surface=surface)
     open_loop = follow(ctrl, twin, on, surface=surface)
@@ -62,7 +62,7 @@ def main() -> None:
     # The same circle at 80 % of the radius, projected: on the measured surface away from its rim
     # (the full-radius projection lands partly on the twin's interpolation across the steps the
     # data has where the collection drifted, e.g. between d1 = 9.2 and 9.3 mm).
-    inner = onto_surface(data_circle(data, radius_scale=0.8), surface)
+    inner = onto_surface(circle_from_data(data, radius_scale=0.8), surface)
     inner_open = follow(ctrl, twin, inner, surface=surface)
     inner_fb3 = follow(FeedbackController(ctrl, model.jacobian, 3), twin, inner, surface=surface)
 

@@ -31,7 +31,7 @@ def main() -> None:
     from tendonlab.control.learned.training import train_supervised
     from tendonlab.data import Dataset
     from tendonlab.robots.twin import DataTwin
-    from tendonlab.trajectories import data_circle
+    from tendonlab.trajectories import circle_from_data
 
     load = os.getloadavg()
     data = Dataset.load(args.data)
@@ -39,7 +39,7 @@ def main() -> None:
     test = test_set.subset(np.arange(2000))
     twin = DataTwin(data)
     surface = twin.reachable_surface()
-    circle = data_circle(data)
+    circle = circle_from_data(data)
     out = {"loadavg_before": [round(x, 2) for x in load], "epochs": args.epochs, "train_rows": len(train_set), "models": {}}
     cfg = replace(PRESETS["thesis"], inverse_epochs=args.epochs, forward_epochs=args.epochs)
     for name, config in (("thesis", cfg), ("default", PRESETS["default"])):

@@ -37,7 +37,7 @@ def main() -> None:
     from tendonlab.control.learned.tuning import best_config, make_storage
     from tendonlab.data import Dataset
     from tendonlab.robots.twin import DataTwin
-    from tendonlab.trajectories import data_circle, onto_surface
+    from tendonlab.trajectories import circle_from_data, onto_surface
 
     load = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
@@ -61,7 +61,7 @@ def main() -> None:
     train_set, test_set = data.split(0.9, seed=0)
     test = test_set.subset(np.arange(2000))
     twin = DataTwin(data)
-    on = onto_surface(data_circle(data), twin.reachable_surface()).points
+    on = onto_surface(circle_from_data(data), twin.reachable_surface()).points
     out = {"loadavg_before": [round(x, 2) for x in load], "workers": 2, "trials": len(trials), "tuning_wall_s": round(tune_seconds, 1),
            "best_value_command_error_mm": best_value, "best_params": best_params, "models": {}}
     for name, cfg in (("default", PRESETS["default"]), ("tuned", config)):

@@ -24,12 +24,12 @@ from tendonlab.kinematics.grid import action_grid
 from tendonlab.kinematics.reachability import ReachableSurface
 from tendonlab.robots import make_robot
 from tendonlab.robots.base import Robot
-from tendonlab.trajectories import load_trajectory, model_circle, onto_surface
+from tendonlab.trajectories import circle_from_model, load_trajectory, onto_surface
 
 
 def test_follow_on_the_exact_model_reaches_the_floor():
     model = ConstantCurvature()
-    circle = model_circle(model)
+    circle = circle_from_model(model)
     ctrl = AnalyticController(model, max_distance=None)
     with make_robot("cc") as robot:
         res = follow(ctrl, robot, circle, surface="auto")
@@ -48,7 +48,7 @@ def test_follow_on_the_exact_model_reaches_the_floor():
 def test_follow_records_every_command_with_feedback():
     robot = make_robot("sim:structure3", seed=0)
     ctrl = AnalyticController(ConstantCurvature(), max_distance=None)
-    circle = model_circle(ConstantCurvature(), points=12)
+    circle = circle_from_model(ConstantCurvature(), points=12)
     open_loop = follow(ctrl, robot, circle, surface="auto")
     closed = follow(FeedbackController(ctrl, ctrl.jacobian, 3), robot, circle, surface="auto")
     assert all(1 <= len(c) <= 5 for c in closed.commands)
@@ -69,7 +69,7 @@ def test_follow_records_every_command_with_feedback():
 def test_follow_on_a_model_batches_open_loop_controllers():
     """An open-loop controller on a noise-free model: one batch, equal to the loop on the cc robot."""
     model = ConstantCurvature()
-    circle = model_circle(model, points=15)
+    circle = circle_from_model(model, points=15)
     ctrl = AnalyticController(model, max_distance=None)
     batched = follow(ctrl, model, circle)
     looped = follow(ctrl, make_robot("cc"), circle)
@@ -110,7 +110,7 @@ class _NoTruth(Robot):
 
 
 def test_follow_records_steps_and_true_tips_where_the_robot_has_them():
-    circle = model_circle(ConstantCurvature(), points=8)
+    circle = circle_from_model(ConstantCurvature(), points=8)
     ctrl = FeedbackController(AnalyticController(ConstantCurvature(cable_radius=6.0), max_distance=None), ConstantCurvature().jacobian, 2)
     res = follow(ctrl, make_robot("sim:structure2", seed=1), circle)
     assert_array_equal(res.steps, [len(c) for c in res.commands])  # Reach.steps defaults to the commands sent

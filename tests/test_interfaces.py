@@ -27,7 +27,7 @@ from tendonlab.robots import NonIdealities, SimulatedRobot, make_robot
 from tendonlab.robots.base import Robot
 from tendonlab.robots.twin import DataTwin
 from tendonlab.tracking.natnet import NatNetTracker
-from tendonlab.trajectories import model_circle
+from tendonlab.trajectories import circle_from_model
 from tendonlab.virtual.bench import VirtualBench
 from tendonlab.virtual.plc import VirtualPLC
 from tendonlab.virtual.tracker import SimulatedTracker
@@ -115,8 +115,8 @@ def test_a_data_twin_is_a_forward_map_but_not_a_kinematic_model():
     assert isinstance(twin, ForwardMap)
     assert not isinstance(twin, KinematicModel)
     # Its metadata names its type, where a model gives its parameters.
-    assert model_circle(twin, points=12).metadata["model"] == "DataTwin"
-    assert model_circle(CC, points=12).metadata["model"] == CC.to_dict()
+    assert circle_from_model(twin, points=12).metadata["model"] == "DataTwin"
+    assert circle_from_model(CC, points=12).metadata["model"] == CC.to_dict()
 
 
 # --------------------------------------------------------------------------- reachable surface

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+import tendonlab
 from tendonlab.data import Dataset, DatasetError
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.grid import action_grid
@@ -13,11 +14,11 @@ from tendonlab.kinematics.reachability import ReachableSurface, check_targets
 from tendonlab.trajectories import (
     Trajectory,
     TrajectoryError,
+    circle_from_data,
+    circle_from_model,
     circle_points,
-    data_circle,
     line,
     load_trajectory,
-    model_circle,
     onto_surface,
 )
 
@@ -44,9 +45,9 @@ def test_circle_refuses_bad_input():
         circle_points([0, 0, 0], 1.0, [0, 0, 1], points=2)
 
 
-def test_model_circle_algorithm7():
+def test_circle_from_model_algorithm7():
     model = ConstantCurvature()
-    traj = model_circle(model, plane=8.0)
+    traj = circle_from_model(model, plane=8.0)
     meta = traj.metadata
     assert len(traj) == 100
     # The straight tip is the top: the plane lies 8 mm below the length.
@@ -60,14 +61,14 @@ def test_model_circle_algorithm7():
     assert near.sum() == meta["saved_points"] >= 6
     assert_allclose(meta["radius_mm"], np.hypot(tips[near, 0], tips[near, 1]).mean(), rtol=1e-12)
     with pytest.raises(TrajectoryError, match="workspace spans"):
-        model_circle(model, plane=500.0)
+        circle_from_model(model, plane=500.0)
 
 
-def test_data_circle_section55_on_simulated_data():
+def test_circle_from_data_section55_on_simulated_data():
     model = ConstantCurvature()
     actions = action_grid(3, 0.25, 10.0)
     ds = Dataset(actions, model.forward(actions), {"frame": "base"})
-    traj = data_circle(ds, height=95.0, tol=0.3)
+    traj = circle_from_data(ds, height=95.0, tol=0.3)
     meta = traj.metadata
     assert meta["axis"] == "z"  # the axis the data spans least
     assert_allclose(traj.points[:, 2], 95.0, atol=TOL)
@@ -76,7 +77,7 @@ def test_data_circle_section55_on_simulated_data():
     assert_allclose(centre[:2], ext[:, :2].mean(axis=0), atol=TOL)
     assert_allclose(meta["radius_mm"], np.linalg.norm(ext[:, :2] - centre[:2], axis=1).mean(), rtol=1e-12)
     with pytest.raises(TrajectoryError, match="only 0 measured tips"):
-        data_circle(ds, height=500.0)
+        circle_from_data(ds, height=500.0)
 
 
 def test_reachable_surface_closed_forms():
@@ -93,7 +94,7 @@ def test_sampled_surface_agrees_with_exact():
     model = ConstantCurvature()
     exact = ReachableSurface.from_model(model)
     sampled = ReachableSurface.from_points(model.forward(action_grid(3, 0.2, 10.0)))
-    traj = model_circle(model)
+    traj = circle_from_model(model)
     grid_tips = model.forward(action_grid(3, 0.2, 10.0))
     exact_d = exact.distance(traj.points)
     nearest_sample = np.min(np.linalg.norm(grid_tips[None, :, :] - traj.points[:, None, :], axis=2), axis=1)
@@ -154,7 +155,7 @@ def test_bad_csv_and_nan_targets(tmp_path):
 
 def test_floor_column_round_trip(tmp_path):
     model = ConstantCurvature()
-    traj = model_circle(model, points=30).with_floor(ReachableSurface.from_model(model), what="model")
+    traj = circle_from_model(model, points=30).with_floor(ReachableSurface.from_model(model), what="model")
     assert traj.floor.shape == (30,) and traj.floor.mean() == pytest.approx(traj.metadata["floor_mean_mm"])
     back = load_trajectory(traj.save(tmp_path / "c.csv"))
     assert_allclose(back.floor, traj.floor, atol=0)
@@ -163,3 +164,7 @@ def test_floor_column_round_trip(tmp_path):
     bad.write_text("x,y,q\n1,2,3\n")
     with pytest.raises(DatasetError, match="header"):
         load_trajectory(bad)
+
+
+def test_the_circles_are_public_names():
+    assert tendonlab.circle_from_model is circle_from_model and tendonlab.circle_from_data is circle_from_data

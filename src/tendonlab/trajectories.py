@@ -1,9 +1,9 @@
 """Trajectories for following experiments: circles (the thesis's two ways), lines, user CSVs.
 
-* :func:`model_circle` is Algorithm 7 (section 5.4): the model's tips on a grid of canonical
+* :func:`circle_from_model` is Algorithm 7 (section 5.4): the model's tips on a grid of canonical
   actions (0.5 mm steps, at least one cable at zero: the "six segments" of Fig. 5.5), those at a
   plane ``plane`` mm below the top of the workspace, their centre and mean radius, 100 points.
-* :func:`data_circle` is section 5.5: measured tips near a plane at ``height`` along the robot
+* :func:`circle_from_data` is section 5.5: measured tips near a plane at ``height`` along the robot
   axis, the four extreme points along the two other axes, their centre and mean radius, 100 points.
 * :func:`line` and :func:`load_trajectory` (CSV ``x,y,z`` mm) for everything else.
 
@@ -159,7 +159,7 @@ def line(start, end, points: int = 100) -> Trajectory:
     return Trajectory(a + f * (b - a), {"kind": "line", "start": a.tolist(), "end": b.tolist(), "points": points})
 
 
-def model_circle(model: ForwardMap | None = None, *, plane: float = 8.0, step: float = 0.5, points: int = 100, tol: float | None = None) -> Trajectory:
+def circle_from_model(model: ForwardMap | None = None, *, plane: float = 8.0, step: float = 0.5, points: int = 100, tol: float | None = None) -> Trajectory:
     """Algorithm 7: a circle through the model's workspace ``plane`` mm below its top.
 
     ``model``: a forward map (default the nominal :class:`ConstantCurvature`), base frame with z
@@ -214,7 +214,7 @@ def robot_axis(tips: np.ndarray) -> int:
     return int(np.argmin(span))
 
 
-def data_circle(data, *, height: float | None = None, axis: int | str | None = None, points: int = 100, tol: float = 0.5,
+def circle_from_data(data, *, height: float | None = None, axis: int | str | None = None, points: int = 100, tol: float = 0.5,
                 radius_scale: float = 1.0) -> Trajectory:
     """Section 5.5: a circle in the measured workspace at ``height`` mm along the robot axis.
 

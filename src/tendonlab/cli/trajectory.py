@@ -46,17 +46,17 @@ def register(sub) -> None:
 
 def run_circle(args) -> int:
     from tendonlab.kinematics.reachability import ReachableSurface
-    from tendonlab.trajectories import data_circle, model_circle, onto_surface
+    from tendonlab.trajectories import circle_from_data, circle_from_model, onto_surface
 
     if args.source == "model":
         model = model_for(args.model)
-        traj = model_circle(model, plane=8.0 if args.height is None else args.height, step=args.step, points=args.points, tol=args.tol)
+        traj = circle_from_model(model, plane=8.0 if args.height is None else args.height, step=args.step, points=args.points, tol=args.tol)
         surface = ReachableSurface.from_model(model) if hasattr(model, "inverse") else None
     elif args.source.startswith("data:"):
         from tendonlab.data import Dataset
 
         data = Dataset.load(args.source[len("data:"):])
-        traj = data_circle(data, height=args.height, axis=args.axis, points=args.points, tol=0.5 if args.tol is None else args.tol,
+        traj = circle_from_data(data, height=args.height, axis=args.axis, points=args.points, tol=0.5 if args.tol is None else args.tol,
                            radius_scale=args.radius_scale)
         surface = _data_surface(data)
     else:

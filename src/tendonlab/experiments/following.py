@@ -56,7 +56,7 @@ def run_step(ctx: Context) -> StepResult:
     from tendonlab.control.learned.controller import SupervisedController
     from tendonlab.control.learned.training import train_supervised
     from tendonlab.robots import make_robot
-    from tendonlab.trajectories import data_circle, onto_surface
+    from tendonlab.trajectories import circle_from_data, onto_surface
 
     metrics: dict = {}
     rows: list[Row] = []
@@ -71,7 +71,7 @@ def run_step(ctx: Context) -> StepResult:
     metrics["sim_train_seconds"] = round(trained.seconds, 2)
     metrics["sim_train_rows"] = model.metadata["train_rows"]
     controller = SupervisedController(model, name="model (sim structure 1)", max_distance=None)
-    circle = data_circle(dataset, points=100 if not ctx.quick else 50)
+    circle = circle_from_data(dataset, points=100 if not ctx.quick else 50)
     metrics["circle"] = {k: circle.metadata[k] for k in ("axis", "height_mm", "centre_mm", "radius_mm", "points")}
     fine_step = 1.0 if ctx.quick else 0.5
     for structure in ("structure1", "structure2", "structure3"):
@@ -112,7 +112,7 @@ def run_step(ctx: Context) -> StepResult:
         test = test_set.subset(np.arange(min(len(test_set), 500 if ctx.quick else 2000)))
         held = np.linalg.norm(twin.predict(real.model.inverse(test.tips)) - test.tips, axis=1)
         surface = twin.reachable_surface()
-        thesis_circle = data_circle(data)
+        thesis_circle = circle_from_data(data)
         on_surface = onto_surface(thesis_circle, surface)
         res = follow(real_ctrl, twin, thesis_circle, surface=surface)
         res_on = follow(real_ctrl, twin, on_surface, surface=surface)

@@ -37,9 +37,9 @@ QUICK_SAC = {"net_arch": (128, 128), "hyper": {"learning_rate": 3e-3, "learning_
 
 def circle_targets():
     """Algorithm 7's circle on the nominal model: 100 points (the trajectory of Experiment 3)."""
-    from tendonlab.trajectories import model_circle
+    from tendonlab.trajectories import circle_from_model
 
-    return model_circle()
+    return circle_from_model()
 
 
 def reachable_circle():
