@@ -14,8 +14,9 @@ from tendonlab.cli import main
 from tendonlab.data import Dataset, read_dataset
 from tendonlab.kinematics import ConstantCurvature, WorkspaceError
 from tendonlab.kinematics.calibrated import CalibratedModel, CalibrationError, load_calibrated_model, swing_twist
-from tendonlab.kinematics.calibration import calibrate, error_stats
+from tendonlab.kinematics.calibration import calibrate
 from tendonlab.kinematics.grid import action_grid
+from tendonlab.metrics import residual_stats
 from tendonlab.robots import make_robot
 
 ROT = Rotation.from_euler("xyz", [-92.0, 3.0, 118.0], degrees=True).as_matrix()  # axis roughly along -y
@@ -62,8 +63,8 @@ def test_calibration_recovers_the_robot(cal):
     assert set(after["per_axis"]) == {"x", "y", "z"}
 
 
-def test_error_stats_closed_form():
-    s = error_stats(np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 1.0]]))
+def test_residual_stats_closed_form():
+    s = residual_stats(np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 1.0]]))
     assert (s["mean"], s["median"], s["max"], s["n"]) == (3.0, 3.0, 5.0, 2)
     assert s["per_axis"]["x"]["mean_abs"] == 1.5 and s["per_axis"]["z"]["bias"] == 0.5
 

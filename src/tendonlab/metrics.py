@@ -1,10 +1,14 @@
-"""Error statistics: the one summary of a set of distances (mm) that every report prints."""
+"""Error statistics: the one summary of a set of distances (mm) that every report prints.
+
+:func:`error_stats` summarises distances ``(N,)`` mm; :func:`residual_stats` summarises residual
+vectors ``(N, 3)`` mm (the calibration report's format) on top of it.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["error_stats"]
+__all__ = ["error_stats", "residual_stats"]
 
 
 def error_stats(errors_mm, *, quantiles=(), within=()) -> dict:
@@ -33,3 +37,36 @@ def error_stats(errors_mm, *, quantiles=(), within=()) -> dict:
             raise ValueError(f"error_stats: tolerance within={t!r} mm must be > 0")
         out[f"within_{t:g}mm"] = float(np.mean(e < t))
     return out
+
+
+def residual_stats(residuals_mm) -> dict:
+    """Summary of residual vectors ``residuals_mm`` ``(N, 3)`` mm (model - measured), e.g. a calibration's.
+
+    ``n`` rows; ``mean``, ``median``, ``max``, ``p95`` (from :func:`error_stats`) and ``rms`` of
+    their Euclidean lengths, mm; ``per_axis``: for ``x``, ``y``, ``z`` the mean absolute error,
+    the RMS and the mean (``bias``), mm. A ``(3,)`` vector is one row; no rows give ``{"n": 0}``.
+    The keys are those of the calibration file's report (``before`` / ``after``).
+    """
+    r = np.atleast_2d(np.asarray(residuals_mm, dtype=float))
+    if r.ndim != 2 or r.shape[1] != 3:
+        raise ValueError(f"residual_stats: residuals_mm must be (N, 3) vectors of mm, got shape {r.shape}")
+    e = np.linalg.norm(r, axis=1)
+    if len(e) == 0:
+        return {"n": 0}
+    s = error_stats(e, quantiles=(0.95,))
+    return {
+        "n": int(len(e)),
+        "mean": s["mean_mm"],
+        "median": s["median_mm"],
+        "max": s["max_mm"],
+        "rms": float(np.sqrt(np.mean(e * e))),
+        "p95": s["p95_mm"],
+        "per_axis": {
+            axis: {
+                "mean_abs": float(np.abs(r[:, k]).mean()),
+                "rms": float(np.sqrt(np.mean(r[:, k] ** 2))),
+                "bias": float(r[:, k].mean()),
+            }
+            for k, axis in enumerate("xyz")
+        },
+    }

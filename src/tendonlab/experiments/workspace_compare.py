@@ -36,6 +36,7 @@ from tendonlab.geometry import RigidTransform
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.base import ForwardMap, KinematicModel
 from tendonlab.kinematics.calibration import Calibration, calibrate
+from tendonlab.metrics import error_stats
 from tendonlab.plotting import new_figure, save, scatter3d
 from tendonlab.robots.twin import DataTwin
 
@@ -63,15 +64,18 @@ class WorkspaceComparison:
 
 
 def _stats_row(key: str, method: str, distances: np.ndarray, **more) -> dict:
+    """One row of the summary's ``methods``: ``mean``/``median``/``max``/``rms``/``p95`` of
+    ``distances`` ``(N,)`` mm (:func:`tendonlab.metrics.error_stats`) and ``n``, plus ``more``."""
     d = np.asarray(distances, dtype=float)
+    s = error_stats(d, quantiles=(0.95,))
     return {
         "key": key,
         "method": method,
-        "mean": float(d.mean()),
-        "median": float(np.median(d)),
-        "max": float(d.max()),
+        "mean": s["mean_mm"],
+        "median": s["median_mm"],
+        "max": s["max_mm"],
         "rms": float(np.sqrt(np.mean(d * d))),
-        "p95": float(np.percentile(d, 95)),
+        "p95": s["p95_mm"],
         "n": int(len(d)),
         **more,
     }

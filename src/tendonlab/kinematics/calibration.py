@@ -38,6 +38,7 @@ import numpy as np
 from tendonlab.geometry import RigidTransform
 from tendonlab.kinematics.calibrated import CalibratedModel, CalibrationError, swing_twist
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
+from tendonlab.metrics import residual_stats
 
 #: Parameters of the model that :func:`calibrate` may fit (besides mapping and rigid transform).
 #: ``slack`` is one dead band per cable (mm of pull that does not yet act), n parameters.
@@ -49,35 +50,6 @@ CALIBRATION_VERSION = 1
 _BOUNDS = {"length": (10.0, 1000.0), "cable_radius": (0.2, 100.0), "slack": (0.0, 2.0)}
 #: Rows of the subsample on which the cable mapping is chosen (see :func:`calibrate`).
 _PROBE_ROWS = 3000
-
-
-# ------------------------------------------------------------------------------ statistics
-def error_stats(residuals: np.ndarray) -> dict:
-    """Summary of ``(N, 3)`` residual vectors (model - measured, mm).
-
-    ``mean``/``median``/``max``/``rms``/``p95`` of the Euclidean error, and per axis the mean
-    absolute error, the RMS and the mean (bias), all mm; ``n`` rows.
-    """
-    r = np.atleast_2d(np.asarray(residuals, dtype=float))
-    e = np.linalg.norm(r, axis=1)
-    if len(e) == 0:
-        return {"n": 0}
-    return {
-        "n": int(len(e)),
-        "mean": float(e.mean()),
-        "median": float(np.median(e)),
-        "max": float(e.max()),
-        "rms": float(np.sqrt(np.mean(e * e))),
-        "p95": float(np.percentile(e, 95)),
-        "per_axis": {
-            axis: {
-                "mean_abs": float(np.abs(r[:, k]).mean()),
-                "rms": float(np.sqrt(np.mean(r[:, k] ** 2))),
-                "bias": float(r[:, k].mean()),
-            }
-            for k, axis in enumerate("xyz")
-        },
-    }
 
 
 @dataclass
@@ -269,12 +241,12 @@ def calibrate(
         ],
         "before": {
             "method": "nominal model, rigid registration on corresponding rows (Kabsch), best cable mapping",
-            "fitted_rows": error_stats(best["rigid_residual"]),
+            "fitted_rows": residual_stats(best["rigid_residual"]),
         },
-        "after": {"method": "calibrated model", "fitted_rows": error_stats(after)},
+        "after": {"method": "calibrated model", "fitted_rows": residual_stats(after)},
     }
     if test is not None:
         nominal = base.forward(test.actions[:, list(best["order"])]) @ R0.T + t0
-        report["before"]["held_out_rows"] = error_stats(nominal - test.tips)
-        report["after"]["held_out_rows"] = error_stats(model.forward(test.actions) - test.tips)
+        report["before"]["held_out_rows"] = residual_stats(nominal - test.tips)
+        report["after"]["held_out_rows"] = residual_stats(model.forward(test.actions) - test.tips)
     return Calibration(model, report)
