@@ -8,10 +8,22 @@ structure-1 model, as the thesis did; plus fine-tuning on a small dataset of eac
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
+from tendonlab.control.collect import run_actions
+from tendonlab.control.feedback import FeedbackController
 from tendonlab.control.follow import follow, plot_errors, plot_path
+from tendonlab.control.learned.config import PRESETS
+from tendonlab.control.learned.controller import SupervisedController
+from tendonlab.control.learned.training import train_supervised
+from tendonlab.data import Dataset
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
+from tendonlab.kinematics.grid import action_grid
+from tendonlab.robots import make_robot
+from tendonlab.robots.twin import DataTwin
+from tendonlab.trajectories import circle_from_data, onto_surface
 
 #: The thesis's results of Experiment 4 (section 6.4), mm.
 THESIS = {
@@ -28,11 +40,6 @@ def _structure1_dataset(ctx: Context):
 
 
 def _small_dataset(spec: str, seed: int, step: float):
-    from tendonlab.control.collect import run_actions
-    from tendonlab.data import Dataset
-    from tendonlab.kinematics.grid import action_grid
-    from tendonlab.robots import make_robot
-
     actions = action_grid(3, step, 10.0)
     with make_robot(spec, seed=seed + 101) as robot:
         tips = run_actions(robot, actions)
@@ -49,15 +56,9 @@ def _figures(ctx, result, stem: str, title: str, thesis_figs: tuple[str, str] | 
 
 
 def run_step(ctx: Context) -> StepResult:
-    from dataclasses import replace
-
-    from tendonlab.control.feedback import FeedbackController
-    from tendonlab.control.learned.config import PRESETS
-    from tendonlab.control.learned.controller import SupervisedController
-    from tendonlab.control.learned.training import train_supervised
-    from tendonlab.robots import make_robot
-    from tendonlab.trajectories import circle_from_data, onto_surface
-
+    """The ``sl_following`` step: train on the collected structure-1 dataset, follow the data
+    circle on the three simulated structures (open loop, ``--feedback 3``, fine-tuned), and with
+    ``ctx.data`` on its data twin; errors in mm."""
     metrics: dict = {}
     rows: list[Row] = []
     figures: list[Figure] = []
@@ -101,9 +102,6 @@ def run_step(ctx: Context) -> StepResult:
 
     # ----------------------------------------------------------------- real data twin
     if ctx.data is not None:
-        from tendonlab.data import Dataset
-        from tendonlab.robots.twin import DataTwin
-
         data = Dataset.load(ctx.data, format=ctx.data_format)
         train_set, test_set = data.split(0.9, seed=ctx.seed)
         real = train_supervised(train_set, config, progress=False, validation=test_set)

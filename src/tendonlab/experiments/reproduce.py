@@ -11,9 +11,10 @@ figures with captions that name the thesis figure they mirror. The report folder
 from __future__ import annotations
 
 import json
+import os
 import platform
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -52,6 +53,7 @@ class Context:
     step: Step | None = None
 
     def path(self, name: str) -> Path:
+        """The path of file ``name`` in the report folder."""
         return self.out / name
 
     def artifact(self, key: str, name: str):
@@ -68,6 +70,8 @@ class Context:
 
 @dataclass
 class Figure:
+    """A PNG of the report: its file, its caption and the thesis figure it mirrors."""
+
     file: str  # relative to the report folder
     caption: str
     thesis: str = ""  # the thesis figure it mirrors, e.g. "Fig. 4.3"
@@ -86,6 +90,9 @@ class Row:
 
 @dataclass
 class StepResult:
+    """What a step returns: metrics (JSON-ready), table rows, figures, a paragraph of text, and
+    in-memory ``artifacts`` for the steps that need this one."""
+
     metrics: dict
     rows: list[Row] = field(default_factory=list)
     figures: list[Figure] = field(default_factory=list)
@@ -198,8 +205,6 @@ def reproduce(
 
 
 def _cpus() -> int:
-    import os
-
     return os.cpu_count() or 0
 
 
@@ -241,7 +246,3 @@ def _report(config: dict, sections: list[str]) -> str:
         "",
     ]
     return "\n".join(head + sections)
-
-
-def step_asdict(step: Step) -> dict:
-    return {k: v for k, v in asdict(step).items() if k != "run"}

@@ -16,11 +16,18 @@ Reproduce budgets: the full-length presets (600k DQN steps, 30k SAC steps) are m
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from tendonlab.control.follow import follow, plot_errors, plot_path
+from tendonlab.data import Dataset
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
+from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.reachability import ReachableSurface
+from tendonlab.robots import make_robot
+from tendonlab.robots.twin import DataTwin
+from tendonlab.trajectories import circle_from_model, onto_surface
 
 #: Thesis section 6.3: the DQN on the model circle (mm), and its distinct positions.
 THESIS = {"mean": 54.58, "max": 88.50, "min": 30.87, "distinct_positions": 6}
@@ -37,8 +44,6 @@ QUICK_SAC = {"net_arch": (128, 128), "hyper": {"learning_rate": 3e-3, "learning_
 
 def circle_targets():
     """Algorithm 7's circle on the nominal model: 100 points (the trajectory of Experiment 3)."""
-    from tendonlab.trajectories import circle_from_model
-
     return circle_from_model()
 
 
@@ -50,17 +55,12 @@ def reachable_circle():
     trajectory with each point replaced by its nearest reachable point
     (:func:`tendonlab.trajectories.onto_surface`), so it measures the controller, not the circle.
     """
-    from tendonlab.kinematics import ConstantCurvature
-    from tendonlab.kinematics.reachability import ReachableSurface
-    from tendonlab.trajectories import onto_surface
-
     return onto_surface(circle_targets(), ReachableSurface.from_model(ConstantCurvature()))
 
 
 def random_targets(n: int, seed: int = 20_261_213) -> np.ndarray:
     """``n`` random reachable targets of the nominal model, from a generator no training uses."""
-    from tendonlab.control.rl.targets import ReachableTargets
-    from tendonlab.kinematics import ConstantCurvature
+    from tendonlab.control.rl.targets import ReachableTargets  # lazy: gymnasium
 
     return ReachableTargets(ConstantCurvature()).sample(np.random.default_rng(seed), n)
 
@@ -72,9 +72,6 @@ def heldout_twin(data, *, fraction: float = 0.9, seed: int = 0, targets: int = 2
     the honest test of control on the twin (they sit off the twin's surface by its interpolation
     error and the measurement noise, which bounds what any controller can reach).
     """
-    from tendonlab.data import Dataset
-    from tendonlab.robots.twin import DataTwin
-
     ds = Dataset.load(data, format=data_format)
     build, rest = ds.split(fraction, seed=seed)
     twin = DataTwin(build, name=f"twin:{data} ({fraction:.0%} of rows)")
@@ -86,17 +83,15 @@ def heldout_twin(data, *, fraction: float = 0.9, seed: int = 0, targets: int = 2
 
 
 def distinct_positions(tips: np.ndarray, decimals: int = 3) -> int:
+    """How many distinct final positions among tips ``(N, 3)`` mm, rounded to ``decimals`` places of mm (3: 1 um)."""
     return int(len(np.unique(np.round(tips, decimals), axis=0)))
 
 
 def _run(ctx: Context) -> StepResult:
-    from dataclasses import replace
-
-    from tendonlab.control.rl.agents import get_preset
-    from tendonlab.control.rl.controller import AgentController
-    from tendonlab.control.rl.evaluation import plot_learning_curve
-    from tendonlab.control.rl.training import train_agent
-    from tendonlab.robots import make_robot
+    from tendonlab.control.rl.agents import get_preset  # lazy: gymnasium
+    from tendonlab.control.rl.controller import AgentController  # lazy: gymnasium
+    from tendonlab.control.rl.evaluation import plot_learning_curve  # lazy: gymnasium
+    from tendonlab.control.rl.training import train_agent  # lazy: stable_baselines3
 
     budget = BUDGETS["quick" if ctx.quick else "full"]
     out = ctx.path("rl")
