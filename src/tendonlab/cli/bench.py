@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
-import time
 
 from tendonlab.cli._common import add_robot_options, print_json, robot_from_args
+from tendonlab.robots.bench import BenchRobot
+from tendonlab.virtual.bench import FAULT_KINDS, VirtualBench
+from tendonlab.virtual.serve import serve
 
 
 def _speed(text: str):
@@ -24,8 +25,6 @@ def _speed(text: str):
 
 
 def register(sub) -> None:
-    from tendonlab.virtual.bench import FAULT_KINDS
-
     p = sub.add_parser("bench", help="the test bench: run a virtual bench, or query / home a bench PLC")
     inner = p.add_subparsers(dest="bench_command", metavar="SUBCOMMAND")
     inner.required = True
@@ -73,8 +72,6 @@ def register(sub) -> None:
 
 
 def run_serve(args) -> int:
-    from tendonlab.virtual.bench import VirtualBench
-
     faults = [k.strip() for k in args.faults.split(",") if k.strip()]
     bench = VirtualBench(
         args.robot,
@@ -95,36 +92,24 @@ def run_serve(args) -> int:
         switch_mm=args.switch_at,
         keep_log=False,  # the audit log is for in-process tests; a served bench may run for days
     )
-    stopping = []
-    previous = signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
-    bench.start()
-    try:
-        info = {"url": bench.url, "natnet": bench.natnet_spec, "robot": args.robot, "speed_mm_s": args.speed}
-        print(f"virtual bench: PLC on {bench.url} (robot SPEC bench:{bench.url})", flush=True)
-        if bench.natnet_spec:
-            print(f"virtual bench: NatNet on {bench.natnet_spec} (tracker SPEC {bench.natnet_spec})", flush=True)
-        if args.ready_file:
-            with open(args.ready_file, "w") as f:
-                json.dump(info, f)
-        deadline = None if args.duration is None else time.monotonic() + args.duration
-        while not stopping and (deadline is None or time.monotonic() < deadline):
-            time.sleep(0.1)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        bench.stop()
-        signal.signal(signal.SIGTERM, previous)
-    print(json.dumps({"stats": bench.stats()}), file=sys.stderr)
+    stats = serve(bench, duration=args.duration, ready_file=args.ready_file,
+                  about={"robot": args.robot, "speed_mm_s": args.speed}, on_ready=_announce)
+    print(json.dumps({"stats": stats}), file=sys.stderr)
     return 0
+
+
+def _announce(info: dict) -> None:
+    print(f"virtual bench: PLC on {info['url']} (robot SPEC bench:{info['url']})", flush=True)
+    if info["natnet"]:
+        print(f"virtual bench: NatNet on {info['natnet']} (tracker SPEC {info['natnet']})", flush=True)
 
 
 def run_identify(args) -> int:
     robot = robot_from_args(args)
-    link = getattr(robot, "link", None)
-    if link is None:
+    if not isinstance(robot, BenchRobot):
         raise ValueError(f"--robot {args.robot}: not a bench robot (use bench:URL)")
     with robot:
-        print_json({"identity": robot.identity.__dict__, "status": link.status()})
+        print_json({"identity": robot.identity.__dict__, "status": robot.link.status()})
     return 0
 
 

@@ -5,12 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 from tendonlab.cli._common import print_json
+from tendonlab.data import read_dataset
+from tendonlab.data.formats import FORMATS
+from tendonlab.kinematics.calibration import DEFAULT_FIT, FITTABLE, calibrate, plot_residuals
 
 
 def register(sub) -> None:
-    from tendonlab.data.formats import FORMATS
-    from tendonlab.kinematics.calibration import DEFAULT_FIT, FITTABLE
-
     p = sub.add_parser(
         "calibrate",
         help="fit the constant-curvature model (cable mapping, rigid transform, length, gain) to a dataset",
@@ -39,9 +39,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from tendonlab.data import read_dataset
-    from tendonlab.kinematics.calibration import calibrate
-
     out = Path(args.out)
     if out.exists():
         raise ValueError(f"--out {out}: exists already; not overwriting a calibration")
@@ -62,29 +59,3 @@ def run(args) -> int:
         }
     )
     return 0
-
-
-def plot_residuals(cal, dataset, path) -> None:
-    """Histogram of the per-row error before (rigid registration only) and after calibration."""
-    import numpy as np
-
-    from tendonlab.geometry import RigidTransform
-    from tendonlab.kinematics import ConstantCurvature
-    from tendonlab.plotting import new_figure, save
-
-    order = list(cal.model.cable_order)
-    base = ConstantCurvature(max_displacement=cal.model.rails.max_displacement)
-    nominal = base.forward(dataset.actions[:, order])
-    rigid = RigidTransform.fit(nominal, dataset.tips)
-    before = np.linalg.norm(rigid.residuals(nominal, dataset.tips), axis=1)
-    after = np.linalg.norm(cal.model.forward(dataset.actions) - dataset.tips, axis=1)
-    fig = new_figure((6.4, 4.2))
-    ax = fig.add_subplot()
-    bins = np.linspace(0, float(np.percentile(before, 99.5)), 60)
-    ax.hist(before, bins=bins, histtype="step", label=f"nominal, rigid registration (mean {before.mean():.2f} mm)")
-    ax.hist(after, bins=bins, histtype="step", label=f"calibrated (mean {after.mean():.2f} mm)")
-    ax.set_xlabel("per-action error [mm]")
-    ax.set_ylabel("rows")
-    ax.set_title("Calibration residuals")
-    ax.legend(fontsize=8)
-    save(fig, path)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from tendonlab.cli._common import add_robot_options, robot_from_args
+from tendonlab.control.collect import collect
 
 
 def register(sub) -> None:
@@ -25,8 +26,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from tendonlab.control.collect import collect
-
     with robot_from_args(args) as robot:
         dataset = collect(
             robot,

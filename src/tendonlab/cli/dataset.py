@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import sys
+
 from tendonlab.cli._common import print_json
+from tendonlab.data import read_dataset
+from tendonlab.data.download import ARMLAB_SHA256, ARMLAB_URL, download_armlab
 from tendonlab.data.formats import FORMATS
 
 
@@ -44,15 +48,11 @@ def register(sub) -> None:
 
 
 def run_info(args) -> int:
-    from tendonlab.data import read_dataset
-
     print_json(read_dataset(args.path, format=args.format).summary())
     return 0
 
 
 def run_convert(args) -> int:
-    from tendonlab.data import read_dataset
-
     dataset = read_dataset(args.source, format=args.from_format)
     dataset.save(args.dest, format=args.to_format)
     print(f"wrote {len(dataset)} rows to {args.dest}")
@@ -60,10 +60,6 @@ def run_convert(args) -> int:
 
 
 def run_download(args) -> int:
-    import sys
-
-    from tendonlab.data.download import ARMLAB_SHA256, ARMLAB_URL, download_armlab
-
     manifest = download_armlab(
         args.out,
         url=args.url or ARMLAB_URL,

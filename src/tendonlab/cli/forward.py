@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from tendonlab.cli._common import add_robot_options, robot_from_args
+from tendonlab.control.collect import run_actions
+from tendonlab.data.tables import POINT_COLUMNS, action_columns, read_table, write_table
 
 
 def register(sub) -> None:
@@ -19,9 +21,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from tendonlab.control.collect import run_actions
-    from tendonlab.data.tables import POINT_COLUMNS, action_columns, read_table, write_table
-
     with robot_from_args(args) as robot:
         actions = read_table(args.actions, action_columns(robot.n_cables))
         tips = run_actions(robot, actions, home_each=not args.no_home, progress=len(actions) > 1000)

@@ -6,6 +6,10 @@ import time
 from pathlib import Path
 
 from tendonlab.cli._common import print_json
+from tendonlab.control import make_controller
+from tendonlab.data.tables import action_columns, write_table
+from tendonlab.kinematics.reachability import check_targets
+from tendonlab.trajectories import load_trajectory
 
 
 def add_controller_option(parser, *, required: bool = True) -> None:
@@ -22,8 +26,6 @@ def add_controller_option(parser, *, required: bool = True) -> None:
 
 def controller_from_args(args, robot=None):
     """The controller a SPEC names (each kind's module loads only when it is built)."""
-    from tendonlab.control import make_controller
-
     options = {"nearest": args.nearest, "max_distance": args.max_distance}
     if robot is not None:
         options["robot"] = robot
@@ -48,10 +50,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from tendonlab.data.tables import action_columns, write_table
-    from tendonlab.kinematics.reachability import check_targets
-    from tendonlab.trajectories import load_trajectory
-
     out = Path(args.out)
     if out.exists() and not args.overwrite:
         raise ValueError(f"--out {out}: exists already; pass --overwrite to replace it")

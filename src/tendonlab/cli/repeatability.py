@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from tendonlab.cli._common import add_robot_options, print_json, robot_from_args
+from tendonlab.experiments.repeatability import run_to_folder
 
 
 def register(sub) -> None:
@@ -29,30 +30,14 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from tendonlab._version import __version__
-    from tendonlab.data import now_iso
-    from tendonlab.experiments.repeatability import plot_homing, plot_shapes, run_experiment, write_results
-
     out = Path(args.out)
     if (out / "results.json").exists():
         raise ValueError(f"{out}/results.json exists; repeatability refuses to overwrite a run: choose another --out")
     if args.moves < 1:
         raise ValueError(f"--moves must be >= 1, got {args.moves}")
-    homing, shape = run_experiment(
-        lambda: robot_from_args(args), moves=args.moves, seed=args.seed, shape=not args.no_shape,
-        progress=not args.no_progress, amplitude=args.amplitude,
-    )
-    config = {
-        "command": "repeatability", "robot": args.robot, "tracker": args.tracker, "seed": args.seed,
-        "moves": args.moves, "amplitude_mm": args.amplitude, "shape": not args.no_shape,
-        "tendonlab": __version__, "started": now_iso(),
-    }
-    results = write_results(out, homing, shape, config)
-    plot_homing(homing, out / "homing.png", title=f"Homing of {args.robot} ({args.moves} moves)")
-    summary = {"homing": homing.summary()}
-    if shape is not None:
-        plot_shapes({args.robot: shape}, out / "shapes.png", title=f"Shapes of {args.robot} at home")
-        summary["shape"] = {k: v for k, v in results["shape"].items() if k in ("mean_distance_mm", "max_distance_mm", "average_mm")}
-    summary["out"] = str(out)
-    print_json(summary)
+    print_json(run_to_folder(
+        lambda: robot_from_args(args), out, label=args.robot, moves=args.moves, seed=args.seed,
+        shape=not args.no_shape, amplitude=args.amplitude, progress=not args.no_progress,
+        config={"command": "repeatability", "robot": args.robot, "tracker": args.tracker},
+    ))
     return 0

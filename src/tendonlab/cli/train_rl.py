@@ -32,7 +32,7 @@ def register_train(inner) -> None:
 
 
 def _run(args) -> int:
-    from tendonlab.control.rl.protocol import train_run  # lazy: matplotlib (keeps every command's start-up fast)
+    from tendonlab.control.rl.protocol import train_run  # lazy: stable_baselines3
 
     print_json(train_run(
         args.preset, args.out, robot=args.robot, tracker=args.tracker, timesteps=args.timesteps, seed=args.seed,

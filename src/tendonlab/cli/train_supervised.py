@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from tendonlab.cli._common import print_json
+from tendonlab.control.learned.runs import run_supervised
 
 
 def register_train(inner) -> None:
@@ -47,8 +48,6 @@ def register_train(inner) -> None:
 
 
 def run(args) -> int:
-    from tendonlab.control.learned.runs import run_supervised  # lazy: matplotlib (keeps every command's start-up fast)
-
     print_json(run_supervised(
         args.data, args.out, data_format=args.format, run_dir=args.run_dir, preset=args.preset, seed=args.seed,
         epochs=args.epochs, rows=args.rows, val_fraction=args.val_fraction, refine=args.refine, init=args.init,

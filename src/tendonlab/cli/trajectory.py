@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 from tendonlab.cli._common import print_json
+from tendonlab.data import Dataset
+from tendonlab.experiments.circles import circle_from_data_with_floor, circle_from_model_with_floor
 from tendonlab.robots.spec import model_for
+from tendonlab.trajectories import line
 
 
 def register(sub) -> None:
@@ -45,48 +48,25 @@ def register(sub) -> None:
 
 
 def run_circle(args) -> int:
-    from tendonlab.kinematics.reachability import ReachableSurface
-    from tendonlab.trajectories import circle_from_data, circle_from_model, onto_surface
-
     if args.source == "model":
-        model = model_for(args.model)
-        traj = circle_from_model(model, plane=8.0 if args.height is None else args.height, step=args.step, points=args.points, tol=args.tol)
-        surface = ReachableSurface.from_model(model) if hasattr(model, "inverse") else None
+        traj = circle_from_model_with_floor(
+            model_for(args.model), plane=8.0 if args.height is None else args.height, step=args.step, points=args.points,
+            tol=args.tol, on_surface=args.on_surface,
+        )
     elif args.source.startswith("data:"):
-        from tendonlab.data import Dataset
-
-        data = Dataset.load(args.source[len("data:"):])
-        traj = circle_from_data(data, height=args.height, axis=args.axis, points=args.points, tol=0.5 if args.tol is None else args.tol,
-                           radius_scale=args.radius_scale)
-        surface = _data_surface(data)
+        traj = circle_from_data_with_floor(
+            Dataset.load(args.source[len("data:"):]), height=args.height, axis=args.axis, points=args.points,
+            tol=0.5 if args.tol is None else args.tol, radius_scale=args.radius_scale, on_surface=args.on_surface,
+        )
     else:
         raise ValueError(f"--from {args.source!r}: use model or data:FILE")
-    if surface is not None:
-        if args.on_surface:
-            traj = onto_surface(traj.with_floor(surface), surface)
-        traj = traj.with_floor(surface, what="the model's surface" if args.source == "model" else "the data's surface")
     traj.save(args.out, overwrite=args.overwrite)
     print_json({"out": args.out, **traj.metadata})
     return 0
 
 
 def run_line(args) -> int:
-    from tendonlab.trajectories import line
-
     traj = line(args.start, args.end, args.points)
     traj.save(args.out, overwrite=args.overwrite)
     print_json({"out": args.out, **traj.metadata})
     return 0
-
-
-def _data_surface(data):
-    """The data twin's exact surface for a grid dataset; the plane fit of the tips otherwise."""
-    from tendonlab.data import DatasetError
-    from tendonlab.kinematics.reachability import ReachableSurface
-
-    try:
-        from tendonlab.robots.twin import DataTwin
-
-        return DataTwin(data).reachable_surface()
-    except DatasetError:
-        return ReachableSurface.from_points(data.tips)

@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
+
 from tendonlab.cli._common import print_json
+from tendonlab.data.formats import FORMATS
+from tendonlab.data.tables import POINT_COLUMNS, action_columns, write_table
+from tendonlab.kinematics.calibrated import load_calibrated_model
+from tendonlab.robots.twin import DataTwin
 
 
 def register(sub) -> None:
-    from tendonlab.data.formats import FORMATS
-
     p = sub.add_parser(
         "twin",
         help="build the data twin of a grid dataset and report its grid, filled nodes and equal-pull model",
@@ -27,18 +33,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from pathlib import Path
-
-    import numpy as np
-
-    from tendonlab.data.tables import POINT_COLUMNS, action_columns, write_table
-    from tendonlab.robots.twin import DataTwin
-
-    model = None
-    if args.calibration:
-        from tendonlab.kinematics.calibrated import load_calibrated_model
-
-        model = load_calibrated_model(args.calibration)
+    model = load_calibrated_model(args.calibration) if args.calibration else None
     twin = DataTwin(args.data, model=model, format=args.format, name=f"twin:{args.data}")
     report = twin.fill_report(list_limit=None if args.list else 0)
     if not args.list:

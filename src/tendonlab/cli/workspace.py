@@ -5,6 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from tendonlab.cli._common import print_json
+from tendonlab.data import read_dataset
+from tendonlab.data.formats import FORMATS
+from tendonlab.experiments.workspace import sample_to_folder
+from tendonlab.experiments.workspace_compare import compare_workspaces, table, write_outputs
 from tendonlab.robots.spec import model_for
 
 
@@ -29,8 +33,6 @@ def register(sub) -> None:
 
 
 def add_compare_parser(inner) -> None:
-    from tendonlab.data.formats import FORMATS
-
     c = inner.add_parser(
         "compare",
         help="measured vs model workspace (Experiment 2, thesis Figs 6.5-6.7)",
@@ -52,9 +54,6 @@ def add_compare_parser(inner) -> None:
 
 
 def run_compare(args) -> int:
-    from tendonlab.data import read_dataset
-    from tendonlab.experiments.workspace_compare import compare_workspaces, table, write_outputs
-
     dataset = read_dataset(args.data, format=args.format)
     model = model_for(args.model)  # a twin is its own noise-free map
     result = compare_workspaces(dataset, model, holdout=args.holdout, seed=args.seed)
@@ -68,16 +67,6 @@ def run_compare(args) -> int:
 
 
 def run(args) -> int:
-    import numpy as np
-
-    from tendonlab.data.tables import POINT_COLUMNS, action_columns, write_table
-    from tendonlab.experiments.workspace import extents, plot_workspace, sample_workspace
-
-    model = model_for(args.model)
-    actions, tips = sample_workspace(model, args.step, args.max)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_table(out / "workspace.csv", np.column_stack([actions, tips]), action_columns(actions.shape[1]) + POINT_COLUMNS)
-    plot_workspace(tips, out / "workspace.png", title=f"Workspace of {args.model}, {args.step} mm grid")
-    print_json({"points": len(tips), **extents(tips), "out": str(out)})
+    title = f"Workspace of {args.model}, {args.step} mm grid"
+    print_json(sample_to_folder(model_for(args.model), args.out, step=args.step, max_displacement=args.max, title=title))
     return 0

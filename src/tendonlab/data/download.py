@@ -22,11 +22,8 @@ Nothing is overwritten: the command refuses an output folder that already holds 
 from __future__ import annotations
 
 import hashlib
-import http.client
 import json
 import os
-import urllib.error
-import urllib.request
 from pathlib import Path
 
 from tendonlab.data.dataset import read_dataset
@@ -132,6 +129,10 @@ def download_armlab(
 
 def _fetch(url: str, dest: Path, *, timeout: float, progress: bool) -> None:
     """Stream ``url`` to ``dest`` with a progress bar; errors name the URL."""
+    import http.client  # the network modules load when a download starts, not with every command
+    import urllib.error
+    import urllib.request
+
     request = urllib.request.Request(url, headers={"User-Agent": "tendonlab"})
     try:
         with urllib.request.urlopen(request, timeout=timeout) as response, open(dest, "wb") as f:

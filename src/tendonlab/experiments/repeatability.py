@@ -33,6 +33,8 @@ from typing import Callable
 
 import numpy as np
 
+from tendonlab._version import __version__
+from tendonlab.data import now_iso
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
 from tendonlab.kinematics.constant_curvature import cable_layout
 from tendonlab.metrics import error_stats
@@ -285,23 +287,41 @@ def run_experiment(
     return homing, result_shape
 
 
-def write_results(out: Path, homing: HomingResult, shape: ShapeResult | None, config: dict) -> dict:
-    """``results.json`` (summary, every home and marker) and ``config.json`` in ``out``."""
-    out.mkdir(parents=True, exist_ok=True)
+def run_to_folder(
+    make: Callable[[], Robot], out, *, label: str, moves: int = 100, seed: int = 0, shape: bool = True,
+    amplitude: float | None = None, progress: bool = False, config: dict | None = None,
+) -> dict:
+    """:func:`run_experiment` written to the run folder ``out``: ``results.json`` (summary, every
+    home and marker), ``config.json`` (``config``, then the run's settings, version and start
+    time), ``homing.png`` and, with ``shape``, ``shapes.png`` (titles name ``label``, e.g. the robot
+    SPEC). Refuses a folder that holds a run. Returns the summary (mm) and ``out``."""
+    out = Path(out)
+    if (out / "results.json").exists():
+        raise ValueError(f"{out}/results.json exists; repeatability refuses to overwrite a run: choose another folder")
+    homing, result_shape = run_experiment(make, moves=moves, seed=seed, shape=shape, progress=progress, amplitude=amplitude)
+    config = {**(config or {}), "seed": seed, "moves": moves, "amplitude_mm": amplitude, "shape": shape,
+              "tendonlab": __version__, "started": now_iso()}
     results = {
         "homing": {**homing.summary(), "first_mm": homing.first.tolist(), "homes_mm": homing.homes.tolist(),
                    "actions_mm": homing.actions.tolist(), "errors_mm": homing.errors.tolist()},
     }
-    if shape is not None:
+    if result_shape is not None:
         results["shape"] = {
-            **shape.summary(),
-            "commands_mm": {k: v.tolist() for k, v in shape.commands.items()},
-            "reference_mm": np.where(np.isfinite(shape.reference), shape.reference, None).tolist(),
-            "markers_mm": {k: np.where(np.isfinite(v), v, None).tolist() for k, v in shape.shapes.items()},
+            **result_shape.summary(),
+            "commands_mm": {k: v.tolist() for k, v in result_shape.commands.items()},
+            "reference_mm": np.where(np.isfinite(result_shape.reference), result_shape.reference, None).tolist(),
+            "markers_mm": {k: np.where(np.isfinite(v), v, None).tolist() for k, v in result_shape.shapes.items()},
         }
+    out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
     (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
-    return results
+    plot_homing(homing, out / "homing.png", title=f"Homing of {label} ({moves} moves)")
+    summary = {"homing": homing.summary()}
+    if result_shape is not None:
+        plot_shapes({label: result_shape}, out / "shapes.png", title=f"Shapes of {label} at home")
+        summary["shape"] = {k: v for k, v in results["shape"].items() if k in ("mean_distance_mm", "max_distance_mm", "average_mm")}
+    summary["out"] = str(out)
+    return summary
 
 
 def _structure_run(name: str, seed: int, moves: int) -> tuple[HomingResult, ShapeResult]:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tendonlab.data.tables import POINT_COLUMNS, action_columns, write_table
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.base import ForwardMap
@@ -33,6 +34,18 @@ def extents(points: np.ndarray) -> dict:
 def plot_workspace(points: np.ndarray, path, title: str = "Workspace of the constant-curvature model") -> Path:
     """3-D scatter of the workspace tips ``(N, 3)`` mm, coloured by z; saved as a PNG at ``path``."""
     return scatter3d(path, [(points, "", {"c": points[:, 2], "cmap": "viridis", "s": 1})], title=title)
+
+
+def sample_to_folder(model: ForwardMap, out, *, step: float = 0.5, max_displacement: float | None = None, title: str = "") -> dict:
+    """:func:`sample_workspace` written to the folder ``out``: ``workspace.csv`` (``d1..dn,x,y,z``
+    mm) and ``workspace.png`` (:func:`plot_workspace`, titled ``title``). Returns the number of
+    ``points``, their :func:`extents` and ``out``."""
+    actions, tips = sample_workspace(model, step, max_displacement)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_table(out / "workspace.csv", np.column_stack([actions, tips]), action_columns(actions.shape[1]) + POINT_COLUMNS)
+    plot_workspace(tips, out / "workspace.png", title=title)
+    return {"points": len(tips), **extents(tips), "out": str(out)}
 
 
 def _run(ctx: Context) -> StepResult:

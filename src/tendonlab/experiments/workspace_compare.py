@@ -28,7 +28,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from tendonlab.data import Dataset, DatasetError
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
@@ -83,6 +82,8 @@ def _stats_row(key: str, method: str, distances: np.ndarray, **more) -> dict:
 
 def nearest_distances(points: np.ndarray, cloud: np.ndarray) -> np.ndarray:
     """Distance from each of ``points`` ``(N, 3)`` to the nearest point of ``cloud`` ``(M, 3)`` (mm)."""
+    from scipy.spatial import cKDTree
+
     dist, _ = cKDTree(np.asarray(cloud, dtype=float)).query(np.asarray(points, dtype=float))
     return dist
 

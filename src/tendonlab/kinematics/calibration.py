@@ -39,6 +39,7 @@ from tendonlab.geometry import RigidTransform
 from tendonlab.kinematics.calibrated import CalibratedModel, CalibrationError, swing_twist
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
 from tendonlab.metrics import residual_stats
+from tendonlab.plotting import new_figure, save
 
 #: Parameters of the model that :func:`calibrate` may fit (besides mapping and rigid transform).
 #: ``slack`` is one dead band per cable (mm of pull that does not yet act), n parameters.
@@ -250,3 +251,24 @@ def calibrate(
         report["before"]["held_out_rows"] = residual_stats(nominal - test.tips)
         report["after"]["held_out_rows"] = residual_stats(model.forward(test.actions) - test.tips)
     return Calibration(model, report)
+
+
+def plot_residuals(cal: Calibration, dataset, path) -> Path:
+    """Histogram of the per-row error ``(N,)`` mm of ``dataset`` (a :class:`~tendonlab.data.Dataset`)
+    before (nominal model, rigid registration only) and after calibration ``cal``; a PNG at ``path``."""
+    order = list(cal.model.cable_order)
+    base = ConstantCurvature(max_displacement=cal.model.rails.max_displacement)
+    nominal = base.forward(dataset.actions[:, order])
+    rigid = RigidTransform.fit(nominal, dataset.tips)
+    before = np.linalg.norm(rigid.residuals(nominal, dataset.tips), axis=1)
+    after = np.linalg.norm(cal.model.forward(dataset.actions) - dataset.tips, axis=1)
+    fig = new_figure((6.4, 4.2))
+    ax = fig.add_subplot()
+    bins = np.linspace(0, float(np.percentile(before, 99.5)), 60)
+    ax.hist(before, bins=bins, histtype="step", label=f"nominal, rigid registration (mean {before.mean():.2f} mm)")
+    ax.hist(after, bins=bins, histtype="step", label=f"calibrated (mean {after.mean():.2f} mm)")
+    ax.set_xlabel("per-action error [mm]")
+    ax.set_ylabel("rows")
+    ax.set_title("Calibration residuals")
+    ax.legend(fontsize=8)
+    return save(fig, path)

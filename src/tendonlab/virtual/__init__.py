@@ -2,7 +2,9 @@
 
 * :mod:`tendonlab.virtual.plc`: the PLC's logic (the virtual bench's firmware);
 * :mod:`tendonlab.virtual.bench`: :class:`~tendonlab.virtual.bench.VirtualBench` on a pty or TCP,
-  with fault injection (``tendonlab bench serve``);
+  with fault injection;
+* :mod:`tendonlab.virtual.serve`: :func:`~tendonlab.virtual.serve.serve`, a bench served until
+  stopped (``tendonlab bench serve``);
 * :mod:`tendonlab.virtual.natnet_server`: the NatNet stream of the simulated robot.
 
 It sits above :mod:`tendonlab.robots` (it drives a simulated robot) and talks the protocol of
