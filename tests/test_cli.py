@@ -14,6 +14,7 @@ from tendonlab.cli import build_parser, main
 from tendonlab.data import read_dataset
 from tendonlab.data.tables import read_table, write_table
 from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.grid import action_grid
 
 
 def subcommands(parser):
@@ -83,8 +84,11 @@ def test_reproduce_foundation_steps_write_a_report(tmp_path):
     out = tmp_path / "rep"
     assert main(["reproduce", "--quick", "--out", str(out), "--only", "model_workspace", "dataset_collection", "--no-progress"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["model_workspace"]["points"] == 21**3
-    assert metrics["dataset_collection"]["moves"] == metrics["dataset_collection"]["expected_moves"] == 1261
+    workspace, collected = metrics["model_workspace"], metrics["dataset_collection"]
+    # Algorithm 7's full grid on three cables; Algorithm 6's grid (one cable at zero), every action measured.
+    assert workspace["points"] == len(action_grid(3, workspace["grid_step_mm"], 10.0, canonical=False))
+    assert collected["moves"] == collected["expected_moves"] == len(action_grid(3, collected["step_mm"], 10.0))
+    assert read_dataset(out / collected["dataset"]).actions.shape == (collected["moves"], 3)
     report = (out / "report.md").read_text()
     assert "Fig. 4.3" in report and "fig6_5_collected_workspace.png" in report
     assert (out / "fig4_3_model_workspace.png").exists()

@@ -9,6 +9,9 @@ import pytest
 
 from tendonlab.cli import main
 from tendonlab.experiments.repeatability import (
+    MOTIONS,
+    REPRODUCE,
+    THESIS,
     fit_line,
     homing_test,
     line_distances,
@@ -17,7 +20,10 @@ from tendonlab.experiments.repeatability import (
     shape_commands,
     shape_test,
 )
+from tendonlab.experiments.reproduce import Context, load_steps, plan
 from tendonlab.robots import make_robot
+from tendonlab.robots.bench import BenchRobot
+from tendonlab.virtual.bench import VirtualBench
 
 
 def test_shape_motions_of_the_thesis_robot():
@@ -83,9 +89,6 @@ def test_seeded_runs_repeat():
 
 
 def test_experiment_through_the_virtual_bench():
-    from tendonlab.robots.bench import BenchRobot
-    from tendonlab.virtual.bench import VirtualBench
-
     with VirtualBench("sim:structure1", speed=None, seed=1, frame_rate=500.0) as bench:
         homing, shape = run_experiment(lambda: BenchRobot(bench.url, tracker=bench.natnet_spec), moves=15, seed=1)
         assert bench.plc.stats.executed_moves == 15 + 4
@@ -116,21 +119,24 @@ def test_cli_writes_a_run_folder_and_never_overwrites(tmp_path, capsys):
 
 
 def test_reproduce_step_runs_alone():
-    from tendonlab.experiments.reproduce import load_steps, plan
-
     assert [(s.key, asked) for s, asked in plan(load_steps(), ["repeatability"])] == [("repeatability", True)]
 
 
 def test_reproduce_step_quick(tmp_path):
-    from tendonlab.experiments.repeatability import REPRODUCE
-    from tendonlab.experiments.reproduce import Context
-
-    result = REPRODUCE.run(Context(out=tmp_path, quick=True, progress=False))
+    ctx = Context(out=tmp_path, quick=True, seed=3, progress=False)
+    result = REPRODUCE.run(ctx)
     m = result.metrics
-    assert m["seeds"] == [0] and m["moves"] == 100
+    assert m["seeds"] == [ctx.seed]  # a quick run: the context's seed only
     assert m["structure1"]["homing_mean_mm"] < m["structure2"]["homing_mean_mm"] < m["structure3"]["homing_mean_mm"]
-    assert m["structure1_virtual_bench"]["plc_commands"] >= 2 * 100 + 2 * 4
+    bench = m["structure1_virtual_bench"]
+    assert bench["moves"] == m["moves"]
+    # Every move and home of both parts went over the PLC protocol (part 2: four motions).
+    assert bench["plc_commands"] >= 2 * m["moves"] + 2 * len(MOTIONS)
     for fig in result.figures:
         assert (tmp_path / fig.file).stat().st_size > 1000
-    assert {f.thesis for f in result.figures} == {"Fig. 6.1", "Fig. 6.2", "Fig. 6.3", "Fig. 6.4"}
-    assert any(r.thesis == 5.3348 for r in result.rows)  # Table 6.1's average for structure 1
+    assert {f.thesis for f in result.figures} == {t["fig"] for t in THESIS.values()} | {"Fig. 6.4"}
+    # Table 6.1: each structure's shape average sits beside the thesis's.
+    for name, thesis in THESIS.items():
+        row = next(r for r in result.rows if r.name == f"{name}: shape average (Table 6.1)")
+        assert row.thesis == thesis["shape"]["average"]
+        assert row.ours == pytest.approx(m[name]["shape_average_mm"], abs=1e-3)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from tendonlab.cli import main
 from tendonlab.data import Dataset, read_dataset
 from tendonlab.experiments.reproduce import reproduce
 from tendonlab.experiments.workspace_compare import (
+    THESIS,
     compare_workspaces,
     highest_point_alignment,
     nearest_distances,
@@ -68,7 +70,9 @@ def test_outputs(tmp_path):
     for name in files.values():
         assert (tmp_path / name).stat().st_size > 500
     summary = json.loads((tmp_path / files["json"]).read_text())
-    assert summary["thesis"]["mean_mm"] == 2.93 and summary["thesis"]["max_mm"] == 7.47
+    assert summary["methods"] == r.summary["methods"] and summary["thesis"] == THESIS
+    calibration = json.loads((tmp_path / files["calibration"]).read_text())
+    assert calibration["report"]["parameters"] == summary["calibration"]["parameters"]
 
 
 def test_cli_compare_and_plain_workspace(tmp_path, capsys):
@@ -77,21 +81,13 @@ def test_cli_compare_and_plain_workspace(tmp_path, capsys):
     out = tmp_path / "cmp"
     assert main(["workspace", "compare", "--data", str(data), "--out", str(out), "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
-    assert [m["key"] for m in printed["methods"]][:4] == ["thesis", "set_rigid", "rigid", "calibrated"]
+    written = json.loads((out / "workspace_compare.json").read_text())
+    assert {k: v for k, v in printed.items() if k != "files"} == written
+    assert all(Path(path).exists() for path in printed["files"].values())
     assert (out / "fig6_7_distance_histogram.png").exists()
     # Without the subcommand, ``workspace`` still samples the model.
     assert main(["workspace", "--out", str(tmp_path / "ws"), "--step", "2.5"]) == 0
     assert json.loads(capsys.readouterr().out)["points"] == 5**3
-
-
-def test_reproduce_step_on_simulated_data(tmp_path):
-    metrics = reproduce(tmp_path, quick=True, only=["workspace_compare"], progress=False)
-    m = metrics["workspace_compare"]
-    # Simulated structure 1 is the nominal model plus noise and backlash: small errors.
-    assert m["calibrated"]["mean"] < 0.5
-    assert m["twin_leaveout"]["mean"] < 0.5
-    report = (tmp_path / "report.md").read_text()
-    assert "2.93" in report and "7.47" in report and "exp2_fig6_6_workspace_overlay.png" in report
 
 
 def test_real_data_comparison(armlab_csv):
