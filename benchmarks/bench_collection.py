@@ -3,7 +3,7 @@
     python benchmarks/bench_collection.py [--robot sim:structure1] [--step 0.1]
 
 Runs the same code as ``tendonlab collect`` (journal, flush per row, final Parquet) in a temporary
-folder. Issue target: under 30 s on sim:structure1.
+folder. Target: under 30 s on sim:structure1.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
     python benchmarks/bench_kinematics.py [--n 1000000] [--repeats 5]
 
 Both run in the same process on the same 1,000,000 random displacement triples; the best of
-``repeats`` runs is reported for each. Issue target: tendonlab >= 3x the straightforward version;
+``repeats`` runs is reported for each. Target: tendonlab >= 3x the straightforward version;
 one single-point call under 10 us.
 """
 

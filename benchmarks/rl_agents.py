@@ -1,4 +1,4 @@
-"""Benchmark of the improved RL agent (issue 6 targets): training time, accuracy, transfer.
+"""Benchmark of the improved RL agent against its targets: training time, accuracy, transfer.
 
     python benchmarks/rl_agents.py                      # train goal-sac (full preset), evaluate
     python benchmarks/rl_agents.py --agent runs/goal-sac # evaluate a trained agent folder

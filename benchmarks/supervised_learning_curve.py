@@ -1,4 +1,4 @@
-"""Error against the number of real training rows: pure network vs residual model (issue 5).
+"""Error against the number of real training rows: pure network vs residual model.
 
     python benchmarks/supervised_learning_curve.py [--data ../shared/data/armlab/measured.csv]
 

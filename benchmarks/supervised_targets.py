@@ -1,4 +1,4 @@
-"""Issue-5 targets on the ARM-Lab data, through the data twin (rows and circles not trained on).
+"""The supervised targets on the ARM-Lab data, through the data twin (rows and circles not trained on).
 
     python benchmarks/supervised_targets.py [--data ../shared/data/armlab/measured.csv] [--seed 0]
 

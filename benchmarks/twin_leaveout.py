@@ -1,4 +1,4 @@
-"""Leave-out accuracy of the data twin (issue 3 target: mean < 0.25 mm on the ARM-Lab data).
+"""Leave-out accuracy of the data twin (target: mean < 0.25 mm on the ARM-Lab data).
 
     python benchmarks/twin_leaveout.py [--data ../shared/data/armlab/measured.csv] [--seeds 5] [--sim]
 

@@ -27,7 +27,6 @@ def register(sub) -> None:
     conv.add_argument("--to", dest="to_format", choices=FORMATS, default=None, help="format of DEST")
     conv.set_defaults(func=run_convert)
 
-    # Added by the real-data work (issue 3): fetch the public ARM-Lab file.
     down = inner.add_parser(
         "download",
         help="download a public dataset (needs internet), verify its SHA-256 and convert it",
