@@ -318,7 +318,7 @@ def distances(inp: dict, out: dict) -> dict:
         "model_project": np.linalg.norm(out["model_project"] - sp, axis=1),
         "model_actions": np.linalg.norm(model.forward(out["model_actions"]) - sp, axis=1),
         "twin_project": np.linalg.norm(out["twin_project"] - tp, axis=1),
-        "twin_actions": np.linalg.norm(twin.predict(out["twin_actions"]) - tp, axis=1),
+        "twin_actions": np.linalg.norm(twin.forward(out["twin_actions"]) - tp, axis=1),
         "floor": out["floor"],
         "floor_canonical": out["floor_canonical"],
     }

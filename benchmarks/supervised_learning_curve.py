@@ -47,11 +47,11 @@ def main() -> None:
         t0 = time.perf_counter()
         res = train_residual(sub)
         t_res = time.perf_counter() - t0
-        e_res = np.linalg.norm(twin.predict(res.inverse(test.tips)) - test.tips, axis=1)
+        e_res = np.linalg.norm(twin.forward(res.inverse(test.tips)) - test.tips, axis=1)
         t0 = time.perf_counter()
         pure = train_supervised(sub, replace(PRESETS["default"], seed=args.seed, val_fraction=0.0)).model
         t_pure = time.perf_counter() - t0
-        e_pure = np.linalg.norm(twin.predict(pure.inverse(test.tips)) - test.tips, axis=1)
+        e_pure = np.linalg.norm(twin.forward(pure.inverse(test.tips)) - test.tips, axis=1)
         row = {"rows": n, "pure_mean_mm": float(e_pure.mean()), "pure_median_mm": float(np.median(e_pure)), "pure_train_s": round(t_pure, 1),
                "residual_mean_mm": float(e_res.mean()), "residual_median_mm": float(np.median(e_res)), "residual_train_s": round(t_res, 1),
                "residual_ridge": res.metadata["ridge"]}

@@ -49,8 +49,8 @@ def main() -> None:
     model = result.model
     twin = DataTwin(data)
     test = test_set.subset(np.arange(min(args.heldout, len(test_set))))
-    held = np.linalg.norm(twin.predict(model.inverse(test.tips)) - test.tips, axis=1)
-    held_raw = np.linalg.norm(twin.predict(model.inverse_raw(test.tips)) - test.tips, axis=1)
+    held = np.linalg.norm(twin.forward(model.inverse(test.tips)) - test.tips, axis=1)
+    held_raw = np.linalg.norm(twin.forward(model.inverse_raw(test.tips)) - test.tips, axis=1)
 
     ctrl = SupervisedController(model, name="model", max_distance=None)
     surface = twin.reachable_surface()
@@ -68,7 +68,7 @@ def main() -> None:
 
     cal = calibrate(train_set).model
     cc = AnalyticController(cal, name="cc:calibrated", frame="tracker", max_distance=None)
-    cc_held = np.linalg.norm(twin.predict(cc.predict(test.tips)) - test.tips, axis=1)
+    cc_held = np.linalg.norm(twin.forward(cc.predict(test.tips)) - test.tips, axis=1)
     cc_circle = follow(cc, twin, on, surface=surface)
 
     # Latency of one target, warm: the median of single calls.

@@ -45,7 +45,7 @@ def main() -> None:
     for name, config in (("thesis", cfg), ("default", PRESETS["default"])):
         result = train_supervised(train_set, config, validation=test_set)
         m = result.model
-        held = np.linalg.norm(twin.predict(m.inverse(test.tips)) - test.tips, axis=1)
+        held = np.linalg.norm(twin.forward(m.inverse(test.tips)) - test.tips, axis=1)
         res = follow(SupervisedController(m, max_distance=None), twin, circle, surface=surface).summary()
         out["models"][name] = {"train_s": round(result.seconds, 1), "heldout_tip_mean_mm": float(held.mean()),
                                "circle_mean_mm": res["mean_mm"], "circle_max_mm": res["max_mm"], "circle_min_mm": res["min_mm"],

@@ -67,8 +67,8 @@ def main() -> None:
     for name, cfg in (("default", PRESETS["default"]), ("tuned", config)):
         result = train_supervised(train_set, cfg, validation=test_set)
         m = result.model
-        held = np.linalg.norm(twin.predict(m.inverse(test.tips)) - test.tips, axis=1)
-        circ = np.linalg.norm(twin.predict(m.inverse(on)) - on, axis=1)
+        held = np.linalg.norm(twin.forward(m.inverse(test.tips)) - test.tips, axis=1)
+        circ = np.linalg.norm(twin.forward(m.inverse(on)) - on, axis=1)
         out["models"][name] = {"train_s": round(result.seconds, 1), "heldout_tip_mean_mm": float(held.mean()), "surface_circle_open_loop_mm": float(circ.mean())}
         print(f"{name:8s} held-out {held.mean():.4f} mm, surface circle {circ.mean():.4f} mm, train {result.seconds:.1f} s", flush=True)
     out["loadavg_after"] = [round(x, 2) for x in os.getloadavg()]

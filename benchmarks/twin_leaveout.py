@@ -42,7 +42,7 @@ def leaveout(dataset: Dataset, seeds: int, fraction: float = 0.1) -> dict:
         twin = DataTwin(kept)
         build = time.perf_counter() - started
         started = time.perf_counter()
-        pred = twin.predict(held.actions)
+        pred = twin.forward(held.actions)
         rate = len(held) / (time.perf_counter() - started)
         stats = error_stats(np.linalg.norm(pred - held.tips, axis=1), quantiles=(0.95,))
         runs.append(

@@ -253,5 +253,5 @@ def test_armlab_twin_heldout_accuracy(armlab_csv):
     model = train_supervised(train_set, replace(PRESETS["fast"], val_fraction=0.0)).model
     twin = DataTwin(data)
     test = test_set.subset(np.arange(500))
-    err = np.linalg.norm(twin.predict(model.inverse(test.tips)) - test.tips, axis=1)
+    err = np.linalg.norm(twin.forward(model.inverse(test.tips)) - test.tips, axis=1)
     assert err.mean() < 0.3, err.mean()

@@ -120,7 +120,7 @@ def test_twin_surface_projection_is_exact():
     surf = twin.reachable_surface()
     d = rng.uniform(0, 10, (40, 3))
     d = d - d.min(axis=1, keepdims=True)
-    p = twin.predict(d)
+    p = twin.forward(d)
     assert np.percentile(surf.distance(p), 90) < 1e-3
 
 

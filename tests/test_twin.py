@@ -31,7 +31,7 @@ def full_twin() -> DataTwin:
 
 def test_exact_at_measured_nodes(full_twin):
     ds = full_twin.dataset
-    assert_allclose(full_twin.predict(ds.actions), ds.tips, atol=1e-12)
+    assert_allclose(full_twin.forward(ds.actions), ds.tips, atol=1e-12)
     assert full_twin.fill_report()["filled_nodes"] == 0
 
 
@@ -39,21 +39,21 @@ def test_bilinear_between_nodes_is_close_to_the_model(full_twin):
     rng = np.random.default_rng(1)
     d = rng.uniform(0, 10, (500, 3))
     d[np.arange(500), rng.integers(0, 3, 500)] = 0.0  # on the faces
-    err = np.linalg.norm(full_twin.predict(d) - MODEL.forward(d), axis=1)
+    err = np.linalg.norm(full_twin.forward(d) - MODEL.forward(d), axis=1)
     # Bilinear error on a 0.5 mm grid of a smooth map: well under the data noise.
     assert err.max() < 0.1
 
 
 def test_bilinear_is_exactly_linear_along_an_edge(full_twin):
     a, b = np.array([0.0, 0.0, 2.0]), np.array([0.0, 0.0, 2.5])
-    mid = full_twin.predict((a + b) / 2)
-    assert_allclose(mid, (full_twin.predict(a) + full_twin.predict(b)) / 2, atol=1e-12)
+    mid = full_twin.forward((a + b) / 2)
+    assert_allclose(mid, (full_twin.forward(a) + full_twin.forward(b)) / 2, atol=1e-12)
 
 
 def test_equal_pull_comes_from_the_model(full_twin):
     d = np.array([[3.0, 5.0, 1.5], [2.0, 2.0, 2.0], [4.0, 9.5, 7.0]])
     # At grid-aligned canonical parts, the twin is the model's equal-pull difference on top of the measurement.
-    assert_allclose(full_twin.predict(d), MODEL.forward(d), atol=1e-9)
+    assert_allclose(full_twin.forward(d), MODEL.forward(d), atol=1e-9)
 
 
 def test_missing_nodes_are_filled_and_reported():
@@ -67,7 +67,7 @@ def test_missing_nodes_are_filled_and_reported():
     filled = np.array(report["filled_actions_mm"])
     assert_allclose(np.sort(filled, axis=0), np.sort(actions[drop], axis=0))
     # The quadratic fill of a smooth map is accurate to well under a grid step of motion (~4 mm).
-    err = np.linalg.norm(twin.predict(actions[drop]) - MODEL.forward(actions[drop]), axis=1)
+    err = np.linalg.norm(twin.forward(actions[drop]) - MODEL.forward(actions[drop]), axis=1)
     assert err.max() < 0.2
 
 
@@ -82,7 +82,7 @@ def test_calibrates_by_default_and_lands_in_the_data_frame():
     assert twin.model is twin  # the twin is its own noise-free map
     assert twin.frame == "tracker"
     d = np.array([2.0, 3.0, 4.0])
-    assert_allclose(twin.predict(d), MODEL.forward(d) @ rot.T + [-43.0, -30.0, 276.0], atol=1e-6)
+    assert_allclose(twin.forward(d), MODEL.forward(d) @ rot.T + [-43.0, -30.0, 276.0], atol=1e-6)
 
 
 def test_robot_interface_and_rails(full_twin):
@@ -100,7 +100,7 @@ def test_noise_and_repeatability_are_seeded():
     acts = np.random.default_rng(0).uniform(0, 10, (200, 3))
     ta, tb = run_actions(a, acts), run_actions(b, acts)
     assert_allclose(ta, tb)
-    spread = (ta - a.predict(acts)).std(axis=0)
+    spread = (ta - a.forward(acts)).std(axis=0)
     assert_allclose(spread, np.sqrt(0.1**2 + 0.2**2), rtol=0.25)
 
 
@@ -141,7 +141,7 @@ def test_real_data_twin_reproduces_measurements(armlab_csv):
     twin = make_robot(f"twin:{armlab_csv}")
     ds = twin.dataset
     assert twin.frame == "tracker"
-    assert_allclose(twin.predict(ds.actions[::50]), ds.tips[::50], atol=1e-9)
+    assert_allclose(twin.forward(ds.actions[::50]), ds.tips[::50], atol=1e-9)
     report = twin.fill_report(list_limit=0)
     assert report["grid_nodes"] == 30301
     assert report["measured_nodes"] == len(ds) == 27225
@@ -181,5 +181,5 @@ def test_fill_does_not_smear_a_step_in_the_data():
     report = twin.fill_report()
     assert report["filled_nodes"] == 2 and report["one_sided_fills"] >= 1
     # Each filled node takes its own side of the step (a two-sided fit would be ~2.5 mm off).
-    err = np.linalg.norm(twin.predict(actions[gone]) - tips[gone], axis=1)
+    err = np.linalg.norm(twin.forward(actions[gone]) - tips[gone], axis=1)
     assert err.max() < 0.3

@@ -41,7 +41,7 @@ def run(args) -> int:
     if args.filled:
         path = Path(args.filled)
         filled = twin.grid.filled_nodes
-        write_table(path, np.column_stack([filled, twin.predict(filled)]), action_columns(3) + POINT_COLUMNS, overwrite=False)
+        write_table(path, np.column_stack([filled, twin.forward(filled)]), action_columns(3) + POINT_COLUMNS, overwrite=False)
         report["filled_csv"] = str(path)
     print_json({"robot": twin.name, "rows": len(twin.dataset), "frame": twin.frame, **report, "equal_pull_model": twin.calibration_model.to_dict()})
     return 0

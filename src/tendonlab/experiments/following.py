@@ -108,7 +108,7 @@ def run_step(ctx: Context) -> StepResult:
         twin = DataTwin(data)
         real_ctrl = SupervisedController(real.model, name="model (measured data)", max_distance=None)
         test = test_set.subset(np.arange(min(len(test_set), 500 if ctx.quick else 2000)))
-        held = np.linalg.norm(twin.predict(real.model.inverse(test.tips)) - test.tips, axis=1)
+        held = np.linalg.norm(twin.forward(real.model.inverse(test.tips)) - test.tips, axis=1)
         surface = twin.reachable_surface()
         thesis_circle = circle_from_data(data)
         on_surface = onto_surface(thesis_circle, surface)

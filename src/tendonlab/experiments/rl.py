@@ -78,7 +78,7 @@ def heldout_twin(data, *, fraction: float = 0.9, seed: int = 0, targets: int = 2
     pick = np.random.default_rng(seed + 1).choice(len(rest), size=min(targets, len(rest)), replace=False)
     held = rest.subset(np.sort(pick))
     # What the twin itself says at the held-out commands: its leave-out error, a floor.
-    floor = np.linalg.norm(twin.predict(held.actions) - held.tips, axis=1)
+    floor = np.linalg.norm(twin.forward(held.actions) - held.tips, axis=1)
     return twin, held, floor
 
 

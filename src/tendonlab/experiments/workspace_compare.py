@@ -309,7 +309,7 @@ def _twin_leaveout(dataset, seed: int, fraction: float = 0.1) -> dict | None:
         twin = DataTwin(kept)
     except DatasetError:
         return None
-    err = np.linalg.norm(twin.predict(held.actions) - held.tips, axis=1)
+    err = np.linalg.norm(twin.forward(held.actions) - held.tips, axis=1)
     return {**_stats_row("twin_leaveout", f"data twin built without {fraction:.0%} of the rows, at those rows", err)}
 
 

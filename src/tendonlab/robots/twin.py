@@ -104,12 +104,12 @@ class DataTwin(Robot):
         super().__init__()
         self._offset = np.zeros(3)
 
-    # ----------------------------------------------------------------------- prediction
+    # --------------------------------------------------------------- the noise-free map
     def reachable_surface(self, *, step: float = 0.1) -> ReachableSurface:
         """The exact reachable set of the twin's noise-free map, searched from its measured tips."""
-        return ReachableSurface.from_forward(self.predict, self.dataset.actions, self.dataset.tips, self.rails)
+        return ReachableSurface.from_forward(self.forward, self.dataset.actions, self.dataset.tips, self.rails)
 
-    def predict(self, d) -> np.ndarray:
+    def forward(self, d) -> np.ndarray:
         """Noise-free tip ``(N, 3)`` mm for displacements ``(N, 3)`` mm on the rails (``(3,)`` -> ``(3,)``)."""
         arr = self.rails.check(d, what=f"{self.name} prediction")
         single = arr.ndim == 1
@@ -124,11 +124,9 @@ class DataTwin(Robot):
             tips[pulled] += np.asarray(cal.forward(arr[pulled])) - np.asarray(cal.forward(c[pulled]))
         return tips[0] if single else tips
 
-    forward = predict  # so that the twin can stand where a model's forward map is expected
-
     @property
     def model(self) -> "DataTwin":
-        """The twin's noise-free map is the twin itself (:meth:`predict`, in the data's frame)."""
+        """The twin's noise-free map is the twin itself (:meth:`forward`, in the data's frame)."""
         return self
 
     # ------------------------------------------------------------------------ the Robot
@@ -141,7 +139,7 @@ class DataTwin(Robot):
     def measure(self) -> np.ndarray:
         """The tip ``(3,)`` mm of the last command (data frame), with the pose scatter of the move
         and, if set, fresh tracker noise."""
-        tip = self.predict(self._position) + self._offset
+        tip = self.forward(self._position) + self._offset
         if self.noise_std:
             tip = tip + self._rng.normal(0.0, self.noise_std, 3)
         return tip
