@@ -16,9 +16,9 @@ cheap and loads neither torch nor gymnasium::
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
 
+from tendonlab._lazy import lazy_names
 from tendonlab._version import __version__
 
 #: Public name -> the module that defines it (imported lazily, PEP 562).
@@ -51,17 +51,7 @@ _EXPORTS = {
 __all__ = ["__version__", *sorted(_EXPORTS)]
 
 
-def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'tendonlab' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # later look-ups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_names(__name__, globals(), _EXPORTS)
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs: the same names, imported eagerly

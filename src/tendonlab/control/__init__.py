@@ -7,9 +7,9 @@ load neither the learned models nor gymnasium.
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
 
+from tendonlab._lazy import lazy_names
 from tendonlab.control.analytic import AnalyticController
 from tendonlab.control.base import BatchReach, Controller, ControllerError, Reach
 from tendonlab.control.collect import collect
@@ -40,17 +40,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str):
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'tendonlab.control' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # later look-ups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_names(__name__, globals(), _LAZY)
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs: the lazy names, imported eagerly

@@ -6,9 +6,9 @@ building a simulated robot imports neither.
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
 
+from tendonlab._lazy import lazy_names
 from tendonlab.rails import RailError, Rails
 from tendonlab.robots.base import Robot, RobotError
 from tendonlab.robots.simulated import STRUCTURES, NonIdealities, SimulatedRobot, StructurePreset
@@ -38,17 +38,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str):
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'tendonlab.robots' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # later look-ups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_names(__name__, globals(), _LAZY)
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs: the lazy names, imported eagerly
