@@ -101,13 +101,13 @@ class SupervisedModel:
 
     def forward(self, d) -> np.ndarray:
         """Predicted tips ``(N, 3)`` mm of commands ``(N, n)`` mm (network + residual memory)."""
-        arr, single = _commands(d, self.n_cables)
+        arr, single = as_batch(d, self.n_cables, "commands (mm)")
         tip = self._fwd(self._d_in(arr)) * self.tip_norm.std + self.tip_norm.mean + self._memory_term(arr)
         return tip[0] if single else tip
 
     def jacobian(self, d) -> np.ndarray:
         """``(N, 3, n)`` d(tip)/d(command) of the forward network (mm/mm) at commands ``(N, n)`` mm."""
-        arr, single = _commands(d, self.n_cables)
+        arr, single = as_batch(d, self.n_cables, "commands (mm)")
         J = self._fwd.jacobian(self._d_in(arr)) * self.tip_norm.std[None, :, None] * (2.0 / self.rails.max_displacement)
         return J[0] if single else J
 
@@ -224,12 +224,3 @@ def evaluate_offline(model: SupervisedModel | ResidualModel, dataset) -> dict:
 
 def _points(p) -> tuple[np.ndarray, bool]:
     return as_batch(p, 3, "targets (mm)")
-
-
-def _commands(d, n: int) -> tuple[np.ndarray, bool]:
-    arr = np.asarray(d, dtype=float)
-    single = arr.ndim == 1
-    arr = np.atleast_2d(arr)
-    if arr.ndim != 2 or arr.shape[1] != n:
-        raise ValueError(f"commands: expected shape (N, {n}) mm, got {np.shape(d)}")
-    return arr, single

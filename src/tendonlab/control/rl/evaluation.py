@@ -17,30 +17,51 @@ from tendonlab.plotting import new_figure, save
 
 @dataclass
 class ReachResults:
-    """Per target: final measured tip ``(N, 3)``, true tip when the robot has one (simulated),
-    commands sent per target, steps used ``(N,)`` (refused steps included), and the targets
-    ``(N, 3)`` (all mm)."""
+    """The training report's view of a :func:`~tendonlab.control.follow.follow` run of an agent:
+    per target the final measured tip, the true tip when the robot has one (simulated), the
+    commands sent and the steps used (refused steps included), all from ``result`` (mm)."""
 
-    targets: np.ndarray
-    tips: np.ndarray
-    true_tips: np.ndarray | None
-    commands: list[np.ndarray]
-    steps: np.ndarray
+    result: FollowResult
 
     @classmethod
     def from_follow(cls, result: FollowResult) -> "ReachResults":
-        """The per-target records of a :func:`~tendonlab.control.follow.follow` run."""
-        return cls(result.targets, result.tips, result.true_tips, result.commands, result.steps)
+        """The report of a :func:`~tendonlab.control.follow.follow` run."""
+        return cls(result)
+
+    @property
+    def targets(self) -> np.ndarray:
+        """Targets ``(N, 3)`` mm."""
+        return self.result.targets
+
+    @property
+    def tips(self) -> np.ndarray:
+        """Final measured tips ``(N, 3)`` mm."""
+        return self.result.tips
+
+    @property
+    def true_tips(self) -> np.ndarray | None:
+        """Final noise-free tips ``(N, 3)`` mm, or None for robots without a ground truth."""
+        return self.result.true_tips
+
+    @property
+    def commands(self) -> list[np.ndarray]:
+        """Every command sent per target, ``(k_i, n)`` mm each."""
+        return self.result.commands
+
+    @property
+    def steps(self) -> np.ndarray:
+        """Steps used per target ``(N,)``."""
+        return self.result.steps
 
     @property
     def errors(self) -> np.ndarray:
         """Distance ``(N,)`` mm of the final *measured* tip to each target."""
-        return np.linalg.norm(self.tips - self.targets, axis=1)
+        return self.result.errors
 
     @property
     def true_errors(self) -> np.ndarray | None:
         """Distance ``(N,)`` mm of the final noise-free tip to each target (None without one)."""
-        return None if self.true_tips is None else np.linalg.norm(self.true_tips - self.targets, axis=1)
+        return self.result.true_errors
 
     def summary(self, tolerance_mm: float = 0.5) -> dict:
         """Error statistics (mm, with p99 and the fraction within ``tolerance_mm``), steps, the
