@@ -132,7 +132,7 @@ def train_residual(dataset: Dataset, config: ResidualConfig | None = None, *, pr
     started = time.perf_counter()
     if prior is None:
         prior = calibrate(dataset).model
-    limit = float(dataset.metadata.get("max_displacement", 10.0))
+    limit = dataset.rails.max_displacement
     rails = Rails(dataset.n_cables, limit)
     X = dataset.actions * (2.0 / limit) - 1.0
     R = dataset.tips - np.asarray(prior.forward(dataset.actions))
@@ -167,4 +167,4 @@ def train_residual(dataset: Dataset, config: ResidualConfig | None = None, *, pr
         "dataset_fingerprint": dataset.fingerprint(), "train_rows": len(dataset), "ridge": ridge,
         "train_seconds": round(time.perf_counter() - started, 3),
     }
-    return ResidualModel(prior, net, norm, rails, config=config, frame=str(dataset.metadata.get("frame", "tracker")), metadata=meta)
+    return ResidualModel(prior, net, norm, rails, config=config, frame=dataset.frame, metadata=meta)

@@ -129,7 +129,7 @@ def train_supervised(dataset, config: TrainConfig | None = None, *, progress: bo
         train_set, validation = dataset.split(1.0 - config.val_fraction, seed=config.seed)
     else:
         train_set = dataset
-    limit = float(dataset.metadata.get("max_displacement", 10.0))
+    limit = dataset.rails.max_displacement
     rails = Rails(dataset.n_cables, limit)
     if init is not None:
         if init.rails != rails:
@@ -138,7 +138,7 @@ def train_supervised(dataset, config: TrainConfig | None = None, *, progress: bo
         tip_norm = init.tip_norm
     else:
         tip_norm = Normaliser.fit(train_set.tips)
-    frame = str(dataset.metadata.get("frame", "base"))
+    frame = dataset.frame
 
     dtype = torch.float32
     P = torch.as_tensor((train_set.tips - tip_norm.mean) / tip_norm.std, dtype=dtype)
