@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tendonlab.control.collect import journal_path
+from tendonlab.control.journal import journal_path
 from tendonlab.data import read_dataset
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.virtual.bench import VirtualBench

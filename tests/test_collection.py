@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import zlib
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from tendonlab.control.collect import collect, journal_path
+from tendonlab.control.collect import collect
+from tendonlab.control.journal import journal_path, seal
 from tendonlab.data import DatasetError, read_dataset
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.robots import make_robot
@@ -109,3 +116,228 @@ def test_existing_dataset_is_never_overwritten(tmp_path):
     collect(CountingRobot(), out, step=2.0, progress=False)
     with pytest.raises(DatasetError, match="exists already"):
         collect(CountingRobot(), out, step=2.0, progress=False)
+
+
+# ------------------------------------------------------------------ the journal: checked before any move
+
+
+def _crashed(tmp_path, at=20, name="d.parquet", **kw):
+    """An output path whose collection died after ``at`` rows, and its journal's lines."""
+    out = tmp_path / name
+    with pytest.raises(KeyboardInterrupt):
+        collect(CountingRobot(crash_at=at), out, step=1.0, progress=False, **kw)
+    return out, journal_path(out).read_text().splitlines(keepends=True)
+
+
+def _damage(out, lines, line_number, new_line):
+    lines = list(lines)
+    lines[line_number - 1] = new_line
+    journal_path(out).write_text("".join(lines))
+
+
+def _tip_field(line, value):
+    payload, crc = line.rstrip("\n").split("\t")
+    fields = payload.split(",")
+    fields[-1] = value
+    return ",".join(fields) + "\t" + crc + "\n"
+
+
+def test_every_journal_line_carries_a_checksum(tmp_path):
+    out, lines = _crashed(tmp_path, at=3)
+    assert len(lines) == 4
+    for line in lines:
+        payload, crc = line.rstrip("\n").rsplit("\t", 1)
+        assert int(crc, 16) == zlib.crc32(payload.encode())
+
+
+@pytest.mark.parametrize(
+    "case, damage, why",
+    [
+        ("changed digit in a tip", lambda line: line.replace("0", "1", 1) if "0" in line.split(",")[-1] else _tip_field(line, "1.0"),
+         "fails its checksum"),
+        ("tip of 1e300", lambda line: _tip_field(line, "1e300"), "fails its checksum"),
+        ("NaN tip", lambda line: _tip_field(line, "nan"), "fails its checksum"),
+        ("wrong field count", lambda line: line.replace(",", ",0,", 1), "fails its checksum"),
+        ("no checksum", lambda line: line.split("\t")[0] + "\n", "has no checksum"),
+        ("non-ASCII byte", lambda line: "\u00e9" + line, "not ASCII"),
+    ],
+)
+def test_a_damaged_row_is_named_before_any_move(tmp_path, case, damage, why):
+    out, lines = _crashed(tmp_path)
+    _damage(out, lines, 8, damage(lines[7]))
+    before = journal_path(out).read_bytes()
+    robot = CountingRobot()
+    with pytest.raises(DatasetError, match=rf"partial: line 8 .*{why}.*--repair.*line \(7\), dropping 14 rows"):
+        collect(robot, out, step=1.0, progress=False)
+    assert robot.moves == 0 and robot.homes == 0
+    assert journal_path(out).read_bytes() == before  # refused, not touched
+
+
+@pytest.mark.parametrize(
+    "case, payload, why",
+    [
+        ("tip of 1e300", lambda p: p.rsplit(",", 1)[0] + ",1e300", r"beyond the limit of 100000 mm"),
+        ("NaN tip", lambda p: p.rsplit(",", 1)[0] + ",nan", "not finite"),
+        ("wrong field count", lambda p: p + ",1.0", "has 8 fields, expected 7"),
+        ("damaged action", lambda p: p.replace(",", ",9", 1), "not grid action 6"),
+        ("index out of order", lambda p: "7" + p[1:], "action index '7', expected 6"),
+    ],
+)
+def test_a_row_with_a_valid_checksum_is_still_checked(tmp_path, case, payload, why):
+    out, lines = _crashed(tmp_path)
+    _damage(out, lines, 8, seal(payload(lines[7].split("\t")[0])).decode())
+    robot = CountingRobot()
+    with pytest.raises(DatasetError, match=rf"line 8 .*{why}"):
+        collect(robot, out, step=1.0, progress=False)
+    assert robot.moves == 0
+
+
+@pytest.mark.parametrize("garbage", ["garbage\n", "garbage", "12,3\n", "999999,1"])
+def test_garbage_appended_to_the_journal_is_named(tmp_path, garbage):
+    out, lines = _crashed(tmp_path)
+    journal_path(out).write_text("".join(lines) + garbage)
+    robot = CountingRobot()
+    with pytest.raises(DatasetError, match=r"line 22 .*--repair.*dropping 1 row;"):
+        collect(robot, out, step=1.0, progress=False)
+    assert robot.moves == 0
+
+
+def test_a_damaged_header_is_named_with_the_file(tmp_path):
+    out, lines = _crashed(tmp_path)
+    _damage(out, lines, 1, lines[0].replace('"config"', '"config" "x"'))
+    robot = CountingRobot()
+    with pytest.raises(DatasetError, match=r"d\.parquet\.partial: line 1: the header fails its checksum"):
+        collect(robot, out, step=1.0, progress=False)
+    _damage(out, lines, 1, seal(lines[0].split("\t")[0].replace('"config"', '"config" "x"')).decode())
+    with pytest.raises(DatasetError, match=r"d\.parquet\.partial: line 1: the header is not valid JSON .*Expecting"):
+        collect(robot, out, step=1.0, progress=False, repair=True)  # not repairable: nothing to trust
+    assert robot.moves == 0
+
+
+def test_an_old_journal_without_checksums_is_refused_saying_so(tmp_path):
+    out, lines = _crashed(tmp_path)
+    journal_path(out).write_text("".join(line.split("\t")[0] + "\n" for line in lines))
+    with pytest.raises(DatasetError, match="earlier tendonlab, without line checksums"):
+        collect(CountingRobot(), out, step=1.0, progress=False)
+
+
+def test_repair_truncates_to_the_last_good_line_and_measures_the_rest(tmp_path):
+    out, lines = _crashed(tmp_path)
+    _damage(out, lines, 8, _tip_field(lines[7], "1e300"))
+    messages = []
+    again = CountingRobot()
+    ds = collect(again, out, step=1.0, progress=False, repair=True, log=messages.append)
+    grid = action_grid(3, 1.0, 10.0)
+    assert again.moves == len(grid) - 6  # rows 0..5 were kept (lines 2..7)
+    assert len(messages) == 1 and "line 8" in messages[0] and "truncated to line 7, dropped 14 rows" in messages[0]
+    assert_allclose(ds.actions, grid)
+    assert np.abs(read_dataset(out).tips).max() < 1000
+
+
+def test_the_cli_repairs_and_says_how_many_rows_it_dropped(tmp_path, capsys):
+    from tendonlab.cli import main
+
+    out = tmp_path / "d.csv"
+    args = ["collect", "--robot", "sim:structure1", "--out", str(out), "--step", "2", "--no-progress"]
+    with pytest.raises(KeyboardInterrupt):
+        collect(CountingRobot(crash_at=9), out, step=2.0, seed=0, progress=False)
+    journal = journal_path(out)
+    head, *rows = journal.read_text().splitlines(keepends=True)
+    # The journal of a run on the CLI's robot (same model, seed 0) that died after 9 rows:
+    head = seal(head.split("\t")[0].replace('"robot": "counting"', '"robot": "sim:structure1"')).decode()
+    journal.write_text(head + "".join(rows) + "garbage\n")
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "line 11 has no checksum" in err and "rerun with --repair" in err and "Traceback" not in err
+    assert main([*args, "--repair"]) == 0
+    captured = capsys.readouterr()
+    assert "truncated to line 10, dropped 1 row" in captured.err and "wrote 91 rows" in captured.out
+
+
+# ------------------------------------------------------------------ one collection per output, of one kind
+
+
+def test_a_second_collection_on_one_output_is_refused_at_once(tmp_path):
+    out = tmp_path / "d.parquet"
+    inner = CountingRobot()
+    errors = []
+
+    class Nested(CountingRobot):
+        def _move(self, command):
+            if self.moves == 3 and not errors:
+                with pytest.raises(DatasetError) as info:
+                    collect(inner, out, step=1.0, progress=False)
+                errors.append(str(info.value))
+            super()._move(command)
+
+    collect(Nested(), out, step=1.0, progress=False)
+    assert "another collection into" in errors[0] and "is running" in errors[0]
+    assert inner.moves == 0 and inner.homes == 0
+    assert len(read_dataset(out)) == len(action_grid(3, 1.0, 10.0))
+
+
+def test_the_journal_lock_is_released_when_its_process_is_killed(tmp_path):
+    out = tmp_path / "d.csv"
+    holder = subprocess.Popen(
+        [sys.executable, "-c",
+         "import sys, time\nfrom tendonlab.control.journal import Journal\n"
+         f"j = Journal.open({str(journal_path(out))!r})\nprint('locked', flush=True)\ntime.sleep(60)"],
+        stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(DatasetError, match="another collection into .* is running"):
+            collect(CountingRobot(), out, step=2.0, progress=False)
+    finally:
+        os.kill(holder.pid, signal.SIGKILL)
+        holder.communicate()
+    assert len(collect(CountingRobot(), out, step=2.0, progress=False)) == len(action_grid(3, 2.0, 10.0))
+
+
+def test_an_output_extension_that_cannot_be_written_is_refused_before_any_move(tmp_path):
+    robot = CountingRobot()
+    with pytest.raises(DatasetError, match=r"x\.json: cannot tell the format from the extension '\.json'"):
+        collect(robot, tmp_path / "x.json", step=1.0, progress=False)
+    assert robot.moves == 0 and robot.homes == 0
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "change, named",
+    [
+        ({"seed": 1}, "seed: 0 in the journal, 1 in this run"),
+        ({"step": 0.5}, "step: 1.0 in the journal, 0.5 in this run"),
+        ({"max_displacement": 5.0}, "max_displacement: 10.0 in the journal, 5.0 in this run"),
+    ],
+)
+def test_a_resume_with_other_settings_is_refused_naming_the_setting(tmp_path, change, named):
+    out, lines = _crashed(tmp_path, seed=0)
+    robot = CountingRobot()
+    settings = {"step": 1.0, "seed": 0, **change}
+    with pytest.raises(DatasetError, match=f"journal of another collection .*{named}"):
+        collect(robot, out, progress=False, **settings)
+    assert robot.moves == 0
+
+
+def test_a_resume_on_another_robot_is_refused_naming_it(tmp_path):
+    out, lines = _crashed(tmp_path, seed=0)
+    with pytest.raises(DatasetError, match="robot: 'counting' in the journal, 'sim:structure1' in this run"):
+        collect(make_robot("sim:structure1", seed=0), out, step=1.0, seed=0, progress=False)
+
+
+def test_the_metadata_records_the_settings_used(tmp_path):
+    out, _ = _crashed(tmp_path, seed=7)
+    collect(CountingRobot(), out, step=1.0, seed=7, progress=False)
+    collection = read_dataset(out).metadata["collection"]
+    assert collection["seed"] == 7 and collection["step"] == 1.0 and collection["max_displacement"] == 10.0
+
+
+def test_a_measurement_out_of_bounds_is_never_recorded(tmp_path):
+    class Wild(CountingRobot):
+        def measure(self):
+            return np.array([0.0, 0.0, 1e300]) if self.moves == 4 else super().measure()
+
+    out = tmp_path / "d.csv"
+    with pytest.raises(DatasetError, match=r"measurement of action 3 .* beyond the limit of 100000 mm"):
+        collect(Wild(), out, step=1.0, progress=False)
+    assert len(journal_path(out).read_text().splitlines()) == 1 + 3

@@ -170,7 +170,7 @@ def _finish(path, actions, tips, metadata, max_displacement, line_of) -> tuple[n
 def write_dataset(dataset, path, format: str | None = None, *, overwrite: bool = False) -> None:
     """Write ``dataset`` to ``path``; refuses to replace an existing file unless ``overwrite``."""
     path = Path(path)
-    fmt = format or _format_for_writing(path)
+    fmt = format or format_for_writing(path)
     if path.exists() and not overwrite:
         raise DatasetError(f"{path}: exists already; not overwriting a dataset (choose another path or pass overwrite)")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -190,8 +190,10 @@ def write_dataset(dataset, path, format: str | None = None, *, overwrite: bool =
             tmp.unlink()
 
 
-def _format_for_writing(path: Path) -> str:
-    """By extension only: a new ``.csv`` is tendonlab CSV (ARM-Lab files are written as ``.txt``)."""
+def format_for_writing(path) -> str:
+    """The format a new dataset at ``path`` is written in, by extension only (a new ``.csv`` is
+    tendonlab CSV, ARM-Lab files are written as ``.txt``); raises DatasetError for another one."""
+    path = Path(path)
     suffix = path.suffix.lower()
     formats = {".parquet": "parquet", ".pq": "parquet", ".csv": "csv", ".txt": "armlab"}
     if suffix not in formats:

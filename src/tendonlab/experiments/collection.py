@@ -34,7 +34,7 @@ def structure1_dataset(ctx: Context) -> Dataset:
     if out.exists():
         out.unlink()  # the report folder is ours: a rerun replaces its own dataset
     with make_robot("sim:structure1", seed=ctx.seed) as robot:
-        return collect(robot, out, step=structure1_step(ctx), metadata={"robot_spec": "sim:structure1"}, progress=ctx.progress)
+        return collect(robot, out, step=structure1_step(ctx), metadata={"robot_spec": "sim:structure1"}, seed=ctx.seed, progress=ctx.progress)
 
 
 def _run(ctx: Context) -> StepResult:

@@ -1,0 +1,285 @@
+"""The collection journal: the rows of an interrupted collection, checked line by line.
+
+``OUT.partial`` holds one header line (JSON: the collection's settings and the dataset's metadata)
+and then one line per measured action: ``index,d1..dn,x,y,z`` (displacements and tip in mm). Every
+line ends with a tab and the CRC32 of what precedes it (8 hex digits), so a changed digit, a line
+cut short or garbage appended is found when the journal is read. The journal is read and checked
+completely before the robot moves; its first bad line is named with its line number. Only a last
+line cut by a crash (no final newline) is dropped without asking: that measurement was never
+complete and is taken again.
+
+While a collection runs it holds an exclusive ``fcntl`` lock on its journal; a second collection
+into the same output is refused at once, and the lock goes with the process that held it (also
+when it is killed).
+
+Journals written before the checksums existed cannot be checked and are refused.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import re
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from tendonlab.data import DatasetError
+
+JOURNAL_SUFFIX = ".partial"
+#: The journal format written here (the header's ``"journal"`` field).
+JOURNAL_FORMAT = 2
+#: Largest tip coordinate a row may hold, mm: no tracker volume or robot reaches 100 m.
+TIP_LIMIT_MM = 1e5
+
+_HEADER_START = '{"journal": '
+_ROW_PREFIX = re.compile(r"^[0-9]*(,[-+0-9.eE]*)*(\t[0-9a-f]{0,8})?$")
+
+
+def journal_path(out) -> Path:
+    """The journal of a collection into ``out``: ``OUT.partial`` next to it."""
+    out = Path(out)
+    return out.with_name(out.name + JOURNAL_SUFFIX)
+
+
+def seal(payload: str) -> bytes:
+    """One journal line: ``payload``, a tab, its CRC32 as 8 hex digits and a newline (ASCII)."""
+    return f"{payload}\t{zlib.crc32(payload.encode('ascii')):08x}\n".encode("ascii")
+
+
+class _Damaged(Exception):
+    """A journal line that fails its checks: why (the line number is added by the reader)."""
+
+
+def _unseal(line: bytes) -> str:
+    try:
+        text = line.decode("ascii")
+    except UnicodeDecodeError:
+        raise _Damaged("holds bytes that are not ASCII") from None
+    payload, tab, crc = text.rpartition("\t")
+    if not tab or not re.fullmatch(r"[0-9a-f]{8}", crc):
+        raise _Damaged("has no checksum (a tab and 8 hex digits at its end)")
+    if int(crc, 16) != zlib.crc32(payload.encode("ascii")):
+        raise _Damaged(f"fails its checksum {crc} (the line was changed or damaged)")
+    return payload
+
+
+def check_tip(tip, what: str) -> np.ndarray:
+    """``tip`` as a ``(3,)`` float array in mm; DatasetError naming ``what`` unless it is three
+    finite coordinates within :data:`TIP_LIMIT_MM`."""
+    tip = np.asarray(tip, dtype=float)
+    if tip.shape != (3,):
+        raise DatasetError(f"{what}: tip has shape {tip.shape}, expected (3,) (x, y, z in mm)")
+    if not np.isfinite(tip).all():
+        raise DatasetError(f"{what}: tip {tip.tolist()} is not finite")
+    if np.abs(tip).max() > TIP_LIMIT_MM:
+        raise DatasetError(f"{what}: tip {tip.tolist()} mm is beyond the limit of {TIP_LIMIT_MM:g} mm per coordinate")
+    return tip
+
+
+def _row(payload: str, k: int, actions: np.ndarray) -> np.ndarray:
+    """Row ``k`` as ``(1 + n + 3,)`` floats, checked against grid action ``k``."""
+    n = actions.shape[1]
+    fields = payload.split(",")
+    if len(fields) != 1 + n + 3:
+        raise _Damaged(f"has {len(fields)} fields, expected {1 + n + 3} (index, {n} displacements, x, y, z)")
+    if fields[0] != str(k):
+        raise _Damaged(f"has action index {fields[0]!r}, expected {k}")
+    if k >= actions.shape[0]:
+        raise _Damaged(f"is row {k + 1} of a grid of {actions.shape[0]} actions")
+    try:
+        values = np.array([float(v) for v in fields[1:]])
+    except ValueError as exc:
+        raise _Damaged(f"holds a value that is not a number ({exc})") from None
+    action, tip = values[:n], values[n:]
+    if not np.isfinite(action).all() or not np.allclose(action, actions[k], rtol=0.0, atol=1e-9):
+        raise _Damaged(f"has action {action.tolist()}, not grid action {k} {actions[k].tolist()}")
+    try:
+        check_tip(tip, f"action {k}")
+    except DatasetError as exc:
+        raise _Damaged(f"is wrong: {exc}") from None
+    return np.concatenate([[k], values])
+
+
+@dataclass
+class JournalContent:
+    """What a checked journal holds: its ``header`` (None for an empty journal), ``rows``
+    ``(k, 1 + n + 3)`` (index, displacements mm, tip mm) and ``good_bytes``, the length of the
+    checked part; ``problem`` is ``(line number, why)`` for the first bad line, ``tail_lines``
+    the number of lines from it to the end, and ``cut`` whether the last line lacks its newline."""
+
+    header: dict | None
+    rows: np.ndarray
+    good_bytes: int
+    problem: tuple[int, str] | None = None
+    tail_lines: int = 0
+    cut: bool = False
+
+
+def parse_journal(content: bytes, actions: np.ndarray) -> JournalContent:
+    """Check journal bytes against the grid ``actions`` ``(N, n)`` mm, line by line, to the
+    first bad line; raises DatasetError for a header that cannot be trusted (line 1)."""
+    n = actions.shape[1]
+    empty = np.empty((0, 1 + n + 3))
+    lines = content.split(b"\n")
+    tail = lines.pop()  # what follows the last newline: empty unless a crash cut the last line
+    cut = tail != b""
+    if not lines:
+        start = _HEADER_START.encode()
+        if cut and not (tail.startswith(start) or start.startswith(tail)):
+            raise DatasetError(f"line 1: {tail[:60]!r} is not the header of a collection journal")
+        return JournalContent(None, empty, 0, cut=cut)
+    header = _header(lines[0])
+    good = len(lines[0]) + 1
+    rows = []
+    for k, line in enumerate(lines[1:]):
+        try:
+            rows.append(_row(_unseal(line), k, actions))
+        except _Damaged as exc:
+            problem = (k + 2, str(exc))
+            return JournalContent(header, np.array(rows).reshape(-1, 1 + n + 3), good, problem, len(lines) - k - 1 + cut, cut)
+        good += len(line) + 1
+    rows = np.array(rows).reshape(-1, 1 + n + 3)
+    if cut:
+        try:
+            text = tail.decode("ascii")
+        except UnicodeDecodeError:
+            text = "\x00"
+        index = re.split("[,\t]", text, maxsplit=1)[0]
+        k = len(rows)
+        whole = index != text  # the index field is complete
+        if not _ROW_PREFIX.match(text) or (index != str(k) if whole else not str(k).startswith(index)):
+            why = f"is not a row cut by a crash ({tail[:40]!r}, no final newline)"
+            return JournalContent(header, rows, good, (len(lines) + 1, why), 1, cut)
+    return JournalContent(header, rows, good, cut=cut)
+
+
+def _header(line: bytes) -> dict:
+    try:
+        payload = _unseal(line)
+    except _Damaged as exc:
+        try:
+            old = json.loads(line)
+        except ValueError:
+            old = None
+        if isinstance(old, dict) and "config" in old:
+            raise DatasetError(
+                "written by an earlier tendonlab, without line checksums, so it cannot be checked and is not "
+                "resumed; finish it with the version that started it, or move it away to start afresh"
+            ) from None
+        raise DatasetError(f"line 1: the header {exc}; move the journal away to start afresh") from None
+    try:
+        header = json.loads(payload)
+    except ValueError as exc:
+        raise DatasetError(f"line 1: the header is not valid JSON ({exc}); move the journal away to start afresh") from None
+    if not isinstance(header, dict) or header.get("journal") != JOURNAL_FORMAT or not isinstance(header.get("config"), dict):
+        raise DatasetError(f"line 1: not a collection journal of format {JOURNAL_FORMAT}; move it away to start afresh")
+    return header
+
+
+def setting_differences(started: dict, now: dict) -> list[str]:
+    """``'NAME: JOURNAL_VALUE in the journal, NOW_VALUE in this run'`` for each setting that differs."""
+    return [
+        f"{key}: {started.get(key)!r} in the journal, {now.get(key)!r} in this run"
+        for key in list(now) + [k for k in started if k not in now]
+        if started.get(key) != now.get(key)
+    ]
+
+
+class Journal:
+    """An open collection journal at ``path``, locked against a second collection.
+
+    :meth:`open` creates (or opens) and locks it; :meth:`load` checks what it holds; :meth:`start`
+    writes the header and :meth:`append` one row; :meth:`remove` deletes it when the dataset is
+    written. The lock is released by :meth:`close` or when the process ends."""
+
+    def __init__(self, path: Path, file, created: bool) -> None:
+        self.path = path
+        self.file = file
+        self.created = created
+
+    @classmethod
+    def open(cls, path, *, out=None) -> "Journal":
+        """Open and lock the journal at ``path``; DatasetError at once if another process holds it."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        created = not path.exists()
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise DatasetError(
+                f"{path}: another collection into {out or path} is running (it holds this journal's lock); "
+                "wait for it to end, or collect into another --out"
+            ) from None
+        return cls(path, os.fdopen(fd, "r+b"), created)
+
+    def load(self, config: dict, actions: np.ndarray, *, repair: bool = False, log: Callable[[str], None] = print) -> JournalContent:
+        """Check the whole journal against ``config`` and the grid ``actions`` ``(N, n)`` mm.
+
+        A journal of other settings is refused naming each setting. A bad line is refused naming
+        its line number, unless ``repair``: then the journal is truncated to its last good line and
+        ``log`` says how many rows were dropped (they are measured again). A last row cut by a
+        crash is dropped and measured again."""
+        self.file.seek(0)
+        try:
+            found = parse_journal(self.file.read(), actions)
+        except DatasetError as exc:
+            raise DatasetError(f"{self.path}: {exc}") from None
+        if found.header is not None and found.header["config"] != config:
+            diffs = "; ".join(setting_differences(found.header["config"], config))
+            raise DatasetError(
+                f"{self.path}: journal of another collection ({diffs}); resume with the journal's settings, "
+                "or move it away to start afresh"
+            )
+        if found.problem is not None:
+            line, why = found.problem
+            rows = found.tail_lines
+            if not repair:
+                raise DatasetError(
+                    f"{self.path}: line {line} {why}; rerun with --repair to truncate the journal to its last good "
+                    f"line ({line - 1}), dropping {rows} row{'s' * (rows != 1)}; the rows dropped are measured again"
+                )
+            log(f"{self.path}: line {line} {why}; repaired: truncated to line {line - 1}, dropped {rows} row{'s' * (rows != 1)}")
+        if found.problem is not None or found.cut:
+            self.file.truncate(found.good_bytes)
+            self.file.flush()
+            os.fsync(self.file.fileno())
+        self.file.seek(0, os.SEEK_END)
+        return found
+
+    def start(self, header: dict) -> None:
+        """Write the header line (``header`` gets the format field) and sync it to disk."""
+        self.file.seek(0)
+        self.file.truncate(0)
+        self.file.write(seal(json.dumps({"journal": JOURNAL_FORMAT, **header})))
+        self.sync()
+
+    def append(self, index: int, action: np.ndarray, tip: np.ndarray) -> None:
+        """Append row ``index``: ``action`` ``(n,)`` mm and ``tip`` ``(3,)`` mm, flushed to the OS."""
+        payload = ",".join([str(index), *map(repr, np.asarray(action, float).tolist()), *map(repr, np.asarray(tip, float).tolist())])
+        self.file.write(seal(payload))
+        self.file.flush()
+
+    def sync(self) -> None:
+        """Flush and fsync the journal (what is written survives a power cut)."""
+        self.file.flush()
+        os.fsync(self.file.fileno())
+
+    def remove(self) -> None:
+        """Delete the journal (its dataset is written) and release the lock."""
+        self.path.unlink()
+        self.close()
+
+    def close(self) -> None:
+        """Release the lock; a journal this run created and left empty is deleted."""
+        if self.file.closed:
+            return
+        if self.created and self.path.exists() and self.path.stat().st_size == 0:
+            self.path.unlink()
+        self.file.close()
