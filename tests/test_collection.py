@@ -136,10 +136,18 @@ def _damage(out, lines, line_number, new_line):
 
 
 def _tip_field(line, value):
+    """``line`` with its z coordinate replaced by ``value`` (the checksum left as it was)."""
     payload, crc = line.rstrip("\n").split("\t")
-    fields = payload.split(",")
+    body, bar, state = payload.partition("|")
+    fields = body.split(",")
     fields[-1] = value
-    return ",".join(fields) + "\t" + crc + "\n"
+    return ",".join(fields) + bar + state + "\t" + crc + "\n"
+
+
+def _resealed(line, change):
+    """``line`` with ``change`` applied to its fields (not the robot state), checksum recomputed."""
+    body, bar, state = line.split("\t")[0].partition("|")
+    return seal(change(body) + bar + state).decode()
 
 
 def test_every_journal_line_carries_a_checksum(tmp_path):
@@ -148,6 +156,7 @@ def test_every_journal_line_carries_a_checksum(tmp_path):
     for line in lines:
         payload, crc = line.rstrip("\n").rsplit("\t", 1)
         assert int(crc, 16) == zlib.crc32(payload.encode())
+    assert lines[1].split("\t")[0].count(",") == 6 and "|" in lines[1]  # index, 3 displacements, tip | state
 
 
 @pytest.mark.parametrize(
@@ -185,7 +194,7 @@ def test_a_damaged_row_is_named_before_any_move(tmp_path, case, damage, why):
 )
 def test_a_row_with_a_valid_checksum_is_still_checked(tmp_path, case, payload, why):
     out, lines = _crashed(tmp_path)
-    _damage(out, lines, 8, seal(payload(lines[7].split("\t")[0])).decode())
+    _damage(out, lines, 8, _resealed(lines[7], payload))
     robot = CountingRobot()
     with pytest.raises(DatasetError, match=rf"line 8 .*{why}"):
         collect(robot, out, step=1.0, progress=False)
@@ -341,3 +350,24 @@ def test_a_measurement_out_of_bounds_is_never_recorded(tmp_path):
     with pytest.raises(DatasetError, match=r"measurement of action 3 .* beyond the limit of 100000 mm"):
         collect(Wild(), out, step=1.0, progress=False)
     assert len(journal_path(out).read_text().splitlines()) == 1 + 3
+
+
+def test_a_resumed_simulated_run_equals_the_uninterrupted_one(tmp_path):
+    whole = collect(CountingRobot(), tmp_path / "whole.csv", step=1.0, progress=False)
+    out = tmp_path / "resumed.csv"
+    for crash_at in (40, 41, 200):  # killed three times, each time with a fresh robot
+        with pytest.raises(KeyboardInterrupt):
+            collect(CountingRobot(crash_at=crash_at), out, step=1.0, progress=False)
+    resumed = collect(CountingRobot(), out, step=1.0, progress=False)
+    np.testing.assert_array_equal(resumed.tips, whole.tips)
+    np.testing.assert_array_equal(read_dataset(out).tips, read_dataset(tmp_path / "whole.csv").tips)
+
+
+def test_a_damaged_robot_state_is_refused_before_any_move(tmp_path):
+    out, lines = _crashed(tmp_path)
+    body = lines[-1].split("|")[0]
+    journal_path(out).write_text("".join(lines[:-1]) + seal(body + '|{"rng":1}').decode())
+    robot = CountingRobot()
+    with pytest.raises(DatasetError, match=r"partial: line 21: counting: not a state of this robot"):
+        collect(robot, out, step=1.0, progress=False)
+    assert robot.moves == 0

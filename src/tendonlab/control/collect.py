@@ -27,7 +27,7 @@ from tendonlab.control.journal import Journal, check_tip, journal_path
 from tendonlab.data import Dataset, DatasetError, now_iso, write_dataset
 from tendonlab.data.formats import format_for_writing
 from tendonlab.kinematics.grid import action_grid
-from tendonlab.robots.base import Robot
+from tendonlab.robots.base import Robot, RobotError
 
 
 def _stderr(message: str) -> None:
@@ -76,6 +76,8 @@ def collect(
             raise DatasetError(f"{out}: exists already; collection refuses to overwrite a dataset")
         found = journal.load(config, actions, repair=repair, log=log)
         robot.connect()  # a no-op when connected; only now that the output and journal are fine
+        if found.state is not None:
+            _restore(robot, found, journal)
         if found.header is None:
             meta = {**robot.describe(), "source": "tendonlab collect", "collection": config, **(metadata or {})}
             journal.start({"config": config, "metadata": meta, "started": now_iso()})
@@ -103,7 +105,7 @@ def _measure(robot: Robot, journal: Journal, actions: np.ndarray, done: int, pro
         robot.home()
         sent = robot.move(actions[i])
         tip = check_tip(robot.measure(), f"{robot.name}: measurement of action {i} {sent.tolist()}")
-        journal.append(i, sent, tip)
+        journal.append(i, sent, tip, robot.snapshot())
         if time.monotonic() - last_sync > fsync_interval:
             journal.sync()
             last_sync = time.monotonic()
@@ -112,6 +114,14 @@ def _measure(robot: Robot, journal: Journal, actions: np.ndarray, done: int, pro
     journal.sync()
     if bar is not None:
         bar.close()
+
+
+def _restore(robot: Robot, found, journal: Journal) -> None:
+    """Put ``robot`` into its state after the journal's last row (a simulated run resumes exactly)."""
+    try:
+        robot.restore(found.state)
+    except RobotError as exc:
+        raise DatasetError(f"{journal.path}: line {found.rows.shape[0] + 1}: {exc}") from None
 
 
 def _digest(actions: np.ndarray) -> str:

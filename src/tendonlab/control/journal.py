@@ -1,7 +1,9 @@
 """The collection journal: the rows of an interrupted collection, checked line by line.
 
 ``OUT.partial`` holds one header line (JSON: the collection's settings and the dataset's metadata)
-and then one line per measured action: ``index,d1..dn,x,y,z`` (displacements and tip in mm). Every
+and then one line per measured action: ``index,d1..dn,x,y,z`` (displacements and tip in mm),
+followed by ``|STATE`` for a robot with a :meth:`~tendonlab.robots.base.Robot.snapshot` (its
+state after that row, so that a resumed simulated run equals an uninterrupted one). Every
 line ends with a tab and the CRC32 of what precedes it (8 hex digits), so a changed digit, a line
 cut short or garbage appended is found when the journal is read. The journal is read and checked
 completely before the robot moves; its first bad line is named with its line number. Only a last
@@ -37,7 +39,7 @@ JOURNAL_FORMAT = 2
 TIP_LIMIT_MM = 1e5
 
 _HEADER_START = '{"journal": '
-_ROW_PREFIX = re.compile(r"^[0-9]*(,[-+0-9.eE]*)*(\t[0-9a-f]{0,8})?$")
+_ROW_PREFIX = re.compile(r"^[0-9]*(,[-+0-9.eE]*)*(\|[!-~]*)?(\t[0-9a-f]{0,8})?$")
 
 
 def journal_path(out) -> Path:
@@ -81,9 +83,12 @@ def check_tip(tip, what: str) -> np.ndarray:
     return tip
 
 
-def _row(payload: str, k: int, actions: np.ndarray) -> np.ndarray:
-    """Row ``k`` as ``(1 + n + 3,)`` floats, checked against grid action ``k``."""
+def _row(payload: str, k: int, actions: np.ndarray) -> tuple[np.ndarray, str | None]:
+    """Row ``k`` as ``(1 + n + 3,)`` floats, checked against grid action ``k``, and its robot state."""
     n = actions.shape[1]
+    payload, bar, state = payload.partition("|")
+    if bar and not re.fullmatch(r"[!-~]+", state):
+        raise _Damaged("has an empty or unprintable robot state")
     fields = payload.split(",")
     if len(fields) != 1 + n + 3:
         raise _Damaged(f"has {len(fields)} fields, expected {1 + n + 3} (index, {n} displacements, x, y, z)")
@@ -102,7 +107,7 @@ def _row(payload: str, k: int, actions: np.ndarray) -> np.ndarray:
         check_tip(tip, f"action {k}")
     except DatasetError as exc:
         raise _Damaged(f"is wrong: {exc}") from None
-    return np.concatenate([[k], values])
+    return np.concatenate([[k], values]), (state if bar else None)
 
 
 @dataclass
@@ -110,7 +115,8 @@ class JournalContent:
     """What a checked journal holds: its ``header`` (None for an empty journal), ``rows``
     ``(k, 1 + n + 3)`` (index, displacements mm, tip mm) and ``good_bytes``, the length of the
     checked part; ``problem`` is ``(line number, why)`` for the first bad line, ``tail_lines``
-    the number of lines from it to the end, and ``cut`` whether the last line lacks its newline."""
+    the number of lines from it to the end, ``cut`` whether the last line lacks its newline and
+    ``state`` the robot state of the last good row (None without one)."""
 
     header: dict | None
     rows: np.ndarray
@@ -118,6 +124,7 @@ class JournalContent:
     problem: tuple[int, str] | None = None
     tail_lines: int = 0
     cut: bool = False
+    state: str | None = None
 
 
 def parse_journal(content: bytes, actions: np.ndarray) -> JournalContent:
@@ -136,12 +143,16 @@ def parse_journal(content: bytes, actions: np.ndarray) -> JournalContent:
     header = _header(lines[0])
     good = len(lines[0]) + 1
     rows = []
+    state = None
     for k, line in enumerate(lines[1:]):
         try:
-            rows.append(_row(_unseal(line), k, actions))
+            row, state_k = _row(_unseal(line), k, actions)
         except _Damaged as exc:
             problem = (k + 2, str(exc))
-            return JournalContent(header, np.array(rows).reshape(-1, 1 + n + 3), good, problem, len(lines) - k - 1 + cut, cut)
+            rows = np.array(rows).reshape(-1, 1 + n + 3)
+            return JournalContent(header, rows, good, problem, len(lines) - k - 1 + cut, cut, state)
+        rows.append(row)
+        state = state_k
         good += len(line) + 1
     rows = np.array(rows).reshape(-1, 1 + n + 3)
     if cut:
@@ -154,8 +165,8 @@ def parse_journal(content: bytes, actions: np.ndarray) -> JournalContent:
         whole = index != text  # the index field is complete
         if not _ROW_PREFIX.match(text) or (index != str(k) if whole else not str(k).startswith(index)):
             why = f"is not a row cut by a crash ({tail[:40]!r}, no final newline)"
-            return JournalContent(header, rows, good, (len(lines) + 1, why), 1, cut)
-    return JournalContent(header, rows, good, cut=cut)
+            return JournalContent(header, rows, good, (len(lines) + 1, why), 1, cut, state)
+    return JournalContent(header, rows, good, cut=cut, state=state)
 
 
 def _header(line: bytes) -> dict:
@@ -260,9 +271,12 @@ class Journal:
         self.file.write(seal(json.dumps({"journal": JOURNAL_FORMAT, **header})))
         self.sync()
 
-    def append(self, index: int, action: np.ndarray, tip: np.ndarray) -> None:
-        """Append row ``index``: ``action`` ``(n,)`` mm and ``tip`` ``(3,)`` mm, flushed to the OS."""
+    def append(self, index: int, action: np.ndarray, tip: np.ndarray, state: str | None = None) -> None:
+        """Append row ``index``: ``action`` ``(n,)`` mm, ``tip`` ``(3,)`` mm and the robot's
+        ``state`` after it (a snapshot, or None), flushed to the OS."""
         payload = ",".join([str(index), *map(repr, np.asarray(action, float).tolist()), *map(repr, np.asarray(tip, float).tolist())])
+        if state is not None:
+            payload += "|" + state
         self.file.write(seal(payload))
         self.file.flush()
 

@@ -105,6 +105,16 @@ class Robot(ABC):
         """Markers along the backbone ``(k, 3)`` mm, base to tip; NaN rows are occluded markers."""
         raise RobotError(f"{self.name} has no backbone markers to measure")
 
+    def snapshot(self) -> str | None:
+        """The robot's whole state (random generator, mechanics) as one line of ASCII without
+        commas, tabs or ``|``, for a resumed collection to continue exactly where it stopped;
+        None for a robot whose state cannot be restored (hardware)."""
+        return None
+
+    def restore(self, snapshot: str) -> None:
+        """Put the robot back into the state of a :meth:`snapshot` of the same robot."""
+        raise RobotError(f"{self.name}: has no state to restore")
+
     def describe(self) -> dict:
         """Metadata that identifies this robot in a dataset or a report."""
         return {"robot": self.name, "frame": self.frame, **self.rails.to_dict()}

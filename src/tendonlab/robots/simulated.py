@@ -19,10 +19,12 @@ Non-idealities (all in mm, all seeded through one ``numpy.random.Generator``):
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from tendonlab.errors import RobotError
 from tendonlab.kinematics.base import BackboneModel, KinematicModel
 from tendonlab.kinematics.constant_curvature import ConstantCurvature, cable_layout
 from tendonlab.robots.base import Robot
@@ -154,6 +156,32 @@ class SimulatedRobot(Robot):
         if self.nonideal.noise_std:
             pts = pts + self._rng.normal(0.0, self.nonideal.noise_std, pts.shape)
         return pts
+
+    def snapshot(self) -> str:
+        """The generator's state, the backlash and homing memory and the position, as JSON
+        (``:``/``;`` instead of ``,`` so that it fits a journal row)."""
+        state = {
+            "rng": self._rng.bit_generator.state,
+            "effective": self._effective.tolist(),
+            "offset": self._offset.tolist(),
+            "moved": self._has_moved,
+            "position": self._position.tolist(),
+        }
+        return json.dumps(state, separators=(";", ":"))
+
+    def restore(self, snapshot: str) -> None:
+        """Back to the state of :meth:`snapshot` ``snapshot``; RobotError if it is not one."""
+        n = self.rails.n_cables
+        try:
+            state = json.loads(snapshot.replace(";", ","))
+            self._rng.bit_generator.state = state["rng"]
+            effective, offset, position = (np.array(state[k], dtype=float) for k in ("effective", "offset", "position"))
+            if not all(a.shape == (n,) and np.isfinite(a).all() for a in (effective, offset, position)):
+                raise ValueError(f"the mechanics are not {n} finite numbers each")
+        except (ValueError, TypeError, KeyError) as exc:
+            raise RobotError(f"{self.name}: not a state of this robot ({exc})") from None
+        self._effective, self._offset, self._position = effective, offset, position
+        self._has_moved = bool(state["moved"])
 
     def describe(self) -> dict:
         """The robot's metadata with its model's :meth:`to_dict` and its non-idealities (mm)."""
