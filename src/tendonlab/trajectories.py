@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab.data import Dataset
+from tendonlab.data.lines import text_lines
 from tendonlab.data.tables import read_table
 from tendonlab.jsonutil import to_jsonable
 from tendonlab.kinematics.base import ForwardMap, KinematicModel
@@ -94,22 +95,23 @@ def load_trajectory(path) -> Trajectory:
     """Read a trajectory CSV (``x,y,z`` mm, header optional, ``#`` comments); bad lines name the line.
 
     NaN targets are kept (they are refused, naming the row, by whoever must reach them) only if
-    written as ``nan``; a wrong column count or a word is refused here.
+    written as ``nan``; a wrong column count, a word, bytes that are not UTF-8 or a last line
+    without its newline (a file cut short) are refused here as
+    :class:`~tendonlab.errors.DatasetError`, naming the file and line.
     """
     path = Path(path)
     metadata: dict = {}
-    if path.exists():
-        with open(path) as f:
-            first = f.readline()
-        if first.startswith(_META_PREFIX):
-            try:
-                metadata = json.loads(first[len(_META_PREFIX):])
-            except json.JSONDecodeError as exc:
-                raise TrajectoryError(f"{path}: line 1: metadata is not valid JSON ({exc})") from exc
     header = ""
     if path.exists():
-        with open(path) as f:
-            header = next((line.strip() for line in f if line.strip() and not line.startswith("#")), "")
+        lines = text_lines(path)
+        if lines and lines[0][1].startswith(_META_PREFIX):
+            try:
+                metadata = json.loads(lines[0][1][len(_META_PREFIX):])
+            except json.JSONDecodeError as exc:
+                raise TrajectoryError(f"{path}: line 1: metadata is not valid JSON ({exc})") from exc
+            if not isinstance(metadata, dict):
+                raise TrajectoryError(f"{path}: line 1: metadata must be a JSON object, got {type(metadata).__name__}")
+        header = next((line.strip() for _, line in lines if line.strip() and not line.startswith("#")), "")
     has_floor = header.replace(" ", "") == "x,y,z,floor_mm"
     if has_floor:
         table = read_table(path, ["x", "y", "z", "floor_mm"], allow_nan=True)

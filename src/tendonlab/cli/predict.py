@@ -7,8 +7,12 @@ from pathlib import Path
 
 from tendonlab.cli._common import print_json
 from tendonlab.control import make_controller
+from tendonlab.control.base import ControllerError
 from tendonlab.data.tables import action_columns, write_table
+from tendonlab.data.validation import FRAMES
 from tendonlab.kinematics.reachability import check_targets
+from tendonlab.rails import Rails
+from tendonlab.robots.spec import make_robot
 from tendonlab.trajectories import load_trajectory
 
 
@@ -32,6 +36,25 @@ def controller_from_args(args, robot=None):
     return make_controller(args.controller, **options)
 
 
+def check_controller(controller, robot=None, frame=None) -> None:
+    """Refuse a controller whose commands do not fit ``robot`` (its cables, rails and frame, as
+    :func:`~tendonlab.control.follow.follow` checks them; None: the nominal robot's rails) or whose
+    frame is not ``frame``, the targets' frame where their file names one (``"base"``/``"tracker"``)."""
+    if robot is not None:
+        controller.check_robot(robot)
+    elif controller.rails != Rails():
+        rails, nominal = controller.rails, Rails()
+        raise ControllerError(
+            f"{controller.name} was made for {rails.n_cables} cables on 0..{rails.max_displacement:g} mm rails; "
+            f"the nominal robot has {nominal.n_cables} cables on 0..{nominal.max_displacement:g} mm "
+            "(pass --robot SPEC for the robot the commands are for)"
+        )
+    if frame in FRAMES and controller.frame != frame:
+        raise ControllerError(
+            f"{controller.name} works in the {controller.frame!r} frame; the targets are in the {frame!r} frame"
+        )
+
+
 def register(sub) -> None:
     p = sub.add_parser(
         "predict",
@@ -43,6 +66,9 @@ def register(sub) -> None:
         ),
     )
     add_controller_option(p)
+    p.add_argument("--robot", metavar="SPEC", default=None,
+                   help="robot the commands are for: the controller must have its cables, rails and frame, as in follow "
+                        f"(default: the nominal robot, {Rails().n_cables} cables on 0..{Rails().max_displacement:g} mm rails)")
     p.add_argument("--targets", required=True, metavar="FILE", help="CSV of targets x,y,z (mm)")
     p.add_argument("--out", required=True, metavar="FILE", help="CSV to write: d1..dn (mm)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
@@ -53,8 +79,15 @@ def run(args) -> int:
     out = Path(args.out)
     if out.exists() and not args.overwrite:
         raise ValueError(f"--out {out}: exists already; pass --overwrite to replace it")
-    targets = check_targets(load_trajectory(args.targets).points)
-    controller = controller_from_args(args)
+    trajectory = load_trajectory(args.targets)
+    targets = check_targets(trajectory.points)
+    if args.robot:
+        with make_robot(args.robot) as robot:
+            controller = controller_from_args(args, robot=robot)
+            check_controller(controller, robot, trajectory.metadata.get("frame"))
+    else:
+        controller = controller_from_args(args)
+        check_controller(controller, None, trajectory.metadata.get("frame"))
     started = time.perf_counter()
     commands = controller.predict(targets)
     seconds = time.perf_counter() - started

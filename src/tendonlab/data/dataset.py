@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tendonlab.data.formats import read_arrays, write_dataset
-from tendonlab.data.validation import now_iso, validate
+from tendonlab.data.validation import DatasetError, now_iso, validate, validate_metadata
 from tendonlab.rails import Rails
 
 
@@ -21,8 +21,9 @@ from tendonlab.rails import Rails
 class Dataset:
     """``actions`` ``(N, n_cables)`` mm, ``tips`` ``(N, 3)`` mm, ``metadata`` dict.
 
-    Construction validates: shapes, finite values, displacements on ``0..max_displacement``
-    (from the metadata, default 10 mm) and no action twice. ``where`` names the origin in
+    Construction validates: the metadata (``max_displacement`` finite and > 0, ``n_cables`` the
+    column count, ``frame`` ``"base"`` or ``"tracker"``), shapes, finite values, displacements on
+    ``0..max_displacement`` (from the metadata, default 10 mm) and no action twice. ``where`` names the origin in
     errors (a file); ``line_of(i)`` maps row ``i`` to a line there.
     """
 
@@ -33,11 +34,14 @@ class Dataset:
     def __post_init__(self) -> None:
         self.actions = np.asarray(self.actions, dtype=float)
         self.tips = np.asarray(self.tips, dtype=float)
+        if not isinstance(self.metadata, dict):
+            raise DatasetError(f"dataset: metadata must be a mapping of names to values, got {type(self.metadata).__name__}")
         meta = {"units": "mm", "frame": "base", "created": now_iso()}
         meta.update(self.metadata)
         if self.actions.ndim == 2:
             meta.setdefault("n_cables", int(self.actions.shape[1]))
         meta.setdefault("max_displacement", 10.0)
+        validate_metadata(meta, n_cables=int(self.actions.shape[1]) if self.actions.ndim == 2 else None)
         self.metadata = meta
         validate(self.actions, self.tips, max_displacement=float(meta["max_displacement"]))
 

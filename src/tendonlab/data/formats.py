@@ -16,14 +16,14 @@ crash leaves the old file or the new one, never half of one.
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 from pathlib import Path
 
 import numpy as np
 
-from tendonlab.data.validation import DatasetError, validate
+from tendonlab.data.lines import split_fields, text_lines
+from tendonlab.data.validation import MAX_CABLES, DatasetError, validate, validate_metadata
 
 FORMATS = ("parquet", "csv", "armlab")
 #: ARM-Lab files store displacements in units of 0.1 mm: ten units per mm (divide, so 3 -> 0.3 exactly).
@@ -54,13 +54,15 @@ def detect_format(path) -> str:
     if suffix == ".txt":
         return "armlab"
     if suffix == ".csv":
-        if path.exists():
-            with open(path, newline="") as f:
-                for line in f:
-                    if line.strip() and not line.startswith("#"):
-                        fields = next(csv.reader([line]))
-                        headerless = all(is_number(x) for x in fields)
-                        return "armlab" if headerless and len(fields) == 6 else "csv"
+        if path.is_file():
+            with open(path, "rb") as f:
+                head = f.read(64 * 1024)
+            # Only a guess from the first data line; the reader checks the whole file.
+            for line in head.removeprefix(b"\xef\xbb\xbf").decode("utf-8", errors="replace").splitlines():
+                if line.strip() and not line.startswith("#"):
+                    fields = line.split(",")
+                    headerless = all(is_number(x) for x in fields)
+                    return "armlab" if headerless and len(fields) == 6 else "csv"
         return "csv"
     raise DatasetError(f"{path}: cannot tell the format from the extension {suffix!r}; use .parquet, .csv or --format")
 
@@ -88,11 +90,19 @@ def _read_parquet(path: Path, max_displacement: float | None) -> tuple[np.ndarra
     except Exception as exc:  # pyarrow raises several types for a damaged file
         raise DatasetError(f"{path}: not a readable Parquet file ({exc})") from exc
     raw = (table.schema.metadata or {}).get(b"tendonlab")
-    metadata = json.loads(raw) if raw else {}
+    try:
+        metadata = json.loads(raw) if raw else {}
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{path}: the tendonlab metadata is not valid JSON ({exc})") from None
+    if not isinstance(metadata, dict):
+        raise DatasetError(f"{path}: the tendonlab metadata must be a JSON object, got {type(metadata).__name__}")
     names = table.column_names
     n = len(names) - 3
     if n < 3 or names != column_names(n):
-        raise DatasetError(f"{path}: columns {names} are not d1..dn,x,y,z with n >= 3")
+        shown = names if len(names) <= MAX_CABLES + 3 else [*names[:6], "...", f"({len(names)} columns)"]
+        raise DatasetError(f"{path}: columns {shown} are not d1..dn,x,y,z with n >= 3")
+    if n > MAX_CABLES:
+        raise DatasetError(f"{path}: {n} cables (columns d1..d{n}); at most {MAX_CABLES} are accepted")
     values = np.column_stack([table.column(c).to_numpy(zero_copy_only=False).astype(float) for c in names])
     return _finish(path, values[:, :n], values[:, n:], metadata, max_displacement, lambda i: f"row {i}")
 
@@ -102,42 +112,46 @@ def _read_text(path: Path, *, armlab: bool, max_displacement: float | None) -> t
     rows: list[list[float]] = []
     lines: list[int] = []
     width = None
-    with open(path, newline="") as f:
-        for lineno, fields in enumerate(csv.reader(f), start=1):
-            if not fields or all(not x.strip() for x in fields):
-                continue
-            first = fields[0].lstrip()
-            if first.startswith("#"):
-                text = ",".join(fields)
-                if text.startswith(_META_PREFIX) and not rows:
-                    try:
-                        metadata = json.loads(text[len(_META_PREFIX):])
-                    except json.JSONDecodeError as exc:
-                        raise DatasetError(f"{path}: line {lineno}: metadata is not valid JSON ({exc})") from exc
-                continue
-            if not rows and width is None and not all(is_number(x) for x in fields):
-                if armlab:
-                    raise DatasetError(f"{path}: line {lineno}: ARM-Lab files have no header, found {fields}")
-                n = len(fields) - 3
-                expected = column_names(max(n, 3))
-                if [x.strip() for x in fields] != expected:
-                    raise DatasetError(f"{path}: line {lineno}: header {fields} is not {','.join(expected)}")
-                width = len(fields)
-                continue
-            if width is None:
-                width = len(fields)
-                if armlab and width != 6:
-                    raise DatasetError(f"{path}: line {lineno}: {width} columns, ARM-Lab files have 6")
-                if width < 6:
-                    raise DatasetError(f"{path}: line {lineno}: {width} columns, expected at least 6 (d1,d2,d3,x,y,z)")
-            if len(fields) != width:
-                raise DatasetError(f"{path}: line {lineno}: {len(fields)} columns, expected {width}")
-            try:
-                rows.append([float(x) for x in fields])
-            except ValueError:
-                bad = next(x for x in fields if not is_number(x))
-                raise DatasetError(f"{path}: line {lineno}: {bad!r} is not a number") from None
-            lines.append(lineno)
+    max_fields = 6 if armlab else MAX_CABLES + 3
+    limit_text = "ARM-Lab files have 6" if armlab else f"at most {MAX_CABLES} cables and x,y,z"
+    # ARM-Lab files come from the lab, not from tendonlab: a missing final newline is theirs to omit.
+    for lineno, line in text_lines(path, require_newline=not armlab):
+        if not line.strip():
+            continue
+        if line.lstrip().startswith("#"):
+            text = line.lstrip()
+            if text.startswith(_META_PREFIX) and not rows:
+                metadata = _parse_metadata(path, lineno, text[len(_META_PREFIX):])
+            continue
+        fields = split_fields(path, lineno, line, max_fields=max_fields, limit_text=limit_text)
+        if all(not x.strip() for x in fields):
+            continue
+        if not rows and width is None and not all(is_number(x) for x in fields):
+            if armlab:
+                raise DatasetError(f"{path}: line {lineno}: ARM-Lab files have no header, found {fields}")
+            n = len(fields) - 3
+            expected = column_names(max(n, 3))
+            if [x.strip() for x in fields] != expected:
+                raise DatasetError(f"{path}: line {lineno}: header {fields} is not {','.join(expected)}")
+            _check_cable_count(path, lineno, n, metadata, "the header")
+            width = len(fields)
+            continue
+        if width is None:
+            width = len(fields)
+            if armlab and width != 6:
+                raise DatasetError(f"{path}: line {lineno}: {width} columns, ARM-Lab files have 6")
+            if width < 6:
+                raise DatasetError(f"{path}: line {lineno}: {width} columns, expected at least 6 (d1,d2,d3,x,y,z)")
+            if not armlab:
+                _check_headerless(path, lineno, width - 3, metadata)
+        if len(fields) != width:
+            raise DatasetError(f"{path}: line {lineno}: {len(fields)} columns, expected {width}")
+        try:
+            rows.append([float(x) for x in fields])
+        except ValueError:
+            bad = next(x for x in fields if not is_number(x))
+            raise DatasetError(f"{path}: line {lineno}: {bad!r} is not a number") from None
+        lines.append(lineno)
     if not rows:
         values = np.empty((0, width or 6))
     else:
@@ -158,9 +172,45 @@ def _read_text(path: Path, *, armlab: bool, max_displacement: float | None) -> t
     return _finish(path, actions, tips, metadata, max_displacement, lambda i: f"line {lines[i]}")
 
 
+def _parse_metadata(path: Path, lineno: int, text: str) -> dict:
+    """The JSON object of a ``# tendonlab: {...}`` line, or a DatasetError naming the line."""
+    try:
+        metadata = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise DatasetError(f"{path}: line {lineno}: metadata is not valid JSON ({exc})") from exc
+    if not isinstance(metadata, dict):
+        raise DatasetError(f"{path}: line {lineno}: metadata must be a JSON object, got {type(metadata).__name__}")
+    validate_metadata(metadata, where=f"{path}: line {lineno}")
+    return metadata
+
+
+def _check_cable_count(path: Path, lineno: int, n: int, metadata: dict, what: str) -> None:
+    """Refuse ``n`` cables (read from ``what``) above :data:`MAX_CABLES` or unlike the metadata's."""
+    if n > MAX_CABLES:
+        raise DatasetError(f"{path}: line {lineno}: {what} gives {n} cables; at most {MAX_CABLES} are accepted")
+    declared = metadata.get("n_cables")
+    if declared is not None and declared != n:
+        raise DatasetError(f"{path}: line {lineno}: {what} gives {n} cables, the metadata says n_cables = {declared!r}")
+
+
+def _check_headerless(path: Path, lineno: int, n: int, metadata: dict) -> None:
+    """A headerless CSV holds 3 cables unless its metadata line declares ``n_cables``."""
+    if "n_cables" in metadata:
+        _check_cable_count(path, lineno, n, metadata, "the first row")
+    elif n != 3:
+        raise DatasetError(
+            f"{path}: line {lineno}: {n + 3} columns without a header; a headerless dataset holds 3 cables "
+            "(6 columns d1,d2,d3,x,y,z): add a header d1..dn,x,y,z (at most "
+            f"{MAX_CABLES} cables) or n_cables in a '# tendonlab:' metadata line"
+        )
+
+
 def _finish(path, actions, tips, metadata, max_displacement, line_of) -> tuple[np.ndarray, np.ndarray, dict]:
-    limit = max_displacement if max_displacement is not None else float(metadata.get("max_displacement", 10.0))
-    metadata["max_displacement"] = limit
+    if max_displacement is not None:
+        metadata["max_displacement"] = max_displacement
+    metadata.setdefault("max_displacement", 10.0)
+    validate_metadata(metadata, n_cables=actions.shape[1] if actions.ndim == 2 else None, where=str(path))
+    limit = float(metadata["max_displacement"])
     # Validate here with the file's line numbers; the Dataset constructor checks again cheaply.
     validate(actions, tips, max_displacement=limit, where=str(path), line_of=line_of)
     return actions, tips, metadata

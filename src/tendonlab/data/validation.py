@@ -1,5 +1,6 @@
 """The rules every dataset obeys, checked in one place: shapes, finite values, displacements on
-the rails, no action twice. Readers call :func:`validate` with their file's line numbers."""
+the rails, no action twice (:func:`validate`), and metadata that can hold the rails check
+(:func:`validate_metadata`). Readers call both with their file's name and line numbers."""
 
 from __future__ import annotations
 
@@ -9,12 +10,42 @@ import numpy as np
 
 from tendonlab.errors import DatasetError
 
-__all__ = ["DatasetError", "now_iso", "validate"]
+__all__ = ["FRAMES", "MAX_CABLES", "DatasetError", "now_iso", "validate", "validate_metadata"]
+
+#: The most cables a dataset (or a table of commands) may have.
+MAX_CABLES = 12
+#: The frames a dataset's tips can be in: a model's or simulation's base, or the tracker's.
+FRAMES = ("base", "tracker")
 
 
 def now_iso() -> str:
     """The current UTC time as ISO 8601 to the second (``2026-12-14T23:12:00+00:00``)."""
     return datetime.now(timezone.utc).replace(microsecond=0).isoformat()
+
+
+def validate_metadata(metadata, *, n_cables: int | None = None, where: str = "dataset") -> None:
+    """Refuse metadata that would widen, disable or contradict the rails check.
+
+    ``max_displacement`` (mm) must be a finite number > 0, ``n_cables`` an integer from 3 to
+    :data:`MAX_CABLES` equal to ``n_cables`` (the columns of the actions) where given, ``frame`` one
+    of :data:`FRAMES`. Each error names ``where``, the field, the value and the limit.
+    """
+    if not isinstance(metadata, dict):
+        raise DatasetError(f"{where}: metadata must be a mapping of names to values, got {type(metadata).__name__}")
+    if "max_displacement" in metadata:
+        value = metadata["max_displacement"]
+        number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+        if not number or not np.isfinite(value) or value <= 0:
+            raise DatasetError(f"{where}: metadata max_displacement = {value!r} must be a finite number of mm > 0")
+    if "n_cables" in metadata:
+        value = metadata["n_cables"]
+        integer = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+        if not integer or not 3 <= value <= MAX_CABLES:
+            raise DatasetError(f"{where}: metadata n_cables = {value!r} must be an integer from 3 to {MAX_CABLES}")
+        if n_cables is not None and value != n_cables:
+            raise DatasetError(f"{where}: metadata n_cables = {value!r}, but the actions have {n_cables} columns")
+    if "frame" in metadata and metadata["frame"] not in FRAMES:
+        raise DatasetError(f"{where}: metadata frame = {metadata['frame']!r} must be one of {', '.join(FRAMES)}")
 
 
 def validate(

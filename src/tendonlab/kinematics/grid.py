@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 
-__all__ = ["action_grid"]
+__all__ = ["MAX_GRID_ACTIONS", "action_grid", "grid_size"]
+
+#: The largest grid :func:`action_grid` builds (actions); a finer step or more cables is refused.
+MAX_GRID_ACTIONS = 20_000_000
+
+
+def grid_size(n_cables: int, steps: int, *, canonical: bool = True) -> int:
+    """Number of actions of a grid of ``steps + 1`` values per cable on ``n_cables`` cables
+    (``canonical``: at least one cable at zero), as an exact integer."""
+    full = (steps + 1) ** n_cables
+    return full - steps**n_cables if canonical else full
 
 
 def action_grid(n_cables: int = 3, step: float = 0.1, max_displacement: float = 10.0, *, canonical: bool = True) -> np.ndarray:
@@ -15,7 +23,8 @@ def action_grid(n_cables: int = 3, step: float = 0.1, max_displacement: float = 
     ``canonical=True`` keeps the combinations with at least one cable at zero (Algorithm 6, the
     dataset grid: for 3 cables, 0.1 mm and 10 mm, ``101**3 - 100**3 = 30301`` actions);
     ``canonical=False`` keeps them all (Algorithm 7's three loops). Lexicographic order (cable 1
-    slowest), as in the ARM-Lab file. ``max`` must be a whole number (>= 1) of steps.
+    slowest), as in the ARM-Lab file. ``max`` must be a whole number (>= 1) of steps, and the
+    grid at most :data:`MAX_GRID_ACTIONS` actions (a larger one is refused with its count).
 
     >>> action_grid(3, 5.0, 10.0).shape
     (19, 3)
@@ -23,10 +32,19 @@ def action_grid(n_cables: int = 3, step: float = 0.1, max_displacement: float = 
     if not step > 0:
         raise ValueError(f"step must be > 0 mm, got {step}")
     k = max_displacement / step
+    if not np.isfinite(k):
+        raise ValueError(f"max {max_displacement} mm over steps of {step} mm is not a finite number of steps")
     if abs(k - round(k)) > 1e-9 or round(k) < 1:
         raise ValueError(f"max {max_displacement} mm is not a whole number (>= 1) of steps of {step} mm")
     k = int(round(k))
-    idx = np.array(list(itertools.product(range(k + 1), repeat=n_cables)), dtype=np.int64)
+    count = grid_size(n_cables, k, canonical=canonical)
+    if count > MAX_GRID_ACTIONS:
+        raise ValueError(
+            f"a grid of step {step:g} mm on 0..{max_displacement:g} mm and {n_cables} cables has {count:,} actions; "
+            f"at most {MAX_GRID_ACTIONS:,} are built (choose a coarser step)"
+        )
+    # Row-major order of the index grid is itertools.product's: cable 1 slowest.
+    idx = np.indices((k + 1,) * n_cables, dtype=np.int64).reshape(n_cables, -1).T
     if canonical:
         idx = idx[(idx == 0).any(axis=1)]
     return np.round(idx * step, 9)
