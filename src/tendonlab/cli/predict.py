@@ -62,7 +62,9 @@ def register(sub) -> None:
         description=(
             "Read targets (CSV x,y,z in mm, in the frame of the data the controller was made for; header optional) "
             "and write the commands (CSV d1,d2,d3 in mm, one row per target). NaN targets and targets farther than "
-            "--max-distance from the reachable workspace are refused naming the row, unless --nearest."
+            "--max-distance from the reachable workspace are refused naming the row, unless --nearest. A controller made for "
+            "other cables or rails than --robot's (default: the nominal robot), or for another frame than the targets "
+            "file names, is refused."
         ),
     )
     add_controller_option(p)
