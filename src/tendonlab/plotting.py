@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from tendonlab.atomic import atomic_open
+
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
@@ -23,10 +25,10 @@ def new_figure(size=(6.4, 4.8)) -> Figure:
 
 
 def save(fig: Figure, path) -> Path:
-    """Write ``fig`` to ``path`` (PNG by its suffix), creating the folder; returns the path."""
+    """Write ``fig`` to ``path`` (PNG by its suffix) atomically, creating the folder; returns the path."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    with atomic_open(path, "wb") as f:
+        fig.savefig(f, format=path.suffix.lstrip(".").lower() or "png")
     return path
 
 

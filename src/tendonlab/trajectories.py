@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tendonlab.atomic import atomic_open
 from tendonlab.data import Dataset
 from tendonlab.data.tables import read_table
 from tendonlab.jsonutil import to_jsonable
@@ -76,8 +77,7 @@ class Trajectory:
         path = Path(path)
         if path.exists() and not overwrite:
             raise TrajectoryError(f"{path}: exists already; not overwriting (choose another path)")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "w", newline="") as f:
+        with atomic_open(path, "w", newline="") as f:
             f.write(f"{_META_PREFIX} {json.dumps(self.metadata, default=to_jsonable)}\n")
             if self.floor is None:
                 f.write("x,y,z\n")

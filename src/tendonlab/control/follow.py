@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tendonlab.atomic import begin_run, mark_complete, write_text
 from tendonlab.control.base import Controller, ControllerError
 from tendonlab.data.tables import write_table
 from tendonlab.kinematics.base import ForwardMap
@@ -32,6 +33,9 @@ from tendonlab.trajectories import Trajectory
 
 #: Trajectory metadata kept in a result's summary.
 _TRAJECTORY_KEYS = ("kind", "source", "centre_mm", "radius_mm", "points", "height_mm", "plane_below_top_mm")
+
+#: The files of a ``follow --out`` folder, listed in its ``complete`` marker.
+FOLLOW_FILES = ("follow.csv", "summary.json", "points.json", "path.png", "errors.png")
 
 
 @dataclass
@@ -134,9 +138,9 @@ class FollowResult:
 
     def save(self, out) -> dict:
         """Write ``follow.csv`` (per point), ``summary.json``, ``points.json`` and the two plots
-        to the folder ``out``; returns the summary."""
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
+        to the folder ``out``, each file atomically, then the ``complete`` marker
+        (:mod:`tendonlab.atomic`); returns the summary."""
+        out = begin_run(out)
         n = self.commands[0].shape[1] if self.commands else 3
         final = np.array([c[-1] for c in self.commands])
         cols = ["tx", "ty", "tz", "x", "y", "z"] + [f"d{i + 1}" for i in range(n)] + ["moves", "error_mm"]
@@ -145,10 +149,11 @@ class FollowResult:
             cols += ["px", "py", "pz", "floor_mm"]
             values += [self.projections, self.floor[:, None]]
         write_table(out / "follow.csv", np.column_stack(values), cols)
-        (out / "summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n")
-        (out / "points.json").write_text(json.dumps(self.to_json()["points"]) + "\n")
+        write_text(out / "summary.json", json.dumps(self.summary(), indent=2) + "\n")
+        write_text(out / "points.json", json.dumps(self.to_json()["points"]) + "\n")
         plot_path(self, out / "path.png")
         plot_errors(self, out / "errors.png")
+        mark_complete(out, FOLLOW_FILES)
         return self.summary()
 
 

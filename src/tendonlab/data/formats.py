@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from tendonlab.atomic import atomic_path
 from tendonlab.data.validation import DatasetError, validate
 
 FORMATS = ("parquet", "csv", "armlab")
@@ -173,21 +173,10 @@ def write_dataset(dataset, path, format: str | None = None, *, overwrite: bool =
     fmt = format or format_for_writing(path)
     if path.exists() and not overwrite:
         raise DatasetError(f"{path}: exists already; not overwriting a dataset (choose another path or pass overwrite)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        if fmt == "parquet":
-            _write_parquet(dataset, tmp)
-        elif fmt == "csv":
-            _write_csv(dataset, tmp)
-        elif fmt == "armlab":
-            _write_armlab(dataset, tmp)
-        else:
-            raise DatasetError(f"{path}: unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    if fmt not in FORMATS:
+        raise DatasetError(f"{path}: unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    with atomic_path(path) as tmp:
+        {"parquet": _write_parquet, "csv": _write_csv, "armlab": _write_armlab}[fmt](dataset, tmp)
 
 
 def format_for_writing(path) -> str:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tendonlab.atomic import atomic_open
 from tendonlab.data.formats import is_number
 from tendonlab.data.validation import DatasetError
 
@@ -62,15 +63,15 @@ def read_table(path, columns: list[str] | None = None, *, allow_nan: bool = Fals
 
 
 def write_table(path, values, columns: list[str], *, overwrite: bool = True) -> None:
-    """Write ``(N, k)`` values with a header row."""
+    """Write ``(N, k)`` values with a header row, atomically (:mod:`tendonlab.atomic`); the file
+    ends with a newline."""
     path = Path(path)
     if path.exists() and not overwrite:
         raise DatasetError(f"{path}: exists already")
     values = np.atleast_2d(np.asarray(values, dtype=float))
     if values.shape[1] != len(columns):
         raise ValueError(f"{path}: {values.shape[1]} columns of values for header {columns}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as f:
+    with atomic_open(path, "w", newline="") as f:
         f.write(",".join(columns) + "\n")
         for row in values:
             f.write(",".join(repr(float(v)) for v in row) + "\n")

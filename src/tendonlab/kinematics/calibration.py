@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tendonlab.atomic import write_text
 from tendonlab.geometry import RigidTransform
 from tendonlab.kinematics.calibrated import CalibratedModel, CalibrationError, swing_twist
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
@@ -69,11 +70,7 @@ class Calibration:
         path = Path(path)
         if path.exists() and not overwrite:
             raise CalibrationError(f"{path}: exists already; not overwriting a calibration (choose another path)")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-        tmp.replace(path)
-        return path
+        return write_text(path, json.dumps(self.to_dict(), indent=2) + "\n")
 
 
 # -------------------------------------------------------------------------------- fitting

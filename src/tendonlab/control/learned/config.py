@@ -103,6 +103,10 @@ PRESETS: dict[str, TrainConfig] = {
         refine=3,
     ),
 }
+#: Fewest training rows a supervised model is trained on, and fewest validation rows a run with
+#: ``val_fraction > 0`` must keep (a run without validation is asked for by ``val_fraction=0``).
+MIN_TRAIN_ROWS = 10
+MIN_VALIDATION_ROWS = 1
 #: Training rows of the thesis (section 4.3): 29,600, the rest for testing.
 THESIS_TRAIN_ROWS = 29600
 #: Refinement: predicted misses below this are converged (mm); above RESTART_MM, restart from

@@ -24,10 +24,20 @@ import numpy as np
 
 from tendonlab._version import __version__
 from tendonlab.control.base import ControllerError
-from tendonlab.control.learned.checkpoint import RESIDUAL, SUPERVISED, pack_layers, read_checkpoint, unpack_layers, write_checkpoint
-from tendonlab.control.learned.config import CONVERGED_MM, RESTART_MM, TrainConfig
+from tendonlab.control.learned.checkpoint import (
+    RESIDUAL,
+    SUPERVISED,
+    build,
+    check_layers,
+    header_field,
+    pack_layers,
+    read_checkpoint,
+    unpack_layers,
+    write_checkpoint,
+)
+from tendonlab.control.learned.config import CONVERGED_MM, RESTART_MM, NetConfig, TrainConfig
 from tendonlab.control.learned.mlp import Normaliser, NumpyMLP
-from tendonlab.control.learned.residual import ResidualModel, load_residual
+from tendonlab.control.learned.residual import ResidualModel, load_frame, load_normaliser, load_residual
 from tendonlab.kinematics.base import as_batch
 from tendonlab.kinematics.canonical import canonical_step_rule, to_canonical
 from tendonlab.kinematics.solver import solve
@@ -181,29 +191,48 @@ class SupervisedModel:
 
 def load_model(path) -> SupervisedModel | ResidualModel:
     """Load a model file written by :meth:`SupervisedModel.save` or :meth:`ResidualModel.save`
-    (no pickle)."""
+    (no pickle); its SHA-256 and every field are checked, a bad one is named."""
     path = Path(path)
     fmt, header, tensors = read_checkpoint(path)
     if fmt == RESIDUAL:
         return load_residual(path, header, tensors)
+    rails = build(Rails, header_field(header, "rails", dict, path), path, "rails")
+    config = build(TrainConfig, _net_configs(header_field(header, "config", dict, path), path), path, "config")
+    tip_norm = load_normaliser(header_field(header, "tip_normalisation", dict, path), path, "tip_normalisation")
+    frame = load_frame(header, path, "base")
+    metadata = header_field(header, "metadata", dict, path, default={})
 
-    def layers(prefix: str):
+    def layers(prefix: str, n_in: int, n_out: int):
         out = unpack_layers(tensors, prefix)
         if not out:
             raise ControllerError(f"{path}: no {prefix} network in the file")
+        check_layers(out, n_in, n_out, path, f"{prefix} network")
         return out
 
-    rails = Rails(**header["rails"])
+    memory = None
+    if "memory.actions" in tensors:
+        memory = (tensors["memory.actions"], tensors.get("memory.residuals"))
+        if memory[1] is None or memory[0].ndim != 2 or memory[0].shape[1] != rails.n_cables or memory[1].shape != (len(memory[0]), 3):
+            raise ControllerError(f"{path}: residual memory: tensors memory.actions and memory.residuals are not (M, {rails.n_cables}) and (M, 3)")
     return SupervisedModel(
-        inverse_layers=layers("inverse"),
-        forward_layers=layers("forward"),
-        config=TrainConfig.from_dict(header["config"]),
-        tip_norm=Normaliser.from_dict(header["tip_normalisation"]),
+        inverse_layers=layers("inverse", 3, rails.n_cables),
+        forward_layers=layers("forward", rails.n_cables, 3),
+        config=config,
+        tip_norm=tip_norm,
         rails=rails,
-        frame=header.get("frame", "base"),
-        metadata={**header.get("metadata", {}), "path": str(path), "format_version": header["version"]},
-        memory=(tensors["memory.actions"], tensors["memory.residuals"]) if "memory.actions" in tensors else None,
+        frame=frame,
+        metadata={**metadata, "path": str(path), "format_version": header["version"]},
+        memory=memory,
     )
+
+
+def _net_configs(config: dict, path) -> dict:
+    """The config's two network configs built (and checked) as :class:`NetConfig`."""
+    out = dict(config)
+    for key in ("inverse", "forward"):
+        if key in out:
+            out[key] = build(NetConfig, out[key], path, f"config.{key}")
+    return out
 
 
 def evaluate_offline(model: SupervisedModel | ResidualModel, dataset) -> dict:

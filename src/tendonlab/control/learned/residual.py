@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab.control.base import ControllerError
-from tendonlab.control.learned.checkpoint import RESIDUAL, pack_layers, unpack_layers, write_checkpoint
+from tendonlab.control.learned.checkpoint import RESIDUAL, build, check_layers, header_field, pack_layers, unpack_layers, write_checkpoint
+from tendonlab.control.learned.config import ACTIVATIONS
 from tendonlab.control.learned.mlp import Normaliser, NumpyMLP
 from tendonlab.data import Dataset
 from tendonlab.kinematics.base import InvertibleModel
@@ -108,18 +109,50 @@ class ResidualModel:
 
 def load_residual(path, header: dict, tensors: dict) -> ResidualModel:
     """The residual model of a checkpoint's header and tensors (read by
-    :func:`~tendonlab.control.learned.checkpoint.read_checkpoint`)."""
-    cfg = dict(header["config"])
-    cfg["ridges"] = tuple(cfg.get("ridges", ()))
+    :func:`~tendonlab.control.learned.checkpoint.read_checkpoint`); every field is checked."""
+    cfg = dict(header_field(header, "config", dict, path))
+    if "ridges" in cfg:
+        cfg["ridges"] = tuple(header_field(cfg, "ridges", list, path))
+    config = build(ResidualConfig, cfg, path, "config")
+    rails = build(Rails, header_field(header, "rails", dict, path), path, "rails")
+    try:
+        prior = CalibratedModel.from_dict(header_field(header, "prior", dict, path), where=str(path))
+    except (TypeError, KeyError, ValueError) as exc:
+        raise ControllerError(f"{path}: field 'prior': {exc}") from None
+    layers = unpack_layers(tensors, "correction")
+    if not layers:
+        raise ControllerError(f"{path}: no correction network in the file")
+    check_layers(layers, rails.n_cables, 3, path, "correction network")
+    activation = header_field(header, "activation", str, path, default="tanh")
+    if activation not in ACTIVATIONS:
+        raise ControllerError(f"{path}: field 'activation': {activation!r} is not one of {', '.join(ACTIVATIONS)}")
+    net = NumpyMLP(layers, activation)
     return ResidualModel(
-        CalibratedModel.from_dict(header["prior"], where=str(path)),
-        NumpyMLP(unpack_layers(tensors, "correction"), header.get("activation", "tanh")),
-        Normaliser.from_dict(header["residual_normalisation"]),
-        Rails(**header["rails"]),
-        config=ResidualConfig(**cfg),
-        frame=header.get("frame", "tracker"),
-        metadata={**header.get("metadata", {}), "path": str(path)},
+        prior, net, load_normaliser(header_field(header, "residual_normalisation", dict, path), path, "residual_normalisation"),
+        rails, config=config, frame=load_frame(header, path, "tracker"),
+        metadata={**header_field(header, "metadata", dict, path, default={}), "path": str(path)},
     )
+
+
+def load_normaliser(data: dict, path, what: str) -> Normaliser:
+    """A stored :class:`Normaliser` of 3 finite means and positive standard deviations."""
+    try:
+        norm = Normaliser.from_dict(data)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ControllerError(f"{path}: field {what!r}: {exc!r} is missing or not numbers") from None
+    if norm.mean.shape != (3,) or norm.std.shape != (3,) or not np.isfinite(norm.mean).all() or not (norm.std > 0).all() \
+            or not np.isfinite(norm.std).all():
+        raise ControllerError(f"{path}: field {what!r}: mean {norm.mean.tolist()} and std {norm.std.tolist()} "
+                              "must be 3 finite numbers each, std > 0")
+    return norm
+
+
+def load_frame(header: dict, path, default: str) -> str:
+    """A stored model's frame: ``"base"`` or ``"tracker"`` (``default`` if absent)."""
+    frame = header_field(header, "frame", str, path, default=default)
+    if frame not in ("base", "tracker"):
+        raise ControllerError(f"{path}: field 'frame': {frame!r} is not 'base' or 'tracker'")
+    return frame
 
 
 def _features(X: np.ndarray, A: np.ndarray, c: np.ndarray) -> np.ndarray:

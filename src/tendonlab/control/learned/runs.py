@@ -13,10 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
+from tendonlab.atomic import begin_run, mark_complete, write_text
 from tendonlab.control.learned.config import PRESETS, THESIS_TRAIN_ROWS, TrainConfig
 from tendonlab.control.learned.model import SupervisedModel, evaluate_offline, load_model
 from tendonlab.control.learned.residual import ResidualConfig, train_residual
-from tendonlab.control.learned.training import TrainResult, train_supervised
+from tendonlab.control.learned.training import TrainResult, check_rows, train_supervised
 from tendonlab.control.learned.tuning import best_config, tune
 from tendonlab.data import Dataset
 from tendonlab.plotting import new_figure, save
@@ -78,14 +79,15 @@ def fine_tuning_config(config: TrainConfig, init: SupervisedModel | None) -> tup
 
 def write_run(run_dir, result: TrainResult, *, record: dict, model_path) -> dict:
     """Write the run folder of a training run: ``config.json`` (``record``), ``history.json`` (loss
-    curves), ``metrics.json`` (validation, returned) and ``loss.png``."""
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.json").write_text(json.dumps(record, indent=2) + "\n")
-    (run_dir / "history.json").write_text(json.dumps(result.history) + "\n")
+    curves), ``metrics.json`` (validation, returned) and ``loss.png``, each atomically, then the
+    ``complete`` marker (:mod:`tendonlab.atomic`)."""
+    run_dir = begin_run(run_dir)
+    write_text(run_dir / "config.json", json.dumps(record, indent=2) + "\n")
+    write_text(run_dir / "history.json", json.dumps(result.history) + "\n")
     metrics = {"train_seconds": round(result.seconds, 2), "validation": result.metrics, "model": str(model_path)}
-    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    write_text(run_dir / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     plot_history(result.history, run_dir / "loss.png")
+    mark_complete(run_dir, ["config.json", "history.json", "metrics.json", "loss.png"])
     return metrics
 
 
@@ -137,6 +139,8 @@ def run_supervised(data, out, *, data_format: str | None = None, run_dir=None, p
     dataset = Dataset.load(data, format=data_format)
     config = preset_config(preset, seed=seed, epochs=epochs, val_fraction=val_fraction, refine=refine)
     train_set, val_set, notes = select_rows(dataset, config, rows=rows, thesis=preset == "thesis")
+    check_rows(len(train_set), 0 if val_set is None else len(val_set), validate=config.val_fraction > 0,
+               where=f"{data} ({len(dataset)} rows, validation fraction {config.val_fraction:g})")
     run_dir = Path(run_dir) if run_dir else out.with_suffix(".run")
     if residual:
         if tune_trials or init:
@@ -181,12 +185,13 @@ def _run_residual(data, dataset, train_set, val_set, out: Path, run_dir: Path, n
     model = train_residual(train_set, config)
     model.metadata["dataset_fingerprint"] = dataset.fingerprint()
     model.save(out, overwrite=overwrite)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    begin_run(run_dir)
     metrics = {"train_seconds": model.metadata["train_seconds"], "validation": evaluate_offline(model, val_set) if val_set is not None else {},
                "model": str(out)}
-    (run_dir / "config.json").write_text(json.dumps({
+    write_text(run_dir / "config.json", json.dumps({
         "command": "train supervised --residual", "data": str(data), "rows": len(train_set),
         "config": {**asdict(config), "ridges": list(config.ridges)}, "ridge_chosen": model.metadata["ridge"], "notes": notes,
     }, indent=2) + "\n")
-    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    write_text(run_dir / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    mark_complete(run_dir, ["config.json", "metrics.json"])
     return {**metrics, "run_dir": str(run_dir)}

@@ -19,10 +19,21 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from tendonlab.control.base import ControllerError
-from tendonlab.control.learned.config import NetConfig, TrainConfig
+from tendonlab.control.learned.config import MIN_TRAIN_ROWS, MIN_VALIDATION_ROWS, NetConfig, TrainConfig
 from tendonlab.control.learned.mlp import Normaliser
 from tendonlab.control.learned.model import SupervisedModel, evaluate_offline
+from tendonlab.errors import DatasetError
 from tendonlab.rails import Rails
+
+
+def check_rows(train_rows: int, validation_rows: int, *, validate: bool, where: str = "training") -> None:
+    """Refuse fewer than :data:`MIN_TRAIN_ROWS` training rows, and (``validate``: unless no
+    validation was asked for) fewer than :data:`MIN_VALIDATION_ROWS` validation rows."""
+    if train_rows < MIN_TRAIN_ROWS:
+        raise DatasetError(f"{where}: {train_rows} training rows, at least {MIN_TRAIN_ROWS} are needed")
+    if validate and validation_rows < MIN_VALIDATION_ROWS:
+        raise DatasetError(f"{where}: {validation_rows} validation rows, at least {MIN_VALIDATION_ROWS} needed; use more "
+                           "rows, or a validation fraction of 0 (--val-fraction 0) to train without validation")
 
 
 @dataclass
@@ -125,10 +136,15 @@ def train_supervised(dataset, config: TrainConfig | None = None, *, progress: bo
     torch.set_num_threads(max(1, min(config.threads, os.cpu_count() or 1)))
     torch.manual_seed(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
-    if validation is None and config.val_fraction > 0 and len(dataset) >= 20:
+    if validation is None and config.val_fraction > 0:
+        if len(dataset) < 20:
+            raise DatasetError(f"training: {len(dataset)} rows are too few to split off a validation part "
+                               f"(val_fraction {config.val_fraction:g} needs at least 20 rows here); pass a validation "
+                               "dataset, or set val_fraction=0 to train without one")
         train_set, validation = dataset.split(1.0 - config.val_fraction, seed=config.seed)
     else:
         train_set = dataset
+    check_rows(len(train_set), 0 if validation is None else len(validation), validate=validation is not None or config.val_fraction > 0)
     limit = dataset.rails.max_displacement
     rails = Rails(dataset.n_cables, limit)
     if init is not None:

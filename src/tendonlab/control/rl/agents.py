@@ -30,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from tendonlab._version import __version__
-from tendonlab.control.learned.checkpoint import read_agent, write_agent
+from tendonlab.control.base import ControllerError
+from tendonlab.control.learned.checkpoint import AGENT_FILE, POLICY_FILE, build, header_field, read_agent, write_agent
 from tendonlab.control.rl.mdp import ReachTask
 from tendonlab.control.rl.targets import ReachableTargets
 from tendonlab.kinematics import ConstantCurvature
@@ -277,14 +278,24 @@ class Agent:
         import torch
 
         meta, tensors = read_agent(path)
-        p = dict(meta["preset"])
-        p["net_arch"] = tuple(p["net_arch"])
-        preset = AgentPreset(**p)
+        where = Path(path) / AGENT_FILE
+        p = dict(header_field(meta, "preset", dict, where))
+        p["net_arch"] = tuple(header_field(p, "net_arch", list, f"{where}: preset"))
+        preset = build(AgentPreset, p, where, "preset")
+        try:
+            preset.reach_task()
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ControllerError(f"{where}: field 'preset.task': {exc}") from None
+        summary = header_field(meta, "summary", dict, where, default={})
+        config = header_field(meta, "config", dict, where, default={})
         env = _spaces_env(preset)
         model = build_model(preset, env, seed=0)
-        model.policy.load_state_dict({k: torch.from_numpy(v) for k, v in tensors.items()}, strict=True)
+        try:
+            model.policy.load_state_dict({k: torch.from_numpy(v) for k, v in tensors.items()}, strict=True)
+        except (RuntimeError, TypeError) as exc:
+            raise ControllerError(f"{Path(path) / POLICY_FILE}: the weights do not fit the preset's network ({exc})") from None
         model.policy.set_training_mode(False)
-        return cls(preset, model, summary=meta.get("summary", {}), config=meta.get("config", {}))
+        return cls(preset, model, summary=summary, config=config)
 
 
 def _numpy_layers(model, algo: str) -> list:
