@@ -72,6 +72,21 @@ def test_save_load_round_trip(tmp_path, tiny_sac):
     assert isinstance(ctrl, AgentController) and ctrl.budget == 200
 
 
+def test_a_saved_agent_is_sealed_and_a_tampered_policy_is_a_clear_error(tmp_path, tiny_sac):
+    from safetensors.numpy import save_file
+
+    from tendonlab.control.base import ControllerError
+    from tendonlab.control.learned.checkpoint import read_tensors
+
+    folder = tiny_sac.save(tmp_path / "agent")
+    assert (folder / "complete").exists()
+    _, tensors = read_tensors(folder / "policy.safetensors")
+    name = next(iter(tensors))
+    save_file({**tensors, name: tensors[name] + 1.0}, str(folder / "policy.safetensors"))
+    with pytest.raises(ControllerError, match="SHA-256"):
+        Agent.load(folder)
+
+
 @pytest.mark.parametrize("name", ["goal-sac", "goal-td3", "thesis-dqn"])
 def test_numpy_policy_equals_the_torch_policy(name):
     agent, _ = train_agent(_tiny(name, learning_starts=100), timesteps=300, seed=1, progress=False)
