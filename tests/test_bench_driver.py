@@ -61,7 +61,7 @@ def test_relative_travel_on_the_wire():
     with VirtualBench("cc", speed=None, natnet=False) as bench, BenchRobot(bench.url, **FAST) as robot:
         seen = []
         original = bench.plc.handle
-        bench.plc.handle = lambda msg, now: (seen.append(msg), original(msg, now))[1]
+        bench.plc.handle = lambda msg, now, channel=None: (seen.append(msg), original(msg, now, channel))[1]
         robot.move([3.0, 0.0, 0.0])
         robot.move([1.0, 2.0, 0.0])
         assert [m.fields for m in seen if m.verb == "MOVE"] == [

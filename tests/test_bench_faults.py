@@ -10,7 +10,8 @@ from tendonlab.bench.link import BenchTimeout
 from tendonlab.control.collect import collect
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.robots.bench import BenchRobot
-from tendonlab.virtual.bench import FAULT_KINDS, VirtualBench
+from tendonlab.virtual.bench import VirtualBench
+from tendonlab.virtual.faults import FAULT_KINDS
 
 FAST = dict(ack_timeout=0.1, done_margin=0.15, retries=8, reconnect_timeout=3.0)
 

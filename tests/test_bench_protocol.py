@@ -73,8 +73,18 @@ def test_line_reader_drops_corrupt_and_overlong_lines():
 
 
 # ------------------------------------------------------------------------------ the PLC
+S = "A1B2C3D4"  # the session the tests' PC opened
+
+
+def cmd(seq: int, verb: str, *fields) -> bytes:
+    """A command line of session S."""
+    return P.encode(seq, verb, *fields, session=S)
+
+
 def plc(**kw) -> VirtualPLC:
-    return VirtualPLC(make_robot("cc"), **kw)
+    p = VirtualPLC(make_robot("cc"), **kw)
+    assert [r.verb for r in send(p, cmd(1000, P.OPEN))] == ["OPEN"]
+    return p
 
 
 def send(p: VirtualPLC, line: bytes, now: float = 0.0) -> list[P.Message]:
@@ -83,18 +93,18 @@ def send(p: VirtualPLC, line: bytes, now: float = 0.0) -> list[P.Message]:
 
 def test_move_is_relative_travel_converted_to_steps():
     p = plc(speed=None, steps_per_rev=3200)  # 8 mm / 3200 steps = 2.5 um per step
-    replies = send(p, P.encode(1, P.MOVE, "+2.5000", "+0.0000", "+1.0010"))
+    replies = send(p, cmd(1, P.MOVE, "+2.5000", "+0.0000", "+1.0010"))
     assert [r.verb for r in replies] == ["ACK", "DONE"]
     assert p.steps.tolist() == [1000, 0, 400]  # 1.001 mm -> 400.4 steps -> 400
     assert replies[1].fields == ("+2.5000", "+0.0000", "+1.0000")
-    replies = send(p, P.encode(2, P.MOVE, "-1.0000", "+0.5000", "+0.0000"))
+    replies = send(p, cmd(2, P.MOVE, "-1.0000", "+0.5000", "+0.0000"))
     assert replies[1].fields == ("+1.5000", "+0.5000", "+1.0000")
     np.testing.assert_allclose(p.robot.position, [1.5, 0.5, 1.0])
 
 
 def test_motion_takes_travel_over_speed():
     p = plc(speed=4.0)
-    assert [r.verb for r in send(p, P.encode(1, P.MOVE, "+2.0000", "+1.0000", "+0.0000"), now=10.0)] == ["ACK"]
+    assert [r.verb for r in send(p, cmd(1, P.MOVE, "+2.0000", "+1.0000", "+0.0000"), now=10.0)] == ["ACK"]
     assert p.next_event() == pytest.approx(10.5)  # 2 mm at 4 mm/s
     assert p.poll(10.49) == []
     done = [P.decode(r) for r in p.poll(10.5)]
@@ -103,7 +113,7 @@ def test_motion_takes_travel_over_speed():
 
 def test_a_retry_is_never_executed_twice():
     p = plc(speed=1.0)
-    line = P.encode(5, P.MOVE, "+1.0000", "+0.0000", "+0.0000")
+    line = cmd(5, P.MOVE, "+1.0000", "+0.0000", "+0.0000")
     send(p, line, now=0.0)
     assert [r.verb for r in send(p, line, now=0.5)] == ["ACK"]  # still moving: ACK again
     final = [P.decode(r) for r in p.poll(1.0)]
@@ -115,54 +125,54 @@ def test_a_retry_is_never_executed_twice():
 
 def test_same_number_other_command_is_refused():
     p = plc(speed=None)
-    send(p, P.encode(5, P.MOVE, "+1.0000", "+0.0000", "+0.0000"))
-    (reply,) = send(p, P.encode(5, P.MOVE, "+2.0000", "+0.0000", "+0.0000"))
+    send(p, cmd(5, P.MOVE, "+1.0000", "+0.0000", "+0.0000"))
+    (reply,) = send(p, cmd(5, P.MOVE, "+2.0000", "+0.0000", "+0.0000"))
     assert (reply.verb, reply.fields[0]) == ("ERR", "SEQ")
     assert p.steps.tolist() == [400, 0, 0]
 
 
 def test_busy_range_unknown_malformed():
     p = plc(speed=1.0)
-    send(p, P.encode(1, P.MOVE, "+1.0000", "+0.0000", "+0.0000"))
-    (busy,) = send(p, P.encode(2, P.HOME), now=0.1)
+    send(p, cmd(1, P.MOVE, "+1.0000", "+0.0000", "+0.0000"))
+    (busy,) = send(p, cmd(2, P.HOME), now=0.1)
     assert busy.fields[:2] == ("BUSY", "1")
     p.poll(5.0)
-    (rng,) = send(p, P.encode(3, P.MOVE, "+9.5000", "+0.0000", "+0.0000"))
+    (rng,) = send(p, cmd(3, P.MOVE, "+9.5000", "+0.0000", "+0.0000"))
     assert rng.fields == ("RANGE", "1", "+10.5000", "10")
-    assert [r.fields[0] for r in send(p, P.encode(4, "JUMP"))] == ["UNKNOWN"]
-    assert [r.fields[0] for r in send(p, P.encode(5, P.MOVE, "1.0", "+0", "+0"))] == ["MALFORMED"]
-    (short,) = send(p, P.encode(6, P.MOVE, "+1.0000"))
+    assert [r.fields[0] for r in send(p, cmd(4, "JUMP"))] == ["UNKNOWN"]
+    assert [r.fields[0] for r in send(p, cmd(5, P.MOVE, "1.0", "+0", "+0"))] == ["MALFORMED"]
+    (short,) = send(p, cmd(6, P.MOVE, "+1.0000"))
     assert short.fields == ("MALFORMED", "MOVE needs 3 travels; got 1")  # no ',' inside a field
     assert p.steps.tolist() == [400, 0, 0]  # none of them moved anything
 
 
 def test_limit_switch_stops_all_motors_and_faults_until_home():
     p = plc(speed=None, switch_mm=6.0)
-    replies = send(p, P.encode(1, P.MOVE, "+8.0000", "+4.0000", "+0.0000"))
+    replies = send(p, cmd(1, P.MOVE, "+8.0000", "+4.0000", "+0.0000"))
     assert [r.verb for r in replies] == ["ACK", "ERR"]
     assert replies[1].fields == ("LIMIT", "1", "+6.0000")
     assert p.state == "FAULT"
     np.testing.assert_allclose(p.position_mm, [6.0, 4.0, 0.0])  # motor 2 arrived before the trip
-    (fault,) = send(p, P.encode(2, P.MOVE, "-1.0000", "+0.0000", "+0.0000"))
+    (fault,) = send(p, cmd(2, P.MOVE, "-1.0000", "+0.0000", "+0.0000"))
     assert fault.fields[0] == "FAULT"
-    (stat,) = send(p, P.encode(3, P.STATUS))  # a refused command does not become the last one
+    (stat,) = send(p, cmd(3, P.STATUS))  # a refused command does not become the last one
     assert stat.fields[:2] == ("FAULT", "1") and stat.fields[-1] == "100"
-    replies = send(p, P.encode(4, P.HOME))
+    replies = send(p, cmd(4, P.HOME))
     assert replies[1].verb == "DONE" and p.state == "IDLE"
     assert p.steps.tolist() == [0, 0, 0]
 
 
 def test_identify_and_status():
     p = plc(speed=None)
-    (ident,) = send(p, P.encode(1, P.ID))
+    (ident,) = send(p, cmd(1, P.ID))
     assert ident.fields == (VirtualPLC.name, P.PROTOCOL_VERSION, "3", "8", "3200", "10", "instant")
-    (stat,) = send(p, P.encode(2, P.STATUS))
+    (stat,) = send(p, cmd(2, P.STATUS))
     assert stat.fields == ("IDLE", "0", "+0.0000", "+0.0000", "+0.0000", "000")
 
 
 def test_released_runner_leaves_the_cable_slack():
     p = plc(speed=None)
-    send(p, P.encode(1, P.MOVE, "-2.0000", "+3.0000", "+0.0000"))
+    send(p, cmd(1, P.MOVE, "-2.0000", "+3.0000", "+0.0000"))
     np.testing.assert_allclose(p.position_mm, [-2.0, 3.0, 0.0])
     np.testing.assert_allclose(p.robot.position, [0.0, 3.0, 0.0])
 
@@ -175,8 +185,8 @@ def test_the_protocol_documents_examples_are_what_the_plc_does():
     doc = (Path(__file__).resolve().parents[1] / "docs" / "bench-protocol.md").read_text()
     section = doc[doc.index("## 7. Example sessions") : doc.index("## 8.")]
     blocks = re.findall(r"```\n(.*?)```", section, flags=re.S)
-    assert len(blocks) == 3
-    for block, switch in zip(blocks, (None, 6.0, None)):
+    assert len(blocks) == 4
+    for block, switch in zip(blocks, (None, 6.0, None, None)):
         p = VirtualPLC(make_robot("cc"), speed=5.0, switch_mm=switch)
         now, produced, documented = 0.0, [], []
         for line in block.splitlines():
@@ -184,14 +194,15 @@ def test_the_protocol_documents_examples_are_what_the_plc_does():
             text = rest.strip().split("  ")[0]
             if who == "PLC":
                 documented.append(text)
-            elif who == "PC":
+            elif who in ("PC", "PC2"):
                 P.decode(text)  # every documented command is a valid line
                 if "flipped" in rest:
                     produced.append(p.bad_line("checksum").decode().strip())
                     continue
-                produced += [r.decode().strip() for r in p.handle(P.decode(text), now)]
+                channel = who  # each program on its own connection
+                produced += [r.decode().strip() for r in p.handle(P.decode(text), now, channel)]
                 now += 10.0  # let any motion end
-                produced += [r.decode().strip() for r in p.poll(now)]
+                produced += [r.decode().strip() for r in p.poll(now, channel)]
         it = iter(produced)
         assert all(any(d == q for q in it) for d in documented), (documented, produced)
         assert len(produced) - len(documented) <= 1  # at most the line the session says is lost

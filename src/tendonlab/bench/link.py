@@ -2,7 +2,9 @@
 sends checksummed commands with sequence numbers and waits for ``ACK`` and ``DONE``.
 
 It retries safely: a retry resends the *same* line with the *same* sequence number, which the PLC
-never executes twice; a lost connection is reopened and the line resent. Whatever cannot be
+never executes twice; a lost connection is reopened, the session resumed and the line resent.
+Every line carries the link's session token; a reply counts only if it carries the token and the
+number of the command it answers. Whatever cannot be
 recovered ends in a :class:`BenchError` naming the command, the motor and what the PLC said.
 Protocol: ``docs/bench-protocol.md``. The robot that uses the link is
 :class:`tendonlab.robots.bench.BenchRobot`.
@@ -11,6 +13,7 @@ Protocol: ``docs/bench-protocol.md``. The robot that uses the link is
 from __future__ import annotations
 
 import logging
+import secrets
 import time
 from dataclasses import dataclass, field
 
@@ -52,7 +55,7 @@ class LinkStats:
     resends: int = 0  # same line sent again (timeout, PLC saw a bad checksum, busy)
     timeouts: int = 0
     reconnects: int = 0
-    stale_replies: int = 0  # valid lines for another sequence number (late or wrong)
+    stale_replies: int = 0  # valid lines for another sequence number or session (late or wrong)
     unknown_replies: int = 0  # valid lines with our number but a verb we did not expect
     busy: int = 0
     bad_lines: int = 0  # dropped by the line reader (checksum, framing)
@@ -85,7 +88,11 @@ class PLCLink:
     reply is awaited for ``1.5 * expected_duration + done_margin``; each retry stretches both
     waits by ``backoff`` (default 1.5) so that a stalled PLC gets time to recover. ``retries``: how many times
     one command's line is resent before :class:`BenchTimeout`; ``busy_timeout``: how long a
-    ``BUSY`` PLC (finishing an earlier motion) is waited for.
+    ``BUSY`` PLC (finishing an earlier motion) is waited for; ``session_wait``: how long an
+    ``OPEN`` refused because another session holds the PLC is retried (a crashed program's
+    connection may still be closing) before :class:`PLCError` names the holder.
+
+    ``session``: the token this link puts in every line (default 8 random hex digits).
     """
 
     def __init__(
@@ -99,6 +106,8 @@ class PLCLink:
         busy_timeout: float = 30.0,
         reconnect_timeout: float = 5.0,
         backoff: float = 1.5,
+        session_wait: float = 1.0,
+        session: str | None = None,
     ) -> None:
         for name, value in (("ack_timeout", ack_timeout), ("done_margin", done_margin), ("busy_timeout", busy_timeout)):
             if not value > 0:
@@ -113,6 +122,14 @@ class PLCLink:
         if not backoff >= 1.0:
             raise ValueError(f"backoff must be >= 1 (the factor by which each retry waits longer), got {backoff}")
         self.backoff = float(backoff)
+        if not session_wait >= 0:
+            raise ValueError(f"session_wait must be >= 0 s, got {session_wait}")
+        self.session_wait = float(session_wait)
+        self.session = session or secrets.token_hex(4).upper()
+        if not P.SESSION_RE.fullmatch(self.session):
+            raise ValueError(f"session {self.session!r}: must be 1 to 16 ASCII letters or digits")
+        self.session_open = False  # OPEN answered: resumed after every reconnect
+        self._reopening = False
         self._port = None
         self._timeout: float | None = None
         self._reader = P.LineReader()
@@ -165,7 +182,7 @@ class PLCLink:
         while True:
             try:
                 self._open_port()
-                return
+                break
             except (serial.SerialException, OSError) as exc:
                 if time.monotonic() > deadline:
                     raise BenchError(
@@ -173,6 +190,37 @@ class PLCLink:
                         f"{self.reconnect_timeout:g} s: {exc}"
                     ) from exc
                 time.sleep(0.1)
+        if self.session_open and not self._reopening:
+            # The PLC released the session when the connection closed: resume it first.
+            self._reopening = True
+            try:
+                self.open_session()
+            finally:
+                self._reopening = False
+
+    def open_session(self) -> None:
+        """Take control of the PLC (``OPEN`` with this link's token). Another program's session
+        is waited out for ``session_wait`` s, then refused: :class:`PLCError` naming its holder."""
+        deadline = time.monotonic() + self.session_wait
+        while True:
+            try:
+                self.command(P.OPEN, describe=f"session {self.session}")
+                self.session_open = True
+                return
+            except PLCError as exc:
+                if exc.code != P.E_SESSION or time.monotonic() >= deadline:
+                    raise
+                time.sleep(0.05)
+
+    def close_session(self) -> None:
+        """Give control back (``CLOSE``); never raises: a link that died released it anyway."""
+        if not self.session_open or self._port is None:
+            return
+        self.session_open = False
+        try:
+            self.command(P.CLOSE, describe=f"session {self.session}")
+        except BenchError as exc:
+            log.info("%s: closing session %s: %s", self.url, self.session, exc)
 
     def _set_timeout(self, value: float) -> None:
         if value != self._timeout:
@@ -214,10 +262,10 @@ class PLCLink:
             raise BenchError(f"bench PLC at {self.url}: not connected (use the robot as a context manager)")
         self.seq = P.next_seq(self.seq)
         seq = self.seq
-        line = P.encode(seq, verb, *fields)
+        line = P.encode(seq, verb, *fields, session=self.session)
         what = f"{verb} seq {seq}" + (f" ({describe})" if describe else "")
         self.stats.commands += 1
-        final_verb = verb if verb == P.ID else (P.STAT if verb == P.STATUS else P.DONE)
+        final_verb = verb if verb in (P.ID, P.OPEN, P.CLOSE) else (P.STAT if verb == P.STATUS else P.DONE)
         tries = 0
         busy_deadline = None
         last_problem = "no reply"
@@ -272,7 +320,7 @@ class PLCLink:
             left = deadline - time.monotonic()
             messages = self._read_messages(max(left, 0.0))
             for k, msg in enumerate(messages):
-                if msg.seq != seq:
+                if msg.seq != seq or msg.session != self.session:
                     if msg.seq == 0 and msg.verb == P.ERR and msg.fields[:1] in ((P.E_CHECKSUM,), (P.E_MALFORMED,)):
                         # The PLC dropped a garbled line: maybe ours. Resend (it is idempotent).
                         self._pending = messages[k + 1 :]
@@ -336,6 +384,17 @@ def plc_error(url: str, what: str, reply: P.Message) -> PLCError:
         text = f"motor {f[1] if len(f) > 1 else '?'}: target {f[2] if len(f) > 2 else '?'} mm is outside the PLC's range +-{f[3] if len(f) > 3 else '?'} mm"
     elif code == P.E_FAULT:
         text = "the PLC is in FAULT (a limit switch tripped earlier); send the robot home"
+    elif code == P.E_SESSION:
+        holder = f[1] if len(f) > 1 else "?"
+        text = (
+            f"another program controls this bench (session {holder}); stop it first"
+            if holder != "-" else "this program's session is not open on the PLC (was it restarted?)"
+        )
+    elif code == P.E_OLD:
+        text = (
+            f"the sequence number lies behind the PLC's last accepted one ({f[1] if len(f) > 1 else '?'}): "
+            "an old command, not executed"
+        )
     elif code == P.E_SEQ:
         text = f"the PLC already executed a different command with this sequence number (its last: {f[1] if len(f) > 1 else '?'})"
     elif code == P.E_UNKNOWN:

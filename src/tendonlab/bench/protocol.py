@@ -1,11 +1,11 @@
 """The PC <-> PLC line protocol of the test bench (specified in ``docs/bench-protocol.md``).
 
 Every message is one ASCII line ``$BODY*CK\\n``: ``BODY`` is comma-separated fields, the first
-is the sequence number, the second the verb; ``CK`` is the XOR of the bytes of ``BODY`` as two
+is the address ``[SESSION:]SEQ`` (the session token and the sequence number), the second the verb; ``CK`` is the XOR of the bytes of ``BODY`` as two
 upper-case hex digits (as in NMEA 0183). The ``$`` start byte and the checksum let either side
 resynchronise after garbage or a truncated line: bytes before a ``$`` are dropped, a ``$``
-inside a line restarts it, a line with a wrong checksum or longer than :data:`MAX_LINE` bytes is
-dropped.
+inside a line restarts it, a line with a wrong checksum, a byte that is not printable ASCII or
+longer than :data:`MAX_LINE` bytes is dropped.
 
 This module is pure (no I/O): encoding, decoding and the :class:`LineReader` that cuts a byte
 stream into checked lines, used by both the driver and the virtual PLC.
@@ -13,22 +13,28 @@ stream into checked lines, used by both the driver and the virtual PLC.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
-PROTOCOL_VERSION = "1.0"
+PROTOCOL_VERSION = "1.1"
 #: Longest line either side accepts, ``$`` to ``\n`` inclusive; longer ones are garbage.
 MAX_LINE = 120
 #: Sequence numbers run 1..SEQ_MAX and wrap to 1; 0 marks a reply to a line whose number was unreadable.
 SEQ_MAX = 65535
+#: A MOVE/HOME is accepted only if its number lies 1..SEQ_WINDOW ahead of the last accepted one
+#: (modulo :data:`SEQ_MAX`); a number behind it is an old (replayed, delayed) command: ``ERR,OLD``.
+SEQ_WINDOW = SEQ_MAX // 2
+#: A session token: 1 to 16 ASCII letters or digits (the driver draws 8 random hex digits).
+SESSION_RE = re.compile(r"[0-9A-Za-z]{1,16}")
 #: Decimal places of a travel or position field (0.1 micrometre: finer than any motor step).
 DECIMALS = 4
 
-# PC -> PLC verbs
-ID, STATUS, MOVE, HOME = "ID", "STATUS", "MOVE", "HOME"
-COMMANDS = (ID, STATUS, MOVE, HOME)
+# PC -> PLC verbs (OPEN and CLOSE are answered with the same verb)
+ID, STATUS, MOVE, HOME, OPEN, CLOSE = "ID", "STATUS", "MOVE", "HOME", "OPEN", "CLOSE"
+COMMANDS = (ID, STATUS, MOVE, HOME, OPEN, CLOSE)
 # PLC -> PC verbs
 ACK, DONE, ERR, STAT = "ACK", "DONE", "ERR", "STAT"
-REPLIES = (ACK, DONE, ERR, STAT, ID)
+REPLIES = (ACK, DONE, ERR, STAT, ID, OPEN, CLOSE)
 # ERR codes
 E_CHECKSUM = "CHECKSUM"  # the line's checksum was wrong (sequence number 0: it cannot be trusted)
 E_MALFORMED = "MALFORMED"  # fields missing, not numbers, wrong count, travel without sign
@@ -38,7 +44,9 @@ E_LIMIT = "LIMIT"  # LIMIT,motor,position: a limit switch stopped motor m; the P
 E_BUSY = "BUSY"  # another command is executing; nothing was done
 E_FAULT = "FAULT"  # the PLC is in FAULT after a limit switch; only HOME is accepted
 E_SEQ = "SEQ"  # same sequence number as the last command but a different command
-ERROR_CODES = (E_CHECKSUM, E_MALFORMED, E_UNKNOWN, E_RANGE, E_LIMIT, E_BUSY, E_FAULT, E_SEQ)
+E_OLD = "OLD"  # OLD,last: the sequence number lies behind the last accepted one; nothing was done
+E_SESSION = "SESSION"  # SESSION,holder: another session controls the PLC (holder "-": none is open)
+ERROR_CODES = (E_CHECKSUM, E_MALFORMED, E_UNKNOWN, E_RANGE, E_LIMIT, E_BUSY, E_FAULT, E_SEQ, E_OLD, E_SESSION)
 
 
 class ProtocolError(ValueError):
@@ -46,16 +54,24 @@ class ProtocolError(ValueError):
 
 
 def checksum(body: str) -> str:
-    """The XOR of the body's bytes as two upper-case hex digits (NMEA style)."""
+    """The XOR of the body's bytes as two upper-case hex digits (NMEA style); :class:`ProtocolError`
+    if the body is not ASCII."""
+    try:
+        data = body.encode("ascii")
+    except UnicodeEncodeError as exc:
+        raise ProtocolError(f"body {body[:40]!r}: character {exc.object[exc.start]!r} at column {exc.start + 1} is not ASCII") from None
     value = 0
-    for byte in body.encode("ascii"):
+    for byte in data:
         value ^= byte
     return f"{value:02X}"
 
 
-def encode(seq: int, verb: str, *fields) -> bytes:
-    """``$seq,verb,fields...*CK\\n`` as bytes."""
-    body = ",".join([str(int(seq)), verb, *map(str, fields)])
+def encode(seq: int, verb: str, *fields, session: str = "") -> bytes:
+    """``$[session:]seq,verb,fields...*CK\\n`` as bytes (``session`` empty: no session)."""
+    if session and not SESSION_RE.fullmatch(session):
+        raise ProtocolError(f"session token {session!r}: must be 1 to 16 ASCII letters or digits")
+    address = f"{session}:{int(seq)}" if session else str(int(seq))
+    body = ",".join([address, verb, *map(str, fields)])
     return f"${body}*{checksum(body)}\n".encode("ascii")
 
 
@@ -80,21 +96,31 @@ def parse_mm(field: str, what: str) -> float:
 
 @dataclass(frozen=True)
 class Message:
-    """A decoded line: ``seq`` (0 if unreadable), ``verb`` and the remaining ``fields``."""
+    """A decoded line: ``seq`` (0 if unreadable), ``verb``, the remaining ``fields`` and the
+    ``session`` token of its address (empty: none)."""
 
     seq: int
     verb: str
     fields: tuple[str, ...]
     raw: str  # the body, as received (for error messages)
+    session: str = ""
 
     def __str__(self) -> str:
         return f"${self.raw}"
 
 
 def decode(line: bytes | str) -> Message:
-    """Check and split one line (with or without the trailing newline)."""
-    text = line.decode("ascii", "replace") if isinstance(line, bytes) else line
+    """Check and split one line (with or without the trailing newline).
+
+    Any byte that is not printable ASCII (0x20..0x7E) makes the line corrupt: :class:`ProtocolError`.
+    """
+    text = line.decode("latin-1") if isinstance(line, bytes) else line
     text = text.rstrip("\r\n")
+    for column, char in enumerate(text, 1):
+        if not " " <= char <= "~":
+            raise ProtocolError(
+                f"line {text[:40]!r}: byte 0x{ord(char):02X} at column {column} is not printable ASCII (corrupt line)"
+            )
     if not text.startswith("$"):
         raise ProtocolError(f"line {text[:40]!r} does not start with '$'")
     body, star, ck = text[1:].rpartition("*")
@@ -105,18 +131,28 @@ def decode(line: bytes | str) -> Message:
     parts = body.split(",")
     if len(parts) < 2:
         raise ProtocolError(f"line {text[:40]!r}: needs a sequence number and a verb")
-    try:
-        seq = int(parts[0])
-    except ValueError:
-        raise ProtocolError(f"line {text[:40]!r}: sequence number {parts[0]!r} is not an integer") from None
+    session, colon, number = parts[0].rpartition(":")
+    if colon and not SESSION_RE.fullmatch(session):
+        raise ProtocolError(f"line {text[:40]!r}: session token {session!r} is not 1 to 16 letters or digits")
+    if not number.isdigit():
+        raise ProtocolError(f"line {text[:40]!r}: sequence number {number!r} is not an integer")
+    seq = int(number)
     if not 0 <= seq <= SEQ_MAX:
         raise ProtocolError(f"line {text[:40]!r}: sequence number {seq} outside 0..{SEQ_MAX}")
-    return Message(seq, parts[1], tuple(parts[2:]), body)
+    return Message(seq, parts[1], tuple(parts[2:]), body, session)
 
 
 def next_seq(seq: int) -> int:
     """The sequence number after ``seq`` (1 after :data:`SEQ_MAX`; 0 is reserved)."""
     return 1 if seq >= SEQ_MAX else seq + 1
+
+
+def seq_ahead(last: int, seq: int) -> int:
+    """How many numbers ``seq`` lies ahead of ``last`` on the wrapping 1..SEQ_MAX circle (0: equal).
+
+    A new MOVE/HOME must be 1..:data:`SEQ_WINDOW` ahead; more means it is behind (an old one).
+    """
+    return (seq - last) % SEQ_MAX
 
 
 class LineReader:

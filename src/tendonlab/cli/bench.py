@@ -8,7 +8,8 @@ import sys
 
 from tendonlab.cli._common import add_robot_options, print_json, robot_from_args
 from tendonlab.robots.bench import BenchRobot
-from tendonlab.virtual.bench import FAULT_KINDS, VirtualBench
+from tendonlab.virtual.bench import VirtualBench
+from tendonlab.virtual.faults import FAULT_KINDS
 from tendonlab.virtual.serve import serve
 
 
@@ -22,6 +23,21 @@ def _speed(text: str):
     if not value > 0:
         raise argparse.ArgumentTypeError(f"--speed: must be > 0 mm/s, got {value}")
     return value
+
+
+def _port(option: str):
+    """An argparse type: a TCP port number 0..65535 (0: a free one), named ``option`` in errors."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option}: {text!r} is not a port number") from None
+        if not 0 <= value <= 65535:
+            raise argparse.ArgumentTypeError(f"{option}: {value} is outside the TCP port range 0..65535 (0: a free one)")
+        return value
+
+    return parse
 
 
 def register(sub) -> None:
@@ -42,7 +58,7 @@ def register(sub) -> None:
     )
     where = s.add_mutually_exclusive_group()
     where.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (its path is printed)")
-    where.add_argument("--port", type=int, default=0, help="TCP port on HOST (default 0: a free one, printed)")
+    where.add_argument("--port", type=_port("--port"), default=0, help="TCP port on HOST (default 0: a free one, printed)")
     s.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     s.add_argument("--robot", default="sim:structure1", metavar="SPEC", help="simulated robot behind the PLC (default sim:structure1)")
     s.add_argument("--seed", type=int, default=0, help="seed of the robot, the faults and the tracker noise (default 0)")
@@ -55,7 +71,7 @@ def register(sub) -> None:
     s.add_argument("--disconnect", type=float, default=0.5, help="seconds a 'disconnect' fault unplugs a pty (default 0.5)")
     s.add_argument("--switch-at", type=float, default=None, help="limit switches at +-MM from home (default: just beyond the range)")
     s.add_argument("--range", type=float, default=None, help="travel the PLC accepts, +-MM (default: the robot's rail)")
-    s.add_argument("--natnet-port", type=int, default=1510, help="NatNet command port (default 1510, as Motive; 0: a free one)")
+    s.add_argument("--natnet-port", type=_port("--natnet-port"), default=1510, help="NatNet command port (default 1510, as Motive; 0: a free one)")
     s.add_argument("--no-natnet", action="store_true", help="do not stream NatNet frames")
     s.add_argument("--frame-rate", type=float, default=240.0, help="NatNet frames per second (default 240)")
     s.add_argument("--dropout", type=float, default=0.0, help="probability a marker is occluded in a frame (default 0)")

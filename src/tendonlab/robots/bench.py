@@ -5,7 +5,8 @@
 positions the PLC last reported, sends ``MOVE`` and waits for ``ACK`` and ``DONE`` (protocol:
 ``docs/bench-protocol.md``). The link (:class:`PLCLink`) retries safely: a retry resends the
 *same* line with the *same* sequence number, which the PLC never executes twice; a lost
-connection is reopened and the line resent. Whatever cannot be recovered ends in a
+connection is reopened, the PLC session resumed and the line resent. The robot holds the PLC's
+one controlling session from ``connect`` to ``close``: a second program is refused. Whatever cannot be recovered ends in a
 :class:`BenchError` naming the command, the motor and what the PLC said. Every ``DONE`` carries
 the PLC's runner positions, which must equal the command (to half a motor step), so a row is
 never recorded for a pose the robot is not in.
@@ -62,10 +63,17 @@ class BenchRobot(Robot):
         self.link.open()
         try:
             ident = self.link.identify()
-            if ident.protocol.split(".")[0] != P.PROTOCOL_VERSION.split(".")[0]:
+            major, _, minor = ident.protocol.partition(".")
+            mine, _, my_minor = P.PROTOCOL_VERSION.partition(".")
+            if major != mine:
                 raise BenchError(
                     f"bench PLC at {self.url}: speaks protocol {ident.protocol}, this driver {P.PROTOCOL_VERSION} "
                     "(docs/bench-protocol.md); refusing to drive it"
+                )
+            if not minor.isdigit() or int(minor) < int(my_minor):
+                raise BenchError(
+                    f"bench PLC at {self.url}: speaks protocol {ident.protocol}, without sessions (needs "
+                    f"{P.PROTOCOL_VERSION}: a second program could interleave its commands); refusing to drive it"
                 )
             if ident.motors != self.rails.n_cables:
                 raise BenchError(f"bench PLC at {self.url}: has {ident.motors} motors, this robot has {self.rails.n_cables} cables")
@@ -77,6 +85,7 @@ class BenchRobot(Robot):
             self.identity = ident
             # Half a motor step, plus the 4-decimal rounding of the reply.
             self._tolerance = ident.mm_per_rev / ident.steps_per_rev / 2 + 1.5 * 10 ** -P.DECIMALS
+            self.link.open_session()  # one program at a time: refused if another holds the PLC
             status = self.link.status()
             # Continue numbering after the PLC's last command: after a PC crash and restart, a
             # fresh number can never be mistaken for a retry of the command before the crash.
@@ -91,10 +100,11 @@ class BenchRobot(Robot):
             raise
 
     def close(self) -> None:
-        """Close the tracker and the link."""
+        """Close the tracker, give the PLC's session back and close the link."""
         if self.tracker is not None:
             self.tracker.close()
             self.tracker = None
+        self.link.close_session()
         self.link.close()
 
     # -------------------------------------------------------------------------- motion

@@ -1,8 +1,8 @@
 """The virtual bench: a PLC and a Motive NatNet stream played by a simulated robot.
 
 * :mod:`tendonlab.virtual.plc`: the PLC's logic (the virtual bench's firmware);
-* :mod:`tendonlab.virtual.bench`: :class:`~tendonlab.virtual.bench.VirtualBench` on a pty or TCP,
-  with fault injection;
+* :mod:`tendonlab.virtual.bench`: :class:`~tendonlab.virtual.bench.VirtualBench` on a pty or TCP;
+* :mod:`tendonlab.virtual.faults`: the fault injector on its link (``FAULT_KINDS``);
 * :mod:`tendonlab.virtual.serve`: :func:`~tendonlab.virtual.serve.serve`, a bench served until
   stopped (``tendonlab bench serve``);
 * :mod:`tendonlab.virtual.natnet_server`: the NatNet stream of the simulated robot.

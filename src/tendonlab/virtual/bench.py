@@ -9,31 +9,23 @@ Start it in-process (tests, benchmarks)::
 
 or from the CLI: ``tendonlab bench serve --port 5020 --speed instant``.
 
-Faults (each PLC reply line is hit with probability ``fault_rate``, the kind drawn uniformly
-from ``faults``):
+Faults on the link (:mod:`tendonlab.virtual.faults`): each PLC reply line is hit with
+probability ``fault_rate``, the kind drawn from ``faults``; ``noise_in`` hits what the PC sends.
 
-* ``garbage``: random bytes before the line;      * ``corrupt``: one byte of the line flipped;
-* ``truncate``: only the first part of the line;   * ``lost``: the line is not sent;
-* ``wrongseq``: the line with another sequence number (valid checksum);
-* ``unknown``: a valid line with an unknown verb instead of the reply;
-* ``stall``: the PLC freezes ``stall_s`` s before sending (and everything after waits);
-* ``disconnect``: TCP: the connection is closed instead of sending; pty: the PLC goes deaf
-  (drops input and output) for ``disconnect_s`` s, an unplugged cable;
-* ``noise_in``: line noise on the PC -> PLC wire: one byte of a received chunk flipped, so the
-  PLC drops the command and answers ``$0,ERR,CHECKSUM`` (drawn per received chunk with
-  probability ``fault_rate``, independently of the reply faults).
+Over TCP every connection is served at once, each a channel of the PLC: the PLC itself refuses
+a second program's commands (sessions), and a closed connection releases its session.
 """
 
 from __future__ import annotations
 
 import contextlib
 import errno
+import itertools
 import os
 import select
 import socket
 import threading
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -41,95 +33,10 @@ from tendonlab.bench import protocol as P
 from tendonlab.errors import SpecError
 from tendonlab.robots import make_robot
 from tendonlab.robots.simulated import SimulatedRobot
+from tendonlab.virtual.faults import FAULT_KINDS, REPLY_FAULTS, Disconnect, FaultStats, FaultyLink
 from tendonlab.virtual.natnet_server import NatNetServer
 from tendonlab.virtual.plc import VirtualPLC
 from tendonlab.virtual.tracker import SimulatedTracker
-
-FAULT_KINDS = ("garbage", "corrupt", "truncate", "lost", "wrongseq", "unknown", "stall", "disconnect", "noise_in")
-#: Kinds that hit the PLC's replies (drawn per reply line); ``noise_in`` hits what the PC sends.
-REPLY_FAULTS = FAULT_KINDS[:-1]
-
-
-@dataclass
-class FaultStats:
-    """Counts of the reply lines, the faults injected (kind -> count) and the PC's connections."""
-
-    replies: int = 0  # reply lines the PLC produced
-    injected: dict = field(default_factory=dict)  # kind -> count
-    connections: int = 0
-
-    @property
-    def faults(self) -> int:
-        """Faults injected, all kinds together."""
-        return sum(self.injected.values())
-
-
-class _Disconnect(Exception):
-    """Raised inside a connection loop to drop the connection (fault ``disconnect`` on TCP)."""
-
-
-class _Link:
-    """Writes the PLC's replies to one connection, through the fault injector."""
-
-    def __init__(self, bench: "VirtualBench", write, can_disconnect: bool) -> None:
-        self.bench = bench
-        self._write = write
-        self.can_disconnect = can_disconnect
-        self.frozen_until = 0.0  # a stall: the PLC neither reads nor writes until then
-        self.held: list[bytes] = []  # the lines it sends when the stall ends
-        self.deaf_until = 0.0  # an unplugged cable (pty): input and output are lost until then
-
-    def send(self, line: bytes, now: float) -> None:
-        bench = self.bench
-        bench.fault_stats.replies += 1
-        if now < self.deaf_until:
-            return
-        if now < self.frozen_until:
-            self.held.append(line)
-            return
-        kind = bench._draw_fault()
-        if kind == "stall":
-            self.frozen_until = now + bench.stall_s
-            self.held.append(line)
-            return
-        out = line if kind is None else self._faulted(kind, line, now)
-        if out:
-            self._write(out)
-
-    def thaw(self, now: float) -> None:
-        """End a stall that is over: send what was held, in order."""
-        if self.held and now >= self.frozen_until:
-            held, self.held = self.held, []
-            for line in held:
-                if now >= self.deaf_until:
-                    self._write(line)
-
-    def _faulted(self, kind: str, line: bytes, now: float) -> bytes:
-        rng = self.bench._fault_rng
-        if kind == "garbage":
-            noise = rng.integers(0, 256, int(rng.integers(1, 24)), dtype=np.uint8).tobytes()
-            return noise + line
-        if kind == "corrupt":
-            data = bytearray(line)
-            i = int(rng.integers(1, len(data) - 1))
-            data[i] = data[i] ^ (1 << int(rng.integers(0, 7))) or 0x3F
-            return bytes(data)
-        if kind == "truncate":
-            return line[: int(rng.integers(1, len(line) - 1))]
-        if kind == "lost":
-            return b""
-        if kind in ("wrongseq", "unknown"):
-            msg = P.decode(line)
-            if kind == "unknown":
-                return P.encode(msg.seq, "WHAT", "?")
-            other = msg.seq - 1 if msg.seq > 1 else msg.seq + 1
-            return P.encode(other, msg.verb, *msg.fields)
-        if kind == "disconnect":
-            if self.can_disconnect:
-                raise _Disconnect()
-            self.deaf_until = now + self.bench.disconnect_s
-            return b""
-        raise AssertionError(kind)
 
 
 class VirtualBench:
@@ -162,6 +69,9 @@ class VirtualBench:
     ) -> None:
         if transport not in ("tcp", "pty"):
             raise ValueError(f"transport must be 'tcp' or 'pty', got {transport!r}")
+        for name, value in (("port", port), ("natnet_port", natnet_port)):
+            if int(value) != value or not 0 <= value <= 65535:
+                raise ValueError(f"{name} {value}: outside the TCP port range 0..65535 (0: a free one)")
         if not 0.0 <= fault_rate <= 0.5:
             raise ValueError(f"fault_rate must be a probability in [0, 0.5], got {fault_rate}")
         faults = tuple(faults)
@@ -188,7 +98,8 @@ class VirtualBench:
         self.bad_lines = 0  # command lines from the PC dropped for framing/checksum
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
-        self._current: tuple | None = None  # (socket, thread) of the TCP peer being served
+        self._connections: set[socket.socket] = set()  # the TCP peers being served
+        self._channels = itertools.count(1)
         self._listener: socket.socket | None = None
         self._pty: tuple[int, int] | None = None
         self.url: str | None = None
@@ -220,7 +131,7 @@ class VirtualBench:
         i = int(self._fault_rng.integers(len(corrupted)))
         if corrupted[i] in (0x24, 0x0A):  # keep the framing bytes: noise inside the line
             i = max(0, min(len(corrupted) - 2, i - 1))
-        corrupted[i] ^= 0x01 << int(self._fault_rng.integers(0, 7))
+        corrupted[i] ^= 0x01 << int(self._fault_rng.integers(0, 8))
         return bytes(corrupted)
 
     # ------------------------------------------------------------------------- lifecycle
@@ -275,8 +186,8 @@ class VirtualBench:
         self._stop.set()
         for t in self._threads:
             t.join(timeout=3.0)
-        if self._current is not None:
-            _close(self._current[0])
+        for conn in list(self._connections):
+            _close(conn)
         if self._listener is not None:
             self._listener.close()
         if self._pty is not None:
@@ -321,18 +232,16 @@ class VirtualBench:
             try:
                 conn, _ = self._listener.accept()
             except (socket.timeout, TimeoutError):
-                if self._current is None or not self._current[1].is_alive():
+                if not self._connections:
                     self.plc.poll(time.monotonic())  # motions end with nobody listening; the reply is lost
                 continue
             except OSError:
                 return
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            if self._current is not None:  # a serial port has one peer: the newest wins
-                _close(self._current[0])
+            # Every connection is served: the PLC's sessions decide who may move the robot.
             self.fault_stats.connections += 1
-            t = threading.Thread(target=self._serve_tcp, args=(conn,), name="bench-conn", daemon=True)
-            self._current = (conn, t)
-            t.start()
+            self._connections.add(conn)
+            threading.Thread(target=self._serve_tcp, args=(conn,), name="bench-conn", daemon=True).start()
 
     def _serve_tcp(self, conn: socket.socket) -> None:
         def read(timeout: float) -> bytes | None:
@@ -342,11 +251,14 @@ class VirtualBench:
             data = conn.recv(4096)
             return data if data else None
 
+        channel = next(self._channels)
         try:
-            self._serve(read, conn.sendall, can_disconnect=True)
-        except (_Disconnect, OSError, ValueError):
+            self._serve(read, conn.sendall, channel, can_disconnect=True)
+        except (Disconnect, OSError, ValueError):
             pass
         finally:
+            self.plc.release(channel)  # before the close: a reconnect finds the session free
+            self._connections.discard(conn)
             _close(conn)
 
     def _pty_loop(self) -> None:
@@ -372,16 +284,17 @@ class VirtualBench:
                 view = view[n:]
 
         try:
-            self._serve(read, write, can_disconnect=False)
+            self._serve(read, write, "pty", can_disconnect=False)
         except OSError:
             if not self._stop.is_set():
                 raise
 
-    def _serve(self, read, write, *, can_disconnect: bool) -> None:
-        """One connection: read commands, answer them, report motions as they end."""
+    def _serve(self, read, write, channel, *, can_disconnect: bool) -> None:
+        """One connection (``channel`` of the PLC): read commands, answer them, report motions as
+        they end. A corrupt line (bad checksum, a non-ASCII byte) is answered and dropped."""
         plc = self.plc
         reader = P.LineReader()
-        link = _Link(self, write, can_disconnect)
+        link = FaultyLink(self, write, can_disconnect)
         while not self._stop.is_set():
             now = time.monotonic()
             if now < link.frozen_until:
@@ -395,7 +308,7 @@ class VirtualBench:
             if data is None:
                 return  # the PC closed the connection
             now = time.monotonic()
-            for line in plc.poll(now):
+            for line in plc.poll(now, channel):
                 link.send(line, now)
             if not data:
                 continue
@@ -407,7 +320,7 @@ class VirtualBench:
                 self.bad_lines += reader.bad_lines - before
                 link.send(plc.bad_line(reader.last_error or ""), now)
             for msg in messages:
-                for line in plc.handle(msg, now):
+                for line in plc.handle(msg, now, channel):
                     link.send(line, now)
 
 

@@ -3,8 +3,11 @@
 :class:`VirtualPLC` holds what a PLC holds (step counters, the state IDLE/BUSY/FAULT, the last
 sequence number and its final reply), executes MOVE/HOME on a
 :class:`~tendonlab.robots.SimulatedRobot` with realistic timing, trips limit switches, and
-answers ID/STATUS. It does no I/O: a transport (:mod:`tendonlab.virtual.bench`) feeds it decoded
-messages and sends what it returns.
+answers ID/STATUS. It serves one controlling session at a time (``OPEN``/``CLOSE``; MOVE and HOME
+only from the session's holder) and accepts only sequence numbers ahead of the last one. It does
+no I/O: a transport (:mod:`tendonlab.virtual.bench`) feeds it decoded messages with the
+*channel* they came on (a connection, the serial line), sends what it returns, and releases a
+channel's session when the channel closes.
 
 Time is passed in (``now``, seconds on any monotonic clock), so tests drive it step by step.
 """
@@ -26,15 +29,21 @@ def _field(value) -> str:
     return "".join(c for c in text if " " <= c <= "~")[:48]
 
 
+#: The channel of a motion whose connection closed: its final reply goes to nobody.
+_GONE = object()
+
+
 @dataclass
 class _Motion:
     seq: int
     verb: str
+    channel: object  # where the final reply goes (see VirtualPLC.poll)
     start: np.ndarray  # steps
     target: np.ndarray  # steps, where the motion ends (at a switch if one trips)
     finish: float  # time the motion ends
     tripped: int | None  # 0-based motor whose limit switch stops the motion, or None
     began: float = 0.0  # time the motion started
+    session: str = ""  # the session that commanded it (its replies carry the token)
 
 
 @dataclass
@@ -56,6 +65,8 @@ class PLCStats:
     executed_moves: int = 0
     executed_homes: int = 0
     duplicates: int = 0  # retried commands answered from the stored reply, not executed again
+    sessions_opened: int = 0
+    refused_sessions: int = 0  # commands or OPENs from a program that does not hold the session
     errors: dict = field(default_factory=dict)  # ERR code -> count sent
 
 
@@ -113,6 +124,9 @@ class VirtualPLC:
         self._last_body: str | None = None
         self._last_final: bytes | None = None
         self._motion: _Motion | None = None
+        self.session: str | None = None  # token of the session in control, None: none open
+        self._session_channel: object = None
+        self._outbox: dict = {}  # channel -> final replies of motions that ended, not yet sent
         self.log: list[ExecutedCommand] = []
         self.stats = PLCStats()
 
@@ -125,9 +139,9 @@ class VirtualPLC:
     def _positions(self) -> list[str]:
         return [P.format_mm(v) for v in self.position_mm]
 
-    def _err(self, seq: int, code: str, *fields) -> bytes:
+    def _err(self, seq: int, code: str, *fields, session: str = "") -> bytes:
         self.stats.errors[code] = self.stats.errors.get(code, 0) + 1
-        return P.encode(seq, P.ERR, code, *(_field(f) for f in fields))
+        return P.encode(seq, P.ERR, code, *(_field(f) for f in fields), session=session)
 
     def _duration(self, start: np.ndarray, target: np.ndarray) -> float:
         if self.speed is None:
@@ -156,65 +170,107 @@ class VirtualPLC:
         return None if motion is None else motion.finish
 
     # ---------------------------------------------------------------------------- messages
-    def handle(self, msg: P.Message, now: float) -> list[bytes]:
-        """Replies to one decoded command (and any motion that ended by ``now``)."""
+    def handle(self, msg: P.Message, now: float, channel: object = None) -> list[bytes]:
+        """Replies to one decoded command that came on ``channel`` (any hashable naming the
+        connection; one serial line is one channel), and the final replies of motions that
+        ended by ``now`` and belong to that channel."""
         with self.lock:
-            out = self.poll(now)
+            out = self.poll(now, channel)
             self.stats.received += 1
-            verb = msg.verb
+            verb, session = msg.verb, msg.session
             if verb == P.ID:
                 speed = "instant" if self.speed is None else f"{self.speed:g}"
                 out.append(
                     P.encode(
                         msg.seq, P.ID, self.name, P.PROTOCOL_VERSION, self.n, f"{self.mm_per_rev:g}",
-                        self.steps_per_rev, f"{self.range_mm:g}", speed,
+                        self.steps_per_rev, f"{self.range_mm:g}", speed, session=session,
                     )
                 )
             elif verb == P.STATUS:
                 switches = "".join("1" if abs(v) >= self.switch_mm - 1e-9 else "0" for v in self.position_mm)
-                out.append(P.encode(msg.seq, P.STAT, self.state, self.last_seq, *self._positions(), switches))
+                out.append(P.encode(msg.seq, P.STAT, self.state, self.last_seq, *self._positions(), switches, session=session))
+            elif verb in (P.OPEN, P.CLOSE):
+                out.append(self._session_command(msg, channel))
             elif verb in (P.MOVE, P.HOME):
-                out.extend(self._command(msg, now))
+                if not session or session != self.session:
+                    self.stats.refused_sessions += 1
+                    out.append(self._err(msg.seq, P.E_SESSION, self.session or "-", session=session))
+                else:
+                    out.extend(self._command(msg, now, channel))
             else:
-                out.append(self._err(msg.seq, P.E_UNKNOWN, verb[:16]))
+                out.append(self._err(msg.seq, P.E_UNKNOWN, verb[:16], session=session))
             return out
+
+    def _session_command(self, msg: P.Message, channel: object) -> bytes:
+        """OPEN: take control if no session is open, if it is this token's own (a reconnect of
+        the same program) or if it was opened on this same channel (one serial line has one
+        peer: its new program); otherwise refuse naming the holder. CLOSE: release it."""
+        session = msg.session
+        if not session or msg.fields:
+            return self._err(msg.seq, P.E_MALFORMED, f"{msg.verb} takes a session token in its address and no fields", session=session)
+        if msg.verb == P.OPEN:
+            if self.session in (None, session) or self._session_channel == channel:
+                if self.session != session:
+                    self.stats.sessions_opened += 1
+                self.session, self._session_channel = session, channel
+                return P.encode(msg.seq, P.OPEN, session=session)
+        elif self.session == session:
+            self.session, self._session_channel = None, None
+            return P.encode(msg.seq, P.CLOSE, session=session)
+        self.stats.refused_sessions += 1
+        return self._err(msg.seq, P.E_SESSION, self.session or "-", session=session)
+
+    def release(self, channel: object) -> None:
+        """The connection ``channel`` closed: its session (if it holds one) is released, so the
+        same program can resume it after reconnecting or another can open one, and the final
+        reply of a motion it started goes to nobody (a retry gets the stored reply)."""
+        with self.lock:
+            if self.session is not None and self._session_channel == channel:
+                self.session, self._session_channel = None, None
+            if self._motion is not None and self._motion.channel == channel:
+                self._motion.channel = _GONE
+            self._outbox.pop(channel, None)
 
     def bad_line(self, reason: str) -> bytes:
         """Reply to a line that failed its checksum or framing (sequence number unknown: 0)."""
         code = P.E_CHECKSUM if "checksum" in reason else P.E_MALFORMED
         return self._err(0, code)
 
-    def _command(self, msg: P.Message, now: float) -> list[bytes]:
-        seq = msg.seq
+    def _command(self, msg: P.Message, now: float, channel: object) -> list[bytes]:
+        seq, session = msg.seq, msg.session
         if seq == 0:
-            return [self._err(0, P.E_MALFORMED, "sequence number 0 is reserved")]
+            return [self._err(0, P.E_MALFORMED, "sequence number 0 is reserved", session=session)]
         if seq == self.last_seq:
             # A retry: never execute twice. Same command -> the same answer; another -> refuse.
             if msg.raw != self._last_body:
-                return [self._err(seq, P.E_SEQ, self.last_seq)]
+                return [self._err(seq, P.E_SEQ, self.last_seq, session=session)]
             self.stats.duplicates += 1
             if self._motion is not None and self._motion.seq == seq:
-                return [P.encode(seq, P.ACK)]
+                self._motion.channel = channel  # a reconnect resent it: the DONE goes there
+                return [P.encode(seq, P.ACK, session=session)]
             return [self._last_final] if self._last_final else []
+        if self.last_seq and P.seq_ahead(self.last_seq, seq) > P.SEQ_WINDOW:
+            # Behind the last accepted number: a replayed or delayed old command. Never executed.
+            return [self._err(seq, P.E_OLD, self.last_seq, session=session)]
         if self._motion is not None:
-            return [self._err(seq, P.E_BUSY, self._motion.seq)]
+            return [self._err(seq, P.E_BUSY, self._motion.seq, session=session)]
         if msg.verb == P.MOVE:
             if len(msg.fields) != self.n:
-                return [self._err(seq, P.E_MALFORMED, f"MOVE needs {self.n} travels, got {len(msg.fields)}")]
+                return [self._err(seq, P.E_MALFORMED, f"MOVE needs {self.n} travels, got {len(msg.fields)}", session=session)]
             if self.state == "FAULT":
-                return [self._err(seq, P.E_FAULT)]
+                return [self._err(seq, P.E_FAULT, session=session)]
             try:
                 travel = np.array([P.parse_mm(f, f"motor {i + 1}") for i, f in enumerate(msg.fields)])
             except P.ProtocolError as exc:
-                return [self._err(seq, P.E_MALFORMED, str(exc))]
+                return [self._err(seq, P.E_MALFORMED, str(exc), session=session)]
             target_mm = self.position_mm + travel
             for m in range(self.n):
                 if abs(target_mm[m]) > self.range_mm + 1e-9:
-                    return [self._err(seq, P.E_RANGE, m + 1, P.format_mm(target_mm[m]), f"{self.range_mm:g}")]
+                    return [self._err(seq, P.E_RANGE, m + 1, P.format_mm(target_mm[m]), f"{self.range_mm:g}", session=session)]
             target = np.rint(target_mm / self.mm_per_step).astype(np.int64)
         else:
             if msg.fields:
-                return [self._err(seq, P.E_MALFORMED, "HOME takes no fields")]
+                return [self._err(seq, P.E_MALFORMED, "HOME takes no fields", session=session)]
             target = np.zeros(self.n, dtype=np.int64)
         start = self.steps.copy()
         end, tripped = target, None
@@ -222,9 +278,9 @@ class VirtualPLC:
             end, tripped = self._limit_switches(start, target)
         finish = now + self._duration(start, end)
         self.last_seq, self._last_body, self._last_final = seq, msg.raw, None
-        self._motion = _Motion(seq, msg.verb, start, end, finish, tripped, began=now)
+        self._motion = _Motion(seq, msg.verb, channel, start, end, finish, tripped, began=now, session=session)
         self.state = "BUSY"
-        return [P.encode(seq, P.ACK)] + self.poll(now)
+        return [P.encode(seq, P.ACK, session=session)] + self.poll(now, channel)
 
     def _limit_switches(self, start: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, int | None]:
         """Where the motion stops: at ``target``, or where the first runner reaches its switch.
@@ -244,35 +300,41 @@ class VirtualPLC:
         end = start + np.sign(delta) * np.minimum(np.abs(delta), travelled)
         return end.astype(np.int64), first
 
-    def poll(self, now: float) -> list[bytes]:
-        """Finish the running motion if it has ended by ``now``; returns its DONE/ERR line."""
+    def poll(self, now: float, channel: object = None) -> list[bytes]:
+        """Finish the running motion if it has ended by ``now``; returns the DONE/ERR lines of
+        finished motions that ``channel`` commanded (another channel's wait for it)."""
         with self.lock:
-            motion = self._motion
-            if motion is None or now < motion.finish:
-                return []
-            self._motion = None
-            self.steps = motion.target.copy()
-            if motion.verb == P.HOME:
-                self.robot.home()
-                self.stats.executed_homes += 1
+            self._finish(now)
+            return self._outbox.pop(channel, [])
+
+    def _finish(self, now: float) -> None:
+        motion = self._motion
+        if motion is None or now < motion.finish:
+            return
+        self._motion = None
+        self.steps = motion.target.copy()
+        if motion.verb == P.HOME:
+            self.robot.home()
+            self.stats.executed_homes += 1
+            self.state = "IDLE"
+            reply = P.encode(motion.seq, P.DONE, *self._positions(), session=motion.session)
+            ok = True
+        else:
+            # The robot feels the pull of each runner; a runner behind home leaves its cable slack.
+            self.robot.move(np.maximum(self.position_mm, 0.0))
+            self.stats.executed_moves += 1
+            if motion.tripped is None:
                 self.state = "IDLE"
-                reply = P.encode(motion.seq, P.DONE, *self._positions())
+                reply = P.encode(motion.seq, P.DONE, *self._positions(), session=motion.session)
                 ok = True
             else:
-                # The robot feels the pull of each runner; a runner behind home leaves its cable slack.
-                self.robot.move(np.maximum(self.position_mm, 0.0))
-                self.stats.executed_moves += 1
-                if motion.tripped is None:
-                    self.state = "IDLE"
-                    reply = P.encode(motion.seq, P.DONE, *self._positions())
-                    ok = True
-                else:
-                    self.state = "FAULT"
-                    m = motion.tripped
-                    reply = self._err(motion.seq, P.E_LIMIT, m + 1, P.format_mm(self.position_mm[m]))
-                    ok = False
-            self._last_final = reply
-            if self.keep_log:
-                tip = tuple(float(v) for v in self.robot.true_tip())
-                self.log.append(ExecutedCommand(motion.seq, motion.verb, tuple(self.position_mm.tolist()), tip, ok))
-            return [reply]
+                self.state = "FAULT"
+                m = motion.tripped
+                reply = self._err(motion.seq, P.E_LIMIT, m + 1, P.format_mm(self.position_mm[m]), session=motion.session)
+                ok = False
+        self._last_final = reply
+        if self.keep_log:
+            tip = tuple(float(v) for v in self.robot.true_tip())
+            self.log.append(ExecutedCommand(motion.seq, motion.verb, tuple(self.position_mm.tolist()), tip, ok))
+        if motion.channel is not _GONE:
+            self._outbox.setdefault(motion.channel, []).append(reply)

@@ -1,0 +1,276 @@
+"""One controlling session per PLC, sequence numbers that only move forward, and line noise of
+any byte value: the cases of the line probe (two programs on one TCP bench, a replayed older
+number, non-ASCII bytes on both sides, ``serve --port 99999``)."""
+
+from __future__ import annotations
+
+import socket
+
+import numpy as np
+import pytest
+import serial
+
+from tendonlab.bench import protocol as P
+from tendonlab.bench.link import BenchError, PLCError, PLCIdentity
+from tendonlab.cli import main
+from tendonlab.robots import make_robot
+from tendonlab.robots.bench import BenchRobot
+from tendonlab.virtual.bench import VirtualBench
+from tendonlab.virtual.faults import FaultyLink
+from tendonlab.virtual.plc import VirtualPLC
+
+FAST = dict(ack_timeout=0.1, done_margin=0.15, retries=8, reconnect_timeout=3.0, session_wait=0.3)
+A, B = "AAAA0001", "BBBB0002"
+
+
+def send(p: VirtualPLC, line: bytes, now: float = 0.0, channel=None) -> list[P.Message]:
+    return [P.decode(r) for r in p.handle(P.decode(line), now, channel)]
+
+
+def move(seq: int, *travel: str, session: str = A) -> bytes:
+    return P.encode(seq, P.MOVE, *travel, session=session)
+
+
+# ------------------------------------------------------------------------ the PLC's logic
+def test_a_second_session_is_refused_naming_the_holder_and_may_only_read():
+    p = VirtualPLC(make_robot("cc"), speed=None)
+    assert [r.verb for r in send(p, P.encode(1, P.OPEN, session=A), channel=1)] == ["OPEN"]
+    (refused,) = send(p, P.encode(1, P.OPEN, session=B), channel=2)
+    assert (refused.verb, refused.fields, refused.session) == ("ERR", ("SESSION", A), B)
+    (refused,) = send(p, move(2, "+1.0000", "+0.0000", "+0.0000", session=B), channel=2)
+    assert refused.fields == ("SESSION", A)
+    (stat,) = send(p, P.encode(3, P.STATUS, session=B), channel=2)  # reading is allowed
+    assert stat.verb == "STAT" and stat.session == B
+    (nobody,) = send(p, P.encode(4, P.MOVE, "+1.0000", "+0.0000", "+0.0000"), channel=2)  # no token at all
+    assert nobody.fields == ("SESSION", A)
+    assert p.steps.tolist() == [0, 0, 0] and p.stats.refused_sessions == 3
+    # The holder moves; CLOSE releases, then the other program may open.
+    assert [r.verb for r in send(p, move(2, "+1.0000", "+0.0000", "+0.0000"), channel=1)] == ["ACK", "DONE"]
+    (bad_close,) = send(p, P.encode(5, P.CLOSE, session=B), channel=2)
+    assert bad_close.fields == ("SESSION", A)
+    assert [r.verb for r in send(p, P.encode(3, P.CLOSE, session=A), channel=1)] == ["CLOSE"]
+    assert [r.verb for r in send(p, P.encode(6, P.OPEN, session=B), channel=2)] == ["OPEN"]
+    (none_open,) = send(p, move(4, "+1.0000", "+0.0000", "+0.0000"), channel=1)
+    assert none_open.fields == ("SESSION", B)
+
+
+def test_a_closed_connection_releases_the_session_and_the_same_token_resumes_it():
+    p = VirtualPLC(make_robot("cc"), speed=1.0)
+    send(p, P.encode(1, P.OPEN, session=A), channel=1)
+    line = move(2, "+1.0000", "+0.0000", "+0.0000")
+    assert [r.verb for r in send(p, line, now=0.0, channel=1)] == ["ACK"]
+    # The same program on a new connection (a reconnect) resumes its session at once ...
+    assert [r.verb for r in send(p, P.encode(3, P.OPEN, session=A), now=0.1, channel=2)] == ["OPEN"]
+    p.release(1)  # ... and the old connection's close does not take it away.
+    assert p.session == A
+    assert [r.verb for r in send(p, line, now=0.2, channel=2)] == ["ACK"]  # the retry: not executed again
+    done = [P.decode(r) for r in p.poll(1.0, channel=2)]  # the DONE goes to the new connection
+    assert [(d.verb, d.session, d.seq) for d in done] == [("DONE", A, 2)]
+    assert p.poll(1.0, channel=1) == [] and p.stats.executed_moves == 1
+    p.release(2)
+    assert p.session is None  # released: another program may open now
+    assert [r.verb for r in send(p, P.encode(1, P.OPEN, session=B), channel=3)] == ["OPEN"]
+
+
+def test_a_replayed_older_sequence_number_is_answered_with_an_error_never_executed():
+    p = VirtualPLC(make_robot("cc"), speed=None)
+    send(p, P.encode(1, P.OPEN, session=A))
+    old = move(1682, "+2.0000", "+0.0000", "+0.0000")
+    send(p, old)
+    send(p, move(1683, "+1.0000", "+0.0000", "+0.0000"))
+    assert p.steps.tolist() == [1200, 0, 0]  # 3 mm
+    (reply,) = send(p, old)  # the probe: 1682 after 1683 moved runner 1 from +2 to +3 mm
+    assert (reply.seq, reply.verb, reply.fields) == (1682, "ERR", ("OLD", "1683"))
+    (reply,) = send(p, move(1000, "+1.0000", "+0.0000", "+0.0000"))
+    assert reply.fields == ("OLD", "1683")
+    assert p.steps.tolist() == [1200, 0, 0] and p.stats.executed_moves == 2
+    # The last command's resend is still answered with its recorded reply.
+    (again,) = send(p, move(1683, "+1.0000", "+0.0000", "+0.0000"))
+    assert again.verb == "DONE" and again.fields == ("+3.0000", "+0.0000", "+0.0000")
+
+
+def test_sequence_numbers_wrap_around_within_the_window():
+    p = VirtualPLC(make_robot("cc"), speed=None)
+    send(p, P.encode(1, P.OPEN, session=A))
+    for seq in (65534, P.SEQ_MAX, 1, 2):  # 65535 is followed by 1
+        assert [r.verb for r in send(p, move(seq, "+0.5000", "+0.0000", "+0.0000"))] == ["ACK", "DONE"]
+    for stale in (P.SEQ_MAX, 65000, 1):
+        (reply,) = send(p, move(stale, "+0.5000", "+0.0000", "+0.0000"))
+        assert reply.fields == ("OLD", "2"), stale
+    assert P.seq_ahead(P.SEQ_MAX, 1) == 1 and P.seq_ahead(2, P.SEQ_MAX) > P.SEQ_WINDOW
+    assert [r.verb for r in send(p, move(2 + P.SEQ_WINDOW, "+0.5000", "+0.0000", "+0.0000"))] == ["ACK", "DONE"]
+    assert p.stats.executed_moves == 5
+
+
+@pytest.mark.parametrize("byte", [0x80, 0xC3, 0xFF, 0x00, 0x07])
+def test_a_non_ascii_byte_makes_a_corrupt_line_that_is_dropped(byte):
+    line = bytearray(P.encode(3, P.DONE, "+1.0000", "+0.0000", "+0.0000", session=A))
+    line[15] = byte
+    with pytest.raises(P.ProtocolError, match=f"byte 0x{byte:02X} at column 16 is not printable ASCII"):
+        P.decode(bytes(line))
+    reader = P.LineReader()
+    assert reader.feed(bytes(line) + P.encode(4, P.ACK, session=A)) == [P.decode(P.encode(4, P.ACK, session=A))]
+    assert reader.bad_lines == 1 and "not printable ASCII" in reader.last_error
+    with pytest.raises(P.ProtocolError, match="not ASCII"):
+        P.checksum("1,ID\u00e9")
+    with pytest.raises(P.ProtocolError, match="session token"):
+        P.decode(b"$A-B:1,ID*" + P.checksum("A-B:1,ID").encode() + b"\n")
+
+
+def test_the_corrupt_fault_flips_all_eight_bits():
+    with VirtualBench("cc", speed=None, natnet=False, seed=0) as bench:
+        link = FaultyLink(bench, lambda data: None, False)
+        line = P.encode(7, P.DONE, "+1.0000", "+0.0000", "+0.0000", session=A)
+        flipped = set()
+        for _ in range(400):
+            out = link._faulted("corrupt", line, 0.0)
+            (i,) = [k for k in range(len(line)) if out[k] != line[k]]
+            flipped.add((out[i] ^ line[i]).bit_length() - 1)
+        assert flipped == set(range(8))
+
+
+# ---------------------------------------------------------------------- over the serial path
+def test_two_programs_on_one_tcp_bench():
+    """The probe: two collections at once on socket://; the second is refused, the first's rows
+    stay right, and once the first closes the second may drive."""
+    with VirtualBench("cc", speed=None, natnet=False) as bench:
+        with BenchRobot(bench.url, **FAST) as first:
+            first.move([1.0, 0.0, 0.0])
+            second = BenchRobot(bench.url, **FAST)
+            with pytest.raises(PLCError, match=f"another program controls this bench \\(session {first.link.session}\\)") as info:
+                second.connect()
+            assert info.value.code == "SESSION" and not second.link.is_open
+            first.move([2.0, 1.0, 0.0])  # the first program is undisturbed
+            np.testing.assert_allclose(bench.plc.position_mm, [2.0, 1.0, 0.0])
+            # A second program may watch: ID and STATUS are read-only.
+            watcher = BenchRobot(bench.url, **FAST).link
+            watcher.open()
+            try:
+                assert watcher.status()["position_mm"] == [2.0, 1.0, 0.0]
+            finally:
+                watcher.close()
+            assert first.link.stats.reconnects == 0
+        with BenchRobot(bench.url, **FAST) as second:  # released by the first's close
+            second.move([0.0, 0.0, 3.0])
+        np.testing.assert_allclose(bench.plc.position_mm, [0.0, 0.0, 3.0])
+        assert bench.plc.stats.executed_moves == 3
+
+
+def test_a_crashed_program_s_connection_releases_the_session():
+    with VirtualBench("cc", speed=None, natnet=False) as bench:
+        crashed = BenchRobot(bench.url, **FAST)
+        crashed.connect()
+        crashed.move([1.0, 0.0, 0.0])
+        crashed.link._port.close()  # no CLOSE: the process died
+        with BenchRobot(bench.url, **FAST) as restarted:
+            restarted.move([2.0, 0.0, 0.0])
+        np.testing.assert_allclose(bench.plc.position_mm, [2.0, 0.0, 0.0])
+
+
+def test_the_driver_ignores_a_done_of_another_session():
+    with VirtualBench("cc", speed=None, natnet=False) as bench, BenchRobot(bench.url, **FAST) as robot:
+        original = bench.plc.handle
+        forged = []
+
+        def handle(msg, now, channel=None):
+            out = original(msg, now, channel)
+            if msg.verb == P.MOVE and not forged:  # the first answer carries another token
+                forged.append(True)
+                return [P.encode(m.seq, m.verb, *m.fields, session=B) for m in map(P.decode, out)]
+            return out
+
+        bench.plc.handle = handle
+        robot.move([1.5, 0.0, 0.0])
+        assert robot.link.stats.stale_replies >= 2 and robot.link.stats.resends >= 1
+        np.testing.assert_allclose(bench.plc.position_mm, [1.5, 0.0, 0.0])
+        assert bench.plc.stats.executed_moves == 1
+
+
+def test_driver_numbering_wraps_around():
+    with VirtualBench("cc", speed=None, natnet=False) as bench:
+        bench.plc.last_seq = 65533
+        with BenchRobot(bench.url, **FAST) as robot:
+            for k in range(5):
+                robot.move([k + 1.0, 0.0, 0.0])
+        assert [e.seq for e in bench.plc.log] == [65534, 65535, 1, 2, 3]  # numbering continues after STATUS's last, across the wrap
+
+
+def test_a_replayed_older_line_on_the_wire_is_refused():
+    with VirtualBench("cc", speed=None, natnet=False) as bench, BenchRobot(bench.url, **FAST) as robot:
+        seen = []
+        original = bench.plc.handle
+        bench.plc.handle = lambda msg, now, channel=None: (seen.append(msg), original(msg, now, channel))[1]
+        robot.move([2.0, 0.0, 0.0])
+        robot.move([3.0, 0.0, 0.0])
+        old = next(m for m in seen if m.verb == P.MOVE)
+        with socket.create_connection((bench.host, bench.port), timeout=2.0) as sock:
+            sock.sendall(f"{old}*{P.checksum(old.raw)}\n".encode())
+            reply = P.decode(sock.makefile("rb").readline())
+        assert (reply.verb, reply.fields[0]) == ("ERR", "OLD")
+        np.testing.assert_allclose(bench.plc.position_mm, [3.0, 0.0, 0.0])
+        assert bench.plc.stats.executed_moves == 2
+        robot.move([1.0, 0.0, 0.0])  # the driver goes on
+
+
+@pytest.mark.parametrize("transport", ["tcp", "pty"])
+def test_non_ascii_bytes_from_the_pc_do_not_kill_the_plc(transport):
+    with VirtualBench("cc", speed=None, natnet=False, transport=transport) as bench:
+        port = serial.serial_for_url(bench.url, timeout=1.0)
+        try:
+            bad = bytearray(P.encode(1, P.ID, session=A))
+            bad[5] = 0xE9
+            for _ in range(3):
+                port.write(bytes(bad))
+                assert P.decode(port.readline()).fields[0] in ("CHECKSUM", "MALFORMED")
+            port.write(P.encode(2, P.ID, session=A))
+            assert P.decode(port.readline()).verb == "ID"  # the same connection still answers
+        finally:
+            port.close()
+        with BenchRobot(bench.url, **FAST) as robot:
+            robot.move([1.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("transport", ["tcp", "pty"])
+def test_non_ascii_bytes_in_replies_are_retried(transport):
+    with VirtualBench("cc", speed=None, natnet=False, transport=transport) as bench:
+        with BenchRobot(bench.url, **FAST) as robot:
+            hit = []
+
+            def faulted(self, kind, line, now):
+                data = bytearray(line)
+                data[len(data) // 2] |= 0x80
+                hit.append(kind)
+                return bytes(data)
+
+            real_draw, real_faulted = bench._draw_fault, FaultyLink._faulted
+            bench._draw_fault = lambda: "corrupt" if len(hit) < 4 else None
+            FaultyLink._faulted = faulted
+            try:
+                robot.move([1.0, 2.0, 0.0])
+                robot.move([0.5, 0.0, 3.0])
+            finally:
+                bench._draw_fault, FaultyLink._faulted = real_draw, real_faulted
+            assert len(hit) == 4 and robot.link.stats.bad_lines == 4
+        np.testing.assert_allclose(bench.plc.position_mm, [0.5, 0.0, 3.0])
+        assert bench.plc.stats.executed_moves == 2
+
+
+def test_serve_with_a_port_out_of_range_is_a_clear_error(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["bench", "serve", "--port", "99999", "--duration", "0"])
+    assert info.value.code == 2
+    assert "--port: 99999 is outside the TCP port range 0..65535" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["bench", "serve", "--natnet-port", "-1", "--duration", "0"])
+    assert "--natnet-port: -1 is outside the TCP port range" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="port 99999: outside the TCP port range 0..65535"):
+        VirtualBench("cc", port=99999)
+
+
+def test_a_plc_without_sessions_is_refused():
+    with VirtualBench("cc", speed=None, natnet=False) as bench:
+        robot = BenchRobot(bench.url, **FAST)
+        robot.link.identify = lambda: PLCIdentity("old-firmware", "1.0", 3, 8.0, 3200, 10.0, None)
+        with pytest.raises(BenchError, match="speaks protocol 1.0, without sessions"):
+            robot.connect()
+        assert not robot.link.is_open
