@@ -223,8 +223,14 @@ class CalibratedModel:
         """The model that :meth:`to_dict` wrote; :class:`CalibrationError` naming ``where`` and the field."""
         try:
             m = data["model"]
+            n, order = m["n_cables"], data["cable_order"]
+            if not isinstance(n, int) or isinstance(n, bool) or not isinstance(order, list) or not 3 <= n == len(order):
+                raise CalibrationError(
+                    f"field 'model.n_cables': {n!r} must be an integer >= 3 equal to the number of "
+                    f"'cable_order' entries ({len(order) if isinstance(order, list) else order!r})"
+                )
             model = ConstantCurvature(
-                n_cables=int(m["n_cables"]),
+                n_cables=n,
                 cable_radius=float(m["cable_radius"]),
                 length=float(m["length"]),
                 max_displacement=float(m["max_displacement"]),
@@ -240,7 +246,7 @@ class CalibratedModel:
             )
         except KeyError as exc:
             raise CalibrationError(f"{where}: missing field {exc.args[0]!r}") from None
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             raise CalibrationError(f"{where}: {exc}") from None
 
 
@@ -250,9 +256,9 @@ def load_calibrated_model(path) -> CalibratedModel:
     if not path.exists():
         raise CalibrationError(f"{path}: no such calibration file")
     try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise CalibrationError(f"{path}: not valid JSON ({exc})") from None
+        data = json.loads(path.read_bytes().decode("utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CalibrationError(f"{path}: not valid JSON ({exc}; a calibration is a UTF-8 JSON file)") from None
     if not isinstance(data, dict) or "calibrated_model" not in data:
         raise CalibrationError(f"{path}: not a tendonlab calibration (no 'calibrated_model' field)")
     return CalibratedModel.from_dict(data["calibrated_model"], where=str(path))

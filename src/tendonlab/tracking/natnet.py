@@ -93,6 +93,8 @@ class NatNetTracker(Tracker):
         self._last_number = -1
         self.replayed = 0  # frames ignored because their number did not increase
         self.occluded_frames = 0
+        self.bad_packets = 0  # packets dropped because they could not be unpacked
+        self.last_bad_packet: str | None = None
 
     # ------------------------------------------------------------------------- lifecycle
     def connect(self) -> None:
@@ -172,7 +174,15 @@ class NatNetTracker(Tracker):
                 select.select(socks, [], [], wait)
             else:
                 time.sleep(min(wait, 0.001))
-        client.update_sync()
+        try:
+            client.update_sync()
+        except OSError as exc:
+            raise TrackerError(f"{self.name}: the NatNet sockets failed: {exc}") from exc
+        except Exception as exc:  # natnet's unpacking raises struct, index and decode errors on a damaged packet
+            # The packet is dropped (the rest stay queued for the next call); with none valid,
+            # fresh_frames ends in StaleFrameError.
+            self.bad_packets += 1
+            self.last_bad_packet = f"{type(exc).__name__}: {exc}"
 
     def fresh_frames(self, n: int, *, accept=lambda f: True) -> list[Frame]:
         """Wait for frames received after this call: skip ``settle_frames - 1`` of them, then
