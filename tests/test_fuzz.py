@@ -102,6 +102,7 @@ def small_dataset() -> Dataset:
 @pytest.mark.parametrize("name", ["d.csv", "d.txt", "d.parquet"])
 @FUZZ
 @given(edits=EDITS, random=st.booleans(), noise=st.binary(max_size=300))
+@example(edits=[("flip", 750, 7)], random=False, noise=b"")  # a column name that is not UTF-8 (Parquet)
 def test_dataset_readers(folder, name, edits, random, noise):
     path = folder / name
     valid = folder / f"valid-{name}"

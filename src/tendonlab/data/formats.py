@@ -96,7 +96,10 @@ def _read_parquet(path: Path, max_displacement: float | None) -> tuple[np.ndarra
         raise DatasetError(f"{path}: the tendonlab metadata is not valid JSON ({exc})") from None
     if not isinstance(metadata, dict):
         raise DatasetError(f"{path}: the tendonlab metadata must be a JSON object, got {type(metadata).__name__}")
-    names = table.column_names
+    try:
+        names = table.column_names
+    except UnicodeDecodeError as exc:
+        raise DatasetError(f"{path}: a column name is not UTF-8 text ({exc})") from None
     n = len(names) - 3
     if n < 3 or names != column_names(n):
         shown = names if len(names) <= MAX_CABLES + 3 else [*names[:6], "...", f"({len(names)} columns)"]
