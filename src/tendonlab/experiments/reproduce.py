@@ -5,7 +5,9 @@ imported when the run starts) and run in that order. A step declares the steps w
 reads (``needs``); ``only=[...]`` runs those prerequisites first. A step gets a :class:`Context`
 and returns a :class:`StepResult`: metrics, a table of our figures next to the thesis's, and PNG
 figures with captions that name the thesis figure they mirror. The report folder holds
-``report.md``, ``metrics.json``, ``config.json`` and the figures.
+``report.md``, ``metrics.json``, ``config.json`` and the figures, each written atomically, and the
+``complete`` marker (:mod:`tendonlab.atomic`), written last: a report folder without it was not
+written to the end.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from typing import Callable
 import numpy as np
 
 from tendonlab._version import __version__
+from tendonlab.atomic import begin_run, mark_complete, write_text
 from tendonlab.data import now_iso
 from tendonlab.jsonutil import to_jsonable
 from tendonlab.spec import load_target
@@ -166,10 +169,11 @@ def reproduce(
     progress: bool = True,
 ) -> dict:
     """Run every step (or those in ``only`` and their prerequisites) and write the report;
-    returns all metrics."""
+    returns all metrics. Every file is written atomically; the folder's ``complete`` marker is
+    removed first and written last (it lists the report, the metrics, the config and the figures)."""
     out = Path(out)
     scheduled = plan(load_steps(), only or None)
-    out.mkdir(parents=True, exist_ok=True)
+    begin_run(out)
     ctx = Context(out=out, quick=quick, seed=seed, data=Path(data) if data else None, data_format=data_format, progress=progress)
     steps = [s for s, _ in scheduled]
     prerequisites = {s.key: [t.key for t, _ in scheduled if s.key in t.needs] for s, asked in scheduled if not asked}
@@ -183,7 +187,7 @@ def reproduce(
         **({"prerequisites": list(prerequisites)} if prerequisites else {}),
         "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": _cpus()},
     }
-    (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+    write_text(out / "config.json", json.dumps(config, indent=2) + "\n")
     metrics: dict = {}
     sections: list[str] = []
     for step in steps:
@@ -199,8 +203,10 @@ def reproduce(
         metrics[step.key] = result.metrics
         sections.append(_section(step, result, seconds, needed_by=prerequisites.get(step.key)))
         print(f"[reproduce] {step.title}: done in {seconds:.1f} s", flush=True)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=to_jsonable) + "\n")
-    (out / "report.md").write_text(_report(config, sections))
+    write_text(out / "metrics.json", json.dumps(metrics, indent=2, default=to_jsonable) + "\n")
+    write_text(out / "report.md", _report(config, sections))
+    figures = [f.file for r in ctx.results.values() for f in r.figures if (out / f.file).is_file()]
+    mark_complete(out, ["config.json", "metrics.json", "report.md", *dict.fromkeys(figures)])
     return metrics
 
 

@@ -7,6 +7,7 @@ import signal
 import time
 from typing import Callable
 
+from tendonlab.atomic import write_text
 from tendonlab.virtual.bench import VirtualBench
 
 
@@ -22,7 +23,8 @@ def serve(
 
     Once it serves, ``info = {"url": ..., "natnet": ..., **about}`` (the PLC URL, the NatNet
     tracker SPEC or None, and the caller's ``about``) goes to ``on_ready(info)`` and, with
-    ``ready_file``, to that file as JSON. Returns :meth:`VirtualBench.stats` after the stop.
+    ``ready_file``, to that file as JSON, written atomically (a reader polling for it never sees
+    half of it). Returns :meth:`VirtualBench.stats` after the stop.
     Must run on the main thread (it installs a SIGTERM handler, restored on return).
     """
     stopping = []
@@ -33,8 +35,7 @@ def serve(
         if on_ready is not None:
             on_ready(info)
         if ready_file:
-            with open(ready_file, "w") as f:
-                json.dump(info, f)
+            write_text(ready_file, json.dumps(info) + "\n")
         deadline = None if duration is None else time.monotonic() + duration
         while not stopping and (deadline is None or time.monotonic() < deadline):
             time.sleep(0.1)

@@ -2,7 +2,9 @@
 trained agent on the model robot from home, on targets never used in training.
 
 Run folder: ``config.json``, the agent (``agent.json`` + ``policy.safetensors``),
-``episodes.csv``, ``learning_curve.png``, ``evaluation.json`` and ``evaluation_errors.png``.
+``episodes.csv``, ``learning_curve.png``, ``evaluation.json`` and ``evaluation_errors.png``, each
+written atomically, then the folder's ``complete`` marker listing all of them (:mod:`tendonlab.atomic`).
+Until that marker is written the folder is incomplete, the agent in it included.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tendonlab.atomic import atomic_open, begin_run, mark_complete, write_text
 from tendonlab.control.rl.agents import Agent, get_preset
 from tendonlab.control.rl.controller import AgentController
 from tendonlab.control.rl.env import thesis_target
@@ -21,6 +24,9 @@ from tendonlab.control.rl.training import train_agent
 from tendonlab.data import now_iso
 from tendonlab.robots import make_robot
 
+#: The files of a ``train rl`` run folder, listed in its ``complete`` marker.
+RUN_FILES = ("config.json", "agent.json", "policy.safetensors", "episodes.csv", "learning_curve.png",
+             "evaluation.json", "evaluation_errors.png")
 #: Evaluation targets of a run with seed S are drawn with seed EVAL_SEED + S (apart from training's).
 EVAL_SEED = 10_000
 
@@ -72,7 +78,7 @@ def train_run(preset: str, out, *, robot: str = "cc", tracker: str | None = None
     if tracker:
         options["tracker"] = tracker
     driven = make_robot(robot, **options)
-    out.mkdir(parents=True, exist_ok=True)
+    begin_run(out)
     config = {
         "command": "train rl",
         "started": now_iso(),
@@ -83,14 +89,16 @@ def train_run(preset: str, out, *, robot: str = "cc", tracker: str | None = None
         "seed": seed,
         "eval_targets": eval_targets,
     }
-    (out / "config.json").write_text(json.dumps(config, indent=2, default=str) + "\n")
+    write_text(out / "config.json", json.dumps(config, indent=2, default=str) + "\n")
     agent, episodes = train_agent(chosen, robot=driven, timesteps=timesteps, seed=seed, progress=progress)
     agent.save(out)
-    with open(out / "episodes.csv", "w") as f:
+    begin_run(out)  # the agent's own marker: the run folder is complete only at the end
+    with atomic_open(out / "episodes.csv", "w") as f:
         f.write("episode,timestep,return,final_distance_mm,length\n")
         for i, e in enumerate(episodes):
             f.write(f"{i},{e.timestep},{e.ret:.6g},{e.final_mm:.6g},{e.length}\n")
     plot_learning_curve(episodes, out / "learning_curve.png", title=f"{chosen.name} on {robot}")
     evaluation = evaluate_trained(agent, eval_targets=eval_targets, seed=seed, progress=progress, histogram=out / "evaluation_errors.png")
-    (out / "evaluation.json").write_text(json.dumps(evaluation, indent=2) + "\n")
+    write_text(out / "evaluation.json", json.dumps(evaluation, indent=2) + "\n")
+    mark_complete(out, RUN_FILES)
     return {"out": str(out), "training": agent.summary, "evaluation": {k: v for k, v in evaluation.items() if k != "training"}}
