@@ -116,6 +116,48 @@ def test_a_stopped_stream_is_stale_not_a_number(stream):
             tracker.measure()
 
 
+def test_a_restarted_server_is_reconnected_and_its_frames_are_used(stream):
+    """Motive restarted mid-run: it forgets its clients and numbers its frames from 1 again."""
+    source, server = stream
+    with tracker_for(server, timeout=0.3) as tracker:
+        while tracker.last_frame is None or tracker.last_frame.number < 50:
+            tracker.measure()
+        port = server.port
+        server.stop()
+        moved = Source()
+        moved.tip = np.array([5.0, -3.0, 108.0])
+        restarted = []
+        timer = threading.Timer(0.4, lambda: restarted.append(NatNetServer(moved, port=port, frame_rate=400.0).start()))
+        timer.start()
+        try:
+            np.testing.assert_allclose(tracker.measure(), moved.tip, atol=1e-4)
+            assert tracker.reconnects == 1 and tracker.last_frame.number < 50
+            np.testing.assert_allclose(tracker.measure(), moved.tip, atol=1e-4)
+        finally:
+            timer.join()
+            for s in restarted:
+                s.stop()
+
+
+def test_a_server_that_does_not_come_back_is_a_clear_error_after_bounded_tries(stream):
+    source, server = stream
+    with tracker_for(server, timeout=0.2, reconnects=2) as tracker:
+        tracker.measure()
+        server.stop()
+        began = time.monotonic()
+        with pytest.raises(StaleFrameError, match=r"no new NatNet frame within 0.2 s .*2 reconnection tries failed"):
+            tracker.measure()
+        assert time.monotonic() - began < 2.0  # 0.2 s of silence and 2 tries of 0.2 s
+        with pytest.raises(StaleFrameError, match="stopped streaming and does not answer"):
+            tracker.measure()  # still gone: the next measurement tries again, then says so
+
+
+def test_reconnects_is_a_tracker_option():
+    assert make_tracker("natnet:127.0.0.1?reconnects=0").reconnects_allowed == 0
+    with pytest.raises(ValueError, match="reconnects must be a whole number >= 0, got -1"):
+        NatNetTracker(reconnects=-1)
+
+
 def test_replayed_frames_are_ignored(stream):
     source, server = stream
     with tracker_for(server, timeout=0.3) as tracker:

@@ -12,6 +12,13 @@ frames and uses the last ``average`` of them in which the tip is tracked. With `
 number does not increase is a replay and is ignored. ``settle_s`` additionally ignores frames
 for that long after the call (a structure that still swings when the motors stop). No frame for ``timeout`` s raises
 :class:`StaleFrameError`; a tip occluded in every fresh frame raises :class:`OccludedError`.
+
+Reconnecting: when no packet at all arrives for ``timeout`` s (a restarted Motive no longer knows
+this client), the client connects again, up to ``reconnects`` times per measurement, each try
+waiting ``timeout`` s for the server's answer. A server that answers is a new stream: its frame
+numbers start again, and the measurement goes on with its frames. When every try fails, the
+:class:`StaleFrameError` says so. A stream that still sends, but only frames whose number does
+not increase, is stale and is not reconnected.
 """
 
 from __future__ import annotations
@@ -45,7 +52,8 @@ class NatNetTracker(Tracker):
     tip) are the backbone. ``settle_frames``, ``settle_s``, ``average`` and ``timeout`` (s) set
     what a fresh measurement is (see the module docstring); ``scale``: mm per streamed unit
     (1000 for metres). ``data_port``: the server's data port; ``multicast``: receive the frames
-    on ``multicast_address`` instead of unicast.
+    on ``multicast_address`` instead of unicast. ``reconnects``: tries to connect again to a
+    server that went silent, per measurement (0: never).
     ``server``: the server's application and NatNet version once connected, else None.
     """
 
@@ -68,6 +76,7 @@ class NatNetTracker(Tracker):
         multicast_address: str = "239.255.42.99",
         data_port: int = 1511,
         connect_timeout: float = 5.0,
+        reconnects: int = 3,
     ) -> None:
         if settle_frames < 1 or average < 1:
             raise ValueError(f"settle_frames and average must be >= 1, got {settle_frames}, {average}")
@@ -85,6 +94,12 @@ class NatNetTracker(Tracker):
         self.scale = float(scale)
         self.multicast, self.multicast_address, self.data_port = multicast, multicast_address, int(data_port)
         self.connect_timeout = float(connect_timeout)
+        if int(reconnects) != reconnects or reconnects < 0:
+            raise ValueError(f"reconnects must be a whole number >= 0, got {reconnects}")
+        self.reconnects_allowed = int(reconnects)
+        self.reconnects = 0  # successful reconnections since construction
+        self._packets = 0  # frame packets received, replays included
+        self._lost = ""  # why the last reconnection failed (the client is closed then)
         self.name = f"natnet:{host}:{port}"
         self._client = None
         self.server: dict | None = None
@@ -104,6 +119,9 @@ class NatNetTracker(Tracker):
         """
         if self._client is not None:
             return
+        self._open(self.connect_timeout)
+
+    def _open(self, timeout: float) -> None:
         import natnet
 
         client = natnet.NatNetClient(
@@ -116,10 +134,10 @@ class NatNetTracker(Tracker):
         )
         client.on_data_frame_received_event.handlers.append(self._on_frame)
         try:
-            client.connect(timeout=self.connect_timeout)
+            client.connect(timeout=timeout)
         except TimeoutError:
             raise TrackerError(
-                f"{self.name}: no NatNet server answered within {self.connect_timeout:g} s "
+                f"{self.name}: no NatNet server answered within {timeout:g} s "
                 "(is Motive streaming, unicast, on this address and command port?)"
             ) from None
         except OSError as exc:
@@ -130,12 +148,34 @@ class NatNetTracker(Tracker):
 
     def close(self) -> None:
         """Shut the NatNet client down (its sockets and threads)."""
+        self._lost = ""
         if self._client is not None:
             self._client.shutdown()
             self._client = None
 
+    def _reconnect(self, tries: int) -> tuple[int, str]:
+        """Connect again after a silence, at most ``tries`` times, ``timeout`` s each; returns
+        ``(tries used, "")`` once a server answers, else ``(tries, the last failure)``."""
+        failure = ""
+        for used in range(1, tries + 1):
+            began = time.monotonic()
+            self.close()
+            try:
+                self._open(self.timeout)
+            except TrackerError as exc:
+                failure = str(exc)
+                time.sleep(max(0.0, self.timeout - (time.monotonic() - began)))  # refused at once: wait
+                continue
+            self._last_number = -1  # a new stream numbers its frames from the start
+            self.reconnects += 1
+            self._lost = ""
+            return used, ""
+        self._lost = failure
+        return tries, failure
+
     # ----------------------------------------------------------------------- frame intake
     def _on_frame(self, frame) -> None:
+        self._packets += 1
         number = int(frame.prefix.frame_number)
         if number <= self._last_number:
             self.replayed += 1
@@ -190,6 +230,10 @@ class NatNetTracker(Tracker):
 
         Raises :class:`StaleFrameError` if no new frame at all arrives within ``timeout``.
         """
+        if self._client is None and self._lost:  # the server went away during an earlier call
+            _, failure = self._reconnect(max(1, self.reconnects_allowed))
+            if failure:
+                raise StaleFrameError(f"{self.name}: the NatNet server stopped streaming and does not answer: {failure}")
         self._pump(0.0)  # everything already here predates the call
         start = done = self._count
         skip = self.settle_frames - 1
@@ -197,6 +241,7 @@ class NatNetTracker(Tracker):
         settled = called + self.settle_s  # a structure that still swings after the motors stop
         deadline = settled + self.timeout
         chosen: list[Frame] = []
+        packets, tries_left, failure = self._packets, self.reconnects_allowed, ""
         while True:
             for index, frame in list(self._frames):
                 if index <= done:
@@ -211,11 +256,19 @@ class NatNetTracker(Tracker):
                 else:
                     self.occluded_frames += 1
             left = deadline - time.monotonic()
+            if left <= 0 and self._count == start and self._packets == packets and tries_left > 0:
+                used, failure = self._reconnect(tries_left)  # silence: the server may have restarted
+                tries_left -= used
+                packets = self._packets
+                if not failure:
+                    deadline = time.monotonic() + self.timeout
+                    continue
             if left <= 0:
                 if self._count == start:
                     last = self._frames[-1][1] if self._frames else None
                     age = f"last frame {last.number}, {time.monotonic() - last.received:.2f} s ago" if last else "no frame since connect"
-                    raise StaleFrameError(f"{self.name}: no new NatNet frame within {self.timeout:g} s ({age})")
+                    tried = f"; {self.reconnects_allowed} reconnection tries failed: {failure}" if failure else ""
+                    raise StaleFrameError(f"{self.name}: no new NatNet frame within {self.timeout:g} s ({age}){tried}")
                 return chosen
             self._pump(min(left, 0.05))
 
