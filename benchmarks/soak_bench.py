@@ -7,8 +7,13 @@ collection runs as ``tendonlab collect --robot bench:socket://... --tracker natn
 child process, which is killed (SIGKILL) when the journal holds each fraction of ``--kills`` of
 the grid, and started again with the same command until it finishes. Every reply line of the
 PLC is faulted with probability ``--fault-rate`` (all kinds: garbage, corrupt, truncate, lost,
-wrongseq, unknown, stall, disconnect), so about twice that fraction of exchanges (a command and
-its ACK + DONE) is hit.
+wrongseq, unknown, stall, disconnect; garbage and corrupt put bytes of 0x80 and above on the line),
+so about twice that fraction of exchanges (a command and its ACK + DONE) is hit, and what the PC
+sends is hit by ``noise_in`` at the same rate. On TCP a second program tries to take the bench
+every ``--intrude-s`` s (OPEN with its own token, MOVE with it and without one) and replays old
+MOVE lines of the collection on the wire; every one must be refused. The NatNet server restarts
+(silent ``--natnet-down`` s, frame numbers from 1) when the journal holds each fraction of
+``--natnet-restarts``.
 
 Checks (the run fails loudly if one does not hold): the dataset reads back valid, holds every
 grid action exactly once in order; the PLC executed no command twice in a row and at most one
@@ -20,17 +25,21 @@ Prints a JSON report.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
+from tendonlab.bench import protocol as P
 from tendonlab.control.collect import journal_path
 from tendonlab.data import read_dataset
 from tendonlab.kinematics.grid import action_grid
@@ -44,6 +53,82 @@ def _uptime() -> str:
         return "?"
 
 
+class Intruder:
+    """A second program on the TCP bench: every ``period`` s it connects, tries to OPEN a session
+    of its own, to MOVE with its token and with none, and replays an old MOVE line of the
+    collection (``seen``: the commands the PLC received), while ``held()`` (the collection holds
+    the session; between a kill and the resume nobody does, and taking the bench is allowed then). Counts the replies; ``executed``: the
+    replies that were not an error (must stay 0)."""
+
+    def __init__(self, host: str, port: int, seen: list, period: float, held, session) -> None:
+        self.host, self.port, self.seen, self.period, self.held, self.session = host, port, seen, period, held, session
+        self.attempts = self.refused = self.replays = self.replays_refused = 0
+        self.executed: list[str] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="intruder", daemon=True)
+
+    def __enter__(self) -> "Intruder":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+    def _ask(self, sock, reader, line: bytes, *, refused_verbs=("ERR",)) -> P.Message | None:
+        sock.sendall(line)
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            sock.settimeout(max(0.01, deadline - time.monotonic()))
+            try:
+                data = sock.recv(4096)
+            except TimeoutError:
+                return None
+            if not data:
+                return None
+            for msg in reader.feed(data):
+                if msg.seq == P.decode(line).seq:
+                    return msg
+        return None
+
+    def _run(self) -> None:
+        token, seq = "EVIL0001", 1
+        while not self._stop.wait(self.period):
+            try:
+                with socket.create_connection((self.host, self.port), timeout=1.0) as sock:
+                    reader = P.LineReader()
+                    tries = [
+                        P.encode(seq, P.OPEN, session=token),
+                        P.encode(seq + 1, P.MOVE, "+5.0000", "-5.0000", "+0.0000", session=token),
+                        P.encode(seq + 2, P.MOVE, "-5.0000", "+5.0000", "+0.0000"),
+                    ]
+                    seq += 3
+                    for line in tries:
+                        if not self.held():
+                            break
+                        reply = self._ask(sock, reader, line)
+                        if reply is None:
+                            continue  # a faulted reply: the PLC's log says whether it moved
+                        self.attempts += 1
+                        if reply.verb == "ERR":
+                            self.refused += 1
+                        elif self.held():  # not a kill in between: the PLC obeyed a second program
+                            self.executed.append(f"{line!r} -> {reply.raw}")
+                    current = self.session()
+                    moves = [m for m in list(self.seen) if m.verb == P.MOVE and m.session == current]
+                    if len(moves) > 20 and self.held():
+                        old = moves[-20]  # well behind the collection: an old sequence number
+                        reply = self._ask(sock, reader, P.encode(old.seq, old.verb, *old.fields, session=old.session))
+                        if reply is not None:
+                            self.replays += 1
+                            if reply.verb == "ERR" and (reply.fields[:1] == ("OLD",) or self.session() != current):
+                                self.replays_refused += 1  # OLD; or SESSION when a kill came in between
+                            else:
+                                self.executed.append(f"replay {old.raw} -> {reply.raw}")
+            except OSError:
+                continue  # the PLC dropped the connection (a disconnect fault): try again later
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--step", type=float, default=0.1, help="grid step, mm (0.1: 30,301 moves)")
@@ -52,6 +137,9 @@ def main() -> int:
     parser.add_argument("--frame-rate", type=float, default=500.0, help="NatNet frame rate, Hz")
     parser.add_argument("--link", default="ack_timeout=0.15&done_margin=0.2&retries=8", help="bench SPEC link options")
     parser.add_argument("--transport", choices=("tcp", "pty"), default="tcp", help="the PLC's link (default tcp)")
+    parser.add_argument("--intrude-s", type=float, default=0.5, help="s between a second program's attempts (TCP; 0: none)")
+    parser.add_argument("--natnet-restarts", default="0.5", help="fractions of the grid at which the NatNet server restarts")
+    parser.add_argument("--natnet-down", type=float, default=0.3, help="s the restarting NatNet server is silent")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="folder for the dataset and report (default: a temporary one)")
     args = parser.parse_args()
@@ -64,13 +152,23 @@ def main() -> int:
     journal = journal_path(out)
     grid = action_grid(3, args.step, 10.0)
     kills = [float(k) for k in args.kills.split(",") if k.strip()]
+    restarts = [float(k) for k in args.natnet_restarts.split(",") if k.strip()]
     load_before = _uptime()
     started = time.perf_counter()
     runs = []
     with VirtualBench(
         "sim:structure1", seed=args.seed, speed=None, fault_rate=args.fault_rate, stall_s=0.3, disconnect_s=0.2,
         frame_rate=args.frame_rate, transport=args.transport,
-    ) as bench:
+    ) as bench, contextlib.ExitStack() as stack:
+        seen: list = []
+        handle = bench.plc.handle
+        bench.plc.handle = lambda msg, now, channel=None: (seen.append(msg), handle(msg, now, channel))[1]
+        intruder = None
+        if args.transport == "tcp" and args.intrude_s > 0:
+            intruder = stack.enter_context(Intruder(bench.host, bench.port, seen, args.intrude_s,
+                                                       held=lambda: bench.plc.session not in (None, "EVIL0001"),
+                                                       session=lambda: bench.plc.session))
+        pending_restarts = list(restarts)
         cmd = [
             sys.executable, "-m", "tendonlab", "collect", "--robot", f"bench:{bench.url}?{args.link}",
             "--tracker", bench.natnet_spec, "--out", str(out), "--no-progress", "--step", str(args.step),
@@ -82,8 +180,12 @@ def main() -> int:
             killed_at = None
             while child.poll() is None:
                 time.sleep(0.2)
+                rows = journal.read_text().count("\n") - 1 if journal.exists() else 0
+                if pending_restarts and rows >= pending_restarts[0] * len(grid):
+                    pending_restarts.pop(0)
+                    bench.natnet_server.restart(down_s=args.natnet_down)
+                    print(f"[soak] NatNet server restarted at row {rows}", file=sys.stderr, flush=True)
                 if pending_kills and journal.exists():
-                    rows = journal.read_text().count("\n") - 1
                     if rows >= pending_kills[0] * len(grid):
                         os.kill(child.pid, signal.SIGKILL)
                         killed_at = rows
@@ -98,6 +200,13 @@ def main() -> int:
         wall = time.perf_counter() - started
         log = list(bench.plc.log)
         stats = bench.stats()
+        natnet_restarts = bench.natnet_server.restarts
+    intrusion = None
+    if intruder is not None:
+        assert not intruder.executed, f"a second program was obeyed: {intruder.executed[:3]}"
+        assert intruder.replays_refused == intruder.replays, "a replayed old sequence number was not refused as OLD"
+        intrusion = {"attempts": intruder.attempts, "refused": intruder.refused, "replays": intruder.replays,
+                     "replays_refused": intruder.replays_refused}
 
     ds = read_dataset(out)  # validates: shapes, finite, rails, no action twice
     assert not journal.exists(), "journal left behind"
@@ -109,7 +218,9 @@ def main() -> int:
     assert 0 <= extra <= len(kills), f"{extra} extra moves for {len(kills)} kills"
     truth = {tuple(np.round(e.position, 3)): np.array(e.tip) for e in moves}
     err = np.array([np.linalg.norm(t - truth[tuple(np.round(a, 3))]) for a, t in zip(ds.actions, ds.tips)])
-    assert err.max() < 1.0, f"row {int(err.argmax())}: tip {err.max():.2f} mm from the pose the PLC was in"
+    wrong = int((err >= 1.0).sum())
+    assert wrong == 0, f"{wrong} wrong rows; row {int(err.argmax())}: tip {err.max():.2f} mm from the pose the PLC was in"
+    assert natnet_restarts == len(restarts), f"{natnet_restarts} NatNet restarts of {len(restarts)}"
     exchanges = stats["moves_executed"] + stats["homes_executed"]
     report = {
         "transport": args.transport,
@@ -126,6 +237,10 @@ def main() -> int:
         "duplicates_answered": stats["duplicates_answered"],
         "extra_moves_after_kills": extra,
         "commands_executed_twice": doubles,
+        "wrong_rows": wrong,
+        "fault_kinds": list(bench.faults),
+        "second_program": intrusion,
+        "natnet_restarts": natnet_restarts,
         "max_tip_error_mm": round(float(err.max()), 3),
         "mean_tip_error_mm": round(float(err.mean()), 3),
         "bench": stats,

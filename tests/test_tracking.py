@@ -152,6 +152,17 @@ def test_a_server_that_does_not_come_back_is_a_clear_error_after_bounded_tries(s
             tracker.measure()  # still gone: the next measurement tries again, then says so
 
 
+def test_the_server_restarts_on_its_port_and_the_tracker_follows(stream):
+    source, server = stream
+    with tracker_for(server, timeout=0.3) as tracker:
+        tracker.measure()
+        port = server.port
+        server.restart(down_s=0.2)
+        assert server.port == port and server.restarts == 1
+        np.testing.assert_allclose(tracker.measure(), source.tip, atol=1e-4)
+        assert tracker.reconnects == 1 and server.clients
+
+
 def test_reconnects_is_a_tracker_option():
     assert make_tracker("natnet:127.0.0.1?reconnects=0").reconnects_allowed == 0
     with pytest.raises(ValueError, match="reconnects must be a whole number >= 0, got -1"):

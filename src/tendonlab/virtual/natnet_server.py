@@ -111,6 +111,7 @@ class NatNetServer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.frames_sent = 0
+        self.restarts = 0
         self.frame_number = 0
         self._t0 = time.monotonic()
 
@@ -131,6 +132,23 @@ class NatNetServer:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         self._sock.close()
+
+    def restart(self, down_s: float = 0.0) -> "NatNetServer":
+        """Restart as Motive does: stop, stay silent ``down_s`` s, then serve again on the same
+        port with no clients (each must connect again) and frame numbers from 1."""
+        if not down_s >= 0:
+            raise ValueError(f"down_s must be >= 0 s, got {down_s}")
+        self.stop()
+        time.sleep(down_s)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind((self.host, self.port))
+        self._sock.settimeout(0.0)
+        self._clients = {}
+        self._stop = threading.Event()
+        self.frame_number = 0
+        self._t0 = time.monotonic()
+        self.restarts += 1
+        return self.start()
 
     def _handle_requests(self, now: float) -> None:
         while True:
