@@ -163,6 +163,21 @@ def test_the_server_restarts_on_its_port_and_the_tracker_follows(stream):
         assert tracker.reconnects == 1 and server.clients
 
 
+def test_a_restart_while_measurements_run_is_followed(stream):
+    """The server stops a moment after a measurement began (one frame of the call already in)."""
+    source, server = stream
+    with tracker_for(server, timeout=0.3) as tracker:
+        tracker.measure()
+        timer = threading.Timer(0.05, lambda: server.restart(down_s=0.1))
+        timer.start()
+        try:
+            for _ in range(120):
+                np.testing.assert_allclose(tracker.measure(), source.tip, atol=1e-4)
+        finally:
+            timer.join()
+        assert tracker.reconnects == 1
+
+
 def test_reconnects_is_a_tracker_option():
     assert make_tracker("natnet:127.0.0.1?reconnects=0").reconnects_allowed == 0
     with pytest.raises(ValueError, match="reconnects must be a whole number >= 0, got -1"):

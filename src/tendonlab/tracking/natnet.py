@@ -13,8 +13,8 @@ number does not increase is a replay and is ignored. ``settle_s`` additionally i
 for that long after the call (a structure that still swings when the motors stop). No frame for ``timeout`` s raises
 :class:`StaleFrameError`; a tip occluded in every fresh frame raises :class:`OccludedError`.
 
-Reconnecting: when no packet at all arrives for ``timeout`` s (a restarted Motive no longer knows
-this client), the client connects again, up to ``reconnects`` times per measurement, each try
+Reconnecting: when a measurement's ``timeout`` ends without its frames and no packet at all came
+in its last half (a restarted Motive no longer knows this client), the client connects again, up to ``reconnects`` times per measurement, each try
 waiting ``timeout`` s for the server's answer. A server that answers is a new stream: its frame
 numbers start again, and the measurement goes on with its frames. When every try fails, the
 :class:`StaleFrameError` says so. A stream that still sends, but only frames whose number does
@@ -99,6 +99,7 @@ class NatNetTracker(Tracker):
         self.reconnects_allowed = int(reconnects)
         self.reconnects = 0  # successful reconnections since construction
         self._packets = 0  # frame packets received, replays included
+        self._heard = 0.0  # time.monotonic() of the last frame packet, replays included
         self._lost = ""  # why the last reconnection failed (the client is closed then)
         self.name = f"natnet:{host}:{port}"
         self._client = None
@@ -176,6 +177,7 @@ class NatNetTracker(Tracker):
     # ----------------------------------------------------------------------- frame intake
     def _on_frame(self, frame) -> None:
         self._packets += 1
+        self._heard = time.monotonic()
         number = int(frame.prefix.frame_number)
         if number <= self._last_number:
             self.replayed += 1
@@ -241,7 +243,7 @@ class NatNetTracker(Tracker):
         settled = called + self.settle_s  # a structure that still swings after the motors stop
         deadline = settled + self.timeout
         chosen: list[Frame] = []
-        packets, tries_left, failure = self._packets, self.reconnects_allowed, ""
+        tries_left, failure = self.reconnects_allowed, ""
         while True:
             for index, frame in list(self._frames):
                 if index <= done:
@@ -256,10 +258,10 @@ class NatNetTracker(Tracker):
                 else:
                     self.occluded_frames += 1
             left = deadline - time.monotonic()
-            if left <= 0 and self._count == start and self._packets == packets and tries_left > 0:
+            silent = time.monotonic() - self._heard >= 0.5 * self.timeout  # not even a replay lately
+            if left <= 0 and len(chosen) < n and silent and tries_left > 0:
                 used, failure = self._reconnect(tries_left)  # silence: the server may have restarted
                 tries_left -= used
-                packets = self._packets
                 if not failure:
                     deadline = time.monotonic() + self.timeout
                     continue
