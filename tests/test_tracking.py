@@ -131,7 +131,7 @@ def test_a_restarted_server_is_reconnected_and_its_frames_are_used(stream):
         timer.start()
         try:
             np.testing.assert_allclose(tracker.measure(), moved.tip, atol=1e-4)
-            assert tracker.reconnects == 1 and tracker.last_frame.number < 50
+            assert tracker.reconnects == 1 and tracker.last_frame.number <= restarted[0].frame_number  # its numbering
             np.testing.assert_allclose(tracker.measure(), moved.tip, atol=1e-4)
         finally:
             timer.join()
