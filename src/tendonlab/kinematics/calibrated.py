@@ -31,11 +31,6 @@ class CalibrationError(ValueError):
 
 
 # ------------------------------------------------------------------------------- geometry
-def _rotz(angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def swing_twist(R: np.ndarray) -> tuple[np.ndarray, float]:
     """Split ``R = swing @ Rz(twist)``: ``swing`` is the smallest rotation taking z to ``R @ z``."""
     axis = R[:, 2]
