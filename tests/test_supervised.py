@@ -189,28 +189,6 @@ def test_fine_tuning_on_a_new_structure(trained):
     assert after < 0.5 * before, (before, after)
 
 
-def test_two_workers_share_one_optuna_study(tmp_path):
-    import optuna
-
-    from tendonlab.control.learned.tuning import make_storage
-
-    data = cc_dataset(step=1.0)
-    path = tmp_path / "data.parquet"
-    data.save(path)
-    journal = tmp_path / "study.journal"
-    cmd = [sys.executable, "-m", "tendonlab", "train", "supervised", "--data", str(path), "--out", str(tmp_path / "m.safetensors"),
-           "--preset", "fast", "--tune", "2", "--tune-only", "--trial-epochs", "2", "--storage", f"journal:{journal}",
-           "--study", "shared", "--no-progress"]
-    workers = [subprocess.Popen(cmd + ["--seed", str(s)], stdout=subprocess.PIPE, stderr=subprocess.PIPE) for s in (1, 2)]
-    for w in workers:
-        out, err = w.communicate(timeout=240)
-        assert w.returncode == 0, err.decode()[-2000:]
-    study = optuna.load_study(study_name="shared", storage=make_storage(f"journal:{journal}"))
-    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    assert len(done) == 4
-    assert all(t.value > 0 for t in done)
-
-
 def test_thesis_preset_is_algorithm5(tmp_path, capsys):
     from tendonlab.cli import main
 

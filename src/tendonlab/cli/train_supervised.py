@@ -37,6 +37,8 @@ def register_train(inner) -> None:
                    help="Optuna storage shared by workers: journal:PATH (file) or an RDB URL (sqlite:///s.db, postgresql://...); "
                         "default: in memory")
     p.add_argument("--study", default="tendonlab-supervised", help="Optuna study name (default tendonlab-supervised)")
+    p.add_argument("--worker", type=int, default=0, metavar="N",
+                   help="this worker's number in a shared study (seeds its sampler; workers share --data and --seed, default 0)")
     p.add_argument("--trial-epochs", type=int, default=None, help="cap on a tuning trial's epochs")
     p.add_argument("--tune-only", action="store_true", help="only run the trials (a worker); do not train or write MODEL")
     p.add_argument("--residual", action="store_true",
@@ -51,7 +53,7 @@ def run(args) -> int:
     print_json(run_supervised(
         args.data, args.out, data_format=args.format, run_dir=args.run_dir, preset=args.preset, seed=args.seed,
         epochs=args.epochs, rows=args.rows, val_fraction=args.val_fraction, refine=args.refine, init=args.init,
-        tune_trials=args.tune, storage=args.storage, study=args.study, trial_epochs=args.trial_epochs,
+        tune_trials=args.tune, storage=args.storage, study=args.study, worker=args.worker, trial_epochs=args.trial_epochs,
         tune_only=args.tune_only, residual=args.residual, overwrite=args.overwrite, progress=not args.no_progress,
     ))
     return 0

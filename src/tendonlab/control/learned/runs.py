@@ -123,14 +123,14 @@ def plot_history(history: dict, path) -> Path:
 def run_supervised(data, out, *, data_format: str | None = None, run_dir=None, preset: str = "default", seed: int = 0,
                    epochs: int | None = None, rows: int | None = None, val_fraction: float | None = None, refine: int | None = None,
                    init=None, tune_trials: int = 0, storage: str | None = None, study: str = "tendonlab-supervised",
-                   trial_epochs: int | None = None, tune_only: bool = False, residual: bool = False, overwrite: bool = False,
+                   trial_epochs: int | None = None, worker: int = 0, tune_only: bool = False, residual: bool = False, overwrite: bool = False,
                    progress: bool = True) -> dict:
     """Train on the dataset file ``data`` and write the model file ``out`` and its run folder
     (default: ``out`` with ``.run`` for its suffix); returns the run's report (validation metrics
     in mm, run folder, notes, tuning).
 
     ``tune_trials``: Optuna trials first (``storage``/``study`` share them between processes),
-    then train the best config; ``tune_only``: only the trials, the report is the tuning's.
+    then train the best config (``worker``: this process's number in a shared study); ``tune_only``: only the trials, the report is the tuning's.
     ``init``: a model file to fine-tune. ``residual``: train the residual model instead.
     """
     out = Path(out)
@@ -150,7 +150,7 @@ def run_supervised(data, out, *, data_format: str | None = None, run_dir=None, p
     if tune_trials:
         found = tune(
             train_set, tune_trials, base=config, storage=storage, study_name=study,
-            sampler="random" if preset == "thesis" else "tpe", seed=config.seed,
+            sampler="random" if preset == "thesis" else "tpe", seed=config.seed, worker=worker,
             progress=progress, trial_epochs=trial_epochs,
         )
         tuning = {

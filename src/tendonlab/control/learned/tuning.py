@@ -36,8 +36,26 @@ def make_storage(url: str | None):
     if url.endswith((".journal", ".log")) and "://" not in url:
         return JournalStorage(JournalFileBackend(url))
     if "://" in url:
-        return optuna.storages.RDBStorage(url)
+        return _rdb_storage(url)
     raise ValueError(f"--storage {url!r}: use journal:PATH (a journal file) or an RDB URL such as sqlite:///study.db")
+
+
+def _rdb_storage(url: str, attempts: int = 5):
+    """Optuna's RDB storage; workers that start together race to create its tables, and the
+    losers of that race see a unique-key violation: they retry and find the tables made."""
+    import time
+
+    import optuna
+    from sqlalchemy.exc import IntegrityError, ProgrammingError
+
+    for attempt in range(attempts):
+        try:
+            return optuna.storages.RDBStorage(url)
+        except (IntegrityError, ProgrammingError):
+            if attempt == attempts - 1:
+                raise
+            time.sleep(0.2 * (attempt + 1))
+    raise AssertionError("unreachable")
 
 
 def suggest(trial, base: TrainConfig) -> TrainConfig:
@@ -64,32 +82,47 @@ def suggest(trial, base: TrainConfig) -> TrainConfig:
 
 
 def tune(dataset, trials: int, *, base: TrainConfig | None = None, storage: str | None = None, study_name: str = "tendonlab-supervised",
-         sampler: str = "tpe", seed: int = 0, progress: bool = False, trial_epochs: int | None = None):
+         sampler: str = "tpe", seed: int = 0, worker: int = 0, progress: bool = False, trial_epochs: int | None = None):
     """Run ``trials`` trials (this process's share) and return the Optuna study.
 
-    ``sampler``: ``"tpe"`` (default) or ``"random"`` (the thesis's Keras RandomSearch).
-    ``trial_epochs``: cap on the inverse epochs of a trial (the final model trains with the best
-    parameters and the full epochs).
+    ``dataset``: the training rows; a validation part (``base.val_fraction``, at least 5 %) is
+    split off with ``base.seed`` and scores each trial (mm). ``sampler``: ``"tpe"`` (default) or
+    ``"random"`` (the thesis's Keras RandomSearch), seeded by ``(seed, worker)``: workers sharing
+    one study run with the same data and ``base`` but distinct ``worker`` numbers, so that their
+    samplers propose different trials. A worker whose rows differ from those the study was created
+    on is refused (its trials would be scored on other validation rows). ``trial_epochs``: cap on
+    the inverse epochs of a trial (the final model trains with the best parameters and the full
+    epochs). Every trial stores what :func:`replay_trial` needs to train it again.
+
+    Example::
+
+        study = tune(data, 20, storage="postgresql://lab@db-host/tendonlab", study_name="s1", worker=3)
+        study.best_value  # mm
     """
+    import numpy as np
     import optuna
 
     base = base or TrainConfig()
-    train_set, val_set = dataset.split(1.0 - max(base.val_fraction, 0.05), seed=base.seed)
+    train_set, val_set = _tuning_split(dataset, base)
     samplers = {"tpe": optuna.samplers.TPESampler, "random": optuna.samplers.RandomSampler}
     if sampler not in samplers:
         raise ValueError(f"sampler must be one of {', '.join(samplers)}, got {sampler!r}")
+    if worker < 0:
+        raise ValueError(f"worker must be 0 or more, got {worker}")
+    sampler_seed = int(np.random.SeedSequence([seed, worker]).generate_state(1)[0])
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(
         study_name=study_name, storage=make_storage(storage), direction="minimize",
-        sampler=samplers[sampler](seed=seed), load_if_exists=True,
+        sampler=samplers[sampler](seed=sampler_seed), load_if_exists=True,
     )
+    _check_same_rows(study, dataset.fingerprint(), study_name)
 
     def objective(trial):
-        cfg = suggest(trial, base)
-        if trial_epochs is not None:
-            cfg = replace(cfg, inverse_epochs=min(cfg.inverse_epochs, trial_epochs), forward_epochs=min(cfg.forward_epochs, trial_epochs))
-        result = train_supervised(train_set, cfg, validation=val_set)
-        metrics = evaluate_offline(result.model, val_set)
+        # What a replay needs beyond the searched parameters: the base config and the epoch cap.
+        trial.set_user_attr("base_config", base.to_dict())
+        trial.set_user_attr("trial_epochs", trial_epochs)
+        trial.set_user_attr("worker", worker)
+        result, metrics = _run_trial(trial, base, trial_epochs, train_set, val_set)
         for key, value in metrics.items():
             trial.set_user_attr(key, value)
         trial.set_user_attr("train_seconds", result.seconds)
@@ -97,6 +130,54 @@ def tune(dataset, trials: int, *, base: TrainConfig | None = None, storage: str 
 
     study.optimize(objective, n_trials=trials, show_progress_bar=progress)
     return study
+
+
+def _tuning_split(dataset, base: TrainConfig):
+    return dataset.split(1.0 - max(base.val_fraction, 0.05), seed=base.seed)
+
+
+def _check_same_rows(study, fingerprint: str, study_name: str) -> None:
+    known = study.user_attrs.get("rows_fingerprint")
+    if known is None:
+        study.set_user_attr("rows_fingerprint", fingerprint)
+    elif known != fingerprint:
+        raise ValueError(
+            f"study {study_name!r} was created on training rows with fingerprint {known[:12]}..., this worker's rows give "
+            f"{fingerprint[:12]}...: workers of one study need the same --data, --seed, --rows and --val-fraction "
+            "(give each worker its own --worker number instead)"
+        )
+
+
+def _run_trial(trial, base: TrainConfig, trial_epochs: int | None, train_set, val_set):
+    cfg = suggest(trial, base)
+    if trial_epochs is not None:
+        cfg = replace(cfg, inverse_epochs=min(cfg.inverse_epochs, trial_epochs), forward_epochs=min(cfg.forward_epochs, trial_epochs))
+    result = train_supervised(train_set, cfg, validation=val_set)
+    return result, evaluate_offline(result.model, val_set)
+
+
+def replay_trial(dataset, trial) -> float:
+    """Train a stored trial again from its stored parameters; returns its objective (mm).
+
+    ``trial``: an Optuna ``FrozenTrial`` from any storage (``study.best_trial`` of a study that
+    several workers shared, say); ``dataset``: the training rows the study ran on (the same rows
+    :func:`tune` got). The base config and the epoch cap come from the trial's user attributes, so
+    the value equals the stored ``trial.value``: how a lab checks that a study's best result is real
+    before it trains the final model on it.
+
+    Example::
+
+        study = optuna.load_study(study_name="s1", storage=make_storage(url))
+        replay_trial(data, study.best_trial)  # == study.best_value
+    """
+    import optuna
+
+    if "base_config" not in trial.user_attrs:
+        raise ValueError(f"trial {trial.number} has no stored base_config: it was not run by tendonlab's tune")
+    base = TrainConfig.from_dict(trial.user_attrs["base_config"])
+    train_set, val_set = _tuning_split(dataset, base)
+    _, metrics = _run_trial(optuna.trial.FixedTrial(trial.params), base, trial.user_attrs.get("trial_epochs"), train_set, val_set)
+    return float(metrics[OBJECTIVE])
 
 
 def best_config(study, base: TrainConfig | None = None) -> TrainConfig:
