@@ -17,6 +17,11 @@ def armlab_csv() -> Path:
     return ARMLAB_CSV
 
 
+@pytest.fixture
+def armlab_csv_or_none() -> Path | None:
+    return ARMLAB_CSV if ARMLAB_CSV.exists() else None
+
+
 # A throwaway PostgreSQL server on loopback for the shared-storage tests: Debian's `postgresql`
 # package (installed by .ci/run) gives the binaries; the server lives in a temporary folder and is
 # stopped after the session. CI sets TENDONLAB_REQUIRE_POSTGRES=1 so that a missing server fails

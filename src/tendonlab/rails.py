@@ -18,7 +18,14 @@ class RailError(ValueError):
 
 @dataclass(frozen=True)
 class Rails:
-    """Travel limits of ``n_cables`` cables: each may be pulled ``0 .. max_displacement`` mm."""
+    """Travel limits of ``n_cables`` cables: each may be pulled ``0 .. max_displacement`` mm.
+
+    Example::
+
+        rails = Rails(3, 10.0)
+        rails.check([[0.0, 5.0, 10.0]])                 # returned as a float array
+        rails.check([[0.0, 5.0, 12.0]])                 # RailError naming cable 3, 12 mm and the 10 mm limit
+    """
 
     n_cables: int = 3
     max_displacement: float = 10.0

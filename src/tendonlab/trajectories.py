@@ -46,6 +46,12 @@ class Trajectory:
 
     ``floor``: optional ``(N,)`` mm, each target's distance to the reachable workspace of the
     robot it was judged against (see :meth:`with_floor`); saved as a fourth column ``floor_mm``.
+
+    Example::
+
+        circle = circle_from_model(ConstantCurvature())
+        circle.points.shape              # (100, 3) mm
+        circle.save("circle.csv")        # x,y,z mm; refuses to overwrite without overwrite=True
     """
 
     points: np.ndarray
@@ -98,6 +104,11 @@ def load_trajectory(path) -> Trajectory:
     written as ``nan``; a wrong column count, a word, bytes that are not UTF-8 or a last line
     without its newline (a file cut short) are refused here as
     :class:`~tendonlab.errors.DatasetError`, naming the file and line.
+
+    Example::
+
+        circle = load_trajectory("circle.csv")
+        circle.points                    # (N, 3) mm
     """
     path = Path(path)
     metadata: dict = {}
@@ -171,6 +182,10 @@ def circle_from_model(model: ForwardMap | None = None, *, plane: float = 8.0, st
     ``z = z_top - plane`` are "the saved points"; the circle has their centre and their mean
     distance from it as radius, in that plane. Raises :class:`TrajectoryError` when fewer than 6
     grid tips lie at the plane (a plane outside the workspace).
+
+    Example::
+
+        circle = circle_from_model(ConstantCurvature(), plane=5.0, points=100)
     """
 
     model = ConstantCurvature() if model is None else model
@@ -227,6 +242,11 @@ def circle_from_data(data, *, height: float | None = None, axis: int | str | Non
     those within ``tol`` mm of the plane give the centre (their mean) and radius (their mean
     distance from it). ``radius_scale`` shrinks (or grows) that radius: 0.8 keeps the circle off the
     rim of the measured workspace.
+
+    Example::
+
+        from tendonlab import Dataset
+        circle = circle_from_data(Dataset.load("../shared/data/armlab/measured.csv"))
     """
     dataset = data if isinstance(data, Dataset) else None
     tips = np.asarray(data.tips if dataset is not None else data, dtype=float)

@@ -59,6 +59,13 @@ class Controller(ABC):
     :meth:`predict`. ``frame`` names the frame of the targets: ``"base"`` for a controller made
     on a model, ``"tracker"`` for one made on measured data. A controller with a forward model
     overrides :meth:`jacobian` (feedback refinement needs it).
+
+    Example::
+
+        from tendonlab import make_controller, make_robot
+        robot = make_robot("sim:structure1", seed=0)
+        controller = make_controller("cc", robot=robot)
+        commands = controller.predict([[5.0, 0.0, 105.0]])   # (1, 3) mm
     """
 
     rails: Rails

@@ -53,7 +53,14 @@ def collect(
     actions, ``seed``), refusing one of other settings. ``repair`` truncates a damaged journal
     to its last good line (``log`` says how many rows it dropped). The output's extension, the
     journal and its lock are checked before ``robot`` is connected (a no-op when it is) and moved.
-    Returns the dataset written."""
+    Returns the dataset written.
+
+    Example::
+
+        from tendonlab import make_robot
+        with make_robot("sim:structure1", seed=0) as robot:
+            data = collect(robot, "structure1.parquet", step=2.5, progress=False)   # 3-cable grid, 2.5 mm steps
+    """
     out = Path(out)
     if out.exists():
         raise DatasetError(f"{out}: exists already; collection refuses to overwrite a dataset")

@@ -45,7 +45,16 @@ class FollowResult:
     robot was not homed), ``commands`` (a list of ``(k_i, n)`` arrays: every command sent for
     target i), ``projections`` ``(N, 3)`` (the nearest reachable point of each target) or None,
     ``steps`` ``(N,)`` (steps the controller took per target; by default the commands sent) and
-    ``true_tips`` ``(N, 3)`` (noise-free final tips, robots with a ground truth only) or None."""
+    ``true_tips`` ``(N, 3)`` (noise-free final tips, robots with a ground truth only) or None.
+
+    Example::
+
+        from tendonlab import ConstantCurvature, circle_from_model, follow, make_controller, make_robot
+        with make_robot("sim:structure1", seed=0) as robot:
+            result = follow(make_controller("cc", robot=robot), robot, circle_from_model(ConstantCurvature()))
+        result.errors                     # (N,) mm, final tip to target
+        result.summary()                  # mean, p95, max mm and more, as a dict
+    """
 
     targets: np.ndarray
     tips: np.ndarray
@@ -172,6 +181,14 @@ def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajec
     :class:`~tendonlab.kinematics.reachability.ReachableSurface` to judge the targets against
     (``"auto"`` for the robot's ``reachable_surface()``; None for none). ``progress``: a
     progress bar over the targets on a robot (a string: the bar's label).
+
+    Example::
+
+        from tendonlab import ConstantCurvature, circle_from_model, make_controller, make_robot
+        circle = circle_from_model(ConstantCurvature())
+        with make_robot("sim:structure1", seed=0) as robot:
+            result = follow(make_controller("cc", robot=robot), robot, circle, surface="auto")
+        result.summary()["mean_mm"]
     """
     targets = check_targets(trajectory.points if isinstance(trajectory, Trajectory) else trajectory)
     on_robot = isinstance(robot, Robot)

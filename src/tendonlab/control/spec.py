@@ -47,5 +47,13 @@ def make_controller(spec: str, **options) -> Controller:
     """Build the controller a SPEC names, e.g. ``make_controller("cc", robot=robot)``.
 
     Raises :class:`~tendonlab.errors.SpecError` naming the SPEC and the valid kinds or options.
+
+    Example::
+
+        from tendonlab import make_robot
+        robot = make_robot("sim:structure1", seed=0)
+        cc = make_controller("cc", robot=robot)           # the analytic inverse of the robot's model
+        cc.predict([[5.0, 0.0, 105.0]])                   # (1, 3) mm
+        # a trained model: make_controller("learned:model.safetensors")
     """
     return CONTROLLERS.make(spec, **options)

@@ -25,6 +25,14 @@ class Dataset:
     column count, ``frame`` ``"base"`` or ``"tracker"``), shapes, finite values, displacements on
     ``0..max_displacement`` (from the metadata, default 10 mm) and no action twice. ``where`` names the origin in
     errors (a file); ``line_of(i)`` maps row ``i`` to a line there.
+
+    Example::
+
+        import numpy as np
+        actions = np.array([[0.0, 1.0, 2.0], [0.0, 2.0, 1.0]])
+        data = Dataset(actions, ConstantCurvature().forward(actions), {"frame": "base"})
+        data.save("two.parquet")                         # refuses to overwrite without overwrite=True
+        Dataset.load("two.parquet").summary()
     """
 
     actions: np.ndarray

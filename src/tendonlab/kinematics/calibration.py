@@ -137,6 +137,13 @@ def calibrate(
     Returns a :class:`Calibration` whose report holds the residuals *before* (nominal model with
     only a rigid registration, best cable mapping) and *after*, on the fitted rows and, with a
     holdout, on the held-out rows.
+
+    Example::
+
+        from tendonlab import Dataset
+        data = Dataset.load("../shared/data/armlab/measured.csv")
+        cal = calibrate(data, holdout=0.1)
+        cal.report["after"]["held_out_rows"]["mean"]   # held-out error of the fitted model, mm
     """
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation

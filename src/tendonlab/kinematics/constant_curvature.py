@@ -91,6 +91,13 @@ class ConstantCurvature:
     Defaults are the thesis robot: 3 cables at 5 mm from the axis, 110 mm long, 0-10 mm of pull.
     All methods are vectorised and batch-first; a single ``(n,)`` / ``(3,)`` input gives an
     output without the batch axis.
+
+    Example::
+
+        model = ConstantCurvature()                     # the thesis robot
+        tips = model.forward([[0.0, 2.0, 4.0]])         # (1, 3) mm, base frame
+        d = model.inverse(tips)                         # (1, 3) mm, smallest cable at 0
+        backbone = model.backbone([0.0, 2.0, 4.0])      # points along the robot, mm
     """
 
     n_cables: int = 3

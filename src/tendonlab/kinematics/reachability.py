@@ -39,6 +39,12 @@ class ReachableSurface:
       canonical Gauss-Newton on ``forward`` from the ``k`` nearest samples (and from
       ``model_inverse(p, on_miss="project")``, a model's own projection, if given), with the
       analytic ``jacobian`` if given, else finite differences.
+
+    Example::
+
+        surface = ReachableSurface.from_model(ConstantCurvature(), step=1.0)
+        surface.distance([[0.0, 0.0, 120.0]])           # (1,) mm from the reachable set
+        surface.project([[0.0, 0.0, 120.0]])            # (1, 3) nearest reachable point, mm
     """
 
     def __init__(

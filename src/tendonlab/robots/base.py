@@ -33,6 +33,14 @@ class Robot(ABC):
     measured robots. ``model`` is the robot's noise-free forward map in that frame
     (``forward(d)``: ``(N, n)`` mm -> ``(N, 3)`` mm), or None for a robot known only by
     measuring it (the bench).
+
+    Example::
+
+        from tendonlab import make_robot
+        with make_robot("sim:structure1", seed=0) as robot:
+            robot.home()
+            robot.move([0.0, 2.0, 4.0])                 # mm on each cable, checked against robot.rails
+            tip = robot.measure()                       # (3,) mm in robot.frame
     """
 
     rails: Rails

@@ -88,6 +88,12 @@ def make_robot(spec: str, **options) -> Robot:
 
     ``options``: ``seed`` (simulated non-idealities, twin noise) and ``tracker`` (bench).
     Raises :class:`SpecError` naming the SPEC and the valid kinds or options.
+
+    Example::
+
+        sim = make_robot("sim:structure2", seed=0)                            # a simulated structure
+        twin = make_robot("twin:../shared/data/armlab/measured.csv?noise=0.1")  # quote ? and & in a shell
+        # the real bench: make_robot("bench:/dev/ttyUSB0", tracker="natnet:192.168.1.10")
     """
     return ROBOTS.make(spec, **options)
 

@@ -75,6 +75,12 @@ def make_tracker(spec) -> Tracker:
     """A tracker from a SPEC string (or the Tracker itself, passed through).
 
     Raises :class:`~tendonlab.errors.SpecError` naming the SPEC and the valid kinds or options.
+
+    Example::
+
+        tracker = make_tracker("natnet:192.168.1.10?body=1&average=4")  # Motive's PC; 4 frames a measurement
+        with tracker:
+            tip = tracker.measure()                     # (3,) mm in the tracker frame
     """
     if isinstance(spec, Tracker):
         return spec
