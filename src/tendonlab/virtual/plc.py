@@ -21,6 +21,7 @@ import numpy as np
 
 from tendonlab.bench import protocol as P
 from tendonlab.robots.simulated import SimulatedRobot
+from tendonlab.virtual.drive import Drive, ExecutedCommand
 
 
 def _field(value) -> str:
@@ -31,30 +32,6 @@ def _field(value) -> str:
 
 #: The channel of a motion whose connection closed: its final reply goes to nobody.
 _GONE = object()
-
-
-@dataclass
-class _Motion:
-    seq: int
-    verb: str
-    channel: object  # where the final reply goes (see VirtualPLC.poll)
-    start: np.ndarray  # steps
-    target: np.ndarray  # steps, where the motion ends (at a switch if one trips)
-    finish: float  # time the motion ends
-    tripped: int | None  # 0-based motor whose limit switch stops the motion, or None
-    began: float = 0.0  # time the motion started
-    session: str = ""  # the session that commanded it (its replies carry the token)
-
-
-@dataclass
-class ExecutedCommand:
-    """What the PLC did for one MOVE/HOME (kept in :attr:`VirtualPLC.log` for the soak's audit)."""
-
-    seq: int
-    verb: str
-    position: tuple  # mm from home after it, per motor
-    tip: tuple  # true tip of the simulated robot after it (mm)
-    ok: bool
 
 
 @dataclass
@@ -97,44 +74,43 @@ class VirtualPLC:
         lock: threading.RLock | None = None,
         keep_log: bool = True,
     ) -> None:
-        if speed is not None and not speed > 0:
-            raise ValueError(f"speed must be > 0 mm/s or None (instant), got {speed}")
-        if not mm_per_rev > 0 or int(steps_per_rev) != steps_per_rev or steps_per_rev < 1:
-            raise ValueError(f"mm_per_rev must be > 0 and steps_per_rev a positive integer, got {mm_per_rev}, {steps_per_rev}")
-        if not isinstance(robot, SimulatedRobot):
-            raise TypeError(f"the virtual PLC drives a simulated robot, got {type(robot).__name__} ({robot.name})")
-        self.robot = robot
-        self.n = robot.n_cables
-        self.speed = speed
-        self.mm_per_rev = float(mm_per_rev)
-        self.steps_per_rev = int(steps_per_rev)
-        self.mm_per_step = self.mm_per_rev / self.steps_per_rev
-        rail = robot.rails.max_displacement
-        self.range_mm = rail if range_mm is None else float(range_mm)
-        if self.range_mm > rail + 1e-9:
-            raise ValueError(f"range_mm {self.range_mm} mm exceeds the robot's rail {rail} mm")
-        self.switch_mm = self.range_mm + 0.5 if switch_mm is None else float(switch_mm)
-        if not self.switch_mm > 0:
-            raise ValueError(f"switch_mm must be > 0 mm, got {self.switch_mm}")
+        self.drive = Drive(
+            robot, speed=speed, mm_per_rev=mm_per_rev, steps_per_rev=steps_per_rev, range_mm=range_mm,
+            switch_mm=switch_mm, keep_log=keep_log,
+        )
+        d = self.drive
+        self.robot, self.n, self.speed = robot, d.n, d.speed
+        self.mm_per_rev, self.steps_per_rev, self.mm_per_step = d.mm_per_rev, d.steps_per_rev, d.mm_per_step
+        self.range_mm, self.switch_mm = d.range_mm, d.switch_mm
         self.lock = lock or threading.RLock()
-        self.keep_log = keep_log
-        self.steps = np.zeros(self.n, dtype=np.int64)
         self.state = "IDLE"
         self.last_seq = 0
         self._last_body: str | None = None
         self._last_final: bytes | None = None
-        self._motion: _Motion | None = None
         self.session: str | None = None  # token of the session in control, None: none open
         self._session_channel: object = None
         self._outbox: dict = {}  # channel -> final replies of motions that ended, not yet sent
-        self.log: list[ExecutedCommand] = []
         self.stats = PLCStats()
 
     # ---------------------------------------------------------------------------- helpers
     @property
+    def steps(self) -> np.ndarray:
+        """``(n,)`` each runner's step count from home (the drive's)."""
+        return self.drive.steps
+
+    @property
     def position_mm(self) -> np.ndarray:
         """``(n,)`` mm: each runner's position from home (steps times mm per step)."""
-        return self.steps * self.mm_per_step
+        return self.drive.position_mm
+
+    @property
+    def log(self) -> list[ExecutedCommand]:
+        """Every executed MOVE/HOME, in order (the drive's audit log)."""
+        return self.drive.log
+
+    @property
+    def _motion(self):
+        return self.drive.motion
 
     def _positions(self) -> list[str]:
         return [P.format_mm(v) for v in self.position_mm]
@@ -143,11 +119,6 @@ class VirtualPLC:
         self.stats.errors[code] = self.stats.errors.get(code, 0) + 1
         return P.encode(seq, P.ERR, code, *(_field(f) for f in fields), session=session)
 
-    def _duration(self, start: np.ndarray, target: np.ndarray) -> float:
-        if self.speed is None:
-            return 0.0
-        return float(np.abs(target - start).max(initial=0) * self.mm_per_step / self.speed)
-
     def travel_so_far(self, now: float) -> np.ndarray | None:
         """``(n,)`` mm each runner has moved since the running motion began (``None`` if idle).
 
@@ -155,19 +126,11 @@ class VirtualPLC:
         bench's NatNet stream shows the robot moving with it.
         """
         with self.lock:
-            motion = self._motion
-            if motion is None:
-                return None
-            delta = (motion.target - motion.start) * self.mm_per_step
-            if self.speed is None or now >= motion.finish:
-                return delta
-            run = max(0.0, now - motion.began) * self.speed
-            return np.sign(delta) * np.minimum(np.abs(delta), run)
+            return self.drive.travel_so_far(now)
 
     def next_event(self) -> float | None:
         """When the running motion ends (``None`` if idle): the transport polls then."""
-        motion = self._motion
-        return None if motion is None else motion.finish
+        return self.drive.next_event()
 
     # ---------------------------------------------------------------------------- messages
     def handle(self, msg: P.Message, now: float, channel: object = None) -> list[bytes]:
@@ -187,7 +150,7 @@ class VirtualPLC:
                     )
                 )
             elif verb == P.STATUS:
-                switches = "".join("1" if abs(v) >= self.switch_mm - 1e-9 else "0" for v in self.position_mm)
+                switches = "".join("1" if closed else "0" for closed in self.drive.switches())
                 out.append(P.encode(msg.seq, P.STAT, self.state, self.last_seq, *self._positions(), switches, session=session))
             elif verb in (P.OPEN, P.CLOSE):
                 out.append(self._session_command(msg, channel))
@@ -264,41 +227,18 @@ class VirtualPLC:
             except P.ProtocolError as exc:
                 return [self._err(seq, P.E_MALFORMED, str(exc), session=session)]
             target_mm = self.position_mm + travel
-            for m in range(self.n):
-                if abs(target_mm[m]) > self.range_mm + 1e-9:
-                    return [self._err(seq, P.E_RANGE, m + 1, P.format_mm(target_mm[m]), f"{self.range_mm:g}", session=session)]
-            target = np.rint(target_mm / self.mm_per_step).astype(np.int64)
+            m = self.drive.out_of_range(target_mm)
+            if m is not None:
+                return [self._err(seq, P.E_RANGE, m + 1, P.format_mm(target_mm[m]), f"{self.range_mm:g}", session=session)]
+            target = self.drive.steps_of(target_mm)
         else:
             if msg.fields:
                 return [self._err(seq, P.E_MALFORMED, "HOME takes no fields", session=session)]
             target = np.zeros(self.n, dtype=np.int64)
-        start = self.steps.copy()
-        end, tripped = target, None
-        if msg.verb == P.MOVE:
-            end, tripped = self._limit_switches(start, target)
-        finish = now + self._duration(start, end)
         self.last_seq, self._last_body, self._last_final = seq, msg.raw, None
-        self._motion = _Motion(seq, msg.verb, channel, start, end, finish, tripped, began=now, session=session)
+        self.drive.start(seq, msg.verb, target, now, channel=channel, session=session)
         self.state = "BUSY"
         return [P.encode(seq, P.ACK, session=session)] + self.poll(now, channel)
-
-    def _limit_switches(self, start: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, int | None]:
-        """Where the motion stops: at ``target``, or where the first runner reaches its switch.
-
-        All runners move at the same speed and start together, so the first switch reached is
-        the one with the shortest distance from start; the others stop there too (the PLC cuts
-        every motor when a switch closes).
-        """
-        switch = int(np.floor(self.switch_mm / self.mm_per_step + 1e-9))
-        hits = [m for m in range(self.n) if abs(target[m]) >= switch and abs(target[m]) > abs(start[m])]
-        if not hits:
-            return target, None
-        dist = {m: switch - abs(start[m]) for m in hits}
-        first = min(hits, key=lambda m: dist[m])
-        travelled = max(dist[first], 0)
-        delta = target - start
-        end = start + np.sign(delta) * np.minimum(np.abs(delta), travelled)
-        return end.astype(np.int64), first
 
     def poll(self, now: float, channel: object = None) -> list[bytes]:
         """Finish the running motion if it has ended by ``now``; returns the DONE/ERR lines of
@@ -308,33 +248,22 @@ class VirtualPLC:
             return self._outbox.pop(channel, [])
 
     def _finish(self, now: float) -> None:
-        motion = self._motion
-        if motion is None or now < motion.finish:
+        motion = self.drive.finish(now)
+        if motion is None:
             return
-        self._motion = None
-        self.steps = motion.target.copy()
         if motion.verb == P.HOME:
-            self.robot.home()
             self.stats.executed_homes += 1
             self.state = "IDLE"
             reply = P.encode(motion.seq, P.DONE, *self._positions(), session=motion.session)
-            ok = True
         else:
-            # The robot feels the pull of each runner; a runner behind home leaves its cable slack.
-            self.robot.move(np.maximum(self.position_mm, 0.0))
             self.stats.executed_moves += 1
             if motion.tripped is None:
                 self.state = "IDLE"
                 reply = P.encode(motion.seq, P.DONE, *self._positions(), session=motion.session)
-                ok = True
             else:
                 self.state = "FAULT"
                 m = motion.tripped
                 reply = self._err(motion.seq, P.E_LIMIT, m + 1, P.format_mm(self.position_mm[m]), session=motion.session)
-                ok = False
         self._last_final = reply
-        if self.keep_log:
-            tip = tuple(float(v) for v in self.robot.true_tip())
-            self.log.append(ExecutedCommand(motion.seq, motion.verb, tuple(self.position_mm.tolist()), tip, ok))
         if motion.channel is not _GONE:
             self._outbox.setdefault(motion.channel, []).append(reply)
