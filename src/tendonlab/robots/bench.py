@@ -27,6 +27,9 @@ import numpy as np
 
 from tendonlab.bench import protocol as P
 from tendonlab.bench.link import BenchError, PLCIdentity, PLCLink, Resynced
+from tendonlab.bench import modbus_map as M
+from tendonlab.bench.modbus_link import ModbusLink, is_modbus_url
+from tendonlab.errors import SpecError
 from tendonlab.rails import Rails
 from tendonlab.robots.base import Robot
 from tendonlab.tracking import make_tracker
@@ -46,7 +49,7 @@ class BenchRobot(Robot):
         self.name = name or f"bench:{url}"
         super().__init__()
         self.url = url
-        self.link = PLCLink(url, **link_options)
+        self.link = self._make_link(url, **link_options)
         self._tracker_spec = tracker
         self.tracker = None
         self.identity: PLCIdentity | None = None
@@ -55,6 +58,10 @@ class BenchRobot(Robot):
         self._tolerance = 1e-3
 
     # ------------------------------------------------------------------------- lifecycle
+    def _make_link(self, url: str, **options) -> PLCLink:
+        """The link to the PLC (here the line protocol's; :class:`ModbusBenchRobot` makes a Modbus one)."""
+        return PLCLink(url, **options)
+
     def connect(self) -> None:
         """Open the link, check the PLC (protocol, motors, travel range), read its positions and
         connect the tracker; on any failure the link is closed again. A no-op when open."""
@@ -62,19 +69,7 @@ class BenchRobot(Robot):
             return
         self.link.open()
         try:
-            ident = self.link.identify()
-            major, _, minor = ident.protocol.partition(".")
-            mine, _, my_minor = P.PROTOCOL_VERSION.partition(".")
-            if major != mine:
-                raise BenchError(
-                    f"bench PLC at {self.url}: speaks protocol {ident.protocol}, this driver {P.PROTOCOL_VERSION} "
-                    "(docs/bench-protocol.md); refusing to drive it"
-                )
-            if not minor.isdigit() or int(minor) < int(my_minor):
-                raise BenchError(
-                    f"bench PLC at {self.url}: speaks protocol {ident.protocol}, without sessions (needs "
-                    f"{P.PROTOCOL_VERSION}: a second program could interleave its commands); refusing to drive it"
-                )
+            ident = self._attach()
             if ident.motors != self.rails.n_cables:
                 raise BenchError(f"bench PLC at {self.url}: has {ident.motors} motors, this robot has {self.rails.n_cables} cables")
             if ident.range_mm + 1e-9 < self.rails.max_displacement:
@@ -82,15 +77,6 @@ class BenchRobot(Robot):
                     f"bench PLC at {self.url}: travel range +-{ident.range_mm:g} mm is shorter than the rail "
                     f"{self.rails.max_displacement:g} mm"
                 )
-            self.identity = ident
-            # Half a motor step, plus the 4-decimal rounding of the reply.
-            self._tolerance = ident.mm_per_rev / ident.steps_per_rev / 2 + 1.5 * 10 ** -P.DECIMALS
-            self.link.open_session()  # one program at a time: refused if another holds the PLC
-            status = self.link.status()
-            # Continue numbering after the PLC's last command: after a PC crash and restart, a
-            # fresh number can never be mistaken for a retry of the command before the crash.
-            self.link.seq = status["last_seq"]
-            self._plc_pos = np.asarray(status["position_mm"], dtype=float)
             self._position = np.maximum(self._plc_pos, 0.0)
             if self._tracker_spec is not None:
                 self.tracker = make_tracker(self._tracker_spec)
@@ -98,6 +84,33 @@ class BenchRobot(Robot):
         except BaseException:
             self.link.close()
             raise
+
+    def _attach(self) -> PLCIdentity:
+        """Identify the PLC, check its protocol, take its session and read its positions into
+        ``_plc_pos``; returns the identity (the motor and range checks follow in :meth:`connect`)."""
+        ident = self.link.identify()
+        major, _, minor = ident.protocol.partition(".")
+        mine, _, my_minor = P.PROTOCOL_VERSION.partition(".")
+        if major != mine:
+            raise BenchError(
+                f"bench PLC at {self.url}: speaks protocol {ident.protocol}, this driver {P.PROTOCOL_VERSION} "
+                "(docs/bench-protocol.md); refusing to drive it"
+            )
+        if not minor.isdigit() or int(minor) < int(my_minor):
+            raise BenchError(
+                f"bench PLC at {self.url}: speaks protocol {ident.protocol}, without sessions (needs "
+                f"{P.PROTOCOL_VERSION}: a second program could interleave its commands); refusing to drive it"
+            )
+        self.identity = ident
+        # Half a motor step, plus the 4-decimal rounding of the reply.
+        self._tolerance = ident.mm_per_rev / ident.steps_per_rev / 2 + 1.5 * 10 ** -P.DECIMALS
+        self.link.open_session()  # one program at a time: refused if another holds the PLC
+        status = self.link.status()
+        # Continue numbering after the PLC's last command: after a PC crash and restart, a
+        # fresh number can never be mistaken for a retry of the command before the crash.
+        self.link.seq = status["last_seq"]
+        self._plc_pos = np.asarray(status["position_mm"], dtype=float)
+        return ident
 
     def close(self) -> None:
         """Close the tracker, give the PLC's session back and close the link."""
@@ -189,10 +202,74 @@ class BenchRobot(Robot):
         return out
 
 
+class ModbusBenchRobot(BenchRobot):
+    """The bench with a PLC that implements the Modbus register map (``docs/bench-modbus.md``):
+    ``url`` ``modbus-tcp://HOST[:PORT]`` or ``modbus-rtu://DEVICE``; link options (``register_map``,
+    ``heartbeat_timeout``, ``ack_timeout``, ``retries``, ...) go to :class:`ModbusLink`.
+
+    Targets are absolute (µm), so a command whose outcome was unknown cannot shift later poses;
+    every MOVE's readback must equal its target to half a motor step.
+
+    Example::
+
+        with ModbusBenchRobot("modbus-tcp://127.0.0.1:5020", tracker="natnet:127.0.0.1") as robot:
+            robot.home(); robot.move([2.0, 0.0, 0.0]); tip = robot.measure()
+    """
+
+    def _make_link(self, url: str, **options) -> ModbusLink:
+        return ModbusLink(url, **options)
+
+    def _attach(self) -> PLCIdentity:
+        self.identity = self.link.identify()
+        self._plc_pos = self.link.attach()
+        return self.identity
+
+    def close(self) -> None:
+        """Close the tracker and the link (Modbus has no session to give back)."""
+        if self.tracker is not None:
+            self.tracker.close()
+            self.tracker = None
+        self.link.close()
+
+    def _run(self, word: int, command: np.ndarray | None, describe: str) -> None:
+        # After a failed command the positions are unknown: wait as if for the longest travel.
+        start = self._plc_pos if self._plc_pos is not None else np.full(self.rails.n_cables, self.rails.max_displacement)
+        end = np.zeros(self.rails.n_cables) if command is None else command
+        try:
+            self._plc_pos = self.link.execute(word, command, duration=self._duration(end - start), describe=describe)
+        except BenchError:
+            self._plc_pos = None
+            raise
+
+    def _home(self) -> None:
+        self._run(M.HOME, None, "all runners to home")
+
+    def _move(self, command: np.ndarray) -> None:
+        self._run(M.MOVE, command, "to " + ",".join(f"{v:g}" for v in command) + " mm")
+
+
+#: SPEC options that only a Modbus link takes.
+MODBUS_ONLY = ("register_map", "heartbeat_timeout")
+
+
 def bench_robot(argument: str, options: dict) -> BenchRobot:
     """Factory of the ``bench`` robot kind (:data:`tendonlab.robots.spec.ROBOTS`): ``argument`` the
-    pyserial URL (its own ``?...`` options kept), ``options`` the link options of the SPEC,
-    ``name``, ``tracker`` and ``seed`` (unused: the bench is not random)."""
+    pyserial URL (its own ``?...`` options kept) or a Modbus URL (``modbus-tcp://HOST:PORT``,
+    ``modbus-rtu://DEVICE``: a :class:`~tendonlab.robots.bench_modbus.ModbusBenchRobot`),
+    ``options`` the link options of the SPEC, ``name``, ``tracker`` and ``seed`` (unused: the
+    bench is not random)."""
     options = dict(options)
     options.pop("seed", None)
+    if is_modbus_url(argument):
+        line_only = sorted(set(options) & {"session_wait"})
+        if line_only:
+            raise SpecError(f"robot SPEC {options['name']!r}: option(s) {line_only} apply to the line protocol only")
+        return ModbusBenchRobot(argument, **options)
+    modbus = sorted(k for k in MODBUS_ONLY if k in options)
+    if modbus:
+        keys = ["map" if k == "register_map" else k for k in modbus]
+        raise SpecError(
+            f"robot SPEC {options['name']!r}: option(s) {keys} apply to Modbus PLCs only "
+            "(bench:modbus-tcp://HOST:PORT or bench:modbus-rtu:///dev/ttyUSB0)"
+        )
     return BenchRobot(argument, **options)

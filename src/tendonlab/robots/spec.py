@@ -12,6 +12,8 @@ imported only when such a robot is built.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from tendonlab.errors import SpecError
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.base import ForwardMap
@@ -36,7 +38,10 @@ BENCH_OPTIONS = (
     Option("busy_timeout", float, "s to wait for a BUSY PLC, default 30"),
     Option("reconnect_timeout", float, "s to reopen a lost link, default 5"),
     Option("backoff", float, "factor stretching the waits on each retry, default 1.5"),
-    Option("baudrate", int, "serial baud rate, default 115200"),
+    Option("baudrate", int, "serial baud rate, default 115200 (Modbus RTU: 19200)"),
+    Option("baud", int, "the same as baudrate", dest="baudrate"),
+    Option("map", Path, "Modbus only: the register map TOML, default the reference map", dest="register_map"),
+    Option("heartbeat_timeout", float, "Modbus only: s the PLC's heartbeat may stand still, default 1"),
 )
 
 ROBOTS = Registry(
@@ -73,8 +78,13 @@ ROBOTS = Registry(
             "bench",
             "tendonlab.robots.bench:bench_robot",
             "the test bench's PLC at a pyserial URL: bench:/dev/ttyUSB0 or bench:socket://127.0.0.1:PORT; "
+            "over Modbus: bench:modbus-tcp://HOST:PORT?map=MAP.toml or bench:modbus-rtu:///dev/ttyUSB0?baud=19200; "
             "measure with --tracker natnet:HOST",
-            argument=Option("URL", help="the PLC's pyserial URL, e.g. bench:/dev/ttyUSB0 or bench:socket://127.0.0.1:5020"),
+            argument=Option(
+                "URL",
+                help="the PLC's pyserial URL (bench:/dev/ttyUSB0, bench:socket://127.0.0.1:5020) or Modbus URL "
+                "(bench:modbus-tcp://HOST:PORT, bench:modbus-rtu:///dev/ttyUSB0)",
+            ),
             required=True,
             options=BENCH_OPTIONS,
             pass_unknown=True,

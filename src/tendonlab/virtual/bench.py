@@ -42,8 +42,16 @@ from tendonlab.virtual.tracker import SimulatedTracker
 class VirtualBench:
     """A virtual test bench. ``robot``: a simulated robot or its SPEC (``make_robot``); ``transport``:
     ``"tcp"`` (``port``, 0 = a free one) or ``"pty"``; ``speed`` mm/s or ``None`` (instant);
-    ``natnet``: also stream NatNet frames (``natnet_port``, ``frame_rate`` Hz, ``dropout``).
+    ``natnet``: also stream NatNet frames (``natnet_port``, ``frame_rate`` Hz, ``dropout``);
+    ``faults``: the kinds to draw from (default all of :attr:`FAULTS`).
+
+    A subclass serving another protocol sets :attr:`TRANSPORTS` and :attr:`FAULTS` and builds its
+    PLC in :meth:`_make_plc` (:class:`~tendonlab.virtual.modbus_bench.ModbusBench`).
     """
+
+    #: The transports this bench serves, and the fault kinds it can inject.
+    TRANSPORTS = ("tcp", "pty")
+    FAULTS = FAULT_KINDS
 
     def __init__(
         self,
@@ -55,7 +63,7 @@ class VirtualBench:
         port: int = 0,
         speed: float | None = 5.0,
         fault_rate: float = 0.0,
-        faults=FAULT_KINDS,
+        faults=None,
         stall_s: float = 1.0,
         disconnect_s: float = 0.5,
         natnet: bool = True,
@@ -67,17 +75,17 @@ class VirtualBench:
         steps_per_rev: int = 3200,
         keep_log: bool = True,
     ) -> None:
-        if transport not in ("tcp", "pty"):
-            raise ValueError(f"transport must be 'tcp' or 'pty', got {transport!r}")
+        if transport not in self.TRANSPORTS:
+            raise ValueError(f"transport must be one of {', '.join(map(repr, self.TRANSPORTS))}, got {transport!r}")
         for name, value in (("port", port), ("natnet_port", natnet_port)):
             if int(value) != value or not 0 <= value <= 65535:
                 raise ValueError(f"{name} {value}: outside the TCP port range 0..65535 (0: a free one)")
         if not 0.0 <= fault_rate <= 0.5:
             raise ValueError(f"fault_rate must be a probability in [0, 0.5], got {fault_rate}")
-        faults = tuple(faults)
-        unknown = set(faults) - set(FAULT_KINDS)
+        faults = self.FAULTS if faults is None else tuple(faults)
+        unknown = set(faults) - set(self.FAULTS)
         if unknown or not faults:
-            raise ValueError(f"faults {sorted(unknown) or faults}: choose from {', '.join(FAULT_KINDS)}")
+            raise ValueError(f"faults {sorted(unknown) or faults}: choose from {', '.join(self.FAULTS)}")
         seeds = np.random.SeedSequence(seed).spawn(3)
         if isinstance(robot, str):
             spec, robot = robot, make_robot(robot, seed=np.random.default_rng(seeds[0]))
@@ -85,7 +93,7 @@ class VirtualBench:
                 raise SpecError(f"robot SPEC {spec!r}: the virtual bench plays a simulated robot (cc, sim:NAME), not a {type(robot).__name__}")
         self.robot = robot
         self.lock = threading.RLock()
-        self.plc = VirtualPLC(
+        self.plc = self._make_plc(
             robot, speed=speed, range_mm=range_mm, switch_mm=switch_mm, steps_per_rev=steps_per_rev,
             lock=self.lock, keep_log=keep_log,
         )
@@ -108,6 +116,10 @@ class VirtualBench:
         if natnet:
             self.sim_tracker = SimulatedTracker(robot, dropout=dropout, seed=np.random.default_rng(seeds[2]), lock=self.lock)
             self._natnet_args = dict(port=natnet_port, frame_rate=frame_rate, host=host)
+
+    def _make_plc(self, robot: SimulatedRobot, **options):
+        """The PLC this bench serves (here the line protocol's :class:`VirtualPLC`)."""
+        return VirtualPLC(robot, **options)
 
     # ---------------------------------------------------------------------------- faults
     def _draw_fault(self) -> str | None:

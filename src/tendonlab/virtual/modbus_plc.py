@@ -1,0 +1,233 @@
+"""The PLC program of the Modbus register map (``docs/bench-modbus.md``) as pure logic.
+
+:class:`ModbusPLC` is what a PLC programmer writes from the structured-text state machine of the
+docs page, played on the virtual bench's one motor model (:class:`~tendonlab.virtual.drive.Drive`):
+the PC writes the command block (targets in µm, the command word, a sequence number); on each
+scan the PLC executes a command once, when its number differs from the last one it executed
+and lies ahead of it, and reports state, the number the state refers to, error code, positions,
+limit switches and a heartbeat in the status block. It does no I/O: the Modbus server
+(:mod:`tendonlab.virtual.modbus_bench`) calls :meth:`ModbusPLC.write` and :meth:`ModbusPLC.fill`
+with the time (``now``, seconds on any monotonic clock), so tests drive it step by step.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tendonlab.bench import modbus_map as M
+from tendonlab.bench.protocol import SEQ_WINDOW, seq_ahead
+from tendonlab.robots.simulated import SimulatedRobot
+from tendonlab.virtual.drive import Drive, ExecutedCommand
+
+__all__ = ["ModbusPLC", "ModbusPLCStats"]
+
+
+@dataclass
+class ModbusPLCStats:
+    """What the PLC was asked and did: register ``reads`` and ``writes``, commands ``executed``
+    (word -> count), ``repeats`` (a write whose number is the last executed one: not executed
+    again), ``old`` (a number behind the last one: ignored) and ``errors`` (code name -> count)."""
+
+    reads: int = 0
+    writes: int = 0
+    executed: dict = field(default_factory=dict)
+    repeats: int = 0
+    old: int = 0
+    errors: dict = field(default_factory=dict)
+
+
+class ModbusPLC:
+    """The register-map PLC driving ``robot`` (a :class:`SimulatedRobot`) through a :class:`Drive`.
+
+    ``register_map``: a :class:`~tendonlab.bench.modbus_map.RegisterMap` (default the reference
+    map); ``heartbeat_ms``: the heartbeat counter's period; the motor options (``speed`` mm/s or
+    None for instant, ``range_mm``, ``switch_mm``, ``steps_per_rev``) are the drive's.
+
+    Example::
+
+        plc = ModbusPLC(make_robot("cc"), speed=None)
+        m = plc.map
+        plc.write(m.command.start, m.encode_command([2000, 0, 0], M.MOVE, seq=1), now=0.0)
+        m.decode_status(plc.registers(m.status.start, m.status.count, now=0.0)).state  # 2 (DONE)
+    """
+
+    name = "tendonlab-virtual-modbus-plc"
+
+    def __init__(
+        self,
+        robot: SimulatedRobot,
+        *,
+        register_map: M.RegisterMap | None = None,
+        speed: float | None = 5.0,
+        mm_per_rev: float = 8.0,
+        steps_per_rev: int = 3200,
+        range_mm: float | None = None,
+        switch_mm: float | None = None,
+        heartbeat_ms: int = 10,
+        lock: threading.RLock | None = None,
+        keep_log: bool = True,
+    ) -> None:
+        self.drive = Drive(
+            robot, speed=speed, mm_per_rev=mm_per_rev, steps_per_rev=steps_per_rev, range_mm=range_mm,
+            switch_mm=switch_mm, keep_log=keep_log,
+        )
+        self.map = register_map or M.RegisterMap.load()
+        if self.map.motors != self.drive.n:
+            raise ValueError(f"register map {self.map.source}: {self.map.motors} motors, the robot has {self.drive.n} cables")
+        if int(heartbeat_ms) != heartbeat_ms or not 1 <= heartbeat_ms <= 65535:
+            raise ValueError(f"heartbeat_ms must be an integer 1..65535, got {heartbeat_ms}")
+        self.heartbeat_ms = int(heartbeat_ms)
+        self.lock = lock or threading.RLock()
+        self.command_regs = [0] * self.map.command.count  # as the PC last wrote them
+        self.state, self.state_seq, self.error, self.error_motor = M.IDLE, 0, M.E_NONE, 0
+        self.last_seq = 0  # the last command number executed (RETAIN on a real PLC)
+        self._ignored = 0  # an old number already counted
+        self._frozen: tuple[float, int] | None = None  # (until, value) of a frozen heartbeat
+        self.stats = ModbusPLCStats()
+
+    # ---------------------------------------------------------------------- the drive's view
+    @property
+    def position_mm(self) -> np.ndarray:
+        """``(n,)`` mm: each runner's position from home."""
+        return self.drive.position_mm
+
+    @property
+    def log(self) -> list[ExecutedCommand]:
+        """Every executed MOVE/HOME, in order (the drive's audit log)."""
+        return self.drive.log
+
+    def travel_so_far(self, now: float) -> np.ndarray | None:
+        """``(n,)`` mm the runners moved since the running motion began (None if idle)."""
+        with self.lock:
+            return self.drive.travel_so_far(now)
+
+    def next_event(self) -> float | None:
+        """When the running motion ends (None if idle)."""
+        return self.drive.next_event()
+
+    # ---------------------------------------------------------------------------- heartbeat
+    def heartbeat(self, now: float) -> int:
+        """The heartbeat counter at ``now``: +1 every ``heartbeat_ms``, wrapping at 65536."""
+        if self._frozen is not None:
+            until, value = self._frozen
+            if now < until:
+                return value
+            self._frozen = None
+        return int(now * 1000.0 // self.heartbeat_ms) % 65536
+
+    def freeze_heartbeat(self, now: float, seconds: float) -> None:
+        """Hold the heartbeat for ``seconds`` s from ``now`` (a PLC program that stopped scanning)."""
+        with self.lock:
+            self._frozen = (now + float(seconds), self.heartbeat(now))
+
+    # ---------------------------------------------------------------------------- registers
+    def write(self, address: int, values, now: float) -> None:
+        """The PC wrote ``values`` at ``address`` (inside the command block); then a scan runs."""
+        with self.lock:
+            block = self.map.command
+            at = address - block.start
+            if at < 0 or at + len(values) > block.count:
+                raise ValueError(f"registers {address}..{address + len(values) - 1} are not in the command block")
+            self.command_regs[at : at + len(values)] = [int(v) & 0xFFFF for v in values]
+            self.stats.writes += 1
+            if self.last_seq and self.map.decode_command(self.command_regs)[2] == self.last_seq:
+                self.stats.repeats += 1  # a resend of the last command: not executed again
+            self.scan(now)
+
+    def status(self, now: float) -> M.ModbusStatus:
+        """The status block at ``now`` (after a scan)."""
+        with self.lock:
+            self.scan(now)
+            limits = sum(1 << m for m, closed in enumerate(self.drive.switches()) if closed)
+            pos = tuple(int(round(v * 1000.0)) for v in self.drive.position_mm)
+            return M.ModbusStatus(self.state, self.state_seq, self.error, self.error_motor, self.heartbeat(now), limits, pos)
+
+    def identity(self) -> M.ModbusIdentity:
+        """The identity block: map version, motors, travel per revolution, steps, range, speed."""
+        d = self.drive
+        speed = 0 if d.speed is None else int(round(d.speed * 1000.0))
+        return M.ModbusIdentity(M.MAP_VERSION, d.n, int(round(d.mm_per_rev * 1000.0)), d.steps_per_rev,
+                                int(round(d.range_mm * 1000.0)), speed, self.heartbeat_ms)
+
+    def registers(self, address: int, count: int, now: float, *, status: bool = True) -> list[int]:
+        """The registers ``address .. address + count - 1`` as the PC reads them (every address
+        must lie in a block). ``status=False`` leaves the status block as it was last read (a
+        stale status register)."""
+        with self.lock:
+            self.stats.reads += 1
+            out = self.fill({}, now, status=status)
+            try:
+                return [out[a] for a in range(address, address + count)]
+            except KeyError as exc:
+                raise ValueError(f"register {exc.args[0]} is not in the register map") from None
+
+    def fill(self, regs: dict, now: float, *, status: bool = True) -> dict:
+        """Put every block's registers into ``regs`` (address -> value, or a list indexed from 0);
+        ``status=False`` skips the status block (it stays as it was: stale)."""
+        with self.lock:
+            m = self.map
+            blocks = [(m.command.start, self.command_regs), (m.identity.start, m.encode_identity(self.identity()))]
+            if status:
+                blocks.append((m.status.start, m.encode_status(self.status(now))))
+            for start, values in blocks:
+                for i, v in enumerate(values):
+                    regs[start + i] = v
+            return regs
+
+    # ---------------------------------------------------------------------------- the scan
+    def scan(self, now: float) -> None:
+        """One PLC scan at ``now``: end a motion that is over, then execute a new command."""
+        with self.lock:
+            self._settle(now)
+            targets, word, seq = self.map.decode_command(self.command_regs)
+            if seq == 0 or seq == self.last_seq:
+                return
+            if self.last_seq and seq_ahead(self.last_seq, seq) > SEQ_WINDOW:
+                if self._ignored != seq:  # behind the last one: a delayed or replayed old command
+                    self._ignored = seq
+                    self.stats.old += 1
+                return
+            if self.drive.motion is not None and word != M.STOP:
+                return  # handled when the running motion ends
+            self.last_seq = self.state_seq = seq
+            self.error, self.error_motor = M.E_NONE, 0
+            name = M.COMMANDS.get(word, "UNKNOWN")
+            if word == M.MOVE:
+                if self.state == M.FAULT:
+                    return self._refuse(M.E_FAULT, 0, keep_fault=True)
+                target_mm = np.asarray(targets, dtype=float) / 1000.0
+                m = self.drive.out_of_range(target_mm)
+                if m is not None:
+                    return self._refuse(M.E_RANGE, m + 1)
+                self.drive.start(seq, "MOVE", self.drive.steps_of(target_mm), now)
+                self.state = M.BUSY
+            elif word == M.HOME:
+                self.drive.start(seq, "HOME", np.zeros(self.drive.n, dtype=np.int64), now)
+                self.state = M.BUSY
+            elif word in (M.STOP, M.RESET):
+                self.drive.stop(now)
+                self.state = M.IDLE
+            else:
+                return self._refuse(M.E_COMMAND, 0, keep_fault=True)
+            self.stats.executed[name] = self.stats.executed.get(name, 0) + 1
+            self._settle(now)
+
+    def _refuse(self, code: int, motor: int, *, keep_fault: bool = False) -> None:
+        self.error, self.error_motor = code, motor
+        if not (keep_fault and self.state == M.FAULT):
+            self.state = M.IDLE
+        name = M.ERRORS[code]
+        self.stats.errors[name] = self.stats.errors.get(name, 0) + 1
+
+    def _settle(self, now: float) -> None:
+        motion = self.drive.finish(now)
+        if motion is None:
+            return
+        if motion.tripped is None:
+            self.state = M.DONE
+        else:
+            self.state, self.error, self.error_motor = M.FAULT, M.E_LIMIT, motion.tripped + 1
+            self.stats.errors["LIMIT"] = self.stats.errors.get("LIMIT", 0) + 1
