@@ -17,6 +17,7 @@ URLs: ``modbus-tcp://HOST[:PORT]`` (port 502 by default) and ``modbus-rtu://DEVI
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from dataclasses import dataclass
@@ -43,10 +44,9 @@ def is_modbus_url(url: str) -> bool:
 
 @dataclass
 class ModbusStats:
-    """Counts of the link's requests: ``commands`` sent, ``resends`` (a request or a command
-    block sent again), ``timeouts``, ``exceptions`` (retryable exception responses),
-    ``bad_responses``, ``reconnects``, ``stale_status`` (status reads still naming an older
-    command) and the longest time the heartbeat was seen unchanged (``heartbeat_max_stale_s``)."""
+    """Counts of the link: ``commands``, ``requests``, ``resends`` (a request or command block sent again),
+    ``timeouts``, ``exceptions`` (retryable), ``bad_responses``, ``reconnects``, ``stale_status`` (reads
+    naming an older command) and the longest the heartbeat stood still (``heartbeat_max_stale_s``)."""
 
     commands: int = 0
     requests: int = 0
@@ -108,10 +108,9 @@ class ModbusLink:
             raise ValueError(f"{url!r} is not a Modbus URL (modbus-tcp://HOST:PORT or modbus-rtu:///dev/ttyUSB0)")
         self.url = url
         self.scheme, _, self.address = url.partition("://")
-        if not self.address:
-            raise ValueError(f"{url!r}: no host or device after '{self.scheme}://'")
-        if "?" in self.address:
-            raise ValueError(f"{url!r}: unknown option(s) {self.address.partition('?')[2]!r} for a Modbus PLC")
+        if not self.address or "?" in self.address:
+            extra = self.address.partition("?")[2]
+            raise ValueError(f"{url!r}: " + (f"unknown option(s) {extra!r} for a Modbus PLC" if extra else "no host or device"))
         self.map = register_map if isinstance(register_map, M.RegisterMap) else M.RegisterMap.load(register_map)
         self.baudrate = int(baudrate)
         self.ack_timeout, self.done_margin, self.retries = float(ack_timeout), float(done_margin), int(retries)
@@ -149,13 +148,11 @@ class ModbusLink:
         self._client = client
 
     def close(self) -> None:
-        """Close the connection (never raises)."""
-        if self._client is not None:
-            try:
-                self._client.close()
-            except Exception:  # noqa: BLE001 - closing a dead link must not mask the real error
-                pass
-            self._client = None
+        """Close the connection (never raises: closing a dead link must not mask the real error)."""
+        client, self._client = self._client, None
+        if client is not None:
+            with contextlib.suppress(Exception):
+                client.close()
 
     @property
     def is_open(self) -> bool:
@@ -231,9 +228,8 @@ class ModbusLink:
         def op(client):
             return client.read_holding_registers(block.start, count=block.count, device_id=self.map.unit)
 
-        def check(pdu):
+        def check(pdu):  # a late response to another request (RTU) does not pass
             return pdu.function_code == 3 and len(getattr(pdu, "registers", ())) == block.count
-
         return list(self._request(f"{what}: read [{block.name}] {block.start}..{block.start + block.count - 1}", op, check).registers)
 
     def _write(self, regs: list[int], what: str) -> None:

@@ -10,7 +10,16 @@ from tendonlab.cli._common import add_robot_options, print_json, robot_from_args
 from tendonlab.robots.bench import BenchRobot
 from tendonlab.virtual.bench import VirtualBench
 from tendonlab.virtual.faults import FAULT_KINDS
+from tendonlab.virtual.modbus_bench import MODBUS_FAULT_KINDS, ModbusBench
 from tendonlab.virtual.serve import serve
+
+_SERVE_EXAMPLES = """examples:
+  tendonlab bench serve --port 5020 --speed instant
+  tendonlab bench serve --modbus-tcp 127.0.0.1:5020 --fault-rate 0.02
+  tendonlab bench serve --modbus-rtu --pty --map my_map.toml
+then drive it with e.g.
+  tendonlab collect --robot bench:modbus-tcp://127.0.0.1:5020 --tracker natnet:127.0.0.1 --out d.parquet
+"""
 
 
 def _speed(text: str):
@@ -53,19 +62,34 @@ def register(sub) -> None:
             "(docs/bench-protocol.md) over a pseudo-terminal or a TCP port on HOST, moving a "
             "simulated robot with realistic timing, and a NatNet server streaming its tip (rigid body 1) "
             "and backbone markers (model 2). Drive it with e.g. "
-            "'tendonlab collect --robot bench:socket://127.0.0.1:PORT --tracker natnet:127.0.0.1'."
+            "'tendonlab collect --robot bench:socket://127.0.0.1:PORT --tracker natnet:127.0.0.1'. "
+            "With --modbus-tcp or --modbus-rtu --pty the PLC implements the Modbus register map "
+            "(docs/bench-modbus.md) on a pymodbus server instead, with the same motors and limit switches."
         ),
+        epilog=_SERVE_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     where = s.add_mutually_exclusive_group()
     where.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (its path is printed)")
     where.add_argument("--port", type=_port("--port"), default=0, help="TCP port on HOST (default 0: a free one, printed)")
     s.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    modbus = s.add_mutually_exclusive_group()
+    modbus.add_argument(
+        "--modbus-tcp", nargs="?", const="", default=None, metavar="HOST:PORT",
+        help="serve the Modbus register map over Modbus TCP (default --host and --port)",
+    )
+    modbus.add_argument("--modbus-rtu", action="store_true", help="serve the Modbus register map over Modbus RTU (needs --pty)")
+    s.add_argument("--map", default=None, metavar="MAP.toml", help="Modbus register map (default: the reference map of docs/bench-modbus.md)")
+    s.add_argument("--heartbeat-ms", type=int, default=10, help="Modbus: period of the heartbeat counter, ms (default 10)")
+    s.add_argument("--freeze", type=float, default=0.3, help="Modbus: seconds a 'heartbeat' fault freezes the heartbeat (default 0.3)")
     s.add_argument("--robot", default="sim:structure1", metavar="SPEC", help="simulated robot behind the PLC (default sim:structure1)")
     s.add_argument("--seed", type=int, default=0, help="seed of the robot, the faults and the tracker noise (default 0)")
     s.add_argument("--speed", type=_speed, default=5.0, help="runner speed, mm/s, or 'instant' (default 5)")
     s.add_argument("--fault-rate", type=float, default=0.0, help="probability that a reply line is faulted (default 0)")
     s.add_argument(
-        "--faults", default=",".join(FAULT_KINDS), help=f"fault kinds to draw from, comma-separated (default all: {','.join(FAULT_KINDS)})"
+        "--faults", default=None,
+        help=f"fault kinds to draw from, comma-separated (default all: {','.join(FAULT_KINDS)}; "
+        f"Modbus: {','.join(MODBUS_FAULT_KINDS)})",
     )
     s.add_argument("--stall", type=float, default=1.0, help="seconds a 'stall' fault freezes the PLC (default 1)")
     s.add_argument("--disconnect", type=float, default=0.5, help="seconds a 'disconnect' fault unplugs a pty (default 0.5)")
@@ -87,27 +111,47 @@ def register(sub) -> None:
     h.set_defaults(func=run_home)
 
 
+def _modbus_options(args) -> dict | None:
+    """The transport options of a Modbus bench, or None for the line protocol; refuses bad combinations."""
+    if args.modbus_rtu:
+        if not args.pty:
+            raise ValueError("--modbus-rtu: the virtual bench serves Modbus RTU on a pseudo-terminal; add --pty")
+        return {"transport": "modbus-rtu"}
+    if args.modbus_tcp is None:
+        for flag, value in (("--map", args.map), ("--heartbeat-ms", args.heartbeat_ms != 10 or None), ("--freeze", args.freeze != 0.3 or None)):
+            if value:
+                raise ValueError(f"{flag} applies to a Modbus bench only (add --modbus-tcp or --modbus-rtu --pty)")
+        return None
+    if args.pty:
+        raise ValueError("--modbus-tcp serves TCP; for a pseudo-terminal use --modbus-rtu --pty")
+    host, port = args.host, args.port
+    if args.modbus_tcp:
+        host, sep, text = args.modbus_tcp.rpartition(":")
+        if not sep or not host or not text.isdigit() or not 0 <= int(text) <= 65535:
+            raise ValueError(f"--modbus-tcp {args.modbus_tcp!r}: expected HOST:PORT with a port 0..65535 (0: a free one)")
+        if args.port:
+            raise ValueError(f"--modbus-tcp {args.modbus_tcp} names the port; leave out --port {args.port}")
+        port = int(text)
+    return {"transport": "modbus-tcp", "host": host, "port": port}
+
+
 def run_serve(args) -> int:
-    faults = [k.strip() for k in args.faults.split(",") if k.strip()]
-    bench = VirtualBench(
-        args.robot,
-        seed=args.seed,
-        transport="pty" if args.pty else "tcp",
-        host=args.host,
-        port=args.port,
-        speed=args.speed,
-        fault_rate=args.fault_rate,
-        faults=faults,
-        stall_s=args.stall,
-        disconnect_s=args.disconnect,
-        natnet=not args.no_natnet,
-        natnet_port=args.natnet_port,
-        frame_rate=args.frame_rate,
-        dropout=args.dropout,
-        range_mm=args.range,
-        switch_mm=args.switch_at,
+    modbus = _modbus_options(args)
+    faults = None if args.faults is None else [k.strip() for k in args.faults.split(",") if k.strip()]
+    common = dict(
+        seed=args.seed, speed=args.speed, fault_rate=args.fault_rate, faults=faults, disconnect_s=args.disconnect,
+        natnet=not args.no_natnet, natnet_port=args.natnet_port, frame_rate=args.frame_rate, dropout=args.dropout,
+        range_mm=args.range, switch_mm=args.switch_at,
         keep_log=False,  # the audit log is for in-process tests; a served bench may run for days
     )
+    if modbus is None:
+        bench = VirtualBench(
+            args.robot, transport="pty" if args.pty else "tcp", host=args.host, port=args.port, stall_s=args.stall, **common
+        )
+    else:
+        bench = ModbusBench(
+            args.robot, register_map=args.map, heartbeat_ms=args.heartbeat_ms, freeze_s=args.freeze, **modbus, **common
+        )
     stats = serve(bench, duration=args.duration, ready_file=args.ready_file,
                   about={"robot": args.robot, "speed_mm_s": args.speed}, on_ready=_announce)
     print(json.dumps({"stats": stats}), file=sys.stderr)

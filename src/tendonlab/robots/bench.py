@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from tendonlab.bench import modbus_map as M
 from tendonlab.bench import protocol as P
 from tendonlab.bench.link import BenchError, PLCIdentity, PLCLink, Resynced
-from tendonlab.bench import modbus_map as M
 from tendonlab.bench.modbus_link import ModbusLink, is_modbus_url
 from tendonlab.errors import SpecError
 from tendonlab.rails import Rails

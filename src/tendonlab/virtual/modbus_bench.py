@@ -80,6 +80,7 @@ class ModbusBench(VirtualBench):
         self.freeze_s, self.baudrate = float(freeze_s), int(baudrate)
         self.requests = 0  # Modbus requests served (faulted ones included)
         self._drop_reply = False
+        self._last_status: dict | None = None  # the status block of the last read (a stale read shows it)
         self._deaf_until = 0.0
         self._loop: asyncio.AbstractEventLoop | None = None
         self._server = None
@@ -124,7 +125,13 @@ class ModbusBench(VirtualBench):
                 self.plc.write(address, list(values), now)
             else:
                 self.plc.stats.reads += 1
-            for addr, value in self.plc.fill({}, now, status=kind != "stale").items():
+            regs = self.plc.fill({}, now)
+            status = self.register_map.status
+            if kind == "stale" and self._last_status is not None:
+                regs.update(self._last_status)  # the status block as the previous read showed it
+            elif values is None and address < status.start + status.count and address + count > status.start:
+                self._last_status = {a: regs[a] for a in range(status.start, status.start + status.count)}
+            for addr, value in regs.items():
                 registers[addr - start] = value
         return None
 

@@ -152,26 +152,23 @@ class ModbusPLC:
         return M.ModbusIdentity(M.MAP_VERSION, d.n, int(round(d.mm_per_rev * 1000.0)), d.steps_per_rev,
                                 int(round(d.range_mm * 1000.0)), speed, self.heartbeat_ms)
 
-    def registers(self, address: int, count: int, now: float, *, status: bool = True) -> list[int]:
+    def registers(self, address: int, count: int, now: float) -> list[int]:
         """The registers ``address .. address + count - 1`` as the PC reads them (every address
-        must lie in a block). ``status=False`` leaves the status block as it was last read (a
-        stale status register)."""
+        must lie in a block)."""
         with self.lock:
             self.stats.reads += 1
-            out = self.fill({}, now, status=status)
+            out = self.fill({}, now)
             try:
                 return [out[a] for a in range(address, address + count)]
             except KeyError as exc:
                 raise ValueError(f"register {exc.args[0]} is not in the register map") from None
 
-    def fill(self, regs: dict, now: float, *, status: bool = True) -> dict:
-        """Put every block's registers into ``regs`` (address -> value, or a list indexed from 0);
-        ``status=False`` skips the status block (it stays as it was: stale)."""
+    def fill(self, regs: dict, now: float) -> dict:
+        """Put every block's registers at ``now`` into ``regs`` (address -> value) and return it."""
         with self.lock:
             m = self.map
-            blocks = [(m.command.start, self.command_regs), (m.identity.start, m.encode_identity(self.identity()))]
-            if status:
-                blocks.append((m.status.start, m.encode_status(self.status(now))))
+            blocks = [(m.command.start, self.command_regs), (m.identity.start, m.encode_identity(self.identity())),
+                      (m.status.start, m.encode_status(self.status(now)))]
             for start, values in blocks:
                 for i, v in enumerate(values):
                     regs[start + i] = v

@@ -1,0 +1,206 @@
+"""The bench over Modbus: the register map, the driver against the real pymodbus server of the
+virtual bench (TCP on loopback and RTU over a pty), every fault kind survived or reported, and
+no command ever executed twice."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pymodbus")
+
+from pymodbus.client import ModbusTcpClient  # noqa: E402
+
+from tendonlab.bench import modbus_map as M  # noqa: E402
+from tendonlab.bench.link import BenchError, PLCError  # noqa: E402
+from tendonlab.errors import SpecError  # noqa: E402
+from tendonlab.rails import RailError  # noqa: E402
+from tendonlab.robots import make_robot  # noqa: E402
+from tendonlab.robots.bench import ModbusBenchRobot  # noqa: E402
+from tendonlab.virtual.modbus_bench import MODBUS_FAULT_KINDS, ModbusBench  # noqa: E402
+
+FAST = dict(ack_timeout=0.1, done_margin=0.2, retries=8, reconnect_timeout=3.0)
+
+
+def executed_seqs(bench) -> list[int]:
+    return [entry.seq for entry in bench.plc.log]
+
+
+# --------------------------------------------------------------------------- the register map
+def test_reference_map_round_trips_and_word_orders(tmp_path):
+    m = M.RegisterMap.load()
+    assert (m.command.start, m.command.count, m.status.start, m.status.count) == (0, 8, 100, 12)
+    regs = m.encode_command([2000, -5, 10000], M.MOVE, seq=65535)
+    assert regs[:2] == [0, 2000] and regs[2:4] == [0xFFFF, 0xFFFB]  # high word first, two's complement
+    assert m.decode_command(regs) == ((2000, -5, 10000), M.MOVE, 65535)
+    text = M.reference_map_path().read_text().replace('word_order = "high-first"', 'word_order = "low-first"')
+    (tmp_path / "cdab.toml").write_text(text)
+    low = M.RegisterMap.load(tmp_path / "cdab.toml")
+    assert low.encode_command([2000, 0, 0], M.MOVE, 1)[:2] == [2000, 0]
+    status = M.ModbusStatus(M.DONE, 7, 0, 0, 65535, 0b101, (1, -2, 3))
+    assert low.decode_status(low.encode_status(status)) == status
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (("seq = 7", "seq = 8"), r"\[command\] has a gap at addresses 7..7"),
+        (("seq = 7", "seq = 6"), r"\[command\] fields 'command' and 'seq' overlap at address 6"),
+        (("target_um = 0 ", "target_um = 96 ", "command = 6 ", "command = 102 ", "seq = 7 ", "seq = 103 "),
+         r"blocks \[command\] and \[status\] overlap at address 100"),
+        (("heartbeat = 104", "heartbat = 104"), r"\[status\] has unknown field\(s\) \['heartbat'\]"),
+        (('word_order = "high-first"', 'word_order = "middle"'), r"word_order = 'middle': must be one of"),
+        (("version = 1\n", "version = 2\n"), r"version = 2: this tendonlab reads map version 1"),
+    ],
+)
+def test_bad_maps_are_refused_naming_the_field(tmp_path, edit, message):
+    path = tmp_path / "map.toml"
+    text = M.reference_map_path().read_text()
+    for old, new in zip(edit[::2], edit[1::2]):
+        text = text.replace(old, new, 1)
+    path.write_text(text)
+    with pytest.raises(M.MapError, match=message):
+        M.RegisterMap.load(path)
+
+
+def test_map_option_only_for_modbus_and_unknown_url_options_refused(tmp_path):
+    with pytest.raises(SpecError, match=r"option\(s\) \['map'\] apply to Modbus PLCs only"):
+        make_robot(f"bench:socket://127.0.0.1:1?map={tmp_path / 'm.toml'}")
+    with pytest.raises(ValueError, match=r"unknown option\(s\) 'colour=red' for a Modbus PLC"):
+        make_robot("bench:modbus-tcp://127.0.0.1:1?colour=red")
+    with pytest.raises(M.MapError, match="cannot be read"):
+        make_robot(f"bench:modbus-tcp://127.0.0.1:1?map={tmp_path / 'missing.toml'}")
+
+
+# --------------------------------------------------------------------------- round trips
+@pytest.mark.parametrize("transport", ["modbus-tcp", "modbus-rtu"])
+def test_move_home_readback_and_limit_switch(transport):
+    with ModbusBench("cc", transport=transport, speed=None, natnet=False, switch_mm=8.0) as bench:
+        robot = make_robot(f"bench:{bench.url}?ack_timeout=0.3")
+        assert isinstance(robot, ModbusBenchRobot)
+        with robot:
+            assert robot.identity.motors == 3 and robot.identity.range_mm == 10.0
+            robot.home()
+            robot.move([2.0, 0.5, 0.0])
+            np.testing.assert_allclose(bench.plc.position_mm, [2.0, 0.5, 0.0])
+            status = robot.link.status()
+            assert status["state"] == "DONE" and status["position_mm"] == [2.0, 0.5, 0.0]
+            with pytest.raises(PLCError, match="limit switch hit on motor 3 at \\+8.0000 mm") as info:
+                robot.move([0.0, 0.0, 9.0])
+            assert info.value.code == "LIMIT" and robot.link.status()["switches"] == "001"
+            with pytest.raises(PLCError, match="in FAULT"):
+                robot.move([1.0, 0.0, 0.0])  # refused: only HOME or RESET
+            robot.home()  # clears the FAULT
+            robot.move([1.0, 0.0, 0.0])
+        assert [e.verb for e in bench.plc.log] == ["HOME", "MOVE", "MOVE", "HOME", "MOVE"]
+        assert len(set(executed_seqs(bench))) == 5
+
+
+def test_motion_timing_and_a_restarted_pc_continues_numbering():
+    with ModbusBench("cc", speed=20.0, natnet=False) as bench:
+        with ModbusBenchRobot(bench.url, ack_timeout=0.2) as robot:
+            robot.move([4.0, 0.0, 0.0])  # 0.2 s at 20 mm/s: polled until DONE
+            last = robot.link.seq
+        with ModbusBenchRobot(bench.url, ack_timeout=0.2) as robot:
+            assert robot.link.seq == last  # read back from the PLC: the next number is new
+            np.testing.assert_allclose(robot._plc_pos, [4.0, 0.0, 0.0])
+            robot.home()
+        assert executed_seqs(bench) == [last, last + 1]
+
+
+def test_a_rewritten_command_block_is_executed_once():
+    with ModbusBench("cc", speed=None, natnet=False) as bench:
+        m = bench.register_map
+        client = ModbusTcpClient("127.0.0.1", port=bench.port, timeout=1.0)
+        assert client.connect()
+        block = m.encode_command([3000, 0, 0], M.MOVE, seq=5)
+        for _ in range(3):  # a retry after a lost response writes the very same block
+            assert not client.write_registers(m.command.start, block, device_id=1).isError()
+        status = m.decode_status(client.read_holding_registers(m.status.start, count=m.status.count, device_id=1).registers)
+        assert (status.state, status.state_seq, status.position_um) == (M.DONE, 5, (3000, 0, 0))
+        old = m.encode_command([6000, 0, 0], M.MOVE, seq=4)  # behind the last number: a delayed old write
+        assert not client.write_registers(m.command.start, old, device_id=1).isError()
+        client.close()
+        assert executed_seqs(bench) == [5]
+        assert bench.plc.stats.repeats == 2 and bench.plc.stats.old == 1
+
+
+def test_rails_and_range_are_refused_before_any_write():
+    with ModbusBench("cc", speed=None, natnet=False) as bench:
+        with ModbusBenchRobot(bench.url) as robot:
+            writes = bench.plc.stats.writes
+            with pytest.raises(RailError, match="cable 2: 10.5 mm is above the rail maximum 10 mm"):
+                robot.move([0.0, 10.5, 0.0])
+            with pytest.raises(BenchError, match="motor 1: target \\+12.0000 mm is outside the PLC's range \\+-10 mm; nothing was sent"):
+                robot.link.execute(M.MOVE, [12.0, 0.0, 0.0])
+            assert bench.plc.stats.writes == writes == 0
+
+
+# --------------------------------------------------------------------------- faults
+@pytest.mark.parametrize("kind", MODBUS_FAULT_KINDS)
+def test_each_fault_kind_is_survived_without_a_double_execution(kind):
+    moves = 15
+    with ModbusBench("cc", speed=None, natnet=False, fault_rate=0.25, faults=[kind], disconnect_s=0.2, freeze_s=0.2, seed=3) as bench:
+        with ModbusBenchRobot(bench.url, heartbeat_timeout=0.6, **FAST) as robot:
+            rng = np.random.default_rng(0)
+            for _ in range(moves):
+                robot.home()
+                d = np.round(rng.uniform(0, 10, 3), 2)
+                robot.move(d)
+                np.testing.assert_allclose(bench.plc.position_mm, d, atol=2e-3)
+            stats = robot.link.stats
+        assert bench.fault_stats.injected.get(kind, 0) >= 3
+        seqs = executed_seqs(bench)
+        assert len(seqs) == len(set(seqs)) == 2 * moves, "a command was executed twice"
+    if kind == "timeout":
+        assert stats.timeouts >= 3
+    elif kind == "exception":
+        assert stats.exceptions >= 3
+    elif kind == "disconnect":
+        assert stats.reconnects >= 1
+
+
+def test_a_lost_write_response_is_rewritten_and_not_executed_again():
+    with ModbusBench("cc", speed=None, natnet=False) as bench:
+        with ModbusBenchRobot(bench.url, **FAST) as robot:
+            script = iter(["timeout"] * 4)  # the next requests' responses (or the requests) are lost
+            bench._draw = lambda read: next(script, None)
+            robot.move([1.0, 2.0, 3.0])
+            assert robot.link.stats.timeouts == 4 and robot.link.stats.resends >= 4
+        assert executed_seqs(bench) == [robot.link.seq]
+
+
+def test_a_frozen_heartbeat_is_reported_with_its_seconds_and_limit():
+    with ModbusBench("cc", speed=None, natnet=False, freeze_s=5.0) as bench:
+        with ModbusBenchRobot(bench.url, heartbeat_timeout=0.25, poll_s=0.01) as robot:
+            robot.move([1.0, 0.0, 0.0])
+            bench._draw = lambda read: "heartbeat" if read else None
+            robot.link.read_status()  # the counter freezes here
+            bench._draw = lambda read: None
+            with pytest.raises(BenchError, match=r"heartbeat \(register 104\) has not changed for 0\.[2-9]\d s \(limit 0.25 s"):
+                for _ in range(100):
+                    robot.link.read_status()
+                    __import__("time").sleep(0.02)
+
+
+def test_a_stale_status_block_is_waited_out():
+    with ModbusBench("cc", speed=None, natnet=False) as bench:
+        with ModbusBenchRobot(bench.url, **FAST) as robot:
+            script = iter([None, "stale", "stale"])  # the write, then two reads that show the old status
+            bench._draw = lambda read: next(script, None)
+            robot.move([2.0, 0.0, 0.0])
+            assert robot.link.stats.stale_status == 2
+        assert len(executed_seqs(bench)) == 1
+
+
+def test_a_map_that_does_not_match_the_plc_is_a_clear_error(tmp_path):
+    path = tmp_path / "shifted.toml"
+    text = M.reference_map_path().read_text()
+    for old, new in (("version = 200", "version = 300"), ("motors = 201", "motors = 301"), ("um_per_rev = 202", "um_per_rev = 302"),
+                     ("steps_per_rev = 204", "steps_per_rev = 304"), ("range_um = 205", "range_um = 305"),
+                     ("speed_um_s = 207", "speed_um_s = 307"), ("heartbeat_ms = 209", "heartbeat_ms = 309")):
+        text = text.replace(old, new)
+    path.write_text(text)
+    with ModbusBench("cc", speed=None, natnet=False) as bench:
+        with pytest.raises(BenchError, match=r"exception response 02 \(illegal data address\).*does not implement the register map"):
+            make_robot(f"bench:{bench.url}?map={path}").connect()
