@@ -129,6 +129,38 @@ class Intruder:
                 continue  # the PLC dropped the connection (a disconnect fault): try again later
 
 
+def journal_rows(journal: Path) -> int:
+    """Rows in a collection journal (its header line not counted; 0 if there is none)."""
+    return journal.read_text().count("\n") - 1 if journal.exists() else 0
+
+
+def run_killed_and_resumed(cmd: list, journal: Path, total: int, kills: list, on_rows=None) -> list[dict]:
+    """Run ``cmd`` (a collection into ``journal``'s dataset), SIGKILL it when the journal holds each
+    fraction of ``kills`` of the ``total`` rows, and start it again until it finishes; ``on_rows(rows)``
+    is called at every poll. Returns one ``{seconds, killed_at_row, returncode}`` per run."""
+    runs, pending = [], list(kills)
+    while True:
+        t0 = time.perf_counter()
+        child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        killed_at = None
+        while child.poll() is None:
+            time.sleep(0.2)
+            rows = journal_rows(journal)
+            if on_rows is not None:
+                on_rows(rows)
+            if pending and rows >= pending[0] * total:
+                os.kill(child.pid, signal.SIGKILL)
+                killed_at = rows
+                pending.pop(0)
+        _, stderr = child.communicate()
+        runs.append({"seconds": round(time.perf_counter() - t0, 1), "killed_at_row": killed_at, "returncode": child.returncode})
+        print(f"[soak] run {len(runs)}: {runs[-1]}", file=sys.stderr, flush=True)
+        if killed_at is None:
+            if child.returncode != 0:
+                raise SystemExit(f"collection failed: {stderr.strip()[-2000:]}")
+            return runs
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--step", type=float, default=0.1, help="grid step, mm (0.1: 30,301 moves)")
@@ -155,7 +187,6 @@ def main() -> int:
     restarts = [float(k) for k in args.natnet_restarts.split(",") if k.strip()]
     load_before = _uptime()
     started = time.perf_counter()
-    runs = []
     with VirtualBench(
         "sim:structure1", seed=args.seed, speed=None, fault_rate=args.fault_rate, stall_s=0.3, disconnect_s=0.2,
         frame_rate=args.frame_rate, transport=args.transport,
@@ -173,30 +204,14 @@ def main() -> int:
             sys.executable, "-m", "tendonlab", "collect", "--robot", f"bench:{bench.url}?{args.link}",
             "--tracker", bench.natnet_spec, "--out", str(out), "--no-progress", "--step", str(args.step),
         ]
-        pending_kills = list(kills)
-        while True:
-            t0 = time.perf_counter()
-            child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            killed_at = None
-            while child.poll() is None:
-                time.sleep(0.2)
-                rows = journal.read_text().count("\n") - 1 if journal.exists() else 0
-                if pending_restarts and rows >= pending_restarts[0] * len(grid):
-                    pending_restarts.pop(0)
-                    bench.natnet_server.restart(down_s=args.natnet_down)
-                    print(f"[soak] NatNet server restarted at row {rows}", file=sys.stderr, flush=True)
-                if pending_kills and journal.exists():
-                    if rows >= pending_kills[0] * len(grid):
-                        os.kill(child.pid, signal.SIGKILL)
-                        killed_at = rows
-                        pending_kills.pop(0)
-            stdout, stderr = child.communicate()
-            runs.append({"seconds": round(time.perf_counter() - t0, 1), "killed_at_row": killed_at, "returncode": child.returncode})
-            print(f"[soak] run {len(runs)}: {runs[-1]}", file=sys.stderr, flush=True)
-            if killed_at is None:
-                if child.returncode != 0:
-                    raise SystemExit(f"collection failed: {stderr.strip()[-2000:]}")
-                break
+
+        def restart_natnet(rows: int) -> None:
+            if pending_restarts and rows >= pending_restarts[0] * len(grid):
+                pending_restarts.pop(0)
+                bench.natnet_server.restart(down_s=args.natnet_down)
+                print(f"[soak] NatNet server restarted at row {rows}", file=sys.stderr, flush=True)
+
+        runs = run_killed_and_resumed(cmd, journal, len(grid), kills, on_rows=restart_natnet)
         wall = time.perf_counter() - started
         log = list(bench.plc.log)
         stats = bench.stats()

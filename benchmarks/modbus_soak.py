@@ -1,0 +1,167 @@
+"""Modbus soak: a full 30,301-move collection through the virtual Modbus bench with faults, killed
+and resumed, and the driver's overhead per move on loopback.
+
+    python benchmarks/modbus_soak.py [--step 0.1] [--fault-rate 0.02] [--kills 0.3,0.7]
+                                     [--transport modbus-tcp|modbus-rtu] [--overhead 2000] [--out DIR]
+
+The virtual bench (the pymodbus server of ``tendonlab bench serve --modbus-tcp`` or
+``--modbus-rtu --pty``, instant motors, NatNet stream) runs in this process, so its PLC's own log
+of executed commands can be audited; the collection runs as ``tendonlab collect --robot
+bench:modbus-tcp://...`` in a child process, killed with SIGKILL when the journal holds each
+fraction of ``--kills`` of the grid and started again until it finishes (the kill and resume loop
+of ``soak_bench.py``). Every Modbus request is faulted with probability ``--fault-rate``, the kind
+drawn from timeout (request or response lost), exception response, dropped connection (RTU: a dead
+line), stale status block and frozen heartbeat.
+
+Checks (the run fails loudly if one does not hold): the dataset reads back valid and holds every
+grid action exactly once, in order; the PLC executed no command number twice and at most one
+extra move per kill (the move in flight when the process died); every recorded tip is within 1 mm
+of the true tip of the last execution of its action; at least 1 % of the requests were faulted.
+
+Then ``--overhead`` MOVE commands (fault-free, instant motors) are timed from a separate process
+against the same kind of server, Modbus and, for comparison, the line protocol: wall time and the
+driver's CPU time per move. Prints a JSON report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from soak_bench import _uptime, run_killed_and_resumed
+
+from tendonlab.control.collect import journal_path
+from tendonlab.data import read_dataset
+from tendonlab.kinematics.grid import action_grid
+from tendonlab.virtual.bench import VirtualBench
+from tendonlab.virtual.modbus_bench import ModbusBench
+
+
+def overhead_client(url: str, moves: int) -> dict:
+    """In a child process: ``moves`` MOVE commands to ``url`` (no tracker); wall and CPU ms per move."""
+    from tendonlab.robots import make_robot
+
+    rng = np.random.default_rng(0)
+    targets = np.round(rng.uniform(0, 10, (moves, 3)), 3)
+    with make_robot(f"bench:{url}") as robot:
+        robot.home()
+        wall, cpu = time.perf_counter(), time.process_time()
+        for d in targets:
+            robot.move(d)
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    return {"url": url, "moves": moves, "wall_ms_per_move": round(1000 * wall / moves, 3), "driver_cpu_ms_per_move": round(1000 * cpu / moves, 3)}
+
+
+def measure_overhead(moves: int, transport: str) -> list[dict]:
+    """Time ``moves`` MOVEs from a child process against a fault-free Modbus bench and a line bench."""
+    out = []
+    for bench in (ModbusBench("cc", transport=transport, speed=None, natnet=False),
+                  VirtualBench("cc", transport="pty" if transport == "modbus-rtu" else "tcp", speed=None, natnet=False)):
+        with bench:
+            url = bench.url
+            code = f"import json, sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import modbus_soak; " \
+                   f"print(json.dumps(modbus_soak.overhead_client({url!r}, {moves})))"
+            result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+            if result.returncode:
+                raise SystemExit(f"overhead client failed: {result.stderr[-2000:]}")
+            out.append(json.loads(result.stdout.strip().splitlines()[-1]))
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--step", type=float, default=0.1, help="grid step, mm (0.1: 30,301 moves)")
+    parser.add_argument("--fault-rate", type=float, default=0.02, help="probability a Modbus request is faulted (default 0.02)")
+    parser.add_argument("--kills", default="0.3,0.7", help="fractions of the grid at which the collection is killed")
+    parser.add_argument("--transport", choices=("modbus-tcp", "modbus-rtu"), default="modbus-tcp")
+    parser.add_argument("--frame-rate", type=float, default=500.0, help="NatNet frame rate, Hz")
+    parser.add_argument("--link", default="ack_timeout=0.15&done_margin=0.2&retries=8&heartbeat_timeout=1",
+                        help="bench SPEC link options")
+    parser.add_argument("--overhead", type=int, default=2000, help="MOVEs timed for the driver overhead (0: skip)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=None, help="folder for the dataset (default: a temporary one)")
+    args = parser.parse_args()
+
+    out_dir = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="tendonlab-modbus-soak-"))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out = out_dir / "soak.parquet"
+    if out.exists():
+        raise SystemExit(f"{out} exists; choose another --out")
+    journal = journal_path(out)
+    grid = action_grid(3, args.step, 10.0)
+    kills = [float(k) for k in args.kills.split(",") if k.strip()]
+    load_before = _uptime()
+    started = time.perf_counter()
+    with ModbusBench(
+        "sim:structure1", transport=args.transport, seed=args.seed, speed=None, fault_rate=args.fault_rate,
+        disconnect_s=0.2, freeze_s=0.3, frame_rate=args.frame_rate,
+    ) as bench:
+        cmd = [
+            sys.executable, "-m", "tendonlab", "collect", "--robot", f"bench:{bench.url}?{args.link}",
+            "--tracker", bench.natnet_spec, "--out", str(out), "--no-progress", "--step", str(args.step),
+        ]
+        runs = run_killed_and_resumed(cmd, journal, len(grid), kills)
+        wall = time.perf_counter() - started
+        log = list(bench.plc.log)
+        stats = bench.stats()
+    load_after = _uptime()
+
+    ds = read_dataset(out)  # validates: shapes, finite, rails, no action twice
+    assert not journal.exists(), "journal left behind"
+    assert np.allclose(ds.actions, grid), "dataset actions are not the grid, in order"
+    seen: dict[int, int] = {}
+    doubles = 0
+    for i, entry in enumerate(log):  # a number repeats only after 65,535 commands (it wraps)
+        if entry.seq in seen and i - seen[entry.seq] < 30000:
+            doubles += 1
+        seen[entry.seq] = i
+    assert doubles == 0, f"{doubles} command numbers executed twice"
+    moves = [e for e in log if e.verb == "MOVE"]
+    extra = len(moves) - len(grid)
+    assert 0 <= extra <= len(kills), f"{extra} extra moves for {len(kills)} kills"
+    truth = {tuple(np.round(e.position, 3)): np.array(e.tip) for e in moves}
+    err = np.array([np.linalg.norm(t - truth[tuple(np.round(a, 3))]) for a, t in zip(ds.actions, ds.tips)])
+    wrong = int((err >= 1.0).sum())
+    assert wrong == 0, f"{wrong} wrong rows; row {int(err.argmax())}: tip {err.max():.2f} mm from the pose the PLC was in"
+    fraction = stats["faults_total"] / max(stats["requests"], 1)
+    if args.fault_rate >= 0.01:
+        assert fraction >= 0.01, f"only {fraction:.4f} of the requests were faulted"
+    report = {
+        "transport": args.transport,
+        "grid_moves": len(grid),
+        "rows": len(ds),
+        "runs": runs,
+        "wall_s": round(wall, 1),
+        "ms_per_action": round(1000 * wall / len(grid), 2),
+        "fault_rate_per_request": args.fault_rate,
+        "requests": stats["requests"],
+        "faults_injected": stats["faults_injected"],
+        "faults_total": stats["faults_total"],
+        "faulted_request_fraction": round(fraction, 4),
+        "commands_executed": stats["commands_executed"],
+        "repeats_not_executed": stats["repeats_not_executed"],
+        "old_ignored": stats["old_ignored"],
+        "extra_moves_after_kills": extra,
+        "commands_executed_twice": doubles,
+        "wrong_rows": wrong,
+        "max_tip_error_mm": round(float(err.max()), 3),
+        "mean_tip_error_mm": round(float(err.mean()), 3),
+        "loadavg_before": load_before,
+        "loadavg_after": load_after,
+        "dataset": str(out),
+    }
+    if args.overhead:
+        report["overhead"] = measure_overhead(args.overhead, args.transport)
+        report["loadavg_after_overhead"] = _uptime()
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
