@@ -204,3 +204,58 @@ def test_a_map_that_does_not_match_the_plc_is_a_clear_error(tmp_path):
     with ModbusBench("cc", speed=None, natnet=False) as bench:
         with pytest.raises(BenchError, match=r"exception response 02 \(illegal data address\).*does not implement the register map"):
             make_robot(f"bench:{bench.url}?map={path}").connect()
+
+
+# --------------------------------------------------------------------------- the CLI
+def test_cli_serve_modbus_tcp_and_collect_end_to_end(tmp_path):
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from tendonlab.data import read_dataset
+    from tendonlab.kinematics.grid import action_grid
+
+    def cli(*args):
+        return subprocess.Popen([sys.executable, "-m", "tendonlab", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    ready = tmp_path / "ready.json"
+    server = cli("bench", "serve", "--modbus-tcp", "127.0.0.1:0", "--natnet-port", "0", "--speed", "instant",
+                 "--fault-rate", "0.03", "--frame-rate", "400", "--seed", "4", "--ready-file", str(ready))
+    try:
+        deadline = time.monotonic() + 20
+        while not ready.exists():
+            assert time.monotonic() < deadline and server.poll() is None, "the server did not start"
+            time.sleep(0.05)
+        info = json.loads(ready.read_text())
+        assert info["url"].startswith("modbus-tcp://127.0.0.1:")
+        out = tmp_path / "bench.parquet"
+        collect = cli("collect", "--robot", f"bench:{info['url']}?ack_timeout=0.1&done_margin=0.2&retries=8",
+                      "--tracker", info["natnet"], "--out", str(out), "--step", "2.5", "--no-progress")
+        stdout, stderr = collect.communicate(timeout=120)
+        assert collect.returncode == 0, stderr
+        assert "wrote 61 rows" in stdout
+    finally:
+        server.send_signal(signal.SIGTERM)
+        _, server_err = server.communicate(timeout=20)
+    stats = json.loads(server_err.strip().splitlines()[-1])["stats"]
+    np.testing.assert_allclose(read_dataset(out).actions, action_grid(3, 2.5, 10.0))
+    assert stats["commands_executed"] == {"HOME": 62, "MOVE": 61} and stats["faults_total"] > 0
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--modbus-rtu"], "--modbus-rtu: the virtual bench serves Modbus RTU on a pseudo-terminal; add --pty"),
+        (["--modbus-tcp", "--pty"], "--modbus-tcp serves TCP; for a pseudo-terminal use --modbus-rtu --pty"),
+        (["--modbus-tcp", "localhost"], "--modbus-tcp 'localhost': expected HOST:PORT"),
+        (["--map", "m.toml"], "--map applies to a Modbus bench only"),
+        (["--modbus-tcp", "--faults", "garbage"], "faults ['garbage']: choose from timeout, exception, disconnect, stale, heartbeat"),
+    ],
+)
+def test_cli_serve_refuses_bad_modbus_options(args, message, capsys):
+    from tendonlab.cli import main
+
+    assert main(["bench", "serve", *args, "--duration", "0", "--no-natnet"]) == 2
+    assert message in capsys.readouterr().err
