@@ -39,14 +39,13 @@ from soak_bench import _uptime, run_killed_and_resumed
 from tendonlab.control.collect import journal_path
 from tendonlab.data import read_dataset
 from tendonlab.kinematics.grid import action_grid
+from tendonlab.robots import make_robot
 from tendonlab.virtual.bench import VirtualBench
 from tendonlab.virtual.modbus_bench import ModbusBench
 
 
 def overhead_client(url: str, moves: int) -> dict:
     """In a child process: ``moves`` MOVE commands to ``url`` (no tracker); wall and CPU ms per move."""
-    from tendonlab.robots import make_robot
-
     rng = np.random.default_rng(0)
     targets = np.round(rng.uniform(0, 10, (moves, 3)), 3)
     with make_robot(f"bench:{url}") as robot:

@@ -141,7 +141,9 @@ def run_killed_and_resumed(cmd: list, journal: Path, total: int, kills: list, on
     runs, pending = [], list(kills)
     while True:
         t0 = time.perf_counter()
-        child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        # stderr to a file: the driver's retry warnings of a long run would fill a pipe and block the child
+        err = tempfile.TemporaryFile(mode="w+")
+        child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, text=True)
         killed_at = None
         while child.poll() is None:
             time.sleep(0.2)
@@ -152,7 +154,10 @@ def run_killed_and_resumed(cmd: list, journal: Path, total: int, kills: list, on
                 os.kill(child.pid, signal.SIGKILL)
                 killed_at = rows
                 pending.pop(0)
-        _, stderr = child.communicate()
+        child.wait()
+        err.seek(0)
+        stderr = err.read()
+        err.close()
         runs.append({"seconds": round(time.perf_counter() - t0, 1), "killed_at_row": killed_at, "returncode": child.returncode})
         print(f"[soak] run {len(runs)}: {runs[-1]}", file=sys.stderr, flush=True)
         if killed_at is None:

@@ -112,8 +112,7 @@ class ModbusLink:
             extra = self.address.partition("?")[2]
             raise ValueError(f"{url!r}: " + (f"unknown option(s) {extra!r} for a Modbus PLC" if extra else "no host or device"))
         self.map = register_map if isinstance(register_map, M.RegisterMap) else M.RegisterMap.load(register_map)
-        self.baudrate = int(baudrate)
-        self.ack_timeout, self.done_margin, self.retries = float(ack_timeout), float(done_margin), int(retries)
+        self.baudrate, self.ack_timeout, self.done_margin, self.retries = int(baudrate), float(ack_timeout), float(done_margin), int(retries)
         self.busy_timeout, self.reconnect_timeout, self.backoff = float(busy_timeout), float(reconnect_timeout), float(backoff)
         self.heartbeat_timeout, self.poll_s = float(heartbeat_timeout), float(poll_s)
         self._client = None
@@ -125,6 +124,7 @@ class ModbusLink:
 
     # ------------------------------------------------------------------------ connection
     def _new_client(self):
+        M.require_pymodbus()
         from pymodbus import FramerType  # lazy: pymodbus
         from pymodbus.client import ModbusSerialClient, ModbusTcpClient  # lazy: pymodbus
 

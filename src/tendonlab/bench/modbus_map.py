@@ -49,6 +49,14 @@ class MapError(ValueError):
     """A register map that cannot be used: names the file, the field and the reason."""
 
 
+def require_pymodbus() -> None:
+    """Raise an ImportError that says how to install pymodbus (the optional extra ``modbus``) if it is missing."""
+    try:
+        import pymodbus  # noqa: F401
+    except ImportError:
+        raise ImportError("the bench over Modbus needs pymodbus: pip install 'tendonlab[modbus]'") from None
+
+
 def reference_map_path() -> Path:
     """The reference map shipped with tendonlab (``tendonlab/bench/modbus_map.toml``)."""
     return Path(str(resources.files("tendonlab.bench") / "modbus_map.toml"))

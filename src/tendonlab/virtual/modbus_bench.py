@@ -36,7 +36,7 @@ import select
 import threading
 import time
 
-from tendonlab.bench.modbus_map import RegisterMap
+from tendonlab.bench.modbus_map import RegisterMap, require_pymodbus
 from tendonlab.robots.simulated import SimulatedRobot
 from tendonlab.virtual.bench import VirtualBench
 from tendonlab.virtual.modbus_plc import ModbusPLC
@@ -152,6 +152,7 @@ class ModbusBench(VirtualBench):
     # ------------------------------------------------------------------------- lifecycle
     def start(self) -> "ModbusBench":
         """Serve the PLC (pymodbus server on a thread) and start NatNet; sets :attr:`url`."""
+        require_pymodbus()
         ready = threading.Event()
         failure: list[BaseException] = []
         if self.transport == "modbus-rtu":
