@@ -50,6 +50,7 @@ nav:
       - Kinematics: kinematics.md
       - Simulated structures: structures.md
       - Bench protocol: bench-protocol.md
+      - Bench over Modbus: bench-modbus.md
       - Architecture: architecture.md
       - API reference: reference/index.md
   - Results:
