@@ -222,7 +222,7 @@ def test_cli_serve_modbus_tcp_and_collect_end_to_end(tmp_path):
 
     ready = tmp_path / "ready.json"
     server = cli("bench", "serve", "--modbus-tcp", "127.0.0.1:0", "--natnet-port", "0", "--speed", "instant",
-                 "--fault-rate", "0.03", "--frame-rate", "400", "--seed", "4", "--ready-file", str(ready))
+                 "--fault-rate", "0.03", "--frame-rate", "400", "--seed", "4", "--ready-file", str(ready), "--json")
     try:
         deadline = time.monotonic() + 20
         while not ready.exists():
@@ -238,8 +238,8 @@ def test_cli_serve_modbus_tcp_and_collect_end_to_end(tmp_path):
         assert "wrote 61 rows" in stdout
     finally:
         server.send_signal(signal.SIGTERM)
-        _, server_err = server.communicate(timeout=20)
-    stats = json.loads(server_err.strip().splitlines()[-1])["stats"]
+        server_out, _ = server.communicate(timeout=20)
+    stats = json.loads(server_out.strip().splitlines()[-1])["stats"]
     np.testing.assert_allclose(read_dataset(out).actions, action_grid(3, 2.5, 10.0))
     assert stats["commands_executed"] == {"HOME": 62, "MOVE": 61} and stats["faults_total"] > 0
 

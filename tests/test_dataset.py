@@ -16,7 +16,7 @@ def small_dataset(n=40, seed=0) -> Dataset:
     actions[:, 0] = 0.0
     actions = np.unique(actions, axis=0)
     tips = rng.normal(0, 50, (len(actions), 3))
-    return Dataset(actions, tips, {"robot": "test", "structure": "structure1", "source": "unit test"})
+    return Dataset(actions, tips, {"robot": "test", "structure": "structure1", "source": "unit test", "created": "2024-05-01T12:00:00+00:00"})
 
 
 @pytest.mark.parametrize("name", ["d.parquet", "d.csv", "d.txt"])

@@ -63,6 +63,19 @@ def clean_stale(folder) -> list[Path]:
     return removed
 
 
+def process_umask() -> int:
+    """The process's file-mode creation mask (e.g. ``0o022``), read without changing it where
+    the system tells it (Linux ``/proc``); elsewhere set and restored at once."""
+    with contextlib.suppress(OSError, ValueError):
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def _fsync_folder(folder: Path) -> None:
     with contextlib.suppress(OSError):  # not every file system lets a folder be opened
         fd = os.open(folder, os.O_RDONLY)
@@ -76,13 +89,16 @@ def _fsync_folder(folder: Path) -> None:
 def atomic_path(path) -> Iterator[Path]:
     """``with atomic_path(p) as tmp:`` write the whole file to ``tmp``; on leaving the block it is
     synced and renamed to ``p``. On an exception the temporary file is removed and ``p`` is left
-    as it was. Creates the folder and cleans stale temporary files in it first."""
+    as it was. Creates the folder and cleans stale temporary files in it first. The file gets the
+    mode a plain ``open()`` would give it (``0o666`` less the process umask), whatever the
+    writer used for the temporary file (some create it ``0o600``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     clean_stale(path.parent)
     tmp = temp_path(path)
     try:
         yield tmp
+        os.chmod(tmp, 0o666 & ~process_umask())
         fd = os.open(tmp, os.O_RDONLY)
         try:
             os.fsync(fd)

@@ -2,60 +2,73 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from tendonlab.cli._common import print_json
+from tendonlab.cli._common import add_data_option, add_json_option, add_output_option, command_parser, mm, refuse_existing, report
 from tendonlab.data import read_dataset
-from tendonlab.data.formats import FORMATS
-from tendonlab.kinematics.calibration import DEFAULT_FIT, FITTABLE, calibrate, plot_residuals
+from tendonlab.kinematics.calibration import DEFAULT_FIT, DEFAULT_HOLDOUT, FITTABLE, calibrate, plot_residuals
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "calibrate",
+    p = command_parser(
+        sub, "calibrate",
         help="fit the constant-curvature model (cable mapping, rigid transform, length, gain) to a dataset",
         description=(
             "Least squares on corresponding rows: which data column drives which model cable, the "
             "rigid transform base -> tracker frame, and the backbone length and cable radius (the "
             "bending gain); the phi offset is the twist of the fitted rotation about the robot axis. "
-            "Prints the residuals before (nominal model, rigid registration only) and after, and "
-            "writes the calibration JSON, usable as robot SPEC cc:FILE."
+            "Prints the residuals before (nominal model, rigid registration only) and after, on the "
+            f"fitted rows and on the held-out ones (--holdout, {DEFAULT_HOLDOUT:g} by default, as in "
+            "`workspace compare`), and writes the calibration JSON, usable as robot SPEC cc:FILE."
         ),
+        examples=[
+            "tendonlab calibrate --data measured.csv --out cal.json",
+            "tendonlab calibrate --data measured.csv --out cal.json --fit length,cable_radius,slack --plot residuals.png --json",
+        ],
     )
-    p.add_argument("--data", required=True, metavar="FILE", help="measured dataset (.parquet, .csv, ARM-Lab .csv/.txt)")
-    p.add_argument("--format", choices=FORMATS, default=None, help="format of FILE (default: from the file)")
-    p.add_argument("--out", required=True, metavar="FILE", help="calibration JSON to write (never overwritten)")
+    add_data_option(p, help="measured dataset (.parquet, .csv, ARM-Lab .csv/.txt)")
+    add_output_option(p, metavar="FILE", help="calibration JSON to write (use it as robot SPEC cc:FILE)")
     p.add_argument(
         "--fit",
         default=",".join(DEFAULT_FIT),
         help=f"comma-separated physical parameters to fit, of {','.join(FITTABLE)} (default {','.join(DEFAULT_FIT)}; "
         "slack adds a dead band per cable); the cable mapping and rigid transform are always fitted",
     )
-    p.add_argument("--holdout", type=float, default=0.0, help="fraction of rows kept out of the fit and reported apart (default 0)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the held-out split (default 0)")
+    p.add_argument("--holdout", type=float, default=DEFAULT_HOLDOUT,
+                   help="fraction of rows kept out of the fit and reported apart (0: fit every row)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the held-out split")
     p.add_argument("--loss", default="linear", choices=["linear", "soft_l1", "huber", "cauchy"], help="least-squares loss (robust ones with a 1 mm scale)")
     p.add_argument("--plot", default=None, metavar="PNG", help="also plot the residuals before/after to this PNG")
+    add_json_option(p)
     p.set_defaults(func=run)
 
 
+def _summary(result: dict) -> str:
+    before, after = result["before"], result["after"]
+    lines = [f"calibrated on {before['fitted_rows']['n']} rows: mean residual {mm(before['fitted_rows']['mean'])} nominal "
+             f"-> {mm(after['fitted_rows']['mean'])} calibrated"]
+    if after.get("held_out_rows"):
+        lines.append(f"held-out rows ({after['held_out_rows']['n']}): {mm(before['held_out_rows']['mean'])} -> "
+                     f"{mm(after['held_out_rows']['mean'])}")
+    params = result["parameters"]
+    lines.append(f"length {params['length_mm']:.2f} mm, cable radius {params['cable_radius_mm']:.3f} mm, "
+                 f"cable order {params['cable_order']}, {params['handedness']}")
+    lines.append(f"wrote {result['out']} (use it as {result['use_as']})")
+    return "\n".join(lines)
+
+
 def run(args) -> int:
-    out = Path(args.out)
-    if out.exists():
-        raise ValueError(f"--out {out}: exists already; not overwriting a calibration")
+    out = refuse_existing(args.out, args.overwrite)
+    refuse_existing(args.plot, args.overwrite, option="--plot")
     dataset = read_dataset(args.data, format=args.format)
     fit = tuple(x.strip() for x in args.fit.split(",") if x.strip())
     cal = calibrate(dataset, fit=fit, holdout=args.holdout, seed=args.seed, loss=args.loss)
-    cal.save(out)
+    cal.save(out, overwrite=args.overwrite)
     if args.plot:
         plot_residuals(cal, dataset, args.plot)
-    report = cal.report
-    print_json(
-        {
-            "out": str(out),
-            "parameters": report["parameters"],
-            "before": report["before"],
-            "after": report["after"],
-            "use_as": f"--robot cc:{out}",
-        }
-    )
-    return 0
+    result = {
+        "out": str(out),
+        "parameters": cal.report["parameters"],
+        "before": cal.report["before"],
+        "after": cal.report["after"],
+        "use_as": f"--robot cc:{out}",
+    }
+    return report(result, args, _summary)

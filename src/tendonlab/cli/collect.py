@@ -2,49 +2,79 @@
 
 from __future__ import annotations
 
-from tendonlab.cli._common import add_robot_options, robot_from_args
+from pathlib import Path
+
+from tendonlab.cli._common import (
+    add_config_option,
+    add_json_option,
+    add_output_option,
+    add_progress_option,
+    add_robot_options,
+    command_parser,
+    refuse_existing,
+    report,
+    robot_from_args,
+    run_folder,
+)
 from tendonlab.control.collect import collect
+from tendonlab.control.journal import journal_path
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "collect",
+    p = command_parser(
+        sub, "collect",
         help="collect a dataset: home, move, measure for every grid action (resumable)",
         description=(
             "Drive a robot through every combination of displacements 0..MAX at STEP with at least "
             "one cable at zero (30,301 moves for 0.1 mm / 10 mm), homing before each move and "
             "measuring after it. Rows are flushed to OUT.partial as they are measured; run the same "
-            "command again after a crash and it resumes where it stopped; the whole journal is checked "
-            "first, and a run of other settings (robot, --seed, --step, --max) is refused."
+            "command again after a crash or Ctrl-C and it resumes where it stopped (and says how many "
+            "rows were done); the whole journal is checked first, and a run of other settings (robot, "
+            "--seed, --step, --max) is refused. The run folder (default OUT with .run for its suffix) "
+            "gets log.txt and config.toml (valid input to --config)."
         ),
+        examples=[
+            "tendonlab collect --robot sim:structure1 --step 1 --out d.parquet",
+            "tendonlab -v collect --robot 'bench:socket://127.0.0.1:5020?retries=8' --tracker natnet:127.0.0.1 --out bench.parquet",
+            "tendonlab collect --config d.run/config.toml --out d2.parquet",
+        ],
     )
     add_robot_options(p)
-    p.add_argument("--out", required=True, help="dataset file to write: .parquet or .csv (never overwritten)")
-    p.add_argument("--step", type=float, default=0.1, help="grid step, mm (default 0.1)")
+    add_output_option(p, metavar="FILE", help="dataset file to write: .parquet or .csv")
+    p.add_argument("--run-dir", metavar="DIR", default=None, help="run folder for log.txt and config.toml (default: OUT with .run for its suffix)")
+    p.add_argument("--step", type=float, default=0.1, help="grid step, mm")
     p.add_argument("--max", type=float, default=None, help="largest displacement, mm (default: the robot's rail)")
     p.add_argument(
         "--repair",
         action="store_true",
         help="truncate a damaged journal (OUT.partial) to its last good line; the rows dropped are measured again",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_config_option(p)
+    add_json_option(p)
+    add_progress_option(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    out = refuse_existing(args.out, args.overwrite)
+    run_dir = Path(args.run_dir) if args.run_dir else out.with_suffix(".run")
+    resuming = journal_path(out).exists()
     robot = robot_from_args(args)  # collect connects it once the output and its journal are checked
     try:
-        dataset = collect(
-            robot,
-            args.out,
-            step=args.step,
-            max_displacement=args.max,
-            metadata={"robot_spec": args.robot, "seed": args.seed},
-            seed=args.seed,
-            progress=not args.no_progress,
-            repair=args.repair,
-        )
+        with run_folder(args, run_dir, append=resuming) as settings:
+            dataset = collect(
+                robot,
+                out,
+                step=args.step,
+                max_displacement=args.max,
+                metadata={"robot_spec": args.robot, "seed": args.seed},
+                seed=args.seed,
+                progress=not args.no_progress,
+                repair=args.repair,
+                overwrite=args.overwrite,
+            )
+            settings["collection"] = dataset.metadata.get("collection", {})
     finally:
         robot.close()
-    print(f"wrote {len(dataset)} rows to {args.out}")
-    return 0
+    result = {"out": str(out), "rows": len(dataset), "run_dir": str(run_dir), "metadata": dataset.metadata}
+    return report(result, args, f"wrote {len(dataset)} rows to {out} (log and config in {run_dir})")

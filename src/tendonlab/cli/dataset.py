@@ -5,7 +5,16 @@ from __future__ import annotations
 import argparse
 import sys
 
-from tendonlab.cli._common import print_json
+from tendonlab.cli._common import (
+    add_data_option,
+    add_json_option,
+    add_output_option,
+    add_progress_option,
+    command_parser,
+    refuse_existing,
+    report,
+    subcommands,
+)
 from tendonlab.data import read_dataset
 from tendonlab.data.download import (
     ARMLAB_BYTES,
@@ -20,24 +29,42 @@ from tendonlab.data.formats import FORMATS
 
 
 def register(sub) -> None:
-    p = sub.add_parser("dataset", help="inspect and convert dataset files")
-    inner = p.add_subparsers(dest="dataset_command", metavar="ACTION")
-    inner.required = True
+    p = command_parser(
+        sub, "dataset",
+        help="inspect, convert and download dataset files",
+        description="Datasets are rows of cable displacements (d1..dn, mm) and tip positions (x,y,z, mm) with "
+                    "metadata, as Parquet, tendonlab CSV or the ARM-Lab text format.",
+        examples=["tendonlab dataset info --data measured.csv", "tendonlab dataset convert --data measured.csv --out measured.parquet"],
+    )
+    inner = subcommands(p, "dataset_command", "ACTION")
 
-    info = inner.add_parser("info", help="rows, ranges and metadata of a dataset file (JSON)")
-    info.add_argument("path", help="dataset file (.parquet, .csv, ARM-Lab .csv/.txt)")
-    info.add_argument("--format", choices=FORMATS, default=None, help="file format (default: from the file)")
+    info = command_parser(
+        inner, "info",
+        help="rows, ranges and metadata of a dataset file",
+        description="Rows, cables, the ranges of displacements and tips, the rows' fingerprint and the metadata "
+                    "the file holds (a file without a 'created' time shows none).",
+        examples=["tendonlab dataset info --data measured.csv", "tendonlab dataset info --data d.parquet --json | head"],
+    )
+    add_data_option(info)
+    add_json_option(info)
     info.set_defaults(func=run_info)
 
-    conv = inner.add_parser("convert", help="convert between Parquet, CSV and the ARM-Lab format")
-    conv.add_argument("source", help="dataset file to read")
-    conv.add_argument("dest", help="file to write (.parquet, .csv, or .txt for ARM-Lab); never overwritten")
-    conv.add_argument("--from", dest="from_format", choices=FORMATS, default=None, help="format of SOURCE")
-    conv.add_argument("--to", dest="to_format", choices=FORMATS, default=None, help="format of DEST")
+    conv = command_parser(
+        inner, "convert",
+        help="convert between Parquet, CSV and the ARM-Lab format",
+        description="Read --data and write it to --out in the format of --to (default: from the extension: "
+                    ".parquet, .csv, or .txt for ARM-Lab).",
+        examples=["tendonlab dataset convert --data measured.csv --out measured.parquet",
+                  "tendonlab dataset convert --data d.parquet --out d.txt --to armlab --overwrite"],
+    )
+    add_data_option(conv, help="dataset file to read")
+    add_output_option(conv, metavar="FILE", help="dataset file to write (.parquet, .csv, or .txt for ARM-Lab)")
+    conv.add_argument("--to", dest="to_format", choices=FORMATS, default=None, help="format of --out (default: from its extension)")
+    add_json_option(conv)
     conv.set_defaults(func=run_convert)
 
-    down = inner.add_parser(
-        "download",
+    down = command_parser(
+        inner, "download",
         help="download a public dataset (needs internet), verify its SHA-256 and convert it",
         description=(
             "Fetch the ARM-Lab measured dataset from its public GitHub repository "
@@ -48,9 +75,11 @@ def register(sub) -> None:
             f"({ARMLAB_ROWS:,}) is checked. No digest of the real file is pinned yet "
             "(unverified): without --sha256 the download is reported as not verified."
         ),
+        examples=["tendonlab dataset download armlab --out data/armlab",
+                  "tendonlab dataset download armlab --out data/armlab --sha256 " + "0" * 64 + " --json"],
     )
     down.add_argument("name", choices=["armlab"], help="which dataset")
-    down.add_argument("--out", required=True, metavar="DIR", help="folder to write to (files are never overwritten)")
+    add_output_option(down, metavar="DIR", help="folder to write the raw file, armlab.parquet and download.json to")
     down.add_argument("--url", default=None, help="download from this URL instead (a mirror, or a local server in tests)")
     down.add_argument("--sha256", default=None, help="expected SHA-256 (64 hex digits) to verify against")
     down.add_argument(
@@ -65,11 +94,10 @@ def register(sub) -> None:
         "--max-bytes", type=_count, default=MAX_BYTES, metavar="N",
         help=f"refuse a transfer larger than N bytes (default {MAX_BYTES:,}, 200 MB)",
     )
-    down.add_argument(
-        "--retries", type=int, default=RETRIES, metavar="N",
-        help=f"how often a transfer cut short is tried again (default {RETRIES})",
-    )
-    down.add_argument("--timeout", type=float, default=60.0, help="network timeout, s (default 60)")
+    down.add_argument("--retries", type=int, default=RETRIES, metavar="N", help="how often a transfer cut short is tried again")
+    down.add_argument("--timeout", type=float, default=60.0, help="network timeout, s")
+    add_json_option(down)
+    add_progress_option(down)
     down.set_defaults(func=run_download)
 
 
@@ -85,16 +113,28 @@ def _count_or_any(text: str) -> int | None:
     return None if text.strip().lower() == "any" else _count(text)
 
 
+def _info_summary(s: dict) -> str:
+    meta = s["metadata"]
+    lines = [f"{s['rows']} rows, {s['n_cables']} cables, {meta.get('frame', '?')} frame"]
+    if s["rows"]:
+        lines.append("displacements " + ", ".join(f"{lo:g}..{hi:g}" for lo, hi in zip(s["actions_min_mm"], s["actions_max_mm"])) + " mm")
+        lines.append("tips " + ", ".join(f"{a} {lo:.2f}..{hi:.2f}" for a, lo, hi in zip("xyz", s["tips_min_mm"], s["tips_max_mm"])) + " mm")
+    shown = {k: v for k, v in meta.items() if isinstance(v, (str, int, float)) and k not in ("frame", "units")}
+    lines += [f"{k}: {v}" for k, v in shown.items()]
+    lines.append(f"fingerprint {s['fingerprint'][:16]}... (--json: everything)")
+    return "\n".join(lines)
+
+
 def run_info(args) -> int:
-    print_json(read_dataset(args.path, format=args.format).summary())
-    return 0
+    return report(read_dataset(args.data, format=args.format).summary(), args, _info_summary)
 
 
 def run_convert(args) -> int:
-    dataset = read_dataset(args.source, format=args.from_format)
-    dataset.save(args.dest, format=args.to_format)
-    print(f"wrote {len(dataset)} rows to {args.dest}")
-    return 0
+    out = refuse_existing(args.out, args.overwrite)
+    dataset = read_dataset(args.data, format=args.format)
+    dataset.save(out, format=args.to_format, overwrite=args.overwrite)
+    result = {"rows": len(dataset), "out": str(out), "format": args.to_format or "from the extension"}
+    return report(result, args, f"wrote {len(dataset)} rows to {out}")
 
 
 def run_download(args) -> int:
@@ -107,11 +147,13 @@ def run_download(args) -> int:
         max_bytes=args.max_bytes,
         retries=args.retries,
         timeout=args.timeout,
+        progress=not args.no_progress,
+        overwrite=args.overwrite,
     )
     if not manifest["verified"]:
         print(
             f"tendonlab dataset download: warning: not verified, no expected SHA-256 known; got {manifest['sha256']}",
             file=sys.stderr,
         )
-    print_json(manifest)
-    return 0
+    return report(manifest, args, lambda m: f"downloaded {m['bytes']:,} bytes ({m['rows']} rows, SHA-256 {m['sha256'][:16]}..., "
+                                             f"{'verified' if m['verified'] else 'not verified'}) to {m['files']['converted']}")

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
-from tendonlab.cli._common import print_json
+from tendonlab.cli._common import add_json_option, add_output_option, command_parser, refuse_existing, report, spec_help
 from tendonlab.control import make_controller
 from tendonlab.control.base import ControllerError
 from tendonlab.data.tables import action_columns, write_table
@@ -17,15 +16,16 @@ from tendonlab.trajectories import load_trajectory
 
 
 def add_controller_option(parser, *, required: bool = True) -> None:
+    """``--controller SPEC``, ``--nearest`` and ``--max-distance`` (targets far from the workspace)."""
     parser.add_argument(
         "--controller", required=required, metavar="SPEC",
-        help="controller: model:PATH (learned model, option ?refine=K), cc (nominal constant-curvature IK, base frame), "
-             "cc:CALIBRATION.json (calibrated IK, tracker frame), agent:PATH (RL agent) ...",
+        help=spec_help("controller: model:PATH (learned model, option ?refine=K), cc (nominal constant-curvature IK, base frame), "
+                       "cc:CALIBRATION.json (calibrated IK, tracker frame), agent:PATH (RL agent) ..."),
     )
     parser.add_argument("--nearest", action="store_true",
                         help="aim targets far outside the workspace at their nearest reachable point instead of refusing them")
     parser.add_argument("--max-distance", type=float, default=10.0,
-                        help="refuse targets farther than this from the reachable workspace, mm (default 10)")
+                        help="refuse targets farther than this from the reachable workspace, mm")
 
 
 def controller_from_args(args, robot=None):
@@ -56,31 +56,33 @@ def check_controller(controller, robot=None, frame=None) -> None:
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "predict",
+    p = command_parser(
+        sub, "predict",
         help="cable displacements for target points from a controller",
         description=(
             "Read targets (CSV x,y,z in mm, in the frame of the data the controller was made for; header optional) "
             "and write the commands (CSV d1,d2,d3 in mm, one row per target). NaN targets and targets farther than "
             "--max-distance from the reachable workspace are refused naming the row, unless --nearest. A controller made for "
             "other cables or rails than --robot's (default: the nominal robot), or for another frame than the targets "
-            "file names, is refused."
+            "file names, is refused. --targets is a table of points, not a dataset (hence not --data)."
         ),
+        examples=[
+            "tendonlab predict --controller cc --targets targets.csv --out commands.csv",
+            "tendonlab predict --controller model:model.safetensors --robot sim:structure1 --targets circle.csv --out d.csv --json",
+        ],
     )
     add_controller_option(p)
     p.add_argument("--robot", metavar="SPEC", default=None,
-                   help="robot the commands are for: the controller must have its cables, rails and frame, as in follow "
-                        f"(default: the nominal robot, {Rails().n_cables} cables on 0..{Rails().max_displacement:g} mm rails)")
+                   help=spec_help("robot the commands are for: the controller must have its cables, rails and frame, as in follow "
+                                  f"(default: the nominal robot, {Rails().n_cables} cables on 0..{Rails().max_displacement:g} mm rails)"))
     p.add_argument("--targets", required=True, metavar="FILE", help="CSV of targets x,y,z (mm)")
-    p.add_argument("--out", required=True, metavar="FILE", help="CSV to write: d1..dn (mm)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    add_output_option(p, metavar="FILE", help="CSV to write: d1..dn (mm)")
+    add_json_option(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    out = Path(args.out)
-    if out.exists() and not args.overwrite:
-        raise ValueError(f"--out {out}: exists already; pass --overwrite to replace it")
+    out = refuse_existing(args.out, args.overwrite)
     trajectory = load_trajectory(args.targets)
     targets = check_targets(trajectory.points)
     if args.robot:
@@ -94,6 +96,7 @@ def run(args) -> int:
     commands = controller.predict(targets)
     seconds = time.perf_counter() - started
     write_table(out, commands, action_columns(commands.shape[1]))
-    print_json({"controller": controller.name, "targets": len(targets), "out": str(out), "seconds": round(seconds, 4),
-                "per_target_ms": round(1e3 * seconds / len(targets), 4)})
-    return 0
+    result = {"controller": controller.name, "targets": len(targets), "out": str(out), "seconds": round(seconds, 4),
+              "per_target_ms": round(1e3 * seconds / len(targets), 4)}
+    return report(result, args, lambda r: f"wrote {r['targets']} commands of {r['controller']} to {r['out']} "
+                                          f"({r['per_target_ms']:.3g} ms per target)")

@@ -6,14 +6,20 @@ A module of :data:`TRAIN_KINDS` defines ``register_train(inner)`` that adds its 
 from __future__ import annotations
 
 from tendonlab.cli import train_rl, train_supervised
+from tendonlab.cli._common import command_parser, subcommands
 
 #: The kinds of ``tendonlab train``, in the order its help lists them.
 TRAIN_KINDS = (train_rl, train_supervised)
 
 
 def register(sub) -> None:
-    p = sub.add_parser("train", help="train a controller (supervised network, RL agent)")
-    inner = p.add_subparsers(dest="train_kind", metavar="KIND")
-    inner.required = True
+    p = command_parser(
+        sub, "train",
+        help="train a controller (supervised network, RL agent)",
+        description="Train a controller and write it with its run folder (log.txt, config.toml for --config): "
+                    "`train supervised` fits the inverse and forward networks to a dataset, `train rl` an RL agent.",
+        examples=["tendonlab train supervised --data measured.csv --out model.safetensors", "tendonlab train rl --out agent"],
+    )
+    inner = subcommands(p, "train_kind", "KIND")
     for module in TRAIN_KINDS:
         module.register_train(inner)

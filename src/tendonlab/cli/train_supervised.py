@@ -2,31 +2,51 @@
 
 from __future__ import annotations
 
-from tendonlab.cli._common import print_json
+from pathlib import Path
+
+from tendonlab.cli._common import (
+    add_config_option,
+    add_data_option,
+    add_json_option,
+    add_output_option,
+    add_progress_option,
+    command_parser,
+    mm,
+    refuse_existing,
+    report,
+    run_folder,
+)
 from tendonlab.control.learned.runs import run_supervised
 
 
 def register_train(inner) -> None:
-    p = inner.add_parser(
-        "supervised",
+    """Add ``train supervised`` to the ``train`` group."""
+    p = command_parser(
+        inner, "supervised",
         help="train the supervised inverse/forward models on a dataset",
         description=(
             "Train the inverse model (target x,y,z mm -> cable displacements mm, always on the rails with "
             "the smallest cable at zero) and the forward model (displacements -> tip) on a dataset, seeded. "
             "Writes the checkpoint MODEL (.safetensors: weights + JSON header with config, normalisation, "
-            "rails, frame, units, dataset fingerprint; no pickle) and a run folder (default MODEL.run/) "
-            "with config.json, metrics.json (validation), history.json and loss.png. --tune N searches "
-            "hyper-parameters with Optuna first; --storage shares the study between processes/machines."
+            "rails, frame, units, dataset fingerprint and its SHA-256; no pickle) and a run folder (default "
+            "MODEL.run/) with config.json, metrics.json (validation), history.json, loss.png, log.txt and "
+            "config.toml: `--config MODEL.run/config.toml` trains the same model again (the same SHA-256). "
+            "--tune N searches hyper-parameters with Optuna first; --storage shares the study between "
+            "processes/machines."
         ),
+        examples=[
+            "tendonlab train supervised --data measured.csv --out model.safetensors",
+            "tendonlab train supervised --data d.parquet --preset fast --epochs 50 --out m.safetensors --json",
+            "tendonlab train supervised --config model.run/config.toml --out model-again.safetensors",
+        ],
     )
-    p.add_argument("--data", required=True, metavar="FILE", help="dataset file (.parquet, .csv, ARM-Lab .csv/.txt)")
-    p.add_argument("--format", choices=["parquet", "csv", "armlab"], default=None, help="dataset format (default: from the file)")
-    p.add_argument("--out", required=True, metavar="MODEL", help="checkpoint to write, e.g. runs/sl/model.safetensors")
+    add_data_option(p)
+    add_output_option(p, metavar="MODEL", help="checkpoint to write, e.g. runs/sl/model.safetensors")
     p.add_argument("--run-dir", metavar="DIR", default=None, help="run folder (default: MODEL with .run instead of its suffix)")
     p.add_argument("--preset", choices=["default", "fast", "thesis"], default="default",
                    help="recipe: default (meets the accuracy targets in < 60 s), fast (tests), thesis (Algorithm 5: "
                         "Adam, MSE, 2000 epochs, 29,600 training rows, no refinement; with --tune: random search)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the split, initialisation and batches (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the split, initialisation and batches")
     p.add_argument("--epochs", type=int, default=None, help="override the inverse network's epochs")
     p.add_argument("--rows", type=int, default=None, help="train on this many rows (seeded subset; validation rows stay apart)")
     p.add_argument("--val-fraction", type=float, default=None, help="validation split (default 0.1)")
@@ -36,24 +56,47 @@ def register_train(inner) -> None:
     p.add_argument("--storage", metavar="URL", default=None,
                    help="Optuna storage shared by workers: journal:PATH (file) or an RDB URL (sqlite:///s.db, postgresql://...); "
                         "default: in memory")
-    p.add_argument("--study", default="tendonlab-supervised", help="Optuna study name (default tendonlab-supervised)")
+    p.add_argument("--study", default="tendonlab-supervised", help="Optuna study name")
     p.add_argument("--worker", type=int, default=0, metavar="N",
-                   help="this worker's number in a shared study (seeds its sampler; workers share --data and --seed, default 0)")
+                   help="this worker's number in a shared study (seeds its sampler; workers share --data and --seed)")
     p.add_argument("--trial-epochs", type=int, default=None, help="cap on a tuning trial's epochs")
     p.add_argument("--tune-only", action="store_true", help="only run the trials (a worker); do not train or write MODEL")
     p.add_argument("--residual", action="store_true",
                    help="train the residual model instead: the constant-curvature model calibrated on the rows plus a learned "
                         "correction (learns from a few hundred rows)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing MODEL")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_config_option(p)
+    add_json_option(p)
+    add_progress_option(p)
     p.set_defaults(func=run)
 
 
+def _summary(r: dict) -> str:
+    if "validation" not in r:  # --tune-only: the tuning's report
+        return f"{r['trials']} trials in study {r['study']}: best {r['best_value_mm']:.4g} mm with {r['best_params']}"
+    v = r["validation"]
+    lines = [f"trained in {r['train_seconds']:.1f} s; wrote {r['model']} (SHA-256 {str(r.get('sha256', ''))[:16]}...)"]
+    if v:
+        names = {"refined_model_tip_error_mean_mm": "tip error of the refined command (forward model)",
+                 "refined_command_error_mean_mm": "command error", "forward_tip_error_mean_mm": "forward tip error"}
+        lines.append(f"validation ({v.get('rows', '?')} rows), means: "
+                     + ", ".join(f"{name} {mm(v[k])}" for k, name in names.items() if k in v))
+    lines += [f"note: {n}" for n in r.get("notes") or []]
+    lines.append(f"run folder {r['run_dir']}")
+    return "\n".join(lines)
+
+
 def run(args) -> int:
-    print_json(run_supervised(
-        args.data, args.out, data_format=args.format, run_dir=args.run_dir, preset=args.preset, seed=args.seed,
-        epochs=args.epochs, rows=args.rows, val_fraction=args.val_fraction, refine=args.refine, init=args.init,
-        tune_trials=args.tune, storage=args.storage, study=args.study, worker=args.worker, trial_epochs=args.trial_epochs,
-        tune_only=args.tune_only, residual=args.residual, overwrite=args.overwrite, progress=not args.no_progress,
-    ))
-    return 0
+    out = Path(args.out)
+    run_dir = Path(args.run_dir) if args.run_dir else out.with_suffix(".run")
+    if not args.tune_only:
+        refuse_existing(out, args.overwrite)
+        refuse_existing(run_dir, args.overwrite, option="--run-dir")
+    with run_folder(args, run_dir) as settings:
+        result = run_supervised(
+            args.data, out, data_format=args.format, run_dir=run_dir, preset=args.preset, seed=args.seed,
+            epochs=args.epochs, rows=args.rows, val_fraction=args.val_fraction, refine=args.refine, init=args.init,
+            tune_trials=args.tune, storage=args.storage, study=args.study, worker=args.worker, trial_epochs=args.trial_epochs,
+            tune_only=args.tune_only, residual=args.residual, overwrite=args.overwrite, progress=not args.no_progress,
+        )
+        settings.update({k: result[k] for k in ("config", "sha256") if k in result})
+    return report(result, args, _summary)

@@ -16,7 +16,7 @@ extension, checked before the first move) and the journal removed.
 from __future__ import annotations
 
 import hashlib
-import sys
+import logging
 import time
 from pathlib import Path
 from typing import Callable
@@ -27,11 +27,14 @@ from tendonlab.control.journal import Journal, check_tip, journal_path
 from tendonlab.data import Dataset, DatasetError, now_iso, write_dataset
 from tendonlab.data.formats import format_for_writing
 from tendonlab.kinematics.grid import action_grid
+from tendonlab.progress import Progress, note, progress_iter
 from tendonlab.robots.base import Robot, RobotError
 
+log = logging.getLogger(__name__)
 
-def _stderr(message: str) -> None:
-    print(message, file=sys.stderr)
+
+def _warn(message: str) -> None:
+    log.warning("%s", message)
 
 
 def collect(
@@ -46,14 +49,17 @@ def collect(
     progress: bool = True,
     fsync_interval: float = 1.0,
     repair: bool = False,
-    log: Callable[[str], None] = _stderr,
+    log: Callable[[str], None] = _warn,
+    overwrite: bool = False,
 ) -> Dataset:
     """Collect the grid (or ``actions`` ``(N, n)`` mm) on ``robot`` into ``out``; resumes an
     interrupted run of the same settings (robot name, ``step`` mm, ``max_displacement`` mm, the
     actions, ``seed``), refusing one of other settings. ``repair`` truncates a damaged journal
     to its last good line (``log`` says how many rows it dropped). The output's extension, the
     journal and its lock are checked before ``robot`` is connected (a no-op when it is) and moved.
-    Returns the dataset written.
+    An existing ``out`` is refused unless ``overwrite``. A resumed run logs (level NOTE) how many
+    rows were measured already; an interrupted one (Ctrl-C) says how many are kept and how to
+    resume. Returns the dataset written.
 
     Example::
 
@@ -62,8 +68,8 @@ def collect(
             data = collect(robot, "structure1.parquet", step=2.5, progress=False)   # 3-cable grid, 2.5 mm steps
     """
     out = Path(out)
-    if out.exists():
-        raise DatasetError(f"{out}: exists already; collection refuses to overwrite a dataset")
+    if out.exists() and not overwrite:
+        raise DatasetError(f"{out}: exists already; collection refuses to overwrite a dataset (pass --overwrite to replace it)")
     format_for_writing(out)
     limit = robot.rails.max_displacement if max_displacement is None else max_displacement
     if actions is None:
@@ -79,8 +85,8 @@ def collect(
     }
     journal = Journal.open(journal_path(out), out=out)
     try:
-        if out.exists():  # another collection finished it while this one waited to start
-            raise DatasetError(f"{out}: exists already; collection refuses to overwrite a dataset")
+        if out.exists() and not overwrite:  # another collection finished it while this one waited to start
+            raise DatasetError(f"{out}: exists already; collection refuses to overwrite a dataset (pass --overwrite to replace it)")
         found = journal.load(config, actions, repair=repair, log=log)
         robot.connect()  # a no-op when connected; only now that the output and journal are fine
         if found.state is not None:
@@ -89,11 +95,14 @@ def collect(
             meta = {**robot.describe(), "source": "tendonlab collect", "collection": config, **(metadata or {})}
             journal.start({"config": config, "metadata": meta, "started": now_iso()})
         done = found.rows.shape[0]
+        if done:
+            note(log, "resuming the collection into %s: %d of %d rows measured already (journal %s)",
+                 out, done, len(actions), journal.path)
         _measure(robot, journal, actions, done, progress, fsync_interval)
         robot.home()
         dataset = _dataset_from_journal(journal, config, actions)
         dataset.metadata.update({"created": now_iso()})
-        write_dataset(dataset, out)
+        write_dataset(dataset, out, overwrite=overwrite)
         journal.remove()
     finally:
         journal.close()
@@ -102,25 +111,28 @@ def collect(
 
 def _measure(robot: Robot, journal: Journal, actions: np.ndarray, done: int, progress: bool, fsync_interval: float) -> None:
     """Home, move and measure actions ``done..N-1``, appending each row to ``journal``."""
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(actions), initial=done, desc=f"collect on {robot.name}", unit="move", smoothing=0.05)
+    bar = Progress(len(actions), initial=done, desc=f"collect on {robot.name}", unit="move", enabled=progress)
     last_sync = time.monotonic()
-    for i in range(done, len(actions)):
-        robot.home()
-        sent = robot.move(actions[i])
-        tip = check_tip(robot.measure(), f"{robot.name}: measurement of action {i} {sent.tolist()}")
-        journal.append(i, sent, tip, robot.snapshot())
-        if time.monotonic() - last_sync > fsync_interval:
-            journal.sync()
-            last_sync = time.monotonic()
-        if bar is not None:
+    measured = done
+    try:
+        for i in range(done, len(actions)):
+            robot.home()
+            sent = robot.move(actions[i])
+            tip = check_tip(robot.measure(), f"{robot.name}: measurement of action {i} {sent.tolist()}")
+            journal.append(i, sent, tip, robot.snapshot())
+            measured = i + 1
+            if time.monotonic() - last_sync > fsync_interval:
+                journal.sync()
+                last_sync = time.monotonic()
             bar.update(1)
-    journal.sync()
-    if bar is not None:
+    except KeyboardInterrupt:
         bar.close()
+        journal.sync()
+        note(log, "collection interrupted after %d of %d rows; they are kept in %s: run the same command again to resume",
+             measured, len(actions), journal.path)
+        raise
+    journal.sync()
+    bar.close()
 
 
 def _restore(robot: Robot, found, journal: Journal) -> None:
@@ -148,12 +160,7 @@ def run_actions(robot: Robot, actions, *, home_each: bool = True, progress: bool
     """Tip positions ``(N, 3)`` for actions ``(N, n)``, homing before each move (Algorithm 6)."""
     actions = robot.rails.check(np.atleast_2d(np.asarray(actions, dtype=float)), what="actions")
     tips = np.empty((actions.shape[0], 3))
-    iterator = range(actions.shape[0])
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(iterator, desc=f"moves on {robot.name}", unit="move")
-    for i in iterator:
+    for i in progress_iter(range(actions.shape[0]), desc=f"moves on {robot.name}", unit="move", enabled=progress):
         if home_each:
             robot.home()
         robot.move(actions[i])

@@ -28,6 +28,7 @@ from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.reachability import ReachableSurface, check_targets
 from tendonlab.metrics import error_stats
 from tendonlab.plotting import new_figure, save
+from tendonlab.progress import progress_iter
 from tendonlab.robots.base import Robot
 from tendonlab.trajectories import Trajectory
 
@@ -225,12 +226,8 @@ def _follow_robot(controller: Controller, robot: Robot, targets: np.ndarray, *, 
     true_tips: np.ndarray | None = np.empty_like(targets)
     steps = np.zeros(len(targets), dtype=np.int64)
     commands: list[np.ndarray] = []
-    iterator = range(len(targets))
-    if progress:
-        from tqdm import tqdm
-
-        label = progress if isinstance(progress, str) else f"follow on {robot.name}"
-        iterator = tqdm(iterator, desc=label, unit="pt")
+    label = progress if isinstance(progress, str) else f"follow on {robot.name}"
+    iterator = progress_iter(range(len(targets)), desc=label, unit="point", enabled=bool(progress))
     started = time.perf_counter()
     for i in iterator:
         if home:

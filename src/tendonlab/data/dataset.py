@@ -2,7 +2,8 @@
 
 Metadata keys (all strings or numbers, kept through every format that can hold them):
 ``robot``, ``structure``, ``units`` (always ``"mm"``), ``frame`` (``"base"`` or ``"tracker"``),
-``source``, ``created`` (ISO 8601, UTC), ``n_cables``, ``max_displacement``; more are allowed.
+``source``, ``created`` (ISO 8601, UTC: when the rows were collected, kept from the file that
+says it, absent where none does), ``n_cables``, ``max_displacement``; more are allowed.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tendonlab.data.formats import read_arrays, write_dataset
-from tendonlab.data.validation import DatasetError, now_iso, validate, validate_metadata
+from tendonlab.data.validation import DatasetError, validate, validate_metadata
 from tendonlab.rails import Rails
 
 
@@ -44,7 +45,7 @@ class Dataset:
         self.tips = np.asarray(self.tips, dtype=float)
         if not isinstance(self.metadata, dict):
             raise DatasetError(f"dataset: metadata must be a mapping of names to values, got {type(self.metadata).__name__}")
-        meta = {"units": "mm", "frame": "base", "created": now_iso()}
+        meta = {"units": "mm", "frame": "base"}  # ``created`` only where the maker or the file says when
         meta.update(self.metadata)
         if self.actions.ndim == 2:
             meta.setdefault("n_cables", int(self.actions.shape[1]))

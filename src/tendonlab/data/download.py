@@ -48,6 +48,7 @@ from pathlib import Path
 from tendonlab.atomic import atomic_path, clean_stale, write_text
 from tendonlab.data.dataset import read_dataset
 from tendonlab.data.validation import DatasetError, now_iso
+from tendonlab.progress import Progress
 
 #: ``HEAD`` is the repository's default branch (raw.githubusercontent.com resolves it).
 ARMLAB_URL = (
@@ -125,6 +126,7 @@ def download_armlab(
     retry_wait: float = 1.0,
     timeout: float = 60.0,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> dict:
     """Download the ARM-Lab file into ``out``, check it and write ``armlab.parquet`` beside it.
 
@@ -133,6 +135,8 @@ def download_armlab(
     waiting ``retry_wait`` s times the attempt number in between; ``timeout`` is the network
     timeout, s. Returns the manifest (also written to ``out/download.json``): url, bytes,
     sha256, expected digest, whether it was verified, rows, attempts and the files written.
+    Files of an earlier download in ``out`` are refused unless ``overwrite`` (what a failed
+    conversion left is replaced without it).
     """
     expected = _check_digest(sha256)
     _check_count("rows", rows, minimum=1, optional=True)
@@ -143,10 +147,10 @@ def download_armlab(
         raise ValueError(f"retry_wait: {retry_wait!r} is not a finite number of seconds >= 0")
     out = Path(out)
     raw, converted, manifest_path = out / RAW_NAME, out / CONVERTED_NAME, out / MANIFEST_NAME
-    if not _leftover(out):
+    if not overwrite and not _leftover(out):
         for path in (raw, converted, manifest_path):
             if path.exists():
-                raise DatasetError(f"{path}: exists already; not overwriting a dataset (choose another --out)")
+                raise DatasetError(f"{path}: exists already; not overwriting a dataset (pass --overwrite, or choose another --out)")
     out.mkdir(parents=True, exist_ok=True)
     clean_stale(out)
     failure = None
@@ -185,7 +189,7 @@ def download_armlab(
         )
         raise DownloadError(f"{url}: downloaded to {raw}, but not a readable ARM-Lab file: {failure}")
     dataset.metadata.update({"source": url, "sha256": digest, "downloaded": now_iso()})
-    dataset.save(converted)
+    dataset.save(converted, overwrite=overwrite)
     manifest = {
         "url": url,
         "bytes": raw.stat().st_size,
@@ -254,11 +258,7 @@ def _fetch(url: str, dest: Path, *, timeout: float, progress: bool, max_bytes: i
                     f"{url}: Content-Length {total:,} bytes is over the size cap of {max_bytes:,} bytes "
                     "(max_bytes, CLI --max-bytes); nothing was kept"
                 )
-            bar = None
-            if progress:
-                from tqdm import tqdm
-
-                bar = tqdm(total=total, initial=have, unit="B", unit_scale=True, desc="download")
+            bar = Progress(total or 0, initial=have, unit="B", scale=True, desc="download", enabled=progress)
             try:
                 with open(dest, mode) as f:
                     while True:
@@ -272,13 +272,11 @@ def _fetch(url: str, dest: Path, *, timeout: float, progress: bool, max_bytes: i
                             )
                         f.write(block)
                         have += len(block)
-                        if bar is not None:
-                            bar.update(len(block))
+                        bar.update(len(block))
             except (http.client.IncompleteRead, TimeoutError, ConnectionError):
                 pass  # cut short: found below and tried again
             finally:
-                if bar is not None:
-                    bar.close()
+                bar.close()
         if total is None or have == total:
             return attempt + 1
     raise DownloadError(

@@ -35,10 +35,12 @@ import numpy as np
 
 from tendonlab._version import __version__
 from tendonlab.data import now_iso
+from tendonlab.errors import RobotError, TrackerError
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
 from tendonlab.kinematics.constant_curvature import cable_layout
 from tendonlab.metrics import error_stats
 from tendonlab.plotting import new_figure, save
+from tendonlab.progress import progress_iter
 from tendonlab.rails import Rails
 from tendonlab.robots import make_robot
 from tendonlab.robots.base import Robot
@@ -164,12 +166,7 @@ def homing_test(robot: Robot, moves: int = 100, *, seed: int | np.random.Generat
     robot.home()
     first = np.asarray(robot.measure(), dtype=float)
     homes = np.empty((len(actions), 3))
-    iterator = range(len(actions))
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(iterator, desc=f"homing test on {robot.name}", unit="move")
-    for i in iterator:
+    for i in progress_iter(range(len(actions)), desc=f"homing test on {robot.name}", unit="move", enabled=progress):
         robot.move(actions[i])
         robot.home()
         homes[i] = robot.measure()
@@ -272,32 +269,45 @@ def plot_shapes(results: dict[str, ShapeResult], path, *, title: str = "Shapes i
 
 
 # ------------------------------------------------------------------------------ runs
+#: What to do when a robot cannot measure the backbone for part 2.
+NO_SHAPE_HINT = "pass --no-shape (shape=False) to run the homing test (part 1) alone"
+
+
 def run_experiment(
     make: Callable[[], Robot], *, moves: int = 100, seed: int = 0, shape: bool = True, progress: bool = False,
     amplitude: float | None = None,
 ) -> tuple[HomingResult, ShapeResult | None]:
     """Both parts, each on a fresh connection from ``make()`` (a fresh simulated robot starts
-    straight, as the thesis's structures did when the markers were mounted for part 2)."""
+    straight, as the thesis's structures did when the markers were mounted for part 2). A robot
+    that has no backbone markers at all (a data twin, a model) is refused before part 1 when
+    ``shape``, with the hint to run part 1 alone."""
     with make() as robot:
+        if shape and type(robot).measure_markers is Robot.measure_markers:
+            raise RobotError(f"{robot.name} has no backbone markers for the shape test (part 2): {NO_SHAPE_HINT}")
         homing = homing_test(robot, moves, seed=seed, progress=progress)
     result_shape = None
     if shape:
         with make() as robot:
-            result_shape = shape_test(robot, amplitude=amplitude)
+            try:
+                result_shape = shape_test(robot, amplitude=amplitude)
+            except (RobotError, TrackerError) as exc:
+                if "backbone markers" not in str(exc):
+                    raise
+                raise type(exc)(f"{exc}: {NO_SHAPE_HINT}") from None
     return homing, result_shape
 
 
 def run_to_folder(
     make: Callable[[], Robot], out, *, label: str, moves: int = 100, seed: int = 0, shape: bool = True,
-    amplitude: float | None = None, progress: bool = False, config: dict | None = None,
+    amplitude: float | None = None, progress: bool = False, config: dict | None = None, overwrite: bool = False,
 ) -> dict:
     """:func:`run_experiment` written to the run folder ``out``: ``results.json`` (summary, every
     home and marker), ``config.json`` (``config``, then the run's settings, version and start
     time), ``homing.png`` and, with ``shape``, ``shapes.png`` (titles name ``label``, e.g. the robot
-    SPEC). Refuses a folder that holds a run. Returns the summary (mm) and ``out``."""
+    SPEC). Refuses a folder that holds a run unless ``overwrite``. Returns the summary (mm) and ``out``."""
     out = Path(out)
-    if (out / "results.json").exists():
-        raise ValueError(f"{out}/results.json exists; repeatability refuses to overwrite a run: choose another folder")
+    if (out / "results.json").exists() and not overwrite:
+        raise ValueError(f"{out}/results.json exists; repeatability refuses to overwrite a run: pass --overwrite, or choose another folder")
     homing, result_shape = run_experiment(make, moves=moves, seed=seed, shape=shape, progress=progress, amplitude=amplitude)
     config = {**(config or {}), "seed": seed, "moves": moves, "amplitude_mm": amplitude, "shape": shape,
               "tendonlab": __version__, "started": now_iso()}

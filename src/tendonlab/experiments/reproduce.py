@@ -13,6 +13,7 @@ written to the end.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import platform
 import time
@@ -26,7 +27,10 @@ from tendonlab._version import __version__
 from tendonlab.atomic import begin_run, mark_complete, write_text
 from tendonlab.data import now_iso
 from tendonlab.jsonutil import to_jsonable
+from tendonlab.progress import NOTE
 from tendonlab.spec import load_target
+
+log = logging.getLogger(__name__)
 
 #: The steps of ``tendonlab reproduce`` in run order: key -> the module attribute holding its Step.
 #: A step comes after every step it ``needs``.
@@ -192,7 +196,7 @@ def reproduce(
     sections: list[str] = []
     for step in steps:
         why = f" (needed by {', '.join(prerequisites[step.key])})" if step.key in prerequisites else ""
-        print(f"[reproduce] {step.title}{why} ...", flush=True)
+        log.log(NOTE if progress else logging.INFO, "reproduce: %s%s ...", step.title, why)
         ctx.step = step
         started = time.perf_counter()
         result = step.run(ctx)
@@ -202,7 +206,7 @@ def reproduce(
         ctx.results[step.key] = result
         metrics[step.key] = result.metrics
         sections.append(_section(step, result, seconds, needed_by=prerequisites.get(step.key)))
-        print(f"[reproduce] {step.title}: done in {seconds:.1f} s", flush=True)
+        log.log(NOTE if progress else logging.INFO, "reproduce: %s: done in %.1f s", step.title, seconds)
     write_text(out / "metrics.json", json.dumps(metrics, indent=2, default=to_jsonable) + "\n")
     write_text(out / "report.md", _report(config, sections))
     figures = [f.file for r in ctx.results.values() for f in r.figures if (out / f.file).is_file()]

@@ -34,7 +34,7 @@ from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResu
 from tendonlab.geometry import RigidTransform
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.base import ForwardMap, KinematicModel
-from tendonlab.kinematics.calibration import Calibration, calibrate
+from tendonlab.kinematics.calibration import DEFAULT_HOLDOUT, Calibration, calibrate
 from tendonlab.metrics import error_stats
 from tendonlab.plotting import new_figure, save, scatter3d
 from tendonlab.robots.twin import DataTwin
@@ -112,7 +112,7 @@ def compare_workspaces(
     dataset: Dataset,
     model: ForwardMap | None = None,
     *,
-    holdout: float = 0.1,
+    holdout: float = DEFAULT_HOLDOUT,
     seed: int = 0,
     calibration_base: ConstantCurvature | None = None,
 ) -> WorkspaceComparison:

@@ -117,6 +117,11 @@ def _residual_fn(base: ConstantCurvature, names, order, actions, tips):
     return fn
 
 
+#: Fraction of rows the calibration commands (``calibrate``, ``workspace compare``) keep out of
+#: the fit by default, to report the residuals on rows the fit did not see.
+DEFAULT_HOLDOUT = 0.1
+
+
 def calibrate(
     dataset,
     *,

@@ -218,6 +218,17 @@ def write_checkpoint(path, fmt: CheckpointFormat, header: dict, tensors: dict[st
     return write_tensors(path, tensors, seal(fmt.stamp(header), tensors), overwrite=overwrite)
 
 
+def checkpoint_sha256(path) -> str | None:
+    """The SHA-256 a model file records for its header and tensors (its fingerprint: a seeded
+    training run writes the same one again), or None for a file without one. Not verified here:
+    :func:`read_checkpoint` does that.
+
+    Example: ``checkpoint_sha256("model.safetensors")`` -> ``"3f1c..."`` (64 hex digits).
+    """
+    header, _ = read_tensors(path)
+    return header.get(HASH_KEY) if isinstance(header, dict) else None
+
+
 def read_checkpoint(path, formats: tuple[CheckpointFormat, ...] = MODEL_FORMATS) -> tuple[CheckpointFormat, dict, dict[str, np.ndarray]]:
     """Read a model file of one of ``formats``: ``(format, header, tensors)``, its SHA-256 checked
     (:func:`verify`).
@@ -251,13 +262,13 @@ def unpack_layers(tensors: dict[str, np.ndarray], prefix: str) -> list[tuple[np.
 
 
 # ---------------------------------------------------------------------------- agent folders
-def write_agent(folder, header: dict, tensors: dict[str, np.ndarray]) -> Path:
+def write_agent(folder, header: dict, tensors: dict[str, np.ndarray], *, overwrite: bool = False) -> Path:
     """An agent folder: ``policy.safetensors`` (the weights), ``agent.json`` (``header`` stamped
     with the format and sealed with the SHA-256 of header and weights), then the ``complete``
-    marker; refuses a folder that holds an agent already."""
+    marker; refuses a folder that holds an agent already unless ``overwrite``."""
     folder = Path(folder)
-    if (folder / AGENT_FILE).exists():
-        raise FileExistsError(f"agent folder {folder} already holds an agent; choose a new folder")
+    if (folder / AGENT_FILE).exists() and not overwrite:
+        raise FileExistsError(f"agent folder {folder} already holds an agent; pass --overwrite, or choose a new folder")
     begin_run(folder)
     write_tensors(folder / POLICY_FILE, tensors, overwrite=True)
     write_text(folder / AGENT_FILE, json.dumps(seal(AGENT.stamp(header), tensors), indent=2) + "\n")

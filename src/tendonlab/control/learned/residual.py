@@ -16,7 +16,6 @@ short grid; residuals are normalised by their training statistics, saved with th
 
 from __future__ import annotations
 
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -162,7 +161,6 @@ def _features(X: np.ndarray, A: np.ndarray, c: np.ndarray) -> np.ndarray:
 def train_residual(dataset: Dataset, config: ResidualConfig | None = None, *, prior: InvertibleModel | None = None) -> ResidualModel:
     """Calibrate the prior on ``dataset`` (unless given) and fit the correction to its residuals."""
     config = config or ResidualConfig()
-    started = time.perf_counter()
     if prior is None:
         prior = calibrate(dataset).model
     limit = dataset.rails.max_displacement
@@ -196,8 +194,6 @@ def train_residual(dataset: Dataset, config: ResidualConfig | None = None, *, pr
     ridge = config.ridges[int(np.argmin(scores))]
     W = solve(H, Y, ridge)
     net = NumpyMLP([(A, c), (W[:-1].T, W[-1])], "tanh")
-    meta = {
-        "dataset_fingerprint": dataset.fingerprint(), "train_rows": len(dataset), "ridge": ridge,
-        "train_seconds": round(time.perf_counter() - started, 3),
-    }
+    # No training time in the header: a seeded run writes the same file, SHA-256 included.
+    meta = {"dataset_fingerprint": dataset.fingerprint(), "train_rows": len(dataset), "ridge": ridge}
     return ResidualModel(prior, net, norm, rails, config=config, frame=dataset.frame, metadata=meta)

@@ -8,12 +8,14 @@ instead); the pieces are public for scripts that want one of them.
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 
 from tendonlab.atomic import begin_run, mark_complete, write_text
+from tendonlab.control.learned.checkpoint import checkpoint_sha256
 from tendonlab.control.learned.config import PRESETS, THESIS_TRAIN_ROWS, TrainConfig
 from tendonlab.control.learned.model import SupervisedModel, evaluate_offline, load_model
 from tendonlab.control.learned.residual import ResidualConfig, train_residual
@@ -177,16 +179,19 @@ def run_supervised(data, out, *, data_format: str | None = None, run_dir=None, p
         "tuning": tuning, "notes": notes,
     }
     metrics = write_run(run_dir, result, record=record, model_path=out)
-    return {**metrics, "run_dir": str(run_dir), "notes": notes, "tuning": tuning}
+    return {**metrics, "sha256": checkpoint_sha256(out), "run_dir": str(run_dir), "notes": notes, "tuning": tuning,
+            "config": config.to_dict()}
 
 
 def _run_residual(data, dataset, train_set, val_set, out: Path, run_dir: Path, notes: list[str], *, seed: int, overwrite: bool) -> dict:
     config = ResidualConfig(seed=seed)
+    started = time.perf_counter()
     model = train_residual(train_set, config)
+    seconds = round(time.perf_counter() - started, 3)
     model.metadata["dataset_fingerprint"] = dataset.fingerprint()
     model.save(out, overwrite=overwrite)
     begin_run(run_dir)
-    metrics = {"train_seconds": model.metadata["train_seconds"], "validation": evaluate_offline(model, val_set) if val_set is not None else {},
+    metrics = {"train_seconds": seconds, "validation": evaluate_offline(model, val_set) if val_set is not None else {},
                "model": str(out)}
     write_text(run_dir / "config.json", json.dumps({
         "command": "train supervised --residual", "data": str(data), "rows": len(train_set),
@@ -194,4 +199,4 @@ def _run_residual(data, dataset, train_set, val_set, out: Path, run_dir: Path, n
     }, indent=2) + "\n")
     write_text(run_dir / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     mark_complete(run_dir, ["config.json", "metrics.json"])
-    return {**metrics, "run_dir": str(run_dir)}
+    return {**metrics, "sha256": checkpoint_sha256(out), "run_dir": str(run_dir)}

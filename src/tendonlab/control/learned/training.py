@@ -12,6 +12,7 @@ Torch is imported when training starts, not with this module.
 
 from __future__ import annotations
 
+import logging
 import os
 import time
 from dataclasses import dataclass, replace
@@ -23,6 +24,9 @@ from tendonlab.control.learned.config import MIN_TRAIN_ROWS, MIN_VALIDATION_ROWS
 from tendonlab.control.learned.mlp import Normaliser
 from tendonlab.control.learned.model import SupervisedModel, evaluate_offline
 from tendonlab.errors import DatasetError
+from tendonlab.progress import Progress
+
+log = logging.getLogger(__name__)
 from tendonlab.rails import Rails
 
 
@@ -104,7 +108,10 @@ def _adam(net, loss_fn, X, Y, Xv, Yv, *, epochs, lr, batch, weight_decay, genera
                 val_curve.append(float(loss_fn(net(Xv), Yv)))
         if bar is not None:
             bar.update(1)
-            bar.set_postfix_str(f"{label} loss {train_curve[-1]:.2e}")
+            bar.set_postfix(**{f"{label}_loss": f"{train_curve[-1]:.2e}"})
+    if epochs:
+        log.info("%s network: %d epochs on %d rows, train loss %.3g%s", label, epochs, n, train_curve[-1],
+                 f", validation loss {val_curve[-1]:.3g}" if val_curve else "")
     return train_curve, val_curve
 
 
@@ -184,11 +191,7 @@ def train_supervised(dataset, config: TrainConfig | None = None, *, progress: bo
         return ((y - p) ** 2).mean()
 
     total = config.inverse_epochs + (config.forward_epochs if config.readout == "adam" or config.forward_epochs else 0)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=max(total, 1), desc="train supervised", unit="epoch")
+    bar = Progress(max(total, 1), desc="train supervised", unit="epoch", enabled=progress)
     history = {}
     history["inverse_train"], history["inverse_val"] = _adam(
         inv, inv_loss, P, D, Pv, Dv, epochs=config.inverse_epochs, lr=config.lr, batch=config.batch,
@@ -204,11 +207,11 @@ def train_supervised(dataset, config: TrainConfig | None = None, *, progress: bo
             history["forward_readout_train"] = float(fwd_loss(fwd(Din), P))
             if Pv is not None:
                 history["forward_readout_val"] = float(fwd_loss(fwd(Dvin), Pv))
-    if bar is not None:
-        if total == 0:
-            bar.update(1)
-        bar.close()
+    if total == 0:
+        bar.update(1)
+    bar.close()
     seconds = time.perf_counter() - started
+    log.info("trained on %d rows in %.1f s", len(train_set), seconds)
     metadata = {
         "dataset_fingerprint": dataset.fingerprint(),
         "train_fingerprint": train_set.fingerprint(),
@@ -217,7 +220,6 @@ def train_supervised(dataset, config: TrainConfig | None = None, *, progress: bo
         "dataset_source": str(dataset.metadata.get("source", "")),
         "robot": str(dataset.metadata.get("robot", "")),
         "structure": str(dataset.metadata.get("structure", "")),
-        "train_seconds": round(seconds, 2),
         "fine_tuned_from": (init.metadata.get("path") or init.metadata.get("dataset_fingerprint")) if init is not None else None,
     }
     model = SupervisedModel(

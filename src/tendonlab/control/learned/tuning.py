@@ -14,11 +14,15 @@ study name share one study: each adds its trials to it.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import replace
 
 from tendonlab.control.learned.config import NetConfig, TrainConfig
 from tendonlab.control.learned.model import evaluate_offline
 from tendonlab.control.learned.training import train_supervised
+from tendonlab.progress import Progress
+
+log = logging.getLogger(__name__)
 
 OBJECTIVE = "refined_command_error_mean_mm"
 
@@ -128,7 +132,12 @@ def tune(dataset, trials: int, *, base: TrainConfig | None = None, storage: str 
         trial.set_user_attr("train_seconds", result.seconds)
         return metrics[OBJECTIVE]
 
-    study.optimize(objective, n_trials=trials, show_progress_bar=progress)
+    with Progress(trials, desc=f"tune {study_name}", unit="trial", enabled=progress) as bar:
+        def done(study, trial) -> None:
+            bar.update()
+            log.info("tuning trial %d: %s mm (%s)", trial.number, trial.value, trial.params)
+
+        study.optimize(objective, n_trials=trials, callbacks=[done])
     return study
 
 

@@ -260,8 +260,9 @@ class Agent:
             return np.clip(self.model.policy._predict(t, deterministic=True).numpy(), -1.0, 1.0)
 
     # ----------------------------------------------------------------------- save / load
-    def save(self, path) -> Path:
-        """Write ``path/agent.json`` and ``path/policy.safetensors``; refuses to overwrite."""
+    def save(self, path, *, overwrite: bool = False) -> Path:
+        """Write ``path/agent.json`` and ``path/policy.safetensors``; refuses to overwrite an agent
+        unless ``overwrite``."""
         state = {k: v.detach().cpu().contiguous().numpy() for k, v in self.model.policy.state_dict().items()}
         meta = {
             "tendonlab": __version__,
@@ -270,7 +271,7 @@ class Agent:
             "summary": self.summary,
             "config": self.config,
         }
-        return write_agent(path, meta, state)
+        return write_agent(path, meta, state, overwrite=overwrite)
 
     @classmethod
     def load(cls, path) -> "Agent":

@@ -63,14 +63,14 @@ def evaluate_trained(agent: Agent, *, eval_targets: int = 200, seed: int = 0, pr
 
 
 def train_run(preset: str, out, *, robot: str = "cc", tracker: str | None = None, timesteps: int | None = None, seed: int = 0,
-              eval_targets: int = 200, progress: bool = True) -> dict:
+              eval_targets: int = 200, progress: bool = True, overwrite: bool = False) -> dict:
     """Train ``preset`` on the robot SPEC ``robot`` (``seed`` seeds training and the robot's
-    non-idealities), write the run folder ``out`` (refused if it holds an agent) and evaluate the
+    non-idealities), write the run folder ``out`` (refused if it holds an agent, unless ``overwrite``) and evaluate the
     agent (:func:`evaluate_trained`). Returns the report: folder, training summary, evaluation.
     """
     out = Path(out)
-    if (out / "agent.json").exists():
-        raise FileExistsError(f"--out {out} already holds an agent; choose a new folder")
+    if (out / "agent.json").exists() and not overwrite:
+        raise FileExistsError(f"--out {out} already holds an agent; pass --overwrite, or choose a new folder")
     if eval_targets < 1:
         raise ValueError(f"--eval-targets must be >= 1, got {eval_targets}")
     chosen = get_preset(preset)
@@ -91,7 +91,7 @@ def train_run(preset: str, out, *, robot: str = "cc", tracker: str | None = None
     }
     write_text(out / "config.json", json.dumps(config, indent=2, default=str) + "\n")
     agent, episodes = train_agent(chosen, robot=driven, timesteps=timesteps, seed=seed, progress=progress)
-    agent.save(out)
+    agent.save(out, overwrite=overwrite)
     begin_run(out)  # the agent's own marker: the run folder is complete only at the end
     with atomic_open(out / "episodes.csv", "w") as f:
         f.write("episode,timestep,return,final_distance_mm,length\n")

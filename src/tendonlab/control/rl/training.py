@@ -7,6 +7,7 @@ learns with a progress bar and returns the :class:`~.agents.Agent` and its :clas
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import asdict, dataclass, replace
 
@@ -16,10 +17,13 @@ from tendonlab.control.rl.agents import DEFAULT_PRESET, Agent, AgentPreset, buil
 from tendonlab.control.rl.env import ReachEnv, base_frame_model, thesis_target
 from tendonlab.control.rl.targets import FixedTarget, MixedTargets, ReachableTargets
 from tendonlab.control.rl.vec_env import ModelVecEnv
+from tendonlab.progress import Progress
 from tendonlab.robots import make_robot
 from tendonlab.robots.simulated import SimulatedRobot
 
 __all__ = ["EpisodeLog", "train_agent", "training_env"]
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -36,17 +40,13 @@ def _callbacks(total: int, progress: bool, episodes: list[EpisodeLog], max_episo
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Recorder(BaseCallback):
-        """Logs each finished episode and draws the tqdm bar; stops after ``max_episodes``."""
+        """Logs each finished episode and shows the progress; stops after ``max_episodes``."""
 
         def _on_training_start(self) -> None:
             n = self.training_env.num_envs
             self._ret = np.zeros(n)
             self._len = np.zeros(n, dtype=int)
-            self._bar = None
-            if progress:
-                from tqdm import tqdm
-
-                self._bar = tqdm(total=total, desc="train rl", unit="step", smoothing=0.05)
+            self._bar = Progress(total, desc="train rl", unit="step", enabled=progress)
 
         def _on_step(self) -> bool:
             rewards = self.locals["rewards"]
@@ -58,20 +58,16 @@ def _callbacks(total: int, progress: bool, episodes: list[EpisodeLog], max_episo
                 episodes.append(EpisodeLog(int(self.num_timesteps), float(self._ret[i]), float(infos[i].get("distance", np.nan)), int(self._len[i])))
                 self._ret[i] = 0.0
                 self._len[i] = 0
-            if self._bar is not None:
-                self._bar.update(self.training_env.num_envs)
-                if dones.any() and episodes:
-                    recent = episodes[-50:]
-                    self._bar.set_postfix(
-                        episodes=len(episodes), final_mm=f"{np.median([e.final_mm for e in recent]):.3g}", refresh=False
-                    )
+            self._bar.update(self.training_env.num_envs)
+            if dones.any() and episodes:
+                recent = episodes[-50:]
+                self._bar.set_postfix(episodes=len(episodes), final_mm=f"{np.median([e.final_mm for e in recent]):.3g}")
             if max_episodes is not None and len(episodes) >= max_episodes:
                 return False
             return True
 
         def _on_training_end(self) -> None:
-            if self._bar is not None:
-                self._bar.close()
+            self._bar.close()
 
     return Recorder()
 
@@ -131,10 +127,14 @@ def train_agent(
         model = build_model(preset, env, seed)
         episodes: list[EpisodeLog] = []
         started = time.perf_counter()
+        log.info("train rl: preset %s on %s, %d steps, seed %d", preset.name, where, preset.timesteps, seed)
         model.learn(total_timesteps=preset.timesteps, callback=_callbacks(preset.timesteps, progress, episodes, preset.max_episodes))
         seconds = time.perf_counter() - started
     finally:
         torch.set_num_threads(old_threads)
+    recent = [e.final_mm for e in episodes[-50:]]
+    log.info("train rl: %d steps, %d episodes in %.1f s%s", model.num_timesteps, len(episodes), seconds,
+             f"; median final distance of the last {len(recent)} episodes {np.median(recent):.3g} mm" if recent else "")
     summary = {
         "timesteps": int(model.num_timesteps),
         "episodes": len(episodes),
