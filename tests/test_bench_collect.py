@@ -37,7 +37,7 @@ def test_cli_serve_and_collect_end_to_end(tmp_path):
     ready = tmp_path / "ready.json"
     server = _cli(
         "bench", "serve", "--port", "0", "--natnet-port", "0", "--speed", "instant", "--fault-rate", "0.03",
-        "--stall", "0.25", "--disconnect", "0.2", "--frame-rate", "400", "--seed", "4", "--ready-file", str(ready),
+        "--stall", "0.25", "--disconnect", "0.2", "--frame-rate", "400", "--seed", "4", "--ready-file", str(ready), "--json",
     )
     try:
         _wait_for(ready)
@@ -52,8 +52,8 @@ def test_cli_serve_and_collect_end_to_end(tmp_path):
         assert "wrote 61 rows" in stdout
     finally:
         server.send_signal(signal.SIGTERM)
-        _, server_err = server.communicate(timeout=20)
-    stats = json.loads(server_err.strip().splitlines()[-1])["stats"]
+        server_out, _ = server.communicate(timeout=20)
+    stats = json.loads(server_out.strip().splitlines()[-1])["stats"]
     ds = read_dataset(out)
     np.testing.assert_allclose(ds.actions, action_grid(3, 2.5, 10.0))
     assert ds.metadata["frame"] == "tracker"

@@ -135,12 +135,18 @@ def test_cli_calibrate(tmp_path, capsys):
     data = tmp_path / "d.parquet"
     synthetic(step=2.0, noise=0.02).save(data)
     out = tmp_path / "cal.json"
-    assert main(["calibrate", "--data", str(data), "--out", str(out), "--plot", str(tmp_path / "r.png")]) == 0
+    assert main(["calibrate", "--data", str(data), "--out", str(out), "--plot", str(tmp_path / "r.png"), "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["after"]["fitted_rows"]["mean"] < 0.05
+    assert printed["after"]["held_out_rows"]["n"] > 0  # the one default holdout, as workspace compare's
     assert load_calibrated_model(out).model.length == pytest.approx(106.0, abs=0.5)
     assert (tmp_path / "r.png").stat().st_size > 1000
-    assert main(["calibrate", "--data", str(data), "--out", str(out)]) == 2  # never overwrites
+    before = out.read_bytes()
+    assert main(["calibrate", "--data", str(data), "--out", str(out)]) == 2  # refuses without --overwrite
+    assert "pass --overwrite" in capsys.readouterr().err and out.read_bytes() == before
+    assert main(["calibrate", "--data", str(data), "--out", str(out), "--holdout", "0", "--overwrite", "--plot", str(tmp_path / "r.png")]) == 0
+    summary = capsys.readouterr().out
+    assert summary.startswith(f"calibrated on {len(read_dataset(data))} rows: mean residual") and "held-out" not in summary
 
 
 def test_real_data_calibration(armlab_csv):

@@ -57,17 +57,23 @@ def test_collect_info_and_convert(tmp_path, capsys):
     out = tmp_path / "d.parquet"
     assert main(["collect", "--robot", "sim:structure1", "--out", str(out), "--step", "1", "--no-progress"]) == 0
     assert len(read_dataset(out)) == 11**3 - 10**3
-    capsys.readouterr()
-    assert main(["dataset", "info", str(out)]) == 0
+    assert f"wrote 331 rows to {out}" in capsys.readouterr().out
+    assert main(["dataset", "info", "--data", str(out), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["rows"] == 331 and info["metadata"]["robot"] == "sim:structure1"
-    assert main(["dataset", "convert", str(out), str(tmp_path / "d.txt")]) == 0
+    assert main(["dataset", "info", "--data", str(out)]) == 0
+    summary = capsys.readouterr().out
+    assert summary.startswith("331 rows, 3 cables, base frame") and "robot: sim:structure1" in summary
+    assert main(["dataset", "convert", "--data", str(out), "--out", str(tmp_path / "d.txt")]) == 0
     assert_allclose(read_dataset(tmp_path / "d.txt").actions, read_dataset(out).actions)
-    assert main(["dataset", "convert", str(out), str(tmp_path / "d.txt")]) == 2  # no overwrite
+    capsys.readouterr()
+    assert main(["dataset", "convert", "--data", str(out), "--out", str(tmp_path / "d.txt")]) == 2  # no overwrite
+    assert "pass --overwrite" in capsys.readouterr().err
+    assert main(["dataset", "convert", "--data", str(out), "--out", str(tmp_path / "d.txt"), "--overwrite"]) == 0
 
 
 def test_workspace_writes_points_and_a_plot(tmp_path, capsys):
-    assert main(["workspace", "--step", "2", "--out", str(tmp_path / "ws")]) == 0
+    assert main(["workspace", "--step", "2", "--out", str(tmp_path / "ws"), "--json"]) == 0
     table = read_table(tmp_path / "ws" / "workspace.csv")
     assert table.shape == (6**3, 6)
     assert (tmp_path / "ws" / "workspace.png").stat().st_size > 10_000

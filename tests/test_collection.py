@@ -352,13 +352,19 @@ def test_a_measurement_out_of_bounds_is_never_recorded(tmp_path):
     assert len(journal_path(out).read_text().splitlines()) == 1 + 3
 
 
-def test_a_resumed_simulated_run_equals_the_uninterrupted_one(tmp_path):
+def test_a_resumed_simulated_run_equals_the_uninterrupted_one(tmp_path, caplog):
     whole = collect(CountingRobot(), tmp_path / "whole.csv", step=1.0, progress=False)
     out = tmp_path / "resumed.csv"
+    caplog.set_level("INFO", logger="tendonlab")
     for crash_at in (40, 41, 200):  # killed three times, each time with a fresh robot
         with pytest.raises(KeyboardInterrupt):
             collect(CountingRobot(crash_at=crash_at), out, step=1.0, progress=False)
+        interrupted = caplog.records[-1].getMessage()
+        assert "collection interrupted after" in interrupted and "run the same command again to resume" in interrupted
+    done = len(journal_path(out).read_text().splitlines()) - 1  # the header line and one line per row
+    caplog.clear()
     resumed = collect(CountingRobot(), out, step=1.0, progress=False)
+    assert any(f"{done} of 331 rows measured already" in r.getMessage() for r in caplog.records)
     np.testing.assert_array_equal(resumed.tips, whole.tips)
     np.testing.assert_array_equal(read_dataset(out).tips, read_dataset(tmp_path / "whole.csv").tips)
 

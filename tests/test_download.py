@@ -89,7 +89,7 @@ def test_refuses_to_overwrite_and_bad_inputs(server, tmp_path):
 def test_cli_download(server, tmp_path, capsys):
     out = tmp_path / "cli"
     url = f"{server}/Dataset-Actions-Positions.txt"
-    assert main(["dataset", "download", "armlab", "--out", str(out), "--url", url, "--sha256", DIGEST, "--rows", "3"]) == 0
+    assert main(["dataset", "download", "armlab", "--out", str(out), "--url", url, "--sha256", DIGEST, "--rows", "3", "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["verified"] is True
     assert np.isclose(read_dataset(out / "armlab.parquet").tips[2, 2], 276.9)
@@ -245,7 +245,7 @@ def test_cli_rows_bytes_and_cap(server, tmp_path, capsys):
     assert main(["dataset", "download", "armlab", "--out", str(tmp_path / "a"), "--url", url]) == 2
     assert "3 rows, the published file has 30,250" in capsys.readouterr().err
     assert main(["dataset", "download", "armlab", "--out", str(tmp_path / "b"), "--url", url, "--rows", "any",
-                 "--bytes", str(len(ROWS)), "--max-bytes", "1000"]) == 0
+                 "--bytes", str(len(ROWS)), "--max-bytes", "1000", "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["rows"] == 3 and printed["expected_rows"] is None
     assert main(["dataset", "download", "armlab", "--out", str(tmp_path / "c"), "--url", url, "--rows", "any",

@@ -197,7 +197,7 @@ def test_train_predict_follow_with_a_learned_model(tmp_path, capsys):
     data = tmp_path / "data.parquet"
     Dataset(actions, tips, {"frame": "base"}).save(data)
     ckpt = tmp_path / "m.safetensors"
-    assert main(["train", "supervised", "--data", str(data), "--out", str(ckpt), "--preset", "fast", "--no-progress"]) == 0
+    assert main(["train", "supervised", "--data", str(data), "--out", str(ckpt), "--preset", "fast", "--no-progress", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     run = tmp_path / "m.run"
     for name in ("config.json", "metrics.json", "history.json", "loss.png"):
@@ -206,10 +206,10 @@ def test_train_predict_follow_with_a_learned_model(tmp_path, capsys):
     assert main(["train", "supervised", "--data", str(data), "--out", str(ckpt), "--preset", "fast", "--no-progress"]) == 2
     assert "exists" in capsys.readouterr().err
     circle = tmp_path / "c.csv"
-    main(["trajectory", "circle", "--from", "model", "--on-surface", "--points", "30", "--out", str(circle)])
+    main(["trajectory", "circle", "--on-surface", "--points", "30", "--out", str(circle)])
     capsys.readouterr()
-    assert main(["follow", "--controller", f"model:{ckpt}", "--robot", "cc", "--trajectory", str(circle), "--feedback", "2", "--no-progress"]) == 0
-    summary = json.loads(capsys.readouterr().out)
+    assert main(["follow", "--controller", f"model:{ckpt}", "--robot", "cc", "--trajectory", str(circle), "--feedback", "2", "--no-progress", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)["summary"]
     assert summary["mean_mm"] < 0.3, summary["mean_mm"]
     # A model trained on base-frame data refuses a robot that measures in the tracker frame.
     tracker = tmp_path / "tracker.parquet"
@@ -224,12 +224,12 @@ def test_data_circle_cli_and_trajectory_file(tmp_path, capsys):
     data = tmp_path / "data.parquet"
     Dataset(actions, model.forward(actions), {"frame": "base"}).save(data)
     out = tmp_path / "dc.csv"
-    assert main(["trajectory", "circle", "--from", f"data:{data}", "--height", "95", "--tol", "0.3", "--out", str(out)]) == 0
+    assert main(["trajectory", "circle", "--data", str(data), "--height", "95", "--tol", "0.3", "--out", str(out), "--json"]) == 0
     meta = json.loads(capsys.readouterr().out)
     assert meta["axis"] == "z" and meta["source"].startswith("measured data")
     traj = load_trajectory(out)
     assert_allclose(traj.points[:, 2], 95.0, atol=1e-9)
-    assert main(["trajectory", "circle", "--from", f"data:{data}", "--out", str(out)]) == 2
+    assert main(["trajectory", "circle", "--data", str(data), "--out", str(out)]) == 2
     assert "exists" in capsys.readouterr().err
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from tendonlab.cli import main
+from tendonlab.data import Dataset
 from tendonlab.experiments.repeatability import (
     MOTIONS,
     REPRODUCE,
@@ -21,6 +22,8 @@ from tendonlab.experiments.repeatability import (
     shape_test,
 )
 from tendonlab.experiments.reproduce import Context, load_steps, plan
+from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.grid import action_grid
 from tendonlab.robots import make_robot
 from tendonlab.robots.bench import BenchRobot
 from tendonlab.virtual.bench import VirtualBench
@@ -106,7 +109,7 @@ def test_bad_arguments_are_refused():
 
 def test_cli_writes_a_run_folder_and_never_overwrites(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["repeatability", "--robot", "sim:structure1", "--moves", "12", "--out", str(out), "--no-progress"]) == 0
+    assert main(["repeatability", "--robot", "sim:structure1", "--moves", "12", "--out", str(out), "--no-progress", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     results = json.loads((out / "results.json").read_text())
     assert results["homing"]["moves"] == 12 and len(results["homing"]["errors_mm"]) == 12
@@ -115,7 +118,7 @@ def test_cli_writes_a_run_folder_and_never_overwrites(tmp_path, capsys):
     assert (out / "homing.png").stat().st_size > 1000 and (out / "shapes.png").exists()
     assert json.loads((out / "config.json").read_text())["robot"] == "sim:structure1"
     assert main(["repeatability", "--robot", "sim:structure1", "--moves", "12", "--out", str(out), "--no-progress"]) == 2
-    assert "refuses to overwrite" in capsys.readouterr().err
+    assert "pass --overwrite" in capsys.readouterr().err
 
 
 def test_reproduce_step_runs_alone():
@@ -140,3 +143,16 @@ def test_reproduce_step_quick(tmp_path):
         row = next(r for r in result.rows if r.name == f"{name}: shape average (Table 6.1)")
         assert row.thesis == thesis["shape"]["average"]
         assert row.ours == pytest.approx(m[name]["shape_average_mm"], abs=1e-3)
+
+
+def test_a_twin_without_markers_is_told_about_no_shape_before_part_1(tmp_path, capsys):
+    data = tmp_path / "grid.csv"
+    actions = action_grid(3, 2.5, 10.0)
+    Dataset(actions, ConstantCurvature().forward(actions)).save(data)
+    args = ["repeatability", "--robot", f"twin:{data}", "--moves", "3", "--out", str(tmp_path / "run"), "--no-progress"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "has no backbone markers" in err and "pass --no-shape" in err
+    assert not (tmp_path / "run" / "results.json").exists()
+    assert main([*args, "--no-shape"]) == 0  # the failed run left only its log.txt and config.toml
+    assert capsys.readouterr().out.startswith("homing over 3 moves: mean ")

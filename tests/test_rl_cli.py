@@ -12,7 +12,7 @@ from tendonlab.control import make_controller
 
 def test_train_rl_writes_a_run_folder_and_a_loadable_agent(tmp_path, capsys):
     out = tmp_path / "dqn"
-    code = main(["train", "rl", "--preset", "thesis-dqn", "--timesteps", "420", "--out", str(out), "--no-progress"])
+    code = main(["train", "rl", "--preset", "thesis-dqn", "--timesteps", "420", "--out", str(out), "--no-progress", "--json"])
     assert code == 0
     for name in ("agent.json", "policy.safetensors", "config.json", "episodes.csv", "learning_curve.png", "evaluation.json", "evaluation_errors.png"):
         assert (out / name).exists(), name
@@ -23,12 +23,12 @@ def test_train_rl_writes_a_run_folder_and_a_loadable_agent(tmp_path, capsys):
     assert ctrl.agent.task.kind == "thesis"
     # a second run into the same folder is refused, nothing is overwritten
     assert main(["train", "rl", "--preset", "thesis-dqn", "--timesteps", "10", "--out", str(out), "--no-progress"]) == 2
-    assert "already holds an agent" in capsys.readouterr().err
+    assert "pass --overwrite" in capsys.readouterr().err
 
 
 def test_train_rl_on_a_noisy_robot_goes_through_the_robot(tmp_path, capsys):
     out = tmp_path / "sac"
-    code = main(["train", "rl", "--robot", "sim:structure1", "--timesteps", "150", "--eval-targets", "3", "--out", str(out), "--no-progress"])
+    code = main(["train", "rl", "--robot", "sim:structure1", "--timesteps", "150", "--eval-targets", "3", "--out", str(out), "--no-progress", "--json"])
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["training"]["trained_on"] == "robot sim:structure1"

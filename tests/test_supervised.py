@@ -198,7 +198,7 @@ def test_thesis_preset_is_algorithm5(tmp_path, capsys):
     path = tmp_path / "d.parquet"
     data.save(path)
     out = tmp_path / "t.safetensors"
-    assert main(["train", "supervised", "--data", str(path), "--out", str(out), "--preset", "thesis", "--epochs", "1", "--no-progress"]) == 0
+    assert main(["train", "supervised", "--data", str(path), "--out", str(out), "--preset", "thesis", "--epochs", "1", "--no-progress", "--json"]) == 0
     report = __import__("json").loads(capsys.readouterr().out)
     assert any("29600" in note for note in report["notes"])
     m = load_model(out)
@@ -235,7 +235,7 @@ def test_residual_model_through_the_cli_and_model_spec(tmp_path, capsys):
     path = tmp_path / "d.parquet"
     data.save(path)
     out = tmp_path / "r.safetensors"
-    assert main(["train", "supervised", "--data", str(path), "--residual", "--rows", "300", "--out", str(out), "--no-progress"]) == 0
+    assert main(["train", "supervised", "--data", str(path), "--residual", "--rows", "300", "--out", str(out), "--no-progress", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["validation"]["rows"] > 0
     ctrl = make_controller(f"model:{out}")

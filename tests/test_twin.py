@@ -160,13 +160,17 @@ def test_cli_twin_reports_filled_nodes(tmp_path, capsys):
     path = tmp_path / "g.parquet"
     Dataset(actions[~drop], MODEL.forward(actions[~drop])).save(path)
     filled = tmp_path / "filled.csv"
-    assert main(["twin", str(path), "--filled", str(filled), "--list"]) == 0
+    assert main(["twin", "--data", str(path), "--out", str(filled), "--list", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["filled_nodes"] == 3 and report["grid_nodes"] == len(actions)
     table = read_table(filled, ["d1", "d2", "d3", "x", "y", "z"])
     assert_allclose(np.sort(table[:, :3], axis=0), np.sort(actions[drop], axis=0))
     assert np.linalg.norm(table[:, 3:] - MODEL.forward(table[:, :3]), axis=1).max() < 0.5
-    assert main(["twin", str(path), "--filled", str(filled)]) == 2  # never overwrites
+    assert main(["twin", "--data", str(path), "--out", str(filled)]) == 2  # refuses without --overwrite
+    assert "pass --overwrite" in capsys.readouterr().err
+    assert main(["twin", "--data", str(path)]) == 0
+    summary = capsys.readouterr().out
+    assert f"{len(actions)} nodes, {len(actions) - 3} measured, 3 filled" in summary
 
 
 def test_fill_does_not_smear_a_step_in_the_data():

@@ -86,7 +86,7 @@ def test_cli_compare_and_plain_workspace(tmp_path, capsys):
     assert all(Path(path).exists() for path in printed["files"].values())
     assert (out / "fig6_7_distance_histogram.png").exists()
     # Without the subcommand, ``workspace`` still samples the model.
-    assert main(["workspace", "--out", str(tmp_path / "ws"), "--step", "2.5"]) == 0
+    assert main(["workspace", "--out", str(tmp_path / "ws"), "--step", "2.5", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["points"] == 5**3
 
 

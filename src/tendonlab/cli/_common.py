@@ -31,7 +31,7 @@ from pathlib import Path
 from tendonlab.data.formats import FORMATS
 from tendonlab.jsonutil import to_jsonable
 from tendonlab.robots.spec import ROBOTS, make_robot
-from tendonlab.runfolder import read_config, run_log, write_config
+from tendonlab.runfolder import CONFIG_FILE, LOG_FILE, read_config, run_log, write_config
 
 #: How a SPEC with options is written in a shell (``&`` and ``?`` are special there).
 QUOTING = "quote a SPEC with ?options in the shell, e.g. {example}"
@@ -107,8 +107,9 @@ def add_overwrite_option(parser: argparse.ArgumentParser) -> None:
 
 def refuse_existing(path, overwrite: bool, *, option: str = "--out") -> Path | None:
     """Refuse the output ``path`` (None: no output) if it exists (a file) or holds files (a
-    folder), unless ``overwrite``; the error names ``option``, the path and ``--overwrite``.
-    Returns the path.
+    folder; only the ``log.txt`` and ``config.toml`` of a run that stopped before writing
+    anything do not count), unless ``overwrite``; the error names ``option``, the path and
+    ``--overwrite``. Returns the path.
 
     Example: ``out = refuse_existing(args.out, args.overwrite)`` first thing in a command.
     """
@@ -118,7 +119,7 @@ def refuse_existing(path, overwrite: bool, *, option: str = "--out") -> Path | N
     if overwrite:
         return path
     if path.is_dir():
-        held = sorted(p.name for p in path.iterdir())
+        held = sorted(p.name for p in path.iterdir() if p.name not in (LOG_FILE, CONFIG_FILE))
         if held:
             shown = ", ".join(held[:4]) + (", ..." if len(held) > 4 else "")
             raise OutputExistsError(f"{option} {path}: the folder holds files already ({shown}); "

@@ -30,11 +30,11 @@ from tendonlab.kinematics.grid import action_grid
 from tendonlab.progress import Progress, note, progress_iter
 from tendonlab.robots.base import Robot, RobotError
 
-log = logging.getLogger(__name__)
+logger = logging.getLogger(__name__)
 
 
 def _warn(message: str) -> None:
-    log.warning("%s", message)
+    logger.warning("%s", message)
 
 
 def collect(
@@ -96,7 +96,7 @@ def collect(
             journal.start({"config": config, "metadata": meta, "started": now_iso()})
         done = found.rows.shape[0]
         if done:
-            note(log, "resuming the collection into %s: %d of %d rows measured already (journal %s)",
+            note(logger, "resuming the collection into %s: %d of %d rows measured already (journal %s)",
                  out, done, len(actions), journal.path)
         _measure(robot, journal, actions, done, progress, fsync_interval)
         robot.home()
@@ -128,7 +128,7 @@ def _measure(robot: Robot, journal: Journal, actions: np.ndarray, done: int, pro
     except KeyboardInterrupt:
         bar.close()
         journal.sync()
-        note(log, "collection interrupted after %d of %d rows; they are kept in %s: run the same command again to resume",
+        note(logger, "collection interrupted after %d of %d rows; they are kept in %s: run the same command again to resume",
              measured, len(actions), journal.path)
         raise
     journal.sync()
