@@ -125,7 +125,7 @@ def test_follow_records_steps_and_true_tips_where_the_robot_has_them():
 def test_follow_cli_is_the_library_follow(tmp_path, capsys):
     """The command prints what follow() gives for the same controller, robot and trajectory."""
     circle = tmp_path / "circle.csv"
-    assert main(["trajectory", "circle", "--from", "model", "--points", "10", "--out", str(circle)]) == 0
+    assert main(["trajectory", "circle", "--points", "10", "--out", str(circle)]) == 0
     capsys.readouterr()
     argv = ["follow", "--controller", "cc", "--robot", "sim:structure2", "--seed", "4", "--feedback", "1", "--trajectory", str(circle), "--json"]
     assert main(argv) == 0
@@ -157,7 +157,7 @@ def test_only_follow_runs_a_controller_over_targets():
 
 def test_trajectory_predict_follow_cli(tmp_path, capsys):
     circle = tmp_path / "circle.csv"
-    assert main(["trajectory", "circle", "--from", "model", "--points", "20", "--out", str(circle)]) == 0
+    assert main(["trajectory", "circle", "--points", "20", "--out", str(circle), "--json"]) == 0
     meta = json.loads(capsys.readouterr().out)
     assert meta["points"] == 20 and meta["floor_mean_mm"] > 0
     out = tmp_path / "d.csv"

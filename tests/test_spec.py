@@ -187,13 +187,14 @@ def test_the_listed_steps_load_and_keep_their_declared_order():
     assert needs["sl_following"] == needs["workspace_compare"] == ("dataset_collection",)
 
 
-def test_reproduce_only_runs_and_reports_the_prerequisites(tmp_path, capsys):
+def test_reproduce_only_runs_and_reports_the_prerequisites(tmp_path, caplog):
     out = tmp_path / "rep"
+    caplog.set_level("INFO", logger="tendonlab")
     metrics = reproduce(out, quick=True, only=["workspace_compare"], progress=False)
     assert list(metrics) == ["dataset_collection", "workspace_compare"]
     assert "simulated structure 1 (dataset collection step)" == metrics["workspace_compare"]["data"]
-    printed = capsys.readouterr().out
-    assert "Dataset collection (Algorithm 6, section 5.3) (needed by workspace_compare) ..." in printed
+    logged = [r.getMessage() for r in caplog.records if r.name == "tendonlab.experiments.reproduce"]
+    assert "reproduce: Dataset collection (Algorithm 6, section 5.3) (needed by workspace_compare) ..." in logged
     config = json.loads((out / "config.json").read_text())
     assert config["steps"] == ["dataset_collection", "workspace_compare"] and config["prerequisites"] == ["dataset_collection"]
     assert "Run as a prerequisite of workspace_compare" in (out / "report.md").read_text()

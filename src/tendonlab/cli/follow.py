@@ -76,4 +76,7 @@ def run(args) -> int:
         settings.update({"controller": controller.name, "robot": robot.name, "targets": len(trajectory.points)})
         if out is not None:
             result.save(out)
-    return report({**result.to_json(), "out": str(out) if out is not None else None}, args, _summary)
+    full = result.to_json()
+    if out is not None:
+        full["out"] = str(out)
+    return report(full, args, _summary)
