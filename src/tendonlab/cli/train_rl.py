@@ -58,9 +58,9 @@ def _summary(r: dict) -> str:
 
 
 def _run(args) -> int:
+    out = refuse_existing(args.out, args.overwrite)
     from tendonlab.control.rl.protocol import train_run  # lazy: stable_baselines3
 
-    out = refuse_existing(args.out, args.overwrite)
     with run_folder(args, out):
         result = train_run(
             args.preset, out, robot=args.robot, tracker=args.tracker, timesteps=args.timesteps, seed=args.seed,
