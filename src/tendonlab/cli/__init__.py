@@ -31,7 +31,7 @@ from tendonlab.cli import (
     twin,
     workspace,
 )
-from tendonlab.cli._common import RUN_LOG_LEVEL, HelpFormatter, apply_config
+from tendonlab.cli._common import RUN_LOG_LEVEL, HelpFormatter, parse_command_line
 from tendonlab.progress import NOTE
 
 #: The command modules, in the order ``tendonlab --help`` lists them.
@@ -123,12 +123,14 @@ def _quiet_stdout() -> None:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parse_command_line(parser, argv)
+    except ValueError as exc:  # a bad --config file
+        print(f"tendonlab: error: {exc}", file=sys.stderr)
+        return 2
     configure_logging(console_level(args))
     name = getattr(args, "_command", args.command)
     try:
-        if getattr(args, "config", None):
-            args = apply_config(parser, argv, args)
         return int(args.func(args) or 0)
     except BrokenPipeError:
         _quiet_stdout()  # the reader stopped reading: not an error of ours

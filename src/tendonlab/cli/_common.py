@@ -236,12 +236,42 @@ def _config_value(action: argparse.Action, key: str, value, where: str):
         if action.type is not None:
             try:
                 item = action.type(str(item))
-            except (argparse.ArgumentTypeError, TypeError, ValueError) as exc:
+            except argparse.ArgumentTypeError as exc:
                 raise ValueError(f"{where}: {key} = {item!r}: {exc}") from None
+            except (TypeError, ValueError):
+                raise ValueError(f"{where}: {key} = {item!r}: not a value of type {getattr(action.type, '__name__', action.type)}") from None
         if action.choices is not None and item not in action.choices:
             raise ValueError(f"{where}: {key} = {item!r}: choose from {', '.join(map(str, action.choices))}")
         out.append(item)
     return out if many else out[0]
+
+
+def walk_parsers(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()) -> Iterator[tuple[tuple[str, ...], argparse.ArgumentParser]]:
+    """``(command path, parser)`` for ``parser`` and every parser below it (``("train", "rl")``)."""
+    yield path, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from walk_parsers(sub, (*path, name))
+
+
+def parse_command_line(root: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespace:
+    """Parse ``argv``; with ``--config FILE`` the required options may come from the file, so the
+    command line is first parsed without requiring them, then again with the file's options as
+    defaults (:func:`apply_config`; its errors are ValueErrors)."""
+    if not any(a == "--config" or a.startswith("--config=") for a in argv):
+        return root.parse_args(argv)
+    relaxed = [a for _, p in walk_parsers(root) for a in p._actions if a.required and a.option_strings]
+    for action in relaxed:
+        action.required = False
+    try:
+        args = root.parse_args(argv)
+    finally:
+        for action in relaxed:
+            action.required = True
+    if getattr(args, "config", None):
+        return apply_config(root, argv, args)
+    return root.parse_args(argv)
 
 
 def apply_config(root: argparse.ArgumentParser, argv: list[str], args: argparse.Namespace) -> argparse.Namespace:
