@@ -62,6 +62,34 @@ def test_cli_serve_and_collect_end_to_end(tmp_path):
     assert 95 < ds.tips[0, 2] < 111
 
 
+def test_verbose_collect_shows_the_resends_on_stderr_and_in_its_log(tmp_path):
+    """``tendonlab -v collect`` against ``bench serve --fault-rate 0.05``: every resend of the link
+    is logged at INFO, shown on stderr with -v and kept in the run folder's log.txt."""
+    ready = tmp_path / "ready.json"
+    server = _cli("bench", "serve", "--port", "0", "--natnet-port", "0", "--speed", "instant", "--fault-rate", "0.05",
+                  "--stall", "0.25", "--disconnect", "0.2", "--frame-rate", "400", "--seed", "4", "--ready-file", str(ready))
+    try:
+        _wait_for(ready)
+        info = json.loads(ready.read_text())
+        out = tmp_path / "bench.parquet"
+        quiet = ["collect", "--robot", f"bench:{info['url']}?{LINK}", "--tracker", info["natnet"], "--step", "2.5", "--no-progress"]
+        collect = _cli("-v", *quiet, "--out", str(out))
+        _, stderr = collect.communicate(timeout=120)
+        assert collect.returncode == 0, stderr
+        plain = _cli(*quiet, "--out", str(tmp_path / "plain.parquet"))
+        _, plain_err = plain.communicate(timeout=120)
+        assert plain.returncode == 0, plain_err
+    finally:
+        server.send_signal(signal.SIGTERM)
+        server.communicate(timeout=20)
+    shown = [line for line in stderr.splitlines() if "resending" in line]
+    assert shown and all(line.startswith("info: tendonlab.bench.link: socket://") for line in shown), stderr
+    logged = (tmp_path / "bench.run" / "log.txt").read_text()
+    assert logged.count("resending") == len(shown) and " INFO tendonlab.bench.link: " in logged
+    assert "resending" not in plain_err  # without -v the link's INFO records stay in the log file
+    assert "resending" in (tmp_path / "plain.run" / "log.txt").read_text()
+
+
 def test_killed_collection_resumes_without_duplicates_or_gaps(tmp_path):
     out = tmp_path / "soak.csv"
     journal = journal_path(out)

@@ -24,7 +24,7 @@ __all__ = ["BenchError", "BenchTimeout", "LinkStats", "PLCError", "PLCIdentity",
 
 
 #: Retries, reconnects and dropped lines are logged here (INFO / WARNING); errors are raised.
-log = logging.getLogger("tendonlab.bench")
+log = logging.getLogger(__name__)
 
 
 class BenchError(RobotError):

@@ -23,6 +23,7 @@ not increase, is stale and is not reconnected.
 
 from __future__ import annotations
 
+import logging
 import select
 import time
 from collections import deque
@@ -31,6 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from tendonlab.tracking.base import OccludedError, StaleFrameError, Tracker, TrackerError
+
+#: Reconnections (INFO) and dropped, replayed or damaged frames (DEBUG) are logged here.
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -108,6 +112,7 @@ class NatNetTracker(Tracker):
         self._count = 0  # frames accepted since connect
         self._last_number = -1
         self.replayed = 0  # frames ignored because their number did not increase
+        self.dropped = 0  # frame numbers skipped by the stream (frames lost on the way)
         self.occluded_frames = 0
         self.bad_packets = 0  # packets dropped because they could not be unpacked
         self.last_bad_packet: str | None = None
@@ -169,6 +174,7 @@ class NatNetTracker(Tracker):
                 continue
             self._last_number = -1  # a new stream numbers its frames from the start
             self.reconnects += 1
+            log.info("%s: reconnected after a silence (try %d)", self.name, used)
             self._lost = ""
             return used, ""
         self._lost = failure
@@ -181,7 +187,11 @@ class NatNetTracker(Tracker):
         number = int(frame.prefix.frame_number)
         if number <= self._last_number:
             self.replayed += 1
+            log.debug("%s: frame %d ignored: its number does not increase (last %d)", self.name, number, self._last_number)
             return
+        if self._last_number >= 0 and number > self._last_number + 1:
+            self.dropped += number - self._last_number - 1
+            log.debug("%s: %d frame(s) dropped before frame %d", self.name, number - self._last_number - 1, number)
         self._last_number = number
         tip = None
         if self.tip_marker is None:
@@ -225,6 +235,7 @@ class NatNetTracker(Tracker):
             # fresh_frames ends in StaleFrameError.
             self.bad_packets += 1
             self.last_bad_packet = f"{type(exc).__name__}: {exc}"
+            log.debug("%s: a damaged packet was dropped (%s)", self.name, self.last_bad_packet)
 
     def fresh_frames(self, n: int, *, accept=lambda f: True) -> list[Frame]:
         """Wait for frames received after this call: skip ``settle_frames - 1`` of them, then
@@ -260,6 +271,7 @@ class NatNetTracker(Tracker):
             left = deadline - time.monotonic()
             silent = time.monotonic() - self._heard >= 0.5 * self.timeout  # not even a replay lately
             if left <= 0 and len(chosen) < n and silent and tries_left > 0:
+                log.warning("%s: no frame for %.2f s; reconnecting", self.name, time.monotonic() - self._heard)
                 used, failure = self._reconnect(tries_left)  # silence: the server may have restarted
                 tries_left -= used
                 if not failure:
