@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from tendonlab.cli import main
 from tendonlab.data import Dataset, DatasetError, detect_format, read_dataset
 from tendonlab.data.tables import read_table, write_table
 
@@ -136,3 +139,17 @@ def test_rails_and_frame_come_from_the_metadata():
     assert measured.rails == Rails(3, 2.5) and measured.frame == "tracker"
     default = Dataset(actions, tips)
     assert default.rails == Rails(3, 10.0) and default.frame == "base"
+
+
+def test_created_is_the_files_own_or_absent(tmp_path, capsys):
+    lab = tmp_path / "lab.txt"
+    lab.write_text("0,0,1,1,2,3\n0,0,2,1,2,3\n")
+    assert "created" not in read_dataset(lab).metadata  # the ARM-Lab format has no such field: none is made up
+    ds = small_dataset()
+    ds.save(tmp_path / "d.parquet")
+    for _ in range(2):  # read twice, later: the time the rows were made, never the time of reading
+        assert read_dataset(tmp_path / "d.parquet").metadata["created"] == "2024-05-01T12:00:00+00:00"
+    assert main(["dataset", "info", "--data", str(tmp_path / "d.parquet"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["metadata"]["created"] == "2024-05-01T12:00:00+00:00"
+    assert main(["dataset", "info", "--data", str(lab), "--json"]) == 0
+    assert "created" not in json.loads(capsys.readouterr().out)["metadata"]

@@ -23,6 +23,7 @@ from tendonlab.control.learned.checkpoint import (
     read_agent,
     write_agent,
     write_checkpoint,
+    write_tensors,
 )
 from tendonlab.control.learned.model import SupervisedModel, load_model
 from tendonlab.control.learned.training import check_rows
@@ -314,3 +315,18 @@ def test_a_follow_folder_is_marked_complete_last_and_the_marker_is_removed_on_re
     assert "follow.csv differs" in atomic.check_complete(out)
     atomic.begin_run(out)  # a new run into the same folder
     assert "no 'complete' marker" in atomic.check_complete(out)
+
+
+@pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
+def test_checkpoints_and_datasets_get_the_mode_of_the_process_umask(tmp_path, umask, mode):
+    old = os.umask(umask)
+    try:
+        assert atomic.process_umask() == umask
+        write_tensors(tmp_path / "m.safetensors", {"w": np.zeros(3)})  # safetensors makes its file 0600
+        _rows(20).save(tmp_path / "d.parquet")
+        _rows(20).save(tmp_path / "d.csv")
+        atomic.write_text(tmp_path / "t.json", "{}\n")
+    finally:
+        os.umask(old)
+    for name in ("m.safetensors", "d.parquet", "d.csv", "t.json"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == mode, name

@@ -114,7 +114,7 @@ class Progress:
         elapsed = time.monotonic() - self._started
         rate = (self.n - self._initial) / elapsed if elapsed > 0 else 0.0
         count = _si(self.n) if self.scale else str(self.n)
-        head = f"{self.desc}: {count}" + (f"/{_si(self.total) if self.scale else self.total}" if self.total else "") + f" {self.unit}"
+        head = f"{self.desc}: {count}" + (f"/{_si(self.total) if self.scale else self.total}" if self.total else "") + f" {self.unit}{'' if self.scale else 's'}"
         if self.total:
             head += f" ({100.0 * self.n / self.total:.0f} %)"
         if done:
