@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from tendonlab.atomic import check_complete
 from tendonlab.cli import build_parser, main
 from tendonlab.data import read_dataset
 from tendonlab.data.tables import read_table, write_table
@@ -114,3 +115,24 @@ def test_workspace_of_a_twin_samples_the_twin_itself(tmp_path, armlab_csv):
     assert len(row) == 1 and len(node) == 1  # a measured node: the twin returns the measurement
     assert_allclose(table[node[0], 3:], data.tips[row[0]], atol=1e-9)
     assert table.shape == (27, 6)
+
+
+def test_reproduce_refuses_a_report_folder_and_resume_merges_into_it(tmp_path, capsys):
+    out = tmp_path / "R"
+    base = ["reproduce", "--quick", "--out", str(out), "--no-progress"]
+    assert main([*base, "--only", "model_workspace"]) == 0
+    figure = (out / "fig4_3_model_workspace.png").read_bytes()
+    report = (out / "report.md").read_text()
+    capsys.readouterr()
+    assert main([*base, "--only", "dataset_collection"]) == 2
+    err = capsys.readouterr().err
+    assert "pass --overwrite" in err and "--resume" in err and (out / "report.md").read_text() == report
+    assert main([*base, "--only", "dataset_collection", "--resume"]) == 0
+    merged = (out / "report.md").read_text()
+    assert "Fig. 4.3" in merged and "fig6_5_collected_workspace.png" in merged  # both sections
+    assert list(json.loads((out / "metrics.json").read_text())) == ["model_workspace", "dataset_collection"]
+    assert json.loads((out / "config.json").read_text())["kept_from_earlier_run"] == ["model_workspace"]
+    assert (out / "fig4_3_model_workspace.png").read_bytes() == figure and check_complete(out) is None
+    capsys.readouterr()
+    assert main([*base, "--only", "model_workspace", "--resume", "--seed", "1"]) == 2
+    assert "made with seed = 0, this run has 1" in capsys.readouterr().err

@@ -105,11 +105,12 @@ def add_overwrite_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace existing outputs instead of refusing them")
 
 
-def refuse_existing(path, overwrite: bool, *, option: str = "--out") -> Path | None:
+def refuse_existing(path, overwrite: bool, *, option: str = "--out", other: str = "") -> Path | None:
     """Refuse the output ``path`` (None: no output) if it exists (a file) or holds files (a
     folder; only the ``log.txt`` and ``config.toml`` of a run that stopped before writing
     anything do not count), unless ``overwrite``; the error names ``option``, the path and
-    ``--overwrite``. Returns the path.
+    ``--overwrite`` (and ``other``, another way out, e.g. ``"--resume to merge into it"``).
+    Returns the path.
 
     Example: ``out = refuse_existing(args.out, args.overwrite)`` first thing in a command.
     """
@@ -123,7 +124,7 @@ def refuse_existing(path, overwrite: bool, *, option: str = "--out") -> Path | N
         if held:
             shown = ", ".join(held[:4]) + (", ..." if len(held) > 4 else "")
             raise OutputExistsError(f"{option} {path}: the folder holds files already ({shown}); "
-                                    "pass --overwrite to replace them, or choose another folder")
+                                    f"pass --overwrite to replace them{', ' + other if other else ''}, or choose another folder")
     elif path.exists():
         raise OutputExistsError(f"{option} {path}: exists already; pass --overwrite to replace it")
     return path

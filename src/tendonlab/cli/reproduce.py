@@ -25,8 +25,8 @@ def register(sub) -> None:
             "report folder: report.md with PNG figures next to the thesis's, metrics.json, "
             "config.json, log.txt and config.toml (valid input to --config). --quick is a short run "
             "(about 2 minutes); the full run is under 20 minutes on a 2-core machine. A folder that "
-            "holds files is refused unless --overwrite (replace the report) or --resume (run into it "
-            f"again). The steps, for --only: {', '.join(step_keys())}."
+            "holds files is refused unless --overwrite (replace the report) or --resume (merge into it: "
+            f"the steps run now replace their sections, the others stay). The steps, for --only: {', '.join(step_keys())}."
         ),
         examples=[
             "tendonlab reproduce --out reproduce",
@@ -36,7 +36,9 @@ def register(sub) -> None:
         ],
     )
     add_output_option(p, metavar="DIR", default="reproduce", help="report folder")
-    p.add_argument("--resume", action="store_true", help="run into a report folder that holds an earlier run's files")
+    p.add_argument("--resume", action="store_true",
+                   help="run into the report folder of an earlier run (same --quick, --seed, --data): the steps run now "
+                        "replace their sections, every other section stays")
     p.add_argument("--quick", action="store_true", help="short run: coarser grids, shorter training")
     p.add_argument("--seed", type=int, default=0, help="seed of every simulated and learned part")
     add_data_option(p, required=False, help="real measured dataset to use where a step can (e.g. ARM-Lab measured.csv)")
@@ -55,7 +57,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    out = refuse_existing(args.out, args.overwrite or args.resume)
+    out = refuse_existing(args.out, args.overwrite or args.resume, other="--resume to merge into the report")
     with run_folder(args, out):
         metrics = reproduce(
             out,
@@ -65,6 +67,7 @@ def run(args) -> int:
             data_format=args.format,
             only=args.only,
             progress=not args.no_progress,
+            resume=args.resume,
         )
     return report({"out": str(out), "report": str(out / "report.md"), "metrics": metrics}, args,
                   f"report: {out / 'report.md'} ({len(metrics)} steps)")

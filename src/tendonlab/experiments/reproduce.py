@@ -31,6 +31,8 @@ from tendonlab.progress import NOTE
 from tendonlab.spec import load_target
 
 log = logging.getLogger(__name__)
+#: The report's sections (markdown and figures per step), kept for a resumed run to merge into.
+SECTIONS = "sections.json"
 
 #: The steps of ``tendonlab reproduce`` in run order: key -> the module attribute holding its Step.
 #: A step comes after every step it ``needs``.
@@ -171,12 +173,17 @@ def reproduce(
     data_format: str | None = None,
     only: list[str] | None = None,
     progress: bool = True,
+    resume: bool = False,
 ) -> dict:
     """Run every step (or those in ``only`` and their prerequisites) and write the report;
-    returns all metrics. Every file is written atomically; the folder's ``complete`` marker is
-    removed first and written last (it lists the report, the metrics, the config and the figures)."""
+    returns the metrics of the steps run. Every file is written atomically; the folder's
+    ``complete`` marker is removed first and written last (it lists the report, the metrics, the
+    config, ``sections.json`` and the figures). ``resume``: merge into the report already in
+    ``out`` (made with the same ``quick``, ``seed`` and ``data``, else refused): the steps run now
+    replace their sections, every other section and its metrics stay."""
     out = Path(out)
     scheduled = plan(load_steps(), only or None)
+    kept_metrics, kept_sections = _earlier(out, quick=quick, seed=seed, data=data) if resume else ({}, {})
     begin_run(out)
     ctx = Context(out=out, quick=quick, seed=seed, data=Path(data) if data else None, data_format=data_format, progress=progress)
     steps = [s for s, _ in scheduled]
@@ -193,7 +200,7 @@ def reproduce(
     }
     write_text(out / "config.json", json.dumps(config, indent=2) + "\n")
     metrics: dict = {}
-    sections: list[str] = []
+    sections: dict[str, dict] = {}
     for step in steps:
         why = f" (needed by {', '.join(prerequisites[step.key])})" if step.key in prerequisites else ""
         log.log(NOTE if progress else logging.INFO, "reproduce: %s%s ...", step.title, why)
@@ -205,13 +212,40 @@ def reproduce(
         result.metrics["wall_time_s"] = round(seconds, 2)
         ctx.results[step.key] = result
         metrics[step.key] = result.metrics
-        sections.append(_section(step, result, seconds, needed_by=prerequisites.get(step.key)))
+        sections[step.key] = {"markdown": _section(step, result, seconds, needed_by=prerequisites.get(step.key)),
+                              "figures": [f.file for f in result.figures]}
         log.log(NOTE if progress else logging.INFO, "reproduce: %s: done in %.1f s", step.title, seconds)
-    write_text(out / "metrics.json", json.dumps(metrics, indent=2, default=to_jsonable) + "\n")
-    write_text(out / "report.md", _report(config, sections))
-    figures = [f.file for r in ctx.results.values() for f in r.figures if (out / f.file).is_file()]
-    mark_complete(out, ["config.json", "metrics.json", "report.md", *dict.fromkeys(figures)])
+    merged = {**kept_sections, **sections}
+    order = [key for key in step_keys() if key in merged]
+    if kept_sections:
+        config["steps"] = order
+        config["kept_from_earlier_run"] = [key for key in order if key not in sections]
+        write_text(out / "config.json", json.dumps(config, indent=2) + "\n")
+    all_metrics = {**kept_metrics, **metrics}
+    write_text(out / "metrics.json", json.dumps({k: all_metrics[k] for k in order if k in all_metrics}, indent=2, default=to_jsonable) + "\n")
+    write_text(out / SECTIONS, json.dumps({k: merged[k] for k in order}, indent=1) + "\n")
+    write_text(out / "report.md", _report(config, [merged[k]["markdown"] for k in order]))
+    figures = [f for k in order for f in merged[k]["figures"] if (out / f).is_file()]
+    mark_complete(out, ["config.json", "metrics.json", SECTIONS, "report.md", *dict.fromkeys(figures)])
     return metrics
+
+
+def _earlier(out: Path, *, quick: bool, seed: int, data) -> tuple[dict, dict]:
+    """``(metrics, sections)`` of the report in ``out`` that a resumed run merges into (empty
+    where there is none); refused when it was made with other settings."""
+    try:
+        config = json.loads((out / "config.json").read_text(encoding="utf-8"))
+        metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+        sections = json.loads((out / SECTIONS).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return {}, {}
+    except ValueError as exc:
+        raise ValueError(f"{out}: the report there cannot be read to resume it ({exc}); pass --overwrite to replace it") from None
+    for key, value in (("quick", quick), ("seed", seed), ("data", str(data) if data else None)):
+        if config.get(key) != value:
+            raise ValueError(f"{out}: the report there was made with {key} = {config.get(key)!r}, this run has {value!r}: "
+                             "resume with the same settings, or pass --overwrite to replace the report")
+    return metrics, sections
 
 
 def _cpus() -> int:
