@@ -67,10 +67,10 @@ def test_reproduce_writes_report_metrics_and_config_atomically_then_the_marker(t
     seen = _spy(monkeypatch)
     metrics = rep.reproduce(out, quick=True, progress=False)
     assert metrics["fake"]["value"] == 1.0
-    assert [n for n in seen if n != "fig.png"] == ["config.json", "metrics.json", "report.md", atomic.COMPLETE]
+    assert [n for n in seen if n != "fig.png"] == ["config.json", "metrics.json", rep.SECTIONS, "report.md", atomic.COMPLETE]
     assert atomic.check_complete(out) is None
     listed = json.loads((out / atomic.COMPLETE).read_text())["files"]
-    assert sorted(listed) == ["config.json", "fig.png", "metrics.json", "report.md"]
+    assert sorted(listed) == ["config.json", "fig.png", "metrics.json", "report.md", rep.SECTIONS]
 
 
 def test_a_reproduce_that_fails_midway_leaves_no_complete_marker(tmp_path, monkeypatch):

@@ -216,7 +216,7 @@ def reproduce(
                               "figures": [f.file for f in result.figures]}
         log.log(NOTE if progress else logging.INFO, "reproduce: %s: done in %.1f s", step.title, seconds)
     merged = {**kept_sections, **sections}
-    order = [key for key in step_keys() if key in merged]
+    order = [key for key in step_keys() if key in merged] + [key for key in merged if key not in step_keys()]
     if kept_sections:
         config["steps"] = order
         config["kept_from_earlier_run"] = [key for key in order if key not in sections]
