@@ -94,3 +94,13 @@ def test_verbosity_flags_set_the_stderr_level():
              for flags in [(), ("-v",), ("-vv",), ("-q",), ("-qq",), ("--log-level", "INFO")]}
     assert level == {(): NOTE, ("-v",): logging.INFO, ("-vv",): logging.DEBUG, ("-q",): logging.WARNING,
                      ("-qq",): logging.ERROR, ("--log-level", "INFO"): logging.INFO}
+
+
+def test_bench_serve_takes_its_options_from_a_config_file(tmp_path, capsys):
+    config = tmp_path / "serve.toml"
+    config.write_text('port = 0\nnatnet-port = 0\nno-natnet = true\nspeed = "instant"\nduration = 0.2\nfault-rate = 0.01\n')
+    assert main(["bench", "serve", "--config", str(config), "--json"]) == 0
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert lines[0]["ready"]["url"].startswith("socket://127.0.0.1:") and lines[0]["ready"]["natnet"] is None
+    assert lines[0]["ready"]["speed_mm_s"] is None  # 'instant', from the file
+    assert "stats" in lines[-1]

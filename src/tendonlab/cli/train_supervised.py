@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 from tendonlab.cli._common import (
@@ -91,7 +92,9 @@ def run(args) -> int:
     if not args.tune_only:
         refuse_existing(out, args.overwrite)
         refuse_existing(run_dir, args.overwrite, option="--run-dir")
-    with run_folder(args, run_dir) as settings:
+    # A --tune-only worker shares its study with others and writes no model: no run folder either.
+    folder = contextlib.nullcontext({}) if args.tune_only else run_folder(args, run_dir)
+    with folder as settings:
         result = run_supervised(
             args.data, out, data_format=args.format, run_dir=run_dir, preset=args.preset, seed=args.seed,
             epochs=args.epochs, rows=args.rows, val_fraction=args.val_fraction, refine=args.refine, init=args.init,
