@@ -46,7 +46,7 @@ class OutputExistsError(FileExistsError):
 class HelpFormatter(argparse.HelpFormatter):
     """The one help formatter: paragraphs of a description are wrapped, indented lines (the
     epilog's examples) are kept as written, and an option's help gets ``(default: X)`` unless it
-    says its default itself or has none worth saying (None, False)."""
+    says its default itself or has none worth saying (None, False, a count)."""
 
     def _fill_text(self, text: str, width: int, indent: str) -> str:
         out = []
@@ -59,7 +59,8 @@ class HelpFormatter(argparse.HelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        if "default" in text or not action.option_strings or any(action.default is v for v in (None, False, argparse.SUPPRESS)):
+        if ("default" in text or not action.option_strings or isinstance(action, argparse._CountAction)
+                or any(action.default is v for v in (None, False, argparse.SUPPRESS))):
             return text
         return f"{text} (default: %(default)s)"
 
