@@ -70,4 +70,4 @@ def run(args) -> int:
             resume=args.resume,
         )
     return report({"out": str(out), "report": str(out / "report.md"), "metrics": metrics}, args,
-                  f"report: {out / 'report.md'} ({len(metrics)} steps)")
+                  f"report: {out / 'report.md'} ({len(metrics)} step{'s' * (len(metrics) != 1)} run)")
