@@ -25,9 +25,14 @@ def _own_modules():
 
 def test_import_contracts_are_kept():
     """import-linter: the layer contract and the no-cycle contract of pyproject.toml."""
-    importlinter = pytest.importorskip("importlinter.cli", reason="import-linter is a test dependency")
-    code = importlinter.lint_imports(config_filename=str(ROOT / "pyproject.toml"), no_cache=True, no_logo=True)
-    assert code == 0, "lint-imports found a broken contract: run `lint-imports` for the import chains"
+    pytest.importorskip("importlinter.cli", reason="import-linter is a test dependency")
+    # In a child process: import-linter configures logging with dictConfig, which would disable
+    # every logger this test process has already created (tendonlab's among them).
+    code = subprocess.run([sys.executable, "-c", (
+        "import sys; from importlinter.cli import lint_imports; "
+        f"sys.exit(lint_imports(config_filename={str(ROOT / 'pyproject.toml')!r}, no_cache=True, no_logo=True))"
+    )], capture_output=True, text=True, timeout=300)
+    assert code.returncode == 0, "lint-imports found a broken contract:\n" + code.stdout[-3000:]
 
 
 def _function_local_own_imports(path: Path):
