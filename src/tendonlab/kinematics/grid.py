@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["MAX_GRID_ACTIONS", "action_grid", "grid_size"]
+__all__ = ["MAX_GRID_ACTIONS", "action_grid", "coarse_step", "grid_size"]
 
 #: The largest grid :func:`action_grid` builds (actions); a finer step or more cables is refused.
 MAX_GRID_ACTIONS = 20_000_000
@@ -48,3 +48,17 @@ def action_grid(n_cables: int = 3, step: float = 0.1, max_displacement: float = 
     if canonical:
         idx = idx[(idx == 0).any(axis=1)]
     return np.round(idx * step, 9)
+
+
+def coarse_step(n_cables: int, max_displacement: float, max_actions: int) -> float:
+    """The finest step ``max_displacement / k`` mm (``k`` a whole number >= 1) whose canonical grid
+    on ``n_cables`` cables has at most ``max_actions`` actions (one step of the whole rail if
+    even that has more).
+
+    >>> coarse_step(3, 10.0, 30301), coarse_step(6, 10.0, 40000)
+    (0.1, 2.0)
+    """
+    k = 1
+    while grid_size(n_cables, k + 1) <= max_actions:
+        k += 1
+    return max_displacement / k

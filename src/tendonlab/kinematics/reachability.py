@@ -14,7 +14,7 @@ import numpy as np
 from tendonlab.errors import DatasetError
 from tendonlab.kinematics.base import InvertibleModel
 from tendonlab.kinematics.canonical import canonical_step_rule, to_canonical
-from tendonlab.kinematics.grid import action_grid
+from tendonlab.kinematics.grid import action_grid, coarse_step
 from tendonlab.kinematics.solver import box_step, solve
 from tendonlab.rails import Rails
 
@@ -22,6 +22,8 @@ __all__ = ["FLOOR_SHIFTS_MM", "ReachableSurface", "check_targets", "reach_floor"
 
 #: Shifts (mm, every cable) of the canonical inverse that start :func:`reach_floor`'s search.
 FLOOR_SHIFTS_MM = (0.0, 0.3, 1.0)
+#: The most grid actions :meth:`ReachableSurface.from_model` samples by default.
+MAX_SURFACE_SAMPLES = 40_000
 
 
 class ReachableSurface:
@@ -82,8 +84,11 @@ class ReachableSurface:
         self._tree = cKDTree(self.tips)
 
     @classmethod
-    def from_model(cls, model: InvertibleModel, *, step: float = 0.5, starts: int = 4) -> "ReachableSurface":
-        """The exact canonical surface of an invertible model.
+    def from_model(cls, model: InvertibleModel, *, step: float | None = None, starts: int = 4) -> "ReachableSurface":
+        """The exact canonical surface (more than three cables: volume) of an invertible model.
+
+        ``step``: mm of the canonical grid whose tips start the search; default 0.5 mm, coarser
+        where that grid would have more than :data:`MAX_SURFACE_SAMPLES` actions (more cables).
 
         The nearest point is polished by Gauss-Newton on the model, with its analytic Jacobian
         (until the residual is normal to the surface), from the model's own projection
@@ -97,7 +102,10 @@ class ReachableSurface:
                 "ReachableSurface.from_model: needs an invertible model (rails, forward, jacobian, to_dict, "
                 f"inverse, canonical), got {type(model).__name__}"
             )
-        grid = action_grid(model.rails.n_cables, step, model.rails.max_displacement)
+        n, limit = model.rails.n_cables, model.rails.max_displacement
+        if step is None:
+            step = max(0.5, coarse_step(n, limit, MAX_SURFACE_SAMPLES))
+        grid = action_grid(n, step, limit)
         return cls(
             tips=np.asarray(model.forward(grid)),
             k=starts,

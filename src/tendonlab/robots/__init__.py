@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 from tendonlab._lazy import lazy_names
 from tendonlab.rails import RailError, Rails
 from tendonlab.robots.base import Robot, RobotError
-from tendonlab.robots.simulated import STRUCTURES, NonIdealities, SimulatedRobot, StructurePreset
+from tendonlab.robots.simulated import MULTI_SEGMENT, PRESETS, STRUCTURES, NonIdealities, SimulatedRobot, StructurePreset
 from tendonlab.robots.spec import ROBOTS, SpecError, make_robot, model_for
 
 #: Public names that load on first use -> the module that defines them.
@@ -21,6 +21,8 @@ _LAZY = {
 }
 
 __all__ = [
+    "MULTI_SEGMENT",
+    "PRESETS",
     "ROBOTS",
     "STRUCTURES",
     "BenchRobot",

@@ -27,6 +27,7 @@ import numpy as np
 from tendonlab.errors import RobotError
 from tendonlab.kinematics.base import BackboneModel, KinematicModel
 from tendonlab.kinematics.constant_curvature import ConstantCurvature, cable_layout
+from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
 from tendonlab.robots.base import Robot
 
 
@@ -124,10 +125,11 @@ class SimulatedRobot(Robot):
     def cable_angles(self) -> np.ndarray:
         """``(n,)`` rad: each cable's angle about the model's z axis, cable 1 first.
 
-        The constant-curvature model's own layout; for other models (a calibrated model, whose
-        columns are the data's, in a turned frame) the thesis layout (90 degrees, 120 degree steps).
+        The model's own layout (constant curvature, piecewise constant curvature: each cable's
+        angle in its segment); for other models (a calibrated model, whose columns are the
+        data's, in a turned frame) the thesis layout (90 degrees, 120 degree steps).
         """
-        if isinstance(self.model, ConstantCurvature):
+        if isinstance(self.model, (ConstantCurvature, PiecewiseConstantCurvature)):
             return self.model.cable_angles
         return cable_layout(self.rails.n_cables)
 
@@ -193,7 +195,8 @@ class StructurePreset:
     """A simulated thesis structure: its kinematics and non-idealities, with what they stand for.
 
     The numbers are settings tuned so that the simulated experiments land near the thesis's
-    figures (``targets``); they are not measurements of the real structures.
+    figures (``targets``); they are not measurements of the real structures. ``model_type``:
+    the kinematic model class, built from ``model_kwargs``.
     """
 
     name: str
@@ -201,10 +204,11 @@ class StructurePreset:
     model_kwargs: dict
     nonideal: NonIdealities
     targets: dict = field(default_factory=dict)
+    model_type: type = ConstantCurvature
 
-    def model(self) -> ConstantCurvature:
+    def model(self) -> KinematicModel:
         """The structure's kinematic model (base frame)."""
-        return ConstantCurvature(**self.model_kwargs)
+        return self.model_type(**self.model_kwargs)
 
     def robot(self, seed=None) -> SimulatedRobot:
         """A fresh simulated robot of this structure, named ``sim:<name>``, seeded by ``seed``."""
@@ -250,3 +254,23 @@ STRUCTURES: dict[str, StructurePreset] = {
         targets={"homing_mean_mm": 30.57, "homing_max_mm": 50.94, "homing_min_mm": 10.19, "sl_circle_mean_mm": 13.74},
     ),
 }
+
+
+#: Simulated robots beyond the thesis's: more segments and cables than the thesis robot.
+MULTI_SEGMENT: dict[str, StructurePreset] = {
+    "two-segment": StructurePreset(
+        name="two-segment",
+        description=(
+            "Two 55 mm segments of three cables each (110 mm, as the thesis robot), piecewise constant "
+            "curvature: the cables of segment 2 (cables 4-6, 60 degrees between those of segment 1) run "
+            "through segment 1, 5 mm from the axis, each on its own 10 mm rail. Six cables for a 3-D tip: "
+            "redundant. The non-idealities of structure 1: tracker noise, small backlash and homing scatter."
+        ),
+        model_kwargs={"lengths": (55.0, 55.0), "cables_per_segment": 3, "cable_radius": 5.0},
+        nonideal=NonIdealities(noise_std=0.1, backlash=0.05, homing_std=0.03),
+        model_type=PiecewiseConstantCurvature,
+    ),
+}
+
+#: Every simulated preset, the arguments of the robot SPEC ``sim:NAME``.
+PRESETS: dict[str, StructurePreset] = {**STRUCTURES, **MULTI_SEGMENT}

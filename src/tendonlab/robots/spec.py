@@ -2,6 +2,7 @@
 
 * ``cc``                  the nominal constant-curvature model, noise-free (``cc:CAL.json``: calibrated)
 * ``sim:structure1..3``   the simulated thesis structures (see :data:`STRUCTURES`)
+* ``sim:two-segment``     a simulated two-segment robot of six cables (see :data:`MULTI_SEGMENT`)
 * ``twin:PATH``           a data twin of a measured grid dataset (:mod:`tendonlab.robots.twin`)
 * ``bench:URL``           the test bench's PLC at a pyserial URL (:mod:`tendonlab.robots.bench`)
 
@@ -19,13 +20,13 @@ from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.calibrated import load_calibrated_model
 from tendonlab.robots.base import Robot
-from tendonlab.robots.simulated import STRUCTURES, NonIdealities, SimulatedRobot
+from tendonlab.robots.simulated import PRESETS, NonIdealities, SimulatedRobot
 from tendonlab.spec import Kind, Option, Registry
 
 
 def _structure(name: str) -> str:
-    """The ``sim:`` argument: a key of :data:`STRUCTURES`."""
-    if name not in STRUCTURES:
+    """The ``sim:`` argument: a key of :data:`~tendonlab.robots.simulated.PRESETS`."""
+    if name not in PRESETS:
         raise ValueError(f"unknown structure {name!r}")
     return name
 
@@ -56,8 +57,9 @@ ROBOTS = Registry(
         Kind(
             "sim",
             "tendonlab.robots.spec:sim_robot",
-            "simulated thesis structure: sim:structure1, sim:structure2, sim:structure3",
-            argument=Option("STRUCTURE", _structure, metavar="STRUCTURE", what=f"one of {', '.join(STRUCTURES)}"),
+            "simulated robot: the thesis structures sim:structure1, sim:structure2, sim:structure3; "
+            "sim:two-segment (two segments, six cables)",
+            argument=Option("STRUCTURE", _structure, metavar="STRUCTURE", what=f"one of {', '.join(PRESETS)}"),
             required=True,
         ),
         Kind(
@@ -134,6 +136,7 @@ def cc_robot(argument: str | None, options: dict) -> SimulatedRobot:
 
 
 def sim_robot(argument: str, options: dict) -> SimulatedRobot:
-    """Factory of the robot SPEC ``sim:structure1..3``: a simulated thesis structure (``argument``
-    a key of :data:`STRUCTURES`), its non-idealities seeded by ``options["seed"]``."""
-    return STRUCTURES[argument].robot(seed=options.get("seed"))
+    """Factory of the robot SPEC ``sim:NAME``: a simulated preset (``argument`` a key of
+    :data:`~tendonlab.robots.simulated.PRESETS`: the thesis structures, the two-segment robot), its
+    non-idealities seeded by ``options["seed"]``."""
+    return PRESETS[argument].robot(seed=options.get("seed"))
