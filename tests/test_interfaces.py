@@ -17,7 +17,14 @@ from tendonlab.control.rl.targets import MixedTargets, ReachableTargets
 from tendonlab.data import Dataset
 from tendonlab.errors import RobotError, SpecError
 from tendonlab.experiments.repeatability import cable_angles
-from tendonlab.kinematics import BackboneModel, ConstantCurvature, ForwardMap, InvertibleModel, KinematicModel
+from tendonlab.kinematics import (
+    BackboneModel,
+    ConstantCurvature,
+    ForwardMap,
+    InvertibleModel,
+    KinematicModel,
+    PiecewiseConstantCurvature,
+)
 from tendonlab.kinematics.calibrated import CalibratedModel
 from tendonlab.kinematics.constant_curvature import cable_layout
 from tendonlab.kinematics.grid import action_grid
@@ -88,8 +95,9 @@ class Frozen(Robot):
         ConstantCurvature(n_cables=4, cable_radius=6.0, cable_angle_offset=0.3),
         CalibratedModel(CC, _rotation(0.4), np.array([1.0, -2.0, 3.0]), (0, 2, 1)),
         CalibratedModel(CC, np.eye(3), np.zeros(3), (0, 1, 2), slack=(0.1, 0.0, 0.2)),
+        PiecewiseConstantCurvature(),
     ],
-    ids=["cc", "cc4", "calibrated", "calibrated-slack"],
+    ids=["cc", "cc4", "calibrated", "calibrated-slack", "pcc"],
 )
 def test_every_kinematics_model_offers_every_interface(model):
     assert all(isinstance(model, interface) for interface in INTERFACES)

@@ -1,7 +1,9 @@
-"""Kinematic models: constant curvature (n tendons); calibration and learned models build on it."""
+"""Kinematic models: constant curvature (n tendons), piecewise constant curvature (m segments);
+calibration and learned models build on them."""
 
 from tendonlab.kinematics.base import BackboneModel, ForwardMap, InvertibleModel, KinematicModel, WorkspaceError
 from tendonlab.kinematics.constant_curvature import ArcParameters, ConstantCurvature
+from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
 
 __all__ = [
     "ArcParameters",
@@ -10,5 +12,6 @@ __all__ = [
     "ForwardMap",
     "InvertibleModel",
     "KinematicModel",
+    "PiecewiseConstantCurvature",
     "WorkspaceError",
 ]

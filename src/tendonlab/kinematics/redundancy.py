@@ -21,7 +21,7 @@ from tendonlab.kinematics.base import KinematicModel, WorkspaceError, as_batch
 from tendonlab.kinematics.grid import action_grid, coarse_step
 from tendonlab.kinematics.solver import SolveResult, box_step, solve
 
-__all__ = ["PULL_WEIGHTS", "feasible_alternatives", "least_pull", "total_pull"]
+__all__ = ["PULL_WEIGHTS", "feasible_alternatives", "least_pull", "pull_starts", "total_pull"]
 
 #: Weights ``w`` (1/mm^0: mm^2 of tip miss per mm^2 of total pull) of the pull term, in turn.
 PULL_WEIGHTS = (1e-2, 1e-4, 1e-6)
@@ -30,8 +30,10 @@ STAGE_ITERATIONS = 40
 #: Grid tips near a target whose commands are candidate starts, and the most grid actions sampled.
 NEIGHBOURS = 64
 MAX_SAMPLES = 40_000
-#: Tip miss (mm) at which the polish stops.
-POLISH_MM = 1e-10
+#: The polish stops at this fraction of the tolerance of a target's miss.
+POLISH_FRACTION = 1e-4
+#: Halvings of a step tried by the pull stages and by the polish.
+PULL_TRIES, POLISH_TRIES = 10, 16
 
 
 def total_pull(d) -> np.ndarray:
@@ -45,10 +47,12 @@ def _samples(model: KinematicModel) -> tuple[np.ndarray, np.ndarray]:
     return grid, np.asarray(model.forward(grid), dtype=float)
 
 
-def _solve_from(model: KinematicModel, pts: np.ndarray, rows: np.ndarray, x: np.ndarray, weights, tol: float = 1e-6) -> SolveResult:
-    """Each start ``x`` ``(M, n)`` for target ``pts[rows]`` on its own: polished onto the target,
-    then through the weights, each stage polished again and kept only where it still reaches
-    the target (within ``tol`` mm) with less pull, or comes closer to a target not yet reached."""
+def _solve_from(model: KinematicModel, pts: np.ndarray, rows: np.ndarray, x: np.ndarray, weights, tol: float,
+                iterations: int = STAGE_ITERATIONS) -> SolveResult:
+    """Each start ``x`` ``(M, n)`` for target ``pts[rows]`` on its own: polished onto the target
+    (to ``POLISH_FRACTION * tol`` mm), then through the weights, each stage polished again and
+    kept only where it still reaches the target (within ``tol`` mm) with less pull, or comes
+    closer to a target not yet reached."""
     limit = model.rails.max_displacement
     n = model.rails.n_cables
 
@@ -58,7 +62,7 @@ def _solve_from(model: KinematicModel, pts: np.ndarray, rows: np.ndarray, x: np.
     def polish(d):
         return solve(lambda d, idx: np.asarray(model.forward(d)) - pts[rows[idx]], d[:, None, :],
                      jacobian=lambda d, idx: np.asarray(model.jacobian(d)), project=clip, step=box_step(0.0, limit),
-                     max_iterations=STAGE_ITERATIONS, tolerance=POLISH_MM, tries=30)
+                     max_iterations=iterations, tolerance=POLISH_FRACTION * tol, tries=POLISH_TRIES)
 
     best = polish(x)
     for w in weights:
@@ -71,7 +75,7 @@ def _solve_from(model: KinematicModel, pts: np.ndarray, rows: np.ndarray, x: np.
             return np.concatenate([np.asarray(model.jacobian(d)), np.full((len(d), 1, n), root)], axis=1)
 
         moved = solve(residual, best.solution[:, None, :], jacobian=jacobian, project=clip, step=box_step(0.0, limit),
-                      max_iterations=STAGE_ITERATIONS, tries=20).solution
+                      max_iterations=iterations, tries=PULL_TRIES).solution
         trial = polish(moved)
         reached = best.error <= tol
         keep = np.where(reached, (trial.error <= tol) & (trial.solution.sum(axis=1) < best.solution.sum(axis=1)),
@@ -83,18 +87,41 @@ def _solve_from(model: KinematicModel, pts: np.ndarray, rows: np.ndarray, x: np.
     return best
 
 
-def least_pull(model: KinematicModel, targets, *, tol: float = 1e-3, on_miss: str = "raise", starts: int = 8,
-               samples: tuple[np.ndarray, np.ndarray] | None = None, weights=PULL_WEIGHTS) -> SolveResult:
+def pull_starts(actions, tips, targets, count: int, *, tree=None) -> np.ndarray:
+    """Starts ``(N, count, n)`` mm for :func:`least_pull` from samples of a map (``actions``
+    ``(M, n)`` mm, their ``tips`` ``(M, 3)`` mm): per target ``(N, 3)`` mm the command whose tip is
+    nearest, then the ``count - 1`` of least total pull among the :data:`NEIGHBOURS` nearest.
+    ``tree``: a ``scipy.spatial.cKDTree`` of ``tips`` already built.
+
+    >>> pull_starts([[0, 0, 1.0], [2, 0, 0], [1, 1, 1]], [[0, 0, 1.0], [0, 0, 2], [0, 0, 3]], [[0, 0, 2.1]], 2).tolist()
+    [[[2.0, 0.0, 0.0], [0.0, 0.0, 1.0]]]
+    """
+    from scipy.spatial import cKDTree
+
+    actions, tips = np.asarray(actions, dtype=float), np.asarray(tips, dtype=float)
+    pts = np.atleast_2d(np.asarray(targets, dtype=float))
+    if int(count) != count or count < 1:
+        raise ValueError(f"count must be an integer >= 1, got {count}")
+    k = min(NEIGHBOURS, len(tips))
+    _, idx = (tree if tree is not None else cKDTree(tips)).query(pts, k=k)
+    cand = actions[np.asarray(idx).reshape(len(pts), k)]  # (N, k, n), nearest first
+    cheapest = np.argsort(cand.sum(axis=2), axis=1, kind="stable")[:, : count - 1]
+    return np.concatenate([cand[:, :1], np.take_along_axis(cand, cheapest[:, :, None], axis=1)], axis=1)[:, :count]
+
+
+def least_pull(model: KinematicModel, targets, *, tol: float = 1e-3, on_miss: str = "raise", starts=8,
+               weights=PULL_WEIGHTS, iterations: int = STAGE_ITERATIONS) -> SolveResult:
     """The commands of least total pull on ``model``'s rails whose tips are ``targets`` ``(N, 3)`` mm.
 
-    ``starts``: how many starts per target: the grid command whose tip is nearest and the
-    ``starts - 1`` of least pull among the :data:`NEIGHBOURS` nearest (``samples``: ``(actions
-    (M, n) mm, tips (M, 3) mm)`` to draw them from; default the model's tips on the finest
-    canonical grid of at most :data:`MAX_SAMPLES` actions). A target no start reaches within
-    ``tol`` mm raises :class:`WorkspaceError` naming its row (``on_miss="raise"``) or is replaced
-    by the nearest tip found (``on_miss="project"``), whose least-pull commands are returned.
-    Returns a :class:`~tendonlab.kinematics.solver.SolveResult`: ``solution`` ``(N, n)`` mm,
-    ``residual`` (tip minus target, mm), ``error``, ``converged`` (``error <= tol``), ``start``.
+    ``model``: anything with ``rails``, ``forward`` and ``jacobian`` (a kinematic model, a learned
+    model). ``starts``: an integer ``S``, the :func:`pull_starts` of the model's tips on the finest
+    canonical grid of at most :data:`MAX_SAMPLES` actions, or the starts ``(N, S, n)`` mm
+    themselves. ``iterations``: Gauss-Newton steps per weight and for each polish. A target no
+    start reaches within ``tol`` mm raises :class:`WorkspaceError` naming its row
+    (``on_miss="raise"``) or is replaced by the nearest tip found (``on_miss="project"``), whose
+    least-pull commands are returned. Returns a :class:`~tendonlab.kinematics.solver.SolveResult`:
+    ``solution`` ``(N, n)`` mm, ``residual`` (tip minus target, mm), ``error``, ``converged``
+    (``error <= tol``), ``start`` (the winning start).
 
     >>> from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
     >>> model = PiecewiseConstantCurvature()
@@ -105,23 +132,20 @@ def least_pull(model: KinematicModel, targets, *, tol: float = 1e-3, on_miss: st
     """
     if on_miss not in ("raise", "project"):
         raise ValueError(f"on_miss must be 'raise' or 'project', got {on_miss!r}")
-    if int(starts) != starts or starts < 1:
-        raise ValueError(f"starts must be an integer >= 1, got {starts}")
     pts, _ = as_batch(targets, 3, "targets (mm)")
     if not np.isfinite(pts).all():
         row = int(np.argwhere(~np.isfinite(pts))[0][0])
         raise WorkspaceError(f"target row {row}: {pts[row].tolist()} is not finite")
-    from scipy.spatial import cKDTree
-
-    actions, tips = _samples(model) if samples is None else (np.asarray(samples[0], float), np.asarray(samples[1], float))
-    k = min(NEIGHBOURS, len(tips))
-    _, idx = cKDTree(tips).query(pts, k=k)
-    idx = np.asarray(idx).reshape(len(pts), k)
-    cand = actions[idx]  # (N, k, n), nearest first
-    cheapest = np.argsort(cand.sum(axis=2), axis=1, kind="stable")[:, : max(starts - 1, 0)]
-    x0 = np.concatenate([cand[:, :1], np.take_along_axis(cand, cheapest[:, :, None], axis=1)], axis=1)[:, :starts]
-    N, S, n = x0.shape
-    found = _solve_from(model, pts, np.repeat(np.arange(N), S), x0.reshape(N * S, n), weights, tol=min(tol, 1e-6))
+    n = model.rails.n_cables
+    if np.ndim(starts) == 0:
+        x0 = pull_starts(*_samples(model), pts, starts)
+    else:
+        x0 = np.asarray(starts, dtype=float)
+        if x0.ndim != 3 or x0.shape[0] != len(pts) or x0.shape[2] != n or x0.shape[1] < 1:
+            raise ValueError(f"starts must be an integer or ({len(pts)}, S, {n}) mm, got shape {x0.shape}")
+    N, S, _ = x0.shape
+    found = _solve_from(model, pts, np.repeat(np.arange(N), S), x0.reshape(N * S, n), weights, tol=tol,
+                        iterations=iterations)
     err = found.error.reshape(N, S)
     pull = found.solution.sum(axis=1).reshape(N, S)
     ok = err <= tol
@@ -129,20 +153,21 @@ def least_pull(model: KinematicModel, targets, *, tol: float = 1e-3, on_miss: st
     best = np.where(ok.any(axis=1), np.argmin(np.where(ok, pull, np.inf), axis=1), np.argmin(err, axis=1))
     pick = np.arange(N) * S + best
     solution, error = found.solution[pick], err[np.arange(N), best]
-    residual, iterations = found.residual[pick], found.iterations[pick]
+    residual, iterations_kept = found.residual[pick], found.iterations[pick]
     bad = error > tol
     if bad.any():
         row = int(np.argmax(bad))
         if on_miss == "raise":
             raise WorkspaceError(f"target row {row} {pts[row].round(3).tolist()} is {error[row]:.3f} mm from every tip "
                                  f"the commands on the rails reach (tolerance {tol:g} mm)")
-        nearest = np.asarray(model.forward(solution[bad]), dtype=float)
-        again = least_pull(model, nearest, tol=max(tol, 1e-6), on_miss="project", starts=starts,
-                           samples=(np.concatenate([actions, solution[bad]]), np.concatenate([tips, nearest])), weights=weights)
-        solution[bad], iterations[bad] = again.solution, again.iterations
-        residual[bad] = np.asarray(model.forward(again.solution)) - pts[bad]
+        # The nearest tips found are reachable: their least pull, from the same starts and the command found.
+        nearest = np.asarray(model.forward(solution[bad]), dtype=float).reshape(-1, 3)
+        again = least_pull(model, nearest, tol=max(tol, 1e-6), on_miss="project", weights=weights, iterations=iterations,
+                           starts=np.concatenate([solution[bad][:, None, :], x0[bad]], axis=1))
+        solution[bad], iterations_kept[bad] = again.solution, again.iterations
+        residual[bad] = np.asarray(model.forward(again.solution)).reshape(-1, 3) - pts[bad]
         error[bad] = np.linalg.norm(residual[bad], axis=1)
-    return SolveResult(solution, residual, error, error <= tol, iterations, best)
+    return SolveResult(solution, residual, error, error <= tol, iterations_kept, best)
 
 
 def feasible_alternatives(model: KinematicModel, targets, rng: np.random.Generator | int, count: int = 16,

@@ -6,6 +6,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 ACTIVATIONS = ("tanh", "silu", "gelu", "relu", "softplus")
+#: Secondary objectives of the inverse (more than three cables leave a target's command redundant):
+#: ``none`` (the refined network's command) or ``least-pull`` (the least total pull on the forward model).
+OBJECTIVES = ("none", "least-pull")
 
 
 @dataclass(frozen=True)
@@ -34,7 +37,10 @@ class TrainConfig:
 
     ``lr`` is Adam's learning rate, ``batch`` rows per mini-batch, ``ridge`` the relative ridge of
     the closed-form readout, ``memory_scale`` mm of command, ``refine`` Gauss-Newton steps at
-    predict time.
+    predict time. ``objective`` (one of :data:`OBJECTIVES`): ``least-pull`` makes the refinement
+    the least-total-pull search on the forward model (:func:`~tendonlab.kinematics.redundancy.least_pull`,
+    ``refine`` steps per stage) from the network's command and ``starts - 1`` training rows; for
+    robots with more than three cables, trained on rows of least pull.
     """
 
     inverse: NetConfig = field(default_factory=lambda: NetConfig(depth=2, width=96, activation="tanh"))
@@ -51,12 +57,15 @@ class TrainConfig:
     memory: bool = True  # keep the forward network's training residuals (see SupervisedModel)
     memory_scale: float = 0.1  # mm of command: length scale of the residual memory's weights
     starts: int = 3  # refinement starts: the inverse network's answer + the nearest training rows
+    objective: str = "none"
     seed: int = 0
     # One torch thread: on a 2-core machine shared with other jobs, two OpenMP threads spin and
     # wait on each other (measured: 40 epochs of the default in 5 s with 1 thread, 40-80 s with 2).
     threads: int = 1
 
     def __post_init__(self) -> None:
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
         if self.readout not in ("lstsq", "adam"):
             raise ValueError(f"readout must be 'lstsq' or 'adam', got {self.readout!r}")
         for name in ("inverse_epochs", "forward_epochs", "batch", "refine", "threads"):
@@ -95,6 +104,16 @@ PRESETS: dict[str, TrainConfig] = {
         batch=32,
         readout="adam",
         refine=0,
+    ),
+    # More than three cables: the inverse learns the least-pull rows, the wider forward network
+    # the whole rail box (rows of a grid besides them), the refinement keeps the least pull.
+    "redundant": TrainConfig(
+        inverse=NetConfig(depth=2, width=128, activation="tanh"),
+        forward=NetConfig(depth=1, width=3000, activation="tanh", init_scale=1.5),
+        inverse_epochs=60,
+        refine=8,
+        starts=3,
+        objective="least-pull",
     ),
     "fast": TrainConfig(
         inverse=NetConfig(depth=2, width=64, activation="tanh"),

@@ -54,16 +54,25 @@ class NumpyMLP:
         return h @ W.T + b
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
-        """``(N, out, in)`` d(output)/d(input) for inputs ``(N, in)``."""
+        """``(N, out, in)`` d(output)/d(input) for inputs ``(N, in)``.
+
+        Reverse mode, ``W_L D_{L-1} W_{L-1} ... D_1 W_1`` from the output side: the products are
+        ``(N out, width)`` by ``(width, width')`` matrices (one BLAS call per layer), never an
+        ``(N, width, in)`` array.
+        """
+        slopes = []
         h = x
-        J = None  # d(h)/d(x), (N, width, in); the identity before the first layer
         for W, b in self.layers[:-1]:
             z = h @ W.T + b
-            WJ = W[None, :, :] if J is None else np.matmul(W, J)
-            J = _dact(self.activation, z)[:, :, None] * WJ
+            slopes.append(_dact(self.activation, z))
             h = _act(self.activation, z)
         W = self.layers[-1][0]
-        return np.broadcast_to(W, (x.shape[0],) + W.shape).copy() if J is None else np.matmul(W, J)
+        N, out = x.shape[0], W.shape[0]
+        G = np.broadcast_to(W, (N,) + W.shape)
+        for (Wi, _), slope in zip(reversed(self.layers[:-1]), reversed(slopes)):
+            G = (G * slope[:, None, :]).reshape(N * out, -1) @ Wi
+            G = G.reshape(N, out, -1)
+        return np.array(G, dtype=float)
 
 
 @dataclass

@@ -40,6 +40,7 @@ from tendonlab.control.learned.mlp import Normaliser, NumpyMLP
 from tendonlab.control.learned.residual import ResidualModel, load_frame, load_normaliser, load_residual
 from tendonlab.kinematics.base import as_batch
 from tendonlab.kinematics.canonical import canonical_step_rule, to_canonical
+from tendonlab.kinematics.redundancy import least_pull, pull_starts
 from tendonlab.kinematics.solver import solve
 from tendonlab.rails import Rails
 
@@ -78,7 +79,8 @@ class SupervisedModel:
         self.memory = (np.asarray(actions, dtype=float), np.asarray(residuals, dtype=float))
         self._tree = cKDTree(self.memory[0])
         # The training tips (network + residual): extra starting points of the refinement.
-        self._tip_tree = cKDTree(self._fwd(self._d_in(self.memory[0])) * self.tip_norm.std + self.tip_norm.mean + self.memory[1])
+        self._tips = self._fwd(self._d_in(self.memory[0])) * self.tip_norm.std + self.tip_norm.mean + self.memory[1]
+        self._tip_tree = cKDTree(self._tips)
 
     def _memory_term(self, d: np.ndarray) -> np.ndarray:
         if self._tree is None:
@@ -131,6 +133,13 @@ class SupervisedModel:
         whose predicted tip is closest is kept: near a step in the measured map the network's
         start can be caught on the wrong side. A step that makes the predicted error worse is
         halved once, then refused.
+
+        With ``config.objective == "least-pull"`` the refinement is the least-total-pull search
+        on the forward model (:func:`~tendonlab.kinematics.redundancy.least_pull`, ``refine``
+        steps per stage) from the network's command and the ``config.starts - 1``
+        :func:`~tendonlab.kinematics.redundancy.pull_starts` of the training rows: of the commands
+        the model predicts to reach the target, the one of least total pull (a target the model
+        cannot reach gets its nearest predicted tip's).
         """
         p, single = _points(targets)
         d = self.inverse_raw(p)
@@ -138,6 +147,12 @@ class SupervisedModel:
         if steps == 0:
             return d[0] if single else d
         k = self.config.starts - 1
+        if self.config.objective == "least-pull":
+            starts = d[:, None, :]
+            if self._tip_tree is not None and k > 0:
+                starts = np.concatenate([starts, pull_starts(self.memory[0], self._tips, p, k, tree=self._tip_tree)], axis=1)
+            found = least_pull(self, p, tol=CONVERGED_MM, on_miss="project", starts=starts, iterations=steps)
+            return found.solution[0] if single else found.solution
         restarts = None
         if self._tip_tree is not None and k > 0:
 

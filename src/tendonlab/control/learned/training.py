@@ -128,13 +128,17 @@ def _lstsq_readout(net, X, Y, ridge, torch) -> None:
 
 
 def train_supervised(dataset, config: TrainConfig | None = None, *, progress: bool = False, init: SupervisedModel | None = None,
-                     validation=None) -> TrainResult:
+                     validation=None, forward_data=None) -> TrainResult:
     """Train inverse and forward networks on ``dataset`` (a :class:`~tendonlab.data.Dataset`:
     commands ``(N, n)`` mm, tips ``(N, 3)`` mm).
 
     ``validation``: a dataset for the validation curves and metrics; default: a seeded
     ``config.val_fraction`` split of ``dataset`` (statistics come from the training part only).
     ``init``: a model to fine-tune (its normalisation and architecture are kept).
+    ``forward_data``: more rows (same cables, rails and frame) for the forward network only. A
+    robot with more than three cables reaches a target with many commands: the inverse network
+    learns one of them per target from ``dataset`` (rows of one secondary objective, e.g. least
+    pull), the forward network also learns the rest of the rail box from these rows (a grid).
     """
     import torch
 
@@ -154,6 +158,9 @@ def train_supervised(dataset, config: TrainConfig | None = None, *, progress: bo
     check_rows(len(train_set), 0 if validation is None else len(validation), validate=validation is not None or config.val_fraction > 0)
     limit = dataset.rails.max_displacement
     rails = Rails(dataset.n_cables, limit)
+    if forward_data is not None and (forward_data.rails != rails or forward_data.frame != dataset.frame):
+        raise DatasetError(f"training: forward_data has {forward_data.rails.n_cables} cables on 0..{forward_data.rails.max_displacement:g} mm "
+                           f"in the {forward_data.frame!r} frame; the dataset {rails.n_cables} on 0..{limit:g} mm in the {dataset.frame!r} frame")
     if init is not None:
         if init.rails != rails:
             raise ControllerError(f"fine-tuning: the model has rails {init.rails}, the dataset {rails}")
@@ -166,7 +173,12 @@ def train_supervised(dataset, config: TrainConfig | None = None, *, progress: bo
     dtype = torch.float32
     P = torch.as_tensor((train_set.tips - tip_norm.mean) / tip_norm.std, dtype=dtype)
     D = torch.as_tensor(train_set.actions, dtype=dtype)
-    Din = D * (2.0 / limit) - 1.0
+    fwd_actions, fwd_tips = train_set.actions, train_set.tips
+    if forward_data is not None:
+        fwd_actions = np.concatenate([fwd_actions, forward_data.actions])
+        fwd_tips = np.concatenate([fwd_tips, forward_data.tips])
+    Fin = torch.as_tensor(fwd_actions * (2.0 / limit) - 1.0, dtype=dtype)
+    Fout = torch.as_tensor((fwd_tips - tip_norm.mean) / tip_norm.std, dtype=dtype)
     if validation is not None and len(validation):
         Pv = torch.as_tensor((validation.tips - tip_norm.mean) / tip_norm.std, dtype=dtype)
         Dv = torch.as_tensor(validation.actions, dtype=dtype)
@@ -198,13 +210,13 @@ def train_supervised(dataset, config: TrainConfig | None = None, *, progress: bo
         weight_decay=config.weight_decay, generator=generator, torch=torch, bar=bar, label="inverse",
     )
     history["forward_train"], history["forward_val"] = _adam(
-        fwd, fwd_loss, Din, P, Dvin, Pv, epochs=config.forward_epochs, lr=config.lr, batch=config.batch,
+        fwd, fwd_loss, Fin, Fout, Dvin, Pv, epochs=config.forward_epochs, lr=config.lr, batch=config.batch,
         weight_decay=config.weight_decay, generator=generator, torch=torch, bar=bar, label="forward",
     )
     if config.readout == "lstsq":
-        _lstsq_readout(fwd, Din, P, config.ridge, torch)
+        _lstsq_readout(fwd, Fin, Fout, config.ridge, torch)
         with torch.no_grad():
-            history["forward_readout_train"] = float(fwd_loss(fwd(Din), P))
+            history["forward_readout_train"] = float(fwd_loss(fwd(Fin), Fout))
             if Pv is not None:
                 history["forward_readout_val"] = float(fwd_loss(fwd(Dvin), Pv))
     if total == 0:
@@ -216,6 +228,8 @@ def train_supervised(dataset, config: TrainConfig | None = None, *, progress: bo
         "dataset_fingerprint": dataset.fingerprint(),
         "train_fingerprint": train_set.fingerprint(),
         "train_rows": len(train_set),
+        "forward_only_rows": 0 if forward_data is None else len(forward_data),
+        "forward_data_fingerprint": None if forward_data is None else forward_data.fingerprint(),
         "validation_rows": 0 if validation is None else len(validation),
         "dataset_source": str(dataset.metadata.get("source", "")),
         "robot": str(dataset.metadata.get("robot", "")),
@@ -227,7 +241,7 @@ def train_supervised(dataset, config: TrainConfig | None = None, *, progress: bo
         tip_norm=tip_norm, rails=rails, frame=frame, metadata=metadata,
     )
     if config.memory:
-        model.set_memory(train_set.actions, train_set.tips - model.forward(train_set.actions))
+        model.set_memory(fwd_actions, fwd_tips - model.forward(fwd_actions))
     metrics = evaluate_offline(model, validation) if validation is not None and len(validation) else {}
     return TrainResult(model, history, metrics, seconds)
 
