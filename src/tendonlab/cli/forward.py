@@ -19,7 +19,7 @@ from tendonlab.data.tables import POINT_COLUMNS, action_columns, read_table, wri
 def register(sub) -> None:
     p = command_parser(
         sub, "forward",
-        help="tip positions (x,y,z mm) for a CSV of displacements (d1,d2,d3 mm) on a robot",
+        help="tip positions (x,y,z mm) for a CSV of displacements (d1..dn mm) on a robot",
         description=(
             "Home, move, measure for each row of --actions (a CSV of displacements, not a dataset: "
             "hence not --data); writes x,y,z (mm) with a header, one row per action."

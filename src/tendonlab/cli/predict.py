@@ -61,7 +61,7 @@ def register(sub) -> None:
         help="cable displacements for target points from a controller",
         description=(
             "Read targets (CSV x,y,z in mm, in the frame of the data the controller was made for; header optional) "
-            "and write the commands (CSV d1,d2,d3 in mm, one row per target). NaN targets and targets farther than "
+            "and write the commands (CSV d1..dn in mm, one per cable of the controller, one row per target). NaN targets and targets farther than "
             "--max-distance from the reachable workspace are refused naming the row, unless --nearest. A controller made for "
             "other cables or rails than --robot's (default: the nominal robot), or for another frame than the targets "
             "file names, is refused. --targets is a table of points, not a dataset (hence not --data)."

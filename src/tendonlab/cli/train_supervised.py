@@ -44,9 +44,13 @@ def register_train(inner) -> None:
     add_data_option(p)
     add_output_option(p, metavar="MODEL", help="checkpoint to write, e.g. runs/sl/model.safetensors")
     p.add_argument("--run-dir", metavar="DIR", default=None, help="run folder (default: MODEL with .run instead of its suffix)")
-    p.add_argument("--preset", choices=["default", "fast", "thesis"], default="default",
+    p.add_argument("--preset", choices=["default", "fast", "thesis", "redundant"], default="default",
                    help="recipe: default (meets the accuracy targets in < 60 s), fast (tests), thesis (Algorithm 5: "
-                        "Adam, MSE, 2000 epochs, 29,600 training rows, no refinement; with --tune: random search)")
+                        "Adam, MSE, 2000 epochs, 29,600 training rows, no refinement; with --tune: random search), "
+                        "redundant (more than three cables: --data of least-pull rows, --forward-data a grid; the "
+                        "refinement keeps the least total pull)")
+    p.add_argument("--forward-data", metavar="FILE", default=None,
+                   help="more rows for the forward network only, e.g. a grid collection beside least-pull --data")
     p.add_argument("--seed", type=int, default=0, help="seed of the split, initialisation and batches")
     p.add_argument("--epochs", type=int, default=None, help="override the inverse network's epochs")
     p.add_argument("--rows", type=int, default=None, help="train on this many rows (seeded subset; validation rows stay apart)")
@@ -100,6 +104,7 @@ def run(args) -> int:
             epochs=args.epochs, rows=args.rows, val_fraction=args.val_fraction, refine=args.refine, init=args.init,
             tune_trials=args.tune, storage=args.storage, study=args.study, worker=args.worker, trial_epochs=args.trial_epochs,
             tune_only=args.tune_only, residual=args.residual, overwrite=args.overwrite, progress=not args.no_progress,
+            forward_data=args.forward_data,
         )
         settings.update({k: result[k] for k in ("config", "sha256") if k in result})
     return report(result, args, _summary)

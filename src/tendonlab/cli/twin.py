@@ -48,7 +48,7 @@ def run(args) -> int:
         result.pop("filled_actions_mm")
     if out is not None:
         filled = twin.grid.filled_nodes
-        write_table(out, np.column_stack([filled, twin.forward(filled)]), action_columns(3) + POINT_COLUMNS, overwrite=args.overwrite)
+        write_table(out, np.column_stack([filled, twin.forward(filled)]), action_columns(twin.rails.n_cables) + POINT_COLUMNS, overwrite=args.overwrite)
         result["filled_csv"] = str(out)
     result = {"robot": twin.name, "rows": len(twin.dataset), "frame": twin.frame, **result,
               "equal_pull_model": twin.calibration_model.to_dict()}

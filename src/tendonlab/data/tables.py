@@ -1,4 +1,4 @@
-"""Plain CSV tables of the CLI: actions ``d1,d2,d3`` (mm) and points ``x,y,z`` (mm).
+"""Plain CSV tables of the CLI: actions ``d1..dn`` (mm, one column per cable) and points ``x,y,z`` (mm).
 
 Written with a header row; read with or without one. Lines starting with ``#`` are comments.
 Bad lines, a wrong column count and a file cut short are refused with the file, line and reason.

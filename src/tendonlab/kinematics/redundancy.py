@@ -15,6 +15,8 @@ tip alone from random starts): what a check of the objective compares against.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from tendonlab.kinematics.base import KinematicModel, WorkspaceError, as_batch
@@ -41,10 +43,26 @@ def total_pull(d) -> np.ndarray:
     return np.atleast_2d(np.asarray(d, dtype=float)).sum(axis=1)
 
 
-def _samples(model: KinematicModel) -> tuple[np.ndarray, np.ndarray]:
+def _grid_samples(model: KinematicModel) -> tuple[np.ndarray, np.ndarray, object]:
+    """The model's commands and tips ``(M, n)``, ``(M, 3)`` mm on the finest canonical grid of at
+    most :data:`MAX_SAMPLES` actions, and a k-d tree of the tips."""
+    from scipy.spatial import cKDTree
+
     rails = model.rails
     grid = action_grid(rails.n_cables, coarse_step(rails.n_cables, rails.max_displacement, MAX_SAMPLES), rails.max_displacement)
-    return grid, np.asarray(model.forward(grid), dtype=float)
+    tips = np.asarray(model.forward(grid), dtype=float)
+    return grid, tips, cKDTree(tips)
+
+
+_cached_samples = lru_cache(maxsize=8)(_grid_samples)
+
+
+def _samples(model: KinematicModel) -> tuple[np.ndarray, np.ndarray, object]:
+    """:func:`_grid_samples`, kept for models that can be hashed (frozen dataclasses: one grid per model)."""
+    try:
+        return _cached_samples(model)
+    except TypeError:  # a model that cannot be a cache key
+        return _grid_samples(model)
 
 
 def _solve_from(model: KinematicModel, pts: np.ndarray, rows: np.ndarray, x: np.ndarray, weights, tol: float,
@@ -138,7 +156,8 @@ def least_pull(model: KinematicModel, targets, *, tol: float = 1e-3, on_miss: st
         raise WorkspaceError(f"target row {row}: {pts[row].tolist()} is not finite")
     n = model.rails.n_cables
     if np.ndim(starts) == 0:
-        x0 = pull_starts(*_samples(model), pts, starts)
+        actions, tips, tree = _samples(model)
+        x0 = pull_starts(actions, tips, pts, starts, tree=tree)
     else:
         x0 = np.asarray(starts, dtype=float)
         if x0.ndim != 3 or x0.shape[0] != len(pts) or x0.shape[2] != n or x0.shape[1] < 1:

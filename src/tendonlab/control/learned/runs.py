@@ -126,7 +126,7 @@ def run_supervised(data, out, *, data_format: str | None = None, run_dir=None, p
                    epochs: int | None = None, rows: int | None = None, val_fraction: float | None = None, refine: int | None = None,
                    init=None, tune_trials: int = 0, storage: str | None = None, study: str = "tendonlab-supervised",
                    trial_epochs: int | None = None, worker: int = 0, tune_only: bool = False, residual: bool = False, overwrite: bool = False,
-                   progress: bool = True) -> dict:
+                   progress: bool = True, forward_data=None) -> dict:
     """Train on the dataset file ``data`` and write the model file ``out`` and its run folder
     (default: ``out`` with ``.run`` for its suffix); returns the run's report (validation metrics
     in mm, run folder, notes, tuning).
@@ -134,11 +134,17 @@ def run_supervised(data, out, *, data_format: str | None = None, run_dir=None, p
     ``tune_trials``: Optuna trials first (``storage``/``study`` share them between processes),
     then train the best config (``worker``: this process's number in a shared study); ``tune_only``: only the trials, the report is the tuning's.
     ``init``: a model file to fine-tune. ``residual``: train the residual model instead.
+    ``forward_data``: a dataset file of more rows for the forward network only (a grid beside
+    least-pull rows, for a robot with more than three cables; see
+    :func:`~tendonlab.control.learned.training.train_supervised`).
     """
     out = Path(out)
     if out.exists() and not overwrite and not tune_only:
         raise ValueError(f"--out {out}: exists already; pass --overwrite to replace it")
     dataset = Dataset.load(data, format=data_format)
+    extra = Dataset.load(forward_data) if forward_data is not None else None
+    if extra is not None and (residual or tune_trials):
+        raise ValueError("--forward-data: applies to training the pure network, not to --residual or --tune")
     config = preset_config(preset, seed=seed, epochs=epochs, val_fraction=val_fraction, refine=refine)
     train_set, val_set, notes = select_rows(dataset, config, rows=rows, thesis=preset == "thesis")
     check_rows(len(train_set), 0 if val_set is None else len(val_set), validate=config.val_fraction > 0,
@@ -169,13 +175,14 @@ def run_supervised(data, out, *, data_format: str | None = None, run_dir=None, p
     start = load_model(init) if init else None
     config, more = fine_tuning_config(config, start)
     notes += more
-    result = train_supervised(train_set, config, progress=progress, init=start, validation=val_set)
+    result = train_supervised(train_set, config, progress=progress, init=start, validation=val_set, forward_data=extra)
     result.model.metadata["dataset_fingerprint"] = dataset.fingerprint()
     result.model.metadata["dataset_path"] = str(data)
     result.model.save(out, overwrite=overwrite)
     record = {
         "command": "train supervised", "data": str(data), "preset": preset, "rows": len(train_set),
         "validation_rows": 0 if val_set is None else len(val_set), "init": init, "config": config.to_dict(),
+        "forward_data": None if forward_data is None else str(forward_data),
         "tuning": tuning, "notes": notes,
     }
     metrics = write_run(run_dir, result, record=record, model_path=out)
