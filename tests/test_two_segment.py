@@ -10,6 +10,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from tendonlab.cli import main
+from tendonlab.control import make_controller
 from tendonlab.control.collect import collect
 from tendonlab.control.follow import follow
 from tendonlab.control.learned.config import PRESETS, NetConfig, TrainConfig
@@ -109,3 +110,13 @@ def test_small_run_reaches_held_out_targets_with_the_least_pull(trained, tmp_pat
     loaded = load_model(tmp_path / "m.safetensors")
     assert loaded.config.objective == "least-pull"
     assert_allclose(loaded.inverse(heldout[:3]), net.inverse(heldout[:3]), atol=1e-9)
+
+
+def test_the_pcc_controller_spec_drives_the_robot_with_its_own_model():
+    robot = make_robot("sim:two-segment", seed=0)
+    ctrl = make_controller("pcc", robot=robot)
+    assert ctrl.model is robot.model and ctrl.rails == robot.rails
+    target = robot.model.forward([[3.0, 0.0, 0.0, 0.0, 0.0, 7.0]])
+    outcome = follow(ctrl, robot.model, target)
+    assert outcome.errors[0] < 1e-6
+    assert total_pull(outcome.commands[0])[0] <= 10.0 + 1e-6

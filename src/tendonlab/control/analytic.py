@@ -1,8 +1,9 @@
-"""Analytic inverse kinematics as a controller: ``cc`` and ``cc:CALIBRATION.json``.
+"""Analytic inverse kinematics as a controller: ``cc``, ``cc:CALIBRATION.json`` and ``pcc``.
 
 ``cc`` inverts the nominal constant-curvature model (base frame); ``cc:FILE`` the model calibrated
 to measured data by :mod:`tendonlab.kinematics.calibration` (tracker frame), the baseline a user
-would pick instead of a learned model. Targets off the model's reachable surface get the actions
+would pick instead of a learned model. ``pcc`` inverts a piecewise constant-curvature model (a
+multi-segment robot's own, or the nominal two-segment one) with the least total pull. Targets off the model's reachable surface get the actions
 of their nearest reachable point; targets farther than ``max_distance`` mm from it are refused,
 naming the row, unless ``nearest=True``.
 """
@@ -12,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from tendonlab.control.base import Controller, ControllerError
-from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics import ConstantCurvature, PiecewiseConstantCurvature
 from tendonlab.kinematics.base import InvertibleModel
 from tendonlab.kinematics.calibrated import load_calibrated_model
 from tendonlab.kinematics.reachability import ReachableSurface, check_targets
@@ -100,3 +101,16 @@ def cc_controller(argument: str | None, options: dict) -> AnalyticController:
     model = load_calibrated_model(argument)
     return AnalyticController(model, name=f"cc:{argument}", frame="tracker", max_distance=max_distance)
 
+
+
+def pcc_controller(argument: str | None, options: dict) -> AnalyticController:
+    """Factory of the controller SPEC ``pcc``: the least-pull inverse of the piecewise
+    constant-curvature model of ``options["robot"]`` when it has one (``sim:two-segment``), else
+    of the nominal two-segment model on that robot's rails (base frame). ``options``: ``nearest``,
+    ``max_distance`` (mm)."""
+    max_distance = None if options.get("nearest") else options.get("max_distance", DEFAULT_MAX_DISTANCE)
+    robot = options.get("robot")
+    model = getattr(robot, "model", None)
+    if not isinstance(model, PiecewiseConstantCurvature):
+        model = PiecewiseConstantCurvature(max_displacement=robot.rails.max_displacement if robot is not None else 10.0)
+    return AnalyticController(model, name="pcc", frame="base", max_distance=max_distance)

@@ -1,6 +1,7 @@
 """Controller SPEC strings of the CLI: ``KIND[:ARGUMENT]``, one table (:data:`CONTROLLERS`).
 
 * ``cc``, ``cc:CALIBRATION.json``  analytic constant-curvature IK (:mod:`tendonlab.control.analytic`)
+* ``pcc``                          analytic piecewise constant-curvature IK, least total pull
 * ``model:PATH[?refine=K]``        a learned inverse model (:mod:`tendonlab.control.learned`)
 * ``agent:PATH``                   a trained RL agent (:mod:`tendonlab.control.rl.controller`)
 
@@ -23,6 +24,11 @@ CONTROLLERS = Registry(
             "tendonlab.control.analytic:cc_controller",
             "analytic constant-curvature IK: cc (nominal, base frame) or cc:CALIBRATION.json (tracker frame)",
             argument=Option("CALIBRATION", help="a calibration JSON of tendonlab calibrate"),
+        ),
+        Kind(
+            "pcc",
+            "tendonlab.control.analytic:pcc_controller",
+            "analytic piecewise constant-curvature IK with the least total pull (multi-segment robots, base frame)",
         ),
         Kind(
             "model",
