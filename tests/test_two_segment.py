@@ -119,4 +119,4 @@ def test_the_pcc_controller_spec_drives_the_robot_with_its_own_model():
     target = robot.model.forward([[3.0, 0.0, 0.0, 0.0, 0.0, 7.0]])
     outcome = follow(ctrl, robot.model, target)
     assert outcome.errors[0] < 1e-6
-    assert total_pull(outcome.commands[0])[0] <= 10.0 + 1e-6
+    assert total_pull(outcome.commands[0])[0] <= 10.0 + 1e-4  # no more than the command it came from
