@@ -56,6 +56,7 @@ nav:
   - Results:
       - Overview: results.md
       - Supervised: results-supervised.md
+      - Multi-segment: multi-segment.md
       - Reinforcement learning: results-rl.md
       - Real data: results-realdata.md
       - Bench: results-bench.md

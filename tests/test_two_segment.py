@@ -120,3 +120,16 @@ def test_the_pcc_controller_spec_drives_the_robot_with_its_own_model():
     outcome = follow(ctrl, robot.model, target)
     assert outcome.errors[0] < 1e-6
     assert total_pull(outcome.commands[0])[0] <= 10.0 + 1e-4  # no more than the command it came from
+
+
+def test_least_pull_rows_from_the_command_line(tmp_path, capsys):
+    model = PiecewiseConstantCurvature()
+    write_table(tmp_path / "t.csv", _targets(model, 9, 4), ["x", "y", "z"])
+    assert main(["predict", "--controller", "pcc", "--robot", "sim:two-segment", "--targets", str(tmp_path / "t.csv"),
+                 "--out", str(tmp_path / "least.csv")]) == 0
+    least = read_table(tmp_path / "least.csv", action_columns(6))
+    assert_allclose(least, least_pull(model, _targets(model, 9, 4)).solution, atol=1e-9)
+    assert main(["collect", "--robot", "sim:two-segment", "--seed", "1", "--actions", str(tmp_path / "least.csv"),
+                 "--out", str(tmp_path / "least.parquet"), "--no-progress"]) == 0
+    rows = Dataset.load(tmp_path / "least.parquet")
+    assert_allclose(rows.actions, least) and rows.metadata["actions_file"] == str(tmp_path / "least.csv")

@@ -18,6 +18,7 @@ from tendonlab.cli._common import (
 )
 from tendonlab.control.collect import collect
 from tendonlab.control.journal import journal_path
+from tendonlab.data.tables import action_columns, read_table
 
 
 def register(sub) -> None:
@@ -37,6 +38,7 @@ def register(sub) -> None:
             "tendonlab collect --robot sim:structure1 --step 1 --out d.parquet",
             "tendonlab -v collect --robot 'bench:socket://127.0.0.1:5020?retries=8' --tracker natnet:127.0.0.1 --out bench.parquet",
             "tendonlab collect --config d.run/config.toml --out d2.parquet",
+            "tendonlab collect --robot sim:two-segment --actions least.csv --out least.parquet",
         ],
     )
     add_robot_options(p)
@@ -44,6 +46,9 @@ def register(sub) -> None:
     p.add_argument("--run-dir", metavar="DIR", default=None, help="run folder for log.txt and config.toml (default: OUT with .run for its suffix)")
     p.add_argument("--step", type=float, default=0.1, help="grid step, mm")
     p.add_argument("--max", type=float, default=None, help="largest displacement, mm (default: the robot's rail)")
+    p.add_argument("--actions", metavar="FILE", default=None,
+                   help="collect these commands instead of the grid: CSV d1..dn (mm, one column per cable), e.g. the "
+                        "least-pull commands of tendonlab predict --controller pcc for a multi-segment robot")
     p.add_argument(
         "--repair",
         action="store_true",
@@ -61,13 +66,15 @@ def run(args) -> int:
     resuming = journal_path(out).exists()
     robot = robot_from_args(args)  # collect connects it once the output and its journal are checked
     try:
+        actions = read_table(args.actions, action_columns(robot.n_cables)) if args.actions else None
         with run_folder(args, run_dir, append=resuming) as settings:
             dataset = collect(
                 robot,
                 out,
                 step=args.step,
                 max_displacement=args.max,
-                metadata={"robot_spec": args.robot, "seed": args.seed},
+                actions=actions,
+                metadata={"robot_spec": args.robot, "seed": args.seed, **({"actions_file": args.actions} if args.actions else {})},
                 seed=args.seed,
                 progress=not args.no_progress,
                 repair=args.repair,
