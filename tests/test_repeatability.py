@@ -17,9 +17,11 @@ from tendonlab.experiments.repeatability import (
     homing_test,
     line_distances,
     motion_command,
+    moves_generator,
     run_experiment,
     shape_commands,
     shape_test,
+    structure_run,
 )
 from tendonlab.experiments.reproduce import Context, load_steps, plan
 from tendonlab.kinematics import ConstantCurvature
@@ -121,6 +123,25 @@ def test_cli_writes_a_run_folder_and_never_overwrites(tmp_path, capsys):
     assert "pass --overwrite" in capsys.readouterr().err
 
 
+def test_cli_seed_is_the_report_run(tmp_path):
+    """One seeding rule: `repeatability --robot sim:structure1 --seed 0` is the report's seed-0 run."""
+    out = tmp_path / "run"
+    assert main(["repeatability", "--robot", "sim:structure1", "--seed", "0", "--moves", "6", "--out", str(out), "--no-progress"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    homing, shape = structure_run("structure1", 0, moves=6)
+    np.testing.assert_array_equal(results["homing"]["homes_mm"], homing.homes)
+    np.testing.assert_array_equal(results["homing"]["actions_mm"], homing.actions)
+    assert results["shape"]["average_mm"] == shape.summary()["average_mm"]
+
+
+def test_moves_come_from_a_stream_independent_of_the_robot_seed():
+    a = moves_generator(0).uniform(size=5)
+    np.testing.assert_array_equal(a, moves_generator(0).uniform(size=5))
+    assert not np.allclose(a, np.random.default_rng(0).uniform(size=5))  # not the robot's stream of seed 0
+    g = np.random.default_rng(7)
+    assert moves_generator(g) is g
+
+
 def test_reproduce_step_runs_alone():
     assert [(s.key, asked) for s, asked in plan(load_steps(), ["repeatability"])] == [("repeatability", True)]
 
@@ -137,6 +158,13 @@ def test_reproduce_step_quick(tmp_path):
     assert bench["plc_commands"] >= 2 * m["moves"] + 2 * len(MOTIONS)
     for fig in result.figures:
         assert (tmp_path / fig.file).stat().st_size > 1000
+    # The seed-3 rows are the run of `tendonlab repeatability --robot sim:structure1 --seed 3`, and
+    # the homing figure states the row's value.
+    row = next(r for r in result.rows if r.name == "structure1: homing error mean")
+    assert row.ours == pytest.approx(structure_run("structure1", 3, m["moves"])[0].errors.mean(), abs=1e-12)
+    assert row.note == "seed 3"
+    caption = next(f.caption for f in result.figures if f.file == "fig6_1_homing_structure1.png")
+    assert f"{row.ours:.3f} mm" in caption
     assert {f.thesis for f in result.figures} == {t["fig"] for t in THESIS.values()} | {"Fig. 6.4"}
     # Table 6.1: each structure's shape average sits beside the thesis's.
     for name, thesis in THESIS.items():

@@ -9,13 +9,28 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tendonlab.data import Dataset
 from tendonlab.experiments.following import THESIS as EXP4
-from tendonlab.experiments.reproduce import reproduce
+from tendonlab.experiments.reproduce import (
+    Row,
+    Step,
+    StepResult,
+    _report,
+    _section,
+    format_value,
+    load_steps,
+    plan,
+    reproduce,
+    target_counts,
+)
+from tendonlab.experiments.rl import heldout_twin
 from tendonlab.experiments.workspace_compare import THESIS as EXP2
+from tendonlab.experiments.workspace_compare import twin_leaveout
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.grid import action_grid
 
@@ -107,4 +122,76 @@ def test_workspace_compare_writes_its_summary_and_calibration(run):
     calibration = json.loads((out / "exp2_calibration.json").read_text())
     assert calibration["report"]["parameters"] == summary["calibration"]["parameters"]
     report = (out / "report.md").read_text()
-    assert f"| {EXP2['mean_mm']:.3f} |" in report and f"| {EXP2['max_mm']:.3f} |" in report  # the thesis's values beside ours
+    assert f"| {EXP2['mean_mm']:g} mm |" in report and f"| {EXP2['max_mm']:g} mm |" in report  # the thesis's values beside ours
+
+
+# ------------------------------------------------------------------ the report's rows and targets
+def _one_step_report(rows: list[Row]) -> str:
+    step = Step("demo", "Demo step", run=lambda ctx: None)
+    result = StepResult({}, rows)
+    section = _section(step, result, 0.1)
+    metrics = {"demo": {"targets": [r.target_record() for r in rows if r.target is not None]}}
+    return _report({"tendonlab": "0", "started": "now", "quick": True, "seed": 0, "data": None}, [section], target_counts(metrics))
+
+
+def test_a_row_with_a_target_shows_pass_and_fail():
+    met = Row("random targets within 0.5 mm", 100.0, unit="%", target=(">=", 99))
+    missed = Row("circle mean error", 0.417, unit="mm", note="shortened", target=("<=", 0.10))
+    plain = Row("collection time", 2.7, unit="s")
+    assert met.passed is True and missed.passed is False and plain.passed is None
+    report = _one_step_report([met, missed, plain])
+    assert "| random targets within 0.5 mm | 100 % |  | target \u2265 99 %: pass |  |" in report
+    assert "| circle mean error | 0.417 mm |  | target \u2264 0.1 mm: **FAIL** | shortened |" in report
+    assert "| collection time | 2.7 s |  |  |  |" in report
+    assert "Targets: 1 of 2 met; missed (1): circle mean error." in report
+    assert Row("nan", float("nan"), unit="mm", target=("<", 1.0)).passed is False
+
+
+def test_a_target_needs_a_known_comparison_and_a_number():
+    with pytest.raises(ValueError, match="comparison '=<' is not one of"):
+        Row("x", 1.0, target=("=<", 2.0))
+    with pytest.raises(ValueError, match="a target needs a number to judge"):
+        Row("x", "1.0 / 2.0", target=("<=", 2.0))
+
+
+def test_numbers_print_by_their_unit():
+    assert format_value(100.0, "%") == "100 %" and format_value(99.53, "%") == "99.5 %"
+    assert format_value(0.50512, "mm") == "0.505 mm" and format_value(9261) == "9,261"
+    assert format_value(2.93, "mm", given=True) == "2.93 mm" and format_value("not measured", "mm") == "not measured"
+    assert format_value("1.2 x 1.2 x 0.5", "mm") == "1.2 x 1.2 x 0.5 mm"
+
+
+def test_every_target_of_a_run_is_counted_in_metrics(run):
+    out, metrics = run
+    counts = target_counts(metrics)
+    assert counts["pass"] + counts["fail"] >= 1  # the twin's leave-out target of Experiment 2
+    report = (out / "report.md").read_text()
+    assert f"Targets: {counts['pass']} of {counts['pass'] + counts['fail']} met" in report
+    assert "Seeding:" in report
+
+
+# ------------------------------------------------------------------ one value per quantity
+def test_the_twin_leave_out_is_one_split(run):
+    """The RL step's twin and its targets come from Experiment 2's one leave-out split."""
+    out, metrics = run
+    path = out / "dataset_sim_structure1.parquet"
+    leaveout = twin_leaveout(Dataset.load(path), seed=0)
+    assert leaveout.errors.mean() == pytest.approx(metrics["workspace_compare"]["twin_leaveout"]["mean"], abs=1e-12)
+    twin, held, floor = heldout_twin(path, seed=0, targets=40)
+    assert set(map(tuple, held.actions)) <= set(map(tuple, leaveout.held.actions))
+    np.testing.assert_allclose(floor, np.linalg.norm(twin.forward(held.actions) - held.tips, axis=1))
+    assert len(twin.forward(held.actions)) == 40 and float(np.max(floor)) <= float(leaveout.errors.max())
+    # The RL step reads that split from Experiment 2 rather than making its own.
+    assert "workspace_compare" in [s.key for s, _ in plan(load_steps(), ["rl_following"])]
+
+
+# ------------------------------------------------------------------ wording for users
+_INTERNAL = re.compile(r"\bissues? ?#?\d+|\bthe lead\b|\blead engineer|\bhelper session|\bcommit [0-9a-f]{7}|\bthe brief\b", re.I)
+
+
+def test_no_project_internal_wording_in_user_facing_text():
+    root = Path(__file__).resolve().parents[1]
+    files = [root / "README.md", *root.glob("docs/**/*.md"), *root.glob("src/tendonlab/**/*.py"), *root.glob("benchmarks/*.py")]
+    hits = [f"{p.relative_to(root)}:{i}: {line.strip()}" for p in files for i, line in enumerate(p.read_text().splitlines(), 1)
+            if _INTERNAL.search(line)]
+    assert not hits, "project-internal wording in user-facing text:\n" + "\n".join(hits)

@@ -103,6 +103,6 @@ def test_reproduce_step_on_real_data(tmp_path, armlab_csv):
     metrics = reproduce(tmp_path, quick=True, only=["workspace_compare"], data=armlab_csv, progress=False)
     m = metrics["workspace_compare"]
     assert m["data"] == str(armlab_csv)
-    assert m["twin_leaveout"]["mean"] < 0.25  # the target, on the real data
+    assert m["twin_leaveout"]["mean"] < 0.25  # the twin's accuracy target, on the real data
     assert m["calibrated"]["mean"] < m["rigid"]["mean"]
     assert json.loads((tmp_path / "exp2_workspace_compare.json").read_text())["dataset"]["rows"] == 27225

@@ -13,7 +13,7 @@ from tendonlab.data import Dataset
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
 from tendonlab.experiments.workspace import extents
 from tendonlab.kinematics.grid import action_grid
-from tendonlab.plotting import scatter3d
+from tendonlab.plotting import views
 from tendonlab.robots import make_robot
 
 #: The file of the structure-1 dataset in the report folder.
@@ -43,10 +43,11 @@ def _run(ctx: Context) -> StepResult:
     started = time.perf_counter()
     dataset = structure1_dataset(ctx)
     seconds = time.perf_counter() - started
-    scatter3d(
+    views(
         ctx.path("fig6_5_collected_workspace.png"),
-        [(dataset.tips, "", {"c": dataset.tips[:, 2], "cmap": "plasma", "s": 1})],
-        title="Collected workspace, simulated structure 1",
+        [(dataset.tips, "", {"c": dataset.tips[:, 2], "cmap": "viridis", "s": 1.5})],
+        title=f"Collected workspace, simulated structure 1 ({len(dataset):,} moves, seed {ctx.seed})",
+        colourbar="z [mm]", frame="base frame",
     )
     ext = extents(dataset.tips)
     metrics = {

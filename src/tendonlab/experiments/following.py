@@ -126,11 +126,13 @@ def run_step(ctx: Context) -> StepResult:
             "surface_circle_feedback3": fb_on.summary(),
         }
         rows += [
-            Row("data twin: held-out measured targets, mean tip error", held.mean(), "", "mm", "target <= 0.25"),
-            Row("data twin: thesis-style circle, mean error", res.errors.mean(), THESIS["structure1"]["mean"], "mm", f"floor {res.floor.mean():.2f} mm"),
-            Row("data twin: thesis-style circle, mean above its floor", res.errors.mean() - res.floor.mean(), "", "mm", "target <= 0.3"),
-            Row("data twin: circle on the reachable surface, open loop", res_on.errors.mean(), "", "mm", "target <= 0.20"),
-            Row("data twin: circle on the reachable surface, --feedback 3", fb_on.errors.mean(), "", "mm", "target <= 0.10"),
+            Row(f"supervised model at {len(test)} held-out measured tips, mean tip error (through the data twin)", held.mean(), "", "mm",
+                "model trained on 90 % of the rows", target=("<=", 0.25)),
+            Row("data twin: thesis-style circle, mean error", res.errors.mean(), THESIS["structure1"]["mean"], "mm",
+                f"floor {res.floor.mean():.3f} mm"),
+            Row("data twin: thesis-style circle, mean above its floor", res.errors.mean() - res.floor.mean(), "", "mm", "", target=("<=", 0.3)),
+            Row("data twin: circle on the reachable surface, open loop", res_on.errors.mean(), "", "mm", "", target=("<=", 0.20)),
+            Row("data twin: circle on the reachable surface, --feedback 3", fb_on.errors.mean(), "", "mm", "", target=("<=", 0.10)),
         ]
         figures += _figures(ctx, res, "sl_twin", "SL model on the data twin (structure 1)", THESIS["structure1"]["figs"])
     text = (

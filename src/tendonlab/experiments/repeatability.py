@@ -19,7 +19,11 @@ the largest pull on the rail (up = (10, 0, 0), down = (0, 10, 10), right = (5, 0
 
 Any :class:`~tendonlab.robots.Robot` with ``measure`` (and ``measure_markers`` for part 2) runs
 it: simulated structures, a data twin, or the bench (``bench:URL --tracker natnet:HOST``).
-The reproduce step (key ``repeatability``, order 5) runs it on ``sim:structure1..3``, next to the
+Seeding: a seed ``S`` seeds the robot (``make_robot(SPEC, seed=S)``, as ``--seed S`` does) and
+the moves (:func:`moves_generator`, an independent stream of ``S``); :func:`structure_run` is the
+run of ``tendonlab repeatability --robot sim:NAME --seed S``, and the report's seed-S rows are it.
+
+The reproduce step (key ``repeatability``) runs it on ``sim:structure1..3``, next to the
 thesis's numbers, and on structure 1 through the virtual bench's serial and NatNet paths.
 """
 
@@ -36,10 +40,11 @@ import numpy as np
 from tendonlab._version import __version__
 from tendonlab.data import now_iso
 from tendonlab.errors import RobotError, TrackerError
+from tendonlab.experiments.repeatability_figures import plot_homing, plot_shapes
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
 from tendonlab.kinematics.constant_curvature import cable_layout
 from tendonlab.metrics import error_stats
-from tendonlab.plotting import new_figure, save
+from tendonlab.plotting import short_label
 from tendonlab.progress import progress_iter
 from tendonlab.rails import Rails
 from tendonlab.robots import make_robot
@@ -71,7 +76,6 @@ THESIS = {
 }
 #: Bending direction of each motion relative to cable 1's angle (rad).
 MOTIONS = {"up": 0.0, "down": np.pi, "left": np.pi / 2, "right": -np.pi / 2}
-STRUCTURE_COLOURS = {"structure1": "tab:red", "structure2": "tab:green", "structure3": "tab:blue"}
 
 
 # ------------------------------------------------------------------------------ geometry
@@ -157,11 +161,27 @@ def random_moves(n: int, rails: Rails, rng: np.random.Generator) -> np.ndarray:
     return np.round(d - d.min(axis=1, keepdims=True), 4)
 
 
+def moves_generator(seed: int | np.random.Generator | None) -> np.random.Generator:
+    """The generator of part 1's random moves for ``seed``: an integer ``S`` gives the first child
+    of ``numpy.random.SeedSequence(S)``, a stream independent of ``numpy.random.default_rng(S)``,
+    which a robot seeded with the same ``S`` (``make_robot(SPEC, seed=S)``, ``--seed S``) draws
+    its noise from; a Generator is used as it is; None draws fresh entropy.
+
+    Example::
+
+        moves_generator(0).uniform()  # the same number on every run
+    """
+    if isinstance(seed, np.random.Generator):
+        return seed
+    return np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+
+
 def homing_test(robot: Robot, moves: int = 100, *, seed: int | np.random.Generator | None = 0, progress: bool = False) -> HomingResult:
-    """Part 1 on a connected robot (see the module docstring)."""
+    """Part 1 on a connected robot (see the module docstring); the moves come from
+    :func:`moves_generator` of ``seed``."""
     if int(moves) != moves or moves < 1:
         raise ValueError(f"moves must be a positive integer, got {moves}")
-    rng = np.random.default_rng(seed)
+    rng = moves_generator(seed)
     actions = random_moves(int(moves), robot.rails, rng)
     robot.home()
     first = np.asarray(robot.measure(), dtype=float)
@@ -217,55 +237,6 @@ def shape_test(robot: Robot, *, amplitude: float | None = None) -> ShapeResult:
         robot.home()
         shapes[name] = np.asarray(robot.measure_markers(), dtype=float)
     return ShapeResult(reference, shapes, commands, robot.name)
-
-
-# ------------------------------------------------------------------------------ plots
-def plot_homing(result: HomingResult, path, *, title: str) -> Path:
-    """Figs 6.1-6.3: the home points (left, first home marked) and the errors (right)."""
-    fig = new_figure((11.0, 4.6))
-    ax = fig.add_subplot(1, 2, 1, projection="3d")
-    h = result.homes
-    ax.scatter(h[:, 0], h[:, 1], h[:, 2], s=8, c="tab:blue", label="homes after a move")
-    ax.scatter(*result.first, s=50, c="black", marker="x", label="first home (ground truth)")
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.set_zlabel("z [mm]")
-    ax.legend(loc="upper left", fontsize=8)
-    ax.set_title("measured home positions")
-    ax2 = fig.add_subplot(1, 2, 2)
-    e = result.errors
-    ax2.plot(np.arange(1, len(e) + 1), e, "o-", ms=3, lw=0.8)
-    ax2.axhline(e.mean(), color="tab:red", lw=1, label=f"mean {e.mean():.2f} mm")
-    ax2.set_xlabel("move")
-    ax2.set_ylabel("distance to the first home [mm]")
-    ax2.legend()
-    ax2.grid(alpha=0.3)
-    ax2.set_title("homing error")
-    fig.suptitle(title)
-    return save(fig, path)
-
-
-def plot_shapes(results: dict[str, ShapeResult], path, *, title: str = "Shapes in the home position") -> Path:
-    """Fig. 6.4: per motion, each structure's markers after homing: distance from the straight
-    line against position along it (the black line is the straight ground truth)."""
-    fig = new_figure((9.0, 6.4))
-    axes = fig.subplots(2, 2, sharex=True, sharey=True)
-    for ax, motion in zip(axes.ravel(), MOTIONS):
-        ax.axhline(0.0, color="black", lw=1.5)
-        for name, res in results.items():
-            centroid, direction = res.line
-            start = np.nanmin((res.reference - centroid) @ direction)  # the first marker at home
-            along = (res.shapes[motion] - centroid) @ direction - start
-            ax.plot(along, res.distances(motion), "o-", color=STRUCTURE_COLOURS.get(name, None), ms=4, label=name)
-        ax.set_title(f"after {motion}")
-        ax.grid(alpha=0.3)
-    for ax in axes[1]:
-        ax.set_xlabel("along the straight line, from the first marker [mm]")
-    for ax in axes[:, 0]:
-        ax.set_ylabel("distance from the line [mm]")
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle(title)
-    return save(fig, path)
 
 
 # ------------------------------------------------------------------------------ runs
@@ -325,7 +296,8 @@ def run_to_folder(
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
     (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
-    plot_homing(homing, out / "homing.png", title=f"Homing of {label} ({moves} moves)")
+    label = short_label(label)
+    plot_homing([homing], out / "homing.png", title=f"Homing of {label} ({moves} moves, seed {seed})")
     summary = {"homing": homing.summary()}
     if result_shape is not None:
         plot_shapes({label: result_shape}, out / "shapes.png", title=f"Shapes of {label} at home")
@@ -334,9 +306,17 @@ def run_to_folder(
     return summary
 
 
-def _structure_run(name: str, seed: int, moves: int) -> tuple[HomingResult, ShapeResult]:
-    seeds = iter(np.random.SeedSequence(seed).spawn(2))
-    return run_experiment(lambda: make_robot(f"sim:{name}", seed=np.random.default_rng(next(seeds))), moves=moves, seed=seed)
+def structure_run(name: str, seed: int, moves: int = 100) -> tuple[HomingResult, ShapeResult]:
+    """Both parts on the simulated structure ``name`` (``"structure1"``..) exactly as
+    ``tendonlab repeatability --robot sim:NAME --seed SEED --moves MOVES`` runs them: each part on
+    a fresh ``make_robot("sim:NAME", seed=SEED)``, the moves from :func:`moves_generator` of SEED.
+    The report's seed-S rows are this run.
+
+    Example::
+
+        homing, shape = structure_run("structure1", seed=0, moves=10)
+    """
+    return run_experiment(lambda: make_robot(f"sim:{name}", seed=seed), moves=moves, seed=seed)
 
 
 def _bench_run(seed: int, moves: int) -> tuple[HomingResult, ShapeResult, dict]:
@@ -355,7 +335,7 @@ def _run(ctx: Context) -> StepResult:
     metrics: dict = {"moves": moves, "seeds": seeds}
     shapes_first: dict[str, ShapeResult] = {}
     for name, thesis in THESIS.items():
-        runs = [_structure_run(name, s, moves) for s in seeds]
+        runs = [structure_run(name, s, moves) for s in seeds]
         homing0, shape0 = runs[0]
         shapes_first[name] = shape0
         h = np.array([[r[0].errors.mean(), r[0].errors.max(), r[0].errors.min()] for r in runs])
@@ -371,7 +351,7 @@ def _run(ctx: Context) -> StepResult:
             "shape_mm": {m: round(float(v.mean()), 3) for m, v in sh.items()},
             "shape_average_mm": round(float(avg.mean()), 3),
         }
-        note = f"mean of {len(seeds)} seeds" if len(seeds) > 1 else f"seed {seeds[0]}"
+        note = f"mean over seeds {seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else f"seed {seeds[0]}"
         th = thesis["homing"]
         rows += [
             Row(f"{name}: homing error mean", float(h[:, 0].mean()), th["mean"], "mm", note),
@@ -383,10 +363,13 @@ def _run(ctx: Context) -> StepResult:
             rows.append(Row(f"{name}: shape after {m} (Table 6.1)", float(sh[m].mean()), thesis["shape"][m], "mm", note))
         rows.append(Row(f"{name}: shape average (Table 6.1)", float(avg.mean()), thesis["shape"]["average"], "mm", note))
         file = f"fig6_{name[-1]}_homing_{name}.png"
-        plot_homing(homing0, ctx.path(file), title=f"Homing of simulated {name} ({moves} moves, seed {seeds[0]})")
-        figs.append(Figure(file, f"Homing of simulated {name}: home points and their distance to the first home", thesis["fig"]))
-    plot_shapes(shapes_first, ctx.path("fig6_4_shapes_home.png"))
-    figs.append(Figure("fig6_4_shapes_home.png", "Shapes of the simulated structures at home after up, down, left, right", "Fig. 6.4"))
+        plot_homing([r[0] for r in runs], ctx.path(file), labels=[f"seed {s}" for s in seeds], frame="base frame",
+                    title=f"Homing of simulated {name} ({moves} moves, {note})")
+        figs.append(Figure(file, f"Homing of simulated {name} ({note}): home points and their distance to the first home; "
+                                 f"the mean is the row's {float(h[:, 0].mean()):.3f} mm", thesis["fig"]))
+    plot_shapes(shapes_first, ctx.path("fig6_4_shapes_home.png"), title=f"Shapes of the simulated structures at home (seed {seeds[0]})")
+    shape_note = f"seed {seeds[0]}" + (f"; the table's shape rows are the mean over seeds {seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else "")
+    figs.append(Figure("fig6_4_shapes_home.png", f"Shapes of the simulated structures at home after up, down, left, right ({shape_note})", "Fig. 6.4"))
 
     # The same experiment through the bench's code path: serial protocol + NatNet, virtual bench.
     started = time.perf_counter()
@@ -396,7 +379,8 @@ def _run(ctx: Context) -> StepResult:
     metrics["structure1_virtual_bench"] = {**hb, "shape_average_mm": shape_b.summary()["average_mm"], "seconds": round(seconds, 2),
                                            "plc_commands": stats["commands_received"], "natnet_frames": stats["natnet_frames"]}
     rows += [
-        Row("structure1 via the virtual bench (serial + NatNet): homing mean", hb["mean_mm"], 0.62, "mm", f"{seconds:.1f} s, instant motors"),
+        Row("structure1 via the virtual bench (serial + NatNet): homing mean", hb["mean_mm"], 0.62, "mm",
+            f"seed {ctx.seed}; {seconds:.1f} s, instant motors; varies from run to run with the NatNet stream's timing"),
         Row("structure1 via the virtual bench: shape average", shape_b.summary()["average_mm"], 5.3348, "mm", ""),
     ]
     text = (

@@ -86,15 +86,108 @@ class Figure:
     thesis: str = ""  # the thesis figure it mirrors, e.g. "Fig. 4.3"
 
 
+#: The comparisons a row's ``target`` may use, and how the report prints them.
+TARGET_OPS: dict[str, tuple[Callable[[float, float], bool], str]] = {
+    "<": (lambda v, t: v < t, "<"),
+    "<=": (lambda v, t: v <= t, "\u2264"),
+    ">": (lambda v, t: v > t, ">"),
+    ">=": (lambda v, t: v >= t, "\u2265"),
+}
+
+
+def format_value(value, unit: str = "", *, given: bool = False) -> str:
+    """One number formatter for the report's rows: ``value`` printed by its ``unit``.
+
+    ``"%"``: at most one decimal (``100 %``, ``99.5 %``); ``"s"``: one decimal; ``"mm"`` and
+    other units: three decimals (``0.505 mm``); integers with thousands separators; values of
+    1000 or more without decimals. ``given``: a number quoted from elsewhere (the thesis's
+    column), printed with the digits it has (``2.93 mm``). Text is printed as it is, with the
+    unit when it starts with a number (``1.0 x 1.0 x 0.5 mm``). The unit follows the number.
+
+    Example::
+
+        format_value(100.0, "%")   # '100 %'
+        format_value(0.50512, "mm")  # '0.505 mm'
+        format_value(9261)         # '9,261'
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        text = str(value)
+        numeric = text[:1].isdigit() or text[:2].lstrip("-+")[:1].isdigit()
+        return f"{text} {unit}" if unit and numeric else text
+    if given:
+        text = f"{value:,g}"
+    elif isinstance(value, (int, np.integer)):
+        text = f"{int(value):,}"
+    elif not np.isfinite(value):
+        text = str(float(value))
+    elif unit == "%":
+        text = f"{value:.1f}".removesuffix(".0")
+    elif abs(value) >= 1000:
+        text = f"{value:,.0f}"
+    elif unit == "s":
+        text = f"{value:.1f}"
+    else:
+        text = f"{value:.3f}"
+    return f"{text} {unit}" if unit and text else text
+
+
 @dataclass
 class Row:
-    """One line of a step's table: what, our value, the thesis's value (text), a note."""
+    """One line of a step's table: what, our value, the thesis's value, its unit, a note, and
+    optionally a ``target`` the value must meet: ``(op, threshold)`` with ``op`` one of
+    ``<``, ``<=``, ``>``, ``>=`` and ``threshold`` in ``unit``.
+
+    Example::
+
+        Row("random targets within 0.5 mm", 100.0, unit="%", target=(">=", 99))
+        # the report prints "100 %" and "target >= 99 %: pass"
+    """
 
     name: str
     ours: float | str
     thesis: float | str = ""
     unit: str = ""
     note: str = ""
+    target: tuple[str, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.target is None:
+            return
+        op, threshold = self.target
+        if op not in TARGET_OPS:
+            raise ValueError(f"row {self.name!r}: target comparison {op!r} is not one of {list(TARGET_OPS)}")
+        if not isinstance(self.ours, (int, float, np.integer, np.floating)) or isinstance(self.ours, bool):
+            raise ValueError(f"row {self.name!r}: a target needs a number to judge, got {self.ours!r}")
+        self.target = (op, float(threshold))
+
+    @property
+    def passed(self) -> bool | None:
+        """Whether ``ours`` meets the target (None: no target; a NaN value fails)."""
+        if self.target is None:
+            return None
+        op, threshold = self.target
+        return bool(np.isfinite(self.ours) and TARGET_OPS[op][0](float(self.ours), threshold))
+
+    def target_text(self) -> str:
+        """The target and its verdict, e.g. ``"target \u2264 0.1 mm: pass"`` (empty without one)."""
+        if self.target is None:
+            return ""
+        op, threshold = self.target
+        bound = f"{threshold:g} {self.unit}".strip()
+        return f"target {TARGET_OPS[op][1]} {bound}: {'pass' if self.passed else 'FAIL'}"
+
+    def target_record(self) -> dict:
+        """The target as JSON (for ``metrics.json``): row name, value, comparison, threshold, unit, pass."""
+        op, threshold = self.target
+        return {"row": self.name, "value": float(self.ours), "op": op, "threshold": threshold, "unit": self.unit, "pass": self.passed}
+
+
+def target_counts(metrics: dict) -> dict:
+    """Passes and fails over every step's ``metrics[step]["targets"]``: ``{"pass": n, "fail": m,
+    "failed": [row names]}`` (the report header's counts, from ``metrics.json``)."""
+    records = [t for m in metrics.values() if isinstance(m, dict) for t in m.get("targets", [])]
+    failed = [t["row"] for t in records if not t["pass"]]
+    return {"pass": len(records) - len(failed), "fail": len(failed), "failed": failed}
 
 
 @dataclass
@@ -210,6 +303,9 @@ def reproduce(
         seconds = time.perf_counter() - started
         ctx.step = None
         result.metrics["wall_time_s"] = round(seconds, 2)
+        targets = [r.target_record() for r in result.rows if r.target is not None]
+        if targets:
+            result.metrics["targets"] = targets
         ctx.results[step.key] = result
         metrics[step.key] = result.metrics
         sections[step.key] = {"markdown": _section(step, result, seconds, needed_by=prerequisites.get(step.key)),
@@ -222,9 +318,10 @@ def reproduce(
         config["kept_from_earlier_run"] = [key for key in order if key not in sections]
         write_text(out / "config.json", json.dumps(config, indent=2) + "\n")
     all_metrics = {**kept_metrics, **metrics}
-    write_text(out / "metrics.json", json.dumps({k: all_metrics[k] for k in order if k in all_metrics}, indent=2, default=to_jsonable) + "\n")
+    ordered_metrics = {k: all_metrics[k] for k in order if k in all_metrics}
+    write_text(out / "metrics.json", json.dumps(ordered_metrics, indent=2, default=to_jsonable) + "\n")
     write_text(out / SECTIONS, json.dumps({k: merged[k] for k in order}, indent=1) + "\n")
-    write_text(out / "report.md", _report(config, [merged[k]["markdown"] for k in order]))
+    write_text(out / "report.md", _report(config, [merged[k]["markdown"] for k in order], target_counts(ordered_metrics)))
     figures = [f for k in order for f in merged[k]["figures"] if (out / f).is_file()]
     mark_complete(out, ["config.json", "metrics.json", SECTIONS, "report.md", *dict.fromkeys(figures)])
     return metrics
@@ -252,12 +349,6 @@ def _cpus() -> int:
     return os.cpu_count() or 0
 
 
-def _fmt(value) -> str:
-    if isinstance(value, (float, np.floating)):
-        return f"{value:.3f}" if abs(value) < 1000 else f"{value:.0f}"
-    return str(value)
-
-
 def _section(step: Step, result: StepResult, seconds: float, needed_by: list[str] | None = None) -> str:
     lines = [f"## {step.title}", ""]
     if needed_by:
@@ -265,9 +356,10 @@ def _section(step: Step, result: StepResult, seconds: float, needed_by: list[str
     if result.text:
         lines += [result.text.strip(), ""]
     if result.rows:
-        lines += ["| quantity | tendonlab | thesis | unit | note |", "|---|---|---|---|---|"]
+        lines += ["| quantity | tendonlab | thesis | target | note |", "|---|---|---|---|---|"]
         for r in result.rows:
-            lines.append(f"| {r.name} | {_fmt(r.ours)} | {_fmt(r.thesis)} | {r.unit} | {r.note} |")
+            target = r.target_text().replace(": FAIL", ": **FAIL**")
+            lines.append(f"| {r.name} | {format_value(r.ours, r.unit)} | {format_value(r.thesis, r.unit, given=True)} | {target} | {r.note} |")
         lines.append("")
     for fig in result.figures:
         thesis = f" (cf. thesis {fig.thesis})" if fig.thesis else ""
@@ -276,7 +368,7 @@ def _section(step: Step, result: StepResult, seconds: float, needed_by: list[str
     return "\n".join(lines)
 
 
-def _report(config: dict, sections: list[str]) -> str:
+def _report(config: dict, sections: list[str], counts: dict) -> str:
     head = [
         "# tendonlab reproduction of the thesis experiments",
         "",
@@ -288,5 +380,31 @@ def _report(config: dict, sections: list[str]) -> str:
         "row compares a simulated number with the thesis, agreement shows the simulation is set up as "
         "intended, not that the thesis is confirmed.",
         "",
+        _targets_line(counts),
+        "",
+        SEEDING,
+        "",
     ]
     return "\n".join(head + sections)
+
+
+#: How the report seeds its runs (printed in the report's header).
+SEEDING = (
+    "Seeding: one seed S (`--seed`, default 0) drives every step. A simulated robot is "
+    "`make_robot(SPEC, seed=S)`, the same robot `tendonlab <command> --robot SPEC --seed S` makes, "
+    "and a row marked \"seed S\" is that run: Experiment 1's seed-S row for structure 1 is "
+    "`tendonlab repeatability --robot sim:structure1 --seed S`. A row that is a mean over seeds "
+    "(the full run's Experiment 1: seeds S..S+4) says so, and its figure pools the same seeds. "
+    "Training draws from S too (the RL evaluation targets come from a fixed generator that no training "
+    "uses). A figure shows the run of its row and states the value the row shows."
+)
+
+
+def _targets_line(counts: dict) -> str:
+    total = counts["pass"] + counts["fail"]
+    if not total:
+        return "No row of this report has a target."
+    line = f"Targets: {counts['pass']} of {total} met"
+    if counts["fail"]:
+        line += f"; missed ({counts['fail']}): " + "; ".join(counts["failed"])
+    return line + ". Each row with a target shows its verdict in the target column."

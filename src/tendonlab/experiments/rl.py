@@ -23,10 +23,10 @@ import numpy as np
 from tendonlab.control.follow import follow, plot_errors, plot_path
 from tendonlab.data import Dataset
 from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResult
+from tendonlab.experiments.workspace_compare import TwinLeaveOut, twin_leaveout
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.reachability import ReachableSurface
 from tendonlab.robots import make_robot
-from tendonlab.robots.twin import DataTwin
 from tendonlab.trajectories import circle_from_model, onto_surface
 
 #: Thesis section 6.3: the DQN on the model circle (mm), and its distinct positions.
@@ -68,18 +68,24 @@ def random_targets(n: int, seed: int = 20_261_213) -> np.ndarray:
 def heldout_twin(data, *, fraction: float = 0.9, seed: int = 0, targets: int = 200, data_format=None):
     """A data twin built on ``fraction`` of a measured dataset, and targets from the rest.
 
-    The held-out rows are measured tips the twin never saw: reachable by the real robot, and
-    the honest test of control on the twin (they sit off the twin's surface by its interpolation
-    error and the measurement noise, which bounds what any controller can reach).
+    The split is the report's one leave-out split
+    (:func:`~tendonlab.experiments.workspace_compare.twin_leaveout` with ``1 - fraction`` held
+    out); ``targets`` of the held-out rows, drawn with ``seed + 1``. They are measured tips the
+    twin never saw: reachable by the real robot, and the honest test of control on the twin
+    (they sit off the twin's surface by its interpolation error and the measurement noise, which
+    bounds what any controller can reach). Returns ``(twin, held, floor)``: the twin, the target
+    rows (a Dataset) and the twin's own leave-out error ``(targets,)`` mm at them.
     """
-    ds = Dataset.load(data, format=data_format)
-    build, rest = ds.split(fraction, seed=seed)
-    twin = DataTwin(build, name=f"twin:{data} ({fraction:.0%} of rows)")
-    pick = np.random.default_rng(seed + 1).choice(len(rest), size=min(targets, len(rest)), replace=False)
-    held = rest.subset(np.sort(pick))
-    # What the twin itself says at the held-out commands: its leave-out error, a floor.
-    floor = np.linalg.norm(twin.forward(held.actions) - held.tips, axis=1)
-    return twin, held, floor
+    leaveout = twin_leaveout(Dataset.load(data, format=data_format), fraction=round(1.0 - fraction, 12), seed=seed)
+    if leaveout is None:
+        raise ValueError(f"{data}: not a grid dataset; a data twin needs one")
+    return _targets_of(leaveout, targets, seed)
+
+
+def _targets_of(leaveout: TwinLeaveOut, targets: int, seed: int):
+    rest = leaveout.held
+    pick = np.sort(np.random.default_rng(seed + 1).choice(len(rest), size=min(targets, len(rest)), replace=False))
+    return leaveout.twin, rest.subset(pick), leaveout.errors[pick]
 
 
 def distinct_positions(tips: np.ndarray, decimals: int = 3) -> int:
@@ -161,13 +167,13 @@ def _run(ctx: Context) -> StepResult:
     }
     note = f"shortened: {sac.summary['timesteps']:,} of 30,000 steps, {sac_train_s:.0f} s" + (", 128x128 quick variant" if ctx.quick else "")
     rows += [
-        Row("improved agent, circle mean error", s["mean_mm"], "target <= 0.10", "mm", note),
+        Row("improved agent, circle mean error", s["mean_mm"], "", "mm", note, target=("<=", 0.10)),
         Row("improved agent, circle max error", s["max_mm"], "", "mm", note),
         Row("  circle points' distance to the reachable surface (floor)", floor, "", "mm", "part of Algorithm 7's circle is unreachable"),
-        Row("improved agent, circle moved onto the reachable surface, mean error", onto["mean_mm"], "target <= 0.10", "mm", note),
-        Row(f"improved agent, {r['points']} random targets mean error", r["mean_mm"], "target <= 0.10", "mm", note),
-        Row(f"improved agent, {r['points']} random targets within 0.5 mm", 100 * within, "target >= 99", "%", note),
-        Row("improved agent, steps per target (mean / max)", f"{r['steps_mean']:.1f} / {r['steps_max']}", "budget 200", "", ""),
+        Row("improved agent, circle moved onto the reachable surface, mean error", onto["mean_mm"], "", "mm", note, target=("<=", 0.10)),
+        Row(f"improved agent, {r['points']} random targets mean error", r["mean_mm"], "", "mm", note, target=("<=", 0.10)),
+        Row(f"improved agent, {r['points']} random targets within 0.5 mm", 100 * within, "", "%", note, target=(">=", 99)),
+        Row("improved agent, steps per target (mean / max)", f"{r['steps_mean']:.1f} / {r['steps_max']}", "", "", "budget 200 steps"),
     ]
     figs += [
         Figure("fig6_8_sac_circle.png", "Improved agent (goal-sac) from home to each circle point", "Fig. 6.8"),
@@ -184,18 +190,24 @@ def _run(ctx: Context) -> StepResult:
             s = res.summary(steps=True)
             metrics["transfer"][name] = {k: s[k] for k in ("mean_mm", "max_mm", "min_mm", "steps_mean")}
             rows.append(Row(f"improved agent on sim:{name}, circle mean error (measured)", s["mean_mm"], "", "mm", "trained on the model only; noisy tracker"))
-        if ctx.data is not None:
-            twin, held, floor = heldout_twin(ctx.data, targets=budget["transfer_points"], data_format=ctx.data_format)
+        # The twin of --data and its one leave-out split, from Experiment 2.
+        leaveout = ctx.artifact("workspace_compare", "twin_leaveout") if ctx.data is not None else None
+        if ctx.data is not None and leaveout is None:
+            rows.append(Row("improved agent on the data twin", "not run", "", "", "the data is not a grid dataset: no data twin"))
+        elif leaveout is not None:
+            twin, held, floor = _targets_of(leaveout, budget["transfer_points"], ctx.seed)
             ctrl = AgentController(sac, name="goal-sac")
             res = follow(ctrl, twin, held.tips)
             fit = ctrl.frame_for(twin)
             s = res.summary(steps=True)
             metrics["transfer"]["twin"] = {
                 **{k: s[k] for k in ("mean_mm", "max_mm", "median_mm", "steps_mean")},
-                "leave_out_floor_mean_mm": float(floor.mean()),
+                "leave_out_floor_at_targets_mean_mm": float(floor.mean()),
+                "twin_leaveout_mean_mm": float(leaveout.errors.mean()),
                 "frame": fit.to_dict() if fit is not None else None,
             }
-            rows.append(Row("improved agent on the data twin, held-out measured tips, mean error", s["mean_mm"], "target <= 0.3", "mm", f"twin's own leave-out error {floor.mean():.3f} mm"))
+            rows.append(Row(f"improved agent on the data twin, {len(held)} held-out measured tips, mean error", s["mean_mm"], "", "mm",
+                            f"the twin's leave-out error (Experiment 2) is {leaveout.errors.mean():.3f} mm", target=("<=", 0.3)))
     text = (
         "The thesis's DQN is Algorithm 4 on the thesis MDP (state = target - tip, 12 actions of "
         "+/-0.1 and +/-0.2 mm, reward eq. 4.6-4.8, one training target), trained here for a "
@@ -209,4 +221,9 @@ def _run(ctx: Context) -> StepResult:
     return StepResult(metrics, rows, figs, text=text)
 
 
-REPRODUCE = Step(key="rl_following", title="Experiment 3: RL control on the model (sections 5.4, 6.3, Figs 6.8-6.9)", run=_run)
+REPRODUCE = Step(
+    key="rl_following",
+    title="Experiment 3: RL control on the model (sections 5.4, 6.3, Figs 6.8-6.9)",
+    run=_run,
+    needs=("workspace_compare",),  # the data twin of --data and its one leave-out split
+)

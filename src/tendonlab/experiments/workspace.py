@@ -11,7 +11,7 @@ from tendonlab.experiments.reproduce import Context, Figure, Row, Step, StepResu
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.grid import action_grid
-from tendonlab.plotting import scatter3d
+from tendonlab.plotting import short_label, views
 
 
 def sample_workspace(model: ForwardMap, step: float = 0.5, max_displacement: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -31,20 +31,26 @@ def extents(points: np.ndarray) -> dict:
     return {"min_mm": lo.round(3).tolist(), "max_mm": hi.round(3).tolist(), "span_mm": (hi - lo).round(3).tolist()}
 
 
-def plot_workspace(points: np.ndarray, path, title: str = "Workspace of the constant-curvature model") -> Path:
-    """3-D scatter of the workspace tips ``(N, 3)`` mm, coloured by z; saved as a PNG at ``path``."""
-    return scatter3d(path, [(points, "", {"c": points[:, 2], "cmap": "viridis", "s": 1})], title=title)
+def plot_workspace(points: np.ndarray, path, title: str = "Workspace of the constant-curvature model", *, frame: str = "base frame") -> Path:
+    """The workspace tips ``(N, 3)`` mm as equal-aspect top and side views in ``frame``,
+    coloured by z with its colourbar; saved as a PNG at ``path``."""
+    return views(path, [(points, "", {"c": points[:, 2], "cmap": "viridis", "s": 1.5})], title=short_label(title),
+                 colourbar="z [mm]", frame=frame)
 
 
 def sample_to_folder(model: ForwardMap, out, *, step: float = 0.5, max_displacement: float | None = None, title: str = "") -> dict:
     """:func:`sample_workspace` written to the folder ``out``: ``workspace.csv`` (``d1..dn,x,y,z``
-    mm) and ``workspace.png`` (:func:`plot_workspace`, titled ``title``). Returns the number of
+    mm, the model's frame) and ``workspace.png`` (:func:`plot_workspace`, titled ``title``; a
+    calibrated model's tips drawn in its base frame). Returns the number of
     ``points``, their :func:`extents` and ``out``."""
     actions, tips = sample_workspace(model, step, max_displacement)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_table(out / "workspace.csv", np.column_stack([actions, tips]), action_columns(actions.shape[1]) + POINT_COLUMNS)
-    plot_workspace(tips, out / "workspace.png", title=title)
+    if hasattr(model, "to_base"):  # a calibrated model answers in the tracker frame: draw in the robot's
+        plot_workspace(model.to_base(tips), out / "workspace.png", title=title, frame="base frame (calibrated registration)")
+    else:
+        plot_workspace(tips, out / "workspace.png", title=title, frame=f"{getattr(model, 'frame', 'base')} frame")
     return {"points": len(tips), **extents(tips), "out": str(out)}
 
 

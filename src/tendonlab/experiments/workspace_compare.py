@@ -36,12 +36,14 @@ from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.base import ForwardMap, KinematicModel
 from tendonlab.kinematics.calibration import DEFAULT_HOLDOUT, Calibration, calibrate
 from tendonlab.metrics import error_stats
-from tendonlab.plotting import new_figure, save, scatter3d
+from tendonlab.plotting import COLOURS, new_figure, save, styled, views
 from tendonlab.robots.twin import DataTwin
 
 THESIS = {"mean_mm": 2.93, "max_mm": 7.47, "source": "thesis section 6.2, Fig. 6.7"}
-#: Points drawn in the 3-D plots (a random subset beyond this; the statistics use every point).
+#: Points drawn in the plots (a random subset beyond this; the statistics use every point).
 _PLOT_POINTS = 6000
+#: Points of each cloud in the overlay (fewer: two clouds on one panel).
+_OVERLAY_POINTS = 2500
 
 
 @dataclass
@@ -216,54 +218,72 @@ def _subset(n: int, limit: int, seed: int = 0) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).choice(n, limit, replace=False))
 
 
+def robot_frame(result: WorkspaceComparison, points: np.ndarray) -> np.ndarray:
+    """Points ``(N, 3)`` mm of the measured frame in the robot's base frame, by the calibrated
+    registration (``T_tracker_base`` of the calibration); unchanged without a calibration."""
+    if result.calibration is None:
+        return np.asarray(points, dtype=float)
+    return result.calibration.model.to_base(points)
+
+
 def plot_overlay(result: WorkspaceComparison, path, *, title: str = "Measured vs model workspace") -> Path:
-    """The two clouds after the thesis's highest-point alignment (cf. Fig. 6.6)."""
-    k = _subset(len(result.measured), _PLOT_POINTS)
-    return scatter3d(
+    """The two clouds after the thesis's highest-point alignment (cf. Fig. 6.6), as equal-aspect
+    top and side views in the robot's base frame (the calibrated registration; a rigid motion,
+    so the nearest-point distances are those of the table): model points as open blue circles,
+    measured points as small orange dots on top (the colours do not blend)."""
+    k = _subset(len(result.measured), _OVERLAY_POINTS)
+    return views(
         path,
         [
-            (result.measured[k], "measured", {"c": "tab:red", "s": 1, "alpha": 0.4}),
-            (result.model_aligned[k], "model (aligned by highest point)", {"c": "tab:green", "s": 1, "alpha": 0.4}),
+            (robot_frame(result, result.model_aligned[k]), "model (aligned by its highest point)",
+             {"s": 9, "marker": "o", "facecolors": "none", "edgecolors": COLOURS["blue"], "linewidths": 0.5}),
+            (robot_frame(result, result.measured[k]), "measured", {"s": 2, "color": COLOURS["orange"]}),
         ],
-        title=title,
+        title=f"{title} (thesis alignment, mean distance {result.method('thesis')['mean']:.3f} mm)",
+        frame="robot base frame",
     )
 
 
+@styled
 def plot_histogram(result: WorkspaceComparison, path) -> Path:
     """Distances of the thesis method next to the per-action errors (cf. Fig. 6.7)."""
     fig = new_figure((7.0, 4.4))
     ax = fig.add_subplot()
+    held = result.method("calibrated")
     series = [
         (result.thesis_distances, "thesis method: nearest point after highest-point alignment"),
         (result.rigid_errors, "per action, rigid registration"),
-        (result.calibrated_errors, "per action, calibrated model"),
+        (result.calibrated_errors, "per action, calibrated model, every row"),
     ]
     top = max(float(np.percentile(s, 99.5)) for s, _ in series)
-    bins = np.linspace(0.0, top, 60)
+    bins = np.linspace(0.0, top, int(np.clip(np.sqrt(len(result.measured)), 15, 60)))
     for values, label in series:
-        ax.hist(values, bins=bins, histtype="step", linewidth=1.4, label=f"{label} (mean {values.mean():.2f} mm)")
-    ax.axvline(THESIS["mean_mm"], color="k", linestyle="--", linewidth=0.8, label="thesis mean 2.93 mm")
+        ax.hist(values, bins=bins, histtype="step", linewidth=1.4, label=f"{label} (mean {values.mean():.3f} mm)")
+    if THESIS["mean_mm"] <= 1.5 * top:
+        ax.axvline(THESIS["mean_mm"], color="k", linestyle="--", linewidth=0.8, label=f"thesis mean {THESIS['mean_mm']} mm")
+    else:  # far beyond our distances: named, not drawn (it would squeeze the histograms)
+        ax.plot([], [], color="k", linestyle="--", linewidth=0.8, label=f"thesis mean {THESIS['mean_mm']} mm (beyond the axis)")
     ax.set_xlabel("distance / error [mm]")
     ax.set_ylabel("points")
-    ax.set_title("Measured vs model: distances")
-    ax.legend(fontsize=7)
+    ax.set_title(f"Measured vs model: distances (calibrated, held-out rows: mean {held['mean']:.3f} mm)")
+    ax.legend()
     return save(fig, path)
 
 
 def plot_error_map(result: WorkspaceComparison, path, *, errors=None, label="calibrated per-action error") -> Path:
-    """Each measured point coloured by its error (default: the calibrated model's)."""
-    errors = result.calibrated_errors if errors is None else errors
+    """Each measured point coloured by its error (default: the calibrated model's, every row),
+    equal-aspect top and side views in the robot's base frame, with the colourbar; the largest
+    errors are drawn on top."""
+    errors = result.calibrated_errors if errors is None else np.asarray(errors, dtype=float)
     k = _subset(len(result.measured), _PLOT_POINTS)
-    fig = new_figure((6.8, 5.6))
-    ax = fig.add_subplot(projection="3d")
-    p = result.measured[k]
-    sc = ax.scatter(p[:, 0], p[:, 1], p[:, 2], c=errors[k], cmap="inferno", s=2)
-    fig.colorbar(sc, ax=ax, shrink=0.7, label=f"{label} [mm]")
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.set_zlabel("z [mm]")
-    ax.set_title("Error on the measured workspace")
-    return save(fig, path)
+    k = k[np.argsort(errors[k])]
+    return views(
+        path,
+        [(robot_frame(result, result.measured[k]), "", {"c": errors[k], "cmap": "viridis", "s": 4})],
+        title=f"Error on the measured workspace (mean {errors.mean():.3f} mm)",
+        colourbar=f"{label} [mm]",
+        frame="robot base frame",
+    )
 
 
 def write_outputs(result: WorkspaceComparison, out, *, prefix: str = "") -> dict:
@@ -302,22 +322,47 @@ def _dataset_for(ctx: Context):
     return ctx.artifact("dataset_collection", "dataset"), "simulated structure 1 (dataset collection step)"
 
 
-def _twin_leaveout(dataset, seed: int, fraction: float = 0.1) -> dict | None:
-    """Leave-out accuracy of the data twin; None when the dataset is not a grid."""
+@dataclass
+class TwinLeaveOut:
+    """The data twin's leave-out test: ``twin`` built without the rows of ``held`` (a
+    :class:`~tendonlab.data.Dataset`), and ``errors`` ``(len(held),)`` mm, the distance of the
+    twin's tip to the measured one at each held-out action."""
+
+    twin: DataTwin
+    held: Dataset
+    errors: np.ndarray
+    fraction: float
+
+    def stats(self) -> dict:
+        """``mean``/``median``/``max``/``rms``/``p95`` (mm) and ``n`` of :attr:`errors`."""
+        return _stats_row("twin_leaveout", f"data twin built without {self.fraction:.0%} of the rows, at those rows", self.errors)
+
+
+def twin_leaveout(dataset: Dataset, *, fraction: float = 0.1, seed: int = 0) -> TwinLeaveOut | None:
+    """The one leave-out split of the report's data twin: ``dataset.split(fraction, seed)``
+    holds out the first part, the twin is built on the rest; None when the rest is not a grid
+    (a twin needs one).
+
+    Example::
+
+        lo = twin_leaveout(Dataset.load("measured.csv"), seed=0)
+        lo.errors.mean()  # mm
+    """
     held, kept = dataset.split(fraction, seed)
     try:
         twin = DataTwin(kept)
     except DatasetError:
         return None
     err = np.linalg.norm(twin.forward(held.actions) - held.tips, axis=1)
-    return {**_stats_row("twin_leaveout", f"data twin built without {fraction:.0%} of the rows, at those rows", err)}
+    return TwinLeaveOut(twin, held, err, fraction)
 
 
 def _run(ctx: Context) -> StepResult:
     dataset, origin = _dataset_for(ctx)
     result = compare_workspaces(dataset, seed=ctx.seed)
     files = write_outputs(result, ctx.out, prefix="exp2_")
-    twin = _twin_leaveout(dataset, ctx.seed)
+    leaveout = twin_leaveout(dataset, seed=ctx.seed)
+    twin = leaveout.stats() if leaveout is not None else None
     th, rg, cal = result.method("thesis"), result.method("rigid"), result.method("calibrated")
     metrics = {"data": origin, **{m["key"]: {k: m[k] for k in ("mean", "median", "max", "n")} for m in result.summary["methods"]}}
     metrics["calibration"] = result.summary["calibration"]["parameters"]
@@ -330,10 +375,13 @@ def _run(ctx: Context) -> StepResult:
         Row("per-action error after rigid registration, max", rg["max"], "not measured", "mm", ""),
         Row("per-action error after calibration, mean (held-out rows)", cal["mean"], "not measured", "mm", f"{cal['n']} rows"),
         Row("per-action error after calibration, max (held-out rows)", cal["max"], "not measured", "mm", ""),
+        Row("per-action error after calibration, mean (every row)", result.method("calibrated_all")["mean"], "not measured", "mm",
+            "in-sample for the fitted rows; the error map's mean"),
     ]
     if twin is not None:
         metrics["twin_leaveout"] = {k: twin[k] for k in ("mean", "median", "max", "n")}
-        rows.append(Row("data twin leave-out error, mean (10 % rows)", twin["mean"], "target < 0.25", "mm", "the data twin's accuracy target"))
+        rows.append(Row("data twin leave-out error, mean (10 % of the rows held out)", twin["mean"], "", "mm",
+                        f"{twin['n']} rows, split seed {ctx.seed}", target=("<", 0.25)))
     p = result.summary["calibration"]["parameters"]
     text = (
         f"Data: {origin}, {len(dataset)} rows. Calibrated: length {p['length_mm']:.2f} mm, cable radius "
@@ -349,9 +397,9 @@ def _run(ctx: Context) -> StepResult:
     figs = [
         Figure(files["overlay"], "Measured and model workspaces after highest-point alignment", "Fig. 6.6"),
         Figure(files["histogram"], "Nearest-point distances (thesis method) and per-action errors", "Fig. 6.7"),
-        Figure(files["error_map"], "Calibrated model's per-action error on the measured workspace", "Fig. 6.5"),
+        Figure(files["error_map"], "Calibrated model's per-action error on the measured workspace (every row)", "Fig. 6.5"),
     ]
-    return StepResult(metrics, rows, figs, text=text, artifacts={"comparison": result})
+    return StepResult(metrics, rows, figs, text=text, artifacts={"comparison": result, "twin_leaveout": leaveout})
 
 
 REPRODUCE = Step(

@@ -31,7 +31,6 @@ def make_storage(url: str | None):
     """An Optuna storage for ``url`` (None: in memory)."""
     if url is None:
         return None
-    import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
