@@ -155,6 +155,35 @@ def views(
     return save(fig, path)
 
 
+def plane_axes(points: np.ndarray, *, snap_deg: float = 10.0) -> tuple[np.ndarray, np.ndarray, tuple[str, str, str]]:
+    """The plane of ``points`` ``(N, 3)`` (e.g. a circular trajectory) for a planar view:
+    ``(origin (3,), axes (3, 3), names)`` with ``axes`` rows ``u``, ``v`` (in the plane) and ``w``
+    (its normal), orthonormal and right-handed. A plane within ``snap_deg`` of a coordinate plane
+    is that plane (``u``, ``v`` along the frame's axes, named ``"x"``, ``"y"``...); any other is
+    the points' principal plane (named ``"u"``, ``"v"``, ``"w"``).
+
+    Example::
+
+        origin, axes, names = plane_axes(circle)   # a circle at constant z: names ('x', 'y', 'z')
+        uv = (circle - origin) @ axes[:2].T          # (N, 2) in-plane coordinates, mm
+    """
+    p = np.atleast_2d(np.asarray(points, dtype=float))
+    origin = p.mean(axis=0)
+    if len(p) < 3:
+        return origin, np.eye(3), ("x", "y", "z")
+    _, _, vt = np.linalg.svd(p - origin, full_matrices=True)
+    normal = vt[2]
+    k = int(np.argmax(np.abs(normal)))
+    if abs(normal[k]) >= np.cos(np.radians(snap_deg)):
+        i, j = [a for a in range(3) if a != k]
+        axes = np.eye(3)[[i, j, k]]
+        if np.linalg.det(axes) < 0:  # keep it right-handed: u, v, w = (y, x, -z) is not
+            axes[2] = -axes[2]
+        return origin, axes, ("xyz"[i], "xyz"[j], "xyz"[k])
+    u, v = vt[0], vt[1]
+    return origin, np.array([u, v, np.cross(u, v)]), ("u", "v", "w")
+
+
 def running_mean(x: np.ndarray, y: np.ndarray, *, bins: int = 40, geometric: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Windowed mean of ``y`` ``(N,)`` over ``x`` ``(N,)`` (e.g. episode returns over training
     steps): ``bins`` windows of equal width in ``x``, each the (``geometric``) mean of the ``y``

@@ -27,7 +27,7 @@ from tendonlab.data.tables import write_table
 from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.reachability import ReachableSurface, check_targets
 from tendonlab.metrics import error_stats
-from tendonlab.plotting import new_figure, save
+from tendonlab.plotting import COLOURS, new_figure, plane_axes, save, short_label, styled
 from tendonlab.progress import progress_iter
 from tendonlab.robots.base import Robot
 from tendonlab.trajectories import Trajectory
@@ -268,36 +268,59 @@ def _follow_model(controller: Controller, model: ForwardMap, targets: np.ndarray
 
 
 # ------------------------------------------------------------------------------------- plots
-def plot_path(result: FollowResult, path, title: str | None = None) -> Path:
-    """3-D path of the measured tips against the target trajectory (Figs 6.10, 6.12, 6.14)."""
-    fig = new_figure((6.4, 5.6))
-    ax = fig.add_subplot(projection="3d")
-    t, m = result.targets, result.tips
-    ax.plot(*np.vstack([t, t[:1]]).T, "-", color="tab:blue", lw=1.2, label="target")
-    ax.plot(*m.T, "o", color="tab:red", ms=2.5, label="measured tip")
+@styled
+def plot_path(result: FollowResult, path, title: str | None = None, *, frame: str = "") -> Path:
+    """The measured tips against the target trajectory (Figs 6.10, 6.12, 6.14) as a planar view:
+    the trajectory's plane (:func:`~tendonlab.plotting.plane_axes`; a coordinate plane of the
+    robot's frame when the trajectory lies in one) with equal aspect, and each point's offset
+    from that plane. ``frame`` names the frame of the points. Saves a PNG at ``path``."""
+    origin, axes, names = plane_axes(result.targets)
+    uvw = {key: (points - origin) @ axes.T for key, points in (("t", result.targets), ("m", result.tips))}
+    fig = new_figure((10.0, 4.6))
+    grid = fig.add_gridspec(1, 2, width_ratios=(1.0, 1.1))
+    ax, off = fig.add_subplot(grid[0]), fig.add_subplot(grid[1])
+    t, m = uvw["t"], uvw["m"]
+    ax.plot(*np.vstack([t, t[:1]])[:, :2].T, "-", color=COLOURS["blue"], lw=1.2, label="target")
+    r = None
     if result.projections is not None and result.floor.max() > 1e-6:
-        ax.plot(*result.projections.T, ".", color="tab:green", ms=1.5, label="reachable target")
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.set_zlabel("z [mm]")
-    ax.set_title(title or f"{result.controller} on {result.robot}")
-    ax.legend(loc="upper left")
+        r = (result.projections - origin) @ axes.T
+        ax.plot(*r[:, :2].T, ".", color=COLOURS["green"], ms=3, label="reachable target")
+    ax.plot(*m[:, :2].T, "o", color=COLOURS["orange"], ms=3, label="measured tip")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel(f"{names[0]} [mm]")
+    ax.set_ylabel(f"{names[1]} [mm]")
+    ax.set_title(f"in the trajectory's plane{', ' + frame if frame else ''}")
+    k = np.arange(1, len(t) + 1)
+    off.plot(k, t[:, 2], "-", color=COLOURS["blue"], lw=1.2, label="target")
+    if r is not None:
+        off.plot(k, r[:, 2], ".", color=COLOURS["green"], ms=3, label="reachable target")
+    off.plot(k, m[:, 2], "o", color=COLOURS["orange"], ms=3, label="measured tip")
+    off.set_xlabel("trajectory point")
+    off.set_ylabel(f"offset from the plane, along {names[2]} [mm]")
+    off.set_title("out of the plane")
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=3)
+    fig.suptitle(short_label(title or f"{result.controller} on {result.robot}"))
     return save(fig, path)
 
 
+@styled
 def plot_errors(result: FollowResult, path, title: str | None = None) -> Path:
-    """Error per trajectory point, with mean/max/min (Figs 6.11, 6.13, 6.15), and the floor."""
-    fig = new_figure((6.4, 3.8))
+    """Error per trajectory point, with mean/max/min (Figs 6.11, 6.13, 6.15, three decimals as
+    the report prints them), and the reachability floor; a PNG at ``path``."""
+    fig = new_figure((6.8, 4.4))
     ax = fig.add_subplot()
     e = result.errors
     k = np.arange(1, len(e) + 1)
-    ax.plot(k, e, "-o", ms=2.5, lw=1, label=f"error to target (mean {e.mean():.2f}, max {e.max():.2f}, min {e.min():.2f} mm)")
+    ax.plot(k, e, "-o", ms=2.5, lw=1, color=COLOURS["blue"],
+            label=f"error to target (mean {e.mean():.3f}, max {e.max():.3f}, min {e.min():.3f} mm)")
     if result.projections is not None:
-        ax.plot(k, result.errors_to_reachable, "-", lw=1, label=f"error to reachable target (mean {result.errors_to_reachable.mean():.2f} mm)")
-        ax.plot(k, result.floor, ":", lw=1, color="gray", label=f"reachability floor (mean {result.floor.mean():.2f} mm)")
-    ax.axhline(e.mean(), color="tab:blue", lw=0.6, ls="--")
+        ax.plot(k, result.errors_to_reachable, "-", lw=1, color=COLOURS["orange"],
+                label=f"error to reachable target (mean {result.errors_to_reachable.mean():.3f} mm)")
+        ax.plot(k, result.floor, ":", lw=1.2, color="0.35", label=f"reachability floor (mean {result.floor.mean():.3f} mm)")
+    ax.axhline(e.mean(), color=COLOURS["blue"], lw=0.6, ls="--")
+    ax.set_ylim(bottom=0.0)
     ax.set_xlabel("trajectory point")
     ax.set_ylabel("error [mm]")
-    ax.set_title(title or f"Following error, {result.controller} on {result.robot}")
-    ax.legend(fontsize=7)
+    ax.set_title(short_label(title or f"Following error, {result.controller} on {result.robot}"))
+    fig.legend(loc="outside lower center")
     return save(fig, path)

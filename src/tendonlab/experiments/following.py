@@ -46,8 +46,8 @@ def _small_dataset(spec: str, seed: int, step: float):
     return Dataset(actions, tips, {"robot": spec, "frame": "base"})
 
 
-def _figures(ctx, result, stem: str, title: str, thesis_figs: tuple[str, str] | None):
-    plot_path(result, ctx.path(f"{stem}_path.png"), title=f"{title}: path")
+def _figures(ctx, result, stem: str, title: str, thesis_figs: tuple[str, str] | None, frame: str = "base frame"):
+    plot_path(result, ctx.path(f"{stem}_path.png"), title=f"{title}: path", frame=frame)
     plot_errors(result, ctx.path(f"{stem}_errors.png"), title=f"{title}: error per point")
     return [
         Figure(f"{stem}_path.png", f"{title}: measured tips against the target circle", thesis_figs[0] if thesis_figs else ""),
@@ -134,7 +134,8 @@ def run_step(ctx: Context) -> StepResult:
             Row("data twin: circle on the reachable surface, open loop", res_on.errors.mean(), "", "mm", "", target=("<=", 0.20)),
             Row("data twin: circle on the reachable surface, --feedback 3", fb_on.errors.mean(), "", "mm", "", target=("<=", 0.10)),
         ]
-        figures += _figures(ctx, res, "sl_twin", "SL model on the data twin (structure 1)", THESIS["structure1"]["figs"])
+        figures += _figures(ctx, res, "sl_twin", "SL model on the data twin (structure 1)", THESIS["structure1"]["figs"],
+                            frame=f"{data.frame} frame")
     text = (
         "The inverse model is trained on the simulated structure-1 dataset and follows the section-5.5 "
         "circle made from that dataset on all three simulated structures (structures 2 and 3 with the "

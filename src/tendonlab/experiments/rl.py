@@ -114,7 +114,7 @@ def _run(ctx: Context) -> StepResult:
     plot_learning_curve(dqn_episodes, out / "thesis_dqn_learning.png", title="thesis-dqn (shortened)")
     dqn_ctrl = AgentController(dqn, name="thesis-dqn")
     res = follow(dqn_ctrl, dqn_ctrl.model, circle)  # batched on the noise-free model (Algorithm 8)
-    plot_path(res, ctx.path("fig6_8_dqn_circle.png"), title="Thesis DQN on the model circle")
+    plot_path(res, ctx.path("fig6_8_dqn_circle.png"), title="Thesis DQN on the model circle", frame="base frame")
     plot_errors(res, ctx.path("fig6_9_dqn_errors.png"), title="Thesis DQN: error per circle point")
     s = res.summary(steps=True)
     metrics["thesis_dqn"] = {
@@ -147,7 +147,7 @@ def _run(ctx: Context) -> StepResult:
     plot_learning_curve(sac_episodes, out / "goal_sac_learning.png", title="goal-sac (shortened)")
     sac_ctrl = AgentController(sac, name="goal-sac")
     res = follow(sac_ctrl, sac_ctrl.model, circle)
-    plot_path(res, ctx.path("fig6_8_sac_circle.png"), title="Improved agent (goal-sac) on the model circle")
+    plot_path(res, ctx.path("fig6_8_sac_circle.png"), title="Improved agent (goal-sac) on the model circle", frame="base frame")
     plot_errors(res, ctx.path("fig6_9_sac_errors.png"), title="Improved agent: error per circle point")
     s = res.summary(steps=True)
     rnd = follow(sac_ctrl, sac_ctrl.model, random_targets(budget["random_targets"]))

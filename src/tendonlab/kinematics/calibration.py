@@ -40,7 +40,7 @@ from tendonlab.geometry import RigidTransform
 from tendonlab.kinematics.calibrated import CalibratedModel, CalibrationError, swing_twist
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
 from tendonlab.metrics import residual_stats
-from tendonlab.plotting import new_figure, save
+from tendonlab.plotting import new_figure, save, styled
 
 #: Parameters of the model that :func:`calibrate` may fit (besides mapping and rigid transform).
 #: ``slack`` is one dead band per cable (mm of pull that does not yet act), n parameters.
@@ -262,6 +262,7 @@ def calibrate(
     return Calibration(model, report)
 
 
+@styled
 def plot_residuals(cal: Calibration, dataset, path) -> Path:
     """Histogram of the per-row error ``(N,)`` mm of ``dataset`` (a :class:`~tendonlab.data.Dataset`)
     before (nominal model, rigid registration only) and after calibration ``cal``; a PNG at ``path``."""
@@ -274,10 +275,10 @@ def plot_residuals(cal: Calibration, dataset, path) -> Path:
     fig = new_figure((6.4, 4.2))
     ax = fig.add_subplot()
     bins = np.linspace(0, float(np.percentile(before, 99.5)), 60)
-    ax.hist(before, bins=bins, histtype="step", label=f"nominal, rigid registration (mean {before.mean():.2f} mm)")
-    ax.hist(after, bins=bins, histtype="step", label=f"calibrated (mean {after.mean():.2f} mm)")
+    ax.hist(before, bins=bins, histtype="step", linewidth=1.4, label=f"nominal, rigid registration (mean {before.mean():.3f} mm)")
+    ax.hist(after, bins=bins, histtype="step", linewidth=1.4, label=f"calibrated (mean {after.mean():.3f} mm)")
     ax.set_xlabel("per-action error [mm]")
     ax.set_ylabel("rows")
     ax.set_title("Calibration residuals")
-    ax.legend(fontsize=8)
+    ax.legend()
     return save(fig, path)

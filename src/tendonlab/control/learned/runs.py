@@ -8,6 +8,7 @@ instead); the pieces are public for scripts that want one of them.
 from __future__ import annotations
 
 import json
+import textwrap
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -22,7 +23,7 @@ from tendonlab.control.learned.residual import ResidualConfig, train_residual
 from tendonlab.control.learned.training import TrainResult, check_rows, train_supervised
 from tendonlab.control.learned.tuning import best_config, tune
 from tendonlab.data import Dataset
-from tendonlab.plotting import new_figure, save
+from tendonlab.plotting import new_figure, save, styled
 
 #: Smallest readout ridge when fine-tuning a least-squares readout on a new dataset.
 FINE_TUNE_RIDGE = 1e-3
@@ -93,32 +94,43 @@ def write_run(run_dir, result: TrainResult, *, record: dict, model_path) -> dict
     return metrics
 
 
+@styled
 def plot_history(history: dict, path) -> Path:
-    """Loss curves of both networks (log scale), train and validation."""
-    fig = new_figure((7.2, 3.6))
-    for k, (net, unit) in enumerate((("inverse", "mm^2 (command)"), ("forward", "normalised tip"))):
-        ax = fig.add_subplot(1, 2, k + 1)
+    """Learning curves (MSE per epoch, log scale, train and validation) of each network trained
+    by epochs; a network solved in closed form (a least-squares readout, no epochs) has no curve,
+    and its two losses are stated under the figure instead. A PNG at ``path``."""
+    nets = (("inverse", "mm\u00b2 (command)"), ("forward", "normalised tip"))
+    curves = [(net, unit) for net, unit in nets if history.get(f"{net}_train")]
+    notes = []
+    for net, unit in nets:
+        readout = {split: history.get(f"{net}_readout_{split}") for split in ("train", "val")}
+        readout = {k: v for k, v in readout.items() if v is not None}
+        if readout and (net, unit) not in curves:
+            losses = ", ".join(f"{k} {v:.3g}" for k, v in readout.items())
+            notes.append(f"{net} network: least-squares readout, no epochs (MSE [{unit}]: {losses})")
+    fig = new_figure((max(6.4, 4.6 * len(curves)), 4.0))
+    for k, (net, unit) in enumerate(curves):
+        ax = fig.add_subplot(1, len(curves), k + 1)
         for split, style in (("train", "-"), ("val", "--")):
             curve = history.get(f"{net}_{split}") or []
             if curve:
                 ax.plot(range(1, len(curve) + 1), curve, style, label=split)
-        readout = {split: history.get(f"{net}_readout_{split}") for split in ("train", "val")}
-        readout = {k: v for k, v in readout.items() if v is not None}
-        if readout and not history.get(f"{net}_train"):
-            # No epochs: the output layer was solved in closed form; show its two losses as bars.
-            ax.bar(list(readout), list(readout.values()), color=["tab:blue", "tab:orange"][: len(readout)])
-            ax.set_xlabel("least-squares readout (no epochs)")
-        else:
-            for split, marker in (("train", "o"), ("val", "s")):
-                if split in readout:
-                    n = len(history.get(f"{net}_train") or [])
-                    ax.plot([max(n, 1)], [readout[split]], marker, label=f"{split} after least-squares readout")
-            ax.set_yscale("log")
-            ax.set_xlabel("epoch")
+        for split, marker in (("train", "o"), ("val", "s")):
+            value = history.get(f"{net}_readout_{split}")
+            if value is not None:
+                ax.plot([len(history[f"{net}_train"])], [value], marker, label=f"{split} after least-squares readout")
+        ax.set_yscale("log")
+        ax.set_xlabel("epoch")
         ax.set_ylabel(f"MSE [{unit}]")
         ax.set_title(f"{net} network")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
+        ax.legend()
+    if not curves:
+        ax = fig.add_subplot()
+        ax.set_axis_off()
+        ax.text(0.5, 0.5, "no network was trained by epochs", ha="center", va="center", transform=ax.transAxes)
+    if notes:
+        fig.supxlabel("\n".join(textwrap.fill(n, 90) for n in notes), fontsize=8)
+    fig.suptitle("Training of the supervised model")
     return save(fig, path)
 
 

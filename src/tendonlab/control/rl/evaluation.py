@@ -12,7 +12,7 @@ import numpy as np
 
 from tendonlab.control.follow import FollowResult, follow
 from tendonlab.metrics import error_stats
-from tendonlab.plotting import new_figure, save
+from tendonlab.plotting import COLOURS, new_figure, running_mean, save, short_label, styled
 
 
 @dataclass
@@ -83,34 +83,40 @@ def evaluate(controller, robot, targets, *, progress: bool = False, desc: str = 
     return ReachResults.from_follow(follow(controller, robot, targets, progress=desc if progress else False, home=False))
 
 
-def plot_learning_curve(episodes, path, *, title: str = "Training") -> None:
-    """Episode return and final distance (log scale) over training steps."""
+@styled
+def plot_learning_curve(episodes, path, *, title: str = "Training", windows: int = 40) -> None:
+    """Episode return and final distance (log scale) over training steps: every episode as a
+    dot and the running mean over ``windows`` equal windows of steps
+    (:func:`~tendonlab.plotting.running_mean`; geometric for the distance), so episodes that end
+    at the same step (parallel environments) share one window. A PNG at ``path``."""
     fig = new_figure((7.0, 5.2))
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     if episodes:
-        t = np.array([e.timestep for e in episodes])
+        t = np.array([e.timestep for e in episodes], dtype=float)
         ret = np.array([e.ret for e in episodes])
         fin = np.maximum(np.array([e.final_mm for e in episodes]), 1e-4)
-        ax1.plot(t, ret, ".", ms=2, alpha=0.4, label="episode")
-        ax2.plot(t, fin, ".", ms=2, alpha=0.4, label="episode")
-        k = max(1, len(episodes) // 50)
-        if len(episodes) > k:
-            kernel = np.ones(k) / k
-            ax1.plot(t[k - 1 :], np.convolve(ret, kernel, "valid"), "-", lw=1.5, label=f"mean of {k}")
-            ax2.plot(t[k - 1 :], np.exp(np.convolve(np.log(fin), kernel, "valid")), "-", lw=1.5, label=f"geo. mean of {k}")
+        ax1.plot(t, ret, ".", ms=2, alpha=0.4, color=COLOURS["sky"], label="episode")
+        ax2.plot(t, fin, ".", ms=2, alpha=0.4, color=COLOURS["sky"], label="episode")
+        bins = min(windows, max(1, len(episodes) // 5))
+        if bins > 1 and t.max() > t.min():
+            width = f"{(t.max() - t.min()) / bins:,.0f}"
+            ax1.plot(*running_mean(t, ret, bins=bins), "-", lw=1.6, color=COLOURS["blue"], label=f"mean per {width} steps")
+            ax2.plot(*running_mean(t, fin, bins=bins, geometric=True), "-", lw=1.6, color=COLOURS["blue"],
+                     label=f"geometric mean per {width} steps")
     ax2.axhline(0.5, color="k", ls=":", lw=1, label="0.5 mm")
-    ax2.axhline(0.1, color="g", ls=":", lw=1, label="0.1 mm")
+    ax2.axhline(0.1, color=COLOURS["green"], ls=":", lw=1, label="0.1 mm")
     ax2.set_yscale("log")
     ax1.set_ylabel("episode return")
     ax2.set_ylabel("final distance [mm]")
     ax2.set_xlabel("environment steps")
-    ax1.set_title(title)
+    ax1.set_title(short_label(title))
     if episodes:
-        ax1.legend(loc="lower right", fontsize=8)
-    ax2.legend(loc="upper right", fontsize=8)
+        ax1.legend(loc="lower right")
+    ax2.legend(loc="upper right")
     save(fig, path)
 
 
+@styled
 def plot_error_histogram(errors: dict, path, *, title: str) -> None:
     """Histogram of final errors (mm, log bins) for one or more labelled error arrays."""
     fig = new_figure((6.4, 4.2))
@@ -124,6 +130,6 @@ def plot_error_histogram(errors: dict, path, *, title: str) -> None:
     ax.axvline(0.1, color="g", ls=":", lw=1)
     ax.set_xlabel("final error [mm]")
     ax.set_ylabel("targets")
-    ax.set_title(title)
-    ax.legend(fontsize=8)
+    ax.set_title(short_label(title))
+    ax.legend()
     save(fig, path)
