@@ -237,7 +237,7 @@ def test_reproduce_experiment4_runs_after_the_dataset_collection_it_needs():
     from tendonlab.experiments.reproduce import load_steps, plan
 
     planned = [(s.key, asked) for s, asked in plan(load_steps(), ["sl_following"])]
-    assert planned == [("dataset_collection", False), ("sl_following", True)]
+    assert planned == [("dataset_collection", False), ("workspace_compare", False), ("sl_following", True)]
 
 
 def test_armlab_twin_heldout_accuracy(armlab_csv):

@@ -46,7 +46,7 @@ def test_experiment3_step_reports_thesis_rows_and_figures(tmp_path, monkeypatch)
 
     monkeypatch.setitem(rl.BUDGETS, "quick", {"dqn_steps": 300, "sac_steps": 600, "random_targets": 10, "transfer_points": 0})
     result = rl.REPRODUCE.run(Context(out=tmp_path, quick=True, progress=False))
-    assert rl.REPRODUCE.key == "rl_following" and rl.REPRODUCE.needs == ()
+    assert rl.REPRODUCE.key == "rl_following" and rl.REPRODUCE.needs == ("workspace_compare",)
     names = [r.name for r in result.rows]
     assert "thesis DQN, circle mean error" in names and any("random targets within 0.5 mm" in n for n in names)
     assert next(r for r in result.rows if r.name == "thesis DQN, circle mean error").thesis == 54.58

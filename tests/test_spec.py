@@ -184,7 +184,8 @@ def test_the_listed_steps_load_and_keep_their_declared_order():
     assert [s.key for s in steps] == step_keys()
     plan(steps)  # every need is a step listed before it
     needs = {s.key: s.needs for s in steps}
-    assert needs["sl_following"] == needs["workspace_compare"] == ("dataset_collection",)
+    assert needs["workspace_compare"] == ("dataset_collection",)
+    assert needs["sl_following"] == ("dataset_collection", "workspace_compare") and needs["rl_following"] == ("workspace_compare",)
 
 
 def test_reproduce_only_runs_and_reports_the_prerequisites(tmp_path, caplog):

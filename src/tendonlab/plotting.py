@@ -148,7 +148,7 @@ def views(
         fig.colorbar(mappable, ax=list(axes), shrink=0.85, label=colourbar)
     labelled = [label for _, label, _ in clouds if label]
     if labelled:
-        legend = fig.legend(loc="outside lower center", ncols=len(labelled))
+        legend = fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=len(labelled))
         for handle in legend.legend_handles:
             handle.set_sizes([25.0])
     fig.suptitle(title)

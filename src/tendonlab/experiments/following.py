@@ -46,6 +46,14 @@ def _small_dataset(spec: str, seed: int, step: float):
     return Dataset(actions, tips, {"robot": spec, "frame": "base"})
 
 
+def _in_base_frame(result, calibration):
+    """A following result's points (tracker frame) in the robot's base frame, by ``calibration``."""
+    to_base = calibration.model.to_base
+    moved = {k: to_base(getattr(result, k)) for k in ("targets", "tips", "home_tips", "projections", "true_tips")
+             if getattr(result, k) is not None}
+    return replace(result, **moved)
+
+
 def _figures(ctx, result, stem: str, title: str, thesis_figs: tuple[str, str] | None, frame: str = "base frame"):
     plot_path(result, ctx.path(f"{stem}_path.png"), title=f"{title}: path", frame=frame)
     plot_errors(result, ctx.path(f"{stem}_errors.png"), title=f"{title}: error per point")
@@ -134,8 +142,10 @@ def run_step(ctx: Context) -> StepResult:
             Row("data twin: circle on the reachable surface, open loop", res_on.errors.mean(), "", "mm", "", target=("<=", 0.20)),
             Row("data twin: circle on the reachable surface, --feedback 3", fb_on.errors.mean(), "", "mm", "", target=("<=", 0.10)),
         ]
-        figures += _figures(ctx, res, "sl_twin", "SL model on the data twin (structure 1)", THESIS["structure1"]["figs"],
-                            frame=f"{data.frame} frame")
+        # Drawn in the robot's base frame: the calibrated registration of Experiment 2.
+        calibration = ctx.artifact("workspace_compare", "comparison").calibration
+        figures += _figures(ctx, _in_base_frame(res, calibration), "sl_twin", "SL model on the data twin (structure 1)",
+                            THESIS["structure1"]["figs"], frame="robot base frame")
     text = (
         "The inverse model is trained on the simulated structure-1 dataset and follows the section-5.5 "
         "circle made from that dataset on all three simulated structures (structures 2 and 3 with the "
@@ -150,5 +160,5 @@ REPRODUCE = Step(
     key="sl_following",
     title="Experiment 4: trajectory following with the supervised model (sections 5.5, 6.4)",
     run=run_step,
-    needs=("dataset_collection",),
+    needs=("dataset_collection", "workspace_compare"),  # the dataset; the calibration that draws --data in the robot frame
 )
