@@ -55,6 +55,7 @@ nav:
       - API reference: reference/index.md
   - Results:
       - Overview: results.md
+      - Figures: figures.md
       - Supervised: results-supervised.md
       - Reinforcement learning: results-rl.md
       - Real data: results-realdata.md

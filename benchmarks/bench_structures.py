@@ -21,7 +21,9 @@ from tendonlab.robots import STRUCTURES, make_robot
 
 
 def homing(spec: str, seed: int, moves: int = 100) -> np.ndarray:
-    return homing_test(make_robot(spec, seed=seed), moves, seed=1000 + seed).errors
+    """Homing errors of seed ``seed``: the run of ``tendonlab repeatability --robot SPEC --seed SEED``
+    (robot and moves seeded by ``seed``, as in the report)."""
+    return homing_test(make_robot(spec, seed=seed), moves, seed=seed).errors
 
 
 def circle_miss(spec: str, seed: int) -> float:

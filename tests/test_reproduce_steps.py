@@ -191,7 +191,7 @@ _INTERNAL = re.compile(r"\bissues? ?#?\d+|\bthe lead\b|\blead engineer|\bhelper 
 
 def test_no_project_internal_wording_in_user_facing_text():
     root = Path(__file__).resolve().parents[1]
-    files = [root / "README.md", *root.glob("docs/**/*.md"), *root.glob("src/tendonlab/**/*.py"), *root.glob("benchmarks/*.py")]
+    files = [root / "README.md", *root.glob("docs/**/*.md"), *root.glob("src/tendonlab/**/*.py"), *root.glob("benchmarks/*.py"), *root.glob("scripts/*.py")]
     hits = [f"{p.relative_to(root)}:{i}: {line.strip()}" for p in files for i, line in enumerate(p.read_text().splitlines(), 1)
             if _INTERNAL.search(line)]
     assert not hits, "project-internal wording in user-facing text:\n" + "\n".join(hits)
