@@ -170,6 +170,19 @@ def test_every_target_of_a_run_is_counted_in_metrics(run):
     assert "Seeding:" in report
 
 
+def test_a_resumed_report_counts_the_targets_of_the_kept_steps(run, tmp_path):
+    import shutil
+
+    out = tmp_path / "R"
+    shutil.copytree(run[0], out)
+    before = target_counts(json.loads((out / "metrics.json").read_text()))
+    reproduce(out, quick=True, only=["model_workspace"], progress=False, resume=True)
+    after = json.loads((out / "metrics.json").read_text())
+    assert "model_workspace" in after and target_counts(after) == before  # the workspace rows have no target
+    total = before["pass"] + before["fail"]
+    assert f"Targets: {before['pass']} of {total} met" in (out / "report.md").read_text()
+
+
 # ------------------------------------------------------------------ one value per quantity
 def test_the_twin_leave_out_is_one_split(run):
     """The RL step's twin and its targets come from Experiment 2's one leave-out split."""
