@@ -55,6 +55,7 @@ nav:
       - API reference: reference/index.md
   - Results:
       - Overview: results.md
+      - Figures: figures.md
       - Supervised: results-supervised.md
       - Multi-segment: multi-segment.md
       - Reinforcement learning: results-rl.md

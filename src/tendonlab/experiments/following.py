@@ -46,8 +46,16 @@ def _small_dataset(spec: str, seed: int, step: float):
     return Dataset(actions, tips, {"robot": spec, "frame": "base"})
 
 
-def _figures(ctx, result, stem: str, title: str, thesis_figs: tuple[str, str] | None):
-    plot_path(result, ctx.path(f"{stem}_path.png"), title=f"{title}: path")
+def _in_base_frame(result, calibration):
+    """A following result's points (tracker frame) in the robot's base frame, by ``calibration``."""
+    to_base = calibration.model.to_base
+    moved = {k: to_base(getattr(result, k)) for k in ("targets", "tips", "home_tips", "projections", "true_tips")
+             if getattr(result, k) is not None}
+    return replace(result, **moved)
+
+
+def _figures(ctx, result, stem: str, title: str, thesis_figs: tuple[str, str] | None, frame: str = "base frame"):
+    plot_path(result, ctx.path(f"{stem}_path.png"), title=f"{title}: path", frame=frame)
     plot_errors(result, ctx.path(f"{stem}_errors.png"), title=f"{title}: error per point")
     return [
         Figure(f"{stem}_path.png", f"{title}: measured tips against the target circle", thesis_figs[0] if thesis_figs else ""),
@@ -126,13 +134,18 @@ def run_step(ctx: Context) -> StepResult:
             "surface_circle_feedback3": fb_on.summary(),
         }
         rows += [
-            Row("data twin: held-out measured targets, mean tip error", held.mean(), "", "mm", "target <= 0.25"),
-            Row("data twin: thesis-style circle, mean error", res.errors.mean(), THESIS["structure1"]["mean"], "mm", f"floor {res.floor.mean():.2f} mm"),
-            Row("data twin: thesis-style circle, mean above its floor", res.errors.mean() - res.floor.mean(), "", "mm", "target <= 0.3"),
-            Row("data twin: circle on the reachable surface, open loop", res_on.errors.mean(), "", "mm", "target <= 0.20"),
-            Row("data twin: circle on the reachable surface, --feedback 3", fb_on.errors.mean(), "", "mm", "target <= 0.10"),
+            Row(f"supervised model at {len(test)} held-out measured tips, mean tip error (through the data twin)", held.mean(), "", "mm",
+                "model trained on 90 % of the rows", target=("<=", 0.25)),
+            Row("data twin: thesis-style circle, mean error", res.errors.mean(), THESIS["structure1"]["mean"], "mm",
+                f"floor {res.floor.mean():.3f} mm"),
+            Row("data twin: thesis-style circle, mean above its floor", res.errors.mean() - res.floor.mean(), "", "mm", "", target=("<=", 0.3)),
+            Row("data twin: circle on the reachable surface, open loop", res_on.errors.mean(), "", "mm", "", target=("<=", 0.20)),
+            Row("data twin: circle on the reachable surface, --feedback 3", fb_on.errors.mean(), "", "mm", "", target=("<=", 0.10)),
         ]
-        figures += _figures(ctx, res, "sl_twin", "SL model on the data twin (structure 1)", THESIS["structure1"]["figs"])
+        # Drawn in the robot's base frame: the calibrated registration of Experiment 2.
+        calibration = ctx.artifact("workspace_compare", "comparison").calibration
+        figures += _figures(ctx, _in_base_frame(res, calibration), "sl_twin", "SL model on the data twin (structure 1)",
+                            THESIS["structure1"]["figs"], frame="robot base frame")
     text = (
         "The inverse model is trained on the simulated structure-1 dataset and follows the section-5.5 "
         "circle made from that dataset on all three simulated structures (structures 2 and 3 with the "
@@ -147,5 +160,5 @@ REPRODUCE = Step(
     key="sl_following",
     title="Experiment 4: trajectory following with the supervised model (sections 5.5, 6.4)",
     run=run_step,
-    needs=("dataset_collection",),
+    needs=("dataset_collection", "workspace_compare"),  # the dataset; the calibration that draws --data in the robot frame
 )
