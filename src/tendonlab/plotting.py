@@ -61,11 +61,71 @@ def styled(function: Callable) -> Callable:
     return wrapper
 
 
-def new_figure(size=(6.4, 4.8)) -> Figure:
-    """A matplotlib Figure of ``size`` inches (width, height), 110 dpi, constrained layout."""
+def new_figure(size=(6.4, 4.8), dpi: int = 110) -> Figure:
+    """A matplotlib Figure of ``size`` inches (width, height) at ``dpi``, constrained layout."""
     from matplotlib.figure import Figure
 
-    return Figure(figsize=size, dpi=110, layout="constrained")
+    return Figure(figsize=size, dpi=dpi, layout="constrained")
+
+
+def figure_rgb(fig: Figure) -> np.ndarray:
+    """The figure drawn to pixels: ``(H, W, 3)`` uint8 RGB (``H, W`` = inches x dpi).
+
+    Example: ``figure_rgb(new_figure((4, 3), dpi=50)).shape == (150, 200, 3)``.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+
+class ReachPicture:
+    """A reach drawn to pixels, side view (x-z) and top view (x-y), mm: the backbone, the tip and
+    the target. The figure and its artists are made once and updated per picture (tens of ms).
+
+    Example::
+
+        picture = ReachPicture()
+        rgb = picture.draw(None, tip=[0, 0, 110], target=[5, 0, 109])   # (256, 512, 3) uint8
+    """
+
+    VIEWS = ((0, 2), (0, 1))
+
+    def __init__(self, size=(6.4, 3.2), dpi: int = 80) -> None:
+        from matplotlib.figure import Figure
+
+        self.figure = Figure(figsize=size, dpi=dpi)
+        self.figure.subplots_adjust(left=0.1, right=0.98, bottom=0.16, top=0.9, wspace=0.35)
+        self.axes = self.figure.subplots(1, 2)
+        self._lines = []
+        for ax, names in zip(self.axes, (("x", "z"), ("x", "y"))):
+            backbone = ax.plot([], [], "-", color="0.35", lw=3, label="backbone")[0]
+            target = ax.plot([], [], "x", color="tab:red", ms=9, mew=2, label="target")[0]
+            tip = ax.plot([], [], "o", color="tab:blue", ms=6, label="tip")[0]
+            self._lines.append((backbone, target, tip))
+            ax.set_xlabel(f"{names[0]} (mm)")
+            ax.set_ylabel(f"{names[1]} (mm)")
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.grid(True, lw=0.3)
+        self.axes[-1].legend(loc="upper right", fontsize=7)
+
+    def draw(self, backbone: np.ndarray | None, tip, target, *, title: str = "") -> np.ndarray:
+        """``(H, W, 3)`` uint8 of ``backbone`` ``(k, 3)`` mm base to tip (or None), ``tip`` and
+        ``target`` ``(3,)`` mm."""
+        tip = np.asarray(tip, dtype=float)
+        target = np.asarray(target, dtype=float)
+        for ax, (i, j), (line_b, line_g, line_t) in zip(self.axes, self.VIEWS, self._lines):
+            if backbone is None:
+                line_b.set_data([], [])
+            else:
+                line_b.set_data(backbone[:, i], backbone[:, j])
+            line_g.set_data([target[i]], [target[j]])
+            line_t.set_data([tip[i]], [tip[j]])
+            ax.relim()
+            ax.autoscale_view()
+        self.axes[0].set_title(title, fontsize=9)
+        return figure_rgb(self.figure)
 
 
 def save(fig: Figure, path) -> Path:

@@ -113,6 +113,14 @@ class Robot(ABC):
         """Markers along the backbone ``(k, 3)`` mm, base to tip; NaN rows are occluded markers."""
         raise RobotError(f"{self.name} has no backbone markers to measure")
 
+    def reseed(self, seed: int | None) -> None:
+        """Start the robot afresh from ``seed``: its random generator and, for a simulation, its
+        mechanical memory (as a new robot built with ``seed=seed``), so that what follows is
+        reproducible. A no-op for a robot with neither (hardware, noise-free models).
+
+        Example: ``robot.reseed(0); a = robot.measure(); robot.reseed(0); a == robot.measure()``.
+        """
+
     def snapshot(self) -> str | None:
         """The robot's whole state (random generator, mechanics) as one line of ASCII without
         commas, tabs or ``|``, for a resumed collection to continue exactly where it stopped;

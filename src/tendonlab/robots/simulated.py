@@ -159,6 +159,16 @@ class SimulatedRobot(Robot):
             pts = pts + self._rng.normal(0.0, self.nonideal.noise_std, pts.shape)
         return pts
 
+    def reseed(self, seed: int | None) -> None:
+        """A new generator from ``seed`` and the mechanics of a new robot (straight, no homing
+        memory, at home): the same robot as ``SimulatedRobot(model, nonideal, seed=seed)``."""
+        n = self.rails.n_cables
+        self._rng = np.random.default_rng(seed)
+        self._effective = np.zeros(n)
+        self._offset = np.zeros(n)
+        self._has_moved = False
+        self._position = np.zeros(n)
+
     def snapshot(self) -> str:
         """The generator's state, the backlash and homing memory and the position, as JSON
         (``:``/``;`` instead of ``,`` so that it fits a journal row)."""

@@ -130,6 +130,12 @@ class DataTwin(Robot):
         return self
 
     # ------------------------------------------------------------------------ the Robot
+    def reseed(self, seed: int | None) -> None:
+        """A new noise generator from ``seed``, at home without a repeatability offset."""
+        self._rng = np.random.default_rng(seed)
+        self._offset = np.zeros(3)
+        self._position = np.zeros(self.rails.n_cables)
+
     def _home(self) -> None:
         self._offset = self._rng.normal(0.0, self.repeat_std, 3) if self.repeat_std else np.zeros(3)
 

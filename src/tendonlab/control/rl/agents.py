@@ -194,15 +194,17 @@ def _policy_kwargs(preset: AgentPreset) -> dict:
     return {"net_arch": list(preset.net_arch), "activation_fn": torch.nn.ReLU}
 
 
-def build_model(preset: AgentPreset, env, seed: int | None, *, verbose: int = 0):
+def build_model(preset: AgentPreset, env, seed: int | None, *, verbose: int = 0, tensorboard_log: str | None = None):
     """A fresh Stable-Baselines3 model of ``preset`` (algorithm, network, hyper-parameters) on
-    ``env``, seeded, on the CPU."""
+    ``env``, seeded, on the CPU; ``tensorboard_log`` is SB3's (a folder, or None)."""
     cls = _algo_class(preset.algo)
     kwargs = dict(preset.hyper)
     if preset.algo == "dqn":
         # The schedule is replaced by the per-episode decay; start at 1 as Algorithm 4 does.
         kwargs.update(exploration_initial_eps=1.0, exploration_final_eps=preset.eps_min)
-    model = cls("MlpPolicy", env, policy_kwargs=_policy_kwargs(preset), seed=seed, verbose=verbose, device="cpu", **kwargs)
+    model = cls(
+        "MlpPolicy", env, policy_kwargs=_policy_kwargs(preset), seed=seed, verbose=verbose, device="cpu", tensorboard_log=tensorboard_log, **kwargs
+    )
     if preset.algo == "dqn":
         model.eps_decay = preset.eps_decay
         model.eps_min = preset.eps_min

@@ -5,9 +5,9 @@ tip with :meth:`Robot.measure`, so the same environment runs on the constant-cur
 the simulated structures, the data twin or the bench. For fast training on a model, see
 :class:`tendonlab.control.rl.vec_env.ModelVecEnv` (the same :class:`ReachTask`, batched).
 
-Registered ids (``gymnasium.make``): ``tendonlab/ThesisReach-v0`` (the thesis's MDP, one fixed
-target) and ``tendonlab/GoalReach-v0`` (goal-conditioned, targets across the workspace).
-Keyword arguments of ``make`` go to :class:`ReachEnv`.
+Registered ids (``gymnasium.make``, see :mod:`tendonlab.gym_plugin`): ``tendonlab/ThesisReach-v0``
+(the thesis's MDP, one fixed target, 400 steps) and ``tendonlab/GoalReach-v0`` (goal-conditioned,
+targets across the workspace, 100 steps). Keyword arguments of ``make`` go to :class:`ReachEnv`.
 """
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ import numpy as np
 from tendonlab.control.rl.mdp import ReachTask, workspace_delta_max
 from tendonlab.control.rl.targets import FixedTarget, ReachableTargets, TargetSampler
 from tendonlab.kinematics import ConstantCurvature
-from tendonlab.kinematics.base import ForwardMap
+from tendonlab.kinematics.base import BackboneModel, ForwardMap
+from tendonlab.plotting import ReachPicture
 from tendonlab.robots import make_robot
 from tendonlab.robots.base import Robot
 
@@ -45,7 +46,9 @@ class ReachEnv(gym.Env):
     Parameters
     ----------
     robot
-        Any Robot; default ``make_robot("cc")``, the noise-free constant-curvature model.
+        Any Robot, or a robot SPEC string (``"sim:structure1"``, ``"cc"``, ``"twin:PATH"``;
+        :func:`~tendonlab.robots.make_robot`); default ``"cc"``, the noise-free
+        constant-curvature model.
     task
         A :class:`ReachTask`, or ``"thesis"`` / ``"goal"`` for the defaults of each.
     targets
@@ -54,21 +57,58 @@ class ReachEnv(gym.Env):
     frame_rotation
         ``(3, 3)`` rotation from the agent's frame (the model's base frame) to the frame the robot
         measures in; errors are rotated back, ``R.T @ (target - tip)``. Identity by default.
+    render_mode
+        ``None`` or ``"rgb_array"``: :meth:`render` returns an ``(H, W, 3)`` uint8 picture of the
+        backbone (the model's, at the current command, for base-frame robots with one), the
+        target and the measured tip, seen from the side (x-z) and from above (x-y).
+    dict_observation
+        ``True`` for the goal-conditioned observation of Gymnasium's goal environments (and SB3's
+        ``HerReplayBuffer``): a dict of ``observation`` (the displacements scaled to [-1, 1]),
+        ``achieved_goal`` (the tip) and ``desired_goal`` (the target), both ``(3,)`` mm in the
+        agent's frame, with ``compute_reward`` (:meth:`_compute_reward`). Goal task only, with steps that do not shrink
+        near the target (``task="goal"`` then means ``ReachTask.goal(shrink_min=1.0)``).
+    robot_options
+        Options of :func:`~tendonlab.robots.make_robot` for a SPEC string, e.g. ``{"seed": 0}``
+        for a simulated robot's reproducible noise.
+
+    ``gymnasium.make("tendonlab/GoalReach-v0", robot="sim:structure1")`` builds one (keyword
+    arguments of ``make`` come here); the registered ``max_episode_steps`` is the default task's
+    ``max_steps``: pass ``max_episode_steps=`` to ``make`` with a task of another length. Example::
+
+        env = ReachEnv("cc", task="goal", dict_observation=True)
+        obs, info = env.reset(seed=0)
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)  # == reward
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(
         self,
-        robot: Robot | None = None,
+        robot: Robot | str | None = None,
         task: ReachTask | str = "thesis",
         targets: TargetSampler | None = None,
         *,
         frame_rotation=None,
+        render_mode: str | None = None,
+        dict_observation: bool = False,
+        robot_options: dict | None = None,
     ) -> None:
-        self.robot = robot if robot is not None else make_robot("cc")
+        if robot is None or isinstance(robot, str):
+            robot = make_robot(robot or "cc", **(robot_options or {}))
+        elif not isinstance(robot, Robot):
+            raise TypeError(f"robot must be a Robot or a robot SPEC string, got {type(robot).__name__}")
+        self.robot = robot
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode {render_mode!r}: choose None or one of {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        self.dict_observation = bool(dict_observation)
+        if self.dict_observation:
+            self.compute_reward = self._compute_reward
         if isinstance(task, str):
-            task = ReachTask.thesis() if task == "thesis" else ReachTask.goal() if task == "goal" else ReachTask(kind=task)
+            task = ReachTask.named(task, goal_conditioned=self.dict_observation)
+        if self.dict_observation:
+            task.check_goal_conditioned()
         if task.rails != self.robot.rails:
             raise ValueError(f"task rails {task.rails} do not match robot {self.robot.name} rails {self.robot.rails}")
         self.task = task
@@ -87,19 +127,24 @@ class ReachEnv(gym.Env):
         self.frame_rotation = R
         self._workspace = model
         self.action_space = task.action_space
-        self.observation_space = task.observation_space
+        self.observation_space = task.goal_observation_space() if self.dict_observation else task.observation_space
         self.start = np.zeros(task.n_cables)
         self._delta_max_cache: dict[tuple, float] = {}
         self.target = np.zeros(3)
         self.command = self.start.copy()
         self.tip = np.zeros(3)
         self.steps = 0
+        self._figure = None
 
     # ----------------------------------------------------------------------- helpers
     def _error(self) -> np.ndarray:
         return (self.target - self.tip) @ self.frame_rotation  # = R.T @ (target - tip)
 
-    def _obs(self) -> np.ndarray:
+    def _obs(self):
+        if self.dict_observation:
+            R = self.frame_rotation  # goals in the agent's frame: R.T @ p
+            obs = self.task.observe_goals((self.tip @ R)[None, :], (self.target @ R)[None, :], self.command[None, :])
+            return {k: v[0] for k, v in obs.items()}
         return self.task.observe(self._error()[None, :], self.command[None, :])[0]
 
     def _info(self, blocked: bool = False) -> dict:
@@ -108,6 +153,7 @@ class ReachEnv(gym.Env):
             "tip": self.tip.copy(),
             "command": self.command.copy(),
             "distance": float(np.linalg.norm(self.target - self.tip)),
+            "is_success": bool(np.linalg.norm(self.target - self.tip) < self.task.reached_mm),
             "blocked": bool(blocked),
             "steps": self.steps,
         }
@@ -125,8 +171,10 @@ class ReachEnv(gym.Env):
     # ---------------------------------------------------------------------- gymnasium
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start an episode: draw a target (or ``options["target"]``, ``(3,)`` mm), home the robot,
-        measure; returns the observation and the info dict (target, tip, command, distance mm)."""
+        measure; with ``seed`` the robot is reseeded too (:meth:`Robot.reseed`); returns the observation and the info dict (target, tip, command, distance mm)."""
         super().reset(seed=seed)
+        if seed is not None:  # a seeded episode is reproducible: the robot starts afresh too
+            self.robot.reseed(seed)
         options = options or {}
         if "target" in options:
             target = np.array(options["target"], dtype=float)  # a copy: the caller may reuse its array
@@ -162,24 +210,42 @@ class ReachEnv(gym.Env):
             delta_max=np.array([self._delta_max()]) if self.task.kind == "thesis" else None,
         )
         self._prev_dist = float(dist[0])
-        return self._obs(), float(reward[0]), bool(terminated[0]), bool(truncated[0]), self._info(bool(blocked[0]))
+        obs = self._obs()
+        reward = float(reward[0])
+        if self.dict_observation:  # the same number as compute_reward of the observed goals, to the bit
+            reward = float(self._compute_reward(obs["achieved_goal"], obs["desired_goal"]))
+        return obs, reward, bool(terminated[0]), bool(truncated[0]), self._info(bool(blocked[0]))
 
 
+    def _compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray:
+        """The reward of reaching ``achieved_goal`` when ``desired_goal`` was asked: both ``(3,)``
+        or ``(N, 3)`` mm -> a float or ``(N,)``; the goal task's reward of their distance (what
+        SB3's ``HerReplayBuffer`` calls with relabelled goals). ``info`` is not used.
+
+        It is the env's ``compute_reward`` with ``dict_observation=True`` only: SB3 and Gymnasium
+        take an env with a ``compute_reward`` for a goal env with a dict observation.
+        Example: ``env.compute_reward(np.zeros((2, 3)), np.ones((2, 3)), None)``.
+        """
+        diff = np.asarray(desired_goal, dtype=float) - np.asarray(achieved_goal, dtype=float)
+        return self.task.goal_reward(np.linalg.norm(diff, axis=-1))
+
+    def render(self):
+        """``(H, W, 3)`` uint8 picture of the episode (``render_mode="rgb_array"``): the backbone,
+        the target and the tip, side view (x-z) and top view (x-y), mm; None without a render mode."""
+        if self.render_mode is None:
+            return None
+        if self._figure is None:
+            self._figure = ReachPicture()
+        backbone = None
+        model = self._workspace
+        if isinstance(model, BackboneModel):
+            backbone = np.asarray(model.backbone(self.command, points=20), dtype=float)
+        return self._figure.draw(backbone, self.tip, self.target, title=f"{self.robot.name}, step {self.steps}")
+
+    def close(self) -> None:
+        """Release the picture of :meth:`render` (the robot is the caller's to close)."""
+        self._figure = None
+
+
+#: Task kind -> Gymnasium id (registered by :mod:`tendonlab.gym_plugin`).
 ENV_IDS = {"thesis": "tendonlab/ThesisReach-v0", "goal": "tendonlab/GoalReach-v0"}
-
-
-def _make_thesis(**kw) -> ReachEnv:
-    return ReachEnv(task=kw.pop("task", "thesis"), **kw)
-
-
-def _make_goal(**kw) -> ReachEnv:
-    return ReachEnv(task=kw.pop("task", "goal"), **kw)
-
-
-def register_envs() -> None:
-    """Register the environment ids with Gymnasium (idempotent)."""
-    registry = gym.envs.registration.registry
-    if ENV_IDS["thesis"] not in registry:
-        gym.register(ENV_IDS["thesis"], entry_point=_make_thesis, disable_env_checker=True)
-    if ENV_IDS["goal"] not in registry:
-        gym.register(ENV_IDS["goal"], entry_point=_make_goal, disable_env_checker=True)

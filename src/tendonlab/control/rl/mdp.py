@@ -152,6 +152,17 @@ class ReachTask:
         kw.setdefault("terminate_on_reach", False)
         return cls(kind="goal", **kw)
 
+    @classmethod
+    def named(cls, name: str, *, goal_conditioned: bool = False) -> "ReachTask":
+        """The default task of ``name`` (``"thesis"`` or ``"goal"``); with ``goal_conditioned``
+        the goal task whose steps do not shrink near the target (``shrink_min=1``), as the dict
+        observation needs. Example: ``ReachTask.named("goal").max_steps == 100``."""
+        if name == "thesis":
+            return cls.thesis()
+        if name == "goal":
+            return cls.goal(shrink_min=1.0) if goal_conditioned else cls.goal()
+        return cls(kind=name)
+
     def to_dict(self) -> dict:
         """The task's fields, JSON-ready (``rails`` follows from them)."""
         return {k: v for k, v in asdict(self).items() if k != "rails"}
@@ -216,6 +227,48 @@ class ReachTask:
             [np.clip(errors / 20.0, -10.0, 10.0), np.tanh(errors / 0.5), scaled], axis=1
         ).astype(np.float32)
 
+    # ----------------------------------------------------------- goal-conditioned (HER)
+    def check_goal_conditioned(self) -> None:
+        """Refuse a task whose dict observation would mislead hindsight relabelling: only the
+        ``goal`` task's reward is a function of (achieved, desired) alone, and its steps must not
+        depend on the target (``shrink_min = 1``: no shrinking near it), or a relabelled
+        transition would not be one the robot could have made."""
+        if self.kind != "goal":
+            raise ValueError(f"a goal-conditioned dict observation needs the goal task, got task kind {self.kind!r}")
+        if self.shrink_min != 1.0:
+            raise ValueError(
+                f"a goal-conditioned dict observation needs steps that do not depend on the target: "
+                f"task shrink_min = {self.shrink_min:g}, must be 1 (ReachTask.goal(shrink_min=1.0))"
+            )
+
+    def goal_observation_space(self) -> spaces.Dict:
+        """The dict observation of :meth:`observe_goals`: ``observation`` the displacements scaled
+        to [-1, 1] ``(n,)``, ``achieved_goal`` the tip and ``desired_goal`` the target ``(3,)`` mm."""
+        goal = spaces.Box(-1000.0, 1000.0, (3,), dtype=np.float64)
+        return spaces.Dict(
+            {
+                "observation": spaces.Box(-1.0, 1.0, (self.n_cables,), dtype=np.float32),
+                "achieved_goal": goal,
+                "desired_goal": goal,
+            }
+        )
+
+    def observe_goals(self, tips: np.ndarray, targets: np.ndarray, d: np.ndarray) -> dict[str, np.ndarray]:
+        """Dict observations of a batch: tips and targets ``(N, 3)`` mm, commands ``(N, n)`` mm ->
+        ``{"observation": (N, n) float32, "achieved_goal": (N, 3), "desired_goal": (N, 3)}`` (goals
+        float64, so that a reward recomputed from them is the step's reward exactly)."""
+        return {
+            "observation": (np.asarray(d) / self.max_displacement * 2.0 - 1.0).astype(np.float32),
+            "achieved_goal": np.array(tips, dtype=np.float64),
+            "desired_goal": np.array(targets, dtype=np.float64),
+        }
+
+    def goal_reward(self, dist) -> np.ndarray:
+        """The goal task's reward of tip-to-target distances ``dist`` (mm, any shape):
+        ``-log(1 + dist / 0.1 mm) / log(1 + 1000)``."""
+        dist = np.asarray(dist, dtype=float)
+        return -np.log1p(dist / GOAL_REWARD_SCALE_MM) / math.log1p(GOAL_REWARD_FAR_MM / GOAL_REWARD_SCALE_MM)
+
     def rewards(
         self,
         dist: np.ndarray,
@@ -235,8 +288,7 @@ class ReachTask:
         terminated = reached if self.terminate_on_reach else np.zeros_like(reached)
         truncated = last_step & ~terminated
         if self.kind == "goal":
-            r = -np.log1p(dist / GOAL_REWARD_SCALE_MM) / math.log1p(GOAL_REWARD_FAR_MM / GOAL_REWARD_SCALE_MM)
-            return r, terminated, truncated
+            return self.goal_reward(dist), terminated, truncated
         mu = np.sign(prev_dist - dist)  # eq. 4.8: +1 closer, -1 farther, 0 unchanged
         bonus = np.where(reached, 1.0, np.where(dist < self.near_mm, 1.0, 0.0))
         bonus = bonus - at_start.astype(float) - (truncated & ~reached).astype(float)

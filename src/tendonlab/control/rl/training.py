@@ -106,11 +106,21 @@ def train_agent(
     seed: int = 0,
     progress: bool = True,
     threads: int | None = 1,
+    callback=None,
+    tensorboard_log: str | None = None,
 ) -> tuple[Agent, list[EpisodeLog]]:
     """Train a preset; returns the agent and its episode log.
 
     ``threads``: torch CPU threads for the run (1 is fastest for these small networks on a shared
-    machine); the previous setting is restored afterwards.
+    machine); the previous setting is restored afterwards. ``callback``: an SB3 callback (a
+    ``BaseCallback``, a list of them, or a function of ``(locals, globals)``) called beside the
+    episode recorder; returning False stops training. ``tensorboard_log``: a folder for SB3's
+    TensorBoard logs (needs the ``tensorboard`` package). Example::
+
+        from stable_baselines3.common.callbacks import CheckpointCallback
+
+        agent, episodes = train_agent("goal-sac", timesteps=5000, progress=False,
+                                      callback=CheckpointCallback(1000, "runs/ckpt"), tensorboard_log="runs/tb")
     """
     import torch
 
@@ -124,11 +134,14 @@ def train_agent(
     if threads:
         torch.set_num_threads(threads)
     try:
-        model = build_model(preset, env, seed)
+        model = build_model(preset, env, seed, tensorboard_log=tensorboard_log)
         episodes: list[EpisodeLog] = []
+        callbacks = [_callbacks(preset.timesteps, progress, episodes, preset.max_episodes)]
+        if callback is not None:
+            callbacks.extend(callback if isinstance(callback, list) else [callback])
         started = time.perf_counter()
         log.info("train rl: preset %s on %s, %d steps, seed %d", preset.name, where, preset.timesteps, seed)
-        model.learn(total_timesteps=preset.timesteps, callback=_callbacks(preset.timesteps, progress, episodes, preset.max_episodes))
+        model.learn(total_timesteps=preset.timesteps, callback=callbacks, tb_log_name=preset.name)
         seconds = time.perf_counter() - started
     finally:
         torch.set_num_threads(old_threads)

@@ -13,23 +13,44 @@ from __future__ import annotations
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
+from tendonlab.control.rl.env import thesis_target
 from tendonlab.control.rl.mdp import ReachTask
-from tendonlab.control.rl.targets import TargetSampler
+from tendonlab.control.rl.targets import FixedTarget, ReachableTargets, TargetSampler
 from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.grid import action_grid
+from tendonlab.robots.spec import model_for
 
 
 class ModelVecEnv(VecEnv):
     """``n_envs`` reaching episodes on ``model`` (a forward map, batched: ``(n_envs, n)`` mm ->
-    ``(n_envs, 3)`` mm), from home (all zero), with targets from ``targets``."""
+    ``(n_envs, 3)`` mm), from home (all zero), with targets from ``targets``.
 
-    def __init__(self, model: ForwardMap, task: ReachTask, targets: TargetSampler, n_envs: int = 8, seed: int | None = None) -> None:
+    ``dict_observation=True`` gives the goal-conditioned dict observation of
+    :class:`~tendonlab.control.rl.env.ReachEnv` (``observation``, ``achieved_goal``,
+    ``desired_goal``) and :meth:`compute_reward`, for SB3's ``HerReplayBuffer``. Build one with
+    :func:`make_vec_env`.
+    """
+
+    def __init__(
+        self,
+        model: ForwardMap,
+        task: ReachTask,
+        targets: TargetSampler,
+        n_envs: int = 8,
+        seed: int | None = None,
+        *,
+        dict_observation: bool = False,
+    ) -> None:
         if n_envs < 1:
             raise ValueError(f"n_envs must be >= 1, got {n_envs}")
         if model.rails != task.rails:
             raise ValueError(f"task rails {task.rails} do not match the model's {model.rails}")
+        self.dict_observation = bool(dict_observation)
+        if self.dict_observation:
+            task.check_goal_conditioned()
         self.render_mode = None  # SB3 asks every VecEnv for it
-        super().__init__(n_envs, task.observation_space, task.action_space)
+        space = task.goal_observation_space() if self.dict_observation else task.observation_space
+        super().__init__(n_envs, space, task.action_space)
         self.model = model
         self.task = task
         self.targets = targets
@@ -68,8 +89,16 @@ class ModelVecEnv(VecEnv):
         self._prev[rows] = np.linalg.norm(self.target[rows] - self.tip[rows], axis=1)
         self._dmax[rows] = self._delta_max(self.target[rows])
 
-    def _obs(self) -> np.ndarray:
+    def _obs(self):
+        if self.dict_observation:
+            return self.task.observe_goals(self.tip, self.target, self.command)
         return self.task.observe(self.target - self.tip, self.command)
+
+    def compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray:
+        """The goal task's reward of reaching ``achieved_goal`` for ``desired_goal`` (``(N, 3)``
+        mm each) -> ``(N,)``: what ``HerReplayBuffer`` calls through :meth:`env_method`."""
+        diff = np.asarray(desired_goal, dtype=float) - np.asarray(achieved_goal, dtype=float)
+        return self.task.goal_reward(np.linalg.norm(diff, axis=-1))
 
     # ---------------------------------------------------------------------------- VecEnv
     def reset(self):
@@ -107,11 +136,16 @@ class ModelVecEnv(VecEnv):
         ]
         rows = np.flatnonzero(done)
         for i in rows:
-            infos[i]["terminal_observation"] = obs[i].copy()
+            infos[i]["terminal_observation"] = _row_of(obs, i)
             infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
         if len(rows):
             self._reset_rows(rows)
-            obs[rows] = self._obs()[rows]
+            fresh = self._obs()
+            if self.dict_observation:
+                for key in obs:
+                    obs[key][rows] = fresh[key][rows]
+            else:
+                obs[rows] = fresh[rows]
         return obs, reward.astype(np.float32), done, infos
 
     def close(self) -> None:
@@ -133,3 +167,46 @@ class ModelVecEnv(VecEnv):
     def env_is_wrapped(self, wrapper_class, indices=None):
         """False for every episode: no Gymnasium wrappers here."""
         return [False for _ in self._get_indices(indices)]
+
+
+def _row_of(obs, i: int):
+    """Observation ``i`` of a batch (an array, or a dict of arrays), copied."""
+    if isinstance(obs, dict):
+        return {key: value[i].copy() for key, value in obs.items()}
+    return obs[i].copy()
+
+
+def make_vec_env(
+    model: ForwardMap | str = "cc",
+    task: ReachTask | str = "goal",
+    targets: TargetSampler | None = None,
+    *,
+    n_envs: int = 8,
+    seed: int | None = None,
+    dict_observation: bool = False,
+) -> ModelVecEnv:
+    """The batched model environment: ``n_envs`` episodes of ``task`` on a noise-free forward map,
+    stepped as one numpy batch (an SB3 ``VecEnv``, far faster than one Gymnasium env per episode).
+
+    ``model``: a forward map (``(N, n)`` mm -> ``(N, 3)`` mm) or a robot SPEC string whose
+    noise-free map is used (``"cc"``, ``"sim:structure2"``, ``"twin:PATH"``;
+    :func:`~tendonlab.robots.spec.model_for`). ``task``: a :class:`ReachTask` or ``"thesis"`` /
+    ``"goal"``; ``targets``: default the thesis target, or random reachable targets of the model.
+    ``dict_observation``: the goal-conditioned dict observation (``task="goal"`` then has steps
+    that do not shrink near the target), for ``HerReplayBuffer``. Example::
+
+        from stable_baselines3 import SAC, HerReplayBuffer
+
+        env = make_vec_env("cc", "goal", n_envs=8, seed=0, dict_observation=True)
+        model = SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, learning_starts=800)
+    """
+    if isinstance(model, str):
+        model = model_for(model)
+    if isinstance(task, str):
+        task = ReachTask.named(task, goal_conditioned=dict_observation)
+    if targets is None:
+        if task.kind == "thesis":
+            targets = FixedTarget(tuple(thesis_target(model)))
+        else:
+            targets = ReachableTargets(model, task.n_cables, task.max_displacement)
+    return ModelVecEnv(model, task, targets, n_envs=n_envs, seed=seed, dict_observation=dict_observation)
