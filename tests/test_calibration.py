@@ -78,7 +78,8 @@ def test_calibrated_model_interface(cal):
     assert_allclose(m.inverse(m.forward(d)), d, atol=1e-9)
     # Jacobian against central differences
     eps = 1e-6
-    num = np.stack([(m.forward(d + eps * e) - m.forward(d - eps * e)) / (2 * eps) for e in np.eye(3)], axis=-1)
+    fwd = lambda x: m.forward(x, extrapolate=True)  # noqa: E731  (central differences step past the rails)
+    num = np.stack([(fwd(d + eps * e) - fwd(d - eps * e)) / (2 * eps) for e in np.eye(3)], axis=-1)
     assert_allclose(m.jacobian(d), num, atol=1e-6)
     # backbone ends at the tip, starts at the base origin; pose translation is the tip
     bb = m.backbone(d, points=10)

@@ -121,7 +121,11 @@ def test_jacobian_matches_finite_differences_including_straight():
     rng = np.random.default_rng(3)
     d = np.vstack([np.zeros(3), [1e-6, 0, 0], rng.uniform(0, 10, (30, 3))])
     eps = 1e-6
-    fd = np.stack([(model.forward(d + eps * e) - model.forward(d - eps * e)) / (2 * eps) for e in np.eye(3)], axis=2)
+    # Central differences step eps past the rails at 0 and 10 mm: the formula is smooth there.
+    fd = np.stack(
+        [(model.forward(d + eps * e, extrapolate=True) - model.forward(d - eps * e, extrapolate=True)) / (2 * eps) for e in np.eye(3)],
+        axis=2,
+    )
     assert_allclose(model.jacobian(d), fd, atol=1e-6, rtol=RTOL_J)
 
 

@@ -87,7 +87,7 @@ def test_homing_residual_keeps_part_of_the_last_bend():
     robot.move([6.0, 0.0, 0.0])
     robot.home()
     # Half of the bend of (6, 0, 0), as a canonical-free pull (4, -2, -2): same bend as (6, 0, 0)/2.
-    assert_allclose(robot.true_tip(), model.forward([2.0, -1.0, -1.0]), atol=1e-12)
+    assert_allclose(robot.true_tip(), model.forward([2.0, -1.0, -1.0], extrapolate=True), atol=1e-12)
     assert robot.true_tip()[1] > straight[1] + 1.0  # still bent towards cable 1
 
 

@@ -132,16 +132,18 @@ class CalibratedModel:
             arr = np.maximum(arr - np.asarray(self.slack), 0.0)
         return self.to_model_order(arr)
 
-    def forward(self, d) -> np.ndarray:
-        """Tip in the tracker frame: ``(N, n)`` mm (data order) -> ``(N, 3)`` mm."""
-        return self.to_tracker(self.model.forward(self.effective(d)))
+    def forward(self, d, *, extrapolate: bool = False) -> np.ndarray:
+        """Tip in the tracker frame: ``(N, n)`` mm (data order) -> ``(N, 3)`` mm; off the rails a
+        RailError unless ``extrapolate`` (:meth:`ConstantCurvature.forward`)."""
+        return self.to_tracker(self.model.forward(self.effective(d), extrapolate=extrapolate))
 
-    def jacobian(self, d) -> np.ndarray:
+    def jacobian(self, d, *, extrapolate: bool = False) -> np.ndarray:
         """d(tip, tracker frame)/d(displacements, data order): ``(N, n)`` -> ``(N, 3, n)``.
 
         Inside a cable's slack its column is zero (the one-sided derivative from above elsewhere).
+        Off the rails a RailError unless ``extrapolate``.
         """
-        J = self.model.jacobian(self.effective(d))  # (..., 3, n) in model order
+        J = self.model.jacobian(self.effective(d), extrapolate=extrapolate)  # (..., 3, n) in model order
         J = self.order.jacobian_to_robot(np.einsum("ij,...jk->...ik", self.rotation, J))
         if self.slack is not None:
             J = J * (np.asarray(d, dtype=float) > np.asarray(self.slack))[..., None, :]

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from tendonlab.kinematics import cc_torch
 from tendonlab.kinematics.base import WorkspaceError, as_batch
 from tendonlab.kinematics.solver import solve
 from tendonlab.rails import Rails
@@ -42,7 +43,8 @@ _SMALL_U = 1e-4
 _SMALL_U_DERIV = 1e-2
 #: Rows per block in the batched forward kinematics (temporaries of 64 KiB stay in cache).
 _FORWARD_BLOCK = 8192
-#: Float round-off allowed above a rail in inverse kinematics (mm); snapped to the rail.
+#: Float round-off allowed above a rail in inverse kinematics (mm); snapped to the rail. Also
+#: what ``forward`` / ``pose`` / ``jacobian`` accept beyond a rail without ``extrapolate``.
 _RAIL_ROUNDOFF_MM = 1e-9
 
 
@@ -92,12 +94,26 @@ class ConstantCurvature:
     All methods are vectorised and batch-first; a single ``(n,)`` / ``(3,)`` input gives an
     output without the batch axis.
 
+    ``forward``, ``pose`` and ``jacobian`` take numpy arrays or torch tensors: a tensor gives a
+    tensor on its device and dtype, differentiable (:mod:`~tendonlab.kinematics.cc_torch`).
+    They refuse displacements off the rails (``0 .. max_displacement`` mm, give or take 1e-9 mm
+    of round-off) with a :class:`~tendonlab.rails.RailError` naming the row, the cable, the value
+    and the limit; ``extrapolate=True`` evaluates the formula there anyway (a negative pull
+    lengthens the cable; physically meaningless far from the rails).
+
     Example::
 
         model = ConstantCurvature()                     # the thesis robot
         tips = model.forward([[0.0, 2.0, 4.0]])         # (1, 3) mm, base frame
         d = model.inverse(tips)                         # (1, 3) mm, smallest cable at 0
         backbone = model.backbone([0.0, 2.0, 4.0])      # points along the robot, mm
+
+    Rails and tensors::
+
+        cc = ConstantCurvature()
+        cc.forward([2.0, 0.0, 1.0])                        # (3,) mm
+        cc.forward([12.0, 0.0, 0.0])                       # RailError: cable 1: 12 mm is above ...
+        cc.forward([12.0, 0.0, 0.0], extrapolate=True)     # the formula beyond the rail
     """
 
     n_cables: int = 3
@@ -152,10 +168,31 @@ class ConstantCurvature:
         s = self.length - d.mean(axis=1)
         return b, u, s
 
+    def _check_rails(self, d, what: str) -> None:
+        """RailError (:meth:`Rails.check`'s) unless every displacement of ``d`` (an array or a
+        tensor) is on the rails within the round-off :data:`_RAIL_ROUNDOFF_MM`."""
+        tensor = cc_torch.is_tensor(d)
+        values = d.detach().cpu().numpy() if tensor else d
+        if values.size == 0:
+            return
+        low, high = values.min(), values.max()  # NaN makes both comparisons below fail
+        if low >= -_RAIL_ROUNDOFF_MM and high <= self.max_displacement + _RAIL_ROUNDOFF_MM:
+            return
+        # Round-off within the tolerance is not what is refused: name the value that is.
+        near = (values >= -_RAIL_ROUNDOFF_MM) & (values <= self.max_displacement + _RAIL_ROUNDOFF_MM)
+        self.rails.check(np.where(near, np.clip(values, 0.0, self.max_displacement), values), what=what)
+
     # ----------------------------------------------------------------------------- forward
-    def forward(self, d) -> np.ndarray:
-        """Tip position in the base frame. ``d``: ``(N, n)`` mm -> ``(N, 3)`` mm."""
+    def forward(self, d, *, extrapolate: bool = False):
+        """Tip position in the base frame. ``d``: ``(N, n)`` mm -> ``(N, 3)`` mm (a numpy array, or
+        a torch tensor for a tensor ``d``). Off the rails: RailError unless ``extrapolate``."""
+        if cc_torch.is_tensor(d):
+            if not extrapolate:
+                self._check_rails(d, "forward kinematics")
+            return cc_torch.forward(self, d)
         arr = np.asarray(d, dtype=float)
+        if not extrapolate:
+            self._check_rails(arr, "forward kinematics")
         if arr.shape == (self.n_cables,):
             return self._forward_single(arr)
         arr, _ = self._actions(arr)
@@ -206,8 +243,13 @@ class ConstantCurvature:
         theta = 2.0 * u
         return ArcParameters(kappa=theta / s, phi=np.arctan2(b[:, 1], b[:, 0]), theta=theta, length=s)
 
-    def pose(self, d) -> np.ndarray:
-        """``T_base_tip`` of eq. 4.2: ``(N, n)`` mm -> ``(N, 4, 4)`` (translation in mm)."""
+    def pose(self, d, *, extrapolate: bool = False):
+        """``T_base_tip`` of eq. 4.2: ``(N, n)`` mm -> ``(N, 4, 4)`` (translation in mm); a tensor
+        for a tensor ``d``. Off the rails: RailError unless ``extrapolate``."""
+        if not extrapolate:
+            self._check_rails(d if cc_torch.is_tensor(d) else np.asarray(d, dtype=float), "pose")
+        if cc_torch.is_tensor(d):
+            return cc_torch.pose(self, d)
         arr, single = self._actions(d)
         arc = self.arc_parameters(arr)
         cp, sp = np.cos(arc.phi), np.sin(arc.phi)
@@ -216,7 +258,7 @@ class ConstantCurvature:
         T[:, 0, :3] = np.stack([cp * ct, -sp, cp * st], axis=1)
         T[:, 1, :3] = np.stack([sp * ct, cp, sp * st], axis=1)
         T[:, 2, :3] = np.stack([-st, np.zeros_like(st), ct], axis=1)
-        T[:, :3, 3] = self.forward(arr)
+        T[:, :3, 3] = self.forward(arr, extrapolate=True)
         T[:, 3, 3] = 1.0
         return T[0] if single else T
 
@@ -239,13 +281,18 @@ class ConstantCurvature:
         return out[0] if single else out
 
     # ---------------------------------------------------------------------------- jacobian
-    def jacobian(self, d) -> np.ndarray:
-        """d(tip)/d(displacements): ``(N, n)`` mm -> ``(N, 3, n)`` (mm/mm), analytic.
+    def jacobian(self, d, *, extrapolate: bool = False):
+        """d(tip)/d(displacements): ``(N, n)`` mm -> ``(N, 3, n)`` (mm/mm), analytic; a tensor for
+        a tensor ``d``. Off the rails: RailError unless ``extrapolate``.
 
         With ``c = 1/(n r)``, ``u = c|b|``, ``f = sinc(u)^2`` and ``g = sinc(u) cos(u) = sinc(2u)``:
         ``dp_xy/dd_j = -p_xy/(n s) + s (c^3 (f'/u) (b.e_j) b + c f e_j)`` and
         ``dp_z/dd_j = -p_z/(n s) + s c^2 (g'/u) (b.e_j)``; ``f'/u`` and ``g'/u`` are finite at 0.
         """
+        if not extrapolate:
+            self._check_rails(d if cc_torch.is_tensor(d) else np.asarray(d, dtype=float), "jacobian")
+        if cc_torch.is_tensor(d):
+            return cc_torch.jacobian(self, d)
         arr, single = self._actions(d)
         n = self.n_cables
         c = 1.0 / (n * self.cable_radius)
@@ -254,7 +301,7 @@ class ConstantCurvature:
         f = sinc * sinc
         f_slope = 2.0 * sinc * _sinc_slope_over_u(u)  # f'(u) / u
         g_slope = 4.0 * _sinc_slope_over_u(2.0 * u)  # g'(u) / u
-        tip = self.forward(arr)
+        tip = self.forward(arr, extrapolate=True)
         be = b @ self._cable_dirs.T  # (N, n): b . e_j
         J = np.empty((arr.shape[0], 3, n))
         J[:, :2, :] = (
@@ -302,7 +349,7 @@ class ConstantCurvature:
         bnorm = u * self.n_cables * self.cable_radius
         b = bnorm[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
         d = self._bend_to_canonical(b)
-        miss = np.linalg.norm(self.forward(d) - pts, axis=1)
+        miss = np.linalg.norm(self.forward(d, extrapolate=True) - pts, axis=1)  # `over` is checked below
         over = d.max(axis=1) > self.max_displacement + _RAIL_ROUNDOFF_MM
         bad = (miss > tol) | over
         d = np.where(over[:, None], d, np.minimum(d, self.max_displacement))  # round-off only
@@ -334,7 +381,7 @@ class ConstantCurvature:
         direction and moves along the rail boundary.
         """
         result = solve(
-            lambda bend, rows: self.forward(self._bend_to_canonical(bend)) - pts[rows],
+            lambda bend, rows: self.forward(self._bend_to_canonical(bend), extrapolate=True) - pts[rows],
             np.stack([b, np.zeros_like(b)], axis=1),
             jacobian=self._bend_jacobian,
             project=self._clamp_bend,
@@ -353,7 +400,7 @@ class ConstantCurvature:
         v = (2.0 / n) * (b @ self._cable_dirs.T)
         lowest = v.argmin(axis=1)
         dd_db = (2.0 / n) * (self._cable_dirs[None, :, :] - self._cable_dirs[lowest][:, None, :])
-        return self.jacobian(v - v.min(axis=1, keepdims=True)) @ dd_db
+        return self.jacobian(v - v.min(axis=1, keepdims=True), extrapolate=True) @ dd_db
 
     def _clamp_bend(self, b: np.ndarray) -> np.ndarray:
         """Shrink bends ``(N, 2)`` whose canonical action leaves the rail, keeping their direction."""

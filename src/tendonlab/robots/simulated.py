@@ -26,6 +26,7 @@ import numpy as np
 
 from tendonlab.errors import RobotError
 from tendonlab.kinematics.base import BackboneModel, KinematicModel
+from tendonlab.kinematics.calibrated import CalibratedModel
 from tendonlab.kinematics.constant_curvature import ConstantCurvature, cable_layout
 from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
 from tendonlab.robots.base import Robot
@@ -140,7 +141,11 @@ class SimulatedRobot(Robot):
     # ------------------------------------------------------------------------- sensing
     def true_tip(self) -> np.ndarray:
         """The tip ``(3,)`` mm without measurement noise: for tests, evaluation and judging a tracker."""
-        return np.asarray(self.model.forward(self.effective_pull()), dtype=float)
+        pull = self.effective_pull()
+        if isinstance(self.model, (ConstantCurvature, CalibratedModel)):
+            # Homing error and backlash may take the pull the structure feels just off the rails.
+            return np.asarray(self.model.forward(pull, extrapolate=True), dtype=float)
+        return np.asarray(self.model.forward(pull), dtype=float)
 
     def measure(self) -> np.ndarray:
         """The true tip ``(3,)`` mm plus the motion-capture noise (``noise_std`` per axis)."""
