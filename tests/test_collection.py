@@ -140,8 +140,15 @@ def _tip_field(line, value):
     payload, crc = line.rstrip("\n").split("\t")
     body, bar, state = payload.partition("|")
     fields = body.split(",")
-    fields[-1] = value
+    fields[6] = value  # index, d1..d3, x, y, z: then the optional columns
     return ",".join(fields) + bar + state + "\t" + crc + "\n"
+
+
+def _with_z(payload, value):
+    """A row payload with its tip z (field 6) replaced by ``value``."""
+    fields = payload.split(",")
+    fields[6] = value
+    return ",".join(fields)
 
 
 def _resealed(line, change):
@@ -156,7 +163,8 @@ def test_every_journal_line_carries_a_checksum(tmp_path):
     for line in lines:
         payload, crc = line.rstrip("\n").rsplit("\t", 1)
         assert int(crc, 16) == zlib.crc32(payload.encode())
-    assert lines[1].split("\t")[0].count(",") == 6 and "|" in lines[1]  # index, 3 displacements, tip | state
+    # index, 3 displacements, tip, then t and the tip at home | state
+    assert lines[1].split("\t")[0].count(",") == 10 and "|" in lines[1]
 
 
 @pytest.mark.parametrize(
@@ -185,9 +193,9 @@ def test_a_damaged_row_is_named_before_any_move(tmp_path, case, damage, why):
 @pytest.mark.parametrize(
     "case, payload, why",
     [
-        ("tip of 1e300", lambda p: p.rsplit(",", 1)[0] + ",1e300", r"beyond the limit of 100000 mm"),
-        ("NaN tip", lambda p: p.rsplit(",", 1)[0] + ",nan", "not finite"),
-        ("wrong field count", lambda p: p + ",1.0", "has 8 fields, expected 7"),
+        ("tip of 1e300", lambda p: _with_z(p, "1e300"), r"beyond the limit of 100000 mm"),
+        ("NaN tip", lambda p: _with_z(p, "nan"), "not finite"),
+        ("wrong field count", lambda p: p + ",1.0", "has 12 fields, expected 11"),
         ("damaged action", lambda p: p.replace(",", ",9", 1), "not grid action 6"),
         ("index out of order", lambda p: "7" + p[1:], "action index '7', expected 6"),
     ],

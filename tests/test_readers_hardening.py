@@ -13,7 +13,7 @@ from numpy.testing import assert_allclose
 from tendonlab.cli import main
 from tendonlab.data import Dataset, DatasetError, read_dataset
 from tendonlab.data.tables import read_table, write_table
-from tendonlab.data.validation import MAX_CABLES
+from tendonlab.data.validation import MAX_CABLES, MAX_MARKERS, OPTIONAL_COLUMNS
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
 from tendonlab.kinematics.grid import MAX_GRID_ACTIONS, action_grid
 from tendonlab.trajectories import Trajectory, load_trajectory
@@ -140,13 +140,14 @@ def test_five_million_columns_are_refused_quickly_with_the_limit(tmp_path):
     path = tmp_path / "wide.csv"
     path.write_text(",".join(["0"] * 5_000_000) + "\n")
     started = time.perf_counter()
-    with pytest.raises(DatasetError, match=f"line 1: 5000000 columns, at most {MAX_CABLES + 3} are accepted "
-                                           f"\\(at most {MAX_CABLES} cables and x,y,z\\)"):
+    limit = MAX_CABLES + 3 + len(OPTIONAL_COLUMNS) + 3 * MAX_MARKERS
+    with pytest.raises(DatasetError, match=f"line 1: 5000000 columns, at most {limit} are accepted "
+                                           f"\\(at most {MAX_CABLES} cables, x,y,z and the optional columns\\)"):
         read_dataset(path)
     assert time.perf_counter() - started < 5.0
     header = ",".join(f"d{i + 1}" for i in range(13)) + ",x,y,z\n"
     path.write_text(header + ",".join(["0"] * 16) + "\n")
-    with pytest.raises(DatasetError, match="line 1: 16 columns, at most 15"):
+    with pytest.raises(DatasetError, match="line 1: the header gives 13 cables; at most 12 are accepted"):
         read_dataset(path)
     with pytest.raises(DatasetError, match="5000000 columns, at most 3"):
         (tmp_path / "t.csv").write_text(",".join(["0"] * 5_000_000) + "\n")
@@ -175,7 +176,7 @@ def test_a_last_line_without_newline_is_a_truncated_file(tmp_path, capsys):
     ds.save(path)
     text = path.read_text()
     path.write_text(text[:-4])  # "100.0987\n" -> "100.0"
-    with pytest.raises(DatasetError, match="line 7: the last line .* ends without a newline; the file looks truncated"):
+    with pytest.raises(DatasetError, match="line 6: the last line .* ends without a newline; the file looks truncated"):
         read_dataset(path)
     tips = tmp_path / "p.csv"
     write_table(tips, [[1.0, 2.0, 263.9871], [1.0, 2.0, 263.9871]], ["x", "y", "z"])

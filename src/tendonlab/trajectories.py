@@ -25,13 +25,14 @@ import numpy as np
 from tendonlab.atomic import atomic_open
 from tendonlab.data import Dataset
 from tendonlab.data.lines import text_lines
+from tendonlab.data.sidecar import read_sidecar, write_sidecar
 from tendonlab.data.tables import read_table
-from tendonlab.jsonutil import to_jsonable
 from tendonlab.kinematics.base import ForwardMap, KinematicModel
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.kinematics.reachability import ReachableSurface
 
+#: The metadata line of trajectory files of earlier versions (read, no longer written).
 _META_PREFIX = "# tendonlab-trajectory:"
 AXES = "xyz"
 
@@ -80,12 +81,17 @@ class Trajectory:
         return Trajectory(self.points, meta, floor)
 
     def save(self, path, *, overwrite: bool = False) -> Path:
-        """CSV: a ``# tendonlab-trajectory: {json}`` line, a header ``x,y,z``, one point a line."""
+        """CSV: a header ``x,y,z`` (``x,y,z,floor_mm`` with a floor), one point a line, mm; the
+        metadata in the sidecar ``FILE.meta.json`` (:mod:`tendonlab.data.sidecar`), so that
+        ``pandas.read_csv(FILE)`` gives exactly these columns."""
         path = Path(path)
         if path.exists() and not overwrite:
             raise TrajectoryError(f"{path}: exists already; not overwriting (choose another path)")
+        columns = {f"{a}": f"target {a}, mm" for a in AXES}
+        if self.floor is not None:
+            columns["floor_mm"] = "distance of the target to the reachable workspace, mm"
+        write_sidecar(path, self.metadata, columns)
         with atomic_open(path, "w", newline="") as f:
-            f.write(f"{_META_PREFIX} {json.dumps(self.metadata, default=to_jsonable)}\n")
             if self.floor is None:
                 f.write("x,y,z\n")
                 rows = self.points
@@ -98,7 +104,9 @@ class Trajectory:
 
 
 def load_trajectory(path) -> Trajectory:
-    """Read a trajectory CSV (``x,y,z`` mm, header optional, ``#`` comments); bad lines name the line.
+    """Read a trajectory CSV (``x,y,z`` mm, header optional, ``#`` comments, metadata from the
+    sidecar ``FILE.meta.json`` or, in files of earlier versions, a ``# tendonlab-trajectory:``
+    first line); bad lines name the line.
 
     NaN targets are kept (they are refused, naming the row, by whoever must reach them) only if
     written as ``nan``; a wrong column count, a word, bytes that are not UTF-8 or a last line
@@ -115,7 +123,10 @@ def load_trajectory(path) -> Trajectory:
     header = ""
     if path.exists():
         lines = text_lines(path)
-        if lines and lines[0][1].startswith(_META_PREFIX):
+        side = read_sidecar(path)
+        if side is not None:
+            metadata = dict(side)
+        elif lines and lines[0][1].startswith(_META_PREFIX):
             try:
                 metadata = json.loads(lines[0][1][len(_META_PREFIX):])
             except json.JSONDecodeError as exc:

@@ -1,4 +1,4 @@
-"""``tendonlab dataset info|convert|download``."""
+"""``tendonlab dataset info|convert|check|download``."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from tendonlab.cli._common import (
     subcommands,
 )
 from tendonlab.data import read_dataset
+from tendonlab.data.checks import DEFAULT_JUMP_MM, DEFAULT_WINDOW, check_shifts
 from tendonlab.data.download import (
     ARMLAB_BYTES,
     ARMLAB_ROWS,
@@ -62,6 +63,26 @@ def register(sub) -> None:
     conv.add_argument("--to", dest="to_format", choices=FORMATS, default=None, help="format of --out (default: from its extension)")
     add_json_option(conv)
     conv.set_defaults(func=run_convert)
+
+    check = command_parser(
+        inner, "check",
+        help="find shifts of the robot or the tip marker during a collection",
+        description=(
+            "Look for a step in the data in collection order (the order of the rows): a jump of the tip measured at "
+            "home (the home_x/y/z columns of tendonlab collections) or, without them, a step that all rows collected "
+            "after it share along the lines of the grid (the ARM-Lab data). Prints each shift's first row (counting "
+            "from 0), its action, the offset and the rows collected from it on; the data are not changed. Exits 1 "
+            "when a shift is found, 0 otherwise."
+        ),
+        examples=["tendonlab dataset check --data ../shared/data/armlab/measured.csv",
+                  "tendonlab dataset check --data runs/s1.parquet --jump-mm 1 --json"],
+    )
+    add_data_option(check)
+    check.add_argument("--jump-mm", type=float, default=DEFAULT_JUMP_MM, help=f"smallest offset reported, mm (default {DEFAULT_JUMP_MM:g})")
+    check.add_argument("--window", type=int, default=DEFAULT_WINDOW,
+                       help=f"home tips compared on each side of a row (default {DEFAULT_WINDOW})")
+    add_json_option(check)
+    check.set_defaults(func=run_check)
 
     down = command_parser(
         inner, "download",
@@ -135,6 +156,24 @@ def run_convert(args) -> int:
     dataset.save(out, format=args.to_format, overwrite=args.overwrite)
     result = {"rows": len(dataset), "out": str(out), "format": args.to_format or "from the extension"}
     return report(result, args, f"wrote {len(dataset)} rows to {out}")
+
+
+def _check_summary(r: dict) -> str:
+    lines = [f"{r['rows']} rows checked by {r['method']} (jumps above {r['jump_mm']:g} mm)"]
+    for shift in r["shifts"]:
+        action = ", ".join(f"{v:g}" for v in shift["action"])
+        offset = ", ".join(f"{v:+.2f}" for v in shift["offset_mm"])
+        lines.append(f"shift at row {shift['row']} (counting from 0; action {action} mm): {shift['size_mm']:.2f} mm "
+                     f"({offset}), {shift['rows_after']} rows from it on")
+    if r["ok"]:
+        lines.append("no shift found")
+    return "\n".join(lines)
+
+
+def run_check(args) -> int:
+    result = check_shifts(read_dataset(args.data, format=args.format), jump_mm=args.jump_mm, window=args.window).to_dict()
+    report(result, args, _check_summary)
+    return 0 if result["ok"] else 1
 
 
 def run_download(args) -> int:

@@ -11,6 +11,13 @@ can lose). Started again with the same output and settings, the run checks the w
 before the first move and resumes at the first action not yet measured; every action ends up
 measured exactly once. Only when all are done is ``OUT`` written (Parquet or CSV by its
 extension, checked before the first move) and the journal removed.
+
+Each row also records, as optional dataset columns (:data:`tendonlab.data.validation.OPTIONAL_COLUMNS`):
+``t``, the seconds since the collection started (a resumed one counts from its first start);
+``home_x/y/z``, the tip measured at home just before the move (``measure_home``: a shift of the
+robot or of the tip marker shows as a jump in it, see :func:`tendonlab.data.checks.check_shifts`);
+``frame``, the tracker's frame number of the measurement, for robots that have one (the bench);
+and with ``markers=K`` the K backbone markers after the move (``m1_x..mK_z``, NaN where occluded).
 """
 
 from __future__ import annotations
@@ -51,6 +58,8 @@ def collect(
     repair: bool = False,
     log: Callable[[str], None] = _warn,
     overwrite: bool = False,
+    measure_home: bool = True,
+    markers: int = 0,
 ) -> Dataset:
     """Collect the grid (or ``actions`` ``(N, n)`` mm) on ``robot`` into ``out``; resumes an
     interrupted run of the same settings (robot name, ``step`` mm, ``max_displacement`` mm, the
@@ -59,13 +68,17 @@ def collect(
     journal and its lock are checked before ``robot`` is connected (a no-op when it is) and moved.
     An existing ``out`` is refused unless ``overwrite``. A resumed run logs (level NOTE) how many
     rows were measured already; an interrupted one (Ctrl-C) says how many are kept and how to
-    resume. Returns the dataset written.
+    resume.
+    ``measure_home``: measure the tip at home before each move (the ``home_x/y/z`` columns);
+    ``markers``: how many backbone markers to record after each move (0: none).
+    Returns the dataset written.
 
     Example::
 
         from tendonlab import make_robot
         with make_robot("sim:structure1", seed=0) as robot:
             data = collect(robot, "structure1.parquet", step=2.5, progress=False)   # 3-cable grid, 2.5 mm steps
+        data.home_tips   # (N, 3) mm: the tip at home before each move
     """
     out = Path(out)
     if out.exists() and not overwrite:
@@ -75,6 +88,9 @@ def collect(
     if actions is None:
         actions = action_grid(robot.n_cables, step, limit)
     actions = robot.rails.check(np.asarray(actions, dtype=float), what="collection actions")
+    if int(markers) != markers or markers < 0:
+        raise ValueError(f"markers must be a whole number >= 0, got {markers!r}")
+    columns = _columns(robot, measure_home, int(markers))
     config = {
         "robot": robot.name,
         "step": step,
@@ -82,6 +98,7 @@ def collect(
         "n_actions": int(actions.shape[0]),
         "actions_sha256": _digest(actions),
         "seed": seed,
+        "columns": columns,
     }
     journal = Journal.open(journal_path(out), out=out)
     try:
@@ -93,12 +110,15 @@ def collect(
             _restore(robot, found, journal)
         if found.header is None:
             meta = {**robot.describe(), "source": "tendonlab collect", "collection": config, **(metadata or {})}
-            journal.start({"config": config, "metadata": meta, "started": now_iso()})
+            started = time.time()
+            journal.start({"config": config, "metadata": meta, "started": now_iso(), "started_unix": started, "columns": columns})
+        else:
+            started = float(found.header.get("started_unix", time.time()))
         done = found.rows.shape[0]
         if done:
             note(logger, "resuming the collection into %s: %d of %d rows measured already (journal %s)",
                  out, done, len(actions), journal.path)
-        _measure(robot, journal, actions, done, progress, fsync_interval)
+        _measure(robot, journal, actions, done, progress, fsync_interval, columns, started)
         robot.home()
         dataset = _dataset_from_journal(journal, config, actions)
         dataset.metadata.update({"created": now_iso()})
@@ -109,17 +129,48 @@ def collect(
     return dataset
 
 
-def _measure(robot: Robot, journal: Journal, actions: np.ndarray, done: int, progress: bool, fsync_interval: float) -> None:
-    """Home, move and measure actions ``done..N-1``, appending each row to ``journal``."""
+def _columns(robot: Robot, measure_home: bool, markers: int) -> list[str]:
+    """The optional columns a collection on ``robot`` records (see the module docstring)."""
+    columns = ["t"]
+    if type(robot).frame_number is not Robot.frame_number:  # a robot with a tracker that numbers frames
+        columns.append("frame")
+    if measure_home:
+        columns += ["home_x", "home_y", "home_z"]
+    return columns + [f"m{k}_{a}" for k in range(1, markers + 1) for a in "xyz"]
+
+
+def _extra(robot: Robot, columns: list[str], started: float, home, what: str) -> list[float]:
+    """The values of ``columns`` for the row just measured (``home``: the tip at home, or None)."""
+    values = [time.time() - started]
+    if "frame" in columns:
+        number = robot.frame_number()
+        values.append(float("nan") if number is None else float(number))
+    if home is not None:
+        values += list(home)
+    k = sum(1 for c in columns if c.endswith("_x") and c.startswith("m"))
+    if k:
+        pts = np.asarray(robot.measure_markers(), dtype=float)
+        if pts.shape != (k, 3) or np.isinf(pts).any():
+            raise DatasetError(f"{what}: markers have shape {pts.shape} (finite or NaN), expected ({k}, 3)")
+        values += pts.ravel().tolist()
+    return values
+
+
+def _measure(
+    robot: Robot, journal: Journal, actions: np.ndarray, done: int, progress: bool, fsync_interval: float, columns: list[str], started: float
+) -> None:
+    """Home, (measure at home,) move and measure actions ``done..N-1``, appending each row to ``journal``."""
     bar = Progress(len(actions), initial=done, desc=f"collect on {robot.name}", unit="move", enabled=progress)
     last_sync = time.monotonic()
     measured = done
     try:
         for i in range(done, len(actions)):
             robot.home()
+            home = check_tip(robot.measure(), f"{robot.name}: measurement at home before action {i}") if "home_x" in columns else None
             sent = robot.move(actions[i])
-            tip = check_tip(robot.measure(), f"{robot.name}: measurement of action {i} {sent.tolist()}")
-            journal.append(i, sent, tip, robot.snapshot())
+            what = f"{robot.name}: measurement of action {i} {sent.tolist()}"
+            tip = check_tip(robot.measure(), what)
+            journal.append(i, sent, tip, robot.snapshot(), _extra(robot, columns, started, home, what))
             measured = i + 1
             if time.monotonic() - last_sync > fsync_interval:
                 journal.sync()
@@ -153,7 +204,9 @@ def _dataset_from_journal(journal: Journal, config: dict, actions: np.ndarray) -
     n = actions.shape[1]
     if found.rows.shape[0] != actions.shape[0]:
         raise DatasetError(f"{journal.path}: holds {found.rows.shape[0]} rows for {actions.shape[0]} actions")
-    return Dataset(found.rows[:, 1 : n + 1], found.rows[:, n + 1 :], dict(found.header["metadata"]))
+    rows = found.rows
+    extra = {name: rows[:, n + 4 + k] for k, name in enumerate(found.header.get("columns", []))}
+    return Dataset(rows[:, 1 : n + 1], rows[:, n + 1 : n + 4], dict(found.header["metadata"]), extra)
 
 
 def run_actions(robot: Robot, actions, *, home_each: bool = True, progress: bool = False) -> np.ndarray:

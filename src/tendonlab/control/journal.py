@@ -1,8 +1,9 @@
 """The collection journal: the rows of an interrupted collection, checked line by line.
 
-``OUT.partial`` holds one header line (JSON: the collection's settings and the dataset's metadata)
-and then one line per measured action: ``index,d1..dn,x,y,z`` (displacements and tip in mm),
-followed by ``|STATE`` for a robot with a :meth:`~tendonlab.robots.base.Robot.snapshot` (its
+``OUT.partial`` holds one header line (JSON: the collection's settings, the dataset's metadata
+and the optional ``columns`` of each row) and then one line per measured action:
+``index,d1..dn,x,y,z`` (displacements and tip in mm), then the optional columns (``t``,
+``frame``, ``home_x/y/z``, markers: :data:`tendonlab.data.validation.OPTIONAL_COLUMNS`), followed by ``|STATE`` for a robot with a :meth:`~tendonlab.robots.base.Robot.snapshot` (its
 state after that row, so that a resumed simulated run equals an uninterrupted one). Every
 line ends with a tab and the CRC32 of what precedes it (8 hex digits), so a changed digit, a line
 cut short or garbage appended is found when the journal is read. The journal is read and checked
@@ -39,7 +40,7 @@ JOURNAL_FORMAT = 2
 TIP_LIMIT_MM = 1e5
 
 _HEADER_START = '{"journal": '
-_ROW_PREFIX = re.compile(r"^[0-9]*(,[-+0-9.eE]*)*(\|[!-~]*)?(\t[0-9a-f]{0,8})?$")
+_ROW_PREFIX = re.compile(r"^[0-9]*(,[-+0-9.eEnaif]*)*(\|[!-~]*)?(\t[0-9a-f]{0,8})?$")  # nan: an occluded marker
 
 
 def journal_path(out) -> Path:
@@ -83,15 +84,16 @@ def check_tip(tip, what: str) -> np.ndarray:
     return tip
 
 
-def _row(payload: str, k: int, actions: np.ndarray) -> tuple[np.ndarray, str | None]:
-    """Row ``k`` as ``(1 + n + 3,)`` floats, checked against grid action ``k``, and its robot state."""
+def _row(payload: str, k: int, actions: np.ndarray, extra: int = 0) -> tuple[np.ndarray, str | None]:
+    """Row ``k`` as ``(1 + n + 3 + extra,)`` floats, checked against grid action ``k``, and its robot state."""
     n = actions.shape[1]
     payload, bar, state = payload.partition("|")
     if bar and not re.fullmatch(r"[!-~]+", state):
         raise _Damaged("has an empty or unprintable robot state")
     fields = payload.split(",")
-    if len(fields) != 1 + n + 3:
-        raise _Damaged(f"has {len(fields)} fields, expected {1 + n + 3} (index, {n} displacements, x, y, z)")
+    if len(fields) != 1 + n + 3 + extra:
+        more = f" and {extra} optional columns" if extra else ""
+        raise _Damaged(f"has {len(fields)} fields, expected {1 + n + 3 + extra} (index, {n} displacements, x, y, z{more})")
     if fields[0] != str(k):
         raise _Damaged(f"has action index {fields[0]!r}, expected {k}")
     if k >= actions.shape[0]:
@@ -100,7 +102,7 @@ def _row(payload: str, k: int, actions: np.ndarray) -> tuple[np.ndarray, str | N
         values = np.array([float(v) for v in fields[1:]])
     except ValueError as exc:
         raise _Damaged(f"holds a value that is not a number ({exc})") from None
-    action, tip = values[:n], values[n:]
+    action, tip = values[:n], values[n : n + 3]
     if not np.isfinite(action).all() or not np.allclose(action, actions[k], rtol=0.0, atol=1e-9):
         raise _Damaged(f"has action {action.tolist()}, not grid action {k} {actions[k].tolist()}")
     try:
@@ -113,7 +115,7 @@ def _row(payload: str, k: int, actions: np.ndarray) -> tuple[np.ndarray, str | N
 @dataclass
 class JournalContent:
     """What a checked journal holds: its ``header`` (None for an empty journal), ``rows``
-    ``(k, 1 + n + 3)`` (index, displacements mm, tip mm) and ``good_bytes``, the length of the
+    ``(k, 1 + n + 3 + e)`` (index, displacements mm, tip mm, the ``e`` optional columns) and ``good_bytes``, the length of the
     checked part; ``problem`` is ``(line number, why)`` for the first bad line, ``tail_lines``
     the number of lines from it to the end, ``cut`` whether the last line lacks its newline and
     ``state`` the robot state of the last good row (None without one)."""
@@ -141,20 +143,22 @@ def parse_journal(content: bytes, actions: np.ndarray) -> JournalContent:
             raise DatasetError(f"line 1: {tail[:60]!r} is not the header of a collection journal")
         return JournalContent(None, empty, 0, cut=cut)
     header = _header(lines[0])
+    extra = len(header.get("columns", []))
+    width = 1 + n + 3 + extra
     good = len(lines[0]) + 1
     rows = []
     state = None
     for k, line in enumerate(lines[1:]):
         try:
-            row, state_k = _row(_unseal(line), k, actions)
+            row, state_k = _row(_unseal(line), k, actions, extra)
         except _Damaged as exc:
             problem = (k + 2, str(exc))
-            rows = np.array(rows).reshape(-1, 1 + n + 3)
+            rows = np.array(rows).reshape(-1, width)
             return JournalContent(header, rows, good, problem, len(lines) - k - 1 + cut, cut, state)
         rows.append(row)
         state = state_k
         good += len(line) + 1
-    rows = np.array(rows).reshape(-1, 1 + n + 3)
+    rows = np.array(rows).reshape(-1, width)
     if cut:
         try:
             text = tail.decode("ascii")
@@ -189,6 +193,9 @@ def _header(line: bytes) -> dict:
         raise DatasetError(f"line 1: the header is not valid JSON ({exc}); move the journal away to start afresh") from None
     if not isinstance(header, dict) or header.get("journal") != JOURNAL_FORMAT or not isinstance(header.get("config"), dict):
         raise DatasetError(f"line 1: not a collection journal of format {JOURNAL_FORMAT}; move it away to start afresh")
+    columns = header.get("columns", [])
+    if not isinstance(columns, list) or not all(isinstance(c, str) for c in columns):
+        raise DatasetError("line 1: the header's columns are not a list of names; move the journal away to start afresh")
     return header
 
 
@@ -271,10 +278,12 @@ class Journal:
         self.file.write(seal(json.dumps({"journal": JOURNAL_FORMAT, **header})))
         self.sync()
 
-    def append(self, index: int, action: np.ndarray, tip: np.ndarray, state: str | None = None) -> None:
-        """Append row ``index``: ``action`` ``(n,)`` mm, ``tip`` ``(3,)`` mm and the robot's
-        ``state`` after it (a snapshot, or None), flushed to the OS."""
-        payload = ",".join([str(index), *map(repr, np.asarray(action, float).tolist()), *map(repr, np.asarray(tip, float).tolist())])
+    def append(self, index: int, action: np.ndarray, tip: np.ndarray, state: str | None = None, extra=()) -> None:
+        """Append row ``index``: ``action`` ``(n,)`` mm, ``tip`` ``(3,)`` mm, the values of the
+        header's optional ``columns`` (``extra``) and the robot's ``state`` after it (a
+        snapshot, or None), flushed to the OS."""
+        values = [*np.asarray(action, float).tolist(), *np.asarray(tip, float).tolist(), *np.asarray(extra, float).tolist()]
+        payload = ",".join([str(index), *map(repr, values)])
         if state is not None:
             payload += "|" + state
         self.file.write(seal(payload))

@@ -1,12 +1,18 @@
 """Dataset files: Parquet (with metadata), CSV (tendonlab's own) and the ARM-Lab text format.
 
-* ``parquet``: columns ``d1..dn, x, y, z`` (mm); the metadata as JSON under the schema key
-  ``tendonlab``.
-* ``csv``: an optional first line ``# tendonlab: {json metadata}``, an optional header
-  ``d1,...,dn,x,y,z`` and one row per measurement, mm. Written always with both.
+* ``parquet``: columns ``d1..dn, x, y, z`` (mm) and the optional columns; the metadata as JSON
+  under the schema key ``tendonlab``.
+* ``csv``: a header ``d1,...,dn,x,y,z`` and the optional columns, one row per measurement, mm;
+  the metadata in the sidecar ``FILE.meta.json`` (:mod:`tendonlab.data.sidecar`), so that
+  ``pandas.read_csv(FILE)`` gives exactly these columns. Read also: no header (``d1,d2,d3,x,y,z``),
+  and the files of earlier versions, whose first line is ``# tendonlab: {json metadata}``.
 * ``armlab``: the ARM-Lab lab's file (``../shared/data/armlab/``): no header, six columns
   ``d1,d2,d3,x,y,z``, displacements in units of 0.1 mm (integers 0..100), tips in mm in the
   motion-capture frame.
+
+Optional columns (:data:`~tendonlab.data.validation.OPTIONAL_COLUMNS`: ``t``, ``frame``,
+``home_x/y/z``, then backbone markers ``m1_x..mK_z``) follow ``x, y, z`` in Parquet and CSV; the
+ARM-Lab format cannot hold them (writing a dataset that has them is refused).
 
 The format follows ``format=`` or else the extension: ``.parquet``; ``.csv`` is tendonlab CSV,
 unless it has no header and six columns, which is the ARM-Lab layout; ``.txt`` is ARM-Lab.
@@ -23,7 +29,18 @@ import numpy as np
 
 from tendonlab.atomic import atomic_path
 from tendonlab.data.lines import split_fields, text_lines
-from tendonlab.data.validation import MAX_CABLES, DatasetError, validate, validate_metadata
+from tendonlab.data.sidecar import read_sidecar, write_sidecar
+from tendonlab.data.validation import (
+    MAX_CABLES,
+    MAX_MARKERS,
+    OPTIONAL_COLUMNS,
+    DatasetError,
+    describe_column,
+    extra_columns,
+    validate,
+    validate_extra,
+    validate_metadata,
+)
 
 FORMATS = ("parquet", "csv", "armlab")
 #: ARM-Lab files store displacements in units of 0.1 mm: ten units per mm (divide, so 3 -> 0.3 exactly).
@@ -34,6 +51,19 @@ _META_PREFIX = "# tendonlab:"
 def column_names(n_cables: int) -> list[str]:
     """Dataset columns: ``d1..dn`` (mm of pull) then ``x, y, z`` (mm)."""
     return [f"d{i + 1}" for i in range(n_cables)] + ["x", "y", "z"]
+
+
+def split_header(names, *, where: str = "dataset") -> tuple[int, list[str]]:
+    """``(n_cables, optional columns)`` of a header ``d1..dn, x, y, z, [optional...]``;
+    DatasetError naming ``where`` for any other (n >= 3; the optional ones as
+    :func:`~tendonlab.data.validation.extra_columns` checks them, in any order)."""
+    names = [str(x).strip() for x in names]
+    n = 0
+    while n < len(names) and names[n] == f"d{n + 1}":
+        n += 1
+    if n < 3 or names[n : n + 3] != ["x", "y", "z"]:
+        raise DatasetError(f"{where}: header {names} is not d1..dn,x,y,z (n >= 3) and the optional columns")
+    return n, extra_columns(names[n + 3 :], where=where)
 
 
 def is_number(text: str) -> bool:
@@ -68,9 +98,10 @@ def detect_format(path) -> str:
 
 
 # ----------------------------------------------------------------------------------- reading
-def read_arrays(path, format: str | None = None, *, max_displacement: float | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Read a dataset file as ``(actions (N, n) mm, tips (N, 3) mm, metadata)``, refusing malformed
-    ones with the file, line and reason (:func:`tendonlab.data.read_dataset` wraps it in a Dataset)."""
+def read_arrays(path, format: str | None = None, *, max_displacement: float | None = None) -> tuple[np.ndarray, np.ndarray, dict, dict]:
+    """Read a dataset file as ``(actions (N, n) mm, tips (N, 3) mm, metadata, optional columns
+    {name: (N,)})``, refusing malformed ones with the file, line and reason
+    (:func:`tendonlab.data.read_dataset` wraps it in a Dataset)."""
     path = Path(path)
     if not path.exists():
         raise DatasetError(f"{path}: no such file")
@@ -100,30 +131,38 @@ def _read_parquet(path: Path, max_displacement: float | None) -> tuple[np.ndarra
         names = table.column_names
     except UnicodeDecodeError as exc:
         raise DatasetError(f"{path}: a column name is not UTF-8 text ({exc})") from None
-    n = len(names) - 3
-    if n < 3 or names != column_names(n):
-        shown = names if len(names) <= MAX_CABLES + 3 else [*names[:6], "...", f"({len(names)} columns)"]
-        raise DatasetError(f"{path}: columns {shown} are not d1..dn,x,y,z with n >= 3")
+    shown = names if len(names) <= MAX_CABLES + 3 else [*names[:6], "...", f"({len(names)} columns)"]
+    try:
+        n, extras = split_header(names, where=str(path))
+    except DatasetError:
+        raise DatasetError(f"{path}: columns {shown} are not d1..dn,x,y,z with n >= 3 and the optional columns") from None
     if n > MAX_CABLES:
         raise DatasetError(f"{path}: {n} cables (columns d1..d{n}); at most {MAX_CABLES} are accepted")
-    values = np.column_stack([table.column(c).to_numpy(zero_copy_only=False).astype(float) for c in names])
-    return _finish(path, values[:, :n], values[:, n:], metadata, max_displacement, lambda i: f"row {i}")
+    columns = {c: table.column(c).to_numpy(zero_copy_only=False).astype(float) for c in names}
+    values = np.column_stack([columns[c] for c in column_names(n)])
+    extra = {c: columns[c] for c in extras}
+    return _finish(path, values[:, :n], values[:, n:], metadata, max_displacement, lambda i: f"row {i}", extra)
 
 
-def _read_text(path: Path, *, armlab: bool, max_displacement: float | None) -> tuple[np.ndarray, np.ndarray, dict]:
+def _read_text(path: Path, *, armlab: bool, max_displacement: float | None) -> tuple[np.ndarray, np.ndarray, dict, dict]:
+    side = None if armlab else read_sidecar(path)
     metadata: dict = {}
+    if side is not None:
+        validate_metadata(side, where=str(path) + ".meta.json")
+        metadata = dict(side)
+    extras: list[str] = []
     rows: list[list[float]] = []
     lines: list[int] = []
     width = None
-    max_fields = 6 if armlab else MAX_CABLES + 3
-    limit_text = "ARM-Lab files have 6" if armlab else f"at most {MAX_CABLES} cables and x,y,z"
+    max_fields = 6 if armlab else MAX_CABLES + 3 + len(OPTIONAL_COLUMNS) + 3 * MAX_MARKERS
+    limit_text = "ARM-Lab files have 6" if armlab else f"at most {MAX_CABLES} cables, x,y,z and the optional columns"
     # ARM-Lab files come from the lab, not from tendonlab: a missing final newline is theirs to omit.
     for lineno, line in text_lines(path, require_newline=not armlab):
         if not line.strip():
             continue
         if line.lstrip().startswith("#"):
             text = line.lstrip()
-            if text.startswith(_META_PREFIX) and not rows:
+            if text.startswith(_META_PREFIX) and not rows and side is None:  # a file of an earlier version
                 metadata = _parse_metadata(path, lineno, text[len(_META_PREFIX):])
             continue
         fields = split_fields(path, lineno, line, max_fields=max_fields, limit_text=limit_text)
@@ -132,10 +171,7 @@ def _read_text(path: Path, *, armlab: bool, max_displacement: float | None) -> t
         if not rows and width is None and not all(is_number(x) for x in fields):
             if armlab:
                 raise DatasetError(f"{path}: line {lineno}: ARM-Lab files have no header, found {fields}")
-            n = len(fields) - 3
-            expected = column_names(max(n, 3))
-            if [x.strip() for x in fields] != expected:
-                raise DatasetError(f"{path}: line {lineno}: header {fields} is not {','.join(expected)}")
+            n, extras = split_header(fields, where=f"{path}: line {lineno}")
             _check_cable_count(path, lineno, n, metadata, "the header")
             width = len(fields)
             continue
@@ -159,8 +195,9 @@ def _read_text(path: Path, *, armlab: bool, max_displacement: float | None) -> t
         values = np.empty((0, width or 6))
     else:
         values = np.asarray(rows)
-    n = values.shape[1] - 3
-    actions, tips = values[:, :n], values[:, n:]
+    n = values.shape[1] - 3 - len(extras)
+    actions, tips = values[:, :n], values[:, n : n + 3]
+    extra = {name: values[:, n + 3 + k] for k, name in enumerate(extras)}
     if armlab:
         actions = actions / ARMLAB_UNITS_PER_MM
         metadata = {
@@ -172,7 +209,7 @@ def _read_text(path: Path, *, armlab: bool, max_displacement: float | None) -> t
             **metadata,
         }
     metadata.setdefault("source", str(path))
-    return _finish(path, actions, tips, metadata, max_displacement, lambda i: f"line {lines[i]}")
+    return _finish(path, actions, tips, metadata, max_displacement, lambda i: f"line {lines[i]}", extra)
 
 
 def _parse_metadata(path: Path, lineno: int, text: str) -> dict:
@@ -208,7 +245,7 @@ def _check_headerless(path: Path, lineno: int, n: int, metadata: dict) -> None:
         )
 
 
-def _finish(path, actions, tips, metadata, max_displacement, line_of) -> tuple[np.ndarray, np.ndarray, dict]:
+def _finish(path, actions, tips, metadata, max_displacement, line_of, extra) -> tuple[np.ndarray, np.ndarray, dict, dict]:
     if max_displacement is not None:
         metadata["max_displacement"] = max_displacement
     metadata.setdefault("max_displacement", 10.0)
@@ -216,7 +253,8 @@ def _finish(path, actions, tips, metadata, max_displacement, line_of) -> tuple[n
     limit = float(metadata["max_displacement"])
     # Validate here with the file's line numbers; the Dataset constructor checks again cheaply.
     validate(actions, tips, max_displacement=limit, where=str(path), line_of=line_of)
-    return actions, tips, metadata
+    validate_extra(extra, actions.shape[0], where=str(path), line_of=line_of)
+    return actions, tips, metadata, extra
 
 
 # ----------------------------------------------------------------------------------- writing
@@ -228,8 +266,16 @@ def write_dataset(dataset, path, format: str | None = None, *, overwrite: bool =
         raise DatasetError(f"{path}: exists already; not overwriting a dataset (choose another path or pass overwrite)")
     if fmt not in FORMATS:
         raise DatasetError(f"{path}: unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    if fmt == "armlab" and dataset.extra:
+        raise DatasetError(
+            f"{path}: the ARM-Lab format holds d1,d2,d3,x,y,z only; this dataset also has {', '.join(dataset.extra)} "
+            "(write .csv or .parquet to keep them)"
+        )
     with atomic_path(path) as tmp:
-        {"parquet": _write_parquet, "csv": _write_csv, "armlab": _write_armlab}[fmt](dataset, tmp)
+        if fmt == "csv":
+            _write_csv(dataset, tmp, path)  # the sidecar first: a crash leaves no CSV without it
+        else:
+            {"parquet": _write_parquet, "armlab": _write_armlab}[fmt](dataset, tmp)
 
 
 def format_for_writing(path) -> str:
@@ -249,16 +295,17 @@ def _write_parquet(dataset, path: Path) -> None:
 
     names = column_names(dataset.n_cables)
     values = np.column_stack([dataset.actions, dataset.tips])
-    table = pa.table({name: values[:, i] for i, name in enumerate(names)})
+    table = pa.table({**{name: values[:, i] for i, name in enumerate(names)}, **dataset.extra})
     table = table.replace_schema_metadata({b"tendonlab": json.dumps(dataset.metadata).encode()})
     pq.write_table(table, path)
 
 
-def _write_csv(dataset, path: Path) -> None:
+def _write_csv(dataset, path: Path, final: Path) -> None:
+    names = column_names(dataset.n_cables) + list(dataset.extra)
+    write_sidecar(final, dataset.metadata, {name: describe_column(name) for name in names})
     with open(path, "w", newline="") as f:
-        f.write(f"{_META_PREFIX} {json.dumps(dataset.metadata)}\n")
-        f.write(",".join(column_names(dataset.n_cables)) + "\n")
-        for row in np.column_stack([dataset.actions, dataset.tips]):
+        f.write(",".join(names) + "\n")
+        for row in np.column_stack([dataset.actions, dataset.tips, *dataset.extra.values()]):
             f.write(",".join(repr(float(v)) for v in row) + "\n")
 
 

@@ -4,18 +4,107 @@ the rails, no action twice (:func:`validate`), and metadata that can hold the ra
 
 from __future__ import annotations
 
+import re
 from datetime import datetime, timezone
 
 import numpy as np
 
 from tendonlab.errors import DatasetError
 
-__all__ = ["FRAMES", "MAX_CABLES", "DatasetError", "now_iso", "validate", "validate_metadata"]
+__all__ = [
+    "FRAMES",
+    "MAX_CABLES",
+    "OPTIONAL_COLUMNS",
+    "DatasetError",
+    "describe_column",
+    "extra_columns",
+    "now_iso",
+    "validate",
+    "validate_extra",
+    "validate_metadata",
+]
 
 #: The most cables a dataset (or a table of commands) may have.
 MAX_CABLES = 12
 #: The frames a dataset's tips can be in: a model's or simulation's base, or the tracker's.
 FRAMES = ("base", "tracker")
+#: Optional columns of collected rows, after ``d1..dn,x,y,z``: ``t`` seconds since the start of
+#: the collection, ``frame`` the tracker's frame number of the measurement, ``home_x/y/z`` the
+#: tip (mm) measured at home before the move; then ``m1_x, m1_y, m1_z, ..., mK_z``, backbone
+#: marker k (mm, base to tip; NaN where occluded).
+OPTIONAL_COLUMNS = ("t", "frame", "home_x", "home_y", "home_z")
+#: The most backbone markers a dataset may hold.
+MAX_MARKERS = 64
+_MARKER = re.compile(r"m([1-9][0-9]{0,2})_([xyz])")
+_DOCS = {
+    "t": "s since the start of the collection",
+    "frame": "tracker frame number of the measurement",
+    "home_x": "tip x at home before the move, mm",
+    "home_y": "tip y at home before the move, mm",
+    "home_z": "tip z at home before the move, mm",
+}
+
+
+def describe_column(name: str) -> str:
+    """A short description of a dataset column with its unit (``"d2"`` -> ``"pull of cable 2, mm"``)."""
+    if name in _DOCS:
+        return _DOCS[name]
+    if name in ("x", "y", "z"):
+        return f"tip {name}, mm"
+    marker = _MARKER.fullmatch(name)
+    if marker:
+        return f"backbone marker {marker.group(1)} {marker.group(2)}, mm (NaN: occluded)"
+    return f"pull of cable {name[1:]}, mm"
+
+
+def extra_columns(names, *, where: str = "dataset") -> list[str]:
+    """``names`` of optional columns in their order (:data:`OPTIONAL_COLUMNS`, then the markers
+    by number, x y z each), checked: DatasetError naming an unknown or repeated column, or a
+    marker without all of x, y, z, or markers not numbered 1..K."""
+    names = list(names)
+    seen = set()
+    markers: dict[int, set[str]] = {}
+    for name in names:
+        if name in seen:
+            raise DatasetError(f"{where}: column {name!r} appears twice")
+        seen.add(name)
+        marker = _MARKER.fullmatch(str(name))
+        if marker:
+            markers.setdefault(int(marker.group(1)), set()).add(marker.group(2))
+        elif name not in OPTIONAL_COLUMNS:
+            known = ", ".join(OPTIONAL_COLUMNS)
+            raise DatasetError(f"{where}: unknown column {name!r}; after d1..dn,x,y,z come only {known} and m1_x..mK_z")
+    if len(markers) > MAX_MARKERS:
+        raise DatasetError(f"{where}: {len(markers)} markers; at most {MAX_MARKERS} are accepted")
+    if markers and sorted(markers) != list(range(1, len(markers) + 1)):
+        raise DatasetError(f"{where}: markers {sorted(markers)} are not numbered 1..{len(markers)}")
+    for k, axes in markers.items():
+        if axes != {"x", "y", "z"}:
+            raise DatasetError(f"{where}: marker {k} has columns {sorted(axes)}, needs m{k}_x, m{k}_y and m{k}_z")
+    ordered = [c for c in OPTIONAL_COLUMNS if c in seen]
+    return ordered + [f"m{k}_{a}" for k in sorted(markers) for a in "xyz"]
+
+
+def validate_extra(extra: dict, n_rows: int, *, where: str = "dataset", line_of=lambda i: f"row {i}") -> None:
+    """Refuse optional columns (``{name: (N,) array}``) of the wrong length or with bad values:
+    ``t`` finite and >= 0 s, ``frame`` whole numbers >= 0, home tips finite; markers finite or
+    NaN (occluded; for ``frame``: not numbered). Errors name ``where``, the row and the column."""
+    extra_columns(extra, where=where)
+    for name, values in extra.items():
+        if values.shape != (n_rows,):
+            raise DatasetError(f"{where}: column {name} has shape {values.shape}, expected ({n_rows},)")
+        if _MARKER.fullmatch(name):
+            bad = np.isinf(values)
+        elif name == "frame":  # NaN: a measurement without a frame number
+            bad = np.isinf(values) | (values < 0) | (values != np.round(values)) & ~np.isnan(values)
+        elif name == "t":
+            bad = ~np.isfinite(values) | (values < 0)
+        else:
+            bad = ~np.isfinite(values)
+        if bad.any():
+            i = int(np.argmax(bad))
+            rule = {"t": "a finite time >= 0 s", "frame": "a whole frame number >= 0 (or NaN)"}.get(name, "a finite number of mm")
+            raise DatasetError(f"{where}: {line_of(i)}: {name} = {values[i]:g} must be {rule}")
 
 
 def now_iso() -> str:

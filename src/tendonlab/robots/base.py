@@ -104,6 +104,11 @@ class Robot(ABC):
     def measure(self) -> np.ndarray:
         """Tip position ``(3,)`` mm in :attr:`frame`."""
 
+    def frame_number(self) -> int | None:
+        """The tracker frame number of the last :meth:`measure`, or None for a robot whose
+        measurements are not numbered frames (models, simulations)."""
+        return None
+
     def true_tip(self) -> np.ndarray | None:
         """The tip ``(3,)`` mm without measurement noise, or None for a robot with no ground truth
         (measured robots, data twins); simulated robots override it."""

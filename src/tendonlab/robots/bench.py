@@ -188,6 +188,10 @@ class BenchRobot(Robot):
         """The tracker's tip position ``(3,)`` mm (tracker frame)."""
         return np.asarray(self._need_tracker().measure(), dtype=float)
 
+    def frame_number(self) -> int | None:
+        """The tracker's number of the newest frame of the last :meth:`measure` (None without one)."""
+        return None if self.tracker is None else getattr(self.tracker, "frame_number", None)
+
     def measure_markers(self) -> np.ndarray:
         """The tracker's backbone markers ``(k, 3)`` mm, base to tip (NaN rows: occluded)."""
         return np.asarray(self._need_tracker().measure_markers(), dtype=float)

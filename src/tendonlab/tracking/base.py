@@ -33,6 +33,9 @@ class Tracker(ABC):
 
     frame = "tracker"
     name = "tracker"
+    #: The number of the newest frame the last :meth:`measure` used (None: the tracker does not
+    #: number its frames, or nothing was measured yet); collections record it per row.
+    frame_number: int | None = None
 
     def connect(self) -> None:
         """Open the link to the motion-capture system (a no-op for simulated trackers)."""

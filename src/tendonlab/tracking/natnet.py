@@ -298,6 +298,7 @@ class NatNetTracker(Tracker):
                 f"{self.name}: tip {self._tip_name()} occluded: {len(frames)} of {self.average} tracked frames "
                 f"within {self.timeout:g} s"
             )
+        self.frame_number = int(frames[-1].number)
         return np.mean([f.tip for f in frames], axis=0)
 
     def measure_markers(self) -> np.ndarray:
