@@ -93,7 +93,8 @@ def test_csv_with_or_without_header_and_with_comments(tmp_path):
     ds = small_dataset(10)
     ds.save(tmp_path / "a.csv")
     lines = (tmp_path / "a.csv").read_text().splitlines()
-    (tmp_path / "b.csv").write_text("\n".join(lines[2:]) + "\n")  # rows only, as 6 columns: ARM-Lab layout
+    assert lines[0] == "d1,d2,d3,x,y,z"  # the header first: the metadata are in a.csv.meta.json
+    (tmp_path / "b.csv").write_text("\n".join(lines[1:]) + "\n")  # rows only, as 6 columns: ARM-Lab layout
     assert detect_format(tmp_path / "b.csv") == "armlab"
     back = read_dataset(tmp_path / "b.csv", format="csv")
     assert_allclose(back.actions, ds.actions)

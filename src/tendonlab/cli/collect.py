@@ -54,6 +54,14 @@ def register(sub) -> None:
         action="store_true",
         help="truncate a damaged journal (OUT.partial) to its last good line; the rows dropped are measured again",
     )
+    p.add_argument(
+        "--markers", type=int, default=0, metavar="K",
+        help="also record K backbone markers after each move (columns m1_x..mK_z; default 0: none)",
+    )
+    p.add_argument(
+        "--no-home-tip", action="store_true",
+        help="do not measure the tip at home before each move (the home_x/y/z columns; one measurement fewer per row)",
+    )
     add_config_option(p)
     add_json_option(p)
     add_progress_option(p)
@@ -79,6 +87,8 @@ def run(args) -> int:
                 progress=not args.no_progress,
                 repair=args.repair,
                 overwrite=args.overwrite,
+                measure_home=not args.no_home_tip,
+                markers=args.markers,
             )
             settings["collection"] = dataset.metadata.get("collection", {})
     finally:

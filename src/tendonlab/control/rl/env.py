@@ -17,6 +17,7 @@ import numpy as np
 
 from tendonlab.control.rl.mdp import ReachTask, workspace_delta_max
 from tendonlab.control.rl.targets import FixedTarget, ReachableTargets, TargetSampler
+from tendonlab.gym_plugin import ENVS
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.base import BackboneModel, ForwardMap
 from tendonlab.plotting import ReachPicture
@@ -248,4 +249,4 @@ class ReachEnv(gym.Env):
 
 
 #: Task kind -> Gymnasium id (registered by :mod:`tendonlab.gym_plugin`).
-ENV_IDS = {"thesis": "tendonlab/ThesisReach-v0", "goal": "tendonlab/GoalReach-v0"}
+ENV_IDS = {kwargs["task"]: env_id for env_id, (_, kwargs, _) in ENVS.items()}
