@@ -65,12 +65,16 @@ def test_collect_info_and_convert(tmp_path, capsys):
     assert main(["dataset", "info", "--data", str(out)]) == 0
     summary = capsys.readouterr().out
     assert summary.startswith("331 rows, 3 cables, base frame") and "robot: sim:structure1" in summary
-    assert main(["dataset", "convert", "--data", str(out), "--out", str(tmp_path / "d.txt")]) == 0
+    # A collection has the optional columns (t, the home tip), which the ARM-Lab format cannot hold.
+    assert main(["dataset", "convert", "--data", str(out), "--out", str(tmp_path / "d.txt")]) == 2
+    assert "ARM-Lab format holds d1,d2,d3,x,y,z only; this dataset also has t, home_x" in capsys.readouterr().err
+    convert = ["dataset", "convert", "--data", str(out), "--out", str(tmp_path / "d.txt"), "--drop-optional"]
+    assert main(convert) == 0
     assert_allclose(read_dataset(tmp_path / "d.txt").actions, read_dataset(out).actions)
     capsys.readouterr()
-    assert main(["dataset", "convert", "--data", str(out), "--out", str(tmp_path / "d.txt")]) == 2  # no overwrite
+    assert main(convert) == 2  # no overwrite
     assert "pass --overwrite" in capsys.readouterr().err
-    assert main(["dataset", "convert", "--data", str(out), "--out", str(tmp_path / "d.txt"), "--overwrite"]) == 0
+    assert main([*convert, "--overwrite"]) == 0
 
 
 def test_workspace_writes_points_and_a_plot(tmp_path, capsys):

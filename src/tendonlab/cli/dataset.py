@@ -15,7 +15,7 @@ from tendonlab.cli._common import (
     report,
     subcommands,
 )
-from tendonlab.data import read_dataset
+from tendonlab.data import Dataset, read_dataset
 from tendonlab.data.checks import DEFAULT_JUMP_MM, DEFAULT_WINDOW, check_shifts
 from tendonlab.data.download import (
     ARMLAB_BYTES,
@@ -61,6 +61,10 @@ def register(sub) -> None:
     add_data_option(conv, help="dataset file to read")
     add_output_option(conv, metavar="FILE", help="dataset file to write (.parquet, .csv, or .txt for ARM-Lab)")
     conv.add_argument("--to", dest="to_format", choices=FORMATS, default=None, help="format of --out (default: from its extension)")
+    conv.add_argument(
+        "--drop-optional", action="store_true",
+        help="leave out the optional columns (t, frame, home_*, markers): needed to write the ARM-Lab format, which cannot hold them",
+    )
     add_json_option(conv)
     conv.set_defaults(func=run_convert)
 
@@ -153,6 +157,8 @@ def run_info(args) -> int:
 def run_convert(args) -> int:
     out = refuse_existing(args.out, args.overwrite)
     dataset = read_dataset(args.data, format=args.format)
+    if args.drop_optional:
+        dataset = Dataset(dataset.actions, dataset.tips, dataset.metadata)
     dataset.save(out, format=args.to_format, overwrite=args.overwrite)
     result = {"rows": len(dataset), "out": str(out), "format": args.to_format or "from the extension"}
     return report(result, args, f"wrote {len(dataset)} rows to {out}")
