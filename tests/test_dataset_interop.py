@@ -156,11 +156,11 @@ def test_check_finds_a_step_along_the_grid_without_home_columns():
 
 
 def test_dataset_check_reports_the_armlab_marker_shift(armlab_csv, tmp_path):
-    out = _cli("dataset", "check", str(armlab_csv), "--json", cwd=tmp_path)
+    out = _cli("dataset", "check", "--data", str(armlab_csv), "--json", cwd=tmp_path)
     assert out.returncode == 1, out.stderr  # a shift was found
     report = json.loads(out.stdout)
     assert [s["row"] for s in report["shifts"]] == [25848]  # line 25849: the first row measured after it
     shift = report["shifts"][0]
     assert shift["action"] == [9.3, 0.0, 8.5] and shift["rows_after"] == 1377 and 4.0 < shift["size_mm"] < 7.0
-    text = _cli("dataset", "check", str(armlab_csv), cwd=tmp_path).stdout
+    text = _cli("dataset", "check", "--data", str(armlab_csv), cwd=tmp_path).stdout
     assert "shift at row 25848" in text and "1377 rows" in text
