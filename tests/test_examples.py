@@ -24,7 +24,8 @@ def run_example(name: str, tmp_path: Path, *args: str) -> str:
 
 
 def test_every_example_is_tested():
-    tested = {"forward_kinematics.py", "follow_with_feedback.py", "virtual_bench_session.py", "optuna_two_workers.py"}
+    tested = {"forward_kinematics.py", "follow_with_feedback.py", "virtual_bench_session.py", "optuna_two_workers.py",
+              "gymnasium_sb3.py", "dataset_pandas_supervised.py"}
     assert {p.name for p in EXAMPLES.glob("*.py")} == tested
 
 
@@ -54,3 +55,17 @@ def test_optuna_two_workers(tmp_path):
     best = float(out.split("best ")[1].split(" mm")[0])
     again = float(out.split("trained again: ")[1].split(" mm")[0])
     assert again == pytest.approx(best, abs=1e-4)
+
+
+def test_gymnasium_sb3(tmp_path):
+    out = run_example("gymnasium_sb3.py", tmp_path)
+    assert "tendonlab/GoalReach-v0: observation (9,), action (3,), 100 steps an episode" in out
+    distance = float(out.split("mean final distance ")[1].split(" mm")[0])
+    assert 0 <= distance < 200   # a 600-step agent has learnt little; the run shows the API works end to end
+
+
+def test_dataset_pandas_supervised(tmp_path):
+    out = run_example("dataset_pandas_supervised.py", tmp_path, "--out", "p")
+    assert "columns ['d1', 'd2', 'd3', 'x', 'y', 'z']" in out
+    gap = float(out.split("by ")[1].split(" mm")[0])
+    assert gap < 0.2   # the fast preset on a noise-0.05 mm model grid recovers the commands
