@@ -33,6 +33,7 @@ NO_PROGRESS = {
     "calibrate": "one least-squares fit, no steps to count",
     "dataset info": "reads one file",
     "dataset convert": "reads and writes one file",
+    "dataset check": "reads one file and compares home tips in one pass",
     "predict": "one batched prediction, no steps to count",
     "trajectory circle": "one grid through the model",
     "trajectory line": "arithmetic",
