@@ -18,11 +18,12 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from tendonlab.atomic import begin_run, mark_complete, write_text
-from tendonlab.control.base import Controller, ControllerError
+from tendonlab.control.base import Controller, ControllerError, Reach
 from tendonlab.data.tables import write_table
 from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.reachability import ReachableSurface, check_targets
@@ -168,7 +169,8 @@ class FollowResult:
 
 
 def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajectory | np.ndarray, *,
-           surface: ReachableSurface | str | None = None, progress: bool | str = False, home: bool = True) -> FollowResult:
+           surface: ReachableSurface | str | None = None, progress: bool | str = False, home: bool = True,
+           on_target: Callable[[int, Reach], None] | None = None) -> FollowResult:
     """Follow ``trajectory`` (a :class:`~tendonlab.trajectories.Trajectory` or ``(N, 3)`` mm).
 
     On a :class:`~tendonlab.robots.Robot`, for each target (Algorithm 9): ``robot.home()`` and
@@ -181,7 +183,9 @@ def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajec
     final command of each target is kept. ``surface``: a
     :class:`~tendonlab.kinematics.reachability.ReachableSurface` to judge the targets against
     (``"auto"`` for the robot's ``reachable_surface()``; None for none). ``progress``: a
-    progress bar over the targets on a robot (a string: the bar's label).
+    progress bar over the targets on a robot (a string: the bar's label). ``on_target(i, reach)``:
+    called on a robot after target ``i`` is reached (a live view's progress); what it raises
+    ends the run.
 
     Example::
 
@@ -209,7 +213,7 @@ def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajec
             raise ValueError("surface='auto' needs a Robot; pass a ReachableSurface to follow on a model")
         surface = robot.reachable_surface()
     if on_robot:
-        result = _follow_robot(controller, robot, targets, progress=progress, home=home)
+        result = _follow_robot(controller, robot, targets, progress=progress, home=home, on_target=on_target)
     else:
         result = _follow_model(controller, robot, targets)
     if surface is not None:
@@ -219,7 +223,8 @@ def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajec
     return result
 
 
-def _follow_robot(controller: Controller, robot: Robot, targets: np.ndarray, *, progress: bool | str, home: bool) -> FollowResult:
+def _follow_robot(controller: Controller, robot: Robot, targets: np.ndarray, *, progress: bool | str, home: bool,
+                  on_target: Callable[[int, Reach], None] | None = None) -> FollowResult:
     """The loop of :func:`follow` on a robot; ``targets`` ``(N, 3)`` mm, checked."""
     tips = np.empty_like(targets)
     homes = np.empty_like(targets) if home else None
@@ -242,6 +247,8 @@ def _follow_robot(controller: Controller, robot: Robot, targets: np.ndarray, *, 
             true_tips = None
         elif true_tips is not None:
             true_tips[i] = true
+        if on_target is not None:
+            on_target(i, reach)
     seconds = time.perf_counter() - started
     if home:
         robot.home()

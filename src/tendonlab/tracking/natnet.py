@@ -318,6 +318,13 @@ class NatNetTracker(Tracker):
         """The newest frame received (None before the first)."""
         return self._frames[-1][1] if self._frames else None
 
+    def poll(self) -> Frame | None:
+        """Take in every packet already received, without waiting, and return the newest frame
+        (None before the first): what a live view shows between measurements. It says nothing
+        about freshness; :meth:`measure` is what a controller uses."""
+        self._pump(0.0)
+        return self.last_frame
+
     def describe(self) -> dict:
         """The tracker's metadata: tip, backbone markers, freshness settings and, once connected, the server."""
         return {
