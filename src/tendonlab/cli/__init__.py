@@ -29,13 +29,14 @@ from tendonlab.cli import (
     train,
     trajectory,
     twin,
+    view,
     workspace,
 )
 from tendonlab.cli._common import RUN_LOG_LEVEL, HelpFormatter, parse_command_line
 from tendonlab.progress import NOTE
 
 #: The command modules, in the order ``tendonlab --help`` lists them.
-COMMANDS = (bench, calibrate, collect, dataset, follow, forward, predict, repeatability, reproduce, train, trajectory, twin, workspace)
+COMMANDS = (bench, calibrate, collect, dataset, follow, forward, predict, repeatability, reproduce, train, trajectory, twin, view, workspace)
 
 #: Log levels of ``--log-level`` (NOTE: progress lines and notices, the default).
 LEVELS = {"DEBUG": logging.DEBUG, "INFO": logging.INFO, "NOTE": NOTE, "WARNING": logging.WARNING, "ERROR": logging.ERROR}

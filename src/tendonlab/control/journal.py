@@ -173,6 +173,12 @@ def parse_journal(content: bytes, actions: np.ndarray) -> JournalContent:
     return JournalContent(header, rows, good, cut=cut, state=state)
 
 
+def journal_header(content: bytes) -> dict:
+    """The checked header (first line) of journal bytes: the collection's settings (``config``)
+    and the dataset's metadata; DatasetError when it cannot be trusted."""
+    return _header(content.split(b"\n", 1)[0])
+
+
 def _header(line: bytes) -> dict:
     try:
         payload = _unseal(line)

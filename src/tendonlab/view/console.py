@@ -94,6 +94,7 @@ class Console:
         self.progress = (0, 0 if self.trajectory is None else len(self.trajectory))
         self.follow_result = None
         self.message = ""
+        self.refused = 0  # commands of viewers refused
         self.commands: deque[dict] = deque(maxlen=10000)
         self.history: deque[tuple[float, float]] = deque(maxlen=600)
         self.workspace: np.ndarray | None = None

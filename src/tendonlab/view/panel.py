@@ -48,10 +48,10 @@ class Panel:
             self.follow = gui.add_button("Follow", disabled=c.trajectory is None or c.controller is None)
             self.pause = gui.add_button("Pause / resume")
             self.stop = gui.add_button("Stop")
-        self.readout = gui.add_markdown("tip: waiting for the first reading", order=40)
+        self.readout = gui.add_markdown("tip: waiting for the first reading", order=4)
         self.plot = gui.add_uplot((np.zeros(1), np.zeros(1)), ({"label": "t [s]"}, {"label": "error [mm]", "stroke": "red", "width": 1.5}),
-                                  title="error over time [mm]", aspect=2.0, order=41)
-        self.message = gui.add_markdown("", order=42)
+                                  title="error over time [mm]", aspect=2.5, order=5)
+        self.message = gui.add_markdown("", order=6)
         with gui.add_folder("View", order=50):
             self.workspace = gui.add_checkbox("workspace", initial_value=True)
             self.fit = gui.add_button("Fit frame", hint="probe 13 poses and fit the nominal model's frame (measured robots)")
@@ -127,6 +127,7 @@ class Panel:
             return True
         except COMMAND_ERRORS as exc:
             text = f"refused ({by}): {exc}"
+            c.refused += 1
             c._note(text)
             client = c.server.get_clients().get(client_id)
             if client is not None:

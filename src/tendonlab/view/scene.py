@@ -184,7 +184,7 @@ class ConsoleScene:
         centre = (pts.min(axis=0) + pts.max(axis=0)) / 2
         size = max(float(np.ptp(pts, axis=0).max()), 50 * SCALE)
         self.server.initial_camera.look_at = centre
-        self.server.initial_camera.position = centre + np.array([1.3, -1.6, 0.9]) * size
+        self.server.initial_camera.position = centre + np.array([0.9, -1.1, 0.8]) * size
 
 
 def pick_point(origin, direction, candidates=None, near=None) -> np.ndarray:

@@ -1,0 +1,166 @@
+"""What a replay shows: the rows of a dataset, a follow run folder or a collect journal.
+
+:func:`load_recording` reads any of the three into one :class:`Recording` (commands, measured
+tips, targets where the run had them, a ``t`` column where the data has one) without any slow
+work; :meth:`Recording.reference` then finds what the errors are measured against, which may
+take a second or two (a calibration), so a replay opens first and colours after:
+
+* a follow run: the error to each target (its ``follow.csv``);
+* a dataset or a journal: the distance of each measured tip to a model's tip for its command,
+  the model being, in order, a calibration JSON given, the noise-free model of the simulated
+  robot that made it (``sim:...``, ``cc``), or the constant-curvature model calibrated on a
+  seeded sample of at most :data:`CALIBRATION_ROWS` of its rows (tracker-frame data).
+
+::
+
+    rec = load_recording("../shared/data/armlab/measured.csv")
+    model, why = rec.reference()          # errors = rec.errors afterwards
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tendonlab.control.journal import JOURNAL_SUFFIX, journal_header, parse_journal
+from tendonlab.data import Dataset, DatasetError
+from tendonlab.data.tables import read_table
+from tendonlab.kinematics.base import BackboneModel
+from tendonlab.kinematics.calibrated import load_calibrated_model
+from tendonlab.kinematics.calibration import calibrate
+from tendonlab.kinematics.grid import action_grid
+from tendonlab.rails import Rails
+from tendonlab.robots.spec import model_for
+
+#: Rows a replay calibrates its reference model on (seeded sample), to open quickly.
+CALIBRATION_ROWS = 2000
+
+
+@dataclass
+class Recording:
+    """Rows to replay: ``commands`` ``(N, n)`` mm, ``tips`` ``(N, 3)`` mm, ``targets`` ``(N, 3)``
+    mm or None, ``t`` ``(N,)`` s or None (rows are then evenly paced), ``errors`` ``(N,)`` mm once
+    known (see :meth:`reference`) and ``error_of`` what they are measured to; ``kind`` is
+    ``"dataset"``, ``"follow run"`` or ``"collect journal"``; ``model`` draws the backbone."""
+
+    kind: str
+    source: str
+    commands: np.ndarray
+    tips: np.ndarray
+    rails: Rails
+    frame: str = "base"
+    targets: np.ndarray | None = None
+    t: np.ndarray | None = None
+    errors: np.ndarray | None = None
+    error_of: str = ""
+    model: BackboneModel | None = None
+    metadata: dict = field(default_factory=dict)
+    note: str = ""
+    calibration: str | None = None
+
+    def __len__(self) -> int:
+        return int(len(self.tips))
+
+    def reference(self) -> tuple[object, str]:
+        """Find the model the errors are measured against (module docstring), set :attr:`errors`,
+        :attr:`error_of` and :attr:`model` (if it draws a backbone); returns ``(model, why)``.
+        A follow run keeps its errors to the targets."""
+        model, why = self._reference_model()
+        if isinstance(model, BackboneModel) and self.model is None:
+            self.model = model
+        if self.errors is None:
+            self.errors = np.linalg.norm(np.asarray(model.forward(self.commands), dtype=float) - self.tips, axis=1)
+            self.error_of = f"to {why}"
+        return model, why
+
+    def _reference_model(self) -> tuple[object, str]:
+        if self.calibration is not None:
+            return load_calibrated_model(self.calibration), f"the model of calibration {self.calibration}"
+        robot = str(self.metadata.get("robot", ""))
+        if self.frame == "base" and robot.split(":")[0] in ("sim", "cc"):
+            try:
+                return model_for(robot), f"the noise-free model of {robot}"
+            except (ValueError, RuntimeError):
+                pass
+        n = len(self)
+        rows = np.sort(np.random.default_rng(0).permutation(n)[:CALIBRATION_ROWS]) if n > CALIBRATION_ROWS else np.arange(n)
+        fitted = calibrate(Dataset(self.commands[rows], self.tips[rows], {"frame": self.frame, "max_displacement": self.rails.max_displacement}))
+        return fitted.model, f"the constant-curvature model calibrated on {len(rows)} of its rows"
+
+
+def load_recording(path, *, calibration=None) -> Recording:
+    """A :class:`Recording` of a follow run folder (holding ``follow.csv``), a collect journal
+    (``*.partial``) or any dataset file :meth:`Dataset.load` reads. ``calibration``: a calibration
+    JSON to measure a dataset's errors against. Raises :class:`DatasetError` naming the path."""
+    path = Path(path)
+    if path.is_dir():
+        rec = _follow_run(path)
+    elif not path.exists():
+        raise DatasetError(f"{path}: no such file or folder to replay")
+    elif path.name.endswith(JOURNAL_SUFFIX):
+        rec = _journal(path)
+    else:
+        dataset = Dataset.load(path)
+        t = getattr(dataset, "t", None)  # datasets with a time column (s)
+        rec = Recording("dataset", str(path), dataset.actions, dataset.tips, dataset.rails, dataset.frame,
+                        t=None if t is None else np.asarray(t, dtype=float), metadata=dict(dataset.metadata))
+    rec.calibration = None if calibration is None else str(calibration)
+    if rec.t is not None and (rec.t.shape != (len(rec),) or not np.isfinite(rec.t).all() or (np.diff(rec.t) < 0).any()):
+        raise DatasetError(f"{path}: its t column must hold {len(rec)} finite, non-decreasing times in s")
+    if len(rec) == 0:
+        raise DatasetError(f"{path}: no rows to replay")
+    return rec
+
+
+def _follow_run(path: Path) -> Recording:
+    table = path / "follow.csv"
+    if not table.exists():
+        raise DatasetError(f"{path}: a folder to replay must be a follow run (with follow.csv); none found")
+    summary = {}
+    if (path / "summary.json").exists():
+        try:
+            summary = json.loads((path / "summary.json").read_text())
+        except ValueError as exc:
+            raise DatasetError(f"{path / 'summary.json'}: not valid JSON ({exc})") from None
+    with open(table) as f:
+        header = f.readline().strip().split(",")
+    cables = [c for c in header if c.startswith("d") and c[1:].isdigit()]
+    if not cables or not {"tx", "ty", "tz", "x", "y", "z", "error_mm"} <= set(header):
+        raise DatasetError(f"{table}: header {header} is not the one of a follow run (tx,ty,tz,x,y,z,d1..dn,moves,error_mm)")
+    values = read_table(table, header)
+    col = {name: i for i, name in enumerate(header)}
+    commands = values[:, [col[c] for c in cables]]
+    limit = max(10.0, float(np.ceil(commands.max(initial=0.0))))
+    robot = str(summary.get("robot", ""))
+    model = None
+    try:
+        candidate = model_for(robot) if robot else None
+        model = candidate if isinstance(candidate, BackboneModel) else None
+    except (ValueError, RuntimeError):
+        pass
+    frame = getattr(model, "frame", "base") if model is not None else "base"
+    return Recording("follow run", str(path), commands, values[:, [col["x"], col["y"], col["z"]]],
+                     model.rails if model is not None else Rails(len(cables), limit), frame,
+                     targets=values[:, [col["tx"], col["ty"], col["tz"]]], errors=values[:, col["error_mm"]],
+                     error_of="to the target", model=model, metadata=summary)
+
+
+def _journal(path: Path) -> Recording:
+    content = path.read_bytes()
+    try:
+        header = journal_header(content)
+    except DatasetError as exc:
+        raise DatasetError(f"{path}: {exc}") from None
+    config, meta = header["config"], dict(header.get("metadata") or {})
+    n = int(meta.get("n_cables", 3))
+    grid = action_grid(n, float(config["step"]), float(config["max_displacement"]))
+    if len(grid) != int(config.get("n_actions", len(grid))):
+        raise DatasetError(f"{path}: a journal of {config.get('n_actions')} chosen actions, not of a grid; only grid journals replay")
+    found = parse_journal(content, grid)
+    rows = found.rows
+    note = "" if found.problem is None else f"the journal stops at line {found.problem[0]}: {found.problem[1]}"
+    return Recording("collect journal", str(path), rows[:, 1 : n + 1], rows[:, n + 1 :], Rails(n, float(config["max_displacement"])),
+                     str(meta.get("frame", "base")), metadata=meta, note=note)

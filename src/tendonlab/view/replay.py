@@ -1,0 +1,185 @@
+"""The replay in the browser: a recorded run on a time slider, coloured by error.
+
+:class:`Replay` serves a :class:`~tendonlab.view.recording.Recording` (a dataset, a follow run
+folder, a collect journal): every measured tip as a point cloud coloured by its error (green to
+red, :func:`~tendonlab.view.scene.error_colours`), the targets of a follow run as a line, and on
+the time slider the row's command (its backbone, through the recording's model), its measured
+tip, its target and a trail of the rows before it. Play runs the slider: in real time times the
+speed where the recording has a ``t`` column, else at :data:`ROWS_PER_SECOND` times the speed.
+It moves nothing: there is no robot behind it. The errors need a model (a calibration); they are
+found in the background, so the page opens at once and is coloured a moment later::
+
+    replay = Replay(load_recording("../shared/data/armlab/measured.csv"), port=0)
+    replay.show_row(1000)
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import viser
+
+from tendonlab.metrics import error_stats
+from tendonlab.view.backbone import backbone_points
+from tendonlab.view.recording import Recording
+from tendonlab.view.scene import ConsoleScene, decimate
+
+#: Rows per second of a recording without a ``t`` column, at speed 1.
+ROWS_PER_SECOND = 10.0
+#: Speeds offered by the page.
+SPEEDS = ("0.5x", "1x", "2x", "5x", "10x", "100x", "1000x")
+#: Rows of the trail behind the current row.
+TRAIL = 200
+
+
+class Replay:
+    """``recording`` served read-only on ``host``:``port`` (port 0: a free one); ``speed`` the
+    starting play speed (one of :data:`SPEEDS` without the ``x``); ``error_scale_mm`` the error
+    drawn red (default: the 95th percentile of the errors)."""
+
+    def __init__(self, recording: Recording, *, host: str = "127.0.0.1", port: int = 8080, speed: float = 1.0,
+                 error_scale_mm: float | None = None) -> None:
+        if f"{speed:g}x" not in SPEEDS:
+            raise ValueError(f"replay speed {speed:g}: must be one of {', '.join(s[:-1] for s in SPEEDS)}")
+        self.recording = rec = recording
+        self.error_scale_mm = error_scale_mm
+        self.row = 0
+        self.playing = False
+        self._clock = (time.monotonic(), 0.0)  # (when, recording time or row there)
+        self._closing = threading.Event()
+        self.server = viser.ViserServer(host=host, port=int(port), label=f"tendonlab replay: {rec.source}", verbose=False)
+        self.scene = ConsoleScene(self.server)
+        gui = self.server.gui
+        timing = "real time from its t column" if rec.t is not None else f"{ROWS_PER_SECOND:g} rows per second at 1x"
+        gui.add_markdown(f"**{rec.kind}** {rec.source}: {len(rec)} rows, {rec.frame} frame; plays at {timing}."
+                         + (f"  \n{rec.note}" if rec.note else ""))
+        self.slider = gui.add_slider("row", min=0, max=max(len(rec) - 1, 1), step=1, initial_value=0)
+        self.play = gui.add_button("Play / pause")
+        self.speed = gui.add_dropdown("speed", SPEEDS, initial_value=f"{speed:g}x")
+        self.readout = gui.add_markdown("")
+        self.summary = gui.add_markdown("errors: measuring against a model ..." if rec.errors is None else "")
+        self.plot = None
+        self.slider.on_update(lambda event: self.show_row(int(self.slider.value)))
+        self.play.on_click(lambda event: self.toggle())
+        self.speed.on_update(lambda event: self._restart_clock())
+        self.scene.set_trajectory(rec.targets)
+        self._cloud()
+        self.scene.frame_camera(rec.tips)
+        self.show_row(0)
+        self._colouring = threading.Thread(target=self._colour, name="replay-errors", daemon=True)
+        self._colouring.start()
+        self._thread = threading.Thread(target=self._loop, name="replay-play", daemon=True)
+        self._thread.start()
+
+    @property
+    def url(self) -> str:
+        """The page's address, ``http://HOST:PORT``."""
+        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+
+    def wait_until_coloured(self, timeout: float | None = None) -> bool:
+        """Wait for the errors (and colours) to be known; True once they are."""
+        self._colouring.join(timeout)
+        return self.recording.errors is not None
+
+    def close(self) -> None:
+        """Stop playing and serving."""
+        self._closing.set()
+        self._thread.join(timeout=2.0)
+        self.server.stop()
+
+    def __enter__(self) -> "Replay":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------------- playing
+    def toggle(self) -> None:
+        """Play from the current row, or pause."""
+        self.playing = not self.playing
+        self._restart_clock()
+
+    def _factor(self) -> float:
+        return float(self.speed.value[:-1])
+
+    def _restart_clock(self) -> None:
+        rec = self.recording
+        self._clock = (time.monotonic(), float(rec.t[self.row]) if rec.t is not None else float(self.row))
+
+    def _loop(self) -> None:
+        while not self._closing.wait(1 / 30):
+            if not self.playing:
+                continue
+            began, at = self._clock
+            ahead = at + (time.monotonic() - began) * self._factor() * (1.0 if self.recording.t is not None else ROWS_PER_SECOND)
+            if self.recording.t is not None:
+                row = int(np.searchsorted(self.recording.t, ahead, side="right")) - 1
+            else:
+                row = int(ahead)
+            row = min(max(row, 0), len(self.recording) - 1)
+            if row == len(self.recording) - 1:
+                self.playing = False
+            if row != self.row:
+                self.slider.value = row  # calls show_row
+
+    # ------------------------------------------------------------------------- drawing
+    def show_row(self, row: int) -> None:
+        """Show row ``row`` (0-based): its command's backbone, tip, target and the trail before it."""
+        rec = self.recording
+        if not 0 <= row < len(rec):
+            raise ValueError(f"replay row {row}: the recording has rows 0..{len(rec) - 1}")
+        self.row = row
+        with self.server.atomic():
+            self.scene.set_backbone(backbone_points(rec.model, rec.commands[row]))
+            self.scene.set_tip(rec.tips[row])
+            self.scene.set_target(None if rec.targets is None else rec.targets[row])
+            if rec.targets is not None:
+                self.scene.set_progress(row + 1)
+            first = max(0, row + 1 - TRAIL)
+            if rec.errors is not None:
+                self.scene.set_trail(rec.tips[first : row + 1], rec.errors[first : row + 1], self._scale(), size_mm=2.5)
+            parts = [f"row {row + 1} of {len(rec)}"]
+            if rec.t is not None:
+                parts.append(f"t = {rec.t[row]:.3f} s")
+            parts.append("command [mm]: " + ", ".join(f"{v:.2f}" for v in rec.commands[row]))
+            parts.append("tip [mm]: " + ", ".join(f"{v:.2f}" for v in rec.tips[row]))
+            if rec.errors is not None:
+                parts.append(f"error {rec.errors[row]:.2f} mm {rec.error_of}")
+            self.readout.content = "  \n".join(parts)
+
+    def _scale(self) -> float:
+        if self.error_scale_mm is None:
+            self.error_scale_mm = max(float(np.percentile(self.recording.errors, 95)), 0.1)
+        return self.error_scale_mm
+
+    def _cloud(self) -> None:
+        rec = self.recording
+        if rec.errors is None:
+            self.scene.set_workspace(rec.tips)  # uncoloured until the errors are known
+        else:
+            self.scene.set_workspace(None)
+            self.scene.set_trail(rec.tips, rec.errors, self._scale(), name="all", size_mm=1.0)
+
+    def _colour(self) -> None:
+        rec = self.recording
+        try:
+            if rec.errors is None or rec.model is None:
+                rec.reference()
+        except (ValueError, RuntimeError) as exc:
+            self.summary.content = f"errors: no model to measure them against ({exc})"
+            return
+        if self._closing.is_set():
+            return
+        stats = error_stats(rec.errors)
+        self.summary.content = (f"errors {rec.error_of}: mean {stats['mean_mm']:.2f}, median {stats['median_mm']:.2f}, "
+                                f"max {stats['max_mm']:.2f} mm; red from {self._scale():.2f} mm")
+        self._cloud()
+        x = rec.t if rec.t is not None else np.arange(len(rec), dtype=float)
+        keep = decimate(np.arange(len(rec)), 2000)
+        self.plot = self.server.gui.add_uplot(
+            (x[keep], rec.errors[keep]),
+            ({"label": "t [s]" if rec.t is not None else "row"}, {"label": "error [mm]", "stroke": "red", "width": 1.0}),
+            title=f"error {rec.error_of} [mm]", aspect=2.0)
+        self.show_row(self.row)
