@@ -18,6 +18,7 @@ import numpy as np
 from tendonlab.kinematics.base import BackboneModel
 from tendonlab.kinematics.calibrated import load_calibrated_model
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
+from tendonlab.kinematics.grid import action_grid
 from tendonlab.rails import Rails
 from tendonlab.robots.base import Robot
 
@@ -109,3 +110,15 @@ def backbone_points(model: BackboneModel | None, command, points: int = BACKBONE
         return None
     out = np.asarray(model.backbone(np.asarray(command, dtype=float)[None, :], points=points), dtype=float)
     return out.reshape(-1, 3)
+
+
+def workspace_points(robot: Robot, model: BackboneModel | None = None) -> np.ndarray | None:
+    """Reachable tips ``(N, 3)`` mm to draw the workspace with: the robot's reachable surface,
+    else ``model``'s tips on the canonical 0.5 mm grid, else None (a bench without a model)."""
+    try:
+        return np.asarray(robot.reachable_surface().tips, dtype=float)
+    except (RuntimeError, ValueError):
+        if model is None:
+            return None
+        grid = action_grid(robot.n_cables, 0.5, robot.rails.max_displacement)
+        return np.asarray(model.forward(grid), dtype=float)

@@ -32,11 +32,10 @@ from tendonlab.control.feedback import FeedbackController, jacobian_of
 from tendonlab.control.follow import follow
 from tendonlab.control.spec import make_controller
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
-from tendonlab.kinematics.grid import action_grid
 from tendonlab.kinematics.reachability import check_targets
 from tendonlab.robots.base import Robot
 from tendonlab.trajectories import Trajectory, load_trajectory
-from tendonlab.view.backbone import FittedBackbone, backbone_model, backbone_points
+from tendonlab.view.backbone import FittedBackbone, backbone_model, backbone_points, workspace_points
 from tendonlab.view.guard import ConsoleRobot, MotionGate, Stopped
 from tendonlab.view.live import LiveSource
 from tendonlab.view.motion import MotionSlot, fmt_mm
@@ -97,6 +96,7 @@ class Console:
         self.refused = 0  # commands of viewers refused
         self.commands: deque[dict] = deque(maxlen=10000)
         self.history: deque[tuple[float, float]] = deque(maxlen=600)
+        self._draws: deque[float] = deque(maxlen=512)
         self.workspace: np.ndarray | None = None
         self.slot = MotionSlot(self.gate)
         self._actor = "python"
@@ -289,6 +289,13 @@ class Console:
             self.progress = (int(progress), self.progress[1])
         self._draw(force=True)
 
+    def update_rate_hz(self) -> float:
+        """Live updates sent to the page per second, over the last second."""
+        if not self._draws:
+            return 0.0
+        now = time.monotonic()
+        return float(sum(1 for t in self._draws if now - t <= 1.0))
+
     def error(self) -> float | None:
         """The live error (mm): tip to target, or tip to the model's tip when there is no target."""
         if self.tip is None:
@@ -360,13 +367,8 @@ class Console:
         return np.vstack(pts) if pts else np.zeros((1, 3))
 
     def _load_workspace(self) -> None:
-        try:
-            self.workspace = np.asarray(self.inner.reachable_surface().tips, dtype=float)
-        except (RuntimeError, ValueError):
-            if self.model is None:
-                return
-            self.workspace = np.asarray(self.model.forward(action_grid(self.inner.n_cables, 0.5, self.inner.rails.max_displacement)))
-        if not self._closing.is_set():
+        self.workspace = workspace_points(self.inner, self.model)
+        if self.workspace is not None and not self._closing.is_set():
             self.scene.set_workspace(self.workspace, visible=self.panel.workspace_visible())
 
     def _loop(self) -> None:
@@ -388,6 +390,7 @@ class Console:
                 self._dirty = False
                 self.scene.set_backbone(backbone_points(self.model, self.command))
             if force:
+                self._draws.append(now)
                 self.scene.set_tip(self.tip)
                 self.scene.set_markers(self.markers)
                 self.scene.set_target(self.target)

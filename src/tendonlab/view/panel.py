@@ -50,7 +50,8 @@ class Panel:
             self.stop = gui.add_button("Stop")
         self.readout = gui.add_markdown("tip: waiting for the first reading", order=4)
         self.plot = gui.add_uplot((np.zeros(1), np.zeros(1)), ({"label": "t [s]"}, {"label": "error [mm]", "stroke": "red", "width": 1.5}),
-                                  title="error over time [mm]", aspect=2.5, order=5)
+                                  title="error over time [mm]", aspect=2.5, order=5,
+                                  scales={"x": {"time": False}})
         self.message = gui.add_markdown("", order=6)
         with gui.add_folder("View", order=50):
             self.workspace = gui.add_checkbox("workspace", initial_value=True)
@@ -223,4 +224,4 @@ class Panel:
             self.progress.content = self._progress_text()
             self.backbone_note.content = f"backbone: {c.model_source}"
             robot = robot_status(c.inner, c.lock, query=not c.busy)
-            self.status.content = status_markdown(robot, c.live.status())
+            self.status.content = status_markdown(robot, c.live.status()) + f"  \npage updates: {c.update_rate_hz():.0f} per s"

@@ -181,5 +181,5 @@ class Replay:
         self.plot = self.server.gui.add_uplot(
             (x[keep], rec.errors[keep]),
             ({"label": "t [s]" if rec.t is not None else "row"}, {"label": "error [mm]", "stroke": "red", "width": 1.0}),
-            title=f"error {rec.error_of} [mm]", aspect=2.0)
+            title=f"error {rec.error_of} [mm]", aspect=2.0, scales={"x": {"time": False}})
         self.show_row(self.row)
