@@ -72,10 +72,13 @@ def main() -> None:
     parser.add_argument("--frame-rate", type=float, default=240.0, help="NatNet frames per second of the virtual bench (default 240)")
     parser.add_argument("--live-rate", type=float, default=40.0, help="the console's --rate, page updates per second (default 40)")
     parser.add_argument("--data", default=str(DEFAULT_DATA), help="dataset to time the replay of (default the ARM-Lab file)")
+    parser.add_argument("--window", type=int, nargs=2, default=(1000, 700), metavar=("W", "H"),
+                        help="browser window size in pixels (default 1000 700; the scene is drawn in software)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     args = parser.parse_args()
     out = {"machine": machine(), "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-           "load_before": [round(x, 2) for x in os.getloadavg()], "frame_rate_hz": args.frame_rate, "live_rate_hz": args.live_rate}
+           "load_before": [round(x, 2) for x in os.getloadavg()], "frame_rate_hz": args.frame_rate, "live_rate_hz": args.live_rate,
+           "window": list(args.window)}
     tmp = Path(tempfile.mkdtemp(prefix="console-bench-"))
     bench, info, _ = tendonlab(["bench", "serve", "--speed", "instant", "--port", "0", "--natnet-port", "0",
                                 "--frame-rate", str(args.frame_rate)], tmp / "bench.json")
@@ -83,7 +86,7 @@ def main() -> None:
     try:
         view, vinfo, _ = tendonlab(["view", "--robot", f"bench:{info['url']}", "--tracker", info["natnet"], "--port", "0",
                                     "--rate", str(args.live_rate)], tmp / "view.json")
-        driver = chromium(1000, 700)
+        driver = chromium(*args.window)
         driver.set_script_timeout(180)
         driver.get(vinfo["url"])
         driver.execute_async_script(WAIT_TEXT_JS, "You hold control")

@@ -12,6 +12,8 @@ emergency stop works for every viewer of a page that may command. Values the ser
 
 from __future__ import annotations
 
+import html
+
 import numpy as np
 
 from tendonlab.view.live import robot_status, status_markdown
@@ -48,7 +50,7 @@ class Panel:
             self.follow = gui.add_button("Follow", disabled=c.trajectory is None or c.controller is None)
             self.pause = gui.add_button("Pause / resume")
             self.stop = gui.add_button("Stop")
-        self.readout = gui.add_markdown("tip: waiting for the first reading", order=4)
+        self.readout = gui.add_html(_readout_html("tip: waiting for the first reading"), order=4)
         self.plot = gui.add_uplot((np.zeros(1), np.zeros(1)), ({"label": "t [s]"}, {"label": "error [mm]", "stroke": "red", "width": 1.5}),
                                   title="error over time [mm]", aspect=2.5, order=5,
                                   scales={"x": {"time": False}})
@@ -210,7 +212,7 @@ class Panel:
         text = f"{tip}{err} · frame {c.frame}"
         if text != self._readout:
             self._readout = text
-            self.readout.content = text
+            self.readout.content = _readout_html(text)
 
     def tick(self, now: float) -> None:
         """The slower parts: the error plot (4 Hz), progress and status (1 Hz)."""
@@ -225,3 +227,8 @@ class Panel:
             self.backbone_note.content = f"backbone: {c.model_source}"
             robot = robot_status(c.inner, c.lock, query=not c.busy)
             self.status.content = status_markdown(robot, c.live.status()) + f"  \npage updates: {c.update_rate_hz():.0f} per s"
+
+
+def _readout_html(text: str) -> str:
+    """The readout as one paragraph of HTML (cheaper for the page to redraw than Markdown)."""
+    return f'<p style="margin: 0.2em 0; font-size: 0.9em">{html.escape(text)}</p>'

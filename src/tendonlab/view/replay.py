@@ -7,7 +7,8 @@ the time slider the row's command (its backbone, through the recording's model),
 tip, its target and a trail of the rows before it. Play runs the slider: in real time times the
 speed where the recording has a ``t`` column, else at :data:`ROWS_PER_SECOND` times the speed.
 It moves nothing: there is no robot behind it. The errors need a model (a calibration); they are
-found in the background, so the page opens at once and is coloured a moment later::
+found in the background once the first page has opened, so the page opens at once and is coloured
+a moment later::
 
     replay = Replay(load_recording("../shared/data/armlab/measured.csv"), port=0)
     replay.show_row(1000)
@@ -32,6 +33,8 @@ ROWS_PER_SECOND = 10.0
 SPEEDS = ("0.5x", "1x", "2x", "5x", "10x", "100x", "1000x")
 #: Rows of the trail behind the current row.
 TRAIL = 200
+#: Seconds the errors wait for a first page to open before they are computed anyway.
+OPEN_FIRST_S = 2.0
 
 
 class Replay:
@@ -68,6 +71,8 @@ class Replay:
         self._cloud()
         self.scene.frame_camera(rec.tips)
         self.show_row(0)
+        self._viewer = threading.Event()  # the first page has connected
+        self.server.on_client_connect(lambda client: self._viewer.set())
         self._colouring = threading.Thread(target=self._colour, name="replay-errors", daemon=True)
         self._colouring.start()
         self._thread = threading.Thread(target=self._loop, name="replay-play", daemon=True)
@@ -166,6 +171,9 @@ class Replay:
         rec = self.recording
         try:
             if rec.errors is None or rec.model is None:
+                # A calibration holds the interpreter for a second or two: let the first page load first.
+                if self._viewer.wait(OPEN_FIRST_S):
+                    self._closing.wait(1.0)
                 rec.reference()
         except (ValueError, RuntimeError) as exc:
             self.summary.content = f"errors: no model to measure them against ({exc})"
