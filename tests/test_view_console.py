@@ -266,6 +266,25 @@ def test_a_bench_console_streams_natnet_and_shows_the_plc():
         np.testing.assert_allclose(bench.plc.position_mm, 0.0)
 
 
+def test_the_live_view_streams_while_a_slow_bench_move_runs():
+    from tendonlab.robots import make_robot
+    from tendonlab.virtual.bench import VirtualBench
+
+    with VirtualBench("sim:structure1", seed=3, speed=4.0, frame_rate=240.0) as bench, \
+            make_robot(f"bench:{bench.url}", tracker=bench.natnet_spec) as robot, \
+            Console(robot, port=0, rate=50.0) as c:
+        c.holder = 1
+        _wait(lambda: c.frame > 0)
+        mover = threading.Thread(target=fire, args=(c.panel.sliders[0], 1, 6.0))  # 1.5 s at 4 mm/s
+        mover.start()
+        _wait(lambda: c.busy == "jog")
+        during = c.frame
+        _wait(lambda: c.frame > during + 50 or not mover.is_alive())
+        assert c.busy == "jog" and c.frame > during + 50  # 50 new frames shown while the runners still travel
+        mover.join()
+        np.testing.assert_allclose(bench.plc.position_mm, [6.0, 0.0, 0.0])
+
+
 def _wait(condition, timeout: float = 10.0) -> None:
     done = threading.Event()
     for _ in range(int(timeout / 0.01)):

@@ -66,9 +66,9 @@ class Console:
         if int(feedback) != feedback or feedback < 0:
             raise ValueError(f"feedback must be a whole number of corrective moves >= 0, got {feedback}")
         self.inner = robot
-        self.lock = threading.RLock()
+        self.lock, sensor_lock = threading.RLock(), threading.RLock()  # the robot's; its tracker's
         self.gate = MotionGate()
-        self.robot = ConsoleRobot(robot, self.lock, self.gate, on_command=self._sent, on_measure=self._measured)
+        self.robot = ConsoleRobot(robot, self.lock, self.gate, on_command=self._sent, on_measure=self._measured, sensor_lock=sensor_lock)
         if isinstance(controller, str):
             controller = make_controller(controller, robot=robot)
         self.controller = controller
@@ -82,7 +82,7 @@ class Console:
         self.read_only = policy_read_only if read_only is None else bool(read_only)
         self.error_scale_mm = float(error_scale_mm)
         self.log = log
-        self.live = LiveSource(robot, self.lock, tracker)
+        self.live = LiveSource(robot, self.lock, tracker, sensor_lock)
         # Shared state (every viewer sees the same).
         self.command = np.asarray(robot.position, dtype=float)
         self.tip: np.ndarray | None = None

@@ -94,7 +94,8 @@ class MotionGate:
 class ConsoleRobot(Robot):
     """``inner`` driven under ``lock`` through ``gate``; ``on_command(kind, command)`` after each
     command sent (``kind`` ``"move"`` with the ``(n,)`` mm command, or ``"home"`` with zeros) and
-    ``on_measure(tip)`` after each measurement ``(3,)`` mm.
+    ``on_measure(tip)`` after each measurement ``(3,)`` mm. ``sensor_lock``: also taken around
+    every measurement, so that a live view may read a streaming tracker during a long move.
 
     Rails, name, frame and model are the inner robot's; :attr:`position` is the inner robot's
     last command.
@@ -102,8 +103,9 @@ class ConsoleRobot(Robot):
 
     def __init__(self, inner: Robot, lock, gate: MotionGate, *,
                  on_command: Callable[[str, np.ndarray], None] | None = None,
-                 on_measure: Callable[[np.ndarray], None] | None = None) -> None:
+                 on_measure: Callable[[np.ndarray], None] | None = None, sensor_lock=None) -> None:
         self.inner = inner
+        self.sensor_lock = sensor_lock if sensor_lock is not None else threading.RLock()
         self.rails = inner.rails
         self.name = inner.name
         self.frame = inner.frame
@@ -145,7 +147,7 @@ class ConsoleRobot(Robot):
 
     def measure(self) -> np.ndarray:
         """The wrapped robot's measured tip ``(3,)`` mm (its frame)."""
-        with self.lock:
+        with self.lock, self.sensor_lock:
             tip = np.asarray(self.inner.measure(), dtype=float)
         if self.on_measure is not None:
             self.on_measure(tip)
@@ -153,12 +155,12 @@ class ConsoleRobot(Robot):
 
     def measure_markers(self) -> np.ndarray:
         """The wrapped robot's backbone markers ``(k, 3)`` mm."""
-        with self.lock:
+        with self.lock, self.sensor_lock:
             return self.inner.measure_markers()
 
     def true_tip(self) -> np.ndarray | None:
         """The wrapped robot's noise-free tip ``(3,)`` mm, or None."""
-        with self.lock:
+        with self.lock, self.sensor_lock:
             return self.inner.true_tip()
 
     def reachable_surface(self, *, step: float = 0.1) -> ReachableSurface:

@@ -3,8 +3,8 @@
 :class:`LiveSource` reads, without ever waiting for the robot:
 
 * a NatNet tracker (anything with ``poll()``): the newest streamed frame (tip and markers), at
-  the stream's rate; while a command holds the robot, the frame the command's own measurement
-  took in;
+  the stream's rate, also while the robot moves (the tracker has a lock of its own,
+  ``sensor_lock``); while a measurement holds the tracker, the frame it took in;
 * another tracker: ``measure()`` and ``measure_markers()`` when the robot is idle;
 * no tracker: the robot's own ``measure()`` and ``measure_markers()`` when it is idle (a
   simulated robot, a data twin).
@@ -44,11 +44,13 @@ class Sample:
 class LiveSource:
     """Live tip and markers of ``robot`` (the robot itself, not the console's wrapper), read under
     ``lock`` only when it is free; ``tracker``: a tracker to read instead of the robot (default:
-    the robot's own ``tracker`` attribute, as a bench has)."""
+    the robot's own ``tracker`` attribute, as a bench has); a streaming tracker is read under
+    ``sensor_lock`` instead (default ``lock``), the lock every measurement takes."""
 
-    def __init__(self, robot: Robot, lock, tracker=None) -> None:
+    def __init__(self, robot: Robot, lock, tracker=None, sensor_lock=None) -> None:
         self.robot = robot
         self.lock = lock
+        self.sensor_lock = sensor_lock if sensor_lock is not None else lock
         self.tracker = tracker if tracker is not None else getattr(robot, "tracker", None)
         self.problem = ""  # the last reading's failure, for the status pane
         self._markers = True  # the source gives markers until it says it has none
@@ -81,12 +83,12 @@ class LiveSource:
     def _read(self) -> Sample | None:
         tracker = self.tracker
         if tracker is not None and hasattr(tracker, "poll"):
-            got = self.lock.acquire(blocking=False)
+            got = self.sensor_lock.acquire(blocking=False)
             try:
                 frame = tracker.poll() if got else tracker.last_frame
             finally:
                 if got:
-                    self.lock.release()
+                    self.sensor_lock.release()
             if frame is None or frame.number == self._last_frame:
                 return None
             self._last_frame = frame.number

@@ -170,13 +170,14 @@ class Replay:
     def _colour(self) -> None:
         rec = self.recording
         try:
-            if rec.errors is None or rec.model is None:
+            if rec.errors is None:
                 # A calibration holds the interpreter for a second or two: let the first page load first.
                 if self._viewer.wait(OPEN_FIRST_S):
                     self._closing.wait(1.0)
                 rec.reference()
         except (ValueError, RuntimeError) as exc:
-            self.summary.content = f"errors: no model to measure them against ({exc})"
+            if not self._closing.is_set():
+                self.summary.content = f"errors: no model to measure them against ({exc})"
             return
         if self._closing.is_set():
             return
