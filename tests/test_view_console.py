@@ -220,6 +220,32 @@ def test_stop_halts_the_follow_where_it_is(console, robot):
     assert robot.calls[-1] == ("home",)
 
 
+def test_a_target_picked_in_the_scene_is_the_workspace_point_nearest_the_click(console, robot):
+    _wait(lambda: console.workspace is not None)
+    tip = console.workspace[len(console.workspace) // 3]
+    eye = tip + np.array([0.0, -400.0, 0.0])
+    click = types.SimpleNamespace(client_id=1, ray_origin=tuple(eye * 0.01), ray_direction=(0.0, 1.0, 0.0))
+    console.panel._click(click)  # picking is off: nothing happens
+    assert console.panel.target.value == (0.0, 0.0, 0.0)
+    console.panel.pick.value = True
+    console.panel._click(types.SimpleNamespace(**{**vars(click), "client_id": 2}))  # a watching viewer cannot pick
+    assert console.panel.target.value == (0.0, 0.0, 0.0) and "viewer 2 does not hold control" in console.message
+    console.panel._click(click)
+    np.testing.assert_allclose(console.panel.target.value, tip.round(2), atol=0.006)
+    np.testing.assert_allclose(console.target, tip, atol=1e-9)
+    assert robot.calls == []  # picking only aims; Reach moves
+    fire(console.panel.reach, 1, True)
+    assert len(robot.calls) == 1 and np.linalg.norm(robot.true_tip() - tip) < 0.05
+
+
+def test_pause_and_stop_buttons_with_nothing_running(console, robot):
+    fire(console.panel.pause, 1, True)
+    assert "nothing is running to pause" in console.message
+    fire(console.panel.stop, 1, True)
+    assert "nothing is running to stop" in console.message
+    assert robot.calls == []
+
+
 def test_refusals_without_a_controller_or_a_trajectory(robot):
     with Console(robot, port=0, live=False) as c:
         with pytest.raises(Refused, match="no controller"):

@@ -34,21 +34,22 @@ from tendonlab.control.spec import make_controller
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
 from tendonlab.kinematics.reachability import check_targets
 from tendonlab.robots.base import Robot
+from tendonlab.tracking import make_tracker
 from tendonlab.trajectories import Trajectory, load_trajectory
 from tendonlab.view.backbone import FittedBackbone, backbone_model, backbone_points, workspace_points
 from tendonlab.view.guard import ConsoleRobot, MotionGate, Stopped
 from tendonlab.view.live import LiveSource
 from tendonlab.view.motion import MotionSlot, fmt_mm
 from tendonlab.view.panel import Panel
-from tendonlab.view.safety import Refused, remote_policy
+from tendonlab.view.safety import Refused, is_loopback, remote_policy
 from tendonlab.view.scene import ConsoleScene
 
 
 class Console:
     """A live console for ``robot`` (any :class:`~tendonlab.robots.Robot`, connected by the caller).
 
-    ``tracker``: what the live view reads (default the robot's own tracker, else the robot's
-    ``measure``). ``controller``: a Controller or a controller SPEC for Reach and Follow;
+    ``tracker``: what the live view reads, a Tracker or a tracker SPEC (default the robot's own
+    tracker, else the robot's ``measure``). ``controller``: a Controller or a controller SPEC for Reach and Follow;
     ``feedback``: corrective moves per target (K). ``trajectory``: a Trajectory, ``(N, 3)`` mm or a
     trajectory CSV. ``calibration``: a calibration JSON to draw a measured robot's backbone.
     ``host``/``port``: where the page is served (port 0: a free one); a non-loopback host is
@@ -82,7 +83,10 @@ class Console:
         self.read_only = policy_read_only if read_only is None else bool(read_only)
         self.error_scale_mm = float(error_scale_mm)
         self.log = log
-        self.live = LiveSource(robot, self.lock, tracker, sensor_lock)
+        self._own_tracker = make_tracker(tracker) if isinstance(tracker, str) else None  # a SPEC: the console connects it
+        if self._own_tracker is not None:
+            self._own_tracker.connect()
+        self.live = LiveSource(robot, self.lock, self._own_tracker or tracker, sensor_lock)
         # Shared state (every viewer sees the same).
         self.command = np.asarray(robot.position, dtype=float)
         self.tip: np.ndarray | None = None
@@ -110,26 +114,16 @@ class Console:
         self._draw(force=True)
         self.scene.frame_camera(self._extent())
         threading.Thread(target=self._load_workspace, name="console-workspace", daemon=True).start()
-        self._thread = threading.Thread(target=self._loop, name="console-live", daemon=True) if live else None
         self.rate = float(rate)
+        self._thread = threading.Thread(target=self._loop, name="console-live", daemon=True) if live else None
         if self._thread is not None:
             self._thread.start()
 
     # ------------------------------------------------------------------------ lifecycle
     @property
-    def host(self) -> str:
-        """The address the page is served on."""
-        return self.server.get_host()
-
-    @property
-    def port(self) -> int:
-        """The TCP port the page is served on."""
-        return self.server.get_port()
-
-    @property
     def url(self) -> str:
         """The page's address, ``http://HOST:PORT``."""
-        return f"http://{self.host}:{self.port}"
+        return f"http://{self.server.get_host()}:{self.server.get_port()}"
 
     @property
     def busy(self) -> str:
@@ -143,6 +137,8 @@ class Console:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         self.server.stop()
+        if self._own_tracker is not None:
+            self._own_tracker.close()
 
     def __enter__(self) -> "Console":
         return self
@@ -264,8 +260,10 @@ class Console:
 
     def read_only_reason(self) -> str:
         """Why the page cannot command (a network address without remote control)."""
-        return (f"read-only: the console serves {self.host}, a network address, without --allow-remote-control; "
-                "the page only watches")
+        host = self.server.get_host()
+        if is_loopback(host):
+            return "read-only: this console was started read-only; the page only watches"
+        return f"read-only: the console serves {host}, a network address, without --allow-remote-control; the page only watches"
 
     # ------------------------------------------------------------------------ drawing
     def show(self, *, tip=None, target=None, markers=None, command=None, trajectory=None, progress: int | None = None) -> None:
