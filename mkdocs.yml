@@ -46,6 +46,7 @@ nav:
       - Trajectories and following: guide/follow.md
       - Experiments: guide/experiments.md
       - Tuning on several machines: tuning.md
+      - The live console: console.md
   - Reference:
       - Kinematics: kinematics.md
       - Simulated structures: structures.md

@@ -136,7 +136,8 @@ class Console:
         self.gate.stop()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        self.server.stop()
+        with self.scene.lock:  # no thread draws on the stopped server
+            self.server.stop()
         if self._own_tracker is not None:
             self._own_tracker.close()
 
@@ -346,7 +347,9 @@ class Console:
         self.commands.append({"time": time.time(), "kind": kind, "command": self.command.tolist(), "by": self._actor})
         self._say(f"{kind} {fmt_mm(self.command)} mm by {self._actor}")
         self._dirty = True
-        self.panel.show_command()
+        with self.scene.lock:
+            if not self._closing.is_set():
+                self.panel.show_command()
 
     def _measured(self, tip: np.ndarray) -> None:
         self.tip = np.asarray(tip, dtype=float)
@@ -354,7 +357,9 @@ class Console:
     def _note(self, text: str) -> None:
         self.message = text
         self._say(text)
-        self.panel.show_message()
+        with self.scene.lock:
+            if not self._closing.is_set():
+                self.panel.show_message()
 
     def _say(self, text: str) -> None:
         if self.log is not None:
@@ -366,8 +371,9 @@ class Console:
 
     def _load_workspace(self) -> None:
         self.workspace = workspace_points(self.inner, self.model)
-        if self.workspace is not None and not self._closing.is_set():
-            self.scene.set_workspace(self.workspace, visible=self.panel.workspace_visible())
+        with self.scene.lock:
+            if self.workspace is not None and not self._closing.is_set():
+                self.scene.set_workspace(self.workspace, visible=self.panel.workspace_visible())
 
     def _loop(self) -> None:
         period = 1.0 / self.rate
@@ -383,7 +389,9 @@ class Console:
 
     def _draw(self, *, force: bool = False) -> None:
         now = time.monotonic()
-        with self.server.atomic():
+        with self.scene.lock, self.server.atomic():
+            if self._closing.is_set():
+                return
             if self._dirty:
                 self._dirty = False
                 self.scene.set_backbone(backbone_points(self.model, self.command))
@@ -397,5 +405,5 @@ class Console:
                 if error is not None:
                     self.history.append((now - self._started, error))
                 self.panel.show_live(error)
-        self.panel.tick(now)
+            self.panel.tick(now)
 

@@ -92,7 +92,8 @@ class Replay:
         """Stop playing and serving."""
         self._closing.set()
         self._thread.join(timeout=2.0)
-        self.server.stop()
+        with self.scene.lock:  # no thread draws on the stopped server
+            self.server.stop()
 
     def __enter__(self) -> "Replay":
         return self
@@ -136,7 +137,9 @@ class Replay:
         if not 0 <= row < len(rec):
             raise ValueError(f"replay row {row}: the recording has rows 0..{len(rec) - 1}")
         self.row = row
-        with self.server.atomic():
+        with self.scene.lock, self.server.atomic():
+            if self._closing.is_set():
+                return
             self.scene.set_backbone(backbone_points(rec.model, rec.commands[row]))
             self.scene.set_tip(rec.tips[row])
             self.scene.set_target(None if rec.targets is None else rec.targets[row])
@@ -176,11 +179,16 @@ class Replay:
                     self._closing.wait(1.0)
                 rec.reference()
         except (ValueError, RuntimeError) as exc:
+            with self.scene.lock:
+                if not self._closing.is_set():
+                    self.summary.content = f"errors: no model to measure them against ({exc})"
+            return
+        with self.scene.lock:
             if not self._closing.is_set():
-                self.summary.content = f"errors: no model to measure them against ({exc})"
-            return
-        if self._closing.is_set():
-            return
+                self._show_errors()
+
+    def _show_errors(self) -> None:
+        rec = self.recording
         stats = error_stats(rec.errors)
         self.summary.content = (f"errors {rec.error_of}: mean {stats['mean_mm']:.2f}, median {stats['median_mm']:.2f}, "
                                 f"max {stats['max_mm']:.2f} mm; red from {self._scale():.2f} mm")

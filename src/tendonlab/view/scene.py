@@ -9,6 +9,8 @@ one colour scale for errors (green at 0, yellow at half of ``scale_mm``, red fro
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 #: Scene units per mm.
@@ -53,7 +55,8 @@ def decimate(points: np.ndarray, limit: int) -> np.ndarray:
 class ConsoleScene:
     """The scene nodes of a console or a replay on a viser ``server`` (all inputs mm, robot frame).
 
-    Each ``set_*`` creates its node on first use and updates it after; None hides it.
+    Each ``set_*`` creates its node on first use and updates it after; None hides it. Threads
+    may draw at once (a live view, a follow, a script): each change holds the scene's :attr:`lock`.
     """
 
     def __init__(self, server, *, tip_radius_mm: float = 2.0) -> None:
@@ -62,6 +65,7 @@ class ConsoleScene:
         self.tip_radius = tip_radius_mm * SCALE
         self._nodes: dict[str, object] = {}
         self._trajectory: np.ndarray | None = None
+        self.lock = threading.RLock()
         self.scene.set_up_direction("+z")
 
     def _hide(self, name: str) -> None:
@@ -70,48 +74,51 @@ class ConsoleScene:
             node.visible = False
 
     def _sphere(self, name: str, point, colour, radius: float) -> None:
-        if point is None or not np.isfinite(point).all():
-            self._hide(name)
-            return
-        position = np.asarray(point, dtype=float) * SCALE
-        node = self._nodes.get(name)
-        if node is None:
-            self._nodes[name] = self.scene.add_icosphere(f"/{name}", radius=radius, color=colour, position=position, subdivisions=2)
-            return
-        node.position = position
-        node.visible = True
+        with self.lock:
+            if point is None or not np.isfinite(point).all():
+                self._hide(name)
+                return
+            position = np.asarray(point, dtype=float) * SCALE
+            node = self._nodes.get(name)
+            if node is None:
+                self._nodes[name] = self.scene.add_icosphere(f"/{name}", radius=radius, color=colour, position=position, subdivisions=2)
+                return
+            node.position = position
+            node.visible = True
 
     def _cloud(self, name: str, points, colours, size_mm: float) -> None:
-        if points is None or len(points) == 0:
-            self._hide(name)
-            return
-        pts = np.asarray(points, dtype=np.float32) * SCALE
-        node = self._nodes.get(name)
-        if node is None or len(node.points) != len(pts):
-            if node is not None:
-                node.remove()
-            self._nodes[name] = self.scene.add_point_cloud(f"/{name}", points=pts, colors=colours, point_size=size_mm * SCALE,
-                                                           point_shape="circle")
-            return
-        node.points = pts
-        if not isinstance(colours, tuple):
-            node.colors = colours
-        node.visible = True
+        with self.lock:
+            if points is None or len(points) == 0:
+                self._hide(name)
+                return
+            pts = np.asarray(points, dtype=np.float32) * SCALE
+            node = self._nodes.get(name)
+            if node is None or len(node.points) != len(pts):
+                if node is not None:
+                    node.remove()
+                self._nodes[name] = self.scene.add_point_cloud(f"/{name}", points=pts, colors=colours, point_size=size_mm * SCALE,
+                                                               point_shape="circle")
+                return
+            node.points = pts
+            if not isinstance(colours, tuple):
+                node.colors = colours
+            node.visible = True
 
     def set_backbone(self, points) -> None:
         """The backbone ``(k, 3)`` mm base to tip (None: hidden)."""
-        if points is None:
-            self._hide("backbone")
-            return
-        pts = np.asarray(points, dtype=float) * SCALE
-        node = self._nodes.get("backbone")
-        if node is None:
-            self._nodes["backbone"] = self.scene.add_spline_catmull_rom(
-                "/backbone", points=pts, thickness=6.0 * SCALE, color=BACKBONE_COLOUR)
-            self._nodes["base"] = self.scene.add_icosphere("/base", radius=4.0 * SCALE, color=(60, 60, 60), position=pts[0])
-            return
-        node.points = pts
-        node.visible = True
+        with self.lock:
+            if points is None:
+                self._hide("backbone")
+                return
+            pts = np.asarray(points, dtype=float) * SCALE
+            node = self._nodes.get("backbone")
+            if node is None:
+                self._nodes["backbone"] = self.scene.add_spline_catmull_rom(
+                    "/backbone", points=pts, thickness=6.0 * SCALE, color=BACKBONE_COLOUR)
+                self._nodes["base"] = self.scene.add_icosphere("/base", radius=4.0 * SCALE, color=(60, 60, 60), position=pts[0])
+                return
+            node.points = pts
+            node.visible = True
 
     def set_tip(self, tip) -> None:
         """The measured tip ``(3,)`` mm (None or NaN: hidden)."""
@@ -131,19 +138,20 @@ class ConsoleScene:
 
     def set_trajectory(self, points) -> None:
         """The trajectory ``(N, 3)`` mm as a line through its targets (None: hidden)."""
-        if points is None:
-            self._hide("trajectory")
-            self._hide("done")
-            self._trajectory = None
-            return
-        self._trajectory = np.asarray(points, dtype=float)
-        segments = np.stack([self._trajectory[:-1], self._trajectory[1:]], axis=1) * SCALE
-        node = self._nodes.pop("trajectory", None)
-        if node is not None:
-            node.remove()
-        self._nodes["trajectory"] = self.scene.add_line_segments("/trajectory", points=segments.astype(np.float32),
-                                                                 colors=TRAJECTORY_COLOUR, thickness=1.0 * SCALE)
-        self.set_progress(0)
+        with self.lock:
+            if points is None:
+                self._hide("trajectory")
+                self._hide("done")
+                self._trajectory = None
+                return
+            self._trajectory = np.asarray(points, dtype=float)
+            segments = np.stack([self._trajectory[:-1], self._trajectory[1:]], axis=1) * SCALE
+            node = self._nodes.pop("trajectory", None)
+            if node is not None:
+                node.remove()
+            self._nodes["trajectory"] = self.scene.add_line_segments("/trajectory", points=segments.astype(np.float32),
+                                                                     colors=TRAJECTORY_COLOUR, thickness=1.0 * SCALE)
+            self.set_progress(0)
 
     def set_progress(self, done: int) -> None:
         """Mark the first ``done`` targets of the trajectory as reached."""
