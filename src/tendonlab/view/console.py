@@ -41,7 +41,7 @@ from tendonlab.view.guard import ConsoleRobot, MotionGate, Stopped
 from tendonlab.view.live import LiveSource
 from tendonlab.view.motion import MotionSlot, fmt_mm
 from tendonlab.view.panel import Panel
-from tendonlab.view.safety import Refused, is_loopback, remote_policy
+from tendonlab.view.safety import Refused, read_only_reason, remote_policy
 from tendonlab.view.scene import ConsoleScene
 
 
@@ -55,13 +55,13 @@ class Console:
     ``host``/``port``: where the page is served (port 0: a free one); a non-loopback host is
     read-only unless ``allow_remote_control`` (``read_only`` overrides). ``rate``: live updates
     per second; ``live=False`` reads nothing by itself (draw with :meth:`show`). ``log``: a
-    callable given one line per command and refusal. ``error_scale_mm``: the error shown red.
+    callable given one line per command and refusal.
     """
 
     def __init__(self, robot: Robot, *, tracker=None, controller: Controller | str | None = None, feedback: int = 0,
                  trajectory=None, calibration=None, host: str = "127.0.0.1", port: int = 8080,
                  allow_remote_control: bool = False, read_only: bool | None = None, rate: float = 40.0,
-                 live: bool = True, log=None, error_scale_mm: float = 10.0) -> None:
+                 live: bool = True, log=None) -> None:
         if not rate > 0:
             raise ValueError(f"console rate must be > 0 updates per second, got {rate}")
         if int(feedback) != feedback or feedback < 0:
@@ -81,7 +81,6 @@ class Console:
         self.model, self.model_source = backbone_model(robot, controller=controller, calibration=calibration)
         policy_read_only, self.warning = remote_policy(host, allow_remote_control)
         self.read_only = policy_read_only if read_only is None else bool(read_only)
-        self.error_scale_mm = float(error_scale_mm)
         self.log = log
         self._own_tracker = make_tracker(tracker) if isinstance(tracker, str) else None  # a SPEC: the console connects it
         if self._own_tracker is not None:
@@ -228,6 +227,7 @@ class Console:
     def emergency_stop(self, *, by: str = "python") -> None:
         """Halt any motion before its next command, drop a waiting jog, then home. A command
         already sent to a bench finishes first: the bench's own emergency stop cuts the motors."""
+
         def home() -> None:
             self._actor = by
             self.robot.home()
@@ -254,17 +254,10 @@ class Console:
     def take_control(self, client_id: int) -> None:
         """Give control to viewer ``client_id``; every other viewer watches."""
         if self.read_only:
-            raise Refused(self.read_only_reason())
+            raise Refused(read_only_reason(self.server.get_host()))
         self.holder = client_id
         self._note(f"viewer {client_id} holds control")
         self.panel.show_holder()
-
-    def read_only_reason(self) -> str:
-        """Why the page cannot command (a network address without remote control)."""
-        host = self.server.get_host()
-        if is_loopback(host):
-            return "read-only: this console was started read-only; the page only watches"
-        return f"read-only: the console serves {host}, a network address, without --allow-remote-control; the page only watches"
 
     # ------------------------------------------------------------------------ drawing
     def show(self, *, tip=None, target=None, markers=None, command=None, trajectory=None, progress: int | None = None) -> None:
@@ -290,8 +283,6 @@ class Console:
 
     def update_rate_hz(self) -> float:
         """Live updates sent to the page per second, over the last second."""
-        if not self._draws:
-            return 0.0
         now = time.monotonic()
         return float(sum(1 for t in self._draws if now - t <= 1.0))
 

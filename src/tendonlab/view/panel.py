@@ -17,7 +17,7 @@ import html
 import numpy as np
 
 from tendonlab.view.live import robot_status, status_markdown
-from tendonlab.view.safety import Refused
+from tendonlab.view.safety import Refused, read_only_reason
 from tendonlab.view.scene import SCALE, pick_point
 
 #: Errors a command may end in; each is shown on the page (all name the thing and the limit).
@@ -122,7 +122,7 @@ class Panel:
         by = f"viewer {client_id}"
         try:
             if c.read_only:
-                raise Refused(c.read_only_reason())
+                raise Refused(read_only_reason(c.server.get_host()))
             if control and c.holder != client_id:
                 holder = "nobody" if c.holder is None else f"viewer {c.holder}"
                 raise Refused(f"{by} does not hold control ({holder} does): press Take control first")
@@ -180,7 +180,7 @@ class Panel:
         c = self.console
         for client_id, note in list(self.viewers.items()):
             if c.read_only:
-                note.content = f"**Read-only page** (viewer {client_id}): {c.read_only_reason()}"
+                note.content = f"**Read-only page** (viewer {client_id}): {read_only_reason(c.server.get_host())}"
             elif c.holder == client_id:
                 note.content = f"**You hold control** (viewer {client_id})."
             else:

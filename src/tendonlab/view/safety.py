@@ -42,3 +42,10 @@ def remote_policy(host: str, allow_remote_control: bool) -> tuple[bool, str]:
     if allow_remote_control:
         return False, f"{where} can move the robot (--allow-remote-control is given)"
     return True, f"{where} could move the robot, so the page is read-only; pass --allow-remote-control to enable the controls"
+
+
+def read_only_reason(host: str) -> str:
+    """What a read-only page served on ``host`` says when a command is refused."""
+    if is_loopback(host):
+        return "read-only: this console was started read-only; the page only watches"
+    return f"read-only: the console serves {host}, a network address, without --allow-remote-control; the page only watches"
