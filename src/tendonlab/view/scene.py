@@ -67,6 +67,7 @@ class ConsoleScene:
         self._trajectory: np.ndarray | None = None
         self.lock = threading.RLock()
         self.scene.set_up_direction("+z")
+        self.scene.configure_default_lights(cast_shadow=False)  # shadows cost the page a render pass per update
 
     def _hide(self, name: str) -> None:
         node = self._nodes.get(name)
