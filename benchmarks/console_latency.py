@@ -13,6 +13,8 @@ page in headless Chromium (Debian's chromium and chromium-driver, through Seleni
 * **display rate**: changes of the page's tip readout per second while idle, counted in the page
   (a MutationObserver) over ``--rate-s`` s, next to the updates per second the server sent (its
   status pane);
+* **latency without the browser**: the same moves made by ``Console.set_cable`` (what the slider's
+  callback calls) in this process, to the console's readout holding the moved tip;
 * **CPU**: the ``tendonlab view`` process's CPU time over ``--idle-s`` s while it streams to the
   open page and nothing moves, in % of one core;
 * **replay**: ``tendonlab view --replay`` of the ARM-Lab dataset (``--data``): seconds from starting
@@ -30,9 +32,11 @@ import os
 import re
 import statistics
 import tempfile
+import threading
 import time
 from pathlib import Path
 
+import numpy as np
 from _browser import READOUT, SET_NUMBER, chromium, cpu_seconds, machine, stop, tendonlab
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "armlab" / "measured.csv"
@@ -109,6 +113,11 @@ def main() -> None:
         out["latency_ms"] = {"median": round(statistics.median(latencies), 1),
                              "p95": round(sorted(latencies)[int(0.95 * (len(latencies) - 1))], 1),
                              "min": round(min(latencies), 1), "max": round(max(latencies), 1), "trials": len(latencies)}
+        driver.quit()
+        driver = None
+        stop(view)
+        view = None
+        out["server_latency_ms"] = server_latency(info, args.trials, args.live_rate)
     finally:
         if driver is not None:
             driver.quit()
@@ -125,6 +134,9 @@ def main() -> None:
     print(f"machine {out['machine']}; {out['date']}; load {out['load_before']} -> {out['load_after']}")
     print(f"slider -> robot -> measured tip -> page: median {lat['median']} ms, p95 {lat['p95']} ms "
           f"(min {lat['min']}, max {lat['max']}, {lat['trials']} moves)")
+    srv = out["server_latency_ms"]
+    print(f"the same without the browser (Console.set_cable to the console's readout): median {srv['median']} ms, "
+          f"p95 {srv['p95']} ms")
     print(f"displayed tip updates: {out['display_rate_hz']} per s in the page, {out['server_update_rate_hz']} per s sent "
           f"(console --rate {args.live_rate:g}, NatNet {args.frame_rate:g} Hz)")
     print(f"server CPU while idle-streaming: {out['idle_cpu_percent_of_one_core']} % of one core")
@@ -141,6 +153,39 @@ if (seen()) { done(Date.now()); return; }
 const observer = new MutationObserver(() => { if (seen()) { observer.disconnect(); done(Date.now()); } });
 observer.observe(document.body, {subtree: true, childList: true, characterData: true});
 """
+
+
+def server_latency(info: dict, trials: int, rate: float) -> dict:
+    """The same moves without the browser: ``Console.set_cable`` (what the slider's callback calls)
+    on the bench, to the console's readout holding a tip moved by more than 1 mm."""
+    from tendonlab.robots import make_robot
+    from tendonlab.view import Console
+
+    def readout_tip(console) -> np.ndarray | None:
+        m = re.search(r"tip \[mm\]: ([-0-9.]+), ([-0-9.]+), ([-0-9.]+)", console.panel.readout.content)
+        return None if m is None else np.array([float(v) for v in m.groups()])
+
+    times = []
+    with make_robot(f"bench:{info['url']}", tracker=info["natnet"]) as robot, Console(robot, port=0, rate=rate) as console:
+        until_true(lambda: readout_tip(console) is not None)
+        for k in range(trials):
+            before = readout_tip(console)
+            began = time.perf_counter()
+            threading.Thread(target=console.set_cable, args=(0, 6.0 if k % 2 == 0 else 0.0)).start()
+            until_true(lambda: np.linalg.norm(readout_tip(console) - before) > 1.0)
+            times.append(1000 * (time.perf_counter() - began))
+            time.sleep(0.3)
+    return {"median": round(statistics.median(times), 1), "p95": round(sorted(times)[int(0.95 * (len(times) - 1))], 1),
+            "min": round(min(times), 1), "max": round(max(times), 1), "trials": len(times)}
+
+
+def until_true(condition, timeout: float = 10.0) -> None:
+    """Poll ``condition()`` every millisecond until it is true; exit after ``timeout`` s."""
+    deadline = time.perf_counter() + timeout
+    while not condition():
+        if time.perf_counter() > deadline:
+            raise SystemExit("the console's readout never showed the move")
+        time.sleep(0.001)
 
 
 def replay_timing(data: str, tmp: Path) -> dict:
