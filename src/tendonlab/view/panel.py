@@ -138,6 +138,7 @@ class Panel:
             return False
         finally:
             self.show_command()
+            self.feedback.value = int(c.feedback)  # a refused change of K shows the K in use
 
     def _connect(self, client) -> None:
         c = self.console
