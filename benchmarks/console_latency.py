@@ -80,6 +80,9 @@ def main() -> None:
                         help="browser window size in pixels (default 1000 700; the scene is drawn in software)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     args = parser.parse_args()
+    import rich  # viser's banner goes to stderr: stdout holds the results
+
+    rich.reconfigure(stderr=True)
     out = {"machine": machine(), "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
            "load_before": [round(x, 2) for x in os.getloadavg()], "frame_rate_hz": args.frame_rate, "live_rate_hz": args.live_rate,
            "window": list(args.window)}
