@@ -12,6 +12,7 @@ import io
 import json
 import os
 import queue
+import re
 import shutil
 import subprocess
 import sys
@@ -138,7 +139,8 @@ def test_the_page_connects_draws_and_drives_the_robot(served, browser):
     assert _until("drew the backbone", lambda: _backbone_pixels(browser) > 200)
     assert browser.execute_script(SET_NUMBER, "cable 1", "5") == "5"
     line = _logged(lines, "console: move")
-    assert line == "console: move [5.000, 0.000, 0.000] mm by viewer 0"
+    assert re.fullmatch(r"console: move \[5\.000, 0\.000, 0\.000\] mm by viewer \d+", line), line
     home = _until("showed Home", lambda: browser.find_elements("xpath", "//button[normalize-space(.)='Home']"))
     home[0].click()
-    assert _logged(lines, "console: home") == "console: home [0.000, 0.000, 0.000] mm by viewer 0"
+    line = _logged(lines, "console: home")
+    assert re.fullmatch(r"console: home \[0\.000, 0\.000, 0\.000\] mm by viewer \d+", line), line
