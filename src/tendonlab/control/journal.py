@@ -175,7 +175,8 @@ def parse_journal(content: bytes, actions: np.ndarray) -> JournalContent:
 
 def journal_header(content: bytes) -> dict:
     """The checked header (first line) of journal bytes: the collection's settings (``config``)
-    and the dataset's metadata; DatasetError when it cannot be trusted."""
+    and the dataset's metadata; DatasetError when it cannot be trusted. Example:
+    ``journal_header(Path("grid.parquet.partial").read_bytes())["config"]["step"]``."""
     return _header(content.split(b"\n", 1)[0])
 
 

@@ -321,7 +321,8 @@ class NatNetTracker(Tracker):
     def poll(self) -> Frame | None:
         """Take in every packet already received, without waiting, and return the newest frame
         (None before the first): what a live view shows between measurements. It says nothing
-        about freshness; :meth:`measure` is what a controller uses."""
+        about freshness; :meth:`measure` is what a controller uses. Example: ``frame = tracker.poll()``,
+        then ``frame.tip`` ``(3,)`` mm (None: occluded) and ``frame.markers`` ``(k, 3)`` mm."""
         self._pump(0.0)
         return self.last_frame
 

@@ -105,7 +105,11 @@ def backbone_model(robot: Robot, *, controller=None, calibration=None) -> tuple[
 
 
 def backbone_points(model: BackboneModel | None, command, points: int = BACKBONE_POINTS) -> np.ndarray | None:
-    """``(points, 3)`` mm along the backbone at ``command`` ``(n,)`` mm, or None without a model."""
+    """``(points, 3)`` mm along the backbone at ``command`` ``(n,)`` mm, or None without a model.
+
+    >>> backbone_points(ConstantCurvature(), np.zeros(3))[-1].tolist()
+    [0.0, 0.0, 110.0]
+    """
     if model is None:
         return None
     out = np.asarray(model.backbone(np.asarray(command, dtype=float)[None, :], points=points), dtype=float)
@@ -114,7 +118,10 @@ def backbone_points(model: BackboneModel | None, command, points: int = BACKBONE
 
 def workspace_points(robot: Robot, model: BackboneModel | None = None) -> np.ndarray | None:
     """Reachable tips ``(N, 3)`` mm to draw the workspace with: the robot's reachable surface,
-    else ``model``'s tips on the canonical 0.5 mm grid, else None (a bench without a model)."""
+    else ``model``'s tips on the canonical 0.5 mm grid, else None (a bench without a model).
+
+    Example: ``workspace_points(make_robot("sim:structure1")).shape`` is ``(1261, 3)``.
+    """
     try:
         return np.asarray(robot.reachable_surface().tips, dtype=float)
     except (RuntimeError, ValueError):

@@ -135,7 +135,11 @@ class LiveSource:
 def robot_status(robot: Robot, lock, *, query: bool = True) -> dict:
     """The robot part of the status pane: its kind and, for a bench (anything with ``identity``
     and ``link``), the PLC identity, its state and limit switches (a STATUS query, only when
-    ``query`` and the robot is idle) and the link statistics (resends, timeouts, ...)."""
+    ``query`` and the robot is idle) and the link statistics (resends, timeouts, ...).
+
+    Example: ``robot_status(make_robot("cc"), threading.RLock())`` is
+    ``{"robot": "cc", "kind": "SimulatedRobot", "frame": "base"}``.
+    """
     out = {"robot": robot.name, "kind": type(robot).__name__, "frame": robot.frame}
     link = getattr(robot, "link", None)
     identity = getattr(robot, "identity", None)
@@ -158,7 +162,10 @@ def robot_status(robot: Robot, lock, *, query: bool = True) -> dict:
 
 
 def status_markdown(robot: dict, tracker: dict) -> str:
-    """The status pane as Markdown from :func:`robot_status` and :meth:`LiveSource.status`."""
+    """The status pane as Markdown from :func:`robot_status` and :meth:`LiveSource.status`.
+
+    Example: ``status_markdown(robot_status(robot, lock), source.status())``.
+    """
     lines = [f"**{robot['robot']}** ({robot['kind']}, {robot['frame']} frame)"]
     if "plc" in robot:
         p = robot["plc"]

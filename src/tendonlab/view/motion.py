@@ -101,5 +101,9 @@ class MotionSlot:
 
 
 def fmt_mm(values) -> str:
-    """``[a.aaa, b.bbb, ...]``: displacements or a point (mm) for messages."""
+    """``[a.aaa, b.bbb, ...]``: displacements or a point (mm) for messages.
+
+    >>> fmt_mm([2, 0.5, 0])
+    '[2.000, 0.500, 0.000]'
+    """
     return "[" + ", ".join(f"{v:.3f}" for v in np.asarray(values, dtype=float).reshape(-1)) + "]"

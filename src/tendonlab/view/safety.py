@@ -23,7 +23,11 @@ class Refused(ValueError):
 
 
 def is_loopback(host: str) -> bool:
-    """Whether ``host`` is a loopback address (127.0.0.0/8, ``::1``) or ``localhost``."""
+    """Whether ``host`` is a loopback address (127.0.0.0/8, ``::1``) or ``localhost``.
+
+    >>> is_loopback("127.0.0.1"), is_loopback("192.168.1.2")
+    (True, False)
+    """
     if host.strip().lower() == "localhost":
         return True
     try:
@@ -45,7 +49,11 @@ def remote_policy(host: str, allow_remote_control: bool) -> tuple[bool, str]:
 
 
 def read_only_reason(host: str) -> str:
-    """What a read-only page served on ``host`` says when a command is refused."""
+    """What a read-only page served on ``host`` says when a command is refused.
+
+    >>> read_only_reason("0.0.0.0").split(";")[0]
+    'read-only: the console serves 0.0.0.0, a network address, without --allow-remote-control'
+    """
     if is_loopback(host):
         return "read-only: this console was started read-only; the page only watches"
     return f"read-only: the console serves {host}, a network address, without --allow-remote-control; the page only watches"

@@ -45,7 +45,11 @@ def error_colours(errors, scale_mm: float) -> np.ndarray:
 
 
 def decimate(points: np.ndarray, limit: int) -> np.ndarray:
-    """At most ``limit`` rows of ``points`` ``(N, ...)``, evenly spaced (all of them if fewer)."""
+    """At most ``limit`` rows of ``points`` ``(N, ...)``, evenly spaced (all of them if fewer).
+
+    >>> decimate(np.arange(10), 3).tolist()
+    [0, 4, 9]
+    """
     points = np.asarray(points)
     if len(points) <= limit:
         return points
