@@ -51,6 +51,17 @@ def test_a_simulated_dataset_replays_with_its_errors_to_the_noise_free_model(tmp
             replay.show_row(61)
 
 
+def test_the_reference_model_fitted_in_another_process_is_the_same(tmp_path):
+    from tendonlab.view.recording import calibrated_model
+    from tendonlab.view.replay import fit_elsewhere
+
+    robot = make_robot("sim:structure2", seed=0)
+    actions = action_grid(3, 2.5, 10.0)
+    tips = np.array([(robot.move(a), robot.measure())[1] for a in actions])
+    here, there = calibrated_model(actions, tips, "base", 10.0), fit_elsewhere(actions, tips, "base", 10.0)
+    np.testing.assert_allclose(there.forward(actions), here.forward(actions), atol=1e-9)
+
+
 def test_a_follow_run_replays_with_its_errors_to_the_targets(tmp_path):
     robot = make_robot("sim:structure1", seed=1)
     result = follow(make_controller("cc", robot=robot), robot, circle_from_model(robot.model, points=12))

@@ -64,11 +64,12 @@ class Recording:
     def __len__(self) -> int:
         return int(len(self.tips))
 
-    def reference(self) -> tuple[object, str]:
+    def reference(self, *, fit=None) -> tuple[object, str]:
         """Find the model the errors are measured against (module docstring), set :attr:`errors`,
         :attr:`error_of` and :attr:`model` (if it draws a backbone); returns ``(model, why)``.
-        A follow run keeps its errors to the targets."""
-        model, why = self._reference_model()
+        A follow run keeps its errors to the targets. ``fit``: what calibrates, called like
+        :func:`calibrated_model` (default: it, here; a replay runs it in another process)."""
+        model, why = self._reference_model(fit or calibrated_model)
         if isinstance(model, BackboneModel) and self.model is None:
             self.model = model
         if self.errors is None:
@@ -76,7 +77,7 @@ class Recording:
             self.error_of = f"to {why}"
         return model, why
 
-    def _reference_model(self) -> tuple[object, str]:
+    def _reference_model(self, fit) -> tuple[object, str]:
         if self.calibration is not None:
             return load_calibrated_model(self.calibration), f"the model of calibration {self.calibration}"
         robot = str(self.metadata.get("robot", ""))
@@ -87,8 +88,17 @@ class Recording:
                 pass
         n = len(self)
         rows = np.sort(np.random.default_rng(0).permutation(n)[:CALIBRATION_ROWS]) if n > CALIBRATION_ROWS else np.arange(n)
-        fitted = calibrate(Dataset(self.commands[rows], self.tips[rows], {"frame": self.frame, "max_displacement": self.rails.max_displacement}))
-        return fitted.model, f"the constant-curvature model calibrated on {len(rows)} of its rows"
+        model = fit(self.commands[rows], self.tips[rows], self.frame, self.rails.max_displacement)
+        return model, f"the constant-curvature model calibrated on {len(rows)} of its rows"
+
+
+def calibrated_model(actions, tips, frame: str, max_displacement: float):
+    """The constant-curvature model calibrated on rows ``actions`` ``(N, n)`` mm, ``tips``
+    ``(N, 3)`` mm (in ``frame``, on ``0..max_displacement`` mm rails): a replay's reference.
+
+    Example: ``calibrated_model(ds.actions, ds.tips, ds.frame, 10.0).forward(ds.actions)``.
+    """
+    return calibrate(Dataset(actions, tips, {"frame": frame, "max_displacement": max_displacement})).model
 
 
 def load_recording(path, *, calibration=None) -> Recording:

@@ -16,16 +16,24 @@ a moment later::
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import viser
 
+import tendonlab
+from tendonlab.kinematics.calibrated import CalibratedModel, CalibrationError
 from tendonlab.metrics import error_stats
 from tendonlab.view.backbone import backbone_points
 from tendonlab.view.recording import Recording
-from tendonlab.view.scene import ConsoleScene, decimate
+from tendonlab.view.scene import ConsoleScene, decimate, error_colours
 
 #: Rows per second of a recording without a ``t`` column, at speed 1.
 ROWS_PER_SECOND = 10.0
@@ -163,21 +171,24 @@ class Replay:
         return self.error_scale_mm
 
     def _cloud(self) -> None:
+        """Every tip, grey until the errors are known; then only the colours are sent."""
         rec = self.recording
         if rec.errors is None:
-            self.scene.set_workspace(rec.tips)  # uncoloured until the errors are known
+            self.scene.set_points("all", rec.tips, np.full((len(rec), 3), 170, dtype=np.uint8))
+        elif "all" in self.scene._nodes:
+            self.scene.recolour("all", error_colours(rec.errors, self._scale()))
         else:
-            self.scene.set_workspace(None)
-            self.scene.set_trail(rec.tips, rec.errors, self._scale(), name="all", size_mm=1.0)
+            self.scene.set_points("all", rec.tips, error_colours(rec.errors, self._scale()))
 
     def _colour(self) -> None:
         rec = self.recording
         try:
             if rec.errors is None:
-                # A calibration holds the interpreter for a second or two: let the first page load first.
+                # A calibration holds the interpreter for seconds: it runs in another process, once
+                # the first page has loaded.
                 if self._viewer.wait(OPEN_FIRST_S):
                     self._closing.wait(1.0)
-                rec.reference()
+                rec.reference(fit=fit_elsewhere)
         except (ValueError, RuntimeError) as exc:
             with self.scene.lock:
                 if not self._closing.is_set():
@@ -200,3 +211,33 @@ class Replay:
             ({"label": "t [s]" if rec.t is not None else "row"}, {"label": "error [mm]", "stroke": "red", "width": 1.0}),
             title=f"error {rec.error_of} [mm]", aspect=2.0, scales={"x": {"time": False}})
         self.show_row(self.row)
+
+
+#: Run by :func:`fit_elsewhere` in a fresh interpreter: rows in (an .npz), the model out (JSON).
+_FIT = (
+    "import json, sys\n"
+    "import numpy as np\n"
+    "from tendonlab.view.recording import calibrated_model\n"
+    "rows = np.load(sys.argv[1])\n"
+    "model = calibrated_model(rows['actions'], rows['tips'], sys.argv[2], float(sys.argv[3]))\n"
+    "print(json.dumps(model.to_dict()))\n"
+)
+
+
+def fit_elsewhere(actions, tips, frame: str, max_displacement: float):
+    """:func:`~tendonlab.view.recording.calibrated_model` in a fresh Python process (the same
+    tendonlab), so that the calibration does not hold this process's interpreter while it serves
+    the page; the model comes back as its JSON (:meth:`CalibratedModel.from_dict`).
+
+    Example: ``fit_elsewhere(ds.actions, ds.tips, "tracker", 10.0).forward(ds.actions)``.
+    """
+    with tempfile.TemporaryDirectory(prefix="tendonlab-replay-") as tmp:
+        rows = Path(tmp) / "rows.npz"
+        np.savez(rows, actions=np.asarray(actions, dtype=float), tips=np.asarray(tips, dtype=float))
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(tendonlab.__file__).resolve().parents[1]),
+                                                            os.environ.get("PYTHONPATH", "")])}
+        done = subprocess.run([sys.executable, "-c", _FIT, str(rows), frame, repr(float(max_displacement))],
+                              capture_output=True, text=True, env=env, timeout=600)
+    if done.returncode != 0:
+        raise CalibrationError(f"replay: calibrating the reference model failed: {done.stderr.strip().splitlines()[-1:]}")
+    return CalibratedModel.from_dict(json.loads(done.stdout), where="the replay's reference model")

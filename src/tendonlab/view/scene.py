@@ -174,6 +174,15 @@ class ConsoleScene:
             return
         self._cloud(name, points, error_colours(errors, scale_mm), size_mm)
 
+    def set_points(self, name: str, points, colours, *, size_mm: float = 1.0) -> None:
+        """A point cloud ``name`` of ``points`` ``(N, 3)`` mm with ``colours`` ``(N, 3)`` uint8."""
+        self._cloud(name, points, colours, size_mm)
+
+    def recolour(self, name: str, colours) -> None:
+        """New ``colours`` ``(N, 3)`` uint8 for the point cloud ``name`` (its points are not sent again)."""
+        with self.lock:
+            self._nodes[name].colors = np.asarray(colours, dtype=np.uint8)
+
     def set_workspace(self, points, *, visible: bool = True) -> None:
         """The reachable workspace ``(N, 3)`` mm as a faint point cloud (decimated to 4000 points)."""
         if points is None:
