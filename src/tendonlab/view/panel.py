@@ -232,4 +232,4 @@ class Panel:
 
 def _readout_html(text: str) -> str:
     """The readout as one paragraph of HTML (cheaper for the page to redraw than Markdown)."""
-    return f'<p style="margin: 0.2em 0; font-size: 0.9em">{html.escape(text)}</p>'
+    return f'<p style="margin: 0.2em 0; padding: 0 0.75em; font-size: 0.9em">{html.escape(text)}</p>'
