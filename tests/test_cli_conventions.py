@@ -37,6 +37,7 @@ NO_PROGRESS = {
     "trajectory circle": "one grid through the model",
     "trajectory line": "arithmetic",
     "twin": "builds the twin's grid in one pass",
+    "view": "a server: it runs until stopped and prints each command it sends",
     "workspace": "one grid through the model",
     "workspace compare": "one fit and one nearest-neighbour search",
 }

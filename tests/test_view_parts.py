@@ -122,8 +122,9 @@ def test_a_frame_fit_draws_a_measured_robot_where_it_is():
     np.testing.assert_allclose(model.forward(d), truth, atol=1e-6)
     np.testing.assert_allclose(model.backbone(d)[:, -1], truth, atol=1e-6)
     h = 1e-6
-    J = model.jacobian(d[:1])[0]
-    fd = np.stack([(model.forward(d[0] + h * e) - model.forward(d[0] - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
+    at = np.array([3.0, 1.0, 1.5])  # inside the rails: the finite differences stay on them
+    J = model.jacobian(at[None])[0]
+    fd = np.stack([(model.forward(at + h * e) - model.forward(at - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
     np.testing.assert_allclose(J, fd, atol=1e-5)
 
 

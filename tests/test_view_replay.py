@@ -34,18 +34,27 @@ def _wait(condition, timeout: float = 10.0) -> None:
 def test_a_simulated_dataset_replays_with_its_errors_to_the_noise_free_model(tmp_path):
     robot = make_robot("sim:structure1", seed=0)
     actions = action_grid(3, 2.5, 10.0)
-    tips = np.array([(robot.move(a), robot.measure())[1] for a in actions])
+    tips, markers = [], []
+    for a in actions:
+        robot.move(a)
+        tips.append(robot.measure())
+        markers.append(robot.measure_markers())
+    tips, markers = np.array(tips), np.array(markers)
+    extra = {"t": 0.5 * np.arange(len(actions)), **{f"m{k + 1}_{a}": markers[:, k, i] for k in range(6) for i, a in enumerate("xyz")}}
     path = tmp_path / "d.csv"
-    Dataset(actions, tips, {"robot": "sim:structure1"}).save(path)
+    Dataset(actions, tips, {"robot": "sim:structure1"}, extra).save(path)
     rec = load_recording(path)
-    assert rec.kind == "dataset" and len(rec) == len(actions) and rec.errors is None and rec.t is None
+    assert rec.kind == "dataset" and len(rec) == len(actions) and rec.errors is None
+    np.testing.assert_allclose(rec.t, extra["t"])
+    np.testing.assert_allclose(rec.markers, markers)
     model, why = rec.reference()
     assert why == "the noise-free model of sim:structure1" and rec.model is not None
     np.testing.assert_allclose(rec.errors, np.linalg.norm(model.forward(actions) - tips, axis=1))
     with Replay(rec, port=0) as replay:
         replay.show_row(3)
         text = replay.readout.content
-        assert "row 4 of 61" in text and "command [mm]: 0.00, 0.00, 7.50" in text
+        assert "row 4 of 61" in text and "t = 1.500 s" in text and "command [mm]: 0.00, 0.00, 7.50" in text
+        np.testing.assert_allclose(replay.scene._nodes["markers"].points, markers[3] * 0.01, atol=1e-3)  # float16 on the wire
         assert f"error {rec.errors[3]:.2f} mm to the noise-free model of sim:structure1" in text
         with pytest.raises(ValueError, match="rows 0..60"):
             replay.show_row(61)
@@ -95,6 +104,7 @@ def test_an_interrupted_collect_journal_replays_its_rows(tmp_path):
         collect(robot, out, step=5.0, progress=False)
     rec = load_recording(tmp_path / "grid.parquet.partial")
     assert rec.kind == "collect journal" and len(rec) == 7
+    assert rec.t.shape == (7,) and (np.diff(rec.t) >= 0).all()  # the collection records when each row was measured
     np.testing.assert_allclose(rec.commands, action_grid(3, 5.0, 10.0)[:7])
     rec.reference()
     assert rec.errors.shape == (7,) and np.isfinite(rec.errors).all()

@@ -2,30 +2,26 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
-from tendonlab.cli._common import add_robot_options, robot_from_args
+from tendonlab.cli._common import add_json_option, add_robot_options, command_parser, robot_from_args
 from tendonlab.cli.predict import add_controller_option, controller_from_args
 from tendonlab.view.safety import remote_policy
 from tendonlab.view.serving import serve_until_stopped
 
-EPILOG = """examples:
-  tendonlab view --robot sim:structure1 --controller cc --trajectory circle.csv
-  tendonlab view --robot bench:socket://127.0.0.1:5020 --tracker natnet:127.0.0.1 --controller cc:cal.json --feedback 3
-  tendonlab view --replay ../shared/data/armlab/measured.csv --speed 100
-
-safety: the page is served on 127.0.0.1 unless --host is given. On any other address anyone who
-can reach the port could move the robot: the page is then read-only unless --allow-remote-control.
-The emergency stop halts any motion before its next command and homes; a move already sent to a
-bench finishes first, so the bench's own emergency stop stays within reach. See docs/console.md.
-"""
+#: The safety rules, printed after the examples of ``--help``.
+SAFETY = (
+    "Safety: the page is served on 127.0.0.1 unless --host is given. On any other address anyone who can reach "
+    "the port could move the robot: the page is then read-only unless --allow-remote-control. The emergency stop "
+    "halts any motion before its next command and homes; a move already sent to a bench finishes first, so the "
+    "bench's own emergency stop stays within reach. See docs/console.md."
+)
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "view",
+    p = command_parser(
+        sub, "view",
         help="the live lab console in the browser (jog, reach, follow, emergency stop), or a replay",
         description=(
             "Serve a web page (viser) that shows the robot live: the backbone of the current command (the robot's model, "
@@ -36,26 +32,32 @@ def register(sub) -> None:
             "occlusions) and an emergency stop. Every command goes through the same robot interface and rails check as "
             "the other commands; a refused one moves nothing and its message shows on the page. Several viewers see the "
             "same state; one holds control (Take control). With --replay PATH it replays a dataset, a follow run folder "
-            "or a collect journal on a time slider instead, coloured by error. Runs until Ctrl-C (or --duration)."
+            "or a collect journal on a time slider instead, coloured by error. Prints the page's address and one line per "
+            "command sent or refused, and the session's counts when it stops (--json: the address and the session as "
+            "JSON). Runs until Ctrl-C (or --duration); --ready-file is a handshake for scripts, replaced by every start.\n\n"
+            + SAFETY
         ),
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        examples=[
+            "tendonlab view --robot sim:structure1 --controller cc --trajectory circle.csv",
+            "tendonlab view --robot bench:socket://127.0.0.1:5020 --tracker natnet:127.0.0.1 --controller cc:cal.json --feedback 3",
+            "tendonlab view --replay ../shared/data/armlab/measured.csv --speed 100",
+        ],
     )
     add_robot_options(p, required=False)
     add_controller_option(p, required=False)
     p.add_argument("--replay", metavar="PATH", default=None, help="replay a dataset, a follow run folder or a collect journal instead")
     p.add_argument("--trajectory", metavar="FILE", default=None, help="trajectory CSV (x,y,z mm) to show and follow")
-    p.add_argument("--feedback", type=int, default=0, metavar="K", help="corrective moves per target for Reach and Follow (default 0)")
+    p.add_argument("--feedback", type=int, default=0, metavar="K", help="corrective moves per target for Reach and Follow")
     p.add_argument("--calibration", metavar="FILE", default=None,
                    help="calibration JSON: draws a measured robot's backbone; a replay's errors are measured against it")
-    p.add_argument("--host", default="127.0.0.1", help="address to serve the page on (default 127.0.0.1: this computer only)")
-    p.add_argument("--port", type=int, default=8080, help="TCP port of the page (default 8080, the next free one if taken; 0: any)")
+    p.add_argument("--host", default="127.0.0.1", help="address to serve the page on (127.0.0.1: this computer only)")
+    p.add_argument("--port", type=int, default=8080, help="TCP port of the page; the next free one if taken, 0: any")
     p.add_argument("--allow-remote-control", action="store_true", help="let a page served on a network address move the robot")
-    p.add_argument("--rate", type=float, default=40.0, help="live updates of the page per second (default 40)")
-    p.add_argument("--speed", type=float, default=1.0, help="replay: starting play speed, 0.5, 1, 2, 5, 10, 100 or 1000 (default 1)")
-    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: until Ctrl-C)")
-    p.add_argument("--ready-file", metavar="FILE", default=None, help="write the page's URL as JSON here once serving")
-    p.add_argument("--json", action="store_true", help="print the page's address and, at the end, the session as JSON")
+    p.add_argument("--rate", type=float, default=40.0, help="live updates of the page per second")
+    p.add_argument("--speed", type=float, default=1.0, help="replay: starting play speed, 0.5, 1, 2, 5, 10, 100 or 1000")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (none: until Ctrl-C)")
+    p.add_argument("--ready-file", metavar="FILE", default=None, help="write the page's address as JSON here once serving")
+    add_json_option(p)
     p.set_defaults(func=run)
 
 

@@ -42,9 +42,10 @@ CALIBRATION_ROWS = 2000
 @dataclass
 class Recording:
     """Rows to replay: ``commands`` ``(N, n)`` mm, ``tips`` ``(N, 3)`` mm, ``targets`` ``(N, 3)``
-    mm or None, ``t`` ``(N,)`` s or None (rows are then evenly paced), ``errors`` ``(N,)`` mm once
-    known (see :meth:`reference`) and ``error_of`` what they are measured to; ``kind`` is
-    ``"dataset"``, ``"follow run"`` or ``"collect journal"``; ``model`` draws the backbone."""
+    mm or None, ``t`` ``(N,)`` s or None (rows are then evenly paced), ``markers`` ``(N, k, 3)`` mm
+    (NaN: occluded) or None, ``errors`` ``(N,)`` mm once known (see :meth:`reference`) and
+    ``error_of`` what they are measured to; ``kind`` is ``"dataset"``, ``"follow run"`` or
+    ``"collect journal"``; ``model`` draws the backbone."""
 
     kind: str
     source: str
@@ -54,6 +55,7 @@ class Recording:
     frame: str = "base"
     targets: np.ndarray | None = None
     t: np.ndarray | None = None
+    markers: np.ndarray | None = None
     errors: np.ndarray | None = None
     error_of: str = ""
     model: BackboneModel | None = None
@@ -113,10 +115,7 @@ def load_recording(path, *, calibration=None) -> Recording:
     elif path.name.endswith(JOURNAL_SUFFIX):
         rec = _journal(path)
     else:
-        dataset = Dataset.load(path)
-        t = getattr(dataset, "t", None)  # datasets with a time column (s)
-        rec = Recording("dataset", str(path), dataset.actions, dataset.tips, dataset.rails, dataset.frame,
-                        t=None if t is None else np.asarray(t, dtype=float), metadata=dict(dataset.metadata))
+        rec = _of_dataset("dataset", str(path), Dataset.load(path))
     rec.calibration = None if calibration is None else str(calibration)
     if rec.t is not None and (rec.t.shape != (len(rec),) or not np.isfinite(rec.t).all() or (np.diff(rec.t) < 0).any()):
         raise DatasetError(f"{path}: its t column must hold {len(rec)} finite, non-decreasing times in s")
@@ -171,6 +170,17 @@ def _journal(path: Path) -> Recording:
         raise DatasetError(f"{path}: a journal of {config.get('n_actions')} chosen actions, not of a grid; only grid journals replay")
     found = parse_journal(content, grid)
     rows = found.rows
-    note = "" if found.problem is None else f"the journal stops at line {found.problem[0]}: {found.problem[1]}"
-    return Recording("collect journal", str(path), rows[:, 1 : n + 1], rows[:, n + 1 :], Rails(n, float(config["max_displacement"])),
-                     str(meta.get("frame", "base")), metadata=meta, note=note)
+    if not len(rows):
+        raise DatasetError(f"{path}: no rows to replay")
+    extra = {name: rows[:, n + 4 + k] for k, name in enumerate(header.get("columns", []))}
+    meta.setdefault("max_displacement", float(config["max_displacement"]))
+    rec = _of_dataset("collect journal", str(path), Dataset(rows[:, 1 : n + 1], rows[:, n + 1 : n + 4], meta, extra))
+    rec.note = "" if found.problem is None else f"the journal stops at line {found.problem[0]}: {found.problem[1]}"
+    return rec
+
+
+def _of_dataset(kind: str, source: str, dataset: Dataset) -> Recording:
+    """A dataset's rows, with its optional ``t`` and marker columns."""
+    t, markers = dataset.t, dataset.markers
+    return Recording(kind, source, dataset.actions, dataset.tips, dataset.rails, dataset.frame,
+                     t=None if t is None else np.asarray(t, dtype=float), markers=markers, metadata=dict(dataset.metadata))

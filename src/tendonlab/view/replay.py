@@ -4,7 +4,7 @@
 folder, a collect journal): every measured tip as a point cloud coloured by its error (green to
 red, :func:`~tendonlab.view.scene.error_colours`), the targets of a follow run as a line, and on
 the time slider the row's command (its backbone, through the recording's model), its measured
-tip, its target and a trail of the rows before it. Play runs the slider: in real time times the
+tip and markers (where the data has them), its target and a trail of the rows before it. Play runs the slider: in real time times the
 speed where the recording has a ``t`` column, else at :data:`ROWS_PER_SECOND` times the speed.
 It moves nothing: there is no robot behind it. The errors need a model (a calibration); they are
 found in the background once the first page has opened, so the page opens at once and is coloured
@@ -144,12 +144,13 @@ class Replay:
         rec = self.recording
         if not 0 <= row < len(rec):
             raise ValueError(f"replay row {row}: the recording has rows 0..{len(rec) - 1}")
-        self.row = row
         with self.scene.lock, self.server.atomic():
             if self._closing.is_set():
                 return
+            self.row = row
             self.scene.set_backbone(backbone_points(rec.model, rec.commands[row]))
             self.scene.set_tip(rec.tips[row])
+            self.scene.set_markers(None if rec.markers is None else rec.markers[row])
             self.scene.set_target(None if rec.targets is None else rec.targets[row])
             if rec.targets is not None:
                 self.scene.set_progress(row + 1)
