@@ -15,7 +15,7 @@ from tendonlab.control import Controller, ControllerError, FeedbackController, m
 from tendonlab.control.feedback import jacobian_of
 from tendonlab.control.rl.targets import MixedTargets, ReachableTargets
 from tendonlab.data import Dataset
-from tendonlab.errors import RobotError, SpecError
+from tendonlab.errors import FrameError, RobotError, SpecError
 from tendonlab.experiments.repeatability import cable_angles
 from tendonlab.kinematics import (
     BackboneModel,
@@ -244,7 +244,7 @@ def test_every_controller_names_its_frame_and_says_whether_it_has_a_forward_mode
 def test_a_controller_refuses_a_robot_in_another_frame():
     robot = make_robot("cc")
     robot.frame = "tracker"
-    with pytest.raises(ControllerError, match="works in the 'base' frame"):
+    with pytest.raises(FrameError, match="robot cc measures in frame 'tracker' but controller cc works in frame 'base'"):
         make_controller("cc").check_robot(robot)
 
 

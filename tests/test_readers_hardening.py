@@ -114,7 +114,7 @@ def test_predict_refuses_targets_in_another_frame(tmp_path, capsys):
     Trajectory(np.array([[0.0, 0.0, 100.0]]), {"frame": "tracker"}).save(targets)
     out = tmp_path / "d.csv"
     assert main(["predict", "--controller", "cc", "--targets", str(targets), "--out", str(out)]) == 2
-    assert "'base' frame; the targets are in the 'tracker' frame" in capsys.readouterr().err
+    assert "the targets are in frame 'tracker' but controller cc works in frame 'base'" in capsys.readouterr().err
     base = tmp_path / "base.csv"
     Trajectory(np.array([[0.0, 0.0, 100.0]]), {"frame": "base"}).save(base)
     assert main(["predict", "--controller", "cc", "--robot", "cc", "--targets", str(base), "--out", str(out)]) == 0

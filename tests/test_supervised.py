@@ -19,6 +19,7 @@ from tendonlab.control.learned.mlp import NumpyMLP
 from tendonlab.control.learned.model import load_model
 from tendonlab.control.learned.training import train_supervised
 from tendonlab.data import Dataset
+from tendonlab.errors import FrameError, TargetError
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.canonical import canonical_step
 from tendonlab.kinematics.grid import action_grid
@@ -117,7 +118,7 @@ def test_model_refuses_other_robots(trained):
         ctrl.check_robot(SimulatedRobot(ConstantCurvature(max_displacement=8.0), NonIdealities.ideal()))
     with pytest.raises(ControllerError, match="4 cables"):
         ctrl.check_robot(SimulatedRobot(ConstantCurvature(n_cables=4), NonIdealities.ideal()))
-    with pytest.raises(ControllerError, match="frame"):
+    with pytest.raises(FrameError, match="frame 'tracker' but controller model works in frame 'base'"):
         twin_like = SimulatedRobot(ConstantCurvature(), NonIdealities.ideal())
         twin_like.frame = "tracker"
         ctrl.check_robot(twin_like)
@@ -127,7 +128,7 @@ def test_far_and_nan_targets_are_refused_naming_the_row(trained):
     result, test = trained
     ctrl = SupervisedController(result.model, max_distance=10.0)
     targets = np.vstack([test.tips[:3], [[0.0, 0.0, 400.0]]])
-    with pytest.raises(ControllerError, match="row 3"):
+    with pytest.raises(TargetError, match="row 3"):
         ctrl.predict(targets)
     assert SupervisedController(result.model, max_distance=None).predict(targets).shape == (4, 3)
     with pytest.raises(ValueError, match="row 1"):

@@ -8,6 +8,7 @@ from numpy.testing import assert_allclose
 
 import tendonlab
 from tendonlab.data import Dataset, DatasetError
+from tendonlab.errors import TargetError
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.kinematics.reachability import ReachableSurface, check_targets
@@ -147,7 +148,7 @@ def test_bad_csv_and_nan_targets(tmp_path):
     with pytest.raises(DatasetError, match="row 1"):
         check_targets(pts)
     surf = ReachableSurface.from_model(ConstantCurvature())
-    with pytest.raises(DatasetError, match="row 0.*outside the reachable"):
+    with pytest.raises(TargetError, match="row 0.*from the reachable workspace"):
         check_targets([[0.0, 0.0, 300.0]], surf, max_distance=10.0)
     with pytest.raises(TrajectoryError, match="not finite"):
         Trajectory([[0.0, np.nan, 1.0]])

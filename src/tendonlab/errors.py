@@ -24,3 +24,13 @@ class RobotError(RuntimeError):
 
 class TrackerError(RuntimeError):
     """The tracker could not give a valid measurement (no frames, lost link, capability missing)."""
+
+
+class FrameError(ValueError):
+    """Two things in different frames put together (targets, a robot, a model, a controller):
+    names both frames and the fix (see :mod:`tendonlab.frames`)."""
+
+
+class TargetError(ValueError):
+    """A target farther than the limit from the reachable workspace: names the row, the point,
+    its distance and the limit (see :func:`tendonlab.kinematics.reachability.refuse_far`)."""

@@ -11,7 +11,10 @@ Every target can be judged against the reachable workspace of the robot at hand 
 :class:`ReachableSurface`: the distance of a target to the nearest reachable point is the part of
 any following error that no controller can remove (its "reachability floor").
 
-All points are ``(N, 3)`` mm, in the frame of the model or data they came from.
+All points are ``(N, 3)`` mm, in the frame of the model or data they came from; the metadata
+records that frame (``"base"`` or ``"tracker"``, :mod:`tendonlab.frames`) where it is known, and
+:func:`~tendonlab.control.follow.follow` and ``predict`` refuse a trajectory in another frame than
+the robot or controller.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from tendonlab.data import Dataset
 from tendonlab.data.lines import text_lines
 from tendonlab.data.sidecar import read_sidecar, write_sidecar
 from tendonlab.data.tables import read_table
+from tendonlab.frames import check_frame_name, frame_of
 from tendonlab.kinematics.base import ForwardMap, KinematicModel
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
 from tendonlab.kinematics.grid import action_grid
@@ -71,6 +75,11 @@ class Trajectory:
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
+
+    @property
+    def frame(self) -> str | None:
+        """The frame of :attr:`points` (``"base"`` or ``"tracker"``), None where not recorded."""
+        return frame_of(self.metadata)
 
     def with_floor(self, surface: ReachableSurface, what: str = "") -> "Trajectory":
         """The same trajectory with each target's distance to ``surface`` (its error floor)."""
@@ -143,6 +152,8 @@ def load_trajectory(path) -> Trajectory:
     if len(points) == 0:
         raise TrajectoryError(f"{path}: no points")
     metadata.setdefault("source", str(path))
+    if "frame" in metadata:
+        check_frame_name(metadata["frame"], f"{path}: metadata frame")
     traj = Trajectory.__new__(Trajectory)  # keep NaN rows: the consumer names them
     traj.points = points
     traj.metadata = {"units": "mm", **metadata}
@@ -174,20 +185,24 @@ def circle_points(centre, radius: float, normal, points: int = 100, *, start=Non
     return c + radius * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
 
 
-def line(start, end, points: int = 100) -> Trajectory:
-    """``points`` evenly spaced points from ``start`` to ``end`` (both included), mm."""
+def line(start, end, points: int = 100, *, frame: str | None = None) -> Trajectory:
+    """``points`` evenly spaced points from ``start`` to ``end`` (both included), mm, in
+    ``frame`` (``"base"``/``"tracker"``; None: not recorded)."""
     if points < 2:
         raise TrajectoryError(f"a line needs at least 2 points, got {points}")
     a, b = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
     f = np.linspace(0.0, 1.0, points)[:, None]
-    return Trajectory(a + f * (b - a), {"kind": "line", "start": a.tolist(), "end": b.tolist(), "points": points})
+    meta = {"kind": "line", "start": a.tolist(), "end": b.tolist(), "points": points}
+    if frame is not None:
+        meta["frame"] = check_frame_name(frame, "line frame")
+    return Trajectory(a + f * (b - a), meta)
 
 
 def circle_from_model(model: ForwardMap | None = None, *, plane: float = 8.0, step: float = 0.5, points: int = 100, tol: float | None = None) -> Trajectory:
     """Algorithm 7: a circle through the model's workspace ``plane`` mm below its top.
 
-    ``model``: a forward map (default the nominal :class:`ConstantCurvature`), base frame with z
-    along the straight robot; the metadata records a kinematic model's ``to_dict()``, else the
+    ``model``: a forward map (default the nominal :class:`ConstantCurvature`), with its ``frame``
+    (base when it has none: z along the straight robot); the metadata records its frame and a kinematic model's ``to_dict()``, else the
     map's type name (a data twin). The grid is every canonical action ``0..max`` at ``step`` (at least
     one cable at zero); the tips within ``tol`` (default ``step / 4`` mm) of the plane
     ``z = z_top - plane`` are "the saved points"; the circle has their centre and their mean
@@ -219,7 +234,7 @@ def circle_from_model(model: ForwardMap | None = None, *, plane: float = 8.0, st
         "kind": "circle",
         "source": "model (Algorithm 7)",
         "model": model.to_dict() if isinstance(model, KinematicModel) else type(model).__name__,
-        "frame": "base",
+        "frame": frame_of(model, "base"),
         "plane_below_top_mm": plane,
         "grid_step_mm": step,
         "plane_tolerance_mm": tol,
@@ -291,7 +306,6 @@ def circle_from_data(data, *, height: float | None = None, axis: int | str | Non
     meta = {
         "kind": "circle",
         "source": "measured data (section 5.5)",
-        "frame": dataset.frame if dataset is not None else "data",
         "axis": AXES[k],
         "height_mm": float(height),
         "plane_tolerance_mm": tol,
@@ -304,6 +318,7 @@ def circle_from_data(data, *, height: float | None = None, axis: int | str | Non
         "points": points,
     }
     if dataset is not None:
+        meta["frame"] = dataset.frame
         meta["data_fingerprint"] = dataset.fingerprint()
     return Trajectory(pts, meta)
 

@@ -8,8 +8,7 @@ from tendonlab.cli._common import add_json_option, add_output_option, command_pa
 from tendonlab.control import make_controller
 from tendonlab.control.base import ControllerError
 from tendonlab.data.tables import action_columns, write_table
-from tendonlab.data.validation import FRAMES
-from tendonlab.kinematics.reachability import check_targets
+from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, check_targets
 from tendonlab.rails import Rails
 from tendonlab.robots.spec import make_robot
 from tendonlab.trajectories import load_trajectory
@@ -24,7 +23,7 @@ def add_controller_option(parser, *, required: bool = True) -> None:
     )
     parser.add_argument("--nearest", action="store_true",
                         help="aim targets far outside the workspace at their nearest reachable point instead of refusing them")
-    parser.add_argument("--max-distance", type=float, default=10.0,
+    parser.add_argument("--max-distance", type=float, default=DEFAULT_MAX_DISTANCE_MM,
                         help="refuse targets farther than this from the reachable workspace, mm")
 
 
@@ -37,11 +36,13 @@ def controller_from_args(args, robot=None):
 
 
 def check_controller(controller, robot=None, frame=None) -> None:
-    """Refuse a controller whose commands do not fit ``robot`` (its cables, rails and frame, as
-    :func:`~tendonlab.control.follow.follow` checks them; None: the nominal robot's rails) or whose
-    frame is not ``frame``, the targets' frame where their file names one (``"base"``/``"tracker"``)."""
+    """Refuse a controller whose open-loop commands do not fit ``robot`` (its cables, rails and
+    frame; None: the nominal robot's rails), or targets in another ``frame`` than the controller's
+    (the frame their file names, None where it names none)."""
     if robot is not None:
         controller.check_robot(robot)
+        # Open loop: the commands answer targets in the controller's frame, an agent's too.
+        controller.check_frame(robot.frame, what=f"robot {robot.name} measures")
     elif controller.rails != Rails():
         rails, nominal = controller.rails, Rails()
         raise ControllerError(
@@ -49,10 +50,7 @@ def check_controller(controller, robot=None, frame=None) -> None:
             f"the nominal robot has {nominal.n_cables} cables on 0..{nominal.max_displacement:g} mm "
             "(pass --robot SPEC for the robot the commands are for)"
         )
-    if frame in FRAMES and controller.frame != frame:
-        raise ControllerError(
-            f"{controller.name} works in the {controller.frame!r} frame; the targets are in the {frame!r} frame"
-        )
+    controller.check_targets_frame(frame)
 
 
 def register(sub) -> None:
@@ -88,10 +86,10 @@ def run(args) -> int:
     if args.robot:
         with make_robot(args.robot) as robot:
             controller = controller_from_args(args, robot=robot)
-            check_controller(controller, robot, trajectory.metadata.get("frame"))
+            check_controller(controller, robot, trajectory.frame)
     else:
         controller = controller_from_args(args)
-        check_controller(controller, None, trajectory.metadata.get("frame"))
+        check_controller(controller, None, trajectory.frame)
     started = time.perf_counter()
     commands = controller.predict(targets)
     seconds = time.perf_counter() - started

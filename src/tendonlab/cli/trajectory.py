@@ -6,6 +6,7 @@ from tendonlab.cli._common import add_json_option, add_output_option, command_pa
 from tendonlab.data import Dataset
 from tendonlab.data.formats import FORMATS
 from tendonlab.experiments.circles import circle_from_data_with_floor, circle_from_model_with_floor
+from tendonlab.frames import FRAMES
 from tendonlab.robots.spec import model_for
 from tendonlab.trajectories import line
 
@@ -63,6 +64,8 @@ def register(sub) -> None:
     ln.add_argument("--start", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"), help="start point, mm")
     ln.add_argument("--end", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"), help="end point, mm")
     ln.add_argument("--points", type=int, default=100, help="points")
+    ln.add_argument("--frame", choices=FRAMES, default=None,
+                    help="the frame of the points, recorded so that follow and predict refuse a robot or controller in another")
     add_output_option(ln, metavar="FILE", help="CSV to write")
     add_json_option(ln)
     ln.set_defaults(func=run_line)
@@ -95,6 +98,6 @@ def run_circle(args) -> int:
 
 def run_line(args) -> int:
     out = refuse_existing(args.out, args.overwrite)
-    traj = line(args.start, args.end, args.points)
+    traj = line(args.start, args.end, args.points, frame=args.frame)
     traj.save(out, overwrite=args.overwrite)
     return report({"out": str(out), "points": len(traj.points), **traj.metadata}, args, _summary)

@@ -12,43 +12,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from tendonlab.control.base import Controller, ControllerError
+from tendonlab.control.base import Controller
+from tendonlab.frames import frame_of
 from tendonlab.kinematics import ConstantCurvature, PiecewiseConstantCurvature
 from tendonlab.kinematics.base import InvertibleModel
 from tendonlab.kinematics.calibrated import load_calibrated_model
-from tendonlab.kinematics.reachability import ReachableSurface, check_targets
-from tendonlab.robots.base import Robot
-
-#: Targets farther than this from the reachable workspace are refused by default (mm).
-DEFAULT_MAX_DISTANCE = 10.0
-
-
-def refuse_far(targets: np.ndarray, reached: np.ndarray, max_distance: float | None, name: str) -> None:
-    """Raise :class:`ControllerError` naming the first target ``(N, 3)`` mm farther than
-    ``max_distance`` mm from its reached tip ``(N, 3)`` mm (None: never refuse)."""
-    if max_distance is None:
-        return
-    miss = np.linalg.norm(np.atleast_2d(reached) - np.atleast_2d(targets), axis=1)
-    far = miss > max_distance
-    if far.any():
-        row = int(np.argmax(far))
-        raise ControllerError(
-            f"{name}: target row {row} {np.atleast_2d(targets)[row].round(3).tolist()} is {miss[row]:.2f} mm from the "
-            f"reachable workspace (limit {max_distance:g} mm); use the nearest-reachable option to aim at its projection"
-        )
+from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, ReachableSurface, check_targets, refuse_far
 
 
 class AnalyticController(Controller):
     """Inverse kinematics of an invertible model (``inverse(p, on_miss="project")``, ``forward``,
-    ``jacobian``): targets ``(N, 3)`` mm in ``frame`` -> commands ``(N, n)`` mm; targets farther
-    than ``max_distance`` mm from the reachable surface are refused (None: never)."""
+    ``jacobian``): targets ``(N, 3)`` mm in ``frame`` (default the model's, base when it has
+    none) -> commands ``(N, n)`` mm; targets farther than ``max_distance`` mm from the reachable
+    surface are refused (None: never)."""
 
-    def __init__(self, model: InvertibleModel, *, name: str = "cc", frame: str = "base",
-                 max_distance: float | None = DEFAULT_MAX_DISTANCE) -> None:
+    def __init__(self, model: InvertibleModel, *, name: str = "cc", frame: str | None = None,
+                 max_distance: float | None = DEFAULT_MAX_DISTANCE_MM) -> None:
         self.model = model
         self.rails = model.rails
         self.name = name
-        self.frame = frame
+        self.frame = frame or frame_of(model, "base")
         self.max_distance = max_distance
         self._surf: ReachableSurface | None = None  # built on the first target off the surface
 
@@ -62,7 +45,7 @@ class AnalyticController(Controller):
         if miss.any():
             # Off the surface: the polished nearest reachable point (see ReachableSurface.from_model).
             d[miss] = self._surface().nearest_actions(pts[miss])
-        refuse_far(pts, self.model.forward(d), self.max_distance, self.name)
+        refuse_far(pts, self.model.forward(d), self.max_distance, who=self.name)
         return d[0] if arr.ndim == 1 else d
 
     def _surface(self) -> ReachableSurface:
@@ -78,14 +61,12 @@ class AnalyticController(Controller):
         """``(N, 3, n)`` d(tip)/d(command) of the model (mm/mm) at commands ``(N, n)`` mm."""
         return self.model.jacobian(d)
 
-    def check_robot(self, robot: Robot) -> None:
-        """Refuse a robot with other rails than the model's, or measured in another frame."""
-        super().check_robot(robot)
-        if robot.frame != self.frame:
-            raise ControllerError(
-                f"{self.name} works in the {self.frame!r} frame; {robot.name} measures in the {robot.frame!r} frame "
-                "(use cc:CALIBRATION.json, calibrated to the robot's data, for a measured robot)"
-            )
+    def frame_fix(self, frame: str | None) -> str:
+        """The analytic model for the other frame: ``cc:CALIBRATION.json`` for the tracker's, ``cc`` for the base."""
+        if frame == "tracker":
+            return ("calibrate the model to the robot's measured data (tendonlab calibrate --data FILE --out CAL.json) "
+                    "and use --controller cc:CAL.json")
+        return "use --controller cc (the nominal model, base frame)"
 
 
 def cc_controller(argument: str | None, options: dict) -> AnalyticController:
@@ -93,13 +74,12 @@ def cc_controller(argument: str | None, options: dict) -> AnalyticController:
     model (base frame, rails of ``options["robot"]`` if given, else 10 mm), a calibration JSON path
     the calibrated model (tracker frame). ``options``: ``nearest`` (never refuse far targets),
     ``max_distance`` (mm)."""
-    max_distance = None if options.get("nearest") else options.get("max_distance", DEFAULT_MAX_DISTANCE)
+    max_distance = None if options.get("nearest") else options.get("max_distance", DEFAULT_MAX_DISTANCE_MM)
     if argument is None:
         robot = options.get("robot")
         limit = robot.rails.max_displacement if robot is not None else 10.0
-        return AnalyticController(ConstantCurvature(max_displacement=limit), name="cc", frame="base", max_distance=max_distance)
-    model = load_calibrated_model(argument)
-    return AnalyticController(model, name=f"cc:{argument}", frame="tracker", max_distance=max_distance)
+        return AnalyticController(ConstantCurvature(max_displacement=limit), name="cc", max_distance=max_distance)
+    return AnalyticController(load_calibrated_model(argument), name=f"cc:{argument}", max_distance=max_distance)
 
 
 
@@ -108,9 +88,9 @@ def pcc_controller(argument: str | None, options: dict) -> AnalyticController:
     constant-curvature model of ``options["robot"]`` when it has one (``sim:two-segment``), else
     of the nominal two-segment model on that robot's rails (base frame). ``options``: ``nearest``,
     ``max_distance`` (mm)."""
-    max_distance = None if options.get("nearest") else options.get("max_distance", DEFAULT_MAX_DISTANCE)
+    max_distance = None if options.get("nearest") else options.get("max_distance", DEFAULT_MAX_DISTANCE_MM)
     robot = options.get("robot")
     model = getattr(robot, "model", None)
     if not isinstance(model, PiecewiseConstantCurvature):
         model = PiecewiseConstantCurvature(max_displacement=robot.rails.max_displacement if robot is not None else 10.0)
-    return AnalyticController(model, name="pcc", frame="base", max_distance=max_distance)
+    return AnalyticController(model, name="pcc", max_distance=max_distance)

@@ -7,6 +7,11 @@ Algorithm 9), closed-loop controllers (feedback refinement, RL agents) override 
 ``reach_many(model, targets)`` is the same episode for many targets at once on a noise-free
 kinematic model (a batch, for speed); :func:`tendonlab.control.follow.follow` uses it when it is
 given a model instead of a robot.
+
+Frames (:mod:`tendonlab.frames`): ``frame`` is the frame a controller's targets and forward model
+are in. :meth:`Controller.check_robot` and :meth:`Controller.check_model` refuse a robot or model
+in another frame, :meth:`Controller.check_targets_frame` targets declared in another frame than
+they are reached in; each error names both frames and :meth:`Controller.frame_fix`.
 """
 
 from __future__ import annotations
@@ -16,9 +21,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tendonlab.frames import check_frames, frame_of
 from tendonlab.kinematics.base import ForwardMap
 from tendonlab.rails import Rails
 from tendonlab.robots.base import Robot
+
+#: What to do about targets in another frame than the robot (or model) they are reached on, by its frame.
+TARGETS_FRAME_FIX = {
+    "tracker": "make the targets in the tracker frame: from the robot's measured data (tendonlab trajectory circle "
+               "--from data:FILE) or its calibrated model (--from model --model cc:CALIBRATION.json)",
+    "base": "make the targets in the base frame: from the model (tendonlab trajectory circle --from model --model SPEC)",
+}
 
 
 class ControllerError(ValueError):
@@ -77,12 +90,45 @@ class Controller(ABC):
         """Commands ``(N, n)`` mm for targets ``(N, 3)`` mm (a ``(3,)`` target gives ``(n,)``)."""
 
     def check_robot(self, robot: Robot) -> None:
-        """Refuse a robot with other cables or rails than this controller was made for."""
-        if robot.rails != self.rails:
+        """Refuse a robot with other cables or rails than this controller was made for, or one
+        that measures in another frame than :attr:`frame` (:class:`~tendonlab.errors.FrameError`)."""
+        self.check_rails(robot.rails, robot.name)
+        self.check_frame(robot.frame, what=f"robot {robot.name} measures")
+
+    def check_model(self, model: ForwardMap) -> None:
+        """Refuse a noise-free model (``rails``, ``forward``; ``frame``, base when it has none) with
+        other rails than this controller's, or in another frame than :attr:`frame`."""
+        self.check_rails(model.rails, "the model")
+        self.check_frame(frame_of(model, "base"), what=f"the model ({type(model).__name__}) is")
+
+    def check_rails(self, rails: Rails, what: str) -> None:
+        """Refuse ``rails`` (of the robot or model named ``what``) other than :attr:`rails`."""
+        if rails != self.rails:
             raise ControllerError(
                 f"{self.name} was made for {self.rails.n_cables} cables on 0..{self.rails.max_displacement:g} mm "
-                f"rails; {robot.name} has {robot.rails.n_cables} cables on 0..{robot.rails.max_displacement:g} mm"
+                f"rails; {what} has {rails.n_cables} cables on 0..{rails.max_displacement:g} mm"
             )
+
+    def check_frame(self, frame: str | None, *, what: str = "the targets are") -> None:
+        """Refuse something in ``frame`` (``what``: it and its verb) when this controller works in
+        another; None (not known) is not checked. Example: ``make_controller("cc").check_frame("tracker")``
+        raises ``the targets are in frame 'tracker' but controller cc works in frame 'base'; ...``."""
+        check_frames(frame, self.frame, what=what, against=f"controller {self.name} works", fix=self.frame_fix(frame))
+
+    def check_targets_frame(self, frame: str | None, robot: Robot | ForwardMap | None = None) -> None:
+        """Refuse targets declared in ``frame`` (None: not known, not checked) when they are not in
+        the frame they will be reached in: the robot's (or model's) when given, else this
+        controller's own (open-loop :meth:`predict`)."""
+        if robot is None:
+            self.check_frame(frame)
+            return
+        where = f"robot {robot.name} measures" if isinstance(robot, Robot) else f"the model ({type(robot).__name__}) is"
+        expected = frame_of(robot, "base")
+        check_frames(frame, expected, what="the targets are", against=where, fix=TARGETS_FRAME_FIX.get(expected, ""))
+
+    def frame_fix(self, frame: str | None) -> str:
+        """What to do when this controller meets something in ``frame``: a hint for the error."""
+        return f"use a controller made for the {frame!r} frame"
 
     @property
     def has_forward_model(self) -> bool:

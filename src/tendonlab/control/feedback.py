@@ -56,6 +56,10 @@ class FeedbackController(Controller):
         """The inner controller's check (rails, frame)."""
         self.inner.check_robot(robot)
 
+    def frame_fix(self, frame: str | None) -> str:
+        """The inner controller's hint for another frame."""
+        return self.inner.frame_fix(frame)
+
     def reach(self, robot: Robot, target) -> Reach:
         """The inner command, then up to ``iterations`` corrections towards ``target`` ``(3,)`` mm
         (module docstring): every command sent ``(k, n)`` mm and the final measured tip."""

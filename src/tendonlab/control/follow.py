@@ -25,6 +25,7 @@ import numpy as np
 from tendonlab.atomic import begin_run, mark_complete, write_text
 from tendonlab.control.base import Controller, ControllerError, Reach
 from tendonlab.data.tables import write_table
+from tendonlab.frames import frame_of
 from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.reachability import ReachableSurface, check_targets
 from tendonlab.metrics import error_stats
@@ -187,6 +188,10 @@ def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajec
     called on a robot after target ``i`` is reached (a live view's progress); what it raises
     ends the run.
 
+    Refused before anything moves: a controller for other rails or another frame than the robot
+    or model, and a trajectory whose metadata names another frame than the robot's or model's
+    (:class:`~tendonlab.errors.FrameError`, naming both frames and the fix).
+
     Example::
 
         from tendonlab import ConstantCurvature, circle_from_model, make_controller, make_robot
@@ -201,11 +206,9 @@ def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajec
         controller.check_robot(robot)
     elif not isinstance(robot, ForwardMap):
         raise TypeError(f"follow: robot must be a Robot or a kinematic model with rails and forward(d), got {type(robot).__name__}")
-    elif controller.rails != robot.rails:
-        raise ControllerError(
-            f"{controller.name} was made for {controller.rails.n_cables} cables on 0..{controller.rails.max_displacement:g} mm "
-            f"rails; the model has {robot.rails.n_cables} cables on 0..{robot.rails.max_displacement:g} mm"
-        )
+    else:
+        controller.check_model(robot)
+    controller.check_targets_frame(frame_of(trajectory), robot)
     if isinstance(surface, str):
         if surface != "auto":
             raise ValueError(f"surface must be a ReachableSurface, 'auto' or None, got {surface!r}")

@@ -10,6 +10,7 @@ from datetime import datetime, timezone
 import numpy as np
 
 from tendonlab.errors import DatasetError
+from tendonlab.frames import FRAMES
 
 __all__ = [
     "FRAMES",
@@ -26,8 +27,6 @@ __all__ = [
 
 #: The most cables a dataset (or a table of commands) may have.
 MAX_CABLES = 12
-#: The frames a dataset's tips can be in: a model's or simulation's base, or the tracker's.
-FRAMES = ("base", "tracker")
 #: Optional columns of collected rows, after ``d1..dn,x,y,z``: ``t`` seconds since the start of
 #: the collection, ``frame`` the tracker's frame number of the measurement, ``home_x/y/z`` the
 #: tip (mm) measured at home before the move; then ``m1_x, m1_y, m1_z, ..., mK_z``, backbone

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tendonlab.frames import check_frame_name
 from tendonlab.geometry import CableOrder, RigidTransform
 from tendonlab.kinematics.base import WorkspaceError
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
@@ -238,7 +239,7 @@ class CalibratedModel:
                 np.asarray(data["rotation"], dtype=float),
                 np.asarray(data["translation_mm"], dtype=float),
                 tuple(data["cable_order"]),
-                frame=str(data.get("frame", "tracker")),
+                frame=check_frame_name(data.get("frame", "tracker"), "field 'frame'"),
                 slack=data.get("slack_mm"),
             )
         except KeyError as exc:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -92,7 +93,7 @@ class ConstantCurvature:
 
     Defaults are the thesis robot: 3 cables at 5 mm from the axis, 110 mm long, 0-10 mm of pull.
     All methods are vectorised and batch-first; a single ``(n,)`` / ``(3,)`` input gives an
-    output without the batch axis.
+    output without the batch axis. Its points are in its base frame (``frame == "base"``).
 
     ``forward``, ``pose`` and ``jacobian`` take numpy arrays or torch tensors: a tensor gives a
     tensor on its device and dtype, differentiable (:mod:`~tendonlab.kinematics.cc_torch`).
@@ -116,6 +117,7 @@ class ConstantCurvature:
         cc.forward([12.0, 0.0, 0.0], extrapolate=True)     # the formula beyond the rail
     """
 
+    frame: ClassVar[str] = "base"
     n_cables: int = 3
     cable_radius: float = 5.0
     length: float = 110.0

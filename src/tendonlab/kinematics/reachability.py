@@ -11,14 +11,17 @@ from collections.abc import Callable
 
 import numpy as np
 
-from tendonlab.errors import DatasetError
+from tendonlab.errors import DatasetError, TargetError
 from tendonlab.kinematics.base import InvertibleModel
 from tendonlab.kinematics.canonical import canonical_step_rule, to_canonical
 from tendonlab.kinematics.grid import action_grid, coarse_step
 from tendonlab.kinematics.solver import box_step, solve
 from tendonlab.rails import Rails
 
-__all__ = ["FLOOR_SHIFTS_MM", "ReachableSurface", "check_targets", "reach_floor"]
+__all__ = ["DEFAULT_MAX_DISTANCE_MM", "FLOOR_SHIFTS_MM", "ReachableSurface", "check_targets", "reach_floor", "refuse_far"]
+
+#: Targets farther than this from the reachable workspace are refused by default (mm).
+DEFAULT_MAX_DISTANCE_MM = 10.0
 
 #: Shifts (mm, every cable) of the canonical inverse that start :func:`reach_floor`'s search.
 FLOOR_SHIFTS_MM = (0.0, 0.3, 1.0)
@@ -115,6 +118,19 @@ class ReachableSurface:
             jacobian=model.jacobian,
             model_inverse=model.inverse,
         )
+
+    @classmethod
+    def of_map(cls, model, *, step: float = 0.1) -> "ReachableSurface":
+        """The reachable set of a noise-free map ``model`` (``rails``, ``forward`` ``(N, n)`` mm ->
+        ``(N, 3)`` mm): its exact canonical surface (:meth:`from_model`) if it can be inverted,
+        else its tips on the canonical grid at ``step`` mm (:meth:`from_points`).
+
+        Example: ``ReachableSurface.of_map(ConstantCurvature()).distance([[0, 0, 105]])``.
+        """
+        if isinstance(model, InvertibleModel):
+            return cls.from_model(model)
+        grid = action_grid(model.rails.n_cables, step, model.rails.max_displacement)
+        return cls.from_points(np.asarray(model.forward(grid)))
 
     @classmethod
     def from_points(cls, tips, k: int = 12) -> "ReachableSurface":
@@ -217,9 +233,11 @@ def reach_floor(model: InvertibleModel, targets, *, canonical: bool = False) -> 
 
 
 def check_targets(points, surface: ReachableSurface | None = None, *, max_distance: float | None = None, what: str = "target") -> np.ndarray:
-    """Refuse NaN targets, and with ``surface`` and ``max_distance``, targets farther than that.
+    """``points`` as checked targets ``(N, 3)`` mm: NaN targets are refused, and with ``surface``
+    and ``max_distance``, targets farther than that from it (:func:`refuse_far`).
 
-    The error names the row (0-based), the point, its distance and the limit.
+    The error names the row (0-based), the point, and for a far target its distance and the limit.
+    Example: ``check_targets([[0, 0, 105]], ReachableSurface.from_model(ConstantCurvature()), max_distance=10.0)``.
     """
     pts = np.atleast_2d(np.asarray(points, dtype=float))
     if pts.ndim != 2 or pts.shape[1] != 3:
@@ -229,12 +247,29 @@ def check_targets(points, surface: ReachableSurface | None = None, *, max_distan
         row = int(np.argmax(bad))
         raise DatasetError(f"{what} row {row}: {pts[row].tolist()} is not a finite point")
     if surface is not None and max_distance is not None:
-        dist = surface.distance(pts)
-        far = dist > max_distance
-        if far.any():
-            row = int(np.argmax(far))
-            raise DatasetError(
-                f"{what} row {row}: {pts[row].round(3).tolist()} is {dist[row]:.2f} mm outside the reachable "
-                f"workspace (limit {max_distance:g} mm); pass the nearest-reachable option to use its projection"
-            )
+        refuse_far(pts, surface.project(pts), max_distance, what=what)
     return pts
+
+
+def refuse_far(targets, reachable, max_distance: float | None, *, who: str = "", what: str = "target") -> None:
+    """The one refusal of far targets: raise :class:`~tendonlab.errors.TargetError` naming the
+    first target ``(N, 3)`` mm farther than ``max_distance`` mm from its nearest reachable point
+    ``reachable`` ``(N, 3)`` mm (a surface's projection, or the tip a controller's command reaches
+    on its model). ``max_distance`` None: never refuse. ``who`` (a controller's name) starts the
+    message.
+
+    Example: ``refuse_far([[0, 0, 400]], [[0, 0, 110]], 10.0, who="cc")`` raises
+    ``cc: target row 0 [0.0, 0.0, 400.0] is 290.00 mm from the reachable workspace (limit 10 mm); ...``.
+    """
+    if max_distance is None:
+        return
+    pts = np.atleast_2d(np.asarray(targets, dtype=float))
+    miss = np.linalg.norm(np.atleast_2d(np.asarray(reachable, dtype=float)) - pts, axis=1)
+    far = miss > max_distance
+    if far.any():
+        row = int(np.argmax(far))
+        raise TargetError(
+            f"{who + ': ' if who else ''}{what} row {row} {pts[row].round(3).tolist()} is {miss[row]:.2f} mm from the "
+            f"reachable workspace (limit {max_distance:g} mm); pass --nearest (nearest=True) to aim at its nearest "
+            "reachable point, or raise --max-distance"
+        )

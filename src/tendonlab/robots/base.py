@@ -16,8 +16,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from tendonlab.errors import RobotError
-from tendonlab.kinematics.base import ForwardMap, InvertibleModel
-from tendonlab.kinematics.grid import action_grid
+from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.reachability import ReachableSurface
 from tendonlab.rails import Rails
 
@@ -149,10 +148,6 @@ class Robot(ABC):
         data twin overrides it with the exact surface of its measured map. Raises
         :class:`RobotError` for a robot with no model (a bench without calibration).
         """
-        model = self.model
-        if isinstance(model, InvertibleModel):
-            return ReachableSurface.from_model(model)
-        if isinstance(model, ForwardMap):
-            grid = action_grid(self.rails.n_cables, step, self.rails.max_displacement)
-            return ReachableSurface.from_points(np.asarray(model.forward(grid)))
+        if isinstance(self.model, ForwardMap):
+            return ReachableSurface.of_map(self.model, step=step)
         raise RobotError(f"{self.name}: no model, data or surface to judge reachability with")

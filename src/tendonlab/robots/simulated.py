@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from tendonlab.errors import RobotError
+from tendonlab.frames import frame_of
 from tendonlab.kinematics.base import BackboneModel, KinematicModel
 from tendonlab.kinematics.calibrated import CalibratedModel
 from tendonlab.kinematics.constant_curvature import ConstantCurvature, cable_layout
@@ -60,7 +61,7 @@ class SimulatedRobot(Robot):
     """A Robot whose tip comes from ``model.forward`` of the effective cable pulls.
 
     ``model``: a :class:`~tendonlab.kinematics.KinematicModel` in the robot's frame (its rails
-    are the robot's). The effective pull is the command passed through the backlash dead band
+    are the robot's, its ``frame`` the robot's: ``"base"`` when it has none). The effective pull is the command passed through the backlash dead band
     plus the structure's current offset (homing error). ``measure()`` adds motion-capture noise;
     ``measure_markers()`` gives ``markers`` points along the backbone when the model is a
     :class:`~tendonlab.kinematics.BackboneModel`.
@@ -84,6 +85,7 @@ class SimulatedRobot(Robot):
             )
         self.model = model
         self.rails = model.rails
+        self.frame = frame_of(model, "base")  # a calibrated model answers in the tracker frame
         self.name = name
         self.nonideal = nonideal if nonideal is not None else NonIdealities()
         self.markers = markers

@@ -130,9 +130,7 @@ def cc_robot(argument: str | None, options: dict) -> SimulatedRobot:
     if argument is None:
         return SimulatedRobot(ConstantCurvature(), NonIdealities.ideal(), seed=options.get("seed"), name=options["name"])
     model = load_calibrated_model(argument)
-    robot = SimulatedRobot(model, NonIdealities.ideal(), seed=options.get("seed"), name=options["name"])
-    robot.frame = model.frame  # calibrated models answer in the tracker frame
-    return robot
+    return SimulatedRobot(model, NonIdealities.ideal(), seed=options.get("seed"), name=options["name"])
 
 
 def sim_robot(argument: str, options: dict) -> SimulatedRobot:

@@ -7,12 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from tendonlab.control.analytic import refuse_far
 from tendonlab.control.base import Controller, ControllerError
 from tendonlab.control.learned.model import SupervisedModel, load_model
 from tendonlab.control.learned.residual import ResidualModel
-from tendonlab.kinematics.reachability import check_targets
-from tendonlab.robots.base import Robot
+from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, check_targets, refuse_far
 
 
 class SupervisedController(Controller):
@@ -21,7 +19,7 @@ class SupervisedController(Controller):
     ``max_distance`` mm from the target (None: never refused)."""
 
     def __init__(self, model: SupervisedModel | ResidualModel, *, refine: int | None = None, name: str = "model",
-                 max_distance: float | None = 10.0) -> None:
+                 max_distance: float | None = DEFAULT_MAX_DISTANCE_MM) -> None:
         self.model = model
         self.max_distance = max_distance
         self.rails = model.rails
@@ -36,7 +34,7 @@ class SupervisedController(Controller):
         d = self.model.inverse(pts, refine=self.refine)
         if self.max_distance is not None:
             # The forward network's tip of the command: how far the target is from what it can reach.
-            refuse_far(pts, self.model.forward(d), self.max_distance, self.name)
+            refuse_far(pts, self.model.forward(d), self.max_distance, who=self.name)
         return d[0] if arr.ndim == 1 else d
 
     def jacobian(self, d) -> np.ndarray:
@@ -47,14 +45,10 @@ class SupervisedController(Controller):
         """The model's tips ``(N, 3)`` mm of commands ``(N, n)`` mm."""
         return self.model.forward(d)
 
-    def check_robot(self, robot: Robot) -> None:
-        """Refuse a robot with other rails than the model's, or measured in another frame."""
-        self.model.check_robot(robot)
-        if robot.frame != self.frame:
-            raise ControllerError(
-                f"{self.name} works in the {self.frame!r} frame; {robot.name} measures in the {robot.frame!r} frame "
-                "(a model trained on measured data drives the data twin or the bench; a simulated one a simulated robot)"
-            )
+    def frame_fix(self, frame: str | None) -> str:
+        """A model for the other frame: trained on data measured in it."""
+        where = "measured on the robot (tracker frame)" if frame == "tracker" else "of a model or simulated robot (base frame)"
+        return f"train a model on data {where}: tendonlab train supervised --data FILE --out MODEL"
 
 
 def model_controller(argument: str | None, options: dict) -> SupervisedController:
@@ -65,5 +59,5 @@ def model_controller(argument: str | None, options: dict) -> SupervisedControlle
         raise ControllerError("controller SPEC 'model': needs a checkpoint path, e.g. model:runs/sl/model.safetensors")
     path = argument
     refine = options.get("refine")
-    max_distance = None if options.get("nearest") else options.get("max_distance", 10.0)
+    max_distance = None if options.get("nearest") else options.get("max_distance", DEFAULT_MAX_DISTANCE_MM)
     return SupervisedController(load_model(path), refine=refine, name=options.get("name", f"model:{argument}"), max_distance=max_distance)

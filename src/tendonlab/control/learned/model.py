@@ -195,14 +195,6 @@ class SupervisedModel:
             tensors["memory.residuals"] = self.memory[1]
         return write_checkpoint(path, SUPERVISED, self.to_header(), tensors, overwrite=overwrite)
 
-    def check_robot(self, robot) -> None:
-        """Refuse a robot with other cables or rails than the model was trained for."""
-        if robot.rails != self.rails:
-            raise ControllerError(
-                f"model trained for {self.rails.n_cables} cables on 0..{self.rails.max_displacement:g} mm rails; "
-                f"{robot.name} has {robot.rails.n_cables} cables on 0..{robot.rails.max_displacement:g} mm"
-            )
-
 
 def load_model(path) -> SupervisedModel | ResidualModel:
     """Load a model file written by :meth:`SupervisedModel.save` or :meth:`ResidualModel.save`

@@ -26,6 +26,7 @@ from tendonlab.control.learned.checkpoint import RESIDUAL, build, check_layers, 
 from tendonlab.control.learned.config import ACTIVATIONS
 from tendonlab.control.learned.mlp import Normaliser, NumpyMLP
 from tendonlab.data import Dataset
+from tendonlab.frames import FRAMES
 from tendonlab.kinematics.base import InvertibleModel
 from tendonlab.kinematics.calibrated import CalibratedModel
 from tendonlab.kinematics.calibration import calibrate
@@ -86,14 +87,6 @@ class ResidualModel:
 
     inverse_raw = inverse
 
-    def check_robot(self, robot) -> None:
-        """Refuse a robot with other cables or rails than the model was made for."""
-        if robot.rails != self.rails:
-            raise ControllerError(
-                f"residual model made for {self.rails.n_cables} cables on 0..{self.rails.max_displacement:g} mm rails; "
-                f"{robot.name} has {robot.rails.n_cables} cables on 0..{robot.rails.max_displacement:g} mm"
-            )
-
     # -------------------------------------------------------------------------- files
     def save(self, path, *, overwrite: bool = False) -> Path:
         """One ``.safetensors`` file; refuses to replace an existing one unless ``overwrite``."""
@@ -149,8 +142,8 @@ def load_normaliser(data: dict, path, what: str) -> Normaliser:
 def load_frame(header: dict, path, default: str) -> str:
     """A stored model's frame: ``"base"`` or ``"tracker"`` (``default`` if absent)."""
     frame = header_field(header, "frame", str, path, default=default)
-    if frame not in ("base", "tracker"):
-        raise ControllerError(f"{path}: field 'frame': {frame!r} is not 'base' or 'tracker'")
+    if frame not in FRAMES:
+        raise ControllerError(f"{path}: field 'frame': {frame!r} is not one of {', '.join(FRAMES)}")
     return frame
 
 

@@ -10,7 +10,14 @@ commands; :meth:`AgentController.reach_many` is that rollout on a given noise-fr
 On a robot measured in a tracker frame the errors are rotated into the model frame and the
 cables relabelled (:mod:`.frames`): with ``frame_fit`` if given, else fitted once per robot from 13
 probe moves (:func:`~.frames.probe_frame`). Base-frame robots (models, simulated structures) are
-used as they are: their frame and labelling are the model's.
+used as they are: their frame and labelling are the model's. So :meth:`AgentController.reach`
+takes targets in the robot's frame, whichever it is, while :meth:`AgentController.predict` and
+:meth:`AgentController.reach_many` roll out on a base-frame model and take base-frame targets
+(``frame == "base"``); a tracker-frame target or model there is refused, naming both frames.
+
+Targets farther than ``max_distance`` mm from the reachable workspace (the model's for
+``predict``, the robot's for ``reach``) are refused before anything moves, as by the other
+controllers (:func:`~tendonlab.kinematics.reachability.refuse_far`).
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from tendonlab.control.rl.frames import FrameFit, probe_frame
 from tendonlab.control.rl.rollout import rollout_on_model
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.base import ForwardMap
+from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, ReachableSurface, refuse_far
 from tendonlab.robots.base import Robot
 
 #: Default stop tolerance of the goal agent (mm): well below the 0.1 mm target on the model; on
@@ -38,8 +46,10 @@ class AgentController(Controller):
     stop once the measured tip is this close (mm); ``frame_fit``: a known relation between a
     tracker-frame robot and the agent's model (default: probed once per robot); ``model``: the
     noise-free map of :meth:`predict` (default the nominal constant-curvature model); ``home_first``:
-    home the robot before each rollout unless it is home already. Targets are in the base frame
-    of the model (``frame == "base"``); tracker-frame robots are handled by the fit.
+    home the robot before each rollout unless it is home already; ``max_distance``: refuse targets
+    farther than this from the reachable workspace (mm; None: never). Targets of :meth:`predict`
+    are in the base frame of the model (``frame == "base"``); :meth:`reach` takes them in the
+    robot's frame (tracker-frame robots are handled by the fit).
     """
 
     def __init__(
@@ -51,6 +61,7 @@ class AgentController(Controller):
         frame_fit: FrameFit | None = None,
         model: ForwardMap | None = None,
         home_first: bool = True,
+        max_distance: float | None = DEFAULT_MAX_DISTANCE_MM,
         name: str = "agent",
     ) -> None:
         self.agent = agent
@@ -65,6 +76,8 @@ class AgentController(Controller):
         self.frame_fit = frame_fit
         self.frame_fits: dict[int, FrameFit] = {}
         self.home_first = home_first
+        self.max_distance = max_distance
+        self._surfaces: dict[int, tuple[object, ReachableSurface]] = {}  # id -> (robot or model, its surface)
         self.name = name
 
     @classmethod
@@ -87,7 +100,40 @@ class AgentController(Controller):
         pts = np.atleast_2d(np.asarray(targets, dtype=float))
         if pts.ndim != 2 or pts.shape[1] != 3 or not np.isfinite(pts).all():
             raise ControllerError(f"{self.name}: targets must be finite (N, 3) mm, got shape {np.shape(targets)}")
+        self.check_model(model)
+        self.refuse_far(pts, model)
         return rollout_on_model(self.agent, model, pts, budget=self.budget, stop_mm=self.stop_mm)
+
+    # ------------------------------------------------------------------- refusals
+    def check_robot(self, robot: Robot) -> None:
+        """Refuse a robot with other cables or rails; any frame is fine: :meth:`reach` fits a
+        tracker frame (:meth:`frame_for`)."""
+        self.check_rails(robot.rails, robot.name)
+
+    def frame_fix(self, frame: str | None) -> str:
+        """Base-frame targets for the open-loop rollout, or the closed loop on the robot, which fits its frame."""
+        return ("give the targets in the agent's base frame, or reach them closed loop on the robot that measures in "
+                f"that frame (tendonlab follow --controller {self.name} --robot SPEC): the agent fits the robot's frame "
+                "from 13 probe moves")
+
+    def refuse_far(self, targets: np.ndarray, where: Robot | ForwardMap) -> None:
+        """Refuse targets ``(N, 3)`` mm farther than ``max_distance`` from the reachable workspace of
+        ``where``: a model's, or a robot's :meth:`~Robot.reachable_surface` (each built once); a robot
+        without a model (a bench) is judged by the agent's model, through the robot's frame fit."""
+        if self.max_distance is None:
+            return
+        fit = None
+        if isinstance(where, Robot) and where.model is None:
+            fit, where = self.frame_for(where), self.model
+        kept = self._surfaces.get(id(where))
+        if kept is None or kept[0] is not where:
+            surface = where.reachable_surface() if isinstance(where, Robot) else ReachableSurface.of_map(where)
+            kept = self._surfaces[id(where)] = (where, surface)
+        if fit is None:
+            nearest = kept[1].project(targets)
+        else:
+            nearest = fit.transform.apply(kept[1].project(fit.transform.apply_inverse(targets)))
+        refuse_far(targets, nearest, self.max_distance, who=self.name)
 
     # --------------------------------------------------------------------- closed loop
     def frame_for(self, robot: Robot) -> FrameFit | None:
@@ -106,6 +152,7 @@ class AgentController(Controller):
         target = np.asarray(target, dtype=float)
         if target.shape != (3,) or not np.isfinite(target).all():
             raise ControllerError(f"{self.name}: target must be 3 finite coordinates in mm, got {target.tolist()}")
+        self.refuse_far(target[None, :], robot)
         task = self.agent.task
         fit = self.frame_for(robot)
         R = np.eye(3) if fit is None else fit.rotation
@@ -134,9 +181,11 @@ class AgentController(Controller):
 
 def agent_controller(argument: str | None, options: dict) -> AgentController:
     """Factory of the controller SPEC ``agent:PATH``: ``argument`` the folder of a trained agent;
-    ``options`` may hold ``budget`` (steps), ``stop_mm`` (mm) and ``frame_fit`` (a :class:`FrameFit`)."""
+    ``options`` may hold ``budget`` (steps), ``stop_mm`` (mm), ``frame_fit`` (a :class:`FrameFit`),
+    ``nearest`` (never refuse far targets) and ``max_distance`` (mm)."""
     if not argument:
         raise ControllerError("controller SPEC agent:PATH needs the folder of a trained agent (tendonlab train rl --out PATH)")
     kw = {k: options[k] for k in ("budget", "stop_mm", "frame_fit") if options.get(k) is not None}
-    return AgentController.load(argument, **kw)
+    max_distance = None if options.get("nearest") else options.get("max_distance", DEFAULT_MAX_DISTANCE_MM)
+    return AgentController.load(argument, max_distance=max_distance, **kw)
 
