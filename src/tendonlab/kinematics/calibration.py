@@ -89,8 +89,8 @@ def _split(x: np.ndarray, names: tuple[str, ...], n: int) -> tuple[dict, np.ndar
     return params, slack
 
 
-def _compose(base: ConstantCurvature, x: np.ndarray, names: tuple[str, ...], order) -> CalibratedModel:
-    """Parameter vector -> calibrated model (rotation split into swing and twist, see module doc)."""
+def _compose(base: ConstantCurvature, x: np.ndarray, names: tuple[str, ...], order, frame: str = "tracker") -> CalibratedModel:
+    """Parameter vector -> calibrated model in ``frame`` (rotation split into swing and twist, see module doc)."""
     from scipy.spatial.transform import Rotation
 
     R = Rotation.from_rotvec(x[:3]).as_matrix()
@@ -98,7 +98,7 @@ def _compose(base: ConstantCurvature, x: np.ndarray, names: tuple[str, ...], ord
     swing, twist = swing_twist(R)
     offset = math.remainder(base.cable_angle_offset + twist, 2 * math.pi)
     model = replace(base, cable_angle_offset=offset, **params)
-    return CalibratedModel(model, swing, x[3:6].copy(), order, slack=None if slack is None else tuple(slack))
+    return CalibratedModel(model, swing, x[3:6].copy(), order, frame=frame, slack=None if slack is None else tuple(slack))
 
 
 def _residual_fn(base: ConstantCurvature, names, order, actions, tips):
@@ -212,7 +212,7 @@ def calibrate(
         fn = _residual_fn(base, names, best["order"], actions, tips)
         sol = least_squares(fn, best["x"], bounds=(lower, upper), x_scale="jac", loss=loss, f_scale=1.0)
         best.update(x=sol.x, cost=float(np.mean(sol.fun**2)), status=int(sol.status), nfev=best["nfev"] + int(sol.nfev))
-    model = _compose(base, best["x"], names, best["order"])
+    model = _compose(base, best["x"], names, best["order"], frame=dataset.frame)  # the data's frame
     after = model.forward(actions) - tips
     R0, t0 = best["rigid"]
     report = {

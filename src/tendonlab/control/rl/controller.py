@@ -15,9 +15,10 @@ takes targets in the robot's frame, whichever it is, while :meth:`AgentControlle
 :meth:`AgentController.reach_many` roll out on a base-frame model and take base-frame targets
 (``frame == "base"``); a tracker-frame target or model there is refused, naming both frames.
 
-Targets farther than ``max_distance`` mm from the reachable workspace (the model's for
-``predict``, the robot's for ``reach``) are refused before anything moves, as by the other
-controllers (:func:`~tendonlab.kinematics.reachability.refuse_far`).
+Targets farther than ``max_distance`` mm from what the agent's model reaches are refused before
+the rollout moves the robot, as the other controllers judge by their own model
+(:func:`~tendonlab.kinematics.reachability.refuse_far`); on a tracker-frame robot through the
+frame fit.
 """
 
 from __future__ import annotations
@@ -77,7 +78,7 @@ class AgentController(Controller):
         self.frame_fits: dict[int, FrameFit] = {}
         self.home_first = home_first
         self.max_distance = max_distance
-        self._surfaces: dict[int, tuple[object, ReachableSurface]] = {}  # id -> (robot or model, its surface)
+        self._surface: ReachableSurface | None = None  # the model's, built on the first target checked
         self.name = name
 
     @classmethod
@@ -101,7 +102,7 @@ class AgentController(Controller):
         if pts.ndim != 2 or pts.shape[1] != 3 or not np.isfinite(pts).all():
             raise ControllerError(f"{self.name}: targets must be finite (N, 3) mm, got shape {np.shape(targets)}")
         self.check_model(model)
-        self.refuse_far(pts, model)
+        self.refuse_far(pts)
         return rollout_on_model(self.agent, model, pts, budget=self.budget, stop_mm=self.stop_mm)
 
     # ------------------------------------------------------------------- refusals
@@ -116,23 +117,18 @@ class AgentController(Controller):
                 f"that frame (tendonlab follow --controller {self.name} --robot SPEC): the agent fits the robot's frame "
                 "from 13 probe moves")
 
-    def refuse_far(self, targets: np.ndarray, where: Robot | ForwardMap) -> None:
-        """Refuse targets ``(N, 3)`` mm farther than ``max_distance`` from the reachable workspace of
-        ``where``: a model's, or a robot's :meth:`~Robot.reachable_surface` (each built once); a robot
-        without a model (a bench) is judged by the agent's model, through the robot's frame fit."""
+    def refuse_far(self, targets: np.ndarray, fit: FrameFit | None = None) -> None:
+        """Refuse targets ``(N, 3)`` mm farther than ``max_distance`` from what the agent's model
+        reaches (its reachable surface, built once), as the other controllers judge by their own
+        model; ``fit``: the frame fit of a tracker-frame robot the targets are measured in."""
         if self.max_distance is None:
             return
-        fit = None
-        if isinstance(where, Robot) and where.model is None:
-            fit, where = self.frame_for(where), self.model
-        kept = self._surfaces.get(id(where))
-        if kept is None or kept[0] is not where:
-            surface = where.reachable_surface() if isinstance(where, Robot) else ReachableSurface.of_map(where)
-            kept = self._surfaces[id(where)] = (where, surface)
+        if self._surface is None:
+            self._surface = ReachableSurface.of_map(self.model)
         if fit is None:
-            nearest = kept[1].project(targets)
+            nearest = self._surface.project(targets)
         else:
-            nearest = fit.transform.apply(kept[1].project(fit.transform.apply_inverse(targets)))
+            nearest = fit.transform.apply(self._surface.project(fit.transform.apply_inverse(targets)))
         refuse_far(targets, nearest, self.max_distance, who=self.name)
 
     # --------------------------------------------------------------------- closed loop
@@ -152,9 +148,9 @@ class AgentController(Controller):
         target = np.asarray(target, dtype=float)
         if target.shape != (3,) or not np.isfinite(target).all():
             raise ControllerError(f"{self.name}: target must be 3 finite coordinates in mm, got {target.tolist()}")
-        self.refuse_far(target[None, :], robot)
         task = self.agent.task
         fit = self.frame_for(robot)
+        self.refuse_far(target[None, :], fit)
         R = np.eye(3) if fit is None else fit.rotation
         to_model = (lambda d: d) if fit is None else fit.to_model_order
         to_robot = (lambda m: m) if fit is None else fit.to_robot_order

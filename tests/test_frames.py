@@ -1,0 +1,184 @@
+"""Frames everywhere: every controller kind, follow and predict refuse targets, robots and models
+in another frame, naming both frames and the fix; far targets are refused by one check."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from tendonlab.cli import main
+from tendonlab.control import make_controller
+from tendonlab.control.feedback import FeedbackController, jacobian_of
+from tendonlab.control.follow import follow
+from tendonlab.control.learned.config import PRESETS
+from tendonlab.control.learned.residual import train_residual
+from tendonlab.control.learned.training import train_supervised
+from tendonlab.control.rl.agents import get_preset
+from tendonlab.control.rl.training import train_agent
+from tendonlab.data import Dataset
+from tendonlab.errors import FrameError, TargetError
+from tendonlab.frames import check_frame_name, check_frames, frame_of
+from tendonlab.kinematics import ConstantCurvature
+from tendonlab.kinematics.calibrated import CalibratedModel
+from tendonlab.kinematics.calibration import calibrate
+from tendonlab.kinematics.grid import action_grid
+from tendonlab.kinematics.reachability import ReachableSurface, check_targets
+from tendonlab.robots import make_robot
+from tendonlab.trajectories import Trajectory, TrajectoryError, circle_from_model, line, load_trajectory
+
+ROT = Rotation.from_euler("xyz", [-92.0, 3.0, 118.0], degrees=True).as_matrix()
+TRANS = np.array([-46.0, -33.0, 274.0])
+OTHER = {"base": "tracker", "tracker": "base"}
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """Base- and tracker-frame data of the nominal robot, a calibration, two models and an agent."""
+    root = tmp_path_factory.mktemp("frames")
+    actions = action_grid(3, 1.0, 10.0)
+    tips = ConstantCurvature().forward(actions)
+    base = Dataset(actions, tips, {"frame": "base", "source": "cc"})
+    tracker = Dataset(actions, tips @ ROT.T + TRANS, {"frame": "tracker", "source": "tracked cc"})
+    tracker.save(root / "tracker.csv")
+    calibrate(tracker).save(root / "cal.json")
+    train_supervised(base, replace(PRESETS["fast"], seed=0)).model.save(root / "base.safetensors")
+    train_residual(tracker).save(root / "residual.safetensors")
+    preset = get_preset("goal-sac")
+    # No learning step: an untrained but deterministic policy is all a frame check needs.
+    agent, _ = train_agent(replace(preset, hyper={**preset.hyper, "learning_starts": 1000}), timesteps=20, seed=0, progress=False)
+    agent.save(root / "agent")
+    return root
+
+
+KINDS = ["cc", "cc:{root}/cal.json", "model:{root}/base.safetensors", "model:{root}/residual.safetensors", "agent:{root}/agent", "feedback"]
+
+
+def _controller(kind: str, root):
+    if kind == "feedback":
+        inner = make_controller(f"cc:{root}/cal.json")
+        return FeedbackController(inner, jacobian_of(inner), 2)
+    return make_controller(kind.format(root=root))
+
+
+def _robot_in(frame: str, root):
+    """A noise-free robot measuring in ``frame``: the nominal model, or the calibrated one."""
+    return make_robot("cc" if frame == "base" else f"cc:{root}/cal.json")
+
+
+def _targets_in(frame: str, root) -> Trajectory:
+    """Reachable targets of the robot in ``frame``, recorded as being in ``frame``."""
+    robot = _robot_in(frame, root)
+    return Trajectory(robot.model.forward(np.array([[2.0, 0.0, 1.0], [0.0, 3.0, 0.0]])), {"frame": frame})
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_every_controller_kind_refuses_a_wrong_frame_target_naming_both_frames(kind, files):
+    ctrl = _controller(kind, files)
+    own, other = ctrl.frame, OTHER[ctrl.frame]
+    # Open loop (predict): the targets must be in the controller's frame.
+    with pytest.raises(FrameError) as info:
+        ctrl.check_targets_frame(other)
+    message = str(info.value)
+    assert f"frame {other!r}" in message and f"frame {own!r}" in message and ctrl.name in message
+    ctrl.check_targets_frame(own)
+    ctrl.check_targets_frame(None)  # not recorded: not checked
+    # Following on a robot in the controller's frame: targets in the other frame are refused
+    # before anything moves, naming both frames (not a distance to the workspace).
+    robot = _robot_in(own, files)
+    wrong = _targets_in(other, files)
+    with pytest.raises(FrameError) as info:
+        follow(ctrl, robot, wrong)
+    message = str(info.value)
+    assert f"frame {other!r}" in message and f"frame {own!r}" in message and robot.name in message
+    assert "reachable workspace" not in message and not robot.position.any()
+    result = follow(ctrl, robot, _targets_in(own, files))
+    assert len(result.tips) == 2
+
+
+@pytest.mark.parametrize("kind", [k for k in KINDS if not k.startswith("agent")])
+def test_a_controller_refuses_a_robot_and_a_model_in_another_frame(kind, files):
+    ctrl = _controller(kind, files)
+    other = OTHER[ctrl.frame]
+    robot = _robot_in(other, files)
+    with pytest.raises(FrameError, match=f"robot .* measures in frame '{other}' but controller .* works in frame '{ctrl.frame}'"):
+        ctrl.check_robot(robot)
+    with pytest.raises(FrameError, match=f"model .* is in frame '{other}'"):
+        follow(ctrl, robot.model, _targets_in(other, files))
+
+
+def test_the_agent_fits_any_robot_frame_but_predicts_in_its_own(files):
+    agent = _controller("agent:{root}/agent", files)
+    assert agent.frame == "base"
+    agent.check_robot(_robot_in("tracker", files))  # closed loop: the frame is fitted by probing
+    with pytest.raises(FrameError, match="the model .* is in frame 'tracker' but controller agent:.* works in frame 'base'"):
+        agent.reach_many(_robot_in("tracker", files).model, _targets_in("tracker", files).points)
+
+
+def test_the_three_wrong_frame_cases_are_refused_by_the_cli(files, tmp_path, capsys):
+    tracker_circle = tmp_path / "tracker.csv"
+    _targets_in("tracker", files).save(tracker_circle)
+    out = tmp_path / "d.csv"
+    # predict with an agent on tracker-frame targets: refused, nothing written.
+    assert main(["predict", "--controller", f"agent:{files}/agent", "--targets", str(tracker_circle), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "the targets are in frame 'tracker' but controller agent:" in err and "works in frame 'base'" in err
+    assert "tendonlab follow --controller agent:" in err and not out.exists()
+    # follow with an agent on the base-frame model robot, tracker-frame circle.
+    assert main(["follow", "--controller", f"agent:{files}/agent", "--robot", "cc", "--trajectory", str(tracker_circle),
+                 "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "the targets are in frame 'tracker' but robot cc measures in frame 'base'" in err
+    # A model circle (base frame in its metadata line) followed on the data twin.
+    model_circle = tmp_path / "model.csv"
+    circle_from_model(points=12).save(model_circle)
+    assert load_trajectory(model_circle).frame == "base"
+    for spec in (f"model:{files}/residual.safetensors", f"cc:{files}/cal.json"):
+        assert main(["follow", "--controller", spec, "--robot", f"twin:{files}/tracker.csv", "--trajectory", str(model_circle),
+                     "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert "the targets are in frame 'base' but robot twin:" in err and "measures in frame 'tracker'" in err
+        assert "from the reachable workspace" not in err and "--from data:FILE" in err
+    # predict: a robot whose frame is not the controller's is refused too (open loop).
+    base_line = tmp_path / "base.csv"
+    line([0, 0, 105], [5, 0, 105], 3, frame="base").save(base_line)
+    assert main(["predict", "--controller", f"agent:{files}/agent", "--robot", f"twin:{files}/tracker.csv",
+                 "--targets", str(base_line), "--out", str(out)]) == 2
+    assert "robot twin:" in capsys.readouterr().err
+
+
+def test_the_agent_refuses_far_targets_as_the_others_do(files):
+    far = np.array([[0.0, 0.0, 105.0], [0.0, 0.0, 300.0]])
+    for kind in ("cc", "agent:{root}/agent"):
+        ctrl = make_controller(kind.format(root=files), max_distance=10.0)
+        with pytest.raises(TargetError, match=r"row 1 \[0.0, 0.0, 300.0\] is 190.00 mm from the reachable workspace \(limit 10 mm\)"):
+            ctrl.predict(far)
+    agent = make_controller(f"agent:{files}/agent", max_distance=10.0)
+    robot = make_robot("cc")
+    with pytest.raises(TargetError, match="row 0 .* from the reachable workspace"):
+        agent.reach(robot, far[1])
+    assert not robot.position.any()  # refused before any move
+    assert make_controller(f"agent:{files}/agent", nearest=True).predict(far).shape == (2, 3)
+    # The one refusal: a surface's check and a controller's name the same distance.
+    with pytest.raises(TargetError, match="row 1 .* is 190.00 mm from the reachable workspace"):
+        check_targets(far, ReachableSurface.from_model(ConstantCurvature()), max_distance=10.0)
+
+
+def test_frames_are_recorded_and_checked_once(files, tmp_path):
+    cal = make_robot(f"cc:{files}/cal.json")
+    assert cal.frame == "tracker" and make_robot("cc").frame == "base" and ConstantCurvature().frame == "base"
+    shifted = CalibratedModel(ConstantCurvature(), np.eye(3), np.array([0.0, 0.0, 5.0]), (0, 1, 2))
+    assert circle_from_model(shifted, points=8).frame == "tracker"  # the model's frame, not always base
+    assert frame_of({"frame": "tracker"}) == "tracker" and frame_of(np.zeros((2, 3))) is None
+    assert frame_of(ConstantCurvature(), "base") == "base" and line([0, 0, 0], [1, 0, 0], 2).frame is None
+    with pytest.raises(FrameError, match="'world' is not a frame; use one of base, tracker"):
+        check_frame_name("world", "somewhere")
+    with pytest.raises(FrameError, match="^a are in frame 'base' but b works in frame 'tracker'; do this$"):
+        check_frames("base", "tracker", what="a are", against="b works", fix="do this")
+    bad = tmp_path / "bad.csv"
+    bad.write_text('# tendonlab-trajectory: {"frame": "world"}\nx,y,z\n0,0,100\n')
+    with pytest.raises(FrameError, match="bad.csv: line 1: metadata frame: 'world' is not a frame"):
+        load_trajectory(bad)
+    assert issubclass(FrameError, ValueError) and not issubclass(FrameError, TrajectoryError)
