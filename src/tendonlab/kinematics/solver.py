@@ -125,21 +125,41 @@ def forward_differences(residual: BatchFunction, x: np.ndarray, rows: np.ndarray
     return J
 
 
-def _keep_better(residual, x, r, step, full, rows, bar, project, tries):
+def _restart_starts(restarts, problems: np.ndarray, m: int) -> np.ndarray:
+    """The starts ``restarts(problems)`` gives, ``(R, S2, m)``, checked."""
+    extra = np.asarray(restarts(problems), dtype=float)
+    if extra.ndim != 3 or extra.shape[0] != len(problems) or extra.shape[2] != m:
+        raise ValueError(f"restarts must give ({len(problems)}, S, {m}) starts, got shape {extra.shape}")
+    return extra
+
+
+def _norms(r: np.ndarray) -> np.ndarray:
+    """``(M,)`` Euclidean norms of the rows of ``r`` ``(M, k)``: ``np.linalg.norm(r, axis=1)``
+    to the bit, without its dispatch (the solver calls it on every trial)."""
+    return np.sqrt(np.add.reduce(r * r, axis=1))
+
+
+def _keep_better(evaluate, x, r, step, full, rows, bar, project, tries):
     """:func:`backtrack` from ``x`` (residual ``r``) keeping trials whose error is below ``bar``
-    ``(M,)``; returns the new points, which moved, and their residuals and errors."""
+    ``(M,)``; ``evaluate(x, rows) -> (residual, Jacobian or None)``. Returns the new points, which
+    moved, and their residuals, errors and Jacobians (None when ``evaluate`` gives none)."""
     kept_r = np.empty_like(r)
     kept_e = np.empty(len(x))
+    kept_J: list[np.ndarray | None] = [None]
 
     def accept(trial, idx):
-        rt = np.asarray(residual(trial, rows[idx]), dtype=float)
-        et = np.linalg.norm(rt, axis=1)
+        rt, Jt = evaluate(trial, rows[idx])
+        et = _norms(rt)
         ok = et < bar[idx]
         kept_r[idx[ok]], kept_e[idx[ok]] = rt[ok], et[ok]
+        if Jt is not None:
+            if kept_J[0] is None:
+                kept_J[0] = np.empty((len(x),) + Jt.shape[1:])
+            kept_J[0][idx[ok]] = Jt[ok]
         return ok
 
     new, moved = backtrack(x, step, accept, project=project, tries=tries, full=full)
-    return new, moved, kept_r, kept_e
+    return new, moved, kept_r, kept_e, kept_J[0]
 
 
 def solve(
@@ -158,6 +178,8 @@ def solve(
     upper=None,
     restarts=None,
     restart_above: float = np.inf,
+    with_jacobian: bool = False,
+    eager_restarts: int = 0,
 ) -> SolveResult:
     """Damped Gauss-Newton from ``starts`` ``(N, S, m)``, keeping the best start of each problem.
 
@@ -172,6 +194,18 @@ def solve(
 
     ``restarts(problems (R,)) -> (R, S2, m)``: more starts for the problems whose best error is
     above ``restart_above``, solved the same way; a restart wins only if strictly better.
+    ``eager_restarts``: a batch of at most this many problems asks ``restarts`` for all of them up
+    front and descends from them together with the starts: the same outcome (each start descends
+    on its own), one pass instead of two, where one candidate costs about as much as three (a
+    single target). ``restarts`` must then give a problem's starts whichever problems it is asked for.
+
+    ``with_jacobian=True``: ``residual(x, rows)`` gives the residual and its Jacobian together,
+    ``((M, k), (M, k, m))`` (one pass through a network gives both for little more than the
+    residual); the Jacobian of every kept point is reused for its next step, so ``jacobian`` must
+    be None. The iterates are the same as with a separate ``jacobian`` giving the same values.
+
+    Example: ``solve(lambda x, rows: x - 1.0, np.zeros((2, 1, 3)), jacobian=lambda x, rows: np.broadcast_to(np.eye(3), (len(x), 3, 3)))``
+    converges to ones.
     """
     starts = np.asarray(starts, dtype=float)
     if starts.ndim != 3 or 0 in starts.shape:
@@ -184,45 +218,74 @@ def solve(
             raise ValueError(f"{name} must be an integer >= {low}, got {value}")
     if not fd_step > 0:
         raise ValueError(f"fd_step must be > 0, got {fd_step}")
+    if with_jacobian and jacobian is not None:
+        raise ValueError("with_jacobian=True: the residual gives the Jacobian; pass jacobian=None")
     N, S, m = starts.shape
+
+    def evaluate(x: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        if with_jacobian:
+            r, J = residual(x, rows)
+            return np.asarray(r, dtype=float), np.asarray(J, dtype=float)
+        return np.asarray(residual(x, rows), dtype=float), None
 
     def descend(x: np.ndarray, rows: np.ndarray):
         """Improve every start ``x`` ``(M, m)`` (problem ``rows``); returns x, r, error, steps."""
         if project is not None:
             x = project(x)
-        r = np.array(residual(x, rows), dtype=float)
-        err = np.linalg.norm(r, axis=1)
+        r, Jx = evaluate(x, rows)
+        r = r.copy()
+        Jx = None if Jx is None else Jx.copy()
+        err = _norms(r)
         steps = np.zeros(len(x), dtype=int)
         live = np.flatnonzero(err > tolerance)
         for _ in range(int(max_iterations)):
             if not live.size:
                 break
             xl, rl, pl = x[live], r[live], rows[live]
-            J = jacobian(xl, pl) if jacobian is not None else forward_differences(residual, xl, pl, rl, h=fd_step, project=project, upper=upper)
-            J = np.asarray(J, dtype=float)
+            if Jx is not None:
+                J = Jx[live]
+            elif jacobian is not None:
+                J = np.asarray(jacobian(xl, pl), dtype=float)
+            else:
+                J = forward_differences(residual, xl, pl, rl, h=fd_step, project=project, upper=upper)
             if step is None:
                 full, dx = None, damped_step(rl, J, damping)
             else:
                 full = np.asarray(step(xl, rl, J, pl), dtype=float)
                 dx = full - xl
-            new, moved, kept_r, kept_e = _keep_better(residual, xl, rl, dx, full, pl, err[live] - min_decrease, project, tries)
+            new, moved, kept_r, kept_e, kept_J = _keep_better(evaluate, xl, rl, dx, full, pl, err[live] - min_decrease, project, tries)
             rows_moved = live[moved]
             x[rows_moved], r[rows_moved], err[rows_moved] = new[moved], kept_r[moved], kept_e[moved]
+            if Jx is not None and kept_J is not None:
+                Jx[rows_moved] = kept_J[moved]
             steps[rows_moved] += 1
             live = rows_moved[err[rows_moved] > tolerance]
         return x, r, err, steps
 
-    x, r, err, steps = descend(starts.reshape(N * S, m).copy(), np.repeat(np.arange(N), S))
+    x0, rows0 = starts.reshape(N * S, m).copy(), np.repeat(np.arange(N), S)
+    extra = None
+    if restarts is not None and N <= eager_restarts:
+        # A few problems: descend from the restarts at once, alongside the starts (each start
+        # descends on its own, so the outcome is the same; one row costs about as much as three).
+        extra = _restart_starts(restarts, np.arange(N), m)
+        S2 = extra.shape[1]
+        X, Rr, E, St = descend(np.concatenate([x0, extra.reshape(-1, m)]), np.concatenate([rows0, np.repeat(np.arange(N), S2)]))
+        x, r, err, steps = X[: N * S], Rr[: N * S], E[: N * S], St[: N * S]
+        later = X[N * S :], Rr[N * S :], E[N * S :], St[N * S :]
+    else:
+        x, r, err, steps = descend(x0, rows0)
     best = np.argmin(err.reshape(N, S), axis=1)
     pick = np.arange(N) * S + best
     solution, res, error, iterations, start = x[pick], r[pick], err[pick], steps[pick], best
     again = np.flatnonzero(error > restart_above) if restarts is not None else np.empty(0, dtype=int)
     if again.size:
-        extra = np.asarray(restarts(again), dtype=float)
-        if extra.ndim != 3 or extra.shape[0] != len(again) or extra.shape[2] != m:
-            raise ValueError(f"restarts must give ({len(again)}, S, {m}) starts, got shape {extra.shape}")
-        S2 = extra.shape[1]
-        x2, r2, e2, s2 = descend(extra.reshape(-1, m).copy(), np.repeat(again, S2))
+        if extra is None:
+            extra = _restart_starts(restarts, again, m)
+            S2 = extra.shape[1]
+            x2, r2, e2, s2 = descend(extra.reshape(-1, m).copy(), np.repeat(again, S2))
+        else:
+            keep = (again[:, None] * S2 + np.arange(S2)).ravel()
+            x2, r2, e2, s2 = (a[keep] for a in later)
         best2 = np.argmin(e2.reshape(len(again), S2), axis=1)
         pick2 = np.arange(len(again)) * S2 + best2
         better = e2[pick2] < error[again]

@@ -31,10 +31,12 @@ class SupervisedController(Controller):
         """Commands ``(N, n)`` mm for targets ``(N, 3)`` mm (``(3,)`` gives ``(n,)``)."""
         arr = np.asarray(targets, dtype=float)
         pts = check_targets(np.atleast_2d(arr))
-        d = self.model.inverse(pts, refine=self.refine)
-        if self.max_distance is not None:
-            # The forward network's tip of the command: how far the target is from what it can reach.
-            refuse_far(pts, self.model.forward(d), self.max_distance, who=self.name)
+        if self.max_distance is None:
+            d = self.model.inverse(pts, refine=self.refine)
+        else:
+            # The model's tip of the command: how far the target is from what it can reach.
+            d, tips = self.model.inverse(pts, refine=self.refine, with_tips=True)
+            refuse_far(pts, tips, self.max_distance, who=self.name)
         return d[0] if arr.ndim == 1 else d
 
     def jacobian(self, d) -> np.ndarray:

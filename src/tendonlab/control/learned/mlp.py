@@ -35,44 +35,96 @@ def _dact(name: str, z: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + erf(z / np.sqrt(2.0))) + z * np.exp(-0.5 * z * z) / np.sqrt(2.0 * np.pi)
 
 
+def _dact_from(name: str, z: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """The activation's derivative at ``z``, reusing its value ``h`` where that is cheaper."""
+    if name == "tanh":
+        return 1.0 - h * h
+    return _dact(name, z)
+
+
+#: Rows per block of a batch: the hidden activations of a block stay in the cache.
+BLOCK_ROWS = 256
+
+
 class NumpyMLP:
     """Inference of a trained MLP in float64 numpy: fast for one target (no torch dispatch).
 
     ``layers``: ``[(W (out, in), b (out,)), ...]``, ``activation`` between them (none after the
-    last). ``net(x)``: ``(N, in)`` -> ``(N, out)``.
+    last). ``net(x)``: ``(N, in)`` -> ``(N, out)``; :meth:`value_and_jacobian` gives the outputs
+    and ``(N, out, in)`` Jacobians in one pass. Batches are worked through in blocks of
+    :data:`BLOCK_ROWS` rows, each row's arithmetic the same as alone.
     """
 
     def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], activation: str) -> None:
         self.layers = [(np.asarray(W, dtype=float), np.asarray(b, dtype=float)) for W, b in layers]
         self.activation = activation
+        self._WT = [np.ascontiguousarray(W.T) for W, _ in self.layers]
+        # One hidden layer: J[n] = W2 diag(act'(z_n)) W1 = act'(z_n) @ K, K[h, (o, i)] = W2[o, h] W1[h, i].
+        self._K = None
+        if len(self.layers) == 2:
+            (W1, _), (W2, _) = self.layers
+            self._K = np.ascontiguousarray((W2.T[:, :, None] * W1[:, None, :]).reshape(W1.shape[0], -1))
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        h = x
-        for W, b in self.layers[:-1]:
-            h = _act(self.activation, h @ W.T + b)
-        W, b = self.layers[-1]
-        return h @ W.T + b
+        return self.value_and_jacobian(x, jacobian=False)[0]
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         """``(N, out, in)`` d(output)/d(input) for inputs ``(N, in)``.
 
         Reverse mode, ``W_L D_{L-1} W_{L-1} ... D_1 W_1`` from the output side: the products are
-        ``(N out, width)`` by ``(width, width')`` matrices (one BLAS call per layer), never an
-        ``(N, width, in)`` array.
+        ``(n out, width)`` by ``(width, width')`` matrices (one BLAS call per layer and block),
+        never an ``(N, width, in)`` array; one hidden layer is one product (see :meth:`value_and_jacobian`).
         """
-        slopes = []
+        return self.value_and_jacobian(x, value=False)[1]
+
+    def value_and_jacobian(self, x: np.ndarray, *, value: bool = True, jacobian: bool = True) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The outputs ``(N, out)`` and the Jacobians ``(N, out, in)`` d(output)/d(input) for inputs
+        ``(N, in)``, in one pass through the layers (either None when not asked for).
+
+        Example: ``y, J = net.value_and_jacobian(np.zeros((2, 3)))``.
+        """
+        x = np.asarray(x, dtype=float)
+        N, n_in = x.shape
+        if N <= BLOCK_ROWS:
+            return self._block(x, value, jacobian)
+        n_out = self.layers[-1][0].shape[0]
+        y = np.empty((N, n_out)) if value else None
+        J = np.empty((N, n_out, n_in)) if jacobian else None
+        for start in range(0, N, BLOCK_ROWS):
+            rows = slice(start, min(N, start + BLOCK_ROWS))
+            yb, Jb = self._block(x[rows], value, jacobian)
+            if value:
+                y[rows] = yb
+            if jacobian:
+                J[rows] = Jb
+        return y, J
+
+    def _block(self, x: np.ndarray, value: bool, jacobian: bool):
+        """:meth:`value_and_jacobian` of one block of rows."""
+        n, n_in = x.shape
+        WT, (_, b_out) = self._WT, self.layers[-1]
+        if len(self.layers) == 1:
+            W = self.layers[0][0]
+            return (x @ WT[0] + b_out if value else None), (np.broadcast_to(W, (n,) + W.shape).copy() if jacobian else None)
         h = x
-        for W, b in self.layers[:-1]:
-            z = h @ W.T + b
-            slopes.append(_dact(self.activation, z))
+        slopes = []  # act'(z) of each hidden layer, (n, width)
+        for k, (W, b) in enumerate(self.layers[:-1]):
+            z = h @ WT[k]
+            z += b
             h = _act(self.activation, z)
+            if jacobian:
+                slopes.append(_dact_from(self.activation, z, h))
+        y = h @ WT[-1] + b_out if value else None
+        if not jacobian:
+            return y, None
+        if self._K is not None:  # one hidden layer: the Jacobian is one matrix product
+            return y, (slopes[0] @ self._K).reshape(n, -1, n_in)
         W = self.layers[-1][0]
-        N, out = x.shape[0], W.shape[0]
-        G = np.broadcast_to(W, (N,) + W.shape)
+        out = W.shape[0]
+        G = np.broadcast_to(W, (n,) + W.shape)  # reverse mode, from the output side
         for (Wi, _), slope in zip(reversed(self.layers[:-1]), reversed(slopes)):
-            G = (G * slope[:, None, :]).reshape(N * out, -1) @ Wi
-            G = G.reshape(N, out, -1)
-        return np.array(G, dtype=float)
+            G = ((G * slope[:, None, :]).reshape(n * out, -1) @ Wi).reshape(n, out, -1)
+        return y, np.array(G, dtype=float)
 
 
 @dataclass

@@ -35,7 +35,7 @@ from tendonlab.control.learned.checkpoint import (
     unpack_layers,
     write_checkpoint,
 )
-from tendonlab.control.learned.config import CONVERGED_MM, RESTART_MM, NetConfig, TrainConfig
+from tendonlab.control.learned.config import CONVERGED_MM, EAGER_RESTARTS, RESTART_MM, NetConfig, TrainConfig
 from tendonlab.control.learned.mlp import Normaliser, NumpyMLP
 from tendonlab.control.learned.residual import ResidualModel, load_frame, load_normaliser, load_residual
 from tendonlab.kinematics.base import as_batch
@@ -62,6 +62,7 @@ class SupervisedModel:
         self.metadata = dict(metadata or {})
         self._inv = NumpyMLP(inverse_layers, config.inverse.activation)
         self._fwd = NumpyMLP(forward_layers, config.forward.activation)
+        self._jacobian_scale = self.tip_norm.std[None, :, None] * (2.0 / self.rails.max_displacement)
         self.memory = None
         self._tree = None
         self._tip_tree = None
@@ -78,6 +79,8 @@ class SupervisedModel:
 
         self.memory = (np.asarray(actions, dtype=float), np.asarray(residuals, dtype=float))
         self._tree = cKDTree(self.memory[0])
+        # A zero row after the residuals: the index cKDTree gives a neighbour it did not find.
+        self._residuals = np.vstack([self.memory[1], np.zeros((1, 3))])
         # The training tips (network + residual): extra starting points of the refinement.
         self._tips = self._fwd(self._d_in(self.memory[0])) * self.tip_norm.std + self.tip_norm.mean + self.memory[1]
         self._tip_tree = cKDTree(self._tips)
@@ -87,9 +90,8 @@ class SupervisedModel:
             return 0.0
         h = self.config.memory_scale
         dist, idx = self._tree.query(d, k=8, distance_upper_bound=3.0 * h)
-        w = np.where(np.isfinite(dist), np.exp(-((np.where(np.isfinite(dist), dist, 0.0) / h) ** 2)), 0.0)
-        idx = np.where(idx >= len(self.memory[0]), 0, idx)
-        r = self.memory[1][idx]  # (N, k, 3)
+        w = np.exp(-((dist / h) ** 2))  # 0 where no neighbour was found (an infinite distance)
+        r = self._residuals[idx]  # (N, k, 3); the zero row where none was found
         # The +0.05 pulls the correction towards zero where only far rows weigh in.
         return np.einsum("nk,nkj->nj", w, r) / (w.sum(axis=1, keepdims=True) + 0.05)
 
@@ -119,13 +121,32 @@ class SupervisedModel:
 
     def jacobian(self, d) -> np.ndarray:
         """``(N, 3, n)`` d(tip)/d(command) of the forward network (mm/mm) at commands ``(N, n)`` mm."""
-        arr, single = as_batch(d, self.n_cables, "commands (mm)")
-        J = self._fwd.jacobian(self._d_in(arr)) * self.tip_norm.std[None, :, None] * (2.0 / self.rails.max_displacement)
-        return J[0] if single else J
+        return self.forward_and_jacobian(d, tips=False)[1]
 
-    def inverse(self, targets, *, refine: int | None = None) -> np.ndarray:
+    def forward_and_jacobian(self, d, *, tips: bool = True) -> tuple[np.ndarray | None, np.ndarray]:
+        """:meth:`forward` ``(N, 3)`` mm (None unless ``tips``) and :meth:`jacobian` ``(N, 3, n)``
+        at commands ``(N, n)`` mm, in one pass through the forward network.
+
+        Example: ``tip, J = model.forward_and_jacobian(np.zeros((1, 3)))``.
+        """
+        arr, single = as_batch(d, self.n_cables, "commands (mm)")
+        tip, J = self._tip_and_jacobian(arr, tips)
+        if single:
+            return (None if tip is None else tip[0]), J[0]
+        return tip, J
+
+    def _tip_and_jacobian(self, d: np.ndarray, tips: bool = True) -> tuple[np.ndarray | None, np.ndarray]:
+        """:meth:`forward_and_jacobian` of a checked batch ``(N, n)`` mm (the refinement's inner call)."""
+        y, J = self._fwd.value_and_jacobian(self._d_in(d), value=tips)
+        J *= self._jacobian_scale
+        tip = None if y is None else y * self.tip_norm.std + self.tip_norm.mean + self._memory_term(d)
+        return tip, J
+
+    def inverse(self, targets, *, refine: int | None = None, with_tips: bool = False):
         """Commands for targets: the inverse network, then ``refine`` Gauss-Newton steps on the
-        forward model's predicted tip (default: the trained config's ``refine``).
+        forward model's predicted tip (default: the trained config's ``refine``), for the whole
+        batch at once (each row's commands are the same as alone). ``with_tips``: also return the
+        predicted tips of the commands ``(N, 3)`` mm (the refinement's own, no extra pass).
 
         Where the refined command still misses the target on the model by more than
         :data:`RESTART_MM`, the refinement is run again from the commands of the
@@ -145,7 +166,7 @@ class SupervisedModel:
         d = self.inverse_raw(p)
         steps = self.config.refine if refine is None else int(refine)
         if steps == 0:
-            return d[0] if single else d
+            return _with_tips(d, self.forward(d) if with_tips else None, single)
         k = self.config.starts - 1
         if self.config.objective == "least-pull":
             starts = d[:, None, :]
@@ -160,10 +181,14 @@ class SupervisedModel:
                 _, idx = self._tip_tree.query(p[rows], k=k)
                 return self.memory[0][np.asarray(idx).reshape(len(rows), k)]
 
+        def residual(x: np.ndarray, rows: np.ndarray):
+            tip, J = self._tip_and_jacobian(x)
+            return tip - p[rows], J
+
         result = solve(
-            lambda x, rows: self.forward(x) - p[rows],
+            residual,
             d[:, None, :],
-            jacobian=lambda x, rows: self.jacobian(x),
+            with_jacobian=True,
             project=to_canonical,
             step=canonical_step_rule(self.rails),
             max_iterations=steps,
@@ -171,8 +196,9 @@ class SupervisedModel:
             tolerance=CONVERGED_MM,
             restarts=restarts,
             restart_above=RESTART_MM,
+            eager_restarts=EAGER_RESTARTS,
         )
-        return result.solution[0] if single else result.solution
+        return _with_tips(result.solution, p + result.residual if with_tips else None, single)
 
     # -------------------------------------------------------------------------- files
     def to_header(self) -> dict:
@@ -256,6 +282,13 @@ def evaluate_offline(model: SupervisedModel | ResidualModel, dataset) -> dict:
         "forward_tip_error_max_mm": float(np.linalg.norm(fwd - dataset.tips, axis=1).max()),
         "refined_model_tip_error_mean_mm": float(np.linalg.norm(model.forward(refined) - dataset.tips, axis=1).mean()),
     }
+
+
+def _with_tips(d: np.ndarray, tips: np.ndarray | None, single: bool):
+    """What :meth:`SupervisedModel.inverse` returns: the commands, and the tips when given."""
+    if single:
+        d, tips = d[0], (None if tips is None else tips[0])
+    return d if tips is None else (d, tips)
 
 
 def _points(p) -> tuple[np.ndarray, bool]:

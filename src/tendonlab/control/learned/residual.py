@@ -76,14 +76,20 @@ class ResidualModel:
         J = np.asarray(self.prior.jacobian(arr)) + self.correction.jacobian(self._d_in(arr)) * self.res_norm.std[None, :, None] * (2.0 / self.rails.max_displacement)
         return J[0] if np.ndim(d) == 1 else J
 
-    def inverse(self, targets, *, refine: int | None = None) -> np.ndarray:
+    def inverse(self, targets, *, refine: int | None = None, with_tips: bool = False):
         """Commands ``(N, n)`` mm for targets ``(N, 3)`` mm: the prior's nearest reachable answer,
-        then ``refine`` Gauss-Newton steps on :meth:`forward` (default: the config's)."""
+        then ``refine`` Gauss-Newton steps on :meth:`forward` (default: the config's);
+        ``with_tips``: also return the tips :meth:`forward` gives for them ``(N, 3)`` mm."""
         p = np.atleast_2d(np.asarray(targets, dtype=float))
         d = np.asarray(self.prior.inverse(p, on_miss="project"))
         for _ in range(self.config.refine if refine is None else int(refine)):
             d = canonical_step(d, self.jacobian(d), p - self.forward(d), self.rails)
-        return d[0] if np.ndim(targets) == 1 else d
+        single = np.ndim(targets) == 1
+        out = d[0] if single else d
+        if not with_tips:
+            return out
+        tips = self.forward(d)
+        return out, (tips[0] if single else tips)
 
     inverse_raw = inverse
 
