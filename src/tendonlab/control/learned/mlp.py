@@ -42,8 +42,9 @@ def _dact_from(name: str, z: np.ndarray, h: np.ndarray) -> np.ndarray:
     return _dact(name, z)
 
 
-#: Rows per block of a batch: the hidden activations of a block stay in the cache.
-BLOCK_ROWS = 256
+#: Rows per block of a batch: a block's hidden activations (32 x 1500 x 8 bytes) stay in the
+#: core's cache (measured: 3-4x faster than blocks of 256 rows or more for a 1500-unit layer).
+BLOCK_ROWS = 32
 
 
 class NumpyMLP:
@@ -106,6 +107,17 @@ class NumpyMLP:
         if len(self.layers) == 1:
             W = self.layers[0][0]
             return (x @ WT[0] + b_out if value else None), (np.broadcast_to(W, (n,) + W.shape).copy() if jacobian else None)
+        if self._K is not None and self.activation == "tanh":
+            # One tanh layer (the default forward network), in place: h = tanh(z), act' = 1 - h^2.
+            h = x @ WT[0]
+            h += self.layers[0][1]
+            np.tanh(h, out=h)
+            y = h @ WT[1] + b_out if value else None
+            if not jacobian:
+                return y, None
+            g = h * h
+            np.subtract(1.0, g, out=g)
+            return y, (g @ self._K).reshape(n, -1, n_in)
         h = x
         slopes = []  # act'(z) of each hidden layer, (n, width)
         for k, (W, b) in enumerate(self.layers[:-1]):
