@@ -101,7 +101,7 @@ def test_edited_rails_or_a_tensor_of_another_dtype_are_refused(model_file, tmp_p
     (lambda h: h.update(metadata=[1, 2]), r"field 'metadata': list \[1, 2\], expected dict"),
     (lambda h: h["rails"].update(max_displacement="ten"), r"field 'rails': .*max_displacement"),
     (lambda h: h["config"]["inverse"].update(activation="swish"), r"field 'config.inverse': .*activation 'swish' is not one of tanh"),
-    (lambda h: h.update(frame="world"), r"field 'frame': 'world' is not 'base' or 'tracker'"),
+    (lambda h: h.update(frame="world"), r"field 'frame': 'world' is not one of base, tracker"),
     (lambda h: h["tip_normalisation"].pop("std"), r"field 'tip_normalisation'"),
     (lambda h: h.update(version="2"), r"field 'version': '2' is not a format version"),
 ])
