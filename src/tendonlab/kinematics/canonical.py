@@ -38,13 +38,14 @@ def canonical_step(d: np.ndarray, J: np.ndarray, error: np.ndarray, rails: Rails
     J = np.asarray(J, dtype=float).reshape(len(d), 3, d.shape[1])
     error = np.atleast_2d(error)
     N, n = d.shape
-    if N == 1:
-        step = _canonical_direction_one(d[0], J[0], error[0], damping, gain)[None, :]
+    low = np.argmin(d, axis=1)
+    if n == 3:
+        step = _direction_two_free(J, error, low, damping) * gain
     else:
         # The lowest cable stays at zero: zero its Jacobian column; with the damping on the
         # diagonal its row of the normal equations then reads lam * delta_low = 0.
         keep = np.ones((N, n))
-        keep[np.arange(N), np.argmin(d, axis=1)] = 0.0
+        keep[np.arange(N), low] = 0.0
         A = J * keep[:, None, :]
         AtA = np.matmul(A.transpose(0, 2, 1), A)
         lam = damping * np.trace(AtA, axis1=1, axis2=2) / (n - 1) + 1e-12
@@ -53,20 +54,33 @@ def canonical_step(d: np.ndarray, J: np.ndarray, error: np.ndarray, rails: Rails
     # Shorten the step (a line search on the rail bound), never clip the result. Rows that never
     # fit (already on a rail edge, step outwards) keep their command.
     limit = rails.max_displacement
+    full = to_canonical(d + step)
+    if full.max() <= limit:  # the full step stays on the rails (backtrack's first trial, done here)
+        return full
     out, _ = backtrack(d, step, lambda trial, idx: trial.max(axis=1) <= limit, project=to_canonical, tries=_RAIL_TRIES)
     return out
 
 
-def _canonical_direction_one(d, J, error, damping, gain):
-    """The step of :func:`canonical_step` for one command ``(n,)``, without batched linear algebra."""
-    low = int(np.argmin(d))
-    A = J.copy()
-    A[:, low] = 0.0
-    AtA = A.T @ A
-    n = len(d)
-    AtA[np.diag_indices(n)] += damping * np.trace(AtA) / (n - 1) + 1e-12
-    step = np.linalg.solve(AtA, A.T @ error) * gain
-    step[low] = 0.0
+#: For three cables, the two that move when cable ``k`` (the lowest) stays at zero.
+_FREE_OF_THREE = np.array([[1, 2], [0, 2], [0, 1]])
+
+
+def _direction_two_free(J: np.ndarray, error: np.ndarray, low: np.ndarray, damping: float) -> np.ndarray:
+    """The damped step of :func:`canonical_step` for three cables ``(N, 3)``: the lowest stays,
+    the normal equations of the other two (2 x 2, damped by ``damping`` times their mean squared
+    column norm) in closed form, the same for one row as for a batch."""
+    free = _FREE_OF_THREE[low]  # (N, 2)
+    rows = np.arange(len(J))
+    A = J[rows[:, None], :, free]  # (N, 2, 3): the free cables' Jacobian columns, as rows
+    P = A @ A.transpose(0, 2, 1)  # (N, 2, 2) normal matrix
+    g = (A @ error[:, :, None])[:, :, 0]  # (N, 2)
+    a, b, c = P[:, 0, 0], P[:, 0, 1], P[:, 1, 1]
+    lam = damping * (a + c) / 2.0 + 1e-12
+    a, c = a + lam, c + lam
+    det = a * c - b * b
+    step = np.zeros((len(J), 3))
+    step[rows, free[:, 0]] = (c * g[:, 0] - b * g[:, 1]) / det
+    step[rows, free[:, 1]] = (a * g[:, 1] - b * g[:, 0]) / det
     return step
 
 
