@@ -27,6 +27,7 @@ from tendonlab.kinematics.calibration import calibrate
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.kinematics.reachability import ReachableSurface, check_targets
 from tendonlab.robots import make_robot
+from tendonlab.robots.base import Robot
 from tendonlab.trajectories import Trajectory, TrajectoryError, circle_from_model, line, load_trajectory
 
 ROT = Rotation.from_euler("xyz", [-92.0, 3.0, 118.0], degrees=True).as_matrix()
@@ -51,6 +52,23 @@ def files(tmp_path_factory):
     agent, _ = train_agent(replace(preset, hyper={**preset.hyper, "learning_starts": 1000}), timesteps=20, seed=0, progress=False)
     agent.save(root / "agent")
     return root
+
+
+class Blind(Robot):
+    """The nominal robot seen by a tracker, without a model (as a bench without calibration)."""
+
+    name = "blind"
+    frame = "tracker"
+    rails = ConstantCurvature().rails
+
+    def _home(self):
+        pass
+
+    def _move(self, command):
+        pass
+
+    def measure(self):
+        return ConstantCurvature().forward(self.position) @ ROT.T + TRANS
 
 
 KINDS = ["cc", "cc:{root}/cal.json", "model:{root}/base.safetensors", "model:{root}/residual.safetensors", "agent:{root}/agent", "feedback"]
@@ -161,6 +179,11 @@ def test_the_agent_refuses_far_targets_as_the_others_do(files):
         agent.reach(robot, far[1])
     assert not robot.position.any()  # refused before any move
     assert make_controller(f"agent:{files}/agent", nearest=True).predict(far).shape == (2, 3)
+    # A robot known only by measuring it, in a tracker frame: judged through the agent's frame fit.
+    blind = Blind()
+    with pytest.raises(TargetError, match="row 0 .* 190.00 mm from the reachable workspace"):
+        agent.reach(blind, far[1] @ ROT.T + TRANS)
+    assert agent.frame_for(blind).rms_mm < 1e-6 and not blind.position.any()
     # The one refusal: a surface's check and a controller's name the same distance.
     with pytest.raises(TargetError, match="row 1 .* is 190.00 mm from the reachable workspace"):
         check_targets(far, ReachableSurface.from_model(ConstantCurvature()), max_distance=10.0)

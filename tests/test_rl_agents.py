@@ -139,7 +139,8 @@ def test_evaluate_is_follow_without_homing(tiny_sac):
     """The RL evaluation is the one follow loop: same tips, true tips, commands and steps."""
     model = ConstantCurvature()
     targets = ReachableTargets(model).sample(np.random.default_rng(6), 4)
-    ctrl = AgentController(tiny_sac, budget=25, stop_mm=0.3)
+    # Targets of the nominal model, some beyond structure 2's workspace: not refused here.
+    ctrl = AgentController(tiny_sac, budget=25, stop_mm=0.3, max_distance=None)
     ev = evaluate(ctrl, make_robot("sim:structure2", seed=3), targets)
     fo = follow(ctrl, make_robot("sim:structure2", seed=3), targets, home=False)
     assert fo.home_tips is None

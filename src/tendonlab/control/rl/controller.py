@@ -15,10 +15,11 @@ takes targets in the robot's frame, whichever it is, while :meth:`AgentControlle
 :meth:`AgentController.reach_many` roll out on a base-frame model and take base-frame targets
 (``frame == "base"``); a tracker-frame target or model there is refused, naming both frames.
 
-Targets farther than ``max_distance`` mm from what the agent's model reaches are refused before
-the rollout moves the robot, as the other controllers judge by their own model
-(:func:`~tendonlab.kinematics.reachability.refuse_far`); on a tracker-frame robot through the
-frame fit.
+Targets farther than ``max_distance`` mm from the reachable workspace are refused before the
+rollout moves the robot, as by the other controllers
+(:func:`~tendonlab.kinematics.reachability.refuse_far`): the robot's workspace on a robot with a
+model (a simulation, a data twin), the agent's model's for :meth:`AgentController.predict` and on
+a bench (through its frame fit, which the rollout needs anyway).
 """
 
 from __future__ import annotations
@@ -78,7 +79,7 @@ class AgentController(Controller):
         self.frame_fits: dict[int, FrameFit] = {}
         self.home_first = home_first
         self.max_distance = max_distance
-        self._surface: ReachableSurface | None = None  # the model's, built on the first target checked
+        self._surfaces: dict[int, tuple[object, ReachableSurface]] = {}  # id -> (robot or model, its surface)
         self.name = name
 
     @classmethod
@@ -102,7 +103,7 @@ class AgentController(Controller):
         if pts.ndim != 2 or pts.shape[1] != 3 or not np.isfinite(pts).all():
             raise ControllerError(f"{self.name}: targets must be finite (N, 3) mm, got shape {np.shape(targets)}")
         self.check_model(model)
-        self.refuse_far(pts)
+        self.refuse_far(pts, model)
         return rollout_on_model(self.agent, model, pts, budget=self.budget, stop_mm=self.stop_mm)
 
     # ------------------------------------------------------------------- refusals
@@ -117,18 +118,26 @@ class AgentController(Controller):
                 f"that frame (tendonlab follow --controller {self.name} --robot SPEC): the agent fits the robot's frame "
                 "from 13 probe moves")
 
-    def refuse_far(self, targets: np.ndarray, fit: FrameFit | None = None) -> None:
-        """Refuse targets ``(N, 3)`` mm farther than ``max_distance`` from what the agent's model
-        reaches (its reachable surface, built once), as the other controllers judge by their own
-        model; ``fit``: the frame fit of a tracker-frame robot the targets are measured in."""
+    def refuse_far(self, targets: np.ndarray, where: Robot | ForwardMap | None = None) -> None:
+        """Refuse targets ``(N, 3)`` mm farther than ``max_distance`` from the reachable workspace of
+        ``where``: a robot's (:meth:`Robot.reachable_surface`), a noise-free model's, or (None) the
+        agent's model's; a robot without a model (a bench) is judged by the agent's model, through
+        its frame fit in the tracker frame. Each surface is built once."""
         if self.max_distance is None:
             return
-        if self._surface is None:
-            self._surface = ReachableSurface.of_map(self.model)
+        fit = None
+        if where is None:
+            where = self.model
+        elif isinstance(where, Robot) and where.model is None:
+            fit, where = self.frame_for(where), self.model
+        kept = self._surfaces.get(id(where))
+        if kept is None or kept[0] is not where:
+            surface = where.reachable_surface() if isinstance(where, Robot) else ReachableSurface.of_map(where)
+            kept = self._surfaces[id(where)] = (where, surface)  # keeps ``where`` alive: its id stays its own
         if fit is None:
-            nearest = self._surface.project(targets)
+            nearest = kept[1].project(targets)
         else:
-            nearest = fit.transform.apply(self._surface.project(fit.transform.apply_inverse(targets)))
+            nearest = fit.transform.apply(kept[1].project(fit.transform.apply_inverse(targets)))
         refuse_far(targets, nearest, self.max_distance, who=self.name)
 
     # --------------------------------------------------------------------- closed loop
@@ -148,9 +157,9 @@ class AgentController(Controller):
         target = np.asarray(target, dtype=float)
         if target.shape != (3,) or not np.isfinite(target).all():
             raise ControllerError(f"{self.name}: target must be 3 finite coordinates in mm, got {target.tolist()}")
+        self.refuse_far(target[None, :], robot)
         task = self.agent.task
         fit = self.frame_for(robot)
-        self.refuse_far(target[None, :], fit)
         R = np.eye(3) if fit is None else fit.rotation
         to_model = (lambda d: d) if fit is None else fit.to_model_order
         to_robot = (lambda m: m) if fit is None else fit.to_robot_order
