@@ -164,8 +164,8 @@ class TrackedRobot(Robot):
     frame = "tracker"
 
     def __init__(self, R, t, order=(0, 2, 1)):
-        self.model = ConstantCurvature()
-        self.rails = self.model.rails
+        self.cc = ConstantCurvature()  # in its base frame: not this robot's model (it has none, as a bench)
+        self.rails = self.cc.rails
         self.R, self.t, self.order = R, t, list(order)
         super().__init__()
 
@@ -176,7 +176,7 @@ class TrackedRobot(Robot):
         pass
 
     def measure(self):
-        return self.R @ self.model.forward(self.position[self.order]) + self.t
+        return self.R @ self.cc.forward(self.position[self.order]) + self.t
 
 
 def _rotation():
