@@ -142,24 +142,39 @@ def _norms(r: np.ndarray) -> np.ndarray:
 def _keep_better(evaluate, x, r, step, full, rows, bar, project, tries):
     """:func:`backtrack` from ``x`` (residual ``r``) keeping trials whose error is below ``bar``
     ``(M,)``; ``evaluate(x, rows) -> (residual, Jacobian or None)``. Returns the new points, which
-    moved, and their residuals, errors and Jacobians (None when ``evaluate`` gives none)."""
-    kept_r = np.empty_like(r)
-    kept_e = np.empty(len(x))
-    kept_J: list[np.ndarray | None] = [None]
+    moved, and their residuals, errors and Jacobians (None when ``evaluate`` gives none).
 
-    def accept(trial, idx):
-        rt, Jt = evaluate(trial, rows[idx])
-        et = _norms(rt)
-        ok = et < bar[idx]
-        kept_r[idx[ok]], kept_e[idx[ok]] = rt[ok], et[ok]
-        if Jt is not None:
-            if kept_J[0] is None:
-                kept_J[0] = np.empty((len(x),) + Jt.shape[1:])
-            kept_J[0][idx[ok]] = Jt[ok]
-        return ok
+    The full step is tried here for every row (mostly it is kept, and nothing else is needed);
+    the rows it does not improve go on to :func:`backtrack` from the half step, which tries the
+    same points as a line search from the full step would (halving is exact)."""
+    trial = x + step if full is None else full.copy()
+    if project is not None:
+        trial = project(trial)
+    rt, Jt = evaluate(trial, rows)
+    et = _norms(rt)
+    ok = et < bar
+    if ok.all():
+        return trial, ok, rt, et, Jt
+    if tries == 1:
+        return np.where(ok[:, None], trial, x), ok, rt, et, Jt
+    # The rows that failed are overwritten where the backtracking finds a better point.
+    kept_r, kept_e, kept_J = rt.copy(), et.copy(), (None if Jt is None else Jt.copy())
 
-    new, moved = backtrack(x, step, accept, project=project, tries=tries, full=full)
-    return new, moved, kept_r, kept_e, kept_J[0]
+    def accept(t, idx):
+        rb, Jb = evaluate(t, rows[fail[idx]])
+        eb = _norms(rb)
+        good = eb < bar[fail[idx]]
+        kept_r[fail[idx[good]]], kept_e[fail[idx[good]]] = rb[good], eb[good]
+        if Jb is not None:
+            kept_J[fail[idx[good]]] = Jb[good]
+        return good
+
+    fail = np.flatnonzero(~ok)
+    new, moved = trial, ok.copy()
+    back, moved_back = backtrack(x[fail], 0.5 * step[fail], accept, project=project, tries=tries - 1)
+    new[fail] = back
+    moved[fail] = moved_back
+    return new, moved, kept_r, kept_e, kept_J
 
 
 def solve(
