@@ -152,27 +152,6 @@ def test_restarts_run_only_where_the_first_starts_miss():
     assert asked == []  # both problems already below the restart threshold
 
 
-def test_eager_restarts_give_the_same_result_in_one_pass():
-    def residual(x, rows):
-        return np.column_stack([x[:, 0] ** 2 - 1.0, 0.1 * (x[:, 0] - 0.5)])
-
-    asked = []
-
-    def restarts(problems):
-        asked.append(problems)
-        return np.full((len(problems), 2, 1), 2.0) + 0.1 * problems[:, None, None]
-
-    starts = np.array([[[-2.0]], [[2.0]], [[-1.5]]])
-    kw = {"fd_step": 1e-7, "damping": 0.0, "restarts": restarts, "restart_above": 0.1, "max_iterations": 100}
-    late = solve(residual, starts, **kw)
-    assert_array_equal(asked.pop(), [0, 2])  # only the problems whose first start missed
-    eager = solve(residual, starts, eager_restarts=3, **kw)
-    assert_array_equal(asked.pop(), [0, 1, 2]) and not asked  # all at once, one pass
-    for name in ("solution", "residual", "error", "iterations", "start"):
-        assert_array_equal(getattr(eager, name), getattr(late, name))
-    assert_array_equal(late.start, [1, 0, 1])
-
-
 def test_batch_equals_loop():
     rng = np.random.default_rng(3)
     targets = MODEL.forward(to_canonical(rng.uniform(0, 10, (12, 3)))) + rng.normal(0, 1.0, (12, 3))

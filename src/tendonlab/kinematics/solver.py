@@ -125,14 +125,6 @@ def forward_differences(residual: BatchFunction, x: np.ndarray, rows: np.ndarray
     return J
 
 
-def _restart_starts(restarts, problems: np.ndarray, m: int) -> np.ndarray:
-    """The starts ``restarts(problems)`` gives, ``(R, S2, m)``, checked."""
-    extra = np.asarray(restarts(problems), dtype=float)
-    if extra.ndim != 3 or extra.shape[0] != len(problems) or extra.shape[2] != m:
-        raise ValueError(f"restarts must give ({len(problems)}, S, {m}) starts, got shape {extra.shape}")
-    return extra
-
-
 def _norms(r: np.ndarray) -> np.ndarray:
     """``(M,)`` Euclidean norms of the rows of ``r`` ``(M, k)``: ``np.linalg.norm(r, axis=1)``
     to the bit, without its dispatch (the solver calls it on every trial)."""
@@ -194,7 +186,6 @@ def solve(
     restarts=None,
     restart_above: float = np.inf,
     with_jacobian: bool = False,
-    eager_restarts: int = 0,
 ) -> SolveResult:
     """Damped Gauss-Newton from ``starts`` ``(N, S, m)``, keeping the best start of each problem.
 
@@ -209,10 +200,6 @@ def solve(
 
     ``restarts(problems (R,)) -> (R, S2, m)``: more starts for the problems whose best error is
     above ``restart_above``, solved the same way; a restart wins only if strictly better.
-    ``eager_restarts``: a batch of at most this many problems asks ``restarts`` for all of them up
-    front and descends from them together with the starts: the same outcome (each start descends
-    on its own), one pass instead of two, where one candidate costs about as much as three (a
-    single target). ``restarts`` must then give a problem's starts whichever problems it is asked for.
 
     ``with_jacobian=True``: ``residual(x, rows)`` gives the residual and its Jacobian together,
     ``((M, k), (M, k, m))`` (one pass through a network gives both for little more than the
@@ -253,12 +240,14 @@ def solve(
         err = _norms(r)
         steps = np.zeros(len(x), dtype=int)
         live = np.flatnonzero(err > tolerance)
+        owned = True  # x, r and Jx are this function's to write into
         for _ in range(int(max_iterations)):
             if not live.size:
                 break
-            xl, rl, pl = x[live], r[live], rows[live]
+            every = live.size == len(x)  # no start has stopped: work on the arrays themselves
+            xl, rl, pl = (x, r, rows) if every else (x[live], r[live], rows[live])
             if Jx is not None:
-                J = Jx[live]
+                J = Jx if every else Jx[live]
             elif jacobian is not None:
                 J = np.asarray(jacobian(xl, pl), dtype=float)
             else:
@@ -268,7 +257,18 @@ def solve(
             else:
                 full = np.asarray(step(xl, rl, J, pl), dtype=float)
                 dx = full - xl
-            new, moved, kept_r, kept_e, kept_J = _keep_better(evaluate, xl, rl, dx, full, pl, err[live] - min_decrease, project, tries)
+            bar = (err if every else err[live]) - min_decrease
+            new, moved, kept_r, kept_e, kept_J = _keep_better(evaluate, xl, rl, dx, full, pl, bar, project, tries)
+            if every and moved.all():  # every start took a step: the new arrays are the state
+                x, r, err = new, kept_r, kept_e
+                if Jx is not None and kept_J is not None:
+                    Jx = kept_J
+                owned = False  # r and Jx may be the residual function's own arrays now
+                steps += 1
+                live = np.flatnonzero(err > tolerance)
+                continue
+            if not owned:
+                r, Jx, owned = r.copy(), (None if Jx is None else Jx.copy()), True
             rows_moved = live[moved]
             x[rows_moved], r[rows_moved], err[rows_moved] = new[moved], kept_r[moved], kept_e[moved]
             if Jx is not None and kept_J is not None:
@@ -277,30 +277,17 @@ def solve(
             live = rows_moved[err[rows_moved] > tolerance]
         return x, r, err, steps
 
-    x0, rows0 = starts.reshape(N * S, m).copy(), np.repeat(np.arange(N), S)
-    extra = None
-    if restarts is not None and N <= eager_restarts:
-        # A few problems: descend from the restarts at once, alongside the starts (each start
-        # descends on its own, so the outcome is the same; one row costs about as much as three).
-        extra = _restart_starts(restarts, np.arange(N), m)
-        S2 = extra.shape[1]
-        X, Rr, E, St = descend(np.concatenate([x0, extra.reshape(-1, m)]), np.concatenate([rows0, np.repeat(np.arange(N), S2)]))
-        x, r, err, steps = X[: N * S], Rr[: N * S], E[: N * S], St[: N * S]
-        later = X[N * S :], Rr[N * S :], E[N * S :], St[N * S :]
-    else:
-        x, r, err, steps = descend(x0, rows0)
+    x, r, err, steps = descend(starts.reshape(N * S, m).copy(), np.repeat(np.arange(N), S))
     best = np.argmin(err.reshape(N, S), axis=1)
     pick = np.arange(N) * S + best
     solution, res, error, iterations, start = x[pick], r[pick], err[pick], steps[pick], best
     again = np.flatnonzero(error > restart_above) if restarts is not None else np.empty(0, dtype=int)
     if again.size:
-        if extra is None:
-            extra = _restart_starts(restarts, again, m)
-            S2 = extra.shape[1]
-            x2, r2, e2, s2 = descend(extra.reshape(-1, m).copy(), np.repeat(again, S2))
-        else:
-            keep = (again[:, None] * S2 + np.arange(S2)).ravel()
-            x2, r2, e2, s2 = (a[keep] for a in later)
+        extra = np.asarray(restarts(again), dtype=float)
+        if extra.ndim != 3 or extra.shape[0] != len(again) or extra.shape[2] != m:
+            raise ValueError(f"restarts must give ({len(again)}, S, {m}) starts, got shape {extra.shape}")
+        S2 = extra.shape[1]
+        x2, r2, e2, s2 = descend(extra.reshape(-1, m).copy(), np.repeat(again, S2))
         best2 = np.argmin(e2.reshape(len(again), S2), axis=1)
         pick2 = np.arange(len(again)) * S2 + best2
         better = e2[pick2] < error[again]

@@ -132,6 +132,3 @@ THESIS_TRAIN_ROWS = 29600
 #: the nearest training rows.
 CONVERGED_MM = 1e-4
 RESTART_MM = 0.3
-#: Batches of at most this many targets refine from the restarts at once (the same commands; for
-#: one target, three candidates cost about as much as one, and a second pass is saved).
-EAGER_RESTARTS = 4

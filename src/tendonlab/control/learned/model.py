@@ -35,7 +35,7 @@ from tendonlab.control.learned.checkpoint import (
     unpack_layers,
     write_checkpoint,
 )
-from tendonlab.control.learned.config import CONVERGED_MM, EAGER_RESTARTS, RESTART_MM, NetConfig, TrainConfig
+from tendonlab.control.learned.config import CONVERGED_MM, RESTART_MM, NetConfig, TrainConfig
 from tendonlab.control.learned.mlp import Normaliser, NumpyMLP
 from tendonlab.control.learned.residual import ResidualModel, load_frame, load_normaliser, load_residual
 from tendonlab.kinematics.base import as_batch
@@ -196,7 +196,6 @@ class SupervisedModel:
             tolerance=CONVERGED_MM,
             restarts=restarts,
             restart_above=RESTART_MM,
-            eager_restarts=EAGER_RESTARTS,
         )
         return _with_tips(result.solution, p + result.residual if with_tips else None, single)
 
