@@ -71,25 +71,46 @@ class Blind(Robot):
         return ConstantCurvature().forward(self.position) @ ROT.T + TRANS
 
 
-KINDS = ["cc", "cc:{root}/cal.json", "model:{root}/base.safetensors", "model:{root}/residual.safetensors", "agent:{root}/agent", "feedback"]
+KINDS = ["cc", "cc:{root}/cal.json", "pcc", "model:{root}/base.safetensors", "model:{root}/residual.safetensors",
+         "agent:{root}/agent", "feedback"]
 
 
 def _controller(kind: str, root):
     if kind == "feedback":
         inner = make_controller(f"cc:{root}/cal.json")
         return FeedbackController(inner, jacobian_of(inner), 2)
+    if kind == "pcc":
+        return make_controller("pcc", robot=make_robot("sim:two-segment", seed=0))
     return make_controller(kind.format(root=root))
 
 
-def _robot_in(frame: str, root):
-    """A noise-free robot measuring in ``frame``: the nominal model, or the calibrated one."""
+def _robot_in(frame: str, root, kind: str = ""):
+    """A robot measuring in ``frame`` for the controller kind: the nominal model or the calibrated
+    one (noise-free); for ``pcc`` the simulated two-segment robot (its frame relabelled for a
+    tracker-frame stand-in)."""
+    if kind == "pcc":
+        robot = make_robot("sim:two-segment", seed=0)
+        robot.frame = frame
+        return robot
     return make_robot("cc" if frame == "base" else f"cc:{root}/cal.json")
 
 
-def _targets_in(frame: str, root) -> Trajectory:
+def _targets_in(frame: str, root, kind: str = "") -> Trajectory:
     """Reachable targets of the robot in ``frame``, recorded as being in ``frame``."""
-    robot = _robot_in(frame, root)
-    return Trajectory(robot.model.forward(np.array([[2.0, 0.0, 1.0], [0.0, 3.0, 0.0]])), {"frame": frame})
+    robot = _robot_in(frame, root, kind)
+    d = np.zeros((2, robot.n_cables))
+    d[0, 0], d[0, 2], d[1, 1] = 2.0, 1.0, 3.0
+    return Trajectory(robot.model.forward(d), {"frame": frame})
+
+
+class InFrame:
+    """A noise-free model declared in another frame (a stand-in for a calibrated or measured map)."""
+
+    def __init__(self, model, frame: str) -> None:
+        self.model, self.frame, self.rails = model, frame, model.rails
+
+    def forward(self, d):
+        return self.model.forward(d)
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -105,14 +126,14 @@ def test_every_controller_kind_refuses_a_wrong_frame_target_naming_both_frames(k
     ctrl.check_targets_frame(None)  # not recorded: not checked
     # Following on a robot in the controller's frame: targets in the other frame are refused
     # before anything moves, naming both frames (not a distance to the workspace).
-    robot = _robot_in(own, files)
-    wrong = _targets_in(other, files)
+    robot = _robot_in(own, files, kind)
+    wrong = _targets_in(other, files, kind)
     with pytest.raises(FrameError) as info:
         follow(ctrl, robot, wrong)
     message = str(info.value)
     assert f"frame {other!r}" in message and f"frame {own!r}" in message and robot.name in message
     assert "reachable workspace" not in message and not robot.position.any()
-    result = follow(ctrl, robot, _targets_in(own, files))
+    result = follow(ctrl, robot, _targets_in(own, files, kind))
     assert len(result.tips) == 2
 
 
@@ -120,11 +141,12 @@ def test_every_controller_kind_refuses_a_wrong_frame_target_naming_both_frames(k
 def test_a_controller_refuses_a_robot_and_a_model_in_another_frame(kind, files):
     ctrl = _controller(kind, files)
     other = OTHER[ctrl.frame]
-    robot = _robot_in(other, files)
+    robot = _robot_in(other, files, kind)
     with pytest.raises(FrameError, match=f"robot .* measures in frame '{other}' but controller .* works in frame '{ctrl.frame}'"):
         ctrl.check_robot(robot)
+    model = InFrame(_robot_in(ctrl.frame, files, kind).model, other)
     with pytest.raises(FrameError, match=f"model .* is in frame '{other}'"):
-        follow(ctrl, robot.model, _targets_in(other, files))
+        follow(ctrl, model, _targets_in(other, files, kind))
 
 
 def test_the_agent_fits_any_robot_frame_but_predicts_in_its_own(files):
@@ -202,6 +224,6 @@ def test_frames_are_recorded_and_checked_once(files, tmp_path):
         check_frames("base", "tracker", what="a are", against="b works", fix="do this")
     bad = tmp_path / "bad.csv"
     bad.write_text('# tendonlab-trajectory: {"frame": "world"}\nx,y,z\n0,0,100\n')
-    with pytest.raises(FrameError, match="bad.csv: line 1: metadata frame: 'world' is not a frame"):
+    with pytest.raises(FrameError, match="bad.csv: metadata frame: .world. is not a frame"):
         load_trajectory(bad)
     assert issubclass(FrameError, ValueError) and not issubclass(FrameError, TrajectoryError)
