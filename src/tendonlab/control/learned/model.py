@@ -173,7 +173,7 @@ class SupervisedModel:
             if self._tip_tree is not None and k > 0:
                 starts = np.concatenate([starts, pull_starts(self.memory[0], self._tips, p, k, tree=self._tip_tree)], axis=1)
             found = least_pull(self, p, tol=CONVERGED_MM, on_miss="project", starts=starts, iterations=steps)
-            return found.solution[0] if single else found.solution
+            return _with_tips(found.solution, self.forward(found.solution) if with_tips else None, single)
         restarts = None
         if self._tip_tree is not None and k > 0:
 
