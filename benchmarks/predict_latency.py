@@ -2,9 +2,11 @@
 
     python benchmarks/predict_latency.py [--data ../shared/data/armlab/measured.csv] [--model M.safetensors]
 
-Loads ``--model`` (or trains the default supervised preset on a seeded 90 % of ``--data``, about
-5-15 s), draws ``--batch`` measured tips (seeded) as targets and measures, warm, through the
-``model:`` controller's ``predict`` (refinement, restarts and the far-target check included):
+Loads ``--model`` (or trains the default supervised preset on a seeded 90 % of ``--data`` in a
+child process, about 5-15 s, so that torch is not loaded where the latency is measured, as in
+``tendonlab predict``), draws ``--batch`` measured tips (seeded) as targets and measures, warm,
+through the ``model:`` controller's ``predict`` (refinement, restarts and the far-target check
+included):
 
 * one target per call, ``--batch`` calls (after ``--warmup`` calls): median, p95 and p99 wall time;
 * all targets in one call, ``--repeats`` times: each wall time and the best;
@@ -22,6 +24,9 @@ import argparse
 import json
 import os
 import platform
+import subprocess
+import sys
+import tempfile
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -40,24 +45,27 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=100, help="single calls before timing (default 100)")
     ap.add_argument("--repeats", type=int, default=5, help="timed batch calls (default 5)")
     ap.add_argument("--json", default=None, metavar="FILE", help="also write the JSON result here")
+    ap.add_argument("--train-to", default=None, metavar="FILE", help=argparse.SUPPRESS)  # the child's job
     args = ap.parse_args()
 
-    from dataclasses import replace
-
-    from tendonlab.control.learned.config import PRESETS
     from tendonlab.control.learned.controller import SupervisedController
     from tendonlab.control.learned.model import load_model
-    from tendonlab.control.learned.training import train_supervised
     from tendonlab.data import Dataset
 
     data = Dataset.load(args.data)
+    if args.train_to:
+        _train(data, args.seed, args.train_to)
+        return
+    trained = None
     if args.model:
-        model, trained = load_model(args.model), None
+        model = load_model(args.model)
     else:
-        train_set, _ = data.split(0.9, seed=args.seed)
-        started = time.perf_counter()
-        model = train_supervised(train_set, replace(PRESETS["default"], seed=args.seed)).model
-        trained = round(time.perf_counter() - started, 2)
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "model.safetensors"
+            started = time.perf_counter()
+            subprocess.run([sys.executable, __file__, "--data", args.data, "--seed", str(args.seed), "--train-to", str(path)], check=True)
+            trained = round(time.perf_counter() - started, 2)
+            model = load_model(path)
     ctrl = SupervisedController(model, name="model")
     targets = data.tips[np.random.default_rng(args.seed).choice(len(data), args.batch, replace=False)]
 
@@ -84,7 +92,7 @@ def main() -> None:
             "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "(unset)"),
             "python": platform.python_version(), "numpy": np.__version__,
         },
-        "model": args.model or f"default preset trained on 90 % of {args.data} (seed {args.seed}) in {trained} s",
+        "model": args.model or f"default preset trained on 90 % of {args.data} (seed {args.seed}), {trained} s with start-up",
         "forward_network": {"depth": model.config.forward.depth, "width": model.config.forward.width},
         "refine_steps": model.config.refine,
         "targets": len(targets),
@@ -110,6 +118,17 @@ def main() -> None:
     print(text)
     if args.json:
         Path(args.json).write_text(text + "\n")
+
+
+def _train(data, seed: int, path: str) -> None:
+    """Train the default preset on a seeded 90 % of ``data`` and save it to ``path``."""
+    from dataclasses import replace
+
+    from tendonlab.control.learned.config import PRESETS
+    from tendonlab.control.learned.training import train_supervised
+
+    train_set, _ = data.split(0.9, seed=seed)
+    train_supervised(train_set, replace(PRESETS["default"], seed=seed)).model.save(path)
 
 
 if __name__ == "__main__":
