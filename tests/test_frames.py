@@ -227,3 +227,15 @@ def test_frames_are_recorded_and_checked_once(files, tmp_path):
     with pytest.raises(FrameError, match="bad.csv: metadata frame: .world. is not a frame"):
         load_trajectory(bad)
     assert issubclass(FrameError, ValueError) and not issubclass(FrameError, TrajectoryError)
+
+
+def test_the_console_refuses_a_trajectory_in_another_frame(files, tmp_path):
+    pytest.importorskip("viser", reason="the console needs the optional extra tendonlab[view]")
+    from tendonlab.view import Console  # lazy: viser
+
+    path = tmp_path / "tracker.csv"
+    _targets_in("tracker", files).save(path)
+    robot = make_robot("cc")
+    with pytest.raises(FrameError, match="the targets are in frame 'tracker' but robot cc measures in frame 'base'"):
+        Console(robot, controller="cc", trajectory=path, port=0, live=False)  # refused before the page is served
+    assert not robot.position.any()

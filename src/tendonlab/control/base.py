@@ -34,6 +34,16 @@ TARGETS_FRAME_FIX = {
 }
 
 
+def check_target_frame(frame: str | None, robot: Robot | ForwardMap) -> None:
+    """Refuse targets declared in ``frame`` (None: not known, not checked) to be reached on
+    ``robot`` (or a noise-free model; base frame when it names none) in another frame:
+    :class:`~tendonlab.errors.FrameError` naming both frames and how to make targets in the
+    robot's. Example: ``check_target_frame("base", make_robot("cc"))`` passes."""
+    where = f"robot {robot.name} measures" if isinstance(robot, Robot) else f"the model ({type(robot).__name__}) is"
+    expected = frame_of(robot, "base")
+    check_frames(frame, expected, what="the targets are", against=where, fix=TARGETS_FRAME_FIX.get(expected, ""))
+
+
 class ControllerError(ValueError):
     """A controller that cannot serve a request (wrong robot, unreachable target, bad file)."""
 
@@ -117,14 +127,12 @@ class Controller(ABC):
 
     def check_targets_frame(self, frame: str | None, robot: Robot | ForwardMap | None = None) -> None:
         """Refuse targets declared in ``frame`` (None: not known, not checked) when they are not in
-        the frame they will be reached in: the robot's (or model's) when given, else this
-        controller's own (open-loop :meth:`predict`)."""
+        the frame they will be reached in: the robot's (or model's) when given
+        (:func:`check_target_frame`), else this controller's own (open-loop :meth:`predict`)."""
         if robot is None:
             self.check_frame(frame)
-            return
-        where = f"robot {robot.name} measures" if isinstance(robot, Robot) else f"the model ({type(robot).__name__}) is"
-        expected = frame_of(robot, "base")
-        check_frames(frame, expected, what="the targets are", against=where, fix=TARGETS_FRAME_FIX.get(expected, ""))
+        else:
+            check_target_frame(frame, robot)
 
     def frame_fix(self, frame: str | None) -> str:
         """What to do when this controller meets something in ``frame``: a hint for the error."""

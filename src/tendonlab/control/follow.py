@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 
 from tendonlab.atomic import begin_run, mark_complete, write_text
-from tendonlab.control.base import Controller, ControllerError, Reach
+from tendonlab.control.base import Controller, Reach
 from tendonlab.data.tables import write_table
 from tendonlab.frames import frame_of
 from tendonlab.kinematics.base import ForwardMap

@@ -27,10 +27,11 @@ from pathlib import Path
 import numpy as np
 import viser
 
-from tendonlab.control.base import Controller
+from tendonlab.control.base import Controller, check_target_frame
 from tendonlab.control.feedback import FeedbackController, jacobian_of
 from tendonlab.control.follow import follow
 from tendonlab.control.spec import make_controller
+from tendonlab.frames import frame_of
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
 from tendonlab.kinematics.reachability import check_targets
 from tendonlab.robots.base import Robot
@@ -76,6 +77,8 @@ class Console:
         self.feedback = int(feedback)
         if isinstance(trajectory, (str, Path)):
             trajectory = load_trajectory(trajectory)
+        if trajectory is not None:
+            check_target_frame(frame_of(trajectory), robot)  # a trajectory file records its frame
         self.trajectory = None if trajectory is None else check_targets(
             trajectory.points if isinstance(trajectory, Trajectory) else trajectory, what="trajectory target")
         self.model, self.model_source = backbone_model(robot, controller=controller, calibration=calibration)
