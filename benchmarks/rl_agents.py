@@ -46,12 +46,12 @@ def _eval(controller, robot, targets, label: str, *, surface=None) -> dict:
     started = time.perf_counter()
     res = follow(controller, robot, targets, surface=surface, progress=True)
     seconds = time.perf_counter() - started
-    out = {"robot": robot.name, "targets": label, "points": len(res.errors), "measured": _stats(res.errors)}
+    out = {"robot": robot.name, "targets": label, "points": len(res.measured_errors), "measured": _stats(res.measured_errors)}
     if res.true_tips is not None:
         out["true"] = _stats(res.true_errors)
     if res.floor is not None:
         out["reachability_floor_mean_mm"] = round(float(res.floor.mean()), 4)
-        out["error_to_reachable_mean_mm"] = round(float(res.errors_to_reachable.mean()), 4)
+        out["error_to_reachable_mean_mm"] = round(float(res.measured_errors_to_reachable.mean()), 4)
     out["steps_mean"] = round(float(np.mean(res.steps)), 2)
     out["steps_max"] = int(np.max(res.steps))
     out["seconds"] = round(seconds, 2)

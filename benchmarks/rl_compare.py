@@ -52,7 +52,7 @@ def main() -> None:
         entry = {"preset": name, "timesteps": agent.summary["timesteps"], "train_wall_s": round(seconds, 1), "loadavg_before": before, "loadavg_after": os.getloadavg(), "results": {}}
         for label, targets in sets.items():
             r = follow(AgentController(agent, budget=200, stop_mm=0.02), model, targets)  # batched on the model
-            s = error_stats(r.errors, quantiles=(0.99,), within=(0.5,))
+            s = error_stats(r.measured_errors, quantiles=(0.99,), within=(0.5,))
             entry["results"][label] = {
                 "mean_mm": round(s["mean_mm"], 4),
                 "p99_mm": round(s["p99_mm"], 4),

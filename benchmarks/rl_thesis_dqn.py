@@ -77,6 +77,7 @@ def main() -> None:
     report["training_target"] = {"target_mm": tgt.tolist(), "final_error_mm": float(np.linalg.norm(r.tip - tgt)), "steps": r.steps}
     res = follow(ctrl, make_robot("cc"), circle_targets(), progress=True)
     s = res.summary(steps=True)
+    s = {**s, **s["measured_error"]}  # the thesis's error: measured (on the noise-free cc robot also the true one)
     report["experiment3"] = {
         **{k: s[k] for k in ("mean_mm", "max_mm", "min_mm", "median_mm", "steps_mean", "steps_max")},
         "distinct_positions": distinct_positions(res.tips),

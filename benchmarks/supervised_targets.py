@@ -22,6 +22,13 @@ import numpy as np
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "armlab" / "measured.csv"
 
 
+def _flat(result) -> dict:
+    """A follow result's summary with its measured error statistics at the top (the twin here is
+    deterministic: measured = true)."""
+    s = result.summary()
+    return {**s, **s["measured_error"]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(DEFAULT_DATA))
@@ -88,13 +95,13 @@ def main() -> None:
         "heldout_tip_median_mm": float(np.median(held)),
         "heldout_tip_p95_mm": float(np.percentile(held, 95)),
         "heldout_tip_mean_raw_inverse_mm": float(held_raw.mean()),
-        "thesis_circle": {k: thesis.summary()[k] for k in ("mean_mm", "max_mm", "min_mm", "floor_mean_mm", "mean_above_floor_mm")},
-        "surface_circle_open_loop": {k: open_loop.summary()[k] for k in ("mean_mm", "median_mm", "max_mm", "min_mm")},
-        "surface_circle_feedback3": {k: fb3.summary()[k] for k in ("mean_mm", "median_mm", "max_mm", "min_mm", "moves_per_point_mean")},
-        "inner_surface_circle_open_loop": {k: inner_open.summary()[k] for k in ("mean_mm", "median_mm", "max_mm", "min_mm")},
-        "inner_surface_circle_feedback3": {k: inner_fb3.summary()[k] for k in ("mean_mm", "median_mm", "max_mm", "min_mm", "moves_per_point_mean")},
+        "thesis_circle": {k: _flat(thesis)[k] for k in ("mean_mm", "max_mm", "min_mm", "floor_mean_mm", "mean_above_floor_mm")},
+        "surface_circle_open_loop": {k: _flat(open_loop)[k] for k in ("mean_mm", "median_mm", "max_mm", "min_mm")},
+        "surface_circle_feedback3": {k: _flat(fb3)[k] for k in ("mean_mm", "median_mm", "max_mm", "min_mm", "moves_per_point_mean")},
+        "inner_surface_circle_open_loop": {k: _flat(inner_open)[k] for k in ("mean_mm", "median_mm", "max_mm", "min_mm")},
+        "inner_surface_circle_feedback3": {k: _flat(inner_fb3)[k] for k in ("mean_mm", "median_mm", "max_mm", "min_mm", "moves_per_point_mean")},
         "cc_calibrated_heldout_tip_mean_mm": float(cc_held.mean()),
-        "cc_calibrated_surface_circle_mean_mm": float(cc_circle.errors.mean()),
+        "cc_calibrated_surface_circle_mean_mm": float(cc_circle.measured_errors.mean()),
         "latency_one_target_ms": {"median": 1e3 * float(np.median(times)), "p95": 1e3 * float(np.percentile(times, 95))},
     }
     rows = [

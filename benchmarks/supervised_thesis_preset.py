@@ -47,6 +47,7 @@ def main() -> None:
         m = result.model
         held = np.linalg.norm(twin.forward(m.inverse(test.tips)) - test.tips, axis=1)
         res = follow(SupervisedController(m, max_distance=None), twin, circle, surface=surface).summary()
+        res = {**res, **res["measured_error"]}  # the deterministic twin: measured = true
         out["models"][name] = {"train_s": round(result.seconds, 1), "heldout_tip_mean_mm": float(held.mean()),
                                "circle_mean_mm": res["mean_mm"], "circle_max_mm": res["max_mm"], "circle_min_mm": res["min_mm"],
                                "circle_floor_mean_mm": res["floor_mean_mm"]}

@@ -1,8 +1,9 @@
 """Follow a circle on a data twin of the ARM-Lab robot, open loop and with feedback.
 
 The twin answers moves from the measured data (with 0.1 mm of independent tracker noise per
-measurement); the controller is the twin's calibrated constant-curvature model, and feedback
-corrects each point from the measured tip.
+frame, 16 frames averaged per measurement); the controller is the twin's calibrated
+constant-curvature model, and feedback corrects each point from the measured tip, accounting
+for the noise. Both the measured and the true (noise-free) error are printed.
 
     python examples/follow_with_feedback.py --data ../shared/data/armlab/measured.csv
 """
@@ -10,8 +11,6 @@ corrects each point from the measured tip.
 from __future__ import annotations
 
 import argparse
-
-import numpy as np
 
 from tendonlab import Dataset, calibrate, circle_from_data, follow, make_controller, make_robot
 from tendonlab.control.feedback import FeedbackController, jacobian_of
@@ -33,14 +32,12 @@ def main(argv=None) -> None:
         open_loop = make_controller(f"cc:{args.out}", robot=twin)
         closed = FeedbackController(open_loop, jacobian_of(open_loop), iterations=3)
         for name, controller in (("open loop", open_loop), ("feedback 3", closed)):
-            result = follow(controller, twin, circle, surface="auto")
-            s = result.summary()
-            line = (f"{name:11} measured: mean {s['mean_mm']:.3f} mm to the target, {s['reachable_mean_mm']:.3f} mm to its "
-                    f"nearest reachable point")
-            if result.true_tips is not None:
-                # A twin with noise knows the tip without it: the true error of the same final commands.
-                line += f"; true: {np.linalg.norm(result.true_tips - result.projections, axis=1).mean():.3f} mm to that point"
-            print(line)
+            # Every measurement the mean of 16 tracker frames (their noise falls by 4).
+            result = follow(controller, twin, circle, surface="auto", frames=16)
+            measured, true = result.summary()["measured_error"], result.summary()["true_error"]
+            # A twin with noise knows the tip without it: the true error of the same final commands.
+            print(f"{name:11} measured: mean {measured['mean_mm']:.3f} mm to the target, {measured['reachable_mean_mm']:.3f} mm "
+                  f"to its nearest reachable point; true: {true['reachable_mean_mm']:.3f} mm to that point")
 
 
 if __name__ == "__main__":

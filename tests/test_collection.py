@@ -351,7 +351,7 @@ def test_the_metadata_records_the_settings_used(tmp_path):
 
 def test_a_measurement_out_of_bounds_is_never_recorded(tmp_path):
     class Wild(CountingRobot):
-        def measure(self):
+        def measure(self, frames=None):
             return np.array([0.0, 0.0, 1e300]) if self.moves == 4 else super().measure()
 
     out = tmp_path / "d.csv"

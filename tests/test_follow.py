@@ -34,15 +34,15 @@ def test_follow_on_the_exact_model_reaches_the_floor():
     with make_robot("cc") as robot:
         res = follow(ctrl, robot, circle, surface="auto")
     # Noise-free model, exact inverse: every tip is the target's nearest reachable point.
-    assert_allclose(res.errors_to_reachable, 0.0, atol=1e-6)
-    assert_allclose(res.errors, res.floor, atol=1e-6)
+    assert_allclose(res.measured_errors_to_reachable, 0.0, atol=1e-6)
+    assert_allclose(res.measured_errors, res.floor, atol=1e-6)
     on = onto_surface(circle, ReachableSurface.from_model(model))
     with make_robot("cc") as robot:
         res_on = follow(ctrl, robot, on, surface="auto")
-    assert res_on.errors.max() < 1e-6
+    assert res_on.measured_errors.max() < 1e-6
     s = res.summary()
     assert s["points"] == 100 and s["moves_per_point_mean"] == 1.0
-    assert s["mean_above_floor_mm"] == pytest.approx(0.0, abs=1e-6)
+    assert s["measured_error"]["mean_above_floor_mm"] == pytest.approx(0.0, abs=1e-6)
 
 
 def test_follow_records_every_command_with_feedback():
@@ -52,9 +52,9 @@ def test_follow_records_every_command_with_feedback():
     open_loop = follow(ctrl, robot, circle, surface="auto")
     closed = follow(FeedbackController(ctrl, ctrl.jacobian, 3), robot, circle, surface="auto")
     assert all(1 <= len(c) <= 5 for c in closed.commands)
-    assert closed.errors.mean() < 0.5 * open_loop.errors.mean()
+    assert closed.true_errors.mean() < 0.5 * open_loop.true_errors.mean()
     js = closed.to_json()
-    assert len(js["points"]) == 12 and "commands" in js["points"][0] and "tip" in js["points"][0]
+    assert len(js["points"]) == 12 and {"commands", "measured_tip", "measured_error_mm", "true_tip", "true_error_mm"} <= set(js["points"][0])
     # On a noise-free robot the reported tip is the tip of the last command sent.
     exact = make_robot("cc")
     wrong = AnalyticController(ConstantCurvature(cable_radius=6.0), max_distance=None)
@@ -81,7 +81,7 @@ def test_follow_on_a_model_batches_open_loop_controllers():
     with pytest.raises(ValueError, match="auto"):
         follow(ctrl, model, circle, surface="auto")
     with_surface = follow(ctrl, model, circle, surface=ReachableSurface.from_model(model))
-    assert_allclose(with_surface.errors_to_reachable, 0.0, atol=1e-6)
+    assert_allclose(with_surface.measured_errors_to_reachable, 0.0, atol=1e-6)
     # A closed-loop controller has no batched episode: it is refused, not run open loop.
     with pytest.raises(ControllerError, match="no batched episode"):
         follow(FeedbackController(ctrl, ctrl.jacobian, 2), model, circle)
@@ -105,7 +105,7 @@ class _NoTruth(Robot):
     def _move(self, command):
         pass
 
-    def measure(self):
+    def measure(self, frames=None):
         return self.model.forward(self.position)
 
 
@@ -134,8 +134,11 @@ def test_follow_cli_is_the_library_follow(tmp_path, capsys):
     with make_robot("sim:structure2", seed=4) as robot:
         res = follow(FeedbackController(ctrl, ctrl.jacobian, 1), robot, load_trajectory(circle), surface="auto")
     direct = json.loads(json.dumps(res.to_json(), default=to_jsonable))
-    for js in (printed, direct):
-        js["summary"].pop("seconds")
+    for js in (printed, direct):  # wall times differ from run to run
+        for key in ("seconds", "seconds_per_point_mean", "seconds_per_point_max"):
+            js["summary"].pop(key)
+        for point in js["points"]:
+            point.pop("seconds")
     assert printed == direct
 
 
@@ -168,7 +171,7 @@ def test_trajectory_predict_follow_cli(tmp_path, capsys):
     assert main(["follow", "--controller", "cc", "--robot", "cc", "--trajectory", str(circle), "--json", "--out", str(tmp_path / "f")]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["summary"]["points"] == 20
-    assert_allclose(res["summary"]["reachable_mean_mm"], 0.0, atol=1e-6)
+    assert_allclose(res["summary"]["measured_error"]["reachable_mean_mm"], 0.0, atol=1e-6)
     assert_allclose(np.array(res["points"][0]["commands"][-1]), d[0], atol=1e-9)
     for name in ("follow.csv", "summary.json", "points.json", "path.png", "errors.png"):
         assert (tmp_path / "f" / name).stat().st_size > 0
@@ -210,7 +213,7 @@ def test_train_predict_follow_with_a_learned_model(tmp_path, capsys):
     capsys.readouterr()
     assert main(["follow", "--controller", f"model:{ckpt}", "--robot", "cc", "--trajectory", str(circle), "--feedback", "2", "--no-progress", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)["summary"]
-    assert summary["mean_mm"] < 0.3, summary["mean_mm"]
+    assert summary["measured_error"]["mean_mm"] < 0.3, summary["measured_error"]
     # A model trained on base-frame data refuses a robot that measures in the tracker frame.
     tracker = tmp_path / "tracker.parquet"
     Dataset(actions, tips, {"frame": "tracker"}).save(tracker)

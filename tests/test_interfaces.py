@@ -84,7 +84,7 @@ class Frozen(Robot):
     def _move(self, command):
         pass
 
-    def measure(self):
+    def measure(self, frames=None):
         return np.zeros(3)
 
 

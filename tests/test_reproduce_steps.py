@@ -76,10 +76,12 @@ def test_sl_following_on_structure1_follows_the_circle_to_its_floor(run):
     assert lo < m["circle"]["height_mm"] < hi and m["circle"]["radius_mm"] > 10.0
     s1 = m["sim_structure1"]
     open_loop, feedback = s1["open_loop"], s1["feedback3"]
+    measured_open, measured_fb = open_loop["measured_error"]["mean_mm"], feedback["measured_error"]["mean_mm"]
     # Quick run: 2.1 mm mean, nearly all of it the circle's distance to the reachable surface.
-    assert open_loop["mean_mm"] < 3.5 < EXP4["structure1"]["mean"]
-    assert open_loop["mean_mm"] - open_loop["floor_mean_mm"] < 0.5
-    assert feedback["mean_mm"] <= open_loop["mean_mm"] + 0.05
+    assert measured_open < 3.5 < EXP4["structure1"]["mean"]
+    assert measured_open - open_loop["floor_mean_mm"] < 0.5
+    assert measured_fb <= measured_open + 0.05
+    assert feedback["true_error"]["mean_mm"] <= open_loop["true_error"]["mean_mm"] + 0.05
     assert open_loop["points"] == feedback["points"] == m["circle"]["points"]
 
 
@@ -87,13 +89,13 @@ def test_sl_following_on_structure1_follows_the_circle_to_its_floor(run):
 def test_sl_following_on_another_structure_needs_feedback_or_fine_tuning(run, structure):
     m = run[1]["sl_following"]
     entry = m[f"sim_{structure}"]
-    open_loop = entry["open_loop"]["mean_mm"]
+    open_loop = entry["open_loop"]["measured_error"]["mean_mm"]
     # The structure-1 model misses the other structures by far more than its own (quick: 18, 13 mm).
-    assert open_loop > 2.5 * m["sim_structure1"]["open_loop"]["mean_mm"]
-    assert entry["open_loop"]["mean_above_floor_mm"] > 5.0
+    assert open_loop > 2.5 * m["sim_structure1"]["open_loop"]["measured_error"]["mean_mm"]
+    assert entry["open_loop"]["measured_error"]["mean_above_floor_mm"] > 5.0
     # Three corrective moves and fine-tuning on a small grid each remove much of it (quick: 9/3, 7/3 mm).
-    assert entry["feedback3"]["mean_mm"] < 0.7 * open_loop
-    assert entry["fine_tuned"]["mean_mm"] < 0.7 * open_loop
+    assert entry["feedback3"]["measured_error"]["mean_mm"] < 0.7 * open_loop
+    assert entry["fine_tuned"]["measured_error"]["mean_mm"] < 0.7 * open_loop
     assert entry["fine_tuned"]["fine_tune_rows"] > 0
 
 

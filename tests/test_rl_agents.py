@@ -141,7 +141,7 @@ def test_evaluate_is_follow_without_homing(tiny_sac):
     targets = ReachableTargets(model).sample(np.random.default_rng(6), 4)
     ctrl = AgentController(tiny_sac, budget=25, stop_mm=0.3)
     ev = evaluate(ctrl, make_robot("sim:structure2", seed=3), targets)
-    fo = follow(ctrl, make_robot("sim:structure2", seed=3), targets, home=False)
+    fo = follow(ctrl, make_robot("sim:structure2", seed=3), targets, continuous=True)
     assert fo.home_tips is None
     assert_array_equal(ev.tips, fo.tips)
     assert_array_equal(ev.true_tips, fo.true_tips)
@@ -150,7 +150,7 @@ def test_evaluate_is_follow_without_homing(tiny_sac):
         assert_array_equal(a, b)
     s = ev.summary()
     assert s["targets"] == 4 and s["steps_max"] == int(fo.steps.max())
-    assert s["mean_mm"] == fo.summary()["mean_mm"] and s["true"]["mean_mm"] == float(fo.true_errors.mean())
+    assert s["mean_mm"] == fo.summary()["measured_error"]["mean_mm"] and s["true"]["mean_mm"] == fo.summary()["true_error"]["mean_mm"]
     assert set(s) >= {"mean_mm", "median_mm", "max_mm", "min_mm", "p99_mm", "within_0.5mm", "distinct_final_commands"}
     # The noise-free tips differ from the measured ones on a noisy robot.
     assert not np.allclose(ev.true_tips, ev.tips)
@@ -174,7 +174,7 @@ class TrackedRobot(Robot):
     def _move(self, command):
         pass
 
-    def measure(self):
+    def measure(self, frames=None):
         return self.R @ self.model.forward(self.position[self.order]) + self.t
 
 

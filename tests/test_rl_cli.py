@@ -78,4 +78,4 @@ def test_follow_with_an_agent_controller_reports_every_command(tmp_path, capsys)
         assert commands.ndim == 2 and 1 <= len(commands) <= 200  # the agent's step budget
         assert (commands >= 0).all() and (commands <= 10).all()
         # the final tip is the model's tip at the last command sent
-        np.testing.assert_allclose(m.forward(commands[-1]), p["tip"], atol=1e-9)
+        np.testing.assert_allclose(m.forward(commands[-1]), p["measured_tip"], atol=1e-9)

@@ -140,7 +140,7 @@ class RecordingRobot(Robot):
     def _move(self, command):
         self.moves.append(command.copy())
 
-    def measure(self):
+    def measure(self, frames=None):
         return self.R @ self.model.forward(self.position) + self.t
 
 

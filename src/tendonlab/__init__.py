@@ -11,7 +11,7 @@ cheap and loads neither torch nor gymnasium::
     circle = circle_from_model(ConstantCurvature())
     with make_robot("sim:structure1", seed=0) as robot:
         result = follow(make_controller("cc", robot=robot), robot, circle, surface="auto")
-    print(result.summary()["mean_mm"])
+    print(result.summary()["measured_error"]["mean_mm"])
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The Controller interface: targets in, displacement commands out, optionally closed loop.
 
 ``predict(targets)`` is the open-loop map ``(N, 3)`` mm -> ``(N, n)`` mm of commands on the rails.
-``reach(robot, target)`` drives a robot towards one target and reports every command sent, the
-final measured tip and the steps taken; the default sends ``predict(target)`` once (the thesis's
+``reach(robot, target, frames=F)`` drives a robot towards one target, every measurement the mean
+of ``F`` tracker frames, and reports every command sent, the final measured tip and the steps taken; the default sends ``predict(target)`` once (the thesis's
 Algorithm 9), closed-loop controllers (feedback refinement, RL agents) override it.
 ``reach_many(model, targets)`` is the same episode for many targets at once on a noise-free
 kinematic model (a batch, for speed); :func:`tendonlab.control.follow.follow` uses it when it is
@@ -95,10 +95,11 @@ class Controller(ABC):
         controller has no forward model."""
         raise ControllerError(f"{self.name} has no forward model to take a Jacobian from; use a model:PATH or cc controller")
 
-    def reach(self, robot: Robot, target) -> Reach:
-        """Send ``predict(target)`` once (``target`` ``(3,)`` mm) and measure the tip."""
+    def reach(self, robot: Robot, target, *, frames: int | None = None) -> Reach:
+        """Send ``predict(target)`` once (``target`` ``(3,)`` mm) and measure the tip (the mean of
+        ``frames`` frames; None: the robot's default)."""
         command = robot.move(self.predict(np.asarray(target, dtype=float)))
-        return Reach(commands=command[None, :], tip=robot.measure())
+        return Reach(commands=command[None, :], tip=robot.measure(frames=frames))
 
     def reach_many(self, model: ForwardMap, targets) -> BatchReach:
         """:meth:`reach` from home for each target ``(N, 3)`` mm on a noise-free ``model`` (with

@@ -4,7 +4,9 @@
 :class:`~tendonlab.robots.Robot` through a trajectory (thesis Algorithm 9): for each target it
 homes the robot, measures home, lets the controller reach the target (``controller.reach``: one
 command for an open-loop controller, several for feedback or an agent) and records every command,
-the steps taken, the final measured tip and, on simulated robots, the noise-free tip. Given a
+the steps taken, the final measured tip and, on simulated robots and data twins, the true
+(noise-free) tip, kept apart from the measured one. ``continuous=True`` follows from point to
+point without homing; ``frames=F`` makes every measurement the mean of ``F`` frames. Given a
 noise-free kinematic model instead of a robot, it runs the same episodes as one batch
 (``controller.reach_many``), for speed.
 
@@ -31,6 +33,7 @@ from tendonlab.metrics import error_stats
 from tendonlab.plotting import COLOURS, new_figure, plane_axes, save, short_label, styled
 from tendonlab.progress import progress_iter
 from tendonlab.robots.base import Robot
+from tendonlab.tracking.base import check_frames
 from tendonlab.trajectories import Trajectory
 
 #: Trajectory metadata kept in a result's summary.
@@ -43,19 +46,26 @@ FOLLOW_FILES = ("follow.csv", "summary.json", "points.json", "path.png", "errors
 @dataclass
 class FollowResult:
     """What one following run gives, all mm: ``targets`` ``(N, 3)``, ``tips`` ``(N, 3)`` (final
-    measured tips), ``home_tips`` ``(N, 3)`` (measured at home before each target; None when the
-    robot was not homed), ``commands`` (a list of ``(k_i, n)`` arrays: every command sent for
-    target i), ``projections`` ``(N, 3)`` (the nearest reachable point of each target) or None,
-    ``steps`` ``(N,)`` (steps the controller took per target; by default the commands sent) and
-    ``true_tips`` ``(N, 3)`` (noise-free final tips, robots with a ground truth only) or None.
+    *measured* tips: what the tracker saw), ``home_tips`` ``(N, 3)`` (measured at home before each
+    target; None when the robot was not homed), ``commands`` (a list of ``(k_i, n)`` arrays: every
+    command sent for target i), ``projections`` ``(N, 3)`` (the nearest reachable point of each
+    target) or None, ``steps`` ``(N,)`` (steps the controller took per target; by default the
+    commands sent), ``true_tips`` ``(N, 3)`` (the *true*, noise-free final tips: simulated robots
+    and data twins only) or None, and ``point_seconds`` ``(N,)`` (wall time per point, s: homing
+    and reaching, or reaching alone when following continuously) or None.
+
+    :attr:`measured_errors` and :attr:`true_errors` are kept apart everywhere: in the summary
+    (``measured_error`` and ``true_error``), the JSON and the CSV. On a noisy tracker the measured
+    error includes the tracker's noise; the true error is what the robot really did.
 
     Example::
 
         from tendonlab import ConstantCurvature, circle_from_model, follow, make_controller, make_robot
         with make_robot("sim:structure1", seed=0) as robot:
             result = follow(make_controller("cc", robot=robot), robot, circle_from_model(ConstantCurvature()))
-        result.errors                     # (N,) mm, final tip to target
-        result.summary()                  # mean, p95, max mm and more, as a dict
+        result.measured_errors            # (N,) mm, final measured tip to target (tracker noise included)
+        result.true_errors                # (N,) mm, final noise-free tip to target
+        result.summary()["true_error"]    # mean, p95, max mm and more, as a dict
     """
 
     targets: np.ndarray
@@ -69,19 +79,20 @@ class FollowResult:
     metadata: dict = field(default_factory=dict)
     steps: np.ndarray | None = None
     true_tips: np.ndarray | None = None
+    point_seconds: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.steps is None:
             self.steps = np.array([len(c) for c in self.commands], dtype=np.int64)
 
     @property
-    def errors(self) -> np.ndarray:
-        """``(N,)`` mm: Euclidean distance of the final tip to its target (the thesis's error)."""
+    def measured_errors(self) -> np.ndarray:
+        """``(N,)`` mm: distance of the final *measured* tip to its target (the thesis's error)."""
         return np.linalg.norm(self.tips - self.targets, axis=1)
 
     @property
     def true_errors(self) -> np.ndarray | None:
-        """``(N,)`` mm: distance of the noise-free final tip to its target (None without one)."""
+        """``(N,)`` mm: distance of the *true* (noise-free) final tip to its target (None without one)."""
         return None if self.true_tips is None else np.linalg.norm(self.true_tips - self.targets, axis=1)
 
     @property
@@ -92,58 +103,71 @@ class FollowResult:
         return np.linalg.norm(self.projections - self.targets, axis=1)
 
     @property
-    def errors_to_reachable(self) -> np.ndarray | None:
-        """``(N,)`` mm: distance of the final tip to the target's reachable projection."""
+    def measured_errors_to_reachable(self) -> np.ndarray | None:
+        """``(N,)`` mm: distance of the final measured tip to the target's reachable projection."""
         if self.projections is None:
             return None
         return np.linalg.norm(self.tips - self.projections, axis=1)
 
+    def _error_summary(self, tips: np.ndarray) -> dict:
+        """Error statistics of final tips ``tips`` ``(N, 3)`` mm against the targets (and their projections)."""
+        e = np.linalg.norm(tips - self.targets, axis=1)
+        deviation = np.abs(tips - self.targets)
+        out = {
+            **error_stats(e, quantiles=(0.95,)),
+            "per_axis_mean_abs_mm": dict(zip("xyz", deviation.mean(axis=0).tolist())),
+            "per_axis_max_abs_mm": dict(zip("xyz", deviation.max(axis=0).tolist())),
+        }
+        if self.projections is not None:
+            r = error_stats(np.linalg.norm(tips - self.projections, axis=1))
+            out.update({"reachable_mean_mm": r["mean_mm"], "reachable_max_mm": r["max_mm"], "reachable_min_mm": r["min_mm"],
+                        "mean_above_floor_mm": float(e.mean() - self.floor.mean())})
+        return out
+
     def summary(self, *, steps: bool = False) -> dict:
-        """Error statistics (mm), per-axis errors, moves per point, wall time; against the
-        reachable projections when known; ``steps=True`` adds ``steps_mean`` and ``steps_max``."""
-        e = self.errors
-        deviation = np.abs(self.tips - self.targets)
+        """``measured_error`` (the final measured tips) and ``true_error`` (the noise-free tips, None
+        on a robot without a ground truth): error statistics (mm, with p95), per-axis errors and,
+        when the projections are known, the errors against them; the floor, moves per point,
+        wall time (and per point); ``steps=True`` adds ``steps_mean`` and ``steps_max``."""
         out = {
             "controller": self.controller,
             "robot": self.robot,
-            "points": int(len(e)),
-            **error_stats(e),
-            "per_axis_mean_abs_mm": dict(zip("xyz", deviation.mean(axis=0).tolist())),
-            "per_axis_max_abs_mm": dict(zip("xyz", deviation.max(axis=0).tolist())),
+            "points": int(len(self.targets)),
+            "measured_error": self._error_summary(self.tips),
+            "true_error": None if self.true_tips is None else self._error_summary(self.true_tips),
             "moves_per_point_mean": float(np.mean([len(c) for c in self.commands])),
             "seconds": round(self.seconds, 3),
         }
         if self.projections is not None:
-            r, f = error_stats(self.errors_to_reachable), error_stats(self.floor)
-            out.update(
-                {
-                    "reachable_mean_mm": r["mean_mm"],
-                    "reachable_max_mm": r["max_mm"],
-                    "reachable_min_mm": r["min_mm"],
-                    "floor_mean_mm": f["mean_mm"],
-                    "floor_max_mm": f["max_mm"],
-                    "mean_above_floor_mm": float(e.mean() - self.floor.mean()),
-                }
-            )
+            f = error_stats(self.floor)
+            out.update({"floor_mean_mm": f["mean_mm"], "floor_max_mm": f["max_mm"]})
+        if self.point_seconds is not None:
+            out.update({"seconds_per_point_mean": float(self.point_seconds.mean()), "seconds_per_point_max": float(self.point_seconds.max())})
         if steps:
             out.update({"steps_mean": float(self.steps.mean()), "steps_max": int(self.steps.max())})
         return {**out, **self.metadata}
 
     def to_json(self) -> dict:
-        """The summary and, per point, the target, every command sent and the final measured tip."""
+        """The summary and, per point, the target, every command sent, the final measured tip and
+        its error, the true tip and its error (where known) and the wall time."""
         points = []
+        measured, true = self.measured_errors, self.true_errors
         for i in range(len(self.targets)):
             p = {
                 "target": self.targets[i].tolist(),
                 "commands": self.commands[i].tolist(),
-                "tip": self.tips[i].tolist(),
+                "measured_tip": self.tips[i].tolist(),
+                "measured_error_mm": float(measured[i]),
             }
+            if true is not None:
+                p.update({"true_tip": self.true_tips[i].tolist(), "true_error_mm": float(true[i])})
             if self.home_tips is not None:
                 p["home_tip"] = self.home_tips[i].tolist()
-            p["error_mm"] = float(self.errors[i])
             if self.projections is not None:
                 p["reachable_target"] = self.projections[i].tolist()
                 p["floor_mm"] = float(self.floor[i])
+            if self.point_seconds is not None:
+                p["seconds"] = float(self.point_seconds[i])
             points.append(p)
         return {"summary": self.summary(), "points": points}
 
@@ -154,11 +178,17 @@ class FollowResult:
         out = begin_run(out)
         n = self.commands[0].shape[1] if self.commands else 3
         final = np.array([c[-1] for c in self.commands])
-        cols = ["tx", "ty", "tz", "x", "y", "z"] + [f"d{i + 1}" for i in range(n)] + ["moves", "error_mm"]
-        values = [self.targets, self.tips, final, np.array([[len(c)] for c in self.commands]), self.errors[:, None]]
+        cols = ["tx", "ty", "tz", "x", "y", "z"] + [f"d{i + 1}" for i in range(n)] + ["moves", "measured_error_mm"]
+        values = [self.targets, self.tips, final, np.array([[len(c)] for c in self.commands]), self.measured_errors[:, None]]
+        if self.true_tips is not None:
+            cols += ["true_x", "true_y", "true_z", "true_error_mm"]
+            values += [self.true_tips, self.true_errors[:, None]]
         if self.projections is not None:
             cols += ["px", "py", "pz", "floor_mm"]
             values += [self.projections, self.floor[:, None]]
+        if self.point_seconds is not None:
+            cols += ["seconds"]
+            values += [self.point_seconds[:, None]]
         write_table(out / "follow.csv", np.column_stack(values), cols)
         write_text(out / "summary.json", json.dumps(self.summary(), indent=2) + "\n")
         write_text(out / "points.json", json.dumps(self.to_json()["points"]) + "\n")
@@ -169,14 +199,16 @@ class FollowResult:
 
 
 def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajectory | np.ndarray, *,
-           surface: ReachableSurface | str | None = None, progress: bool | str = False, home: bool = True,
-           on_target: Callable[[int, Reach], None] | None = None) -> FollowResult:
+           surface: ReachableSurface | str | None = None, progress: bool | str = False, continuous: bool = False,
+           frames: int | None = None, on_target: Callable[[int, Reach], None] | None = None) -> FollowResult:
     """Follow ``trajectory`` (a :class:`~tendonlab.trajectories.Trajectory` or ``(N, 3)`` mm).
 
     On a :class:`~tendonlab.robots.Robot`, for each target (Algorithm 9): ``robot.home()`` and
-    measure home (``home=False``: neither; the controller starts where the last target left the
-    robot, or homes itself), ``controller.reach(robot, target)`` (every command goes through
-    ``Robot.move``), keep the commands, steps, final tip and ``robot.true_tip()``; home at the end.
+    measure home, ``controller.reach(robot, target, frames=frames)`` (every command goes through
+    ``Robot.move``; every measurement is the mean of ``frames`` tracker frames, None: the robot's
+    default), keep the commands, steps, final measured tip, ``robot.true_tip()`` and the wall time
+    of the point; home at the end. ``continuous=True``: never home; each target is reached from
+    where the last one left the robot (backlash and all), and the robot stays at the last one.
 
     On a noise-free kinematic model (an object with ``rails`` and ``forward``, not a Robot): the
     same episodes from home, as one batch, ``controller.reach_many(model, targets)``; only the
@@ -193,14 +225,20 @@ def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajec
         circle = circle_from_model(ConstantCurvature())
         with make_robot("sim:structure1", seed=0) as robot:
             result = follow(make_controller("cc", robot=robot), robot, circle, surface="auto")
-        result.summary()["mean_mm"]
+            moving = follow(make_controller("cc", robot=robot), robot, circle, continuous=True, frames=16)
+        result.summary()["measured_error"]["mean_mm"], moving.summary()["true_error"]["mean_mm"]
     """
     targets = check_targets(trajectory.points if isinstance(trajectory, Trajectory) else trajectory)
     on_robot = isinstance(robot, Robot)
     if on_robot:
         controller.check_robot(robot)
+        if frames is not None:
+            check_frames(frames, f"follow on {robot.name}")
     elif not isinstance(robot, ForwardMap):
         raise TypeError(f"follow: robot must be a Robot or a kinematic model with rails and forward(d), got {type(robot).__name__}")
+    elif continuous or frames is not None:
+        raise ValueError("follow on a noise-free model runs every episode from home and measures nothing: "
+                         "continuous and frames need a Robot (e.g. make_robot('cc'))")
     elif controller.rails != robot.rails:
         raise ControllerError(
             f"{controller.name} was made for {controller.rails.n_cables} cables on 0..{controller.rails.max_displacement:g} mm "
@@ -213,7 +251,8 @@ def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajec
             raise ValueError("surface='auto' needs a Robot; pass a ReachableSurface to follow on a model")
         surface = robot.reachable_surface()
     if on_robot:
-        result = _follow_robot(controller, robot, targets, progress=progress, home=home, on_target=on_target)
+        result = _follow_robot(controller, robot, targets, progress=progress, continuous=continuous, frames=frames,
+                               on_target=on_target)
     else:
         result = _follow_model(controller, robot, targets)
     if surface is not None:
@@ -223,22 +262,25 @@ def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajec
     return result
 
 
-def _follow_robot(controller: Controller, robot: Robot, targets: np.ndarray, *, progress: bool | str, home: bool,
-                  on_target: Callable[[int, Reach], None] | None = None) -> FollowResult:
+def _follow_robot(controller: Controller, robot: Robot, targets: np.ndarray, *, progress: bool | str, continuous: bool,
+                  frames: int | None, on_target: Callable[[int, Reach], None] | None = None) -> FollowResult:
     """The loop of :func:`follow` on a robot; ``targets`` ``(N, 3)`` mm, checked."""
     tips = np.empty_like(targets)
-    homes = np.empty_like(targets) if home else None
+    homes = None if continuous else np.empty_like(targets)
     true_tips: np.ndarray | None = np.empty_like(targets)
     steps = np.zeros(len(targets), dtype=np.int64)
+    point_seconds = np.zeros(len(targets))
     commands: list[np.ndarray] = []
     label = progress if isinstance(progress, str) else f"follow on {robot.name}"
     iterator = progress_iter(range(len(targets)), desc=label, unit="point", enabled=bool(progress))
     started = time.perf_counter()
     for i in iterator:
-        if home:
+        began = time.perf_counter()
+        if not continuous:
             robot.home()
-            homes[i] = robot.measure()
-        reach = controller.reach(robot, targets[i])
+            homes[i] = robot.measure(frames=frames)
+        reach = controller.reach(robot, targets[i], frames=frames)
+        point_seconds[i] = time.perf_counter() - began
         commands.append(np.atleast_2d(np.asarray(reach.commands, dtype=float)))
         tips[i] = reach.tip
         steps[i] = reach.steps
@@ -250,13 +292,18 @@ def _follow_robot(controller: Controller, robot: Robot, targets: np.ndarray, *, 
         if on_target is not None:
             on_target(i, reach)
     seconds = time.perf_counter() - started
-    if home:
+    if not continuous:
         robot.home()
+    metadata = {
+        "mode": "continuous" if continuous else "homing before each point",
+        "frames_per_measurement": robot.default_frames if frames is None else int(frames),
+        "tracker_noise_std_mm": robot.noise_std,
+    }
     return FollowResult(
         targets, tips, homes, commands,
         controller=controller.name,
         robot=robot.name,
-        seconds=seconds, steps=steps, true_tips=true_tips,
+        seconds=seconds, steps=steps, true_tips=true_tips, point_seconds=point_seconds, metadata=metadata,
     )
 
 
@@ -316,13 +363,18 @@ def plot_errors(result: FollowResult, path, title: str | None = None) -> Path:
     the report prints them), and the reachability floor; a PNG at ``path``."""
     fig = new_figure((6.8, 4.4))
     ax = fig.add_subplot()
-    e = result.errors
+    e = result.measured_errors
     k = np.arange(1, len(e) + 1)
     ax.plot(k, e, "-o", ms=2.5, lw=1, color=COLOURS["blue"],
-            label=f"error to target (mean {e.mean():.3f}, max {e.max():.3f}, min {e.min():.3f} mm)")
+            label=f"measured error (mean {e.mean():.3f}, max {e.max():.3f}, min {e.min():.3f} mm)")
+    true = result.true_errors
+    if true is not None and np.abs(true - e).max() > 1e-9:
+        ax.plot(k, true, "-x", ms=2.5, lw=1, color=COLOURS["purple"],
+                label=f"true error, noise-free tip (mean {true.mean():.3f} mm)")
     if result.projections is not None:
-        ax.plot(k, result.errors_to_reachable, "-", lw=1, color=COLOURS["orange"],
-                label=f"error to reachable target (mean {result.errors_to_reachable.mean():.3f} mm)")
+        to_reachable = result.measured_errors_to_reachable
+        ax.plot(k, to_reachable, "-", lw=1, color=COLOURS["orange"],
+                label=f"measured error to reachable target (mean {to_reachable.mean():.3f} mm)")
         ax.plot(k, result.floor, ":", lw=1.2, color="0.35", label=f"reachability floor (mean {result.floor.mean():.3f} mm)")
     ax.axhline(e.mean(), color=COLOURS["blue"], lw=0.6, ls="--")
     ax.set_ylim(bottom=0.0)

@@ -92,9 +92,9 @@ def run_step(ctx: Context) -> StepResult:
         thesis = THESIS[structure]
         label = f"sim {structure}"
         rows += [
-            Row(f"{label}: mean error, open loop", res.errors.mean(), thesis["mean"], "mm", "model trained on structure 1"),
-            Row(f"{label}: max / min error, open loop", f"{res.errors.max():.2f} / {res.errors.min():.2f}", f"{thesis['max']} / {thesis['min']}", "mm"),
-            Row(f"{label}: mean error, --feedback 3", fb.errors.mean(), "", "mm", "thesis future work"),
+            Row(f"{label}: mean error, open loop", res.measured_errors.mean(), thesis["mean"], "mm", "model trained on structure 1"),
+            Row(f"{label}: max / min error, open loop", f"{res.measured_errors.max():.2f} / {res.measured_errors.min():.2f}", f"{thesis['max']} / {thesis['min']}", "mm"),
+            Row(f"{label}: mean error, --feedback 3", fb.measured_errors.mean(), "", "mm", "thesis future work"),
             Row(f"{label}: reachability floor of the circle (mean)", res.floor.mean(), "", "mm", "distance of the targets to the model surface"),
         ]
         figures += _figures(ctx, res, f"sl_{structure}", f"SL model on simulated {structure}", thesis["figs"])
@@ -105,7 +105,7 @@ def run_step(ctx: Context) -> StepResult:
             with make_robot(spec, seed=ctx.seed) as robot:
                 ft = follow(tuned_ctrl, robot, circle, surface="auto")
             entry["fine_tuned"] = {**ft.summary(), "fine_tune_rows": len(small)}
-            rows.append(Row(f"{label}: mean error after fine-tuning on {len(small)} rows", ft.errors.mean(), "", "mm", f"{fine_step:g} mm grid"))
+            rows.append(Row(f"{label}: mean error after fine-tuning on {len(small)} rows", ft.measured_errors.mean(), "", "mm", f"{fine_step:g} mm grid"))
         metrics[f"sim_{structure}"] = entry
 
     # ----------------------------------------------------------------- real data twin
@@ -136,11 +136,11 @@ def run_step(ctx: Context) -> StepResult:
         rows += [
             Row(f"supervised model at {len(test)} held-out measured tips, mean tip error (through the data twin)", held.mean(), "", "mm",
                 "model trained on 90 % of the rows", target=("<=", 0.25)),
-            Row("data twin: thesis-style circle, mean error", res.errors.mean(), THESIS["structure1"]["mean"], "mm",
+            Row("data twin: thesis-style circle, mean error", res.measured_errors.mean(), THESIS["structure1"]["mean"], "mm",
                 f"floor {res.floor.mean():.3f} mm"),
-            Row("data twin: thesis-style circle, mean above its floor", res.errors.mean() - res.floor.mean(), "", "mm", "", target=("<=", 0.3)),
-            Row("data twin: circle on the reachable surface, open loop", res_on.errors.mean(), "", "mm", "", target=("<=", 0.20)),
-            Row("data twin: circle on the reachable surface, --feedback 3", fb_on.errors.mean(), "", "mm", "", target=("<=", 0.10)),
+            Row("data twin: thesis-style circle, mean above its floor", res.measured_errors.mean() - res.floor.mean(), "", "mm", "", target=("<=", 0.3)),
+            Row("data twin: circle on the reachable surface, open loop", res_on.measured_errors.mean(), "", "mm", "", target=("<=", 0.20)),
+            Row("data twin: circle on the reachable surface, --feedback 3", fb_on.measured_errors.mean(), "", "mm", "", target=("<=", 0.10)),
         ]
         # Drawn in the robot's base frame: the calibrated registration of Experiment 2.
         calibration = ctx.artifact("workspace_compare", "comparison").calibration

@@ -93,6 +93,12 @@ def distinct_positions(tips: np.ndarray, decimals: int = 3) -> int:
     return int(len(np.unique(np.round(tips, decimals), axis=0)))
 
 
+def _flat(summary: dict) -> dict:
+    """A follow summary with its *measured* error statistics at the top (the step's rows report
+    what the tracker saw; on the noise-free model it is also the true error)."""
+    return {**summary, **summary["measured_error"]}
+
+
 def _run(ctx: Context) -> StepResult:
     from tendonlab.control.rl.agents import get_preset  # lazy: gymnasium
     from tendonlab.control.rl.controller import AgentController  # lazy: gymnasium
@@ -116,7 +122,7 @@ def _run(ctx: Context) -> StepResult:
     res = follow(dqn_ctrl, dqn_ctrl.model, circle)  # batched on the noise-free model (Algorithm 8)
     plot_path(res, ctx.path("fig6_8_dqn_circle.png"), title="Thesis DQN on the model circle", frame="base frame")
     plot_errors(res, ctx.path("fig6_9_dqn_errors.png"), title="Thesis DQN: error per circle point")
-    s = res.summary(steps=True)
+    s = _flat(res.summary(steps=True))
     metrics["thesis_dqn"] = {
         "train_steps": dqn.summary["timesteps"],
         "train_episodes": dqn.summary["episodes"],
@@ -149,12 +155,12 @@ def _run(ctx: Context) -> StepResult:
     res = follow(sac_ctrl, sac_ctrl.model, circle)
     plot_path(res, ctx.path("fig6_8_sac_circle.png"), title="Improved agent (goal-sac) on the model circle", frame="base frame")
     plot_errors(res, ctx.path("fig6_9_sac_errors.png"), title="Improved agent: error per circle point")
-    s = res.summary(steps=True)
+    s = _flat(res.summary(steps=True))
     rnd = follow(sac_ctrl, sac_ctrl.model, random_targets(budget["random_targets"]))
-    r = rnd.summary(steps=True)
-    within = float(np.mean(rnd.errors < 0.5))
+    r = _flat(rnd.summary(steps=True))
+    within = float(np.mean(rnd.measured_errors < 0.5))
     on_surface = reachable_circle()
-    onto = follow(sac_ctrl, sac_ctrl.model, on_surface).summary(steps=True)
+    onto = _flat(follow(sac_ctrl, sac_ctrl.model, on_surface).summary(steps=True))
     floor = float(on_surface.metadata["projection_mean_mm"])
     metrics["goal_sac"] = {
         "train_steps": sac.summary["timesteps"],
@@ -189,7 +195,7 @@ def _run(ctx: Context) -> StepResult:
         for name in ("structure2", "structure3"):
             robot = make_robot(f"sim:{name}", seed=ctx.seed)
             res = follow(sac_ctrl, robot, circle)
-            s = res.summary(steps=True)
+            s = _flat(res.summary(steps=True))
             metrics["transfer"][name] = {k: s[k] for k in ("mean_mm", "max_mm", "min_mm", "steps_mean")}
             rows.append(Row(f"improved agent on sim:{name}, circle mean error (measured)", s["mean_mm"], "", "mm", "trained on the model only; noisy tracker"))
         # The twin of --data and its one leave-out split, from Experiment 2.
@@ -201,7 +207,7 @@ def _run(ctx: Context) -> StepResult:
             ctrl = AgentController(sac, name="goal-sac")
             res = follow(ctrl, twin, held.tips)
             fit = ctrl.frame_for(twin)
-            s = res.summary(steps=True)
+            s = _flat(res.summary(steps=True))
             metrics["transfer"]["twin"] = {
                 **{k: s[k] for k in ("mean_mm", "max_mm", "median_mm", "steps_mean")},
                 "leave_out_floor_at_targets_mean_mm": float(floor.mean()),

@@ -6,7 +6,8 @@ reports its tip position (mm) as its tracker sees it. Use it as a context manage
     with make_robot("sim:structure1", seed=0) as robot:
         robot.home()
         sent = robot.move([2.0, 0.0, 0.5])
-        tip = robot.measure()
+        tip = robot.measure()            # one tracker frame
+        mean = robot.measure(frames=16)  # the mean of 16 frames: noise / 4
 """
 
 from __future__ import annotations
@@ -32,21 +33,25 @@ class Robot(ABC):
     ``frame`` names the frame of :meth:`measure`: ``"base"`` for models, ``"tracker"`` for
     measured robots. ``model`` is the robot's noise-free forward map in that frame
     (``forward(d)``: ``(N, n)`` mm -> ``(N, 3)`` mm), or None for a robot known only by
-    measuring it (the bench).
-
+    measuring it (the bench). :attr:`noise_std` is the per-axis noise (mm) of the tip in one
+    tracker frame, None when not known; ``measure(frames=N)`` averages ``N`` frames with
+    independent noise, so its noise is ``noise_std / sqrt(N)``.
+    
     Example::
 
         from tendonlab import make_robot
         with make_robot("sim:structure1", seed=0) as robot:
             robot.home()
             robot.move([0.0, 2.0, 4.0])                 # mm on each cable, checked against robot.rails
-            tip = robot.measure()                       # (3,) mm in robot.frame
+            tip = robot.measure()                       # (3,) mm in robot.frame, one tracker frame
+            mean = robot.measure(frames=16)             # the mean of 16 frames: a quarter of the noise
     """
 
     rails: Rails
     name: str = "robot"
     frame: str = "base"
     model: ForwardMap | None = None
+    noise_std: float | None = None
 
     def __init__(self) -> None:
         self._position = np.zeros(self.rails.n_cables)
@@ -101,8 +106,14 @@ class Robot(ABC):
     def _move(self, command: np.ndarray) -> None: ...
 
     @abstractmethod
-    def measure(self) -> np.ndarray:
-        """Tip position ``(3,)`` mm in :attr:`frame`."""
+    def measure(self, frames: int | None = None) -> np.ndarray:
+        """Tip position ``(3,)`` mm in :attr:`frame`: the mean of ``frames`` tracker frames, each
+        with its own noise (None: :attr:`default_frames`)."""
+
+    @property
+    def default_frames(self) -> int:
+        """Frames :meth:`measure` averages when not told (1; a bench: its tracker's default)."""
+        return 1
 
     def frame_number(self) -> int | None:
         """The tracker frame number of the last :meth:`measure`, or None for a robot whose
@@ -111,7 +122,7 @@ class Robot(ABC):
 
     def true_tip(self) -> np.ndarray | None:
         """The tip ``(3,)`` mm without measurement noise, or None for a robot with no ground truth
-        (measured robots, data twins); simulated robots override it."""
+        (measured robots); simulated robots and data twins override it."""
         return None
 
     def measure_markers(self) -> np.ndarray:

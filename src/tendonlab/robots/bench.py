@@ -184,9 +184,20 @@ class BenchRobot(Robot):
             raise BenchError(f"{self.name}: no tracker to measure with; pass --tracker natnet:HOST (or tracker=...)")
         return self.tracker
 
-    def measure(self) -> np.ndarray:
-        """The tracker's tip position ``(3,)`` mm (tracker frame)."""
-        return np.asarray(self._need_tracker().measure(), dtype=float)
+    def measure(self, frames: int | None = None) -> np.ndarray:
+        """The tracker's tip position ``(3,)`` mm (tracker frame): the mean of ``frames`` fresh
+        camera frames (None: the tracker's default)."""
+        return np.asarray(self._need_tracker().measure(frames), dtype=float)
+
+    @property
+    def noise_std(self) -> float | None:
+        """The tracker's per-axis noise of one frame (mm), None when not known or not connected."""
+        return None if self.tracker is None else self.tracker.noise_std
+
+    @property
+    def default_frames(self) -> int:
+        """Frames a measurement averages when not told: the tracker's default (1 without one)."""
+        return 1 if self.tracker is None else self.tracker.default_frames
 
     def frame_number(self) -> int | None:
         """The tracker's number of the newest frame of the last :meth:`measure` (None without one)."""

@@ -30,6 +30,7 @@ from tendonlab.kinematics.calibrated import CalibratedModel
 from tendonlab.kinematics.constant_curvature import ConstantCurvature, cable_layout
 from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
 from tendonlab.robots.base import Robot
+from tendonlab.tracking.base import check_frames
 
 
 @dataclass(frozen=True)
@@ -147,11 +148,19 @@ class SimulatedRobot(Robot):
             return np.asarray(self.model.forward(pull, extrapolate=True), dtype=float)
         return np.asarray(self.model.forward(pull), dtype=float)
 
-    def measure(self) -> np.ndarray:
-        """The true tip ``(3,)`` mm plus the motion-capture noise (``noise_std`` per axis)."""
+    @property
+    def noise_std(self) -> float:
+        """The motion-capture noise per axis of one frame (mm): ``nonideal.noise_std``."""
+        return self.nonideal.noise_std
+
+    def measure(self, frames: int | None = None) -> np.ndarray:
+        """The true tip ``(3,)`` mm plus the motion-capture noise: the mean of ``frames``
+        (default 1) independent draws of ``noise_std`` per axis, as ``frames`` camera frames of
+        a still robot give."""
+        n = 1 if frames is None else check_frames(frames, f"measure on {self.name}")
         tip = self.true_tip()
         if self.nonideal.noise_std:
-            tip = tip + self._rng.normal(0.0, self.nonideal.noise_std, 3)
+            tip = tip + self._rng.normal(0.0, self.nonideal.noise_std, (n, 3)).mean(axis=0)
         return tip
 
     def measure_markers(self) -> np.ndarray:

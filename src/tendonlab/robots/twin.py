@@ -49,6 +49,7 @@ from tendonlab.kinematics.reachability import ReachableSurface
 from tendonlab.rails import Rails
 from tendonlab.robots.base import Robot
 from tendonlab.robots.twin_grid import GridTwinData
+from tendonlab.tracking.base import check_frames
 
 
 class DataTwin(Robot):
@@ -142,12 +143,19 @@ class DataTwin(Robot):
     def _move(self, command: np.ndarray) -> None:
         self._offset = self._rng.normal(0.0, self.repeat_std, 3) if self.repeat_std else np.zeros(3)
 
-    def measure(self) -> np.ndarray:
+    def true_tip(self) -> np.ndarray:
+        """The tip ``(3,)`` mm of the last command without tracker noise: the noise-free map plus
+        the pose scatter of the move (``repeat_std``; the pose really is there)."""
+        return self.forward(self._position) + self._offset
+
+    def measure(self, frames: int | None = None) -> np.ndarray:
         """The tip ``(3,)`` mm of the last command (data frame), with the pose scatter of the move
-        and, if set, fresh tracker noise."""
-        tip = self.forward(self._position) + self._offset
+        and, if ``noise_std`` is set, tracker noise: the mean of ``frames`` (default 1)
+        independent draws, as ``frames`` camera frames of a still robot give."""
+        n = 1 if frames is None else check_frames(frames, f"measure on {self.name}")
+        tip = self.true_tip()
         if self.noise_std:
-            tip = tip + self._rng.normal(0.0, self.noise_std, 3)
+            tip = tip + self._rng.normal(0.0, self.noise_std, (n, 3)).mean(axis=0)
         return tip
 
     # ------------------------------------------------------------------------ reporting

@@ -2,9 +2,9 @@
 
 A tracker reports, in its own frame (``frame = "tracker"``), in mm:
 
-* :meth:`Tracker.measure`: the tip ``(3,)``, from a frame taken after the call began (a stale
-  frame would show the robot before it moved); an occluded tip raises :class:`OccludedError`,
-  it is never returned as a number;
+* :meth:`Tracker.measure`: the tip ``(3,)``, the mean of ``frames`` frames taken after the call
+  began (a stale frame would show the robot before it moved); an occluded tip raises
+  :class:`OccludedError`, it is never returned as a number;
 * :meth:`Tracker.measure_markers`: ``(k, 3)`` markers along the backbone, base to tip, with a
   NaN row for each occluded marker.
 """
@@ -18,6 +18,17 @@ import numpy as np
 from tendonlab.errors import TrackerError
 
 
+def check_frames(frames, what: str) -> int:
+    """``frames``, the number of frames one measurement averages, as an ``int >= 1``; anything else
+    (0, a fraction, NaN, a bool) raises ``ValueError`` naming ``what``, the value and the limit.
+
+    Example: ``check_frames(8, "measure on sim:structure1")`` gives ``8``.
+    """
+    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 1:
+        raise ValueError(f"{what}: frames must be a whole number of frames >= 1, got {frames!r}")
+    return int(frames)
+
+
 class OccludedError(TrackerError):
     """The tracked tip was occluded in every fresh frame until the timeout."""
 
@@ -29,13 +40,23 @@ class StaleFrameError(TrackerError):
 class Tracker(ABC):
     """Base class of every tracker: implement :meth:`measure` (and :meth:`measure_markers` if it
     tracks the backbone); ``frame`` names the frame of the points, ``name`` the tracker in
-    messages. Use it as a context manager (:meth:`connect` / :meth:`close`)."""
+    messages. Use it as a context manager (:meth:`connect` / :meth:`close`).
+
+    ``noise_std``: the per-axis standard deviation (mm) of the tip in one frame, None when not
+    known; a measurement of ``frames`` independent frames has ``noise_std / sqrt(frames)``.
+    """
 
     frame = "tracker"
     name = "tracker"
     #: The number of the newest frame the last :meth:`measure` used (None: the tracker does not
     #: number its frames, or nothing was measured yet); collections record it per row.
     frame_number: int | None = None
+    noise_std: float | None = None
+
+    @property
+    def default_frames(self) -> int:
+        """Frames :meth:`measure` averages when not told (1; NatNet: its ``average``)."""
+        return 1
 
     def connect(self) -> None:
         """Open the link to the motion-capture system (a no-op for simulated trackers)."""
@@ -51,8 +72,9 @@ class Tracker(ABC):
         self.close()
 
     @abstractmethod
-    def measure(self) -> np.ndarray:
-        """Tip position ``(3,)`` mm from a fresh frame; raises :class:`OccludedError` if hidden."""
+    def measure(self, frames: int | None = None) -> np.ndarray:
+        """Tip position ``(3,)`` mm: the mean of ``frames`` fresh frames (None:
+        :attr:`default_frames`); raises :class:`OccludedError` if hidden."""
 
     def measure_markers(self) -> np.ndarray:
         """Backbone markers ``(k, 3)`` mm, base to tip; NaN rows are occluded markers."""
@@ -60,4 +82,4 @@ class Tracker(ABC):
 
     def describe(self) -> dict:
         """Metadata that identifies this tracker in a dataset or a report."""
-        return {"tracker": self.name, "frame": self.frame}
+        return {"tracker": self.name, "frame": self.frame, "noise_std_mm": self.noise_std}

@@ -7,7 +7,9 @@ base to tip). Positions arrive in metres and leave this module in mm (``scale``)
 
 Freshness: :meth:`NatNetTracker.measure` first drains every packet already received (frames
 taken before the call, maybe before the robot moved), then waits for ``settle_frames`` new
-frames and uses the last ``average`` of them in which the tip is tracked. With ``settle_frames
+frames and averages the ``frames`` (default ``average``) after them in which the tip is tracked:
+separate camera frames, so their noise is independent and the mean's falls as
+``1 / sqrt(frames)``. With ``settle_frames
 >= 2`` at least one frame used was both sent and sampled after the call began. A frame whose
 number does not increase is a replay and is ignored. ``settle_s`` additionally ignores frames
 for that long after the call (a structure that still swings when the motors stop). No frame for ``timeout`` s raises
@@ -31,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tendonlab.tracking.base import OccludedError, StaleFrameError, Tracker, TrackerError
+from tendonlab.tracking.base import OccludedError, StaleFrameError, Tracker, TrackerError, check_frames
 
 #: Reconnections (INFO) and dropped, replayed or damaged frames (DEBUG) are logged here.
 log = logging.getLogger(__name__)
@@ -57,7 +59,8 @@ class NatNetTracker(Tracker):
     what a fresh measurement is (see the module docstring); ``scale``: mm per streamed unit
     (1000 for metres). ``data_port``: the server's data port; ``multicast``: receive the frames
     on ``multicast_address`` instead of unicast. ``reconnects``: tries to connect again to a
-    server that went silent, per measurement (0: never).
+    server that went silent, per measurement (0: never). ``noise_std``: the per-axis noise of
+    the tip in one frame (mm; the system's quoted accuracy), None when not known.
     ``server``: the server's application and NatNet version once connected, else None.
     """
 
@@ -81,6 +84,7 @@ class NatNetTracker(Tracker):
         data_port: int = 1511,
         connect_timeout: float = 5.0,
         reconnects: int = 3,
+        noise_std: float | None = None,
     ) -> None:
         if settle_frames < 1 or average < 1:
             raise ValueError(f"settle_frames and average must be >= 1, got {settle_frames}, {average}")
@@ -101,6 +105,9 @@ class NatNetTracker(Tracker):
         if int(reconnects) != reconnects or reconnects < 0:
             raise ValueError(f"reconnects must be a whole number >= 0, got {reconnects}")
         self.reconnects_allowed = int(reconnects)
+        if noise_std is not None and not (np.isfinite(noise_std) and noise_std >= 0):
+            raise ValueError(f"noise_std must be a finite number of mm >= 0 or None, got {noise_std}")
+        self.noise_std = None if noise_std is None else float(noise_std)
         self.reconnects = 0  # successful reconnections since construction
         self._packets = 0  # frame packets received, replays included
         self._heard = 0.0  # time.monotonic() of the last frame packet, replays included
@@ -287,19 +294,26 @@ class NatNetTracker(Tracker):
             self._pump(min(left, 0.05))
 
     # --------------------------------------------------------------------------- measures
-    def measure(self) -> np.ndarray:
-        """The tip ``(3,)`` mm: the mean of ``average`` fresh frames in which it is tracked.
+    @property
+    def default_frames(self) -> int:
+        """Frames a measurement averages when not told: ``average``."""
+        return self.average
+
+    def measure(self, frames: int | None = None) -> np.ndarray:
+        """The tip ``(3,)`` mm: the mean of ``frames`` (None: ``average``) fresh frames in which it
+        is tracked, each a separate camera frame (their noise is independent).
 
         Raises :class:`OccludedError` when fewer are tracked before the timeout.
         """
-        frames = self.fresh_frames(self.average, accept=lambda f: f.tip is not None)
-        if len(frames) < self.average:
+        n = self.average if frames is None else check_frames(frames, f"measure on {self.name}")
+        chosen = self.fresh_frames(n, accept=lambda f: f.tip is not None)
+        if len(chosen) < n:
             raise OccludedError(
-                f"{self.name}: tip {self._tip_name()} occluded: {len(frames)} of {self.average} tracked frames "
+                f"{self.name}: tip {self._tip_name()} occluded: {len(chosen)} of {n} tracked frames "
                 f"within {self.timeout:g} s"
             )
-        self.frame_number = int(frames[-1].number)
-        return np.mean([f.tip for f in frames], axis=0)
+        self.frame_number = int(chosen[-1].number)
+        return np.mean([f.tip for f in chosen], axis=0)
 
     def measure_markers(self) -> np.ndarray:
         """Backbone markers ``(markers, 3)`` mm of one fresh frame, NaN rows where occluded."""
@@ -336,6 +350,7 @@ class NatNetTracker(Tracker):
             "settle_frames": self.settle_frames,
             "settle_s": self.settle_s,
             "average": self.average,
+            "noise_std_mm": self.noise_std,
             "units_scale": self.scale,
             **({"server": self.server} if self.server is not None else {}),
         }

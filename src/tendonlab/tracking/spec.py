@@ -6,7 +6,8 @@ marker instead of a rigid body), ``backbone`` (model id of the backbone markers,
 (6), ``settle`` (frames to wait, 2), ``settle_s`` (seconds to wait, 0), ``average`` (1),
 ``timeout`` (s, 1.0), ``local`` (local interface, 127.0.0.1), ``multicast`` (flag, default 0),
 ``scale`` (units to mm, 1000: Motive streams metres), ``data_port`` (1511), ``reconnects``
-(tries to connect again to a server that went silent, per measurement, 3).
+(tries to connect again to a server that went silent, per measurement, 3), ``noise`` (mm, the
+tip's per-axis noise in one frame, the system's quoted accuracy; default unknown).
 """
 
 from __future__ import annotations
@@ -65,6 +66,7 @@ TRACKERS = Registry(
                 Option("scale", float, "stream units to mm, default 1000 (Motive streams metres)"),
                 Option("data_port", int, "data port, default 1511"),
                 Option("reconnects", int, "tries to connect again to a silent server, per measurement, default 3"),
+                Option("noise", float, "mm, the tip's per-axis noise in one frame (for feedback), default unknown", dest="noise_std"),
             ),
         ),
     ),

@@ -185,7 +185,7 @@ class Console:
 
         def run() -> None:
             self.target = point
-            result = follow(controller, self.robot, point[None, :], home=False)  # one target, from where the robot is
+            result = follow(controller, self.robot, point[None, :], continuous=True)  # one target, from where the robot is
             self._note(f"reached {fmt_mm(point)} mm: error {result.errors[0]:.2f} mm after {int(result.steps[0])} move(s)")
 
         self._motion("reach", by, run)

@@ -15,7 +15,7 @@ import numpy as np
 
 from tendonlab.kinematics.base import BackboneModel
 from tendonlab.robots.simulated import SimulatedRobot
-from tendonlab.tracking.base import OccludedError, Tracker
+from tendonlab.tracking.base import OccludedError, Tracker, check_frames
 
 __all__ = ["SimulatedTracker"]
 
@@ -95,13 +95,22 @@ class SimulatedTracker(Tracker):
                 tip = None
         return tip, markers
 
-    def measure(self) -> np.ndarray:
-        """The tip ``(3,)`` mm of the first frame in which it is visible (up to ``max_frames``)."""
-        for _ in range(self.max_frames):
+    def measure(self, frames: int | None = None) -> np.ndarray:
+        """The tip ``(3,)`` mm: the mean of ``frames`` (default 1) frames in which it is visible,
+        each with its own noise; more than ``max_frames`` occluded frames in a row raise
+        :class:`OccludedError`."""
+        n = 1 if frames is None else check_frames(frames, f"measure on {self.name}")
+        tips, hidden = [], 0
+        while len(tips) < n:
             tip, _ = self.sample()
             if tip is not None:
-                return tip
-        raise OccludedError(f"{self.name}: tip occluded in {self.max_frames} consecutive frames")
+                tips.append(tip)
+                hidden = 0
+                continue
+            hidden += 1
+            if hidden >= self.max_frames:
+                raise OccludedError(f"{self.name}: tip occluded in {self.max_frames} consecutive frames")
+        return np.mean(tips, axis=0)
 
     def measure_markers(self) -> np.ndarray:
         """Backbone markers ``(markers, 3)`` mm of one frame, NaN rows where occluded."""

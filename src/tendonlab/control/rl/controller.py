@@ -100,8 +100,9 @@ class AgentController(Controller):
             self.frame_fits[id(robot)] = probe_frame(robot, self.model)
         return self.frame_fits[id(robot)]
 
-    def reach(self, robot: Robot, target) -> Reach:
-        """The closed-loop rollout towards ``target`` ``(3,)`` mm on ``robot`` (module docstring)."""
+    def reach(self, robot: Robot, target, *, frames: int | None = None) -> Reach:
+        """The closed-loop rollout towards ``target`` ``(3,)`` mm on ``robot`` (module docstring),
+        every measurement the mean of ``frames`` frames (None: the robot's default)."""
         self.check_robot(robot)
         target = np.asarray(target, dtype=float)
         if target.shape != (3,) or not np.isfinite(target).all():
@@ -114,7 +115,7 @@ class AgentController(Controller):
         if self.home_first and np.any(robot.position != 0):
             robot.home()  # from home, as Algorithm 8; skipped when the caller has just homed
         d = to_model(robot.position)  # the agent's own cable labels
-        tip = np.asarray(robot.measure(), dtype=float)
+        tip = np.asarray(robot.measure(frames=frames), dtype=float)
         sent: list[np.ndarray] = []
         steps = 0
         for _ in range(self.budget):
@@ -127,7 +128,7 @@ class AgentController(Controller):
             if not blocked[0]:
                 sent.append(robot.move(to_robot(new[0])))
                 d = new[0]
-            tip = np.asarray(robot.measure(), dtype=float)
+            tip = np.asarray(robot.measure(frames=frames), dtype=float)
         commands = np.array(sent).reshape(-1, robot.n_cables)
         return Reach(commands=commands, tip=tip, steps=steps)
 

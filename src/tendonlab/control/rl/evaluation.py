@@ -56,7 +56,7 @@ class ReachResults:
     @property
     def errors(self) -> np.ndarray:
         """Distance ``(N,)`` mm of the final *measured* tip to each target."""
-        return self.result.errors
+        return self.result.measured_errors
 
     @property
     def true_errors(self) -> np.ndarray | None:
@@ -77,10 +77,10 @@ class ReachResults:
 
 def evaluate(controller, robot, targets, *, progress: bool = False, desc: str = "reach") -> ReachResults:
     """``controller.reach`` on ``robot`` for each target ``(N, 3)`` mm, in order, without homing
-    in between (:func:`~tendonlab.control.follow.follow` with ``home=False``); ``desc`` labels
+    in between (:func:`~tendonlab.control.follow.follow` with ``continuous=True``); ``desc`` labels
     the progress bar."""
     targets = np.atleast_2d(np.asarray(targets, dtype=float))
-    return ReachResults.from_follow(follow(controller, robot, targets, progress=desc if progress else False, home=False))
+    return ReachResults.from_follow(follow(controller, robot, targets, progress=desc if progress else False, continuous=True))
 
 
 @styled
