@@ -7,7 +7,7 @@ The controller is the learned one of ``docs/results-supervised.md`` (``benchmark
 the default supervised preset trained on 90 % of the measured rows (seed 0), or ``--model`` for a
 checkpoint. The robot is ``twin:DATA?noise=SIGMA`` (independent noise per frame, SIGMA mm per
 axis) for SIGMA in 0.1 and 0.3 mm. Targets: the on-surface circle (what ``tendonlab trajectory
-circle --from data:DATA --on-surface`` writes) and the held-back rows' measured tips. For each,
+circle --data DATA --on-surface`` writes) and the held-back rows' measured tips. For each,
 ``follow`` open loop and with ``--feedback 3`` (the noise-aware correction) with ``--frames N``
 frames averaged per measurement; the true error is the twin's noise-free tip of the final command.
 Also measured, for comparison: feedback without averaging, feedback that ignores the noise
