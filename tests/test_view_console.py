@@ -155,7 +155,7 @@ def test_reach_sends_the_controllers_command(console, robot):
     expected = make_controller("cc", robot=robot).predict(target)
     assert len(robot.calls) == 1 and np.allclose(robot.calls[0][1], expected, atol=1e-8)
     assert np.allclose(robot.true_tip(), target, atol=1e-4)  # reachable: the ideal robot gets there
-    assert "error 0.00 mm after 1 move(s)" in console.message
+    assert "measured error 0.00 mm after 1 move(s)" in console.message
 
 
 def test_reach_with_feedback_and_a_far_target(console, robot):

@@ -77,15 +77,15 @@ def test_a_follow_run_replays_with_its_errors_to_the_targets(tmp_path):
     result.save(tmp_path / "run")
     rec = load_recording(tmp_path / "run")
     assert rec.kind == "follow run" and len(rec) == 12
-    np.testing.assert_allclose(rec.errors, result.errors, atol=1e-9)
+    np.testing.assert_allclose(rec.errors, result.measured_errors, atol=1e-9)
     np.testing.assert_allclose(rec.targets, result.targets, atol=1e-9)
-    assert rec.error_of == "to the target" and rec.model is not None  # sim:structure1: its model draws the backbone
+    assert rec.error_of == "to the target (measured)" and rec.model is not None  # sim:structure1: its model draws the backbone
     with Replay(rec, port=0, speed=1000) as replay:
         assert replay.wait_until_coloured(10.0)
         replay.toggle()
         _wait(lambda: not replay.playing)  # played to the last row and stopped there
         assert replay.row == 11 and "row 12 of 12" in replay.readout.content
-        assert "errors to the target: mean" in replay.summary.content
+        assert "errors to the target (measured): mean" in replay.summary.content
 
 
 def test_an_interrupted_collect_journal_replays_its_rows(tmp_path):

@@ -186,7 +186,7 @@ class Console:
         def run() -> None:
             self.target = point
             result = follow(controller, self.robot, point[None, :], continuous=True)  # one target, from where the robot is
-            self._note(f"reached {fmt_mm(point)} mm: error {result.errors[0]:.2f} mm after {int(result.steps[0])} move(s)")
+            self._note(f"reached {fmt_mm(point)} mm: measured error {result.measured_errors[0]:.2f} mm after {int(result.steps[0])} move(s)")
 
         self._motion("reach", by, run)
 
@@ -318,8 +318,8 @@ class Console:
     def _follow_run(self, controller: Controller) -> None:
         try:
             self.follow_result = follow(controller, self.robot, self.trajectory, on_target=self._on_target)
-            e = self.follow_result.errors
-            self._note(f"follow done: {len(e)} targets, error mean {e.mean():.2f} mm, max {e.max():.2f} mm")
+            e = self.follow_result.measured_errors
+            self._note(f"follow done: {len(e)} targets, measured error mean {e.mean():.2f} mm, max {e.max():.2f} mm")
         except Stopped:
             self._note(f"follow halted after {self.progress[0]} of {self.progress[1]} targets")
         except Exception as exc:  # shown on the page: the loop's own message names the problem

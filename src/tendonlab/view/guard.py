@@ -145,13 +145,24 @@ class ConsoleRobot(Robot):
         if self.on_command is not None:
             self.on_command("home", np.zeros(self.rails.n_cables))
 
-    def measure(self) -> np.ndarray:
-        """The wrapped robot's measured tip ``(3,)`` mm (its frame)."""
+    def measure(self, frames: int | None = None) -> np.ndarray:
+        """The wrapped robot's measured tip ``(3,)`` mm (its frame), the mean of ``frames`` frames
+        (None: the wrapped robot's default)."""
         with self.lock, self.sensor_lock:
-            tip = np.asarray(self.inner.measure(), dtype=float)
+            tip = np.asarray(self.inner.measure(frames=frames), dtype=float)
         if self.on_measure is not None:
             self.on_measure(tip)
         return tip
+
+    @property
+    def noise_std(self) -> float | None:
+        """The wrapped robot's per-axis noise of one frame (mm), or None."""
+        return self.inner.noise_std
+
+    @property
+    def default_frames(self) -> int:
+        """The wrapped robot's frames per measurement when not told."""
+        return self.inner.default_frames
 
     def measure_markers(self) -> np.ndarray:
         """The wrapped robot's backbone markers ``(k, 3)`` mm."""

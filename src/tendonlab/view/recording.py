@@ -5,7 +5,7 @@ tips, targets where the run had them, a ``t`` column where the data has one) wit
 work; :meth:`Recording.reference` then finds what the errors are measured against, which may
 take a second or two (a calibration), so a replay opens first and colours after:
 
-* a follow run: the error to each target (its ``follow.csv``);
+* a follow run: the measured error to each target (its ``follow.csv``);
 * a dataset or a journal: the distance of each measured tip to a model's tip for its command,
   the model being, in order, a calibration JSON given, the noise-free model of the simulated
   robot that made it (``sim:...``, ``cc``), or the constant-curvature model calibrated on a
@@ -137,8 +137,9 @@ def _follow_run(path: Path) -> Recording:
     with open(table) as f:
         header = f.readline().strip().split(",")
     cables = [c for c in header if c.startswith("d") and c[1:].isdigit()]
-    if not cables or not {"tx", "ty", "tz", "x", "y", "z", "error_mm"} <= set(header):
-        raise DatasetError(f"{table}: header {header} is not the one of a follow run (tx,ty,tz,x,y,z,d1..dn,moves,error_mm)")
+    if not cables or not {"tx", "ty", "tz", "x", "y", "z", "measured_error_mm"} <= set(header):
+        raise DatasetError(f"{table}: header {header} is not the one of a follow run "
+                           "(tx,ty,tz,x,y,z,d1..dn,moves,measured_error_mm)")
     values = read_table(table, header)
     col = {name: i for i, name in enumerate(header)}
     commands = values[:, [col[c] for c in cables]]
@@ -153,8 +154,8 @@ def _follow_run(path: Path) -> Recording:
     frame = getattr(model, "frame", "base") if model is not None else "base"
     return Recording("follow run", str(path), commands, values[:, [col["x"], col["y"], col["z"]]],
                      model.rails if model is not None else Rails(len(cables), limit), frame,
-                     targets=values[:, [col["tx"], col["ty"], col["tz"]]], errors=values[:, col["error_mm"]],
-                     error_of="to the target", model=model, metadata=summary)
+                     targets=values[:, [col["tx"], col["ty"], col["tz"]]], errors=values[:, col["measured_error_mm"]],
+                     error_of="to the target (measured)", model=model, metadata=summary)
 
 
 def _journal(path: Path) -> Recording:
