@@ -211,6 +211,6 @@ def test_a_robot_without_ground_truth_reports_no_true_error():
         with make_robot(f"bench:{bench.url}", tracker=bench.natnet_spec) as robot:
             # The virtual bench streams the simulated robot's base frame as its tracker frame.
             ctrl = AnalyticController(MODEL, frame="tracker", max_distance=None)
-            res = follow(ctrl, robot, circle, continuous=True, frames=2)
+            res = follow(ctrl, robot, circle.points, continuous=True, frames=2)  # bare points: no frame to check
     assert res.true_tips is None and res.summary()["true_error"] is None
     assert "true_error_mm" not in res.to_json()["points"][0]

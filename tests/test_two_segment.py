@@ -118,7 +118,7 @@ def test_the_pcc_controller_spec_drives_the_robot_with_its_own_model():
     assert ctrl.model is robot.model and ctrl.rails == robot.rails
     target = robot.model.forward([[3.0, 0.0, 0.0, 0.0, 0.0, 7.0]])
     outcome = follow(ctrl, robot.model, target)
-    assert outcome.errors[0] < 1e-6
+    assert outcome.measured_errors[0] < 1e-6
     assert total_pull(outcome.commands[0])[0] <= 10.0 + 1e-4  # no more than the command it came from
 
 
