@@ -67,7 +67,7 @@ class Blind(Robot):
     def _move(self, command):
         pass
 
-    def measure(self):
+    def measure(self, frames=None):
         return ConstantCurvature().forward(self.position) @ ROT.T + TRANS
 
 

@@ -238,6 +238,22 @@ def test_simulated_tracker_noise_is_seeded_and_has_its_std():
     np.testing.assert_allclose(samples.std(axis=0), 0.2, rtol=0.08)
 
 
+def test_a_motion_whose_pull_adds_up_past_the_rail_is_still_seen():
+    # Structure 2 keeps a bend after homing; moving the cables to their rail end from there adds up
+    # to more than the rail while the runners travel: the frames show the structure's own pose.
+    robot = make_robot("sim:structure2", seed=0)
+    robot.move([0.0, 0.0, 10.0])
+    robot.home()
+    held = robot.effective_pull()
+    assert held.max() > 0.1
+    tracker = SimulatedTracker(robot, noise_std=0.0)
+    extra = np.array([10.0, 10.0, 10.0]) - np.minimum(held, 0.0)  # the runners' travel so far
+    tip, _ = tracker.sample(lambda: extra)
+    pull = np.maximum(held + extra, 0.0)
+    assert pull.max() > 10.1
+    np.testing.assert_allclose(tip, robot.model.forward(pull, extrapolate=True), atol=1e-9)
+
+
 def test_simulated_tracker_does_not_disturb_the_robots_randomness():
     r1, r2 = make_robot("sim:structure2", seed=3), make_robot("sim:structure2", seed=3)
     tracker = SimulatedTracker(r1, seed=0)

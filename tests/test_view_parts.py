@@ -37,8 +37,8 @@ class Turned(Robot):
     def _home(self) -> None:
         self.sim.home()
 
-    def measure(self) -> np.ndarray:
-        return self.transform.apply(self.sim.measure())
+    def measure(self, frames=None) -> np.ndarray:
+        return self.transform.apply(self.sim.measure(frames))
 
 
 def _rotation(angle: float) -> np.ndarray:

@@ -144,7 +144,12 @@ class SimulatedRobot(Robot):
     # ------------------------------------------------------------------------- sensing
     def true_tip(self) -> np.ndarray:
         """The tip ``(3,)`` mm without measurement noise: for tests, evaluation and judging a tracker."""
-        pull = self.effective_pull()
+        return self.tip_of(self.effective_pull())
+
+    def tip_of(self, pull) -> np.ndarray:
+        """The noise-free tip ``(3,)`` mm of the structure feeling the pull ``pull`` ``(n,)`` mm
+        (:meth:`effective_pull`, or that plus the runners' travel during a motion), e.g.
+        ``robot.tip_of(robot.effective_pull())``."""
         if isinstance(self.model, (ConstantCurvature, CalibratedModel)):
             # Homing error and backlash may take the pull the structure feels just off the rails.
             return np.asarray(self.model.forward(pull, extrapolate=True), dtype=float)

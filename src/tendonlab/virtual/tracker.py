@@ -78,8 +78,11 @@ class SimulatedTracker(Tracker):
             pull = np.asarray(self.robot.effective_pull(), dtype=float)
             extra = moving() if moving is not None else None
             if extra is not None:
+                # On its way the structure feels its pull before the move plus the runners' travel
+                # so far: with the bend it holds from homing that can add up to a little more than
+                # the rail, so the tip comes from the robot's own rule for its pull.
                 pull = np.maximum(pull + extra, 0.0)
-                tip = np.asarray(self.robot.model.forward(pull), dtype=float)
+                tip = self.robot.tip_of(pull)
             else:
                 tip = np.asarray(self.robot.true_tip(), dtype=float)
             markers = self._true_markers(pull)
