@@ -69,6 +69,9 @@ def register_train(inner) -> None:
     p.add_argument("--residual", action="store_true",
                    help="train the residual model instead: the constant-curvature model calibrated on the rows plus a learned "
                         "correction (learns from a few hundred rows)")
+    p.add_argument("--prior", choices=["cc", "cosserat"], default="cc",
+                   help="with --residual: the model calibrated on the rows under the correction, the constant-curvature model "
+                        "(default) or the Cosserat rod")
     add_config_option(p)
     add_json_option(p)
     add_progress_option(p)
@@ -103,8 +106,8 @@ def run(args) -> int:
             args.data, out, data_format=args.format, run_dir=run_dir, preset=args.preset, seed=args.seed,
             epochs=args.epochs, rows=args.rows, val_fraction=args.val_fraction, refine=args.refine, init=args.init,
             tune_trials=args.tune, storage=args.storage, study=args.study, worker=args.worker, trial_epochs=args.trial_epochs,
-            tune_only=args.tune_only, residual=args.residual, overwrite=args.overwrite, progress=not args.no_progress,
-            forward_data=args.forward_data,
+            tune_only=args.tune_only, residual=args.residual, prior=args.prior, overwrite=args.overwrite,
+            progress=not args.no_progress, forward_data=args.forward_data,
         )
         settings.update({k: result[k] for k in ("config", "sha256") if k in result})
     return report(result, args, _summary)

@@ -1,9 +1,10 @@
-"""Analytic inverse kinematics as a controller: ``cc``, ``cc:CALIBRATION.json`` and ``pcc``.
+"""Model-based inverse kinematics as a controller: ``cc``, ``cc:CALIBRATION.json``, ``pcc`` and ``cosserat[:CALIBRATION.json]``.
 
 ``cc`` inverts the nominal constant-curvature model (base frame); ``cc:FILE`` the model calibrated
 to measured data by :mod:`tendonlab.kinematics.calibration` (tracker frame), the baseline a user
 would pick instead of a learned model. ``pcc`` inverts a piecewise constant-curvature model (a
-multi-segment robot's own, or the nominal two-segment one) with the least total pull. Targets off the model's reachable surface get the actions
+multi-segment robot's own, or the nominal two-segment one) with the least total pull.
+``cosserat[:FILE]`` inverts the Cosserat rod, nominal or calibrated (numerically). Targets off the model's reachable surface get the actions
 of their nearest reachable point; targets farther than ``max_distance`` mm from it are refused,
 naming the row, unless ``nearest=True``.
 """
@@ -12,11 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from tendonlab.control.base import Controller
+from tendonlab.control.base import Controller, ControllerError
 from tendonlab.frames import frame_of
 from tendonlab.kinematics import ConstantCurvature, PiecewiseConstantCurvature
 from tendonlab.kinematics.base import InvertibleModel
-from tendonlab.kinematics.calibrated import load_calibrated_model
+from tendonlab.kinematics.calibrated import load_calibrated_model, model_kind
 from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, ReachableSurface, check_targets, refuse_far
 
 
@@ -79,7 +80,10 @@ def cc_controller(argument: str | None, options: dict) -> AnalyticController:
         robot = options.get("robot")
         limit = robot.rails.max_displacement if robot is not None else 10.0
         return AnalyticController(ConstantCurvature(max_displacement=limit), name="cc", max_distance=max_distance)
-    return AnalyticController(load_calibrated_model(argument), name=f"cc:{argument}", max_distance=max_distance)
+    model = load_calibrated_model(argument)
+    if model_kind(model) != "cc":
+        raise ControllerError(f"cc:{argument}: a {model_kind(model)} calibration; use {model_kind(model)}:{argument}")
+    return AnalyticController(model, name=f"cc:{argument}", max_distance=max_distance)
 
 
 
@@ -94,3 +98,20 @@ def pcc_controller(argument: str | None, options: dict) -> AnalyticController:
     if not isinstance(model, PiecewiseConstantCurvature):
         model = PiecewiseConstantCurvature(max_displacement=robot.rails.max_displacement if robot is not None else 10.0)
     return AnalyticController(model, name="pcc", max_distance=max_distance)
+
+
+def cosserat_controller(argument: str | None, options: dict) -> AnalyticController:
+    """Factory of the controller SPEC ``cosserat[:CALIBRATION.json]``: the nominal Cosserat rod
+    (base frame) or one calibrated by ``tendonlab calibrate --model cosserat`` (tracker frame);
+    ``options`` as for :func:`cc_controller`."""
+    max_distance = None if options.get("nearest") else options.get("max_distance", DEFAULT_MAX_DISTANCE_MM)
+    if argument is None:
+        from tendonlab.kinematics.cosserat import CosseratRod  # lazy: torch
+
+        robot = options.get("robot")
+        limit = robot.rails.max_displacement if robot is not None else 10.0
+        return AnalyticController(CosseratRod(max_displacement=limit), name="cosserat", max_distance=max_distance)
+    model = load_calibrated_model(argument)
+    if model_kind(model) != "cosserat":
+        raise ControllerError(f"cosserat:{argument}: a {model_kind(model)} calibration; use {model_kind(model)}:{argument}")
+    return AnalyticController(model, name=f"cosserat:{argument}", max_distance=max_distance)

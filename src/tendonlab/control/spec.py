@@ -2,6 +2,7 @@
 
 * ``cc``, ``cc:CALIBRATION.json``  analytic constant-curvature IK (:mod:`tendonlab.control.analytic`)
 * ``pcc``                          analytic piecewise constant-curvature IK, least total pull
+* ``cosserat[:CALIBRATION.json]``  numerical IK of the Cosserat rod (:mod:`tendonlab.control.analytic`)
 * ``model:PATH[?refine=K]``        a learned inverse model (:mod:`tendonlab.control.learned`)
 * ``agent:PATH``                   a trained RL agent (:mod:`tendonlab.control.rl.controller`)
 
@@ -29,6 +30,12 @@ CONTROLLERS = Registry(
             "pcc",
             "tendonlab.control.analytic:pcc_controller",
             "analytic piecewise constant-curvature IK with the least total pull (multi-segment robots, base frame)",
+        ),
+        Kind(
+            "cosserat",
+            "tendonlab.control.analytic:cosserat_controller",
+            "Cosserat-rod IK (numerical): cosserat (nominal, base frame) or cosserat:CALIBRATION.json (tracker frame)",
+            argument=Option("CALIBRATION", help="a calibration JSON of tendonlab calibrate --model cosserat"),
         ),
         Kind(
             "model",

@@ -181,6 +181,14 @@ def compare_workspaces(
         ),
         _stats_row("calibrated_all", "per-action error of the calibrated model on every row (in-sample for 90 %)", calibrated_err),
     ]
+    if getattr(model, "frame", None) == "tracker" and dataset.frame == "tracker":
+        # A model already in the data's frame (a calibration file): its own per-action error, no registration.
+        own = np.linalg.norm(model_tips - measured, axis=1)
+        test_rows = dataset.split(1.0 - holdout, seed)[1] if holdout > 0 else None
+        held_own = own if test_rows is None else np.linalg.norm(np.asarray(model.forward(test_rows.actions)) - test_rows.tips, axis=1)
+        methods.append(_stats_row("model_held_out", f"per-action error of the given model as it is, on the {len(held_own)} rows of the "
+                                  f"held-out split (seed {seed}, fraction {holdout:g})", held_own))
+        methods.append(_stats_row("model_all", "per-action error of the given model as it is, on every row", own))
     summary = {
         "dataset": {
             "source": str(dataset.metadata.get("source", "")),

@@ -24,7 +24,7 @@ from tendonlab.kinematics.base import WorkspaceError
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
 from tendonlab.rails import Rails
 
-__all__ = ["CalibratedModel", "CalibrationError", "load_calibrated_model", "swing_twist"]
+__all__ = ["CalibratedModel", "CalibrationError", "load_calibrated_model", "model_kind", "swing_twist"]
 
 
 class CalibrationError(ValueError):
@@ -52,10 +52,10 @@ def swing_twist(R: np.ndarray) -> tuple[np.ndarray, float]:
 # ------------------------------------------------------------------------- calibrated model
 @dataclass(frozen=True)
 class CalibratedModel:
-    """The constant-curvature model, re-labelled and placed in the tracker frame.
+    """The constant-curvature model (or a Cosserat rod), re-labelled and placed in the tracker frame.
 
     ``model``: base-frame :class:`ConstantCurvature` with the fitted length, cable radius and phi
-    offset. ``cable_order[k]``: the data column (0-based) that drives model cable ``k + 1``.
+    offset, or a calibrated :class:`~tendonlab.kinematics.cosserat.CosseratRod`. ``cable_order[k]``: the data column (0-based) that drives model cable ``k + 1``.
     ``rotation`` ``(3, 3)`` and ``translation`` ``(3,)`` mm: ``p_tracker = R @ p_base + t``.
 
     Every method takes displacements in the *data's* column order (mm) and gives points in the
@@ -198,8 +198,12 @@ class CalibratedModel:
     # --------------------------------------------------------------------- persistence
     @property
     def phi_offset(self) -> float:
-        """The fitted bending-plane offset (rad): the nominal model's ``cable_angle_offset``."""
-        return float(self.model.cable_angle_offset)
+        """The fitted bending-plane offset (rad): the nominal model's ``cable_angle_offset`` (a
+        Cosserat rod's: the angle of its first tendon less the nominal pi/2)."""
+        if hasattr(self.model, "cable_angle_offset"):
+            return float(self.model.cable_angle_offset)
+        x, y = self.model.segments[0].offsets()[0]
+        return math.remainder(math.atan2(y, x) - math.pi / 2, 2 * math.pi)
 
     def to_dict(self) -> dict:
         """Model, cable order, rotation, translation (mm) and slack (mm), with their meanings; JSON-ready."""
@@ -221,19 +225,27 @@ class CalibratedModel:
         """The model that :meth:`to_dict` wrote; :class:`CalibrationError` naming ``where`` and the field."""
         try:
             m = data["model"]
-            n, order = m["n_cables"], data["cable_order"]
+            n, order = m["n_cables"] if "n_cables" in m else _cables_of(m), data["cable_order"]
             if not isinstance(n, int) or isinstance(n, bool) or not isinstance(order, list) or not 3 <= n == len(order):
                 raise CalibrationError(
                     f"field 'model.n_cables': {n!r} must be an integer >= 3 equal to the number of "
                     f"'cable_order' entries ({len(order) if isinstance(order, list) else order!r})"
                 )
-            model = ConstantCurvature(
-                n_cables=n,
-                cable_radius=float(m["cable_radius"]),
-                length=float(m["length"]),
-                max_displacement=float(m["max_displacement"]),
-                cable_angle_offset=float(m["cable_angle_offset"]),
-            )
+            kind = m.get("type", "ConstantCurvature")
+            if kind == "CosseratRod":
+                from tendonlab.kinematics.cosserat import CosseratRod  # lazy: torch
+
+                model = CosseratRod.from_dict(m)
+            elif kind == "ConstantCurvature":
+                model = ConstantCurvature(
+                    n_cables=n,
+                    cable_radius=float(m["cable_radius"]),
+                    length=float(m["length"]),
+                    max_displacement=float(m["max_displacement"]),
+                    cable_angle_offset=float(m["cable_angle_offset"]),
+                )
+            else:
+                raise CalibrationError(f"field 'model.type': {kind!r} is not 'ConstantCurvature' or 'CosseratRod'")
             return cls(
                 model,
                 np.asarray(data["rotation"], dtype=float),
@@ -246,6 +258,19 @@ class CalibratedModel:
             raise CalibrationError(f"{where}: missing field {exc.args[0]!r}") from None
         except (TypeError, ValueError, OverflowError) as exc:
             raise CalibrationError(f"{where}: {exc}") from None
+
+
+def _cables_of(model: dict):
+    """The tendon count of a stored Cosserat rod (its segments' ``n_tendons``), else None."""
+    segs = model.get("segments")
+    if isinstance(segs, list) and all(isinstance(s, dict) and isinstance(s.get("n_tendons"), int) for s in segs):
+        return sum(s["n_tendons"] for s in segs)
+    return None
+
+
+def model_kind(model) -> str:
+    """``"cc"`` or ``"cosserat"``: the kind of a calibrated model's base-frame model."""
+    return "cosserat" if type(model.model).__name__ == "CosseratRod" else "cc"
 
 
 def load_calibrated_model(path) -> CalibratedModel:

@@ -37,7 +37,7 @@ import numpy as np
 
 from tendonlab.atomic import write_text
 from tendonlab.geometry import RigidTransform
-from tendonlab.kinematics.calibrated import CalibratedModel, CalibrationError, swing_twist
+from tendonlab.kinematics.calibrated import CalibratedModel, CalibrationError, model_kind, swing_twist
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
 from tendonlab.metrics import residual_stats
 from tendonlab.plotting import new_figure, save, styled
@@ -62,8 +62,10 @@ class Calibration:
     report: dict
 
     def to_dict(self) -> dict:
-        """The calibration file's content: format version, calibrated model and report."""
-        return {"tendonlab_calibration": CALIBRATION_VERSION, "calibrated_model": self.model.to_dict(), "report": self.report}
+        """The calibration file's content: format version, model kind (``"cc"`` or ``"cosserat"``),
+        calibrated model and report."""
+        return {"tendonlab_calibration": CALIBRATION_VERSION, "model_kind": model_kind(self.model),
+                "calibrated_model": self.model.to_dict(), "report": self.report}
 
     def save(self, path, *, overwrite: bool = False) -> Path:
         """Write the calibration JSON; refuses to replace a file unless ``overwrite``."""

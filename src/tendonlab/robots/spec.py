@@ -1,6 +1,7 @@
 """Robot SPEC strings of the CLI: ``KIND[:ARGUMENT][?key=value&...]``, one table (:data:`ROBOTS`).
 
 * ``cc``                  the nominal constant-curvature model, noise-free (``cc:CAL.json``: calibrated)
+* ``cosserat``            the nominal Cosserat rod, noise-free (``cosserat:CAL.json``: calibrated)
 * ``sim:structure1..3``   the simulated thesis structures (see :data:`STRUCTURES`)
 * ``sim:two-segment``     a simulated two-segment robot of six cables (see :data:`MULTI_SEGMENT`)
 * ``twin:PATH``           a data twin of a measured grid dataset (:mod:`tendonlab.robots.twin`)
@@ -18,7 +19,7 @@ from pathlib import Path
 from tendonlab.errors import SpecError
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.base import ForwardMap
-from tendonlab.kinematics.calibrated import load_calibrated_model
+from tendonlab.kinematics.calibrated import load_calibrated_model, model_kind
 from tendonlab.robots.base import Robot
 from tendonlab.robots.simulated import PRESETS, NonIdealities, SimulatedRobot
 from tendonlab.spec import Kind, Option, Registry
@@ -53,6 +54,12 @@ ROBOTS = Registry(
             "tendonlab.robots.spec:cc_robot",
             "constant-curvature model, noise-free; cc:CALIBRATION.json for a calibrated one",
             argument=Option("CALIBRATION", help="a calibration JSON of tendonlab calibrate"),
+        ),
+        Kind(
+            "cosserat",
+            "tendonlab.robots.spec:cosserat_robot",
+            "Cosserat-rod model, noise-free; cosserat:CALIBRATION.json for one calibrated by tendonlab calibrate --model cosserat",
+            argument=Option("CALIBRATION", help="a calibration JSON of tendonlab calibrate --model cosserat"),
         ),
         Kind(
             "sim",
@@ -129,7 +136,27 @@ def cc_robot(argument: str | None, options: dict) -> SimulatedRobot:
     ``options``: ``name``, ``seed``."""
     if argument is None:
         return SimulatedRobot(ConstantCurvature(), NonIdealities.ideal(), seed=options.get("seed"), name=options["name"])
-    model = load_calibrated_model(argument)
+    return _calibrated_robot(argument, "cc", options)
+
+
+def cosserat_robot(argument: str | None, options: dict) -> SimulatedRobot:
+    """Factory of the robot SPEC ``cosserat[:CALIBRATION.json]``: the nominal Cosserat rod (base
+    frame), or the one calibrated by ``tendonlab calibrate --model cosserat`` (tracker frame),
+    noise-free; ``options``: ``name``, ``seed``."""
+    if argument is None:
+        from tendonlab.kinematics.cosserat import CosseratRod  # lazy: torch
+
+        return SimulatedRobot(CosseratRod(), NonIdealities.ideal(), seed=options.get("seed"), name=options["name"])
+    return _calibrated_robot(argument, "cosserat", options)
+
+
+def _calibrated_robot(path: str, kind: str, options: dict) -> SimulatedRobot:
+    """The noise-free robot of a calibration file of model ``kind`` (``"cc"`` or ``"cosserat"``),
+    in the model's (tracker) frame."""
+    model = load_calibrated_model(path)
+    found = model_kind(model)
+    if found != kind:
+        raise SpecError(f"robot SPEC {options['name']!r}: {path} is a {found} calibration; use {found}:{path}")
     return SimulatedRobot(model, NonIdealities.ideal(), seed=options.get("seed"), name=options["name"])
 
 

@@ -1,8 +1,9 @@
-"""The model as a prior (thesis future work): calibrated constant curvature plus a learned correction.
+"""The model as a prior (thesis future work): a calibrated physical model plus a learned correction.
 
-``tip(d) = prior(d) + g(d)``: ``prior`` is the constant-curvature model calibrated to the training
-rows (:func:`tendonlab.kinematics.calibration.calibrate`, tracker frame), ``g`` a small network
-fitted to what the prior gets wrong. The inverse starts at the prior's analytic inverse (nearest
+``tip(d) = prior(d) + g(d)``: ``prior`` is a model calibrated to the training rows (tracker frame;
+:data:`PRIOR_KINDS`: the constant-curvature model of :func:`tendonlab.kinematics.calibration.
+calibrate`, or the Cosserat rod of :func:`tendonlab.kinematics.cosserat_calibration.
+calibrate_cosserat`), ``g`` a small network fitted to what the prior gets wrong. The inverse starts at the prior's analytic inverse (nearest
 reachable point) and takes Gauss-Newton steps on the corrected forward map
 (:func:`~tendonlab.control.feedback.canonical_step`), so its commands are canonical and on the
 rails by construction. With few measured rows the prior carries the shape of the workspace and
@@ -157,11 +158,28 @@ def _features(X: np.ndarray, A: np.ndarray, c: np.ndarray) -> np.ndarray:
     return np.tanh(X @ A.T + c)
 
 
-def train_residual(dataset: Dataset, config: ResidualConfig | None = None, *, prior: InvertibleModel | None = None) -> ResidualModel:
-    """Calibrate the prior on ``dataset`` (unless given) and fit the correction to its residuals."""
+#: The calibrated models a residual model can be trained on (``prior=`` of :func:`train_residual`).
+PRIOR_KINDS = ("cc", "cosserat")
+
+
+def calibrated_prior(dataset: Dataset, kind: str = "cc") -> InvertibleModel:
+    """The model of ``kind`` (:data:`PRIOR_KINDS`) calibrated to every row of ``dataset``
+    (tracker frame), the prior of a residual model."""
+    if kind == "cc":
+        return calibrate(dataset).model
+    if kind == "cosserat":
+        from tendonlab.kinematics.cosserat_calibration import calibrate_cosserat  # lazy: torch
+
+        return calibrate_cosserat(dataset).model
+    raise ControllerError(f"prior: {kind!r} is not one of {', '.join(PRIOR_KINDS)}")
+
+
+def train_residual(dataset: Dataset, config: ResidualConfig | None = None, *, prior: InvertibleModel | str | None = None) -> ResidualModel:
+    """Fit the correction to the residuals of ``prior`` on ``dataset``: a model, or the kind of
+    model to calibrate on ``dataset`` first (:data:`PRIOR_KINDS`, default ``"cc"``)."""
     config = config or ResidualConfig()
-    if prior is None:
-        prior = calibrate(dataset).model
+    if prior is None or isinstance(prior, str):
+        prior = calibrated_prior(dataset, prior or "cc")
     limit = dataset.rails.max_displacement
     rails = Rails(dataset.n_cables, limit)
     X = dataset.actions * (2.0 / limit) - 1.0

@@ -137,15 +137,16 @@ def plot_history(history: dict, path) -> Path:
 def run_supervised(data, out, *, data_format: str | None = None, run_dir=None, preset: str = "default", seed: int = 0,
                    epochs: int | None = None, rows: int | None = None, val_fraction: float | None = None, refine: int | None = None,
                    init=None, tune_trials: int = 0, storage: str | None = None, study: str = "tendonlab-supervised",
-                   trial_epochs: int | None = None, worker: int = 0, tune_only: bool = False, residual: bool = False, overwrite: bool = False,
-                   progress: bool = True, forward_data=None) -> dict:
+                   trial_epochs: int | None = None, worker: int = 0, tune_only: bool = False, residual: bool = False, prior: str = "cc",
+                   overwrite: bool = False, progress: bool = True, forward_data=None) -> dict:
     """Train on the dataset file ``data`` and write the model file ``out`` and its run folder
     (default: ``out`` with ``.run`` for its suffix); returns the run's report (validation metrics
     in mm, run folder, notes, tuning).
 
     ``tune_trials``: Optuna trials first (``storage``/``study`` share them between processes),
     then train the best config (``worker``: this process's number in a shared study); ``tune_only``: only the trials, the report is the tuning's.
-    ``init``: a model file to fine-tune. ``residual``: train the residual model instead.
+    ``init``: a model file to fine-tune. ``residual``: train the residual model instead, on the
+    calibrated ``prior`` (``"cc"`` or ``"cosserat"``).
     ``forward_data``: a dataset file of more rows for the forward network only (a grid beside
     least-pull rows, for a robot with more than three cables; see
     :func:`~tendonlab.control.learned.training.train_supervised`).
@@ -165,7 +166,7 @@ def run_supervised(data, out, *, data_format: str | None = None, run_dir=None, p
     if residual:
         if tune_trials or init:
             raise ValueError("--residual: --tune and --init apply to the pure network only")
-        return _run_residual(data, dataset, train_set, val_set, out, run_dir, notes, seed=seed, overwrite=overwrite)
+        return _run_residual(data, dataset, train_set, val_set, out, run_dir, notes, seed=seed, overwrite=overwrite, prior=prior)
     tuning = None
     if tune_trials:
         found = tune(
@@ -202,10 +203,11 @@ def run_supervised(data, out, *, data_format: str | None = None, run_dir=None, p
             "config": config.to_dict()}
 
 
-def _run_residual(data, dataset, train_set, val_set, out: Path, run_dir: Path, notes: list[str], *, seed: int, overwrite: bool) -> dict:
+def _run_residual(data, dataset, train_set, val_set, out: Path, run_dir: Path, notes: list[str], *, seed: int, overwrite: bool,
+                  prior: str = "cc") -> dict:
     config = ResidualConfig(seed=seed)
     started = time.perf_counter()
-    model = train_residual(train_set, config)
+    model = train_residual(train_set, config, prior=prior)
     seconds = round(time.perf_counter() - started, 3)
     model.metadata["dataset_fingerprint"] = dataset.fingerprint()
     model.save(out, overwrite=overwrite)
@@ -213,7 +215,7 @@ def _run_residual(data, dataset, train_set, val_set, out: Path, run_dir: Path, n
     metrics = {"train_seconds": seconds, "validation": evaluate_offline(model, val_set) if val_set is not None else {},
                "model": str(out)}
     write_text(run_dir / "config.json", json.dumps({
-        "command": "train supervised --residual", "data": str(data), "rows": len(train_set),
+        "command": "train supervised --residual", "data": str(data), "rows": len(train_set), "prior": prior,
         "config": {**asdict(config), "ridges": list(config.ridges)}, "ridge_chosen": model.metadata["ridge"], "notes": notes,
     }, indent=2) + "\n")
     write_text(run_dir / "metrics.json", json.dumps(metrics, indent=2) + "\n")

@@ -1,0 +1,159 @@
+"""The data of a tendon-driven Cosserat rod as torch tensors, and the result of one shooting pass
+(:mod:`tendonlab.kinematics.cosserat_ode` integrates them)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+import torch
+
+__all__ = ["RodTensors", "Shot", "param_numpy", "unknown_count"]
+
+
+@dataclass
+class RodTensors:
+    """A rod as torch tensors whose last axis is 1 (shared) or the batch ``B``.
+
+    Per segment ``k``: ``lengths[k]`` (mm, ``()`` or ``(B,)``), ``steps[k]`` (RK4 steps),
+    ``kse[k]`` (GA, GA, EA in N) and ``kbt[k]`` (EI, EI, GJ in N mm^2), each ``(3, 1 | B)``,
+    ``weight[k]`` (N/mm, ``()`` or ``(B,)``) and ``disks[k]`` (0: fully constrained; else the
+    number of disks, the last one at the segment's end). Per tendon: ``r`` ``(3, n, 1 | B)``
+    offsets (mm, z = 0), ``ends[i]`` its segment, ``compliance`` and ``slack`` ``(n, 1 | B)`` (mm/N,
+    mm). ``gravity``, ``tip_force``, ``tip_moment``, ``marker`` ``(3, 1 | B)`` (unit direction, N,
+    N mm in the base frame; mm in the tip frame). ``force_scale`` (N), ``moment_scale`` (N mm)
+    and ``length_scale`` (mm) make the unknowns and residuals dimensionless; ``can_push``: tendons
+    take negative tension too (no slack).
+    """
+
+    lengths: list
+    steps: list
+    kse: list
+    kbt: list
+    weight: list
+    disks: list
+    r: torch.Tensor
+    ends: tuple
+    compliance: torch.Tensor
+    slack: torch.Tensor
+    gravity: torch.Tensor
+    tip_force: torch.Tensor
+    tip_moment: torch.Tensor
+    marker: torch.Tensor
+    force_scale: float
+    moment_scale: float
+    length_scale: float
+    can_push: bool = False
+    compliance_gain: torch.Tensor | None = None
+
+    def __post_init__(self) -> None:
+        # mm per unit of a slack tendon's unknown: about its compliance when taut (continuous slope).
+        if self.compliance_gain is None:
+            r2 = (self.r * self.r).sum(0)  # (n, 1 | B)
+            rows = []
+            for i in range(self.n_tendons):
+                g = self.compliance[i]
+                for k in range(self.ends[i] + 1):
+                    g = g + self.lengths[k] * (1.0 / self.kse[k][2] + r2[i] / self.kbt[k][0])
+                rows.append(g)
+            self.compliance_gain = torch.stack([torch.broadcast_to(x, torch.broadcast_shapes(*(t.shape for t in rows))) for x in rows])
+        self._index = {k: torch.tensor(self.active(k), dtype=torch.long) for k in range(self.n_segments)}
+
+    @property
+    def n_tendons(self) -> int:
+        """Number of tendons, all segments."""
+        return len(self.ends)
+
+    @property
+    def n_segments(self) -> int:
+        """Number of segments."""
+        return len(self.lengths)
+
+    def path_length(self, i: int):
+        """Reference (straight, unloaded) length of tendon ``i`` in the rod, mm."""
+        return sum(self.lengths[k] for k in range(self.ends[i] + 1))
+
+    def active(self, k: int) -> list:
+        """Indices of the tendons that run through segment ``k``."""
+        return [i for i, e in enumerate(self.ends) if e >= k]
+
+    def take(self, rows) -> RodTensors:
+        """The rod of the configurations ``rows`` (per-configuration parameters indexed, shared kept)."""
+        if not self.batched:
+            return self
+        idx = torch.as_tensor(np.asarray(rows), dtype=torch.long)
+
+        def pick(x):
+            if isinstance(x, torch.Tensor):
+                return x[..., idx] if x.ndim and x.shape[-1] > 1 else x
+            if isinstance(x, (list, tuple)):
+                return type(x)(pick(e) for e in x)
+            return x
+
+        return RodTensors(**{f.name: pick(getattr(self, f.name)) for f in fields(self)})
+
+    @classmethod
+    def concat(cls, rods: list, counts: list) -> RodTensors:
+        """One rod of ``sum(counts)`` configurations: ``counts[j]`` configurations of ``rods[j]``
+        (rods of the same structure; every parameter becomes per configuration)."""
+
+        def join(xs):
+            x0 = xs[0]
+            if isinstance(x0, torch.Tensor):
+                parts = []
+                for x, c in zip(xs, counts):
+                    shape = (*x.shape[:-1], c) if x.ndim else (c,)
+                    parts.append(torch.broadcast_to(x if x.ndim else x.reshape(1), shape) if x.ndim == 0 or x.shape[-1] == 1 else x)
+                return torch.cat(parts, dim=-1)
+            if isinstance(x0, (list, tuple)) and x0 and isinstance(x0[0], torch.Tensor):
+                return type(x0)(join([x[i] for x in xs]) for i in range(len(x0)))
+            return x0
+
+        return cls(**{f.name: join([getattr(r, f.name) for r in rods]) for f in fields(cls)})
+
+    @property
+    def batched(self) -> bool:
+        """Whether any parameter differs between configurations (a last axis longer than 1)."""
+
+        def any_batched(x):
+            if isinstance(x, torch.Tensor):
+                return bool(x.ndim and x.shape[-1] > 1)
+            if isinstance(x, (list, tuple)):
+                return any(any_batched(e) for e in x)
+            return False
+
+        return any(any_batched(getattr(self, f.name)) for f in fields(self) if f.name != "compliance_gain")
+
+    def subsegments(self) -> int:
+        """Number of disk-to-disk sub-segments (disk-constrained routing), else 0."""
+        return sum(self.disks) if self.disks[0] else 0
+
+
+def unknown_count(rod: RodTensors) -> int:
+    """Number of shooting unknowns: 6 per (sub-)segment start of the rod, plus one per tendon."""
+    return 6 * max(rod.subsegments(), 1) + rod.n_tendons
+
+
+@dataclass
+class Shot:
+    """One shooting pass: ``residual`` ``(B, k)``, ``tip`` ``(B, 3)`` mm (marker point),
+    ``rotation`` ``(B, 3, 3)`` at the tip, ``tension`` ``(n, B)`` N, ``nodes`` ``(B, K, 3)`` mm and
+    ``tangents`` ``(B, K, 3)`` (dp/ds) at the grid points from base to tip, ``arc`` ``(K, B)``
+    their reference arc lengths (mm)."""
+
+    residual: torch.Tensor
+    tip: torch.Tensor
+    rotation: torch.Tensor
+    tension: torch.Tensor
+    nodes: torch.Tensor | None = None
+    tangents: torch.Tensor | None = None
+    arc: torch.Tensor | None = None
+
+
+def param_numpy(x, rows):
+    """A parameter tensor (last axis 1 or ``B``, or a scalar) as numpy, indexed by ``rows`` when
+    it is per configuration."""
+    a = x.detach().numpy() if isinstance(x, torch.Tensor) else np.asarray(x, dtype=float)
+    if a.ndim and a.shape[-1] > 1:
+        a = a[..., rows]
+    return a
