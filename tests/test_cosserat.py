@@ -95,7 +95,8 @@ def test_jacobian_matches_central_differences(loaded):
     d = np.array([[1.0, 4.0, 0.0], [0.0, 2.5, 7.0]])
     J = loaded.jacobian(d)
     h = 1e-5
-    fd = np.stack([(loaded.forward(d + h * e) - loaded.forward(d - h * e)) / (2 * h) for e in np.eye(3)], axis=2)
+    fd = np.stack([(loaded.forward(d + h * e, extrapolate=True) - loaded.forward(d - h * e, extrapolate=True)) / (2 * h)
+                   for e in np.eye(3)], axis=2)
     assert_allclose(J, fd, atol=1e-6)
 
 
@@ -174,7 +175,8 @@ def test_two_segment_jacobian_matches_central_differences_under_load():
     d = np.array([[2.0, 0.0, 0.5, 0.0, 3.0, 1.0]])
     J = rod.jacobian(d)
     h = 1e-5
-    fd = np.stack([(rod.forward(d + h * e) - rod.forward(d - h * e)) / (2 * h) for e in np.eye(6)], axis=2)
+    fd = np.stack([(rod.forward(d + h * e, extrapolate=True) - rod.forward(d - h * e, extrapolate=True)) / (2 * h)
+                   for e in np.eye(6)], axis=2)
     assert_allclose(J, fd, atol=1e-6)
     # Disk routing of the same robot: a different model, the same interface and a close tip.
     disks = CosseratRod(segments=(replace(s1, disks=6), replace(s2, disks=5)), routing="disks", gravity=(0.0, -1.0, 0.0), steps=12)

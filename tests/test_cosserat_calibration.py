@@ -90,7 +90,7 @@ def test_cli_calibrates_the_cosserat_rod(tmp_path, capsys):
     out = tmp_path / "cal.json"
     args = ["calibrate", "--model", "cosserat", "--data", str(data), "--out", str(out), "--fit", "length,gravity,tip_load"]
     assert main(args) == 0
-    assert "calibrated cosserat" in capsys.readouterr().out
+    assert "calibrated the Cosserat rod" in capsys.readouterr().out
     assert model_kind(load_calibrated_model(out)) == "cosserat"
     assert main(args) == 2  # refuses to overwrite
     assert main([*args, "--overwrite", "--json"]) == 0

@@ -39,9 +39,9 @@ def register(sub) -> None:
     p.add_argument(
         "--fit",
         default=None,
-        help=f"comma-separated physical parameters to fit: for cc of {','.join(FITTABLE)} (default {','.join(DEFAULT_FIT)}; "
-        f"slack adds a dead band per cable), for cosserat of {','.join(COSSERAT_FIT)} (default all but bending and profile); "
-        "the cable mapping and rigid transform are always fitted",
+        help=f"comma-separated physical parameters to fit: for cc of {','.join(FITTABLE)} ({','.join(DEFAULT_FIT)} unless given; "
+        f"slack adds a dead band per cable), for cosserat of {','.join(COSSERAT_FIT)} (all but bending and profile unless "
+        "given); the cable mapping and rigid transform are always fitted",
     )
     p.add_argument("--holdout", type=float, default=DEFAULT_HOLDOUT,
                    help="fraction of rows kept out of the fit and reported apart (0: fit every row)")
@@ -58,8 +58,12 @@ def register(sub) -> None:
 
 def _summary(result: dict) -> str:
     before, after = result["before"], result["after"]
-    lines = [f"calibrated {result['model']} on {result['rows_fitted']} rows: mean residual {mm(before['fitted_rows']['mean'])} before "
-             f"-> {mm(after['fitted_rows']['mean'])} calibrated"]
+    if result["model"] == "cc":
+        lines = [f"calibrated on {before['fitted_rows']['n']} rows: mean residual {mm(before['fitted_rows']['mean'])} nominal "
+                 f"-> {mm(after['fitted_rows']['mean'])} calibrated"]
+    else:  # the start is the constant-curvature calibration; the rod is fitted on a subsample
+        lines = [f"calibrated the Cosserat rod on {result['rows_fitted']} rows: mean residual {mm(before['fitted_rows']['mean'])} "
+                 f"constant curvature -> {mm(after['fitted_rows']['mean'])} Cosserat"]
     if after.get("held_out_rows"):
         lines.append(f"held-out rows ({after['held_out_rows']['n']}): {mm(before['held_out_rows']['mean'])} -> "
                      f"{mm(after['held_out_rows']['mean'])}")

@@ -37,12 +37,14 @@ import torch
 from tendonlab.kinematics.base import WorkspaceError, as_batch
 from tendonlab.kinematics.cosserat_inverse import rod_inverse
 from tendonlab.kinematics.cosserat_segment import RodSegment
-from tendonlab.kinematics.cosserat_solve import RodSolution, fd_sensitivities, linear_start, sensitivities, shoot, solve_rod
-from tendonlab.kinematics.cosserat_tensors import RodTensors, unknown_count
+from tendonlab.kinematics.cosserat_solve import RodSolution, fd_sensitivities, linear_start, patch_rows, sensitivities, shoot, solve_rod
+from tendonlab.kinematics.cosserat_tensors import RodTensors, resample_backbone, unknown_count
 from tendonlab.rails import Rails
 
 __all__ = ["CosseratRod", "RodSegment"]
 
+#: Round-off (mm) beyond a rail that the model interface accepts without ``extrapolate``.
+_RAIL_ROUNDOFF_MM = 1e-9
 #: Remembered solutions (latest first) that warm-start later solves.
 _WARM_ROWS = 40_000
 #: A remembered command within this distance (mm, Euclidean over the cables) warm-starts a new one.
@@ -207,9 +209,9 @@ class CosseratRod:
         else:
             sol = solve_rod(rod, arr, start=self._warm(rod, arr), tolerance=self.tolerance)
         if not sol.converged.all():  # a warm start too far: the closed form for those rows
-            self._patch(sol, arr, lambda bad: solve_rod(rod.take(bad), arr[bad], tolerance=self.tolerance))
+            patch_rows(sol, lambda bad: solve_rod(rod.take(bad), arr[bad], tolerance=self.tolerance))
         if not sol.converged.all():  # heavy loads: continuation from a fraction of them
-            self._patch(sol, arr, lambda bad: self._continuation(arr[bad]))
+            patch_rows(sol, lambda bad: self._continuation(arr[bad]))
         if not sol.converged.all():
             row = int(np.argmax(~sol.converged))
             err = float(np.linalg.norm(sol.residual[row]))
@@ -220,15 +222,6 @@ class CosseratRod:
         mem.update(key=key, solution=sol)
         self._remember(arr, sol)
         return sol
-
-    @staticmethod
-    def _patch(sol: RodSolution, arr: np.ndarray, redo) -> None:
-        """Replace the unconverged rows of ``sol`` by ``redo(rows)`` where that converged."""
-        bad = np.flatnonzero(~sol.converged)
-        again = redo(bad)
-        ok = again.converged
-        for name in ("unknowns", "residual", "converged", "iterations", "tension", "tip", "tangent"):
-            getattr(sol, name)[bad[ok]] = getattr(again, name)[ok]
 
     def load_number(self) -> float:
         """How strongly the loads bend the rod: ``(w L^3 + |F| L^2 + |M| L) / EI`` (dimensionless,
@@ -253,7 +246,7 @@ class CosseratRod:
             if last is not None:
                 sol.converged &= last.converged  # a row lost on the way is not trusted at the end
         if not sol.converged.all() and steps * 2 <= most:
-            self._patch(sol, arr, lambda bad: self._continuation(arr[bad], steps * 2, most))
+            patch_rows(sol, lambda bad: self._continuation(arr[bad], steps * 2, most))
         return sol
 
     def _unloaded(self) -> bool:
@@ -287,18 +280,32 @@ class CosseratRod:
             y0[near] = mem["unknowns"][idx[near]] + np.einsum("nmk,nk->nm", mem["tangents"][idx[near]], step)
         return y0
 
-    def forward(self, d) -> np.ndarray:
-        """Tip (marker) position in the base frame: ``(N, n)`` mm -> ``(N, 3)`` mm."""
+    def _on_rails(self, arr: np.ndarray, extrapolate: bool, what: str) -> None:
+        """RailError (:meth:`~tendonlab.rails.Rails.check`'s) for commands off the rails, beyond
+        1e-9 mm of round-off, unless ``extrapolate`` (the rod is solved there all the same: a
+        negative pull lets a tendon out)."""
+        if extrapolate or not arr.size:
+            return
+        if arr.min() >= -_RAIL_ROUNDOFF_MM and arr.max() <= self.max_displacement + _RAIL_ROUNDOFF_MM:
+            return
+        self.rails.check(arr, what=what)
+
+    def forward(self, d, *, extrapolate: bool = False) -> np.ndarray:
+        """Tip (marker) position in the base frame: ``(N, n)`` mm -> ``(N, 3)`` mm; off the rails
+        a RailError unless ``extrapolate``."""
         arr, single = self._actions(d)
+        self._on_rails(arr, extrapolate, "forward kinematics")
         tip = self.solve(arr).tip
         return tip[0] if single else tip
 
-    def jacobian(self, d, *, exact: bool = True) -> np.ndarray:
+    def jacobian(self, d, *, exact: bool = True, extrapolate: bool = False) -> np.ndarray:
         """d(tip)/d(displacements) ``(N, 3, n)`` (mm/mm): implicit differentiation of the solved
         boundary-value problem, its derivatives by reverse-mode automatic differentiation
         (``exact=False``: forward differences on a coarser grid, several times cheaper, for search
-        directions). Where a tendon is slack its column is zero."""
+        directions). Where a tendon is slack its column is zero. Off the rails a RailError unless
+        ``extrapolate``."""
         arr, single = self._actions(d)
+        self._on_rails(arr, extrapolate, "jacobian")
         sol = self.solve(arr)
         J = (sensitivities if exact else fd_sensitivities)(self.tensors(), sol.unknowns, arr)
         return J[0] if single else J
@@ -308,9 +315,11 @@ class CosseratRod:
         rod = self.tensors()
         return shoot(rod, torch.as_tensor(sol.unknowns), torch.as_tensor(arr), record=True)
 
-    def pose(self, d) -> np.ndarray:
-        """``T_base_tip`` ``(N, 4, 4)`` of commands ``(N, n)`` mm (translation: the marker, mm)."""
+    def pose(self, d, *, extrapolate: bool = False) -> np.ndarray:
+        """``T_base_tip`` ``(N, 4, 4)`` of commands ``(N, n)`` mm (translation: the marker, mm); off
+        the rails a RailError unless ``extrapolate``."""
         arr, single = self._actions(d)
+        self._on_rails(arr, extrapolate, "pose")
         shot = self._shot(arr)
         T = np.zeros((len(arr), 4, 4))
         T[:, :3, :3] = shot.rotation.numpy()
@@ -325,20 +334,7 @@ class CosseratRod:
             raise ValueError(f"points must be >= 2, got {points}")
         arr, single = self._actions(d)
         shot = self._shot(arr)
-        nodes, tang = shot.nodes.numpy(), shot.tangents.numpy()
-        arc = shot.arc.numpy().T  # (N, K)
-        out = np.empty((len(arr), points, 3))
-        for b in range(len(arr)):
-            s_all = arc[b]
-            keep = np.r_[True, np.diff(s_all) > 0]  # a segment end is recorded twice
-            s_all, P, V = s_all[keep], nodes[b][keep], tang[b][keep]
-            q = np.linspace(0.0, s_all[-1], points)
-            i = np.clip(np.searchsorted(s_all, q, side="right") - 1, 0, len(s_all) - 2)
-            h = s_all[i + 1] - s_all[i]
-            t = ((q - s_all[i]) / h)[:, None]
-            h = h[:, None]
-            out[b] = ((2 * t**3 - 3 * t**2 + 1) * P[i] + (t**3 - 2 * t**2 + t) * h * V[i]
-                      + (-2 * t**3 + 3 * t**2) * P[i + 1] + (t**3 - t**2) * h * V[i + 1])
+        out = resample_backbone(shot, points)
         return out[0] if single else out
 
     def tensions(self, d) -> np.ndarray:

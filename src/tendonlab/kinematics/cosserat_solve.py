@@ -25,7 +25,7 @@ from tendonlab.kinematics.cosserat_tensors import RodTensors, Shot, unknown_coun
 from tendonlab.kinematics.cosserat_tensors import param_numpy as _scalar
 from tendonlab.kinematics.solver import solve
 
-__all__ = ["RodSolution", "coarser", "fd_sensitivities", "linear_start", "sensitivities", "shoot", "shooting_jacobian", "solve_rod"]
+__all__ = ["RodSolution", "coarser", "fd_sensitivities", "linear_start", "patch_rows", "sensitivities", "shoot", "shooting_jacobian", "solve_rod"]
 
 #: Rows per shooting pass (temporaries of a few MiB stay in cache).
 CHUNK = 2048
@@ -230,6 +230,16 @@ def solve_rod(
         ok[np.flatnonzero(ok)[~fine]] = False
         tangent[ok] = -np.linalg.solve(Jok[fine], np.broadcast_to(dFdd, (int(fine.sum()), m, n)))
     return RodSolution(result.solution, result.residual, result.converged, result.iterations, final[:, 3:], final[:, :3], tangent)
+
+
+def patch_rows(sol: RodSolution, redo) -> None:
+    """Replace the unconverged rows of ``sol`` by ``redo(rows)`` (a :class:`RodSolution` of those
+    rows) where that converged."""
+    bad = np.flatnonzero(~sol.converged)
+    again = redo(bad)
+    ok = again.converged
+    for name in ("unknowns", "residual", "converged", "iterations", "tension", "tip", "tangent"):
+        getattr(sol, name)[bad[ok]] = getattr(again, name)[ok]
 
 
 def fd_sensitivities(rod: RodTensors, y: np.ndarray, d: np.ndarray) -> np.ndarray:

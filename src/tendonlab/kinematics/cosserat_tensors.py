@@ -8,7 +8,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
-__all__ = ["RodTensors", "Shot", "param_numpy", "unknown_count"]
+__all__ = ["RodTensors", "Shot", "param_numpy", "resample_backbone", "unknown_count"]
 
 
 @dataclass
@@ -157,3 +157,21 @@ def param_numpy(x, rows):
     if a.ndim and a.shape[-1] > 1:
         a = a[..., rows]
     return a
+
+
+def resample_backbone(shot: Shot, points: int) -> np.ndarray:
+    """``points`` positions ``(B, points, 3)`` mm at equal fractions of the reference arc length,
+    from a recorded :class:`Shot`'s grid points (cubic Hermite with the recorded tangents)."""
+    nodes, tang = shot.nodes.numpy(), shot.tangents.numpy()
+    arc = shot.arc.numpy().T  # (B, K)
+    out = np.empty((len(nodes), points, 3))
+    for b in range(len(nodes)):
+        keep = np.r_[True, np.diff(arc[b]) > 0]  # a segment's end is recorded twice
+        s_all, P, V = arc[b][keep], nodes[b][keep], tang[b][keep]
+        q = np.linspace(0.0, s_all[-1], points)
+        i = np.clip(np.searchsorted(s_all, q, side="right") - 1, 0, len(s_all) - 2)
+        h = (s_all[i + 1] - s_all[i])[:, None]
+        t = (q - s_all[i])[:, None] / h
+        out[b] = ((2 * t**3 - 3 * t**2 + 1) * P[i] + (t**3 - 2 * t**2 + t) * h * V[i]
+                  + (-2 * t**3 + 3 * t**2) * P[i + 1] + (t**3 - t**2) * h * V[i + 1])
+    return out
