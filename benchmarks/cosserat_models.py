@@ -8,8 +8,9 @@
 calibrations hold out, seed 0): nominal models with a rigid registration fitted on the training
 rows, calibrated models as calibrated on the training rows; per-action error (mean, median, p95,
 max) and the computation time per configuration, all held-back rows in one call (batched) and one
-row alone (single). ``--cosserat`` reuses a calibration file instead of fitting one (``--rows``
-of the training rows, default 2000). PCC joins when its module is there.
+row alone (single). ``--cosserat`` reuses a calibration file instead of fitting one (``--fit-rows``
+of the training rows, default 1000). The piecewise constant-curvature model joins with one
+segment (the measured robot has one).
 
 ``learning``: the residual model on each prior at 100, 300 and 1,000 training rows, the protocol
 of ``benchmarks/supervised_learning_curve.py`` (seeded subsets of the same 90 % split, 2,000
@@ -49,7 +50,7 @@ def accuracy(args) -> dict:
     from tendonlab.data import Dataset
     from tendonlab.geometry import RigidTransform
     from tendonlab.kinematics import ConstantCurvature
-    from tendonlab.kinematics.calibrated import CalibratedModel, load_calibrated_model
+    from tendonlab.kinematics.calibrated import CalibratedModel, load_calibrated_model, model_kind
     from tendonlab.kinematics.calibration import calibrate
     from tendonlab.kinematics.cosserat import CosseratRod
     from tendonlab.kinematics.cosserat_calibration import calibrate_cosserat
@@ -67,18 +68,19 @@ def accuracy(args) -> dict:
     for name, nominal in (("constant curvature (nominal)", ConstantCurvature()), ("Cosserat rod (nominal)", CosseratRod())):
         rigid = RigidTransform.fit(np.asarray(nominal.forward(train.actions[:, order])), train.tips)
         models[name] = CalibratedModel(nominal, rigid.rotation, rigid.translation, tuple(order))
+    from tendonlab.kinematics import PiecewiseConstantCurvature
+
+    pcc = PiecewiseConstantCurvature(lengths=(110.0,))  # one segment: the robot has one
+    rigid = RigidTransform.fit(np.asarray(pcc.forward(train.actions[:, order])), train.tips)
+    models["PCC, one segment (nominal)"] = CalibratedModel(pcc, rigid.rotation, rigid.translation, tuple(order))
     models["constant curvature (calibrated)"] = cc_cal.model
     models["Cosserat rod (calibrated)"] = cos_model
-    try:
-        from tendonlab.kinematics import pcc  # noqa: F401
-    except ImportError:
-        pass
     rows = []
     for name, model in models.items():
-        fresh = CalibratedModel.from_dict(model.to_dict())  # no remembered solutions
+        rod = model_kind(model) == "cosserat"
+        fresh = CalibratedModel.from_dict(model.to_dict()) if rod else model  # a rod without remembered solutions
         pred, batch = _timed(fresh.forward, test.actions)
-        one = CalibratedModel.from_dict(model.to_dict())
-        singles = [_timed(one.forward, row)[1] for row in test.actions[:5]]
+        singles = [_timed((CalibratedModel.from_dict(model.to_dict()) if rod else model).forward, row)[1] for row in test.actions[:5]]
         rows.append({"model": name, **_stats(np.linalg.norm(pred - test.tips, axis=1)),
                      "batched_ms_per_config": 1e3 * batch / len(test), "single_ms": 1e3 * float(np.median(singles))})
     return {"held_back_rows": len(test), "training_rows": len(train), "calibration_seconds": {"cc": t_cc, "cosserat": t_cos},
@@ -144,7 +146,7 @@ def main() -> None:
     ap.add_argument("--part", choices=["accuracy", "learning", "tipload"], required=True)
     ap.add_argument("--data", default=str(DEFAULT_DATA))
     ap.add_argument("--cosserat", default=None, metavar="CAL.json", help="accuracy: a Cosserat calibration to use instead of fitting one")
-    ap.add_argument("--fit-rows", type=int, default=2000, help="accuracy: training rows the Cosserat rod is fitted on (default 2000)")
+    ap.add_argument("--fit-rows", type=int, default=1000, help="accuracy: training rows the Cosserat rod is fitted on (default 1000)")
     ap.add_argument("--prior", default="cc,cosserat", help="learning: priors (default cc,cosserat)")
     ap.add_argument("--rows", default="100,300,1000", help="learning: training rows (default 100,300,1000)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
