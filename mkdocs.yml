@@ -49,6 +49,7 @@ nav:
       - The live console: console.md
   - Reference:
       - Kinematics: kinematics.md
+      - Models compared (Cosserat rod): models.md
       - Simulated structures: structures.md
       - Bench protocol: bench-protocol.md
       - Bench over Modbus: bench-modbus.md
