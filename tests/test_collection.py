@@ -385,3 +385,39 @@ def test_a_damaged_robot_state_is_refused_before_any_move(tmp_path):
     with pytest.raises(DatasetError, match=r"partial: line 21: counting: not a state of this robot"):
         collect(robot, out, step=1.0, progress=False)
     assert robot.moves == 0
+
+
+def test_spread_choice_keeps_its_points_farther_apart_than_a_random_one():
+    from tendonlab.kinematics.grid import spread_indices
+
+    grid = action_grid(3, 0.5, 10.0)
+    idx = spread_indices(grid, 50, seed=3)
+    assert len(np.unique(idx)) == 50 and (np.diff(idx) > 0).all()
+    assert_allclose(idx, spread_indices(grid, 50, seed=3))  # seeded
+
+    def closest_pair(rows):
+        d = np.linalg.norm(rows[:, None] - rows[None], axis=-1)
+        return d[np.triu_indices(len(rows), 1)].min()
+
+    random_rows = grid[np.random.default_rng(3).choice(len(grid), 50, replace=False)]
+    assert closest_pair(grid[idx]) > 2 * closest_pair(random_rows)
+    # Greedy farthest-point: every unchosen grid point is nearer to a chosen one than the
+    # closest chosen pair is apart (the covering radius never exceeds the packing distance).
+    gaps = np.linalg.norm(grid[:, None] - grid[idx][None], axis=-1).min(axis=1)
+    assert gaps.max() <= closest_pair(grid[idx]) + 1e-9
+    with pytest.raises(ValueError, match="count must be 1..1261"):
+        spread_indices(grid, 0)
+
+
+def test_collect_spread_measures_the_spread_commands_only(tmp_path):
+    from tendonlab.cli import main
+    from tendonlab.kinematics.grid import spread_indices
+
+    out = tmp_path / "few.csv"
+    assert main(["collect", "--robot", "cc", "--step", "1", "--spread", "12", "--seed", "4", "--out", str(out), "--no-progress"]) == 0
+    data = read_dataset(out)
+    grid = action_grid(3, 1.0, 10.0)
+    assert_allclose(data.actions, grid[spread_indices(grid, 12, seed=4)])
+    assert data.metadata["spread"] == 12
+    assert main(["collect", "--robot", "cc", "--step", "1", "--spread", "0", "--out", str(tmp_path / "none.csv")]) == 2
+    assert not (tmp_path / "none.csv").exists()

@@ -19,6 +19,7 @@ from tendonlab.cli._common import (
 from tendonlab.control.collect import collect
 from tendonlab.control.journal import journal_path
 from tendonlab.data.tables import action_columns, read_table
+from tendonlab.kinematics.grid import action_grid, spread_indices
 
 
 def register(sub) -> None:
@@ -39,6 +40,7 @@ def register(sub) -> None:
             "tendonlab -v collect --robot 'bench:socket://127.0.0.1:5020?retries=8' --tracker natnet:127.0.0.1 --out bench.parquet",
             "tendonlab collect --config d.run/config.toml --out d2.parquet",
             "tendonlab collect --robot sim:two-segment --actions least.csv --out least.parquet",
+            "tendonlab collect --robot sim:structure1 --spread 100 --out few.parquet",
         ],
     )
     add_robot_options(p)
@@ -49,6 +51,9 @@ def register(sub) -> None:
     p.add_argument("--actions", metavar="FILE", default=None,
                    help="collect these commands instead of the grid: CSV d1..dn (mm, one column per cable), e.g. the "
                         "least-pull commands of tendonlab predict --controller pcc for a multi-segment robot")
+    p.add_argument("--spread", type=int, default=None, metavar="K",
+                   help="collect only K commands of the grid, spread over it as evenly as possible (farthest-point "
+                        "choice, seeded by --seed): a few well-spread rows train a residual model best")
     p.add_argument(
         "--repair",
         action="store_true",
@@ -75,6 +80,8 @@ def run(args) -> int:
     robot = robot_from_args(args)  # collect connects it once the output and its journal are checked
     try:
         actions = read_table(args.actions, action_columns(robot.n_cables)) if args.actions else None
+        if args.spread is not None:
+            actions = spread_actions(robot, args, actions)
         with run_folder(args, run_dir, append=resuming) as settings:
             dataset = collect(
                 robot,
@@ -82,7 +89,8 @@ def run(args) -> int:
                 step=args.step,
                 max_displacement=args.max,
                 actions=actions,
-                metadata={"robot_spec": args.robot, "seed": args.seed, **({"actions_file": args.actions} if args.actions else {})},
+                metadata={"robot_spec": args.robot, "seed": args.seed, **({"actions_file": args.actions} if args.actions else {}),
+                          **({"spread": args.spread} if args.spread is not None else {})},
                 seed=args.seed,
                 progress=not args.no_progress,
                 repair=args.repair,
@@ -95,3 +103,14 @@ def run(args) -> int:
         robot.close()
     result = {"out": str(out), "rows": len(dataset), "run_dir": str(run_dir), "metadata": dataset.metadata}
     return report(result, args, f"wrote {len(dataset)} rows to {out} (log and config in {run_dir})")
+
+
+def spread_actions(robot, args, actions):
+    """``--spread K``: K commands of ``actions`` (or of the grid at ``--step``/``--max``) spread
+    over them by :func:`~tendonlab.kinematics.grid.spread_indices`."""
+    if actions is None:
+        limit = robot.rails.max_displacement if args.max is None else args.max
+        actions = action_grid(robot.n_cables, args.step, limit)
+    if not 1 <= args.spread <= len(actions):
+        raise ValueError(f"--spread {args.spread}: must be 1..{len(actions)} (the commands to choose from)")
+    return actions[spread_indices(actions, args.spread, seed=args.seed)]

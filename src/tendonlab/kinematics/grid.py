@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["MAX_GRID_ACTIONS", "action_grid", "coarse_step", "grid_size"]
+__all__ = ["MAX_GRID_ACTIONS", "action_grid", "coarse_step", "grid_size", "spread_indices"]
 
 #: The largest grid :func:`action_grid` builds (actions); a finer step or more cables is refused.
 MAX_GRID_ACTIONS = 20_000_000
@@ -62,3 +62,31 @@ def coarse_step(n_cables: int, max_displacement: float, max_actions: int) -> flo
     while grid_size(n_cables, k + 1) <= max_actions:
         k += 1
     return max_displacement / k
+
+
+def spread_indices(points, count: int, *, seed: int = 0) -> np.ndarray:
+    """Indices (sorted, ``(count,)``) of ``count`` rows of ``points`` ``(N, k)`` spread as evenly
+    as a greedy farthest-point choice makes them: a seeded random first row, then each time the
+    row farthest from all chosen ones (Euclidean, in the units of ``points``: mm for commands).
+
+    A well-spread design is what makes a few hundred measured rows worth a few thousand random
+    ones when a model is fitted to them (``tendonlab collect --spread K``; the learning-curve
+    benchmarks compare both).
+
+    >>> grid = action_grid(3, 1.0, 10.0)
+    >>> grid[spread_indices(grid, 4)].tolist()
+    [[0.0, 9.0, 0.0], [0.0, 10.0, 10.0], [5.0, 0.0, 10.0], [8.0, 3.0, 0.0]]
+    """
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or len(pts) == 0:
+        raise ValueError(f"points must be a non-empty (N, k) array, got shape {pts.shape}")
+    if not 1 <= count <= len(pts):
+        raise ValueError(f"count must be 1..{len(pts)} (the number of points), got {count}")
+    first = int(np.random.default_rng(seed).integers(len(pts)))
+    chosen = [first]
+    nearest = np.linalg.norm(pts - pts[first], axis=1)
+    for _ in range(count - 1):
+        i = int(nearest.argmax())
+        chosen.append(i)
+        np.minimum(nearest, np.linalg.norm(pts - pts[i], axis=1), out=nearest)
+    return np.sort(np.asarray(chosen, dtype=np.int64))
