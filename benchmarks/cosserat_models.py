@@ -14,7 +14,9 @@ segment (the measured robot has one).
 
 ``learning``: the residual model on each prior at 100, 300 and 1,000 training rows, the protocol
 of ``benchmarks/supervised_learning_curve.py`` (seeded subsets of the same 90 % split, 2,000
-held-out targets, commands from the model's inverse measured through the data twin).
+held-out targets, commands from the model's inverse measured through the data twin), for each
+``--seeds`` and two ways of choosing the training rows (``--design``): a random subset, or the
+rows of a well-spread design (``tendonlab collect --spread N``: farthest-point over the commands).
 
 ``tipload``: a Cosserat rod (the nominal one) as the simulated robot with a point load at the tip
 (0 to 0.5 N, along base -x), measured on the 1 mm grid; the constant-curvature model and the
@@ -90,24 +92,33 @@ def accuracy(args) -> dict:
 def learning(args) -> dict:
     from tendonlab.control.learned.residual import train_residual
     from tendonlab.data import Dataset
+    from tendonlab.kinematics.grid import spread_indices
     from tendonlab.robots.twin import DataTwin
 
     data = Dataset.load(args.data)
     rest, test = data.split(0.9, seed=0)
     test = test.subset(np.arange(min(2000, len(test))))
     twin = DataTwin(data)
-    order = np.random.default_rng(0).permutation(len(rest))
     table = []
     for prior in args.prior.split(","):
         for n in (int(x) for x in args.rows.split(",")):
-            sub = rest.subset(np.sort(order[:n]))
-            res, t_train = _timed(lambda: train_residual(sub, prior=prior))
-            cmds, t_inv = _timed(res.inverse, test.tips)
-            err = np.linalg.norm(twin.forward(cmds) - test.tips, axis=1)
-            row = {"prior": prior, "rows": n, "mean_mm": float(err.mean()), "median_mm": float(np.median(err)),
-                   "train_s": round(t_train, 1), "inverse_s": round(t_inv, 1), "ridge": res.metadata["ridge"]}
-            table.append(row)
-            print(f"{prior:9s} {n:5d} rows: {row['mean_mm']:.3f} mm mean (train {t_train:.0f} s, inverse {t_inv:.0f} s)", flush=True)
+            for design in args.design.split(","):
+                for seed in (int(x) for x in args.seeds.split(",")):
+                    # "random": a seeded random subset of the training rows (seed 0 is the subset of
+                    # benchmarks/supervised_learning_curve.py); "spread": the training rows a
+                    # well-spread design of n commands picks (collect --spread n --seed S).
+                    pick = (np.sort(np.random.default_rng(seed).permutation(len(rest))[:n]) if design == "random"
+                            else spread_indices(rest.actions, n, seed=seed))
+                    sub = rest.subset(pick)
+                    res, t_train = _timed(lambda: train_residual(sub, prior=prior))
+                    cmds, t_inv = _timed(res.inverse, test.tips)
+                    err = np.linalg.norm(twin.forward(cmds) - test.tips, axis=1)
+                    row = {"prior": prior, "rows": n, "design": design, "seed": seed, "mean_mm": float(err.mean()),
+                           "median_mm": float(np.median(err)), "train_s": round(t_train, 1), "inverse_s": round(t_inv, 1),
+                           "ridge": res.metadata["ridge"]}
+                    table.append(row)
+                    print(f"{prior:9s} {n:5d} rows, {design} seed {seed}: {row['mean_mm']:.3f} mm mean "
+                          f"(train {t_train:.0f} s, inverse {t_inv:.0f} s)", flush=True)
     return {"heldout_targets": len(test), "table": table}
 
 
@@ -149,6 +160,9 @@ def main() -> None:
     ap.add_argument("--fit-rows", type=int, default=1000, help="accuracy: training rows the Cosserat rod is fitted on (default 1000)")
     ap.add_argument("--prior", default="cc,cosserat", help="learning: priors (default cc,cosserat)")
     ap.add_argument("--rows", default="100,300,1000", help="learning: training rows (default 100,300,1000)")
+    ap.add_argument("--design", default="random,spread", help="learning: how the training rows are chosen: random, spread "
+                                                               "(collect --spread) or both (default)")
+    ap.add_argument("--seeds", default="0,1,2,3,4", help="learning: seeds of the subsets (default 0,1,2,3,4)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     args = ap.parse_args()
     import torch

@@ -208,14 +208,10 @@ def test_train_agent_passes_callback_and_tensorboard_log_to_sb3(tmp_path):
 
     agent, _ = train_agent("goal-sac", timesteps=400, seed=0, progress=False, callback=Count())
     assert Count.calls == 20 and agent.model.num_timesteps == 160  # 8 envs per step
-    try:
-        import tensorboard  # noqa: F401
-    except ImportError:  # SB3 refuses the folder without the package: it did get the argument
-        with pytest.raises(ImportError, match="tensorboard"):
-            train_agent("goal-sac", timesteps=16, progress=False, tensorboard_log=str(tmp_path / "tb"))
-    else:
-        train_agent("goal-sac", timesteps=16, progress=False, tensorboard_log=str(tmp_path / "tb"))
-        assert list((tmp_path / "tb").rglob("events.out.tfevents.*"))
+    pytest.importorskip("tensorboard", reason="the tensorboard extra is not installed (pip install 'tendonlab[tensorboard]')")
+    train_agent("goal-sac", timesteps=16, progress=False, tensorboard_log=str(tmp_path / "tb"))
+    events = list((tmp_path / "tb").rglob("events.out.tfevents.*"))
+    assert events and events[0].stat().st_size > 0
 
 
 @pytest.mark.parametrize("kind", ["sim", "twin"])
