@@ -195,6 +195,27 @@ def test_a_heavily_loaded_rod_is_solved_by_continuation():
     assert_allclose(alone.forward(d[2]), sol.tip[2], atol=1e-8)
 
 
+def test_warm_starts_along_a_path_give_the_cold_solution_in_fewer_newton_steps():
+    """Along a path each command starts from the last one solved (within WARM_RADIUS): the same
+    tips as from the closed-form start, in fewer Newton steps."""
+    loaded = dict(segments=(RodSegment(weight=2e-3),), gravity=(1.0, 0.0, 0.0), tip_force=(0.0, 0.05, 0.0), steps=8)
+    path = np.column_stack([np.linspace(2.0, 6.0, 9), np.zeros(9), np.linspace(0.0, 1.0, 9)])
+    warm = CosseratRod(**loaded)
+    steps_warm, tips_warm = [], []
+    for d in path:
+        sol = warm.solve(d[None])
+        steps_warm.append(int(sol.iterations[0]))
+        tips_warm.append(sol.tip[0])
+    steps_cold, tips_cold = [], []
+    for d in path:
+        fresh = CosseratRod(**loaded)  # nothing remembered: the closed-form start
+        sol = fresh.solve(d[None])
+        steps_cold.append(int(sol.iterations[0]))
+        tips_cold.append(sol.tip[0])
+    assert_allclose(tips_warm, tips_cold, atol=1e-8)
+    assert sum(steps_warm[1:]) < sum(steps_cold[1:]), (steps_warm, steps_cold)
+
+
 def test_the_nominal_rod_is_a_robot_and_a_controller():
     from tendonlab.control import make_controller
     from tendonlab.robots import make_robot
