@@ -71,8 +71,15 @@ class Blind(Robot):
         return ConstantCurvature().forward(self.position) @ ROT.T + TRANS
 
 
-KINDS = ["cc", "cc:{root}/cal.json", "pcc", "model:{root}/base.safetensors", "model:{root}/residual.safetensors",
+KINDS = ["cc", "cc:{root}/cal.json", "pcc", "cosserat", "model:{root}/base.safetensors", "model:{root}/residual.safetensors",
          "agent:{root}/agent", "feedback"]
+
+
+def test_every_registered_controller_kind_is_covered():
+    from tendonlab.control.spec import CONTROLLERS
+
+    covered = {k.split(":")[0] for k in KINDS}
+    assert set(CONTROLLERS.kinds()) <= covered
 
 
 def _controller(kind: str, root):
