@@ -2,7 +2,6 @@
 the Cosserat rod; calibration and learned models build on them."""
 
 from tendonlab._lazy import lazy_names
-
 from tendonlab.kinematics.base import BackboneModel, ForwardMap, InvertibleModel, KinematicModel, WorkspaceError
 from tendonlab.kinematics.constant_curvature import ArcParameters, ConstantCurvature
 from tendonlab.kinematics.cosserat_segment import RodSegment
