@@ -25,7 +25,20 @@ class AnalyticController(Controller):
     """Inverse kinematics of an invertible model (``inverse(p, on_miss="project")``, ``forward``,
     ``jacobian``): targets ``(N, 3)`` mm in ``frame`` (default the model's, base when it has
     none) -> commands ``(N, n)`` mm; targets farther than ``max_distance`` mm from the reachable
-    surface are refused (None: never)."""
+    surface are refused (None: never).
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> controller = AnalyticController(ConstantCurvature())
+    >>> target = controller.forward(np.array([[2.0, 0.0, 0.0]]))   # (1, 3) mm, reachable
+    >>> np.round(target, 2)
+    array([[  0.  ,  14.49, 108.04]])
+    >>> np.round(controller.predict(target), 3)                     # (1, 3) mm
+    array([[2., 0., 0.]])
+    >>> controller.jacobian(np.array([[2.0, 0.0, 0.0]])).shape      # (N, 3, n) mm/mm
+    (1, 3, 3)
+    """
 
     def __init__(self, model: InvertibleModel, *, name: str = "cc", frame: str | None = None,
                  max_distance: float | None = DEFAULT_MAX_DISTANCE_MM) -> None:
@@ -74,7 +87,17 @@ def cc_controller(argument: str | None, options: dict) -> AnalyticController:
     """Factory of the controller SPEC ``cc[:CALIBRATION.json]``: no ``argument`` gives the nominal
     model (base frame, rails of ``options["robot"]`` if given, else 10 mm), a calibration JSON path
     the calibrated model (tracker frame). ``options``: ``nearest`` (never refuse far targets),
-    ``max_distance`` (mm)."""
+    ``max_distance`` (mm).
+
+    Examples
+    --------
+    >>> from tendonlab import make_robot
+    >>> controller = cc_controller(None, {"robot": make_robot("sim:structure1", seed=0)})
+    >>> controller.name, controller.frame, controller.rails
+    ('cc', 'base', Rails(n_cables=3, max_displacement=10.0))
+    >>> cc_controller(None, {"nearest": True}).max_distance is None
+    True
+    """
     max_distance = None if options.get("nearest") else options.get("max_distance", DEFAULT_MAX_DISTANCE_MM)
     if argument is None:
         robot = options.get("robot")
@@ -91,7 +114,17 @@ def pcc_controller(argument: str | None, options: dict) -> AnalyticController:
     """Factory of the controller SPEC ``pcc``: the least-pull inverse of the piecewise
     constant-curvature model of ``options["robot"]`` when it has one (``sim:two-segment``), else
     of the nominal two-segment model on that robot's rails (base frame). ``options``: ``nearest``,
-    ``max_distance`` (mm)."""
+    ``max_distance`` (mm).
+
+    Examples
+    --------
+    >>> controller = pcc_controller(None, {})   # the nominal two-segment model
+    >>> controller.name, controller.rails
+    ('pcc', Rails(n_cables=6, max_displacement=10.0))
+    >>> target = controller.forward(np.array([[2.0, 0, 0, 0, 0, 0]]))   # (1, 3) mm
+    >>> np.round(controller.predict(target), 3)                         # (1, 6) mm
+    array([[2., 0., 0., 0., 0., 0.]])
+    """
     max_distance = None if options.get("nearest") else options.get("max_distance", DEFAULT_MAX_DISTANCE_MM)
     robot = options.get("robot")
     model = getattr(robot, "model", None)

@@ -38,20 +38,49 @@ def check_target_frame(frame: str | None, robot: Robot | ForwardMap) -> None:
     """Refuse targets declared in ``frame`` (None: not known, not checked) to be reached on
     ``robot`` (or a noise-free model; base frame when it names none) in another frame:
     :class:`~tendonlab.errors.FrameError` naming both frames and how to make targets in the
-    robot's. Example: ``check_target_frame("base", make_robot("cc"))`` passes."""
+    robot's.
+
+    Examples
+    --------
+    >>> from tendonlab import make_robot
+    >>> check_target_frame("base", make_robot("cc"))        # passes
+    >>> check_target_frame("tracker", make_robot("cc"))
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.FrameError: the targets are in frame 'tracker' but robot cc measures in frame 'base'; ...
+    """
     where = f"robot {robot.name} measures" if isinstance(robot, Robot) else f"the model ({type(robot).__name__}) is"
     expected = frame_of(robot, "base")
     check_frames(frame, expected, what="the targets are", against=where, fix=TARGETS_FRAME_FIX.get(expected, ""))
 
 
 class ControllerError(ValueError):
-    """A controller that cannot serve a request (wrong robot, unreachable target, bad file)."""
+    """A controller that cannot serve a request (wrong robot, unreachable target, bad file).
+
+    Examples
+    --------
+    >>> from tendonlab import make_controller, make_robot
+    >>> make_controller("cc").check_robot(make_robot("sim:two-segment", seed=0))
+    Traceback (most recent call last):
+    ...
+    tendonlab.control.base.ControllerError: cc was made for 3 cables on 0..10 mm rails; sim:two-segment has 6 cables on 0..10 mm
+    """
 
 
 @dataclass
 class Reach:
     """One target's episode: every command sent ``(k, n)`` mm, the final measured tip ``(3,)`` mm
-    and the steps taken (``steps``; defaults to ``k``; an agent counts refused steps too)."""
+    and the steps taken (``steps``; defaults to ``k``; an agent counts refused steps too).
+
+    Examples
+    --------
+    >>> from tendonlab import make_controller, make_robot
+    >>> controller = make_controller("cc")
+    >>> target = controller.forward(np.array([[2.0, 0.0, 0.0]]))[0]   # (3,) mm
+    >>> reach = controller.reach(make_robot("cc"), target)
+    >>> reach.commands.shape, reach.steps, round(float(np.linalg.norm(reach.tip - target)), 6)
+    ((1, 3), 1, 0.0)
+    """
 
     commands: np.ndarray
     tip: np.ndarray
@@ -64,7 +93,20 @@ class Reach:
 @dataclass
 class BatchReach:
     """Episodes for ``N`` targets on a noise-free model: final commands ``(N, n)`` mm, final tips
-    ``(N, 3)`` mm and the steps taken ``(N,)``."""
+    ``(N, 3)`` mm and the steps taken ``(N,)``.
+
+    Examples
+    --------
+    >>> from tendonlab import make_controller
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> model = ConstantCurvature()
+    >>> targets = model.forward(np.array([[2.0, 0.0, 0.0], [0.0, 3.0, 0.0]]))   # (2, 3) mm
+    >>> batch = make_controller("cc").reach_many(model, targets)
+    >>> batch.commands.shape, batch.tips.shape, batch.steps
+    ((2, 3), (2, 3), array([1, 1]))
+    >>> np.round(batch.errors(targets), 6)                                     # (N,) mm
+    array([0., 0.])
+    """
 
     commands: np.ndarray
     tips: np.ndarray

@@ -210,7 +210,16 @@ def _dataset_from_journal(journal: Journal, config: dict, actions: np.ndarray) -
 
 
 def run_actions(robot: Robot, actions, *, home_each: bool = True, progress: bool = False) -> np.ndarray:
-    """Tip positions ``(N, 3)`` for actions ``(N, n)``, homing before each move (Algorithm 6)."""
+    """Tip positions ``(N, 3)`` mm for actions ``(N, n)`` mm, homing before each move (Algorithm 6;
+    ``home_each=False``: move from where the last action left the robot).
+
+    Examples
+    --------
+    >>> from tendonlab import make_robot
+    >>> np.round(run_actions(make_robot("cc"), [[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]]), 2)
+    array([[  0.  ,   0.  , 110.  ],
+           [  0.  ,  14.49, 108.04]])
+    """
     actions = robot.rails.check(np.atleast_2d(np.asarray(actions, dtype=float)), what="actions")
     tips = np.empty((actions.shape[0], 3))
     for i in progress_iter(range(actions.shape[0]), desc=f"moves on {robot.name}", unit="move", enabled=progress):

@@ -151,7 +151,15 @@ class FeedbackController(Controller):
 
 def jacobian_of(controller: Controller) -> Callable[[np.ndarray], np.ndarray]:
     """The forward-model Jacobian a controller offers for feedback (``controller.jacobian``:
-    ``(N, n)`` mm -> ``(N, 3, n)`` mm/mm); refused up front for a controller without one."""
+    ``(N, n)`` mm -> ``(N, 3, n)`` mm/mm); refused up front for a controller without one.
+
+    Examples
+    --------
+    >>> from tendonlab import make_controller
+    >>> jacobian = jacobian_of(make_controller("cc"))
+    >>> jacobian(np.zeros((2, 3))).shape
+    (2, 3, 3)
+    """
     if not controller.has_forward_model:
         raise ControllerError(
             f"feedback: {controller.name} has no forward model to take a Jacobian from; use a model:PATH or cc controller"

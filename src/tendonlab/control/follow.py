@@ -330,7 +330,17 @@ def plot_path(result: FollowResult, path, title: str | None = None, *, frame: st
     """The measured tips against the target trajectory (Figs 6.10, 6.12, 6.14) as a planar view:
     the trajectory's plane (:func:`~tendonlab.plotting.plane_axes`; a coordinate plane of the
     robot's frame when the trajectory lies in one) with equal aspect, and each point's offset
-    from that plane. ``frame`` names the frame of the points. Saves a PNG at ``path``."""
+    from that plane. ``frame`` names the frame of the points. Saves a PNG at ``path``.
+
+    Examples
+    --------
+    >>> from tendonlab import make_controller
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> model = ConstantCurvature()
+    >>> targets = model.forward(np.array([[2.0, 0, 0], [0, 2.0, 0], [0, 0, 2.0]]))   # (3, 3) mm
+    >>> plot_path(follow(make_controller("cc"), model, targets), "path.png", frame="base frame")
+    PosixPath('path.png')
+    """
     origin, axes, names = plane_axes(result.targets)
     uvw = {key: (points - origin) @ axes.T for key, points in (("t", result.targets), ("m", result.tips))}
     fig = new_figure((10.0, 4.6))
@@ -363,7 +373,17 @@ def plot_path(result: FollowResult, path, title: str | None = None, *, frame: st
 @styled
 def plot_errors(result: FollowResult, path, title: str | None = None) -> Path:
     """Error per trajectory point, with mean/max/min (Figs 6.11, 6.13, 6.15, three decimals as
-    the report prints them), and the reachability floor; a PNG at ``path``."""
+    the report prints them), and the reachability floor; a PNG at ``path``.
+
+    Examples
+    --------
+    >>> from tendonlab import make_controller
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> model = ConstantCurvature()
+    >>> targets = model.forward(np.array([[2.0, 0, 0], [0, 2.0, 0], [0, 0, 2.0]]))   # (3, 3) mm
+    >>> plot_errors(follow(make_controller("cc"), model, targets), "errors.png").exists()
+    True
+    """
     fig = new_figure((6.8, 4.4))
     ax = fig.add_subplot()
     e = result.measured_errors

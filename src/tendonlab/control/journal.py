@@ -44,13 +44,25 @@ _ROW_PREFIX = re.compile(r"^[0-9]*(,[-+0-9.eEnaif]*)*(\|[!-~]*)?(\t[0-9a-f]{0,8}
 
 
 def journal_path(out) -> Path:
-    """The journal of a collection into ``out``: ``OUT.partial`` next to it."""
+    """The journal of a collection into ``out``: ``OUT.partial`` next to it.
+
+    Examples
+    --------
+    >>> journal_path("runs/grid.parquet")
+    PosixPath('runs/grid.parquet.partial')
+    """
     out = Path(out)
     return out.with_name(out.name + JOURNAL_SUFFIX)
 
 
 def seal(payload: str) -> bytes:
-    """One journal line: ``payload``, a tab, its CRC32 as 8 hex digits and a newline (ASCII)."""
+    """One journal line: ``payload``, a tab, its CRC32 as 8 hex digits and a newline (ASCII).
+
+    Examples
+    --------
+    >>> seal("0,0.0,0.0,110.0")
+    b'0,0.0,0.0,110.0\\tb0340403\\n'
+    """
     return f"{payload}\t{zlib.crc32(payload.encode('ascii')):08x}\n".encode("ascii")
 
 
@@ -73,7 +85,17 @@ def _unseal(line: bytes) -> str:
 
 def check_tip(tip, what: str) -> np.ndarray:
     """``tip`` as a ``(3,)`` float array in mm; DatasetError naming ``what`` unless it is three
-    finite coordinates within :data:`TIP_LIMIT_MM`."""
+    finite coordinates within :data:`TIP_LIMIT_MM`.
+
+    Examples
+    --------
+    >>> check_tip([0, 0, 110], "action 0")
+    array([  0.,   0., 110.])
+    >>> check_tip([0.0, float("nan"), 110.0], "action 0")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: action 0: tip [0.0, nan, 110.0] is not finite
+    """
     tip = np.asarray(tip, dtype=float)
     if tip.shape != (3,):
         raise DatasetError(f"{what}: tip has shape {tip.shape}, expected (3,) (x, y, z in mm)")
@@ -118,7 +140,19 @@ class JournalContent:
     ``(k, 1 + n + 3 + e)`` (index, displacements mm, tip mm, the ``e`` optional columns) and ``good_bytes``, the length of the
     checked part; ``problem`` is ``(line number, why)`` for the first bad line, ``tail_lines``
     the number of lines from it to the end, ``cut`` whether the last line lacks its newline and
-    ``state`` the robot state of the last good row (None without one)."""
+    ``state`` the robot state of the last good row (None without one).
+
+    Examples
+    --------
+    >>> actions = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])       # the grid, (N, 3) mm
+    >>> journal = Journal.open("grid.csv.partial")
+    >>> journal.start({"config": {"step": 1.0}, "metadata": {}})
+    >>> journal.append(0, actions[0], [0.0, 0.0, 110.0])               # row 0: action, tip (mm)
+    >>> journal.close()
+    >>> found = parse_journal(open("grid.csv.partial", "rb").read(), actions)
+    >>> found.header["config"], found.rows, found.problem, found.cut
+    ({'step': 1.0}, array([[  0.,   0.,   0.,   0.,   0.,   0., 110.]]), None, False)
+    """
 
     header: dict | None
     rows: np.ndarray
@@ -131,7 +165,26 @@ class JournalContent:
 
 def parse_journal(content: bytes, actions: np.ndarray) -> JournalContent:
     """Check journal bytes against the grid ``actions`` ``(N, n)`` mm, line by line, to the
-    first bad line; raises DatasetError for a header that cannot be trusted (line 1)."""
+    first bad line; raises DatasetError for a header that cannot be trusted (line 1).
+
+    Examples
+    --------
+    >>> actions = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])       # the grid, (N, 3) mm
+    >>> journal = Journal.open("grid.csv.partial")
+    >>> journal.start({"config": {"step": 1.0}, "metadata": {}})
+    >>> journal.append(0, actions[0], [0.0, 0.0, 110.0])               # row 0: action, tip (mm)
+    >>> journal.close()
+    >>> content = open("grid.csv.partial", "rb").read()
+    >>> parse_journal(content, actions).rows.shape                   # (k, 1 + n + 3)
+    (1, 7)
+    >>> damaged = parse_journal(content + b"1,1.0,0.0,0.0,0,0,99\\tdeadbeef\\n", actions)
+    >>> damaged.problem, damaged.rows.shape
+    ((3, 'fails its checksum deadbeef (the line was changed or damaged)'), (1, 7))
+    >>> parse_journal(b"not a journal\\n", actions)
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: line 1: the header has no checksum (a tab and 8 hex digits at its end); ...
+    """
     n = actions.shape[1]
     empty = np.empty((0, 1 + n + 3))
     lines = content.split(b"\n")
@@ -175,8 +228,18 @@ def parse_journal(content: bytes, actions: np.ndarray) -> JournalContent:
 
 def journal_header(content: bytes) -> dict:
     """The checked header (first line) of journal bytes: the collection's settings (``config``)
-    and the dataset's metadata; DatasetError when it cannot be trusted. Example:
-    ``journal_header(Path("grid.parquet.partial").read_bytes())["config"]["step"]``."""
+    and the dataset's metadata; DatasetError when it cannot be trusted.
+
+    Examples
+    --------
+    >>> actions = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])       # the grid, (N, 3) mm
+    >>> journal = Journal.open("grid.csv.partial")
+    >>> journal.start({"config": {"step": 1.0}, "metadata": {}})
+    >>> journal.append(0, actions[0], [0.0, 0.0, 110.0])               # row 0: action, tip (mm)
+    >>> journal.close()
+    >>> journal_header(open("grid.csv.partial", "rb").read())
+    {'journal': 2, 'config': {'step': 1.0}, 'metadata': {}}
+    """
     return _header(content.split(b"\n", 1)[0])
 
 
@@ -207,7 +270,13 @@ def _header(line: bytes) -> dict:
 
 
 def setting_differences(started: dict, now: dict) -> list[str]:
-    """``'NAME: JOURNAL_VALUE in the journal, NOW_VALUE in this run'`` for each setting that differs."""
+    """``'NAME: JOURNAL_VALUE in the journal, NOW_VALUE in this run'`` for each setting that differs.
+
+    Examples
+    --------
+    >>> setting_differences({"step": 1.0, "seed": 0}, {"step": 0.5, "seed": 0})
+    ['step: 1.0 in the journal, 0.5 in this run']
+    """
     return [
         f"{key}: {started.get(key)!r} in the journal, {now.get(key)!r} in this run"
         for key in list(now) + [k for k in started if k not in now]
@@ -220,7 +289,22 @@ class Journal:
 
     :meth:`open` creates (or opens) and locks it; :meth:`load` checks what it holds; :meth:`start`
     writes the header and :meth:`append` one row; :meth:`remove` deletes it when the dataset is
-    written. The lock is released by :meth:`close` or when the process ends."""
+    written. The lock is released by :meth:`close` or when the process ends.
+
+    Examples
+    --------
+    >>> actions = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])       # the grid, (N, 3) mm
+    >>> journal = Journal.open("grid.csv.partial")
+    >>> journal.start({"config": {"step": 1.0}, "metadata": {}})
+    >>> journal.append(0, actions[0], [0.0, 0.0, 110.0])
+    >>> journal.load({"step": 1.0}, actions).rows                   # index, action mm, tip mm
+    array([[  0.,   0.,   0.,   0.,   0.,   0., 110.]])
+    >>> Journal.open("grid.csv.partial")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: grid.csv.partial: another collection into grid.csv.partial is running ...
+    >>> journal.remove()
+    """
 
     def __init__(self, path: Path, file, created: bool) -> None:
         self.path = path
