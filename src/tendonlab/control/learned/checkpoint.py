@@ -44,14 +44,26 @@ POLICY_FILE = "policy.safetensors"
 
 
 class UnverifiedCheckpointWarning(UserWarning):
-    """A checkpoint written before checkpoints carried a SHA-256: loaded, but not checked."""
+    """A checkpoint written before checkpoints carried a SHA-256: loaded, but not checked.
+
+    Examples
+    --------
+    >>> issubclass(UnverifiedCheckpointWarning, UserWarning)   # warnings.simplefilter can silence it
+    True
+    """
 
 
 @dataclass(frozen=True)
 class CheckpointFormat:
     """A file format: its ``name`` and current ``version`` (stored under ``version_key``), and
     ``what`` it holds, in words for messages. From ``hashed_since`` on, a header must carry
-    :data:`HASH_KEY`."""
+    :data:`HASH_KEY`.
+
+    Examples
+    --------
+    >>> CheckpointFormat("tendonlab-supervised", 2, "supervised model").stamp({"epochs": 3})
+    {'format': 'tendonlab-supervised', 'version': 2, 'epochs': 3}
+    """
 
     name: str
     version: int
@@ -86,7 +98,13 @@ MODEL_FORMATS = (SUPERVISED, RESIDUAL)
 # ------------------------------------------------------------------------------ integrity
 def content_sha256(header: dict, tensors: dict[str, np.ndarray]) -> str:
     """SHA-256 (hex) of ``header`` without :data:`HASH_KEY` (canonical JSON: sorted keys) and of
-    ``tensors`` in name order (each name, dtype, shape and little-endian bytes)."""
+    ``tensors`` in name order (each name, dtype, shape and little-endian bytes).
+
+    Examples
+    --------
+    >>> content_sha256({"epochs": 3}, {"w": np.zeros((2, 3), dtype=np.float32)})
+    '297f94ed3b8d845a...'
+    """
     digest = hashlib.sha256()
     body = {k: v for k, v in header.items() if k != HASH_KEY}
     digest.update(json.dumps(body, sort_keys=True, separators=(",", ":"), default=to_jsonable).encode())
@@ -99,7 +117,13 @@ def content_sha256(header: dict, tensors: dict[str, np.ndarray]) -> str:
 
 
 def seal(header: dict, tensors: dict[str, np.ndarray]) -> dict:
-    """``header`` as JSON will read it back, with its :data:`HASH_KEY` over it and ``tensors``."""
+    """``header`` as JSON will read it back, with its :data:`HASH_KEY` over it and ``tensors``.
+
+    Examples
+    --------
+    >>> seal({"layers": (2, 3)}, {"w": np.zeros((2, 3), dtype=np.float32)})
+    {'layers': [2, 3], 'sha256': '...'}
+    """
     plain = json.loads(json.dumps({k: v for k, v in header.items() if k != HASH_KEY}, default=to_jsonable))
     return {**plain, HASH_KEY: content_sha256(plain, tensors)}
 
@@ -107,7 +131,16 @@ def seal(header: dict, tensors: dict[str, np.ndarray]) -> dict:
 def verify(fmt: CheckpointFormat, header: dict, tensors: dict[str, np.ndarray], where, *, resave: str) -> None:
     """Refuse ``header`` and ``tensors`` whose SHA-256 differs from the stored one, or a
     version-2 header without one; a version-1 header without one gives a warning that says
-    ``resave`` (how to re-save the file with a hash)."""
+    ``resave`` (how to re-save the file with a hash).
+
+    Examples
+    --------
+    >>> fmt = CheckpointFormat("tendonlab-supervised", 2, "supervised model")
+    >>> verify(fmt, seal(fmt.stamp({}), {"w": np.zeros(3)}), {"w": np.ones(3)}, "m.safetensors", resave="")
+    Traceback (most recent call last):
+    ...
+    tendonlab.control.base.ControllerError: m.safetensors: SHA-256 of the tensors and header is ...: the file was changed after it was written; restore or retrain it
+    """
     stored = header.get(HASH_KEY)
     if stored is None:
         if header.get(fmt.version_key, 0) >= fmt.hashed_since:
@@ -125,7 +158,17 @@ def verify(fmt: CheckpointFormat, header: dict, tensors: dict[str, np.ndarray], 
 # ------------------------------------------------------------------------------- schema
 def header_field(header: dict, key: str, kind: type | tuple, where, *, default=dataclasses.MISSING):
     """``header[key]``, refused with a message naming ``where`` and the field unless it is a
-    ``kind`` (``default`` where it is absent, if given)."""
+    ``kind`` (``default`` where it is absent, if given).
+
+    Examples
+    --------
+    >>> header_field({"epochs": 3}, "epochs", int, "m.safetensors"), header_field({}, "seed", int, "m", default=None)
+    (3, None)
+    >>> header_field({"epochs": "3"}, "epochs", int, "m.safetensors")
+    Traceback (most recent call last):
+    ...
+    tendonlab.control.base.ControllerError: m.safetensors: field 'epochs': str '3', expected int
+    """
     if key not in header:
         if default is not dataclasses.MISSING:
             return default
@@ -139,7 +182,16 @@ def header_field(header: dict, key: str, kind: type | tuple, where, *, default=d
 
 def build(cls, data, where, what: str, **extra):
     """``cls(**data, **extra)`` for a dataclass ``cls``, refusing a ``data`` that is not a dict,
-    has unknown or missing keys, or values ``cls`` rejects, with a message naming the field."""
+    has unknown or missing keys, or values ``cls`` rejects, with a message naming the field.
+
+    Examples
+    --------
+    >>> from tendonlab.control.learned.config import NetConfig
+    >>> build(NetConfig, {"widht": 16}, "m.safetensors", "net")
+    Traceback (most recent call last):
+    ...
+    tendonlab.control.base.ControllerError: m.safetensors: field 'net': unknown key 'widht' (known: depth, width, activation, init_scale)
+    """
     if not isinstance(data, dict):
         raise ControllerError(f"{where}: field {what!r}: {type(data).__name__} {_short(data)}, expected an object")
     fields = {f.name: f for f in dataclasses.fields(cls)}
@@ -158,7 +210,16 @@ def build(cls, data, where, what: str, **extra):
 
 def check_layers(layers, n_in: int, n_out: int, where, what: str) -> None:
     """Refuse stored layers ``[(W (out, in), b (out,)), ...]`` that do not chain from ``n_in``
-    inputs to ``n_out`` outputs, or hold values that are not finite."""
+    inputs to ``n_out`` outputs, or hold values that are not finite.
+
+    Examples
+    --------
+    >>> layers = [(np.zeros((4, 3)), np.zeros(4)), (np.zeros((2, 4)), np.zeros(2))]   # 3 -> 4 -> 2
+    >>> check_layers(layers, 3, 3, "m.safetensors", "inverse")
+    Traceback (most recent call last):
+    ...
+    tendonlab.control.base.ControllerError: m.safetensors: inverse: 2 outputs, expected 3
+    """
     width = n_in
     for i, (W, b) in enumerate(layers):
         if W.ndim != 2 or W.shape[1] != width or b.shape != (W.shape[0],):
@@ -181,6 +242,11 @@ def write_tensors(path, tensors: dict[str, np.ndarray], header: dict | None = No
 
     The file appears whole or not at all (:func:`tendonlab.atomic.atomic_path`); an existing
     file is refused unless ``overwrite``.
+
+    Examples
+    --------
+    >>> write_tensors("t.safetensors", {"w": np.zeros((2, 3), dtype=np.float32)}, {"epochs": 3})
+    PosixPath('t.safetensors')
     """
     path = Path(path)
     if path.exists() and not overwrite:
@@ -192,7 +258,13 @@ def write_tensors(path, tensors: dict[str, np.ndarray], header: dict | None = No
 
 
 def read_tensors(path) -> tuple[dict | None, dict[str, np.ndarray]]:
-    """The JSON header (None without one) and the tensors of a safetensors file."""
+    """The JSON header (None without one) and the tensors of a safetensors file.
+
+    Examples
+    --------
+    >>> read_tensors(write_tensors("r.safetensors", {"w": np.zeros(2)}, {"epochs": 3}))
+    ({'epochs': 3}, {'w': array([0., 0.])})
+    """
     path = Path(path)
     if not path.is_file():
         raise ControllerError(f"{path}: no such model file")
@@ -214,7 +286,13 @@ def read_tensors(path) -> tuple[dict | None, dict[str, np.ndarray]]:
 # ---------------------------------------------------------------------------- model files
 def write_checkpoint(path, fmt: CheckpointFormat, header: dict, tensors: dict[str, np.ndarray], *, overwrite: bool = False) -> Path:
     """One model file of format ``fmt``: ``header`` (stamped with the format, sealed with the
-    SHA-256 of header and tensors) and ``tensors``."""
+    SHA-256 of header and tensors) and ``tensors``.
+
+    Examples
+    --------
+    >>> write_checkpoint("c.safetensors", SUPERVISED, {"epochs": 3}, {"w": np.zeros(3)})
+    PosixPath('c.safetensors')
+    """
     return write_tensors(path, tensors, seal(fmt.stamp(header), tensors), overwrite=overwrite)
 
 
@@ -223,7 +301,10 @@ def checkpoint_sha256(path) -> str | None:
     training run writes the same one again), or None for a file without one. Not verified here:
     :func:`read_checkpoint` does that.
 
-    Example: ``checkpoint_sha256("model.safetensors")`` -> ``"3f1c..."`` (64 hex digits).
+    Examples
+    --------
+    >>> len(checkpoint_sha256(write_checkpoint("s.safetensors", SUPERVISED, {}, {"w": np.zeros(3)})))
+    64
     """
     header, _ = read_tensors(path)
     return header.get(HASH_KEY) if isinstance(header, dict) else None
@@ -234,6 +315,12 @@ def read_checkpoint(path, formats: tuple[CheckpointFormat, ...] = MODEL_FORMATS)
     (:func:`verify`).
 
     A header of none of them is refused naming the first format (the usual one).
+
+    Examples
+    --------
+    >>> fmt, header, tensors = read_checkpoint(write_checkpoint("k.safetensors", SUPERVISED, {"epochs": 3}, {"w": np.zeros(3)}))
+    >>> fmt.name, header["epochs"], tensors["w"].shape
+    ('tendonlab-supervised', 3, (3,))
     """
     header, tensors = read_tensors(path)
     name = header.get("format") if isinstance(header, dict) else None
@@ -244,7 +331,13 @@ def read_checkpoint(path, formats: tuple[CheckpointFormat, ...] = MODEL_FORMATS)
 
 
 def pack_layers(prefix: str, layers) -> dict[str, np.ndarray]:
-    """``{"PREFIX.i.weight": W, "PREFIX.i.bias": b}`` for the layers ``[(W, b), ...]``."""
+    """``{"PREFIX.i.weight": W, "PREFIX.i.bias": b}`` for the layers ``[(W, b), ...]``.
+
+    Examples
+    --------
+    >>> sorted(pack_layers("inverse", [(np.zeros((4, 3)), np.zeros(4))]))
+    ['inverse.0.bias', 'inverse.0.weight']
+    """
     tensors = {}
     for i, (W, b) in enumerate(layers):
         tensors[f"{prefix}.{i}.weight"] = np.ascontiguousarray(W)
@@ -253,7 +346,14 @@ def pack_layers(prefix: str, layers) -> dict[str, np.ndarray]:
 
 
 def unpack_layers(tensors: dict[str, np.ndarray], prefix: str) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The layers ``[(W, b), ...]`` stored by :func:`pack_layers` (empty if there are none)."""
+    """The layers ``[(W, b), ...]`` stored by :func:`pack_layers` (empty if there are none).
+
+    Examples
+    --------
+    >>> tensors = pack_layers("inverse", [(np.zeros((4, 3)), np.zeros(4)), (np.zeros((2, 4)), np.zeros(2))])
+    >>> [W.shape for W, b in unpack_layers(tensors, "inverse")], unpack_layers(tensors, "forward")
+    ([(4, 3), (2, 4)], [])
+    """
     out, i = [], 0
     while f"{prefix}.{i}.weight" in tensors:
         out.append((tensors[f"{prefix}.{i}.weight"], tensors[f"{prefix}.{i}.bias"]))
@@ -265,7 +365,14 @@ def unpack_layers(tensors: dict[str, np.ndarray], prefix: str) -> list[tuple[np.
 def write_agent(folder, header: dict, tensors: dict[str, np.ndarray], *, overwrite: bool = False) -> Path:
     """An agent folder: ``policy.safetensors`` (the weights), ``agent.json`` (``header`` stamped
     with the format and sealed with the SHA-256 of header and weights), then the ``complete``
-    marker; refuses a folder that holds an agent already unless ``overwrite``."""
+    marker; refuses a folder that holds an agent already unless ``overwrite``.
+
+    Examples
+    --------
+    >>> import os
+    >>> sorted(os.listdir(write_agent("agent", {"algorithm": "dqn"}, {"w": np.zeros(3)})))
+    ['agent.json', 'complete', 'policy.safetensors']
+    """
     folder = Path(folder)
     if (folder / AGENT_FILE).exists() and not overwrite:
         raise FileExistsError(f"agent folder {folder} already holds an agent; pass --overwrite, or choose a new folder")
@@ -279,7 +386,14 @@ def write_agent(folder, header: dict, tensors: dict[str, np.ndarray], *, overwri
 def read_agent(folder) -> tuple[dict, dict[str, np.ndarray]]:
     """The header and the policy's tensors of an agent folder written by :func:`write_agent`,
     its ``complete`` marker and SHA-256 checked (version-1 folders, which have neither, load with
-    an :class:`UnverifiedCheckpointWarning`)."""
+    an :class:`UnverifiedCheckpointWarning`).
+
+    Examples
+    --------
+    >>> header, tensors = read_agent(write_agent("dqn", {"algorithm": "dqn"}, {"w": np.zeros(3)}))
+    >>> header["format"], header["algorithm"], tensors["w"].shape
+    ('tendonlab-rl-agent', 'dqn', (3,))
+    """
     folder = Path(folder)
     meta_file = folder / AGENT_FILE
     if not meta_file.exists():

@@ -17,6 +17,15 @@ class NetConfig:
 
     ``init_scale`` multiplies PyTorch's default initialisation of the first layer (a random-
     feature network wants features that vary across the input range: 2-4).
+
+    Examples
+    --------
+    >>> NetConfig(depth=1, width=64)
+    NetConfig(depth=1, width=64, activation='tanh', init_scale=1.0)
+    >>> NetConfig(activation="sigmoid")
+    Traceback (most recent call last):
+    ...
+    ValueError: activation 'sigmoid' is not one of tanh, silu, gelu, relu, softplus
     """
 
     depth: int = 2
@@ -41,6 +50,16 @@ class TrainConfig:
     the least-total-pull search on the forward model (:func:`~tendonlab.kinematics.redundancy.least_pull`,
     ``refine`` steps per stage) from the network's command and ``starts - 1`` training rows; for
     robots with more than three cables, trained on rows of least pull.
+
+    Examples
+    --------
+    >>> config = TrainConfig(inverse_epochs=5, refine=0)
+    >>> config.inverse, config.to_dict()["forward"]["width"], TrainConfig.from_dict(config.to_dict()) == config
+    (NetConfig(depth=2, width=96, activation='tanh', init_scale=1.0), 1500, True)
+    >>> TrainConfig(lr=0)
+    Traceback (most recent call last):
+    ...
+    ValueError: lr must be > 0, got 0
     """
 
     inverse: NetConfig = field(default_factory=lambda: NetConfig(depth=2, width=96, activation="tanh"))

@@ -16,7 +16,27 @@ from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, check_tar
 class SupervisedController(Controller):
     """A :class:`SupervisedModel` (or residual model) as a controller: targets ``(N, 3)`` mm ->
     commands ``(N, n)`` mm, refused when the model's tip of the command is farther than
-    ``max_distance`` mm from the target (None: never refused)."""
+    ``max_distance`` mm from the target (None: never refused).
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                              # (61, 3) mm
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions))     # tips (61, 3) mm, base frame
+    >>> tiny = TrainConfig(inverse=NetConfig(1, 16), forward=NetConfig(1, 64, init_scale=5.0), inverse_epochs=1, val_fraction=0)
+    >>> from tendonlab.control.learned.training import train_supervised
+    >>> model = train_supervised(data, tiny).model
+    >>> controller = SupervisedController(model, name="tiny")
+    >>> target = ConstantCurvature().forward(np.array([2.0, 0.0, 0.0]))           # (3,) mm
+    >>> np.round(controller.predict(target)), controller.frame      # (3,) mm, near [2, 0, 0] for so tiny a model
+    (array([2., 0., 0.]), 'base')
+    >>> controller.predict([0.0, 0.0, 300.0])
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.TargetError: tiny: target row 0 [0.0, 0.0, 300.0] is ... mm from the reachable workspace (limit 10 mm); ...
+    """
 
     def __init__(self, model: SupervisedModel | ResidualModel, *, refine: int | None = None, name: str = "model",
                  max_distance: float | None = DEFAULT_MAX_DISTANCE_MM) -> None:
@@ -56,7 +76,23 @@ class SupervisedController(Controller):
 def model_controller(argument: str | None, options: dict) -> SupervisedController:
     """The controller of the SPEC ``model:PATH[?refine=K]``: ``PATH`` is a model file; ``options``
     holds the SPEC's typed ``refine`` (steps, default the model's own) and what the caller passes:
-    ``nearest`` (never refuse far targets) and ``max_distance`` (mm)."""
+    ``nearest`` (never refuse far targets) and ``max_distance`` (mm).
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                              # (61, 3) mm
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions))     # tips (61, 3) mm, base frame
+    >>> tiny = TrainConfig(inverse=NetConfig(1, 16), forward=NetConfig(1, 64, init_scale=5.0), inverse_epochs=1, val_fraction=0)
+    >>> from tendonlab.control.learned.training import train_supervised
+    >>> model = train_supervised(data, tiny).model
+    >>> path = model.save("model.safetensors")
+    >>> controller = model_controller("model.safetensors", {"refine": 5, "nearest": True})
+    >>> controller.name, controller.refine, controller.max_distance, controller.rails
+    ('model:model.safetensors', 5, None, Rails(n_cables=3, max_displacement=10.0))
+    """
     if not argument:
         raise ControllerError("controller SPEC 'model': needs a checkpoint path, e.g. model:runs/sl/model.safetensors")
     path = argument

@@ -54,6 +54,15 @@ class NumpyMLP:
     last). ``net(x)``: ``(N, in)`` -> ``(N, out)``; :meth:`value_and_jacobian` gives the outputs
     and ``(N, out, in)`` Jacobians in one pass. Batches are worked through in blocks of
     :data:`BLOCK_ROWS` rows, each row's arithmetic the same as alone.
+
+    Examples
+    --------
+    >>> net = NumpyMLP([(np.eye(2), np.zeros(2)), (np.array([[1.0, 1.0]]), np.zeros(1))], "tanh")   # 2 -> 2 -> 1
+    >>> np.round(net(np.array([[0.0, 0.5]])), 4)                          # (N, out)
+    array([[0.4621]])
+    >>> y, J = net.value_and_jacobian(np.zeros((5, 2)))
+    >>> y.shape, J.shape, J[0]                                            # J: (N, out, in)
+    ((5, 1), (5, 1, 2), array([[1., 1.]]))
     """
 
     def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], activation: str) -> None:
@@ -141,7 +150,16 @@ class NumpyMLP:
 
 @dataclass
 class Normaliser:
-    """Per-column statistics: ``mean`` and ``std`` ``(k,)`` in the units of the values."""
+    """Per-column statistics: ``mean`` and ``std`` ``(k,)`` in the units of the values.
+
+    Examples
+    --------
+    >>> norm = Normaliser.fit(np.array([[0.0, 100.0], [2.0, 100.0]]))    # (N, k): a constant column keeps std 1
+    >>> norm.to_dict()
+    {'mean': [1.0, 100.0], 'std': [1.0, 1.0]}
+    >>> Normaliser.from_dict(norm.to_dict()).mean
+    array([  1., 100.])
+    """
 
     mean: np.ndarray
     std: np.ndarray

@@ -51,6 +51,23 @@ class SupervisedModel:
     ``inverse(targets)``: ``(N, 3)`` mm -> ``(N, n)`` mm canonical commands on the rails.
     ``forward(d)``: ``(N, n)`` mm -> ``(N, 3)`` mm; ``jacobian(d)``: ``(N, 3, n)``.
     Single ``(3,)`` / ``(n,)`` inputs give outputs without the batch axis.
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                              # (61, 3) mm
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions))     # tips (61, 3) mm, base frame
+    >>> tiny = TrainConfig(inverse=NetConfig(1, 16), forward=NetConfig(1, 64, init_scale=5.0), inverse_epochs=1, val_fraction=0)
+    >>> from tendonlab.control.learned.training import train_supervised
+    >>> model = train_supervised(data, tiny).model
+    >>> targets = ConstantCurvature().forward(np.array([[2.0, 0.0, 0.0], [0.0, 1.0, 3.0]]))   # (2, 3) mm
+    >>> d = model.inverse(targets)                                              # (2, 3) mm, refined
+    >>> d.shape, bool((d.min(axis=1) == 0).all()), bool((d >= 0).all() and (d <= 10).all())   # canonical, on the rails
+    ((2, 3), True, True)
+    >>> model.forward(d).shape, model.jacobian(d).shape, model.inverse(targets[0]).shape
+    ((2, 3), (2, 3, 3), (3,))
     """
 
     def __init__(self, *, inverse_layers, forward_layers, config: TrainConfig, tip_norm: Normaliser, rails: Rails, frame: str,
@@ -223,7 +240,28 @@ class SupervisedModel:
 
 def load_model(path) -> SupervisedModel | ResidualModel:
     """Load a model file written by :meth:`SupervisedModel.save` or :meth:`ResidualModel.save`
-    (no pickle); its SHA-256 and every field are checked, a bad one is named."""
+    (no pickle); its SHA-256 and every field are checked, a bad one is named.
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                              # (61, 3) mm
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions))     # tips (61, 3) mm, base frame
+    >>> tiny = TrainConfig(inverse=NetConfig(1, 16), forward=NetConfig(1, 64, init_scale=5.0), inverse_epochs=1, val_fraction=0)
+    >>> from tendonlab.control.learned.training import train_supervised
+    >>> model = train_supervised(data, tiny).model
+    >>> loaded = load_model(model.save("model.safetensors"))
+    >>> type(loaded).__name__, loaded.rails, loaded.frame, loaded.metadata["format_version"]
+    ('SupervisedModel', Rails(n_cables=3, max_displacement=10.0), 'base', 2)
+    >>> bool(np.array_equal(loaded.inverse(data.tips[:4]), model.inverse(data.tips[:4])))
+    True
+    >>> load_model("missing.safetensors")
+    Traceback (most recent call last):
+    ...
+    tendonlab.control.base.ControllerError: missing.safetensors: no such model file
+    """
     path = Path(path)
     fmt, header, tensors = read_checkpoint(path)
     if fmt == RESIDUAL:
@@ -269,7 +307,24 @@ def _net_configs(config: dict, path) -> dict:
 
 def evaluate_offline(model: SupervisedModel | ResidualModel, dataset) -> dict:
     """Errors on a dataset without a robot: command error of the inverse (raw and refined, mm)
-    and tip error of the forward network (mm), and the forward-predicted tip error of the inverse."""
+    and tip error of the forward network (mm), and the forward-predicted tip error of the inverse.
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                              # (61, 3) mm
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions))     # tips (61, 3) mm, base frame
+    >>> tiny = TrainConfig(inverse=NetConfig(1, 16), forward=NetConfig(1, 64, init_scale=5.0), inverse_epochs=1, val_fraction=0)
+    >>> from tendonlab.control.learned.training import train_supervised
+    >>> model = train_supervised(data, tiny).model
+    >>> report = evaluate_offline(model, data)
+    >>> sorted(report)
+    ['forward_tip_error_max_mm', 'forward_tip_error_mean_mm', 'inverse_command_error_mean_mm', 'refined_command_error_mean_mm', 'refined_model_tip_error_mean_mm', 'rows']
+    >>> report["rows"], report["refined_command_error_mean_mm"] < report["inverse_command_error_mean_mm"]
+    (61, True)
+    """
     raw = model.inverse_raw(dataset.tips)
     refined = model.inverse(dataset.tips)
     fwd = model.forward(dataset.actions)

@@ -32,7 +32,16 @@ from tendonlab.rails import Rails
 
 def check_rows(train_rows: int, validation_rows: int, *, validate: bool, where: str = "training") -> None:
     """Refuse fewer than :data:`MIN_TRAIN_ROWS` training rows, and (``validate``: unless no
-    validation was asked for) fewer than :data:`MIN_VALIDATION_ROWS` validation rows."""
+    validation was asked for) fewer than :data:`MIN_VALIDATION_ROWS` validation rows.
+
+    Examples
+    --------
+    >>> check_rows(50, 5, validate=True)        # passes
+    >>> check_rows(5, 0, validate=False)
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: training: 5 training rows, at least 10 are needed
+    """
     if train_rows < MIN_TRAIN_ROWS:
         raise DatasetError(f"{where}: {train_rows} training rows, at least {MIN_TRAIN_ROWS} are needed")
     if validate and validation_rows < MIN_VALIDATION_ROWS:
@@ -42,7 +51,22 @@ def check_rows(train_rows: int, validation_rows: int, *, validate: bool, where: 
 
 @dataclass
 class TrainResult:
-    """A training run: the model, its loss curves per epoch, validation metrics (mm), seconds."""
+    """A training run: the model, its loss curves per epoch, validation metrics (mm), seconds.
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                              # (61, 3) mm
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions))     # tips (61, 3) mm, base frame
+    >>> tiny = TrainConfig(inverse=NetConfig(1, 16), forward=NetConfig(1, 64, init_scale=5.0), inverse_epochs=1, val_fraction=0)
+    >>> result = train_supervised(data, tiny)
+    >>> sorted(result.history)
+    ['forward_readout_train', 'forward_train', 'forward_val', 'inverse_train', 'inverse_val']
+    >>> len(result.history["inverse_train"]), result.metrics, result.model.rails   # no validation: no metrics
+    (1, {}, Rails(n_cables=3, max_displacement=10.0))
+    """
 
     model: SupervisedModel
     history: dict  # loss curves: {"inverse_train": [...], "inverse_val": [...], "forward_train": ..., ...}
@@ -139,6 +163,22 @@ def train_supervised(dataset, config: TrainConfig | None = None, *, progress: bo
     robot with more than three cables reaches a target with many commands: the inverse network
     learns one of them per target from ``dataset`` (rows of one secondary objective, e.g. least
     pull), the forward network also learns the rest of the rail box from these rows (a grid).
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                              # (61, 3) mm
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions))     # tips (61, 3) mm, base frame
+    >>> tiny = TrainConfig(inverse=NetConfig(1, 16), forward=NetConfig(1, 64, init_scale=5.0), inverse_epochs=1, val_fraction=0)
+    >>> result = train_supervised(data, TrainConfig(inverse=NetConfig(1, 16), forward=NetConfig(1, 64, init_scale=5.0),
+    ...                                              inverse_epochs=2, val_fraction=0.2))
+    >>> result.metrics["rows"], result.model.metadata["train_rows"]             # the seeded 20 % split
+    (12, 49)
+    >>> d = result.model.inverse(data.tips[:3])                                 # (3, 3) mm
+    >>> d.shape, bool((d.min(axis=1) == 0).all())                               # canonical commands
+    ((3, 3), True)
     """
     import torch
 
