@@ -38,7 +38,13 @@ from tendonlab.rails import Rails
 @dataclass(frozen=True)
 class ResidualConfig:
     """The correction network: ``width`` random tanh features scaled by ``init_scale``, the
-    ``ridges`` tried by cross-validation, ``refine`` Gauss-Newton steps at predict time, ``seed``."""
+    ``ridges`` tried by cross-validation, ``refine`` Gauss-Newton steps at predict time, ``seed``.
+
+    Examples
+    --------
+    >>> ResidualConfig(width=20, refine=2)
+    ResidualConfig(width=20, init_scale=1.5, ridges=(1e-06, 0.0001, 0.001, 0.01, 0.1), refine=2, seed=0)
+    """
 
     width: int = 200
     init_scale: float = 1.5
@@ -50,7 +56,21 @@ class ResidualConfig:
 class ResidualModel:
     """Calibrated prior plus correction; same interface as
     :class:`~tendonlab.control.learned.model.SupervisedModel`: ``forward`` ``(N, n)`` mm ->
-    ``(N, 3)`` mm, ``jacobian`` ``(N, 3, n)``, ``inverse`` ``(N, 3)`` mm -> ``(N, n)`` mm."""
+    ``(N, 3)`` mm, ``jacobian`` ``(N, 3, n)``, ``inverse`` ``(N, 3)`` mm -> ``(N, n)`` mm.
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                                    # (61, 3) mm
+    >>> tips = ConstantCurvature().forward(actions) + [100.0, 0.0, 0.0]         # (61, 3) mm, "measured"
+    >>> model = train_residual(Dataset(actions, tips, {"frame": "tracker"}), ResidualConfig(width=20))
+    >>> d = model.inverse(tips[[5, 17]])                                       # (2, 3) mm
+    >>> np.round(d, 2), actions[[5, 17]]
+    (array([[0. , 2.5, 0. ], [0. , 7.5, 5. ]]), array([[0. , 2.5, 0. ], [0. , 7.5, 5. ]]))
+    >>> model.forward(d).shape, model.jacobian(d).shape, model.frame
+    ((2, 3), (2, 3, 3), 'tracker')
+    """
 
     def __init__(self, prior: InvertibleModel, correction: NumpyMLP, res_norm: Normaliser, rails: Rails, *, config: ResidualConfig,
                  frame: str = "tracker", metadata: dict | None = None) -> None:
@@ -108,7 +128,20 @@ class ResidualModel:
 
 def load_residual(path, header: dict, tensors: dict) -> ResidualModel:
     """The residual model of a checkpoint's header and tensors (read by
-    :func:`~tendonlab.control.learned.checkpoint.read_checkpoint`); every field is checked."""
+    :func:`~tendonlab.control.learned.checkpoint.read_checkpoint`); every field is checked.
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                                    # (61, 3) mm
+    >>> tips = ConstantCurvature().forward(actions) + [100.0, 0.0, 0.0]         # (61, 3) mm, "measured"
+    >>> model = train_residual(Dataset(actions, tips, {"frame": "tracker"}), ResidualConfig(width=20))
+    >>> from tendonlab.control.learned.checkpoint import read_checkpoint
+    >>> fmt, header, tensors = read_checkpoint(model.save("residual.safetensors"))
+    >>> fmt.name, load_residual("residual.safetensors", header, tensors).config.width
+    ('tendonlab-residual', 20)
+    """
     cfg = dict(header_field(header, "config", dict, path))
     if "ridges" in cfg:
         cfg["ridges"] = tuple(header_field(cfg, "ridges", list, path))
@@ -134,7 +167,17 @@ def load_residual(path, header: dict, tensors: dict) -> ResidualModel:
 
 
 def load_normaliser(data: dict, path, what: str) -> Normaliser:
-    """A stored :class:`Normaliser` of 3 finite means and positive standard deviations."""
+    """A stored :class:`Normaliser` of 3 finite means and positive standard deviations.
+
+    Examples
+    --------
+    >>> load_normaliser({"mean": [0, 0, 100], "std": [1, 1, 2]}, "m.safetensors", "tip_normalisation").std
+    array([1., 1., 2.])
+    >>> load_normaliser({"mean": [0, 0, 0], "std": [1, 0, 1]}, "m.safetensors", "tip_normalisation")
+    Traceback (most recent call last):
+    ...
+    tendonlab.control.base.ControllerError: m.safetensors: field 'tip_normalisation': mean [0.0, 0.0, 0.0] and std [1.0, 0.0, 1.0] must be 3 finite numbers each, std > 0
+    """
     try:
         norm = Normaliser.from_dict(data)
     except (KeyError, TypeError, ValueError) as exc:
@@ -147,7 +190,17 @@ def load_normaliser(data: dict, path, what: str) -> Normaliser:
 
 
 def load_frame(header: dict, path, default: str) -> str:
-    """A stored model's frame: ``"base"`` or ``"tracker"`` (``default`` if absent)."""
+    """A stored model's frame: ``"base"`` or ``"tracker"`` (``default`` if absent).
+
+    Examples
+    --------
+    >>> load_frame({}, "m.safetensors", "base"), load_frame({"frame": "tracker"}, "m.safetensors", "base")
+    ('base', 'tracker')
+    >>> load_frame({"frame": "world"}, "m.safetensors", "base")
+    Traceback (most recent call last):
+    ...
+    tendonlab.control.base.ControllerError: m.safetensors: field 'frame': 'world' is not one of base, tracker
+    """
     frame = header_field(header, "frame", str, path, default=default)
     if frame not in FRAMES:
         raise ControllerError(f"{path}: field 'frame': {frame!r} is not one of {', '.join(FRAMES)}")
@@ -164,7 +217,22 @@ PRIOR_KINDS = ("cc", "cosserat")
 
 def calibrated_prior(dataset: Dataset, kind: str = "cc") -> InvertibleModel:
     """The model of ``kind`` (:data:`PRIOR_KINDS`) calibrated to every row of ``dataset``
-    (tracker frame), the prior of a residual model."""
+    (tracker frame), the prior of a residual model.
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                                    # (61, 3) mm
+    >>> tips = ConstantCurvature().forward(actions) + [100.0, 0.0, 0.0]         # (61, 3) mm, "measured"
+    >>> prior = calibrated_prior(Dataset(actions, tips, {"frame": "tracker"}))
+    >>> type(prior).__name__, float(np.abs(prior.forward(actions) - tips).max()) < 0.01   # mm
+    ('CalibratedModel', True)
+    >>> calibrated_prior(Dataset(actions, tips, {"frame": "tracker"}), "pcc")
+    Traceback (most recent call last):
+    ...
+    tendonlab.control.base.ControllerError: prior: 'pcc' is not one of cc, cosserat
+    """
     if kind == "cc":
         return calibrate(dataset).model
     if kind == "cosserat":
@@ -176,7 +244,21 @@ def calibrated_prior(dataset: Dataset, kind: str = "cc") -> InvertibleModel:
 
 def train_residual(dataset: Dataset, config: ResidualConfig | None = None, *, prior: InvertibleModel | str | None = None) -> ResidualModel:
     """Fit the correction to the residuals of ``prior`` on ``dataset``: a model, or the kind of
-    model to calibrate on ``dataset`` first (:data:`PRIOR_KINDS`, default ``"cc"``)."""
+    model to calibrate on ``dataset`` first (:data:`PRIOR_KINDS`, default ``"cc"``). ``dataset``:
+    commands ``(N, n)`` mm and tips ``(N, 3)`` mm (its frame is the model's).
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                                    # (61, 3) mm
+    >>> tips = ConstantCurvature().forward(actions) + [100.0, 0.0, 0.0]         # (61, 3) mm, "measured"
+    >>> model = train_residual(Dataset(actions, tips, {"frame": "tracker"}), ResidualConfig(width=20))
+    >>> model.metadata["train_rows"], model.rails, model.frame
+    (61, Rails(n_cables=3, max_displacement=10.0), 'tracker')
+    >>> float(np.abs(model.forward(actions) - tips).max()) < 0.05                  # mm
+    True
+    """
     config = config or ResidualConfig()
     if prior is None or isinstance(prior, str):
         prior = calibrated_prior(dataset, prior or "cc")

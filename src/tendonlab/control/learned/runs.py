@@ -32,7 +32,16 @@ FINE_TUNE_RIDGE = 1e-3
 def preset_config(preset: str, *, seed: int = 0, epochs: int | None = None, val_fraction: float | None = None,
                   refine: int | None = None) -> TrainConfig:
     """The config of a named preset with the run's seed and overrides (``epochs`` sets the inverse
-    network's epochs, and the forward network's too where that one trains by Adam)."""
+    network's epochs, and the forward network's too where that one trains by Adam).
+
+    Examples
+    --------
+    >>> config = preset_config("fast", seed=3, epochs=2)
+    >>> config.seed, config.inverse_epochs, config.forward_epochs, config.readout
+    (3, 2, 0, 'lstsq')
+    >>> preset_config("thesis", epochs=5).forward_epochs                  # the thesis's forward net trains by Adam
+    5
+    """
     config = PRESETS[preset]
     changes: dict = {"seed": seed}
     if epochs is not None:
@@ -53,6 +62,18 @@ def select_rows(dataset: Dataset, config: TrainConfig, *, rows: int | None = Non
     never borrows from them; ``rows`` then takes a seeded subset of the training part (10 or more,
     at most all of it). ``thesis``: without ``rows``, the thesis's 29,600 training rows where the
     dataset has them (all rows otherwise, with a note).
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                              # (61, 3) mm
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions))     # tips (61, 3) mm, base frame
+    >>> train, validation, notes = select_rows(data, TrainConfig(val_fraction=0.1), rows=20)
+    >>> len(train), len(validation), notes
+    (20, 6, [])
+    >>> select_rows(data, TrainConfig(val_fraction=0.1), thesis=True)[2]
+    ['thesis preset: 29600 training rows asked, the dataset has 55 after the validation split; using all']
     """
     notes: list[str] = []
     train_set, val_set = dataset.split(1.0 - config.val_fraction, seed=config.seed) if config.val_fraction > 0 else (dataset, None)
@@ -74,6 +95,22 @@ def fine_tuning_config(config: TrainConfig, init: SupervisedModel | None) -> tup
 
     A small dataset of a new structure cannot pin down a wide least-squares readout alone: its
     ridge is raised to at least :data:`FINE_TUNE_RIDGE`.
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                              # (61, 3) mm
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions))     # tips (61, 3) mm, base frame
+    >>> tiny = TrainConfig(inverse=NetConfig(1, 16), forward=NetConfig(1, 64, init_scale=5.0), inverse_epochs=1, val_fraction=0)
+    >>> from tendonlab.control.learned.training import train_supervised
+    >>> start = train_supervised(data, tiny).model                       # the model to fine-tune
+    >>> config, notes = fine_tuning_config(TrainConfig(), start)
+    >>> config.ridge, notes
+    (0.001, ['fine-tuning: forward readout ridge raised to 1e-3'])
+    >>> fine_tuning_config(TrainConfig(), None)[1]
+    []
     """
     if init is not None and config.readout == "lstsq" and config.ridge < FINE_TUNE_RIDGE:
         return replace(config, ridge=FINE_TUNE_RIDGE), ["fine-tuning: forward readout ridge raised to 1e-3"]
@@ -83,7 +120,21 @@ def fine_tuning_config(config: TrainConfig, init: SupervisedModel | None) -> tup
 def write_run(run_dir, result: TrainResult, *, record: dict, model_path) -> dict:
     """Write the run folder of a training run: ``config.json`` (``record``), ``history.json`` (loss
     curves), ``metrics.json`` (validation, returned) and ``loss.png``, each atomically, then the
-    ``complete`` marker (:mod:`tendonlab.atomic`)."""
+    ``complete`` marker (:mod:`tendonlab.atomic`).
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                              # (61, 3) mm
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions))     # tips (61, 3) mm, base frame
+    >>> tiny = TrainConfig(inverse=NetConfig(1, 16), forward=NetConfig(1, 64, init_scale=5.0), inverse_epochs=1, val_fraction=0)
+    >>> from tendonlab.control.learned.training import train_supervised
+    >>> metrics = write_run("tiny.run", train_supervised(data, tiny), record={"preset": "tiny"}, model_path="tiny.safetensors")
+    >>> import os; sorted(os.listdir("tiny.run")), metrics["model"]
+    (['complete', 'config.json', 'history.json', 'loss.png', 'metrics.json'], 'tiny.safetensors')
+    """
     run_dir = begin_run(run_dir)
     write_text(run_dir / "config.json", json.dumps(record, indent=2) + "\n")
     write_text(run_dir / "history.json", json.dumps(result.history) + "\n")
@@ -98,7 +149,14 @@ def write_run(run_dir, result: TrainResult, *, record: dict, model_path) -> dict
 def plot_history(history: dict, path) -> Path:
     """Learning curves (MSE per epoch, log scale, train and validation) of each network trained
     by epochs; a network solved in closed form (a least-squares readout, no epochs) has no curve,
-    and its two losses are stated under the figure instead. A PNG at ``path``."""
+    and its two losses are stated under the figure instead. A PNG at ``path``.
+
+    Examples
+    --------
+    >>> history = {"inverse_train": [1.0, 0.5], "inverse_val": [1.2, 0.6], "forward_readout_train": 1e-4}
+    >>> plot_history(history, "loss.png")
+    PosixPath('loss.png')
+    """
     nets = (("inverse", "mm\u00b2 (command)"), ("forward", "normalised tip"))
     curves = [(net, unit) for net, unit in nets if history.get(f"{net}_train")]
     notes = []
@@ -150,6 +208,17 @@ def run_supervised(data, out, *, data_format: str | None = None, run_dir=None, p
     ``forward_data``: a dataset file of more rows for the forward network only (a grid beside
     least-pull rows, for a robot with more than three cables; see
     :func:`~tendonlab.control.learned.training.train_supervised`).
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                              # (61, 3) mm
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions))     # tips (61, 3) mm, base frame
+    >>> path = data.save("grid.csv")
+    >>> report = run_supervised("grid.csv", "model.safetensors", preset="fast", epochs=1, progress=False)
+    >>> report["run_dir"], report["validation"]["rows"], len(report["sha256"])
+    ('model.run', 6, 64)
     """
     out = Path(out)
     if out.exists() and not overwrite and not tune_only:

@@ -28,7 +28,17 @@ OBJECTIVE = "refined_command_error_mean_mm"
 
 
 def make_storage(url: str | None):
-    """An Optuna storage for ``url`` (None: in memory)."""
+    """An Optuna storage for ``url`` (None: in memory).
+
+    Examples
+    --------
+    >>> make_storage(None) is None, type(make_storage("study.journal")).__name__
+    (True, 'JournalStorage')
+    >>> make_storage("study.db")
+    Traceback (most recent call last):
+    ...
+    ValueError: --storage 'study.db': use journal:PATH (a journal file) or an RDB URL such as sqlite:///study.db
+    """
     if url is None:
         return None
     from optuna.storages import JournalStorage
@@ -62,7 +72,17 @@ def _rdb_storage(url: str, attempts: int = 5):
 
 
 def suggest(trial, base: TrainConfig) -> TrainConfig:
-    """A trial's config: ``base`` with the searched hyper-parameters replaced."""
+    """A trial's config: ``base`` with the searched hyper-parameters replaced.
+
+    Examples
+    --------
+    >>> import optuna
+    >>> trial = optuna.trial.FixedTrial({"inverse_depth": 1, "inverse_width": 32, "activation": "tanh", "forward_width": 200,
+    ...                                  "forward_init_scale": 5.0, "lr": 1e-3, "batch": 128, "epochs": 5})
+    >>> config = suggest(trial, TrainConfig())
+    >>> config.inverse, config.forward.width, config.lr, config.batch, config.inverse_epochs
+    (NetConfig(depth=1, width=32, activation='tanh', init_scale=1.0), 200, 0.001, 128, 5)
+    """
     inverse = NetConfig(
         depth=trial.suggest_int("inverse_depth", 1, 4),
         width=trial.suggest_int("inverse_width", 32, 256, log=True),
@@ -189,7 +209,21 @@ def replay_trial(dataset, trial) -> float:
 
 
 def best_config(study, base: TrainConfig | None = None) -> TrainConfig:
-    """The base config with the study's best parameters."""
+    """The base config with the study's best parameters.
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, Dataset
+    >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)                              # (61, 3) mm
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions))     # tips (61, 3) mm, base frame
+    >>> tiny = TrainConfig(inverse=NetConfig(1, 16), forward=NetConfig(1, 64, init_scale=5.0), inverse_epochs=1, val_fraction=0)
+    >>> study = tune(data, 2, base=tiny, trial_epochs=1)          # two short trials, in memory
+    >>> config = best_config(study, tiny)
+    >>> config.inverse.depth == study.best_params["inverse_depth"], config.lr == study.best_params["lr"]
+    (True, True)
+    """
     import optuna
 
     base = base or TrainConfig()
