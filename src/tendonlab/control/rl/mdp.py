@@ -74,6 +74,12 @@ def thesis_actions(steps=THESIS_STEPS_MM) -> np.ndarray:
 
     Order within a step size: ``(+,+,-), (+,-,+), (-,+,+), (-,-,+), (-,+,-), (+,-,-)``
     (a0-a4 as printed in the thesis; a5 corrected, see the module docstring).
+
+    Examples
+    --------
+    >>> actions = thesis_actions()
+    >>> actions.shape, actions[0], actions[6]                           # a0 and a6, mm
+    ((12, 3), array([ 0.1,  0.1, -0.1]), array([ 0.2,  0.2, -0.2]))
     """
     signs = np.array([(1, 1, -1), (1, -1, 1), (-1, 1, 1), (-1, -1, 1), (-1, 1, -1), (1, -1, -1)], dtype=float)
     return np.concatenate([signs * s for s in steps])
@@ -92,6 +98,13 @@ def keep_on_rails(d: np.ndarray, delta: np.ndarray, rails: Rails, *, canonical: 
     ``canonical=False`` raises each row by the least equal pull that makes it ``>= 0``;
     ``canonical=True`` shifts each row so its smallest pull is zero. Rows that would then exceed
     the rail maximum are refused: their old command is returned and ``blocked`` is True.
+
+    Examples
+    --------
+    >>> from tendonlab.rails import Rails
+    >>> d, blocked = keep_on_rails(np.zeros((2, 3)), np.array([[0.1, 0.1, -0.1], [10.5, 0, 0]]), Rails(3, 10.0), canonical=False)
+    >>> d, blocked                                                      # row 1 would leave the 10 mm rail
+    (array([[0.2, 0.2, 0. ], [0. , 0. , 0. ]]), array([False,  True]))
     """
     new = d + delta
     low = new.min(axis=1, keepdims=True)
@@ -105,7 +118,23 @@ def keep_on_rails(d: np.ndarray, delta: np.ndarray, rails: Rails, *, canonical: 
 
 @dataclass(frozen=True)
 class ReachTask:
-    """The MDP of reaching one target (see the module docstring). All lengths in mm."""
+    """The MDP of reaching one target (see the module docstring). All lengths in mm.
+
+    Examples
+    --------
+    >>> task = ReachTask.thesis()
+    >>> task.action_space, task.observation_space.shape
+    (Discrete(12), (3,))
+    >>> task.apply(np.zeros((1, 3)), task.deltas([0], np.zeros((1, 3))))   # a0 from home: commands (N, 3) mm, refused
+    (array([[0.2, 0.2, 0. ]]), array([False]))
+    >>> reward, terminated, truncated = task.rewards(np.array([0.4, 5.0]), np.array([1.0, 4.0]),
+    ...                                              np.array([False, False]), np.array([False, True]))
+    >>> np.round(reward, 3), terminated, truncated                      # reached; farther at the last step
+    (array([ 1.997, -2.033]), array([ True, False]), array([False,  True]))
+    >>> goal = ReachTask.goal()
+    >>> goal.max_steps, goal.observation_space.shape, np.round(goal.goal_reward([100.0, 1.0, 0.1]), 3)
+    (100, (9,), array([-1.   , -0.347, -0.1  ]))
+    """
 
     kind: str = "thesis"
     n_cables: int = 3
@@ -299,7 +328,15 @@ class ReachTask:
 
 def workspace_delta_max(model: ForwardMap, target, rails: Rails, step: float = 1.0) -> float:
     """Eq. 4.7's ``delta_max`` (mm) for one target ``(3,)`` mm: its largest distance to the
-    model's tips on the full grid at ``step`` mm."""
+    model's tips on the full grid at ``step`` mm.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> from tendonlab.rails import Rails
+    >>> round(workspace_delta_max(ConstantCurvature(), [0.0, 0.0, 110.0], Rails(3, 10.0), step=2.5), 2)
+    69.16
+    """
 
     grid = action_grid(rails.n_cables, step, rails.max_displacement, canonical=False)
     tips = np.asarray(model.forward(grid))

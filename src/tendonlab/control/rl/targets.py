@@ -14,7 +14,14 @@ from tendonlab.kinematics.base import ForwardMap, KinematicModel
 
 
 class TargetSampler:
-    """Draws targets ``(N, 3)`` mm in the frame the robot measures in."""
+    """Draws targets ``(N, 3)`` mm in the frame the robot measures in.
+
+    Examples
+    --------
+    >>> sampler = FixedTarget((0.0, 0.0, 110.0))                 # a subclass: sample(rng, n) and to_dict()
+    >>> isinstance(sampler, TargetSampler), sampler.sample(np.random.default_rng(0), 2).shape
+    (True, (2, 3))
+    """
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:  # pragma: no cover - interface
         """``n`` targets ``(n, 3)`` mm drawn with ``rng``."""
@@ -27,7 +34,16 @@ class TargetSampler:
 
 @dataclass(frozen=True)
 class FixedTarget(TargetSampler):
-    """One target for every episode (the thesis trains on one, set at the start)."""
+    """One target for every episode (the thesis trains on one, set at the start).
+
+    Examples
+    --------
+    >>> FixedTarget((0, 0, 110)).sample(np.random.default_rng(0), 2)
+    array([[  0.,   0., 110.],
+           [  0.,   0., 110.]])
+    >>> FixedTarget((0, 0, 110)).to_dict()
+    {'type': 'fixed', 'point_mm': [0.0, 0.0, 110.0]}
+    """
 
     point: tuple[float, float, float]
 
@@ -53,6 +69,16 @@ class ReachableTargets(TargetSampler):
 
     That is the thesis's dataset rule (at least one cable at zero), so the targets cover the
     model's reachable surface from the straight pose to the rail limits.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> sampler = ReachableTargets(ConstantCurvature())
+    >>> sampler.commands(np.random.default_rng(0), 4).min(axis=1)         # one cable at zero
+    array([0., 0., 0., 0.])
+    >>> np.round(sampler.sample(np.random.default_rng(0), 2), 2)          # (2, 3) mm
+    array([[  2.41,  41.83,  95.97],
+           [ 49.83, -27.73,  82.8 ]])
     """
 
     model: ForwardMap
@@ -78,7 +104,18 @@ class ReachableTargets(TargetSampler):
 
 @dataclass(frozen=True)
 class PointSetTargets(TargetSampler):
-    """Targets drawn (with replacement) from given points ``(M, 3)`` mm, e.g. held-out measured tips."""
+    """Targets drawn (with replacement) from given points ``(M, 3)`` mm, e.g. held-out measured tips.
+
+    Examples
+    --------
+    >>> sampler = PointSetTargets(np.array([[0.0, 0.0, 110.0], [1.0, 2.0, 100.0]]))
+    >>> sampler.sample(np.random.default_rng(0), 3).shape, sampler.to_dict()
+    ((3, 3), {'type': 'points', 'count': 2})
+    >>> PointSetTargets(np.zeros((0, 3)))
+    Traceback (most recent call last):
+    ...
+    ValueError: target points must be a non-empty finite (M, 3) array, got shape (0, 3)
+    """
 
     points: np.ndarray
 
@@ -105,6 +142,15 @@ class MixedTargets(TargetSampler):
     tips of commands uniform in the rail cube (every cable pulled: a compressed backbone, below
     the surface); every target is then moved by Gaussian noise of ``jitter_mm`` per axis, so some
     lie just off the reachable set and the agent learns to settle on the nearest point.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> sampler = MixedTargets(ConstantCurvature(), jitter_mm=0.1)
+    >>> sampler.sample(np.random.default_rng(0), 4).shape                   # (4, 3) mm
+    (4, 3)
+    >>> sampler.to_dict()
+    {'type': 'mixed', 'surface_fraction': 0.5, 'jitter_mm': 0.1, 'max_displacement_mm': 10.0}
     """
 
     model: ForwardMap
