@@ -42,7 +42,16 @@ ALGOS = ("dqn", "sac", "td3")
 
 @dataclass(frozen=True)
 class AgentPreset:
-    """A named training recipe: algorithm, task, targets, size of the run, hyper-parameters."""
+    """A named training recipe: algorithm, task, targets, size of the run, hyper-parameters.
+
+    Examples
+    --------
+    >>> preset = PRESETS["thesis-dqn"]
+    >>> preset.algo, preset.targets, preset.net_arch, preset.max_episodes, preset.reach_task().kind
+    ('dqn', 'fixed', (340, 340, 340), 1500, 'thesis')
+    >>> preset.to_dict()["hyper"]["buffer_size"]
+    10000
+    """
 
     name: str
     algo: str
@@ -142,7 +151,17 @@ DEFAULT_PRESET = "goal-sac"
 
 
 def get_preset(name: str) -> AgentPreset:
-    """The preset named ``name`` (a key of :data:`PRESETS`); ValueError listing them otherwise."""
+    """The preset named ``name`` (a key of :data:`PRESETS`); ValueError listing them otherwise.
+
+    Examples
+    --------
+    >>> get_preset("goal-sac").algo, get_preset("goal-sac").n_envs
+    ('sac', 8)
+    >>> get_preset("ppo")
+    Traceback (most recent call last):
+    ...
+    ValueError: RL preset 'ppo': unknown; choose one of thesis-dqn, goal-sac, goal-sac-3d, goal-td3
+    """
     if name not in PRESETS:
         raise ValueError(f"RL preset {name!r}: unknown; choose one of {', '.join(PRESETS)}")
     return PRESETS[name]
@@ -196,7 +215,18 @@ def _policy_kwargs(preset: AgentPreset) -> dict:
 
 def build_model(preset: AgentPreset, env, seed: int | None, *, verbose: int = 0, tensorboard_log: str | None = None):
     """A fresh Stable-Baselines3 model of ``preset`` (algorithm, network, hyper-parameters) on
-    ``env``, seeded, on the CPU; ``tensorboard_log`` is SB3's (a folder, or None)."""
+    ``env``, seeded, on the CPU; ``tensorboard_log`` is SB3's (a folder, or None).
+
+    Examples
+    --------
+    >>> from dataclasses import replace
+    >>> from tendonlab.control.rl.training import training_env
+    >>> tiny = replace(get_preset("goal-sac"), net_arch=(16, 16), n_envs=2)
+    >>> env, where = training_env(tiny)
+    >>> model = build_model(tiny, env, seed=0)
+    >>> type(model).__name__, model.policy.net_arch, where
+    ('SAC', [16, 16], 'batched model')
+    """
     cls = _algo_class(preset.algo)
     kwargs = dict(preset.hyper)
     if preset.algo == "dqn":
@@ -213,7 +243,22 @@ def build_model(preset: AgentPreset, env, seed: int | None, *, verbose: int = 0,
 
 # ----------------------------------------------------------------------------- the agent
 class Agent:
-    """A trained policy with the task it was trained on: numpy observations in, actions out."""
+    """A trained policy with the task it was trained on: numpy observations in, actions out.
+
+    Examples
+    --------
+    >>> from dataclasses import replace
+    >>> from tendonlab.control.rl.agents import get_preset
+    >>> from tendonlab.control.rl.training import train_agent
+    >>> preset = get_preset("goal-sac")
+    >>> tiny = replace(preset, net_arch=(16, 16), n_envs=2, hyper={**preset.hyper, "learning_starts": 1000, "buffer_size": 1000})
+    >>> agent, episodes = train_agent(tiny, timesteps=16, progress=False)   # 16 steps: an untrained policy, fast
+    >>> agent.act(np.zeros((2, 9))).shape, agent.rails                  # goal task: (N, 9) in, (N, 3) increments out
+    ((2, 3), Rails(n_cables=3, max_displacement=10.0))
+    >>> loaded = Agent.load(agent.save("agent"))
+    >>> bool(np.array_equal(loaded.act(np.zeros((1, 9))), agent.act(np.zeros((1, 9))))), loaded.preset == agent.preset
+    (True, True)
+    """
 
     def __init__(self, preset: AgentPreset, sb3_model, *, summary: dict | None = None, config: dict | None = None) -> None:
         self.preset = preset

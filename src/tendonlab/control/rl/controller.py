@@ -52,6 +52,25 @@ class AgentController(Controller):
     farther than this from the reachable workspace (mm; None: never). Targets of :meth:`predict`
     are in the base frame of the model (``frame == "base"``); :meth:`reach` takes them in the
     robot's frame (tracker-frame robots are handled by the fit).
+
+    Examples
+    --------
+    >>> from dataclasses import replace
+    >>> from tendonlab.control.rl.agents import get_preset
+    >>> from tendonlab.control.rl.training import train_agent
+    >>> preset = get_preset("goal-sac")
+    >>> tiny = replace(preset, net_arch=(16, 16), n_envs=2, hyper={**preset.hyper, "learning_starts": 1000, "buffer_size": 1000})
+    >>> agent, episodes = train_agent(tiny, timesteps=16, progress=False)   # 16 steps: an untrained policy, fast
+    >>> from tendonlab import ConstantCurvature, make_robot
+    >>> controller = AgentController(agent, budget=5)
+    >>> controller.name, controller.budget, controller.stop_mm, controller.frame
+    ('agent', 5, 0.02, 'base')
+    >>> target = ConstantCurvature().forward(np.array([2.0, 0.0, 0.0]))     # (3,) mm
+    >>> controller.predict(target[None, :]).shape                          # open loop on the model: (N, 3) mm
+    (1, 3)
+    >>> reach = controller.reach(make_robot("cc"), target)                  # closed loop on a robot
+    >>> reach.commands.shape, reach.steps
+    ((5, 3), 5)
     """
 
     def __init__(
@@ -188,7 +207,21 @@ class AgentController(Controller):
 def agent_controller(argument: str | None, options: dict) -> AgentController:
     """Factory of the controller SPEC ``agent:PATH``: ``argument`` the folder of a trained agent;
     ``options`` may hold ``budget`` (steps), ``stop_mm`` (mm), ``frame_fit`` (a :class:`FrameFit`),
-    ``nearest`` (never refuse far targets) and ``max_distance`` (mm)."""
+    ``nearest`` (never refuse far targets) and ``max_distance`` (mm).
+
+    Examples
+    --------
+    >>> from dataclasses import replace
+    >>> from tendonlab.control.rl.agents import get_preset
+    >>> from tendonlab.control.rl.training import train_agent
+    >>> preset = get_preset("goal-sac")
+    >>> tiny = replace(preset, net_arch=(16, 16), n_envs=2, hyper={**preset.hyper, "learning_starts": 1000, "buffer_size": 1000})
+    >>> agent, episodes = train_agent(tiny, timesteps=16, progress=False)   # 16 steps: an untrained policy, fast
+    >>> folder = agent.save("agent")
+    >>> controller = agent_controller("agent", {"budget": 3, "nearest": True})
+    >>> controller.budget, controller.max_distance
+    (3, None)
+    """
     if not argument:
         raise ControllerError("controller SPEC agent:PATH needs the folder of a trained agent (tendonlab train rl --out PATH)")
     kw = {k: options[k] for k in ("budget", "stop_mm", "frame_fit") if options.get(k) is not None}
