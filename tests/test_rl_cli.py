@@ -18,6 +18,7 @@ def test_train_rl_writes_a_run_folder_and_a_loadable_agent(tmp_path, capsys):
         assert (out / name).exists(), name
     ev = json.loads((out / "evaluation.json").read_text())
     assert ev["targets"] == 1 and ev["budget_steps"] == 400 and ev["mean_mm"] >= 0
+    assert ev["target_set"] == "the training target"  # the label is kept beside the count
     assert json.loads(capsys.readouterr().out)["training"]["timesteps"] == 420
     ctrl = make_controller(f"agent:{out}")
     assert ctrl.agent.task.kind == "thesis"

@@ -31,13 +31,26 @@ THESIS_TARGET_COMMAND_MM = (8.0, 0.0, 0.0)
 
 def thesis_target(model: ForwardMap | None = None) -> np.ndarray:
     """The fixed training target ``(3,)`` mm of the thesis preset, in the base frame of ``model``
-    (default the nominal constant-curvature model)."""
+    (default the nominal constant-curvature model).
+
+    Examples
+    --------
+    >>> np.round(thesis_target(), 2)                                    # the tip at (8, 0, 0) mm
+    array([ 0.  , 52.02, 88.11])
+    """
     model = model if model is not None else ConstantCurvature()
     return np.asarray(model.forward(np.asarray(THESIS_TARGET_COMMAND_MM)), dtype=float)
 
 
 def base_frame_model(robot: Robot) -> ForwardMap | None:
-    """The noise-free map behind a robot that measures in the base frame (the agent's), else None."""
+    """The noise-free map behind a robot that measures in the base frame (the agent's), else None.
+
+    Examples
+    --------
+    >>> from tendonlab import make_robot
+    >>> type(base_frame_model(make_robot("cc"))).__name__
+    'ConstantCurvature'
+    """
     return robot.model if robot.frame == "base" else None
 
 

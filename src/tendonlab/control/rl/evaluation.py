@@ -19,7 +19,19 @@ from tendonlab.plotting import COLOURS, new_figure, running_mean, save, short_la
 class ReachResults:
     """The training report's view of a :func:`~tendonlab.control.follow.follow` run of an agent:
     per target the final measured tip, the true tip when the robot has one (simulated), the
-    commands sent and the steps used (refused steps included), all from ``result`` (mm)."""
+    commands sent and the steps used (refused steps included), all from ``result`` (mm).
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, follow, make_controller, make_robot
+    >>> targets = ConstantCurvature().forward(np.array([[2.0, 0, 0], [0, 2.0, 0]]))   # (2, 3) mm
+    >>> results = ReachResults.from_follow(follow(make_controller("cc"), make_robot("cc"), targets))
+    >>> results.tips.shape, results.steps, np.round(results.errors, 6)
+    ((2, 3), array([1, 1]), array([0., 0.]))
+    >>> summary = results.summary()
+    >>> summary["targets"], summary["within_0.5mm"], summary["distinct_final_commands"]
+    (2, 1.0, 2)
+    """
 
     result: FollowResult
 
@@ -78,7 +90,23 @@ class ReachResults:
 def evaluate(controller, robot, targets, *, progress: bool = False, desc: str = "reach") -> ReachResults:
     """``controller.reach`` on ``robot`` for each target ``(N, 3)`` mm, in order, without homing
     in between (:func:`~tendonlab.control.follow.follow` with ``continuous=True``); ``desc`` labels
-    the progress bar."""
+    the progress bar.
+
+    Examples
+    --------
+    >>> from dataclasses import replace
+    >>> from tendonlab.control.rl.agents import get_preset
+    >>> from tendonlab.control.rl.training import train_agent
+    >>> preset = get_preset("goal-sac")
+    >>> tiny = replace(preset, net_arch=(16, 16), n_envs=2, hyper={**preset.hyper, "learning_starts": 1000, "buffer_size": 1000})
+    >>> agent, episodes = train_agent(tiny, timesteps=16, progress=False)   # 16 steps: an untrained policy, fast
+    >>> from tendonlab import ConstantCurvature, make_robot
+    >>> from tendonlab.control.rl.controller import AgentController
+    >>> targets = ConstantCurvature().forward(np.array([[2.0, 0, 0], [0, 2.0, 0]]))   # (2, 3) mm
+    >>> results = evaluate(AgentController(agent, budget=5), make_robot("cc"), targets)
+    >>> results.errors.shape, results.steps                            # final error (N,) mm; steps used
+    ((2,), array([5, 5]))
+    """
     targets = np.atleast_2d(np.asarray(targets, dtype=float))
     return ReachResults.from_follow(follow(controller, robot, targets, progress=desc if progress else False, continuous=True))
 
@@ -88,7 +116,17 @@ def plot_learning_curve(episodes, path, *, title: str = "Training", windows: int
     """Episode return and final distance (log scale) over training steps: every episode as a
     dot and the running mean over ``windows`` equal windows of steps
     (:func:`~tendonlab.plotting.running_mean`; geometric for the distance), so episodes that end
-    at the same step (parallel environments) share one window. A PNG at ``path``."""
+    at the same step (parallel environments) share one window. A PNG at ``path``.
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> from tendonlab.control.rl.training import EpisodeLog
+    >>> episodes = [EpisodeLog(timestep=100 * (k + 1), ret=-50.0 + k, final_mm=10.0 / (k + 1), length=100) for k in range(20)]
+    >>> plot_learning_curve(episodes, "learning_curve.png", title="goal-sac on cc")
+    >>> Path("learning_curve.png").exists()
+    True
+    """
     fig = new_figure((7.0, 5.2))
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     if episodes:
@@ -118,7 +156,16 @@ def plot_learning_curve(episodes, path, *, title: str = "Training", windows: int
 
 @styled
 def plot_error_histogram(errors: dict, path, *, title: str) -> None:
-    """Histogram of final errors (mm, log bins) for one or more labelled error arrays."""
+    """Histogram of final errors (mm, log bins) for one or more labelled error arrays.
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> errors = {"cc model": np.array([0.05, 0.2, 0.8]), "structure1": np.array([0.3, 1.1, 2.0])}   # mm
+    >>> plot_error_histogram(errors, "errors.png", title="final error")
+    >>> Path("errors.png").exists()
+    True
+    """
     fig = new_figure((6.4, 4.2))
     ax = fig.add_subplot()
     all_e = np.concatenate([np.maximum(np.asarray(e), 1e-4) for e in errors.values()])

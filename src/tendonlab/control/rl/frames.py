@@ -31,7 +31,14 @@ from tendonlab.robots.base import Robot
 
 def probe_commands(n_cables: int = 3, pulls=(3.0, 6.0)) -> np.ndarray:
     """Probe commands ``(1 + 2 n len(pulls), n)`` mm: home, then one and two cables pulled by each
-    of ``pulls`` mm (for 3 cables and two pulls, 12 bends in 6 directions)."""
+    of ``pulls`` mm (for 3 cables and two pulls, 12 bends in 6 directions).
+
+    Examples
+    --------
+    >>> commands = probe_commands()
+    >>> commands.shape, commands[:3]
+    ((13, 3), array([[0., 0., 0.], [3., 0., 0.], [0., 3., 3.]]))
+    """
     rows = [np.zeros(n_cables)]
     for p in pulls:
         for i in range(n_cables):
@@ -47,7 +54,16 @@ def probe_commands(n_cables: int = 3, pulls=(3.0, 6.0)) -> np.ndarray:
 @dataclass(frozen=True)
 class FrameFit:
     """``tracker = R @ model(m) + t`` with ``m = d[list(cable_order)]``: model cable ``k`` is the
-    robot's cable ``cable_order[k]`` (0-based). ``rms_mm``: residual of the probe tips."""
+    robot's cable ``cable_order[k]`` (0-based). ``rms_mm``: residual of the probe tips.
+
+    Examples
+    --------
+    >>> fit = FrameFit(np.eye(3), np.array([10.0, 0.0, 0.0]), rms_mm=0.0, probes=13, cable_order=(0, 2, 1))
+    >>> fit.transform.apply(np.array([[0.0, 0.0, 110.0]]))              # model tip -> tracker frame, mm
+    array([[ 10.,   0., 110.]])
+    >>> fit.to_model_order(np.array([1.0, 2.0, 3.0])), fit.to_robot_order(np.array([1.0, 3.0, 2.0]))
+    (array([1., 3., 2.]), array([1., 2., 3.]))
+    """
 
     rotation: np.ndarray
     translation: np.ndarray
@@ -85,7 +101,16 @@ class FrameFit:
 
 
 def fit_frame(base_points, tracker_points, cable_order=(0, 1, 2)) -> FrameFit:
-    """Rigid transform base -> tracker from matched points ``(N, 3)`` mm (N >= 3, not collinear)."""
+    """Rigid transform base -> tracker from matched points ``(N, 3)`` mm (N >= 3, not collinear).
+
+    Examples
+    --------
+    >>> R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])   # 90 degrees about z
+    >>> base = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> fit = fit_frame(base, base @ R.T + [10.0, 0.0, 0.0])
+    >>> bool(np.allclose(fit.rotation, R)), np.round(fit.translation, 6) + 0.0, round(fit.rms_mm, 6), fit.probes
+    (True, array([10.,  0.,  0.]), 0.0, 4)
+    """
     T = RigidTransform.fit(base_points, tracker_points)
     return FrameFit(T.rotation, T.translation, T.rms(base_points, tracker_points), len(np.asarray(base_points)), tuple(int(k) for k in cable_order))
 
@@ -96,6 +121,13 @@ def probe_frame(robot: Robot, model: ForwardMap, commands=None) -> FrameFit:
 
     ``model``: the map the agent acts in (base frame); ``commands``: ``(M, n)`` mm, default
     :func:`probe_commands`.
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature, make_robot
+    >>> fit = probe_frame(make_robot("cc"), ConstantCurvature())          # a base-frame robot: identity
+    >>> bool(np.allclose(fit.rotation, np.eye(3))), fit.cable_order, round(fit.rms_mm, 6), fit.probes
+    (True, (0, 1, 2), 0.0, 13)
     """
     commands = probe_commands(robot.n_cables) if commands is None else np.asarray(commands, dtype=float)
     measured = run_actions(robot, commands, home_each=True)

@@ -36,6 +36,20 @@ def evaluate_trained(agent: Agent, *, eval_targets: int = 200, seed: int = 0, pr
     training target, a goal agent on ``eval_targets`` random reachable targets (seed
     ``EVAL_SEED + seed``). Returns the evaluation record (errors in mm, steps, the training
     summary); ``histogram``: a path for the figure of the final errors.
+
+    Examples
+    --------
+    >>> from dataclasses import replace
+    >>> from tendonlab.control.rl.agents import get_preset
+    >>> from tendonlab.control.rl.training import train_agent
+    >>> preset = get_preset("goal-sac")
+    >>> tiny = replace(preset, net_arch=(16, 16), n_envs=2, hyper={**preset.hyper, "learning_starts": 1000, "buffer_size": 1000})
+    >>> agent, episodes = train_agent(tiny, timesteps=16, progress=False)   # 16 steps: an untrained policy, fast
+    >>> evaluation = evaluate_trained(agent, eval_targets=2)
+    >>> evaluation["robot"], evaluation["targets"], evaluation["target_set"], evaluation["budget_steps"]
+    ('cc', 2, '2 random reachable targets (seed 10000)', 200)
+    >>> sorted(evaluation["true"])                                      # errors of the noise-free tips, mm
+    ['max_mm', 'mean_mm', 'median_mm', 'min_mm', 'p99_mm', 'within_0.5mm']
     """
     controller = AgentController(agent)
     eval_robot = make_robot("cc")
@@ -51,7 +65,7 @@ def evaluate_trained(agent: Agent, *, eval_targets: int = 200, seed: int = 0, pr
     results = evaluate(controller, eval_robot, targets, progress=progress, desc="evaluate")
     evaluation = {
         "robot": "cc",
-        "targets": label,
+        "target_set": label,
         "budget_steps": controller.budget,
         "stop_mm": controller.stop_mm,
         **results.summary(),
@@ -67,6 +81,15 @@ def train_run(preset: str, out, *, robot: str = "cc", tracker: str | None = None
     """Train ``preset`` on the robot SPEC ``robot`` (``seed`` seeds training and the robot's
     non-idealities), write the run folder ``out`` (refused if it holds an agent, unless ``overwrite``) and evaluate the
     agent (:func:`evaluate_trained`). Returns the report: folder, training summary, evaluation.
+
+    Examples
+    --------
+    >>> import os
+    >>> report = train_run("goal-sac", "rl-run", timesteps=16, eval_targets=2, progress=False)   # far too short to learn
+    >>> report["out"], report["training"]["timesteps"], report["evaluation"]["targets"]
+    ('rl-run', 16, 2)
+    >>> sorted(os.listdir("rl-run"))
+    ['agent.json', 'complete', 'config.json', 'episodes.csv', 'evaluation.json', 'evaluation_errors.png', 'learning_curve.png', 'policy.safetensors']
     """
     out = Path(out)
     if (out / "agent.json").exists() and not overwrite:

@@ -18,6 +18,21 @@ def rollout_on_model(agent, model: ForwardMap, targets, *, budget: int, stop_mm:
 
     A row stops when its distance is below ``stop_mm`` or after ``budget`` steps. Returns the
     final commands ``(N, n)`` mm, final tips ``(N, 3)`` mm and steps taken ``(N,)``.
+
+    Examples
+    --------
+    >>> from dataclasses import replace
+    >>> from tendonlab.control.rl.agents import get_preset
+    >>> from tendonlab.control.rl.training import train_agent
+    >>> preset = get_preset("goal-sac")
+    >>> tiny = replace(preset, net_arch=(16, 16), n_envs=2, hyper={**preset.hyper, "learning_starts": 1000, "buffer_size": 1000})
+    >>> agent, episodes = train_agent(tiny, timesteps=16, progress=False)   # 16 steps: an untrained policy, fast
+    >>> from tendonlab import ConstantCurvature
+    >>> model = ConstantCurvature()
+    >>> targets = model.forward(np.array([[2.0, 0, 0], [0, 0, 0]]))       # (2, 3) mm; the second is home
+    >>> batch = rollout_on_model(agent, model, targets, budget=4, stop_mm=0.1)
+    >>> batch.commands.shape, batch.tips.shape, batch.steps             # home is reached at once
+    ((2, 3), (2, 3), array([4, 0]))
     """
     task = agent.task
     targets = np.atleast_2d(np.asarray(targets, dtype=float))

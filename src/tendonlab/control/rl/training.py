@@ -28,7 +28,18 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class EpisodeLog:
-    """One finished training episode: when it ended, its return, final distance, length."""
+    """One finished training episode: when it ended (``timestep``), its return ``ret``, its final
+    tip-to-target distance ``final_mm`` (mm) and its ``length`` (steps).
+
+    Examples
+    --------
+    >>> from dataclasses import replace
+    >>> preset = get_preset("thesis-dqn")
+    >>> tiny = replace(preset, net_arch=(8,), hyper={**preset.hyper, "learning_starts": 1000})
+    >>> agent, episodes = train_agent(tiny, timesteps=420, progress=False)   # one episode of 400 steps
+    >>> len(episodes), episodes[0].timestep, episodes[0].length
+    (1, 400, 400)
+    """
 
     timestep: int
     ret: float
@@ -74,7 +85,17 @@ def _callbacks(total: int, progress: bool, episodes: list[EpisodeLog], max_episo
 
 def training_env(preset: AgentPreset, robot=None, *, seed: int = 0, n_envs: int | None = None):
     """The environment a preset trains on: batched on the model for noise-free model robots,
-    else the robot itself (one episode at a time, every command through ``Robot.move``)."""
+    else the robot itself (one episode at a time, every command through ``Robot.move``).
+
+    Examples
+    --------
+    >>> env, where = training_env(get_preset("goal-sac"))                 # default robot: cc
+    >>> type(env).__name__, env.num_envs, where
+    ('ModelVecEnv', 8, 'batched model')
+    >>> env, where = training_env(get_preset("goal-sac"), make_robot("sim:structure1", seed=0))
+    >>> type(env).__name__, where                                          # a noisy robot: one episode at a time
+    ('DummyVecEnv', 'robot sim:structure1')
+    """
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     robot = robot if robot is not None else make_robot("cc")

@@ -29,6 +29,18 @@ class ModelVecEnv(VecEnv):
     :class:`~tendonlab.control.rl.env.ReachEnv` (``observation``, ``achieved_goal``,
     ``desired_goal``) and :meth:`compute_reward`, for SB3's ``HerReplayBuffer``. Build one with
     :func:`make_vec_env`.
+
+    Examples
+    --------
+    >>> from tendonlab import ConstantCurvature
+    >>> from tendonlab.control.rl.mdp import ReachTask
+    >>> from tendonlab.control.rl.targets import ReachableTargets
+    >>> env = ModelVecEnv(ConstantCurvature(), ReachTask.goal(), ReachableTargets(ConstantCurvature()), n_envs=4, seed=0)
+    >>> env.reset().shape                                                  # (n_envs, 9) observations
+    (4, 9)
+    >>> obs, rewards, dones, infos = env.step(np.zeros((4, 3), dtype=np.float32))
+    >>> obs.shape, rewards.shape, dones
+    ((4, 9), (4,), array([False, False, False, False]))
     """
 
     def __init__(
