@@ -136,7 +136,14 @@ def pcc_controller(argument: str | None, options: dict) -> AnalyticController:
 def cosserat_controller(argument: str | None, options: dict) -> AnalyticController:
     """Factory of the controller SPEC ``cosserat[:CALIBRATION.json]``: the nominal Cosserat rod
     (base frame) or one calibrated by ``tendonlab calibrate --model cosserat`` (tracker frame);
-    ``options`` as for :func:`cc_controller`."""
+    ``options`` as for :func:`cc_controller`.
+
+    Examples
+    --------
+    >>> controller = cosserat_controller(None, {"nearest": True})   # loads torch
+    >>> controller.name, controller.frame, controller.rails, controller.max_distance
+    ('cosserat', 'base', Rails(n_cables=3, max_displacement=10.0), None)
+    """
     max_distance = None if options.get("nearest") else options.get("max_distance", DEFAULT_MAX_DISTANCE_MM)
     if argument is None:
         from tendonlab.kinematics.cosserat import CosseratRod  # lazy: torch
