@@ -28,7 +28,13 @@ _TMP = re.compile(r"^\.(?P<name>.+)\.tmp-(?P<pid>\d+)$")
 
 
 def temp_path(path) -> Path:
-    """The temporary file ``.NAME.tmp-PID`` beside ``path`` that this process writes first."""
+    """The temporary file ``.NAME.tmp-PID`` beside ``path`` that this process writes first.
+
+    Examples
+    --------
+    >>> temp_path("out/run.csv").name.startswith(".run.csv.tmp-")
+    True
+    """
     path = Path(path)
     return path.with_name(f".{path.name}.tmp-{os.getpid()}")
 
@@ -49,7 +55,17 @@ def _alive(pid: int) -> bool:
 
 def clean_stale(folder) -> list[Path]:
     """Remove the ``.NAME.tmp-PID`` files in ``folder`` whose process ``PID`` has ended; returns
-    the removed paths. Files of running processes (this one included) are left alone."""
+    the removed paths. Files of running processes (this one included) are left alone.
+
+    Examples
+    --------
+    >>> import os
+    >>> _ = write_text(".a.txt.tmp-999999999", "left by a killed writer")
+    >>> [p.name for p in clean_stale(".")]
+    ['.a.txt.tmp-999999999']
+    >>> os.path.exists(".a.txt.tmp-999999999")
+    False
+    """
     folder = Path(folder)
     removed: list[Path] = []
     if not folder.is_dir():
@@ -65,7 +81,13 @@ def clean_stale(folder) -> list[Path]:
 
 def process_umask() -> int:
     """The process's file-mode creation mask (e.g. ``0o022``), read without changing it where
-    the system tells it (Linux ``/proc``); elsewhere set and restored at once."""
+    the system tells it (Linux ``/proc``); elsewhere set and restored at once.
+
+    Examples
+    --------
+    >>> 0 <= process_umask() <= 0o777
+    True
+    """
     with contextlib.suppress(OSError, ValueError):
         with open("/proc/self/status", encoding="ascii") as f:
             for line in f:
@@ -91,7 +113,15 @@ def atomic_path(path) -> Iterator[Path]:
     synced and renamed to ``p``. On an exception the temporary file is removed and ``p`` is left
     as it was. Creates the folder and cleans stale temporary files in it first. The file gets the
     mode a plain ``open()`` would give it (``0o666`` less the process umask), whatever the
-    writer used for the temporary file (some create it ``0o600``)."""
+    writer used for the temporary file (some create it ``0o600``).
+
+    Examples
+    --------
+    >>> with atomic_path("table.csv") as tmp:
+    ...     _ = tmp.write_text("a,b")
+    >>> open("table.csv").read()
+    'a,b'
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     clean_stale(path.parent)
@@ -114,7 +144,15 @@ def atomic_path(path) -> Iterator[Path]:
 @contextlib.contextmanager
 def atomic_open(path, mode: str = "w", **kwargs) -> Iterator:
     """``open()`` for writing a whole file atomically (see :func:`atomic_path`); ``mode`` is
-    ``"w"`` or ``"wb"``, ``kwargs`` go to :func:`open` (``newline=""``, ``encoding``)."""
+    ``"w"`` or ``"wb"``, ``kwargs`` go to :func:`open` (``newline=""``, ``encoding``).
+
+    Examples
+    --------
+    >>> with atomic_open("notes.txt") as f:
+    ...     _ = f.write("whole or nothing")
+    >>> open("notes.txt").read()
+    'whole or nothing'
+    """
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_open: mode {mode!r} is not 'w' or 'wb'")
     if mode == "w":
@@ -124,21 +162,42 @@ def atomic_open(path, mode: str = "w", **kwargs) -> Iterator:
 
 
 def write_text(path, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically; returns the path."""
+    """Write ``text`` (UTF-8) to ``path`` atomically; returns the path.
+
+    Examples
+    --------
+    >>> write_text("hello.txt", "hello").name
+    'hello.txt'
+    >>> open("hello.txt").read()
+    'hello'
+    """
     with atomic_open(path, "w") as f:
         f.write(text)
     return Path(path)
 
 
 def write_bytes(path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically; returns the path."""
+    """Write ``data`` to ``path`` atomically; returns the path.
+
+    Examples
+    --------
+    >>> write_bytes("data.bin", bytes([1, 2, 3])).stat().st_size
+    3
+    """
     with atomic_open(path, "wb") as f:
         f.write(data)
     return Path(path)
 
 
 def file_sha256(path) -> str:
-    """The SHA-256 (hex) of a file's bytes."""
+    """The SHA-256 (hex) of a file's bytes.
+
+    Examples
+    --------
+    >>> _ = write_bytes("abc.bin", b"abc")
+    >>> file_sha256("abc.bin")[:16]
+    'ba7816bf8f01cfea'
+    """
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -149,7 +208,15 @@ def file_sha256(path) -> str:
 # ----------------------------------------------------------------------------- run folders
 def begin_run(folder) -> Path:
     """Create ``folder`` (if needed) and remove its :data:`COMPLETE` marker: from here until
-    :func:`mark_complete`, readers see the folder as incomplete."""
+    :func:`mark_complete`, readers see the folder as incomplete.
+
+    Examples
+    --------
+    >>> folder = begin_run("run1")
+    >>> _ = write_text(folder / "result.json", "{}")
+    >>> check_complete(folder)
+    "run1: no 'complete' marker: the folder was not written to the end"
+    """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     with contextlib.suppress(FileNotFoundError):
@@ -161,7 +228,16 @@ def begin_run(folder) -> Path:
 
 def mark_complete(folder, files) -> Path:
     """Write the :data:`COMPLETE` marker of ``folder`` last: JSON ``{"files": {name: {"bytes",
-    "sha256"}}}`` for the file names ``files`` (relative to ``folder``)."""
+    "sha256"}}}`` for the file names ``files`` (relative to ``folder``).
+
+    Examples
+    --------
+    >>> folder = begin_run("run2")
+    >>> _ = write_text(folder / "result.json", "{}")
+    >>> _ = mark_complete(folder, ["result.json"])
+    >>> check_complete(folder) is None
+    True
+    """
     folder = Path(folder)
     listing = {}
     for name in files:
@@ -172,7 +248,19 @@ def mark_complete(folder, files) -> Path:
 
 def check_complete(folder) -> str | None:
     """None if ``folder`` carries a :data:`COMPLETE` marker whose files are there with their
-    sizes and SHA-256; otherwise the reason, in words (no marker, a file missing or changed)."""
+    sizes and SHA-256; otherwise the reason, in words (no marker, a file missing or changed).
+
+    Examples
+    --------
+    >>> folder = begin_run("run3")
+    >>> _ = write_text(folder / "result.json", "{}")
+    >>> _ = mark_complete(folder, ["result.json"])
+    >>> print(check_complete(folder))
+    None
+    >>> _ = write_text(folder / "result.json", '{"changed": 1}')
+    >>> check_complete(folder)
+    'run3: result.json differs from the size or SHA-256 recorded when the folder was written'
+    """
     folder = Path(folder)
     marker = folder / COMPLETE
     if not marker.is_file():

@@ -11,26 +11,71 @@ from __future__ import annotations
 
 class DatasetError(ValueError):
     """A dataset (or a file holding one, or a table of targets) that breaks the rules: names the
-    file, line or row and the reason."""
+    file, line or row and the reason.
+
+    Examples
+    --------
+    >>> from tendonlab.data import Dataset
+    >>> Dataset(np.zeros((3, 3)), np.zeros((2, 3)))
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: dataset: tips must be (N, 3) with N = 3, got shape (2, 3)
+    """
 
 
 class SpecError(ValueError):
-    """A SPEC string that names no known robot, controller or tracker, or has a bad option."""
+    """A SPEC string that names no known robot, controller or tracker, or has a bad option.
+
+    Examples
+    --------
+    >>> from tendonlab.robots import make_robot
+    >>> make_robot("nope")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.SpecError: robot SPEC 'nope': unknown kind 'nope'; known kinds: cc (...
+    """
 
 
 class RobotError(RuntimeError):
-    """A robot that could not carry out a command (a bench fault, a lost link)."""
+    """A robot that could not carry out a command (a bench fault, a lost link).
+
+    Examples
+    --------
+    >>> issubclass(RobotError, RuntimeError)
+    True
+    """
 
 
 class TrackerError(RuntimeError):
-    """The tracker could not give a valid measurement (no frames, lost link, capability missing)."""
+    """The tracker could not give a valid measurement (no frames, lost link, capability missing).
+
+    Examples
+    --------
+    >>> issubclass(TrackerError, RuntimeError)
+    True
+    """
 
 
 class FrameError(ValueError):
     """Two things in different frames put together (targets, a robot, a model, a controller):
-    names both frames and the fix (see :mod:`tendonlab.frames`)."""
+    names both frames and the fix (see :mod:`tendonlab.frames`).
+
+    Examples
+    --------
+    >>> from tendonlab.frames import check_frames
+    >>> check_frames("tracker", "base", what="the targets are", against="robot cc measures")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.FrameError: the targets are in frame 'tracker' but robot cc measures in frame 'base'
+    """
 
 
 class TargetError(ValueError):
     """A target farther than the limit from the reachable workspace: names the row, the point,
-    its distance and the limit (see :func:`tendonlab.kinematics.reachability.refuse_far`)."""
+    its distance and the limit (see :func:`tendonlab.kinematics.reachability.refuse_far`).
+
+    Examples
+    --------
+    >>> issubclass(TargetError, ValueError)
+    True
+    """

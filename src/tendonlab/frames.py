@@ -32,7 +32,14 @@ FRAMES = ("base", "tracker")
 def check_frame_name(frame, where: str = "frame") -> str:
     """``frame`` if it is one of :data:`FRAMES`, else a :class:`FrameError` naming ``where``.
 
-    Example: ``check_frame_name("tracker", "cal.json: field 'frame'")`` returns ``"tracker"``.
+    Examples
+    --------
+    >>> check_frame_name("tracker", "cal.json: field 'frame'")
+    'tracker'
+    >>> check_frame_name("world", "cal.json: field 'frame'")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.FrameError: cal.json: field 'frame': 'world' is not a frame; use one of base, tracker
     """
     if not isinstance(frame, str) or frame not in FRAMES:
         raise FrameError(f"{where}: {frame!r} is not a frame; use one of {', '.join(FRAMES)}")
@@ -48,7 +55,14 @@ def frame_of(thing, default: str | None = None) -> str | None:
     attribute (the nominal constant-curvature model) are in their base frame: pass
     ``default="base"`` for them.
 
-    Example: ``frame_of({"frame": "tracker"})`` is ``"tracker"``; ``frame_of(np.zeros((2, 3)))`` is None.
+    Examples
+    --------
+    >>> frame_of({"frame": "tracker"})
+    'tracker'
+    >>> print(frame_of(np.zeros((2, 3))))
+    None
+    >>> frame_of(np.zeros((2, 3)), default="base")
+    'base'
     """
     if isinstance(thing, str):
         return thing
@@ -67,6 +81,15 @@ def check_frames(frame: str | None, expected: str | None, *, what: str, against:
     ``what`` and ``against`` describe the two things, each with its verb (``"the targets are"``,
     ``"controller cc works"``); ``fix`` says what to do instead. Raises :class:`FrameError`:
     ``"{what} in frame 'tracker' but {against} in frame 'base'; {fix}"``.
+
+    Examples
+    --------
+    >>> check_frames("base", "base", what="the targets are", against="robot cc measures")
+    >>> check_frames("tracker", None, what="the targets are", against="robot cc measures")
+    >>> check_frames("tracker", "base", what="the targets are", against="robot cc measures")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.FrameError: the targets are in frame 'tracker' but robot cc measures in frame 'base'
     """
     if frame is None or expected is None or frame == expected:
         return

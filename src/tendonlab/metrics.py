@@ -18,6 +18,12 @@ def error_stats(errors_mm, *, quantiles=(), within=()) -> dict:
     ``quantiles`` (a fraction in [0, 1], linear interpolation) ``p{100 q}_mm`` (``0.99`` gives
     ``p99_mm``); then for each tolerance ``t`` mm in ``within`` the fraction of errors below it,
     ``within_{t}mm`` (``0.5`` gives ``within_0.5mm``). All values are Python floats.
+
+    Examples
+    --------
+    >>> stats = error_stats([0.2, 0.4, 1.2], quantiles=(0.5,), within=(0.5,))
+    >>> {k: round(v, 3) for k, v in stats.items()}
+    {'mean_mm': 0.6, 'max_mm': 1.2, 'min_mm': 0.2, 'median_mm': 0.4, 'p50_mm': 0.4, 'within_0.5mm': 0.667}
     """
     e = np.asarray(errors_mm, dtype=float)
     if e.ndim != 1 or len(e) == 0:
@@ -46,6 +52,14 @@ def residual_stats(residuals_mm) -> dict:
     their Euclidean lengths, mm; ``per_axis``: for ``x``, ``y``, ``z`` the mean absolute error,
     the RMS and the mean (``bias``), mm. A ``(3,)`` vector is one row; no rows give ``{"n": 0}``.
     The keys are those of the calibration file's report (``before`` / ``after``).
+
+    Examples
+    --------
+    >>> s = residual_stats([[3.0, 4.0, 0.0], [0.0, 0.0, 1.0]])
+    >>> s["n"], round(s["mean"], 3), round(s["max"], 3), round(s["rms"], 3)
+    (2, 3.0, 5.0, 3.606)
+    >>> {k: round(v, 3) for k, v in s["per_axis"]["x"].items()}
+    {'mean_abs': 1.5, 'rms': 2.121, 'bias': 1.5}
     """
     r = np.atleast_2d(np.asarray(residuals_mm, dtype=float))
     if r.ndim != 2 or r.shape[1] != 3:

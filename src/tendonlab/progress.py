@@ -27,7 +27,14 @@ log = logging.getLogger(__name__)
 
 
 def is_terminal(stream=None) -> bool:
-    """Whether ``stream`` (default: the current ``sys.stderr``) is a terminal."""
+    """Whether ``stream`` (default: the current ``sys.stderr``) is a terminal.
+
+    Examples
+    --------
+    >>> import io
+    >>> is_terminal(io.StringIO())
+    False
+    """
     stream = sys.stderr if stream is None else stream
     try:
         return bool(stream.isatty())
@@ -163,6 +170,13 @@ def note(logger: logging.Logger, message: str, *args) -> None:
     """Log ``message`` (%-style ``args``) at :data:`NOTE` on ``logger``: shown by the command
     by default, and kept in a run's ``log.txt``.
 
-    Example: ``note(log, "resuming %s: %d of %d rows done", out, done, total)``.
+    Examples
+    --------
+    >>> import logging, sys
+    >>> logger = logging.getLogger("example.note")
+    >>> logger.setLevel(NOTE); logger.propagate = False
+    >>> logger.addHandler(logging.StreamHandler(sys.stdout))
+    >>> note(logger, "resuming %s: %d of %d rows done", "run1", 3, 10)
+    resuming run1: 3 of 10 rows done
     """
     logger.log(NOTE, message, *args)

@@ -13,7 +13,15 @@ import numpy as np
 
 
 class RailError(ValueError):
-    """A displacement command outside the rails, not finite, or of the wrong shape."""
+    """A displacement command outside the rails, not finite, or of the wrong shape.
+
+    Examples
+    --------
+    >>> Rails(3, 10.0).check([[0.0, 5.0, 12.0]])
+    Traceback (most recent call last):
+    ...
+    tendonlab.rails.RailError: command: row 0, cable 3: 12 mm is above the rail maximum 10 mm
+    """
 
 
 @dataclass(frozen=True)

@@ -69,7 +69,14 @@ def run_log(folder, *, level: int = logging.INFO, append: bool = True) -> Iterat
 
 def versions() -> dict[str, str]:
     """The versions a run depends on: tendonlab, numpy, torch (when installed; read without
-    importing it) and Python, e.g. ``{"tendonlab": "0.1.0", "numpy": "2.4.6", ...}``."""
+    importing it) and Python, e.g. ``{"tendonlab": "0.1.0", "numpy": "2.4.6", ...}``.
+
+    Examples
+    --------
+    >>> v = versions()
+    >>> {"tendonlab", "numpy", "python"} <= set(v)
+    True
+    """
     found = {"tendonlab": __version__}
     for name in ("numpy", "torch"):
         with contextlib.suppress(metadata.PackageNotFoundError):
@@ -80,7 +87,14 @@ def versions() -> dict[str, str]:
 
 def git_revision() -> dict[str, object] | None:
     """``{"revision": SHA, "dirty": bool}`` of the git checkout tendonlab's code is in, or None
-    when it is not in one (an installed package) or git is not there."""
+    when it is not in one (an installed package) or git is not there.
+
+    Examples
+    --------
+    >>> info = git_revision()
+    >>> info is None or sorted(info) == ["dirty", "revision"]
+    True
+    """
     here = Path(__file__).resolve().parent
     try:
         sha = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
@@ -115,7 +129,13 @@ def write_config(folder, command: str, options: dict, *, settings: dict | None =
     default applies) and a ``[run]`` table: ``settings`` (what the run resolved them to), the
     :func:`versions`, the :func:`git_revision` and the time. Returns the path.
 
-    Example: ``write_config("m.run", "train supervised", {"data": "d.csv", "seed": 0})``.
+    Examples
+    --------
+    >>> path = write_config("m.run", "train supervised", {"data": "d.csv", "seed": 0, "epochs": None})
+    >>> path.name
+    'config.toml'
+    >>> read_config(path)
+    ('train supervised', {'data': 'd.csv', 'seed': 0})
     """
     run: dict = {"started": datetime.now(timezone.utc).isoformat(timespec="seconds"), "versions": versions()}
     git = git_revision()
@@ -134,7 +154,15 @@ def read_config(path) -> tuple[str | None, dict]:
     written by hand: top-level keys are options; the ``[run]`` table is ignored). Refuses a file
     that is not valid TOML, naming it and the reason.
 
-    Example: ``command, options = read_config("m.run/config.toml")``.
+    Examples
+    --------
+    >>> _ = write_config("m.run", "train supervised", {"data": "d.csv", "seed": 0})
+    >>> read_config("m.run/config.toml")
+    ('train supervised', {'data': 'd.csv', 'seed': 0})
+    >>> read_config("missing.toml")
+    Traceback (most recent call last):
+    ...
+    ValueError: --config missing.toml: no such file
     """
     path = Path(path)
     try:

@@ -37,7 +37,17 @@ _FALSE = ("0", "false", "no", "off")
 
 
 def parse_flag(value: str) -> bool:
-    """``1/true/yes/on`` -> True, ``0/false/no/off`` -> False (any case); else ValueError."""
+    """``1/true/yes/on`` -> True, ``0/false/no/off`` -> False (any case); else ValueError.
+
+    Examples
+    --------
+    >>> parse_flag("Yes"), parse_flag("0")
+    (True, False)
+    >>> parse_flag("maybe")
+    Traceback (most recent call last):
+    ...
+    ValueError: 'maybe' is not one of 1/true/yes/on or 0/false/no/off
+    """
     low = value.strip().lower()
     if low in _TRUE:
         return True
@@ -75,6 +85,12 @@ class Option:
     ``type``: ``int``, ``float``, ``bool`` (a flag), ``str``, ``Path``, or a custom converter
     ``str -> value`` raising ValueError (then give ``metavar`` and ``what``). ``dest``: the
     keyword the factory gets (default ``key``). ``help``: what the option means, with its unit.
+
+    Examples
+    --------
+    >>> noise = Option("noise", float, "tip noise, mm")
+    >>> noise.describe(), noise.convert("0.5")
+    ('noise=<float> (tip noise, mm)', 0.5)
     """
 
     key: str
@@ -122,6 +138,12 @@ class Kind:
     ``options``: the typed ``?key=value`` options. ``pass_unknown``: keep undeclared query
     items in the argument instead of refusing them (for URLs that carry their own options).
     The factory is called ``factory(argument, options)`` (see :meth:`Registry.make`).
+
+    Examples
+    --------
+    >>> kind = Kind("sim", "tendonlab.robots.spec:sim_robot", "simulated robot", options=(Option("noise", float, "mm"),))
+    >>> kind.describe_options()
+    'noise=<float> (mm)'
     """
 
     name: str
@@ -140,7 +162,13 @@ class Kind:
 @dataclass(frozen=True)
 class Spec:
     """A parsed SPEC: ``kind``, the typed ``argument`` (None when absent), the typed ``options``
-    by their ``dest`` name (only those given), and the SPEC ``text`` as written."""
+    by their ``dest`` name (only those given), and the SPEC ``text`` as written.
+
+    Examples
+    --------
+    >>> Spec("sim", "structure1", {"noise": 0.5}, "sim:structure1?noise=0.5").options
+    {'noise': 0.5}
+    """
 
     kind: str
     argument: Any = None
@@ -149,7 +177,17 @@ class Spec:
 
 
 def load_target(target: str) -> Any:
-    """Import ``"package.module:attribute"`` and return the attribute (``a.b`` paths allowed)."""
+    """Import ``"package.module:attribute"`` and return the attribute (``a.b`` paths allowed).
+
+    Examples
+    --------
+    >>> load_target("tendonlab.metrics:error_stats").__name__
+    'error_stats'
+    >>> load_target("tendonlab.metrics")
+    Traceback (most recent call last):
+    ...
+    ValueError: target 'tendonlab.metrics' is not of the form 'module:attribute'
+    """
     module_name, sep, attribute = target.partition(":")
     if not sep or not module_name or not attribute:
         raise ValueError(f"target {target!r} is not of the form 'module:attribute'")
@@ -163,6 +201,21 @@ class Registry:
     """The kinds of one family of SPECs (robots, controllers, trackers), resolved lazily.
 
     ``what`` names the family in errors (``robot`` -> ``robot SPEC 'nope': ...``).
+
+    Examples
+    --------
+    >>> reg = Registry("robot", [Kind("cc", "tendonlab.robots.spec:cc_robot", "constant-curvature robot",
+    ...                                options=(Option("noise", float, "tip noise, mm"),))])
+    >>> reg.parse("cc?noise=0.5")
+    Spec(kind='cc', argument=None, options={'noise': 0.5}, text='cc?noise=0.5')
+    >>> reg.parse("cc?noise=big")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.SpecError: robot SPEC 'cc?noise=big': option noise='big' must be a number
+    >>> reg.parse("nope")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.SpecError: robot SPEC 'nope': unknown kind 'nope'; known kinds: cc (constant-curvature robot)
     """
 
     def __init__(self, what: str, kinds: Iterable[Kind]) -> None:
