@@ -28,6 +28,15 @@ class ForwardMap(Protocol):
 
     ``rails``: the travel limits the map is meant for.
     ``forward(d)``: ``(N, n_cables)`` mm -> ``(N, 3)`` mm (a ``(n_cables,)`` input gives ``(3,)``).
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> model: ForwardMap = ConstantCurvature()
+    >>> model.forward(np.zeros((2, 3))).shape
+    (2, 3)
+    >>> model.forward([0.0, 0.0, 0.0]).round(3).tolist()
+    [0.0, 0.0, 110.0]
     """
 
     rails: Rails
@@ -43,6 +52,15 @@ class KinematicModel(ForwardMap, Protocol):
 
     ``jacobian(d)``: ``(N, n_cables)`` mm -> ``(N, 3, n_cables)`` mm/mm, d(tip)/d(displacements).
     ``to_dict()``: the model's type and parameters, JSON-ready (for metadata and reports).
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> model: KinematicModel = ConstantCurvature()
+    >>> model.jacobian(np.array([[0.0, 2.0, 4.0]])).shape
+    (1, 3, 3)
+    >>> model.to_dict()["type"]
+    'ConstantCurvature'
     """
 
     def jacobian(self, d) -> np.ndarray:
@@ -63,6 +81,16 @@ class InvertibleModel(KinematicModel, Protocol):
     :class:`WorkspaceError` (``on_miss="raise"``) or gives the nearest reachable point's
     displacements (``on_miss="project"``). ``canonical(d)``: the same bend with the smallest
     displacement at zero, ``(N, n)`` mm -> ``(N, n)`` mm.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> model: InvertibleModel = ConstantCurvature()
+    >>> tip = model.forward([[2.0, 5.0, 0.0]])
+    >>> model.inverse(tip).round(3)
+    array([[2., 5., 0.]])
+    >>> model.canonical([[3.0, 6.0, 1.0]])
+    array([[2., 5., 0.]])
     """
 
     def inverse(self, p, *, tol: float = 1e-3, on_miss: str = "raise") -> np.ndarray:
@@ -80,6 +108,14 @@ class BackboneModel(KinematicModel, Protocol):
 
     ``backbone(d, points)``: ``(N, n_cables)`` mm -> ``(N, points, 3)`` mm (the first point is
     the base, the last the tip).
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> model: BackboneModel = ConstantCurvature()
+    >>> points = model.backbone(np.array([[0.0, 4.0, 0.0]]), points=5)
+    >>> points.shape, bool(np.allclose(points[:, -1], model.forward([[0.0, 4.0, 0.0]])))
+    ((1, 5, 3), True)
     """
 
     def backbone(self, d, points: int = 20) -> np.ndarray:
@@ -88,13 +124,33 @@ class BackboneModel(KinematicModel, Protocol):
 
 
 class WorkspaceError(ValueError):
-    """A tip position the model cannot reach on its rails."""
+    """A tip position the model cannot reach on its rails.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> ConstantCurvature().inverse([[0.0, 0.0, 200.0]])
+    Traceback (most recent call last):
+    ...
+    tendonlab.kinematics.base.WorkspaceError: tip position row 0 [0.0, 0.0, 200.0] is 90.000 mm off the reachable surface (tolerance 0.001 mm)
+    """
 
 
 def as_batch(values, width: int, what: str) -> tuple[np.ndarray, bool]:
     """``values`` as a float ``(N, width)`` batch, and whether it came as a single ``(width,)`` row.
 
     The one shape check of batch-first inputs (``what`` names them in the error, e.g. "targets").
+
+    Examples
+    --------
+    >>> as_batch([1.0, 2.0, 3.0], 3, "targets")
+    (array([[1., 2., 3.]]), True)
+    >>> as_batch(np.zeros((4, 3)), 3, "targets")[0].shape
+    (4, 3)
+    >>> as_batch(np.zeros((4, 2)), 3, "targets")
+    Traceback (most recent call last):
+    ...
+    ValueError: targets: expected shape (N, 3), got (4, 2)
     """
     arr = np.asarray(values, dtype=float)
     single = arr.ndim == 1

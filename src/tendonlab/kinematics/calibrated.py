@@ -28,12 +28,28 @@ __all__ = ["CalibratedModel", "CalibrationError", "load_calibrated_model", "mode
 
 
 class CalibrationError(ValueError):
-    """A calibration that cannot be made or a calibration file that cannot be read."""
+    """A calibration that cannot be made or a calibration file that cannot be read.
+
+    Examples
+    --------
+    >>> load_calibrated_model("missing.json")
+    Traceback (most recent call last):
+    ...
+    tendonlab.kinematics.calibrated.CalibrationError: missing.json: no such calibration file
+    """
 
 
 # ------------------------------------------------------------------------------- geometry
 def swing_twist(R: np.ndarray) -> tuple[np.ndarray, float]:
-    """Split ``R = swing @ Rz(twist)``: ``swing`` is the smallest rotation taking z to ``R @ z``."""
+    """Split ``R = swing @ Rz(twist)``: ``swing`` is the smallest rotation taking z to ``R @ z``.
+
+    Examples
+    --------
+    >>> c, s = np.cos(0.3), np.sin(0.3)
+    >>> swing, twist = swing_twist(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
+    >>> np.round(swing, 6).tolist(), round(twist, 6)
+    ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], 0.3)
+    """
     axis = R[:, 2]
     z = np.array([0.0, 0.0, 1.0])
     v = np.cross(z, axis)
@@ -60,6 +76,15 @@ class CalibratedModel:
 
     Every method takes displacements in the *data's* column order (mm) and gives points in the
     tracker frame (mm), batch-first like the nominal model.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> cal = CalibratedModel(ConstantCurvature(), cable_order=(0, 1, 2), rotation=np.eye(3), translation=np.array([0.0, 0.0, 10.0]))
+    >>> cal.forward([[0.0, 0.0, 0.0]]).round(3)
+    array([[  0.,   0., 120.]])
+    >>> cal.frame
+    'tracker'
     """
 
     model: ConstantCurvature
@@ -269,12 +294,34 @@ def _cables_of(model: dict):
 
 
 def model_kind(model) -> str:
-    """``"cc"`` or ``"cosserat"``: the kind of a calibrated model's base-frame model."""
+    """``"cc"`` or ``"cosserat"``: the kind of a calibrated model's base-frame model.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> cal = CalibratedModel(ConstantCurvature(), cable_order=(0, 1, 2), rotation=np.eye(3), translation=np.zeros(3))
+    >>> model_kind(cal)
+    'cc'
+    """
     return "cosserat" if type(model.model).__name__ == "CosseratRod" else "cc"
 
 
 def load_calibrated_model(path) -> CalibratedModel:
-    """The :class:`CalibratedModel` of a calibration JSON written by :meth:`Calibration.save`."""
+    """The :class:`CalibratedModel` of a calibration JSON written by :meth:`Calibration.save`.
+
+    Examples
+    --------
+    >>> from tendonlab.data import Dataset
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> from tendonlab.kinematics.calibration import calibrate
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> d = action_grid(3, 10.0)
+    >>> data = Dataset(d, ConstantCurvature().forward(d) + [1.0, 2.0, 3.0], {"frame": "tracker"})
+    >>> path = calibrate(data).save("cal.json")
+    >>> model = load_calibrated_model(path)
+    >>> model.forward([[0.0, 0.0, 0.0]]).round(2)
+    array([[  1.,   2., 113.]])
+    """
     path = Path(path)
     if not path.exists():
         raise CalibrationError(f"{path}: no such calibration file")

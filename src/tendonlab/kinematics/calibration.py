@@ -56,7 +56,22 @@ _PROBE_ROWS = 3000
 
 @dataclass
 class Calibration:
-    """What :func:`calibrate` found: the model and a report (residuals, parameters, mapping fits)."""
+    """What :func:`calibrate` found: the model and a report (residuals, parameters, mapping fits).
+
+    Examples
+    --------
+    >>> from tendonlab.data import Dataset
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> from tendonlab.kinematics.calibration import calibrate
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> d = action_grid(3, 10.0)
+    >>> data = Dataset(d, ConstantCurvature().forward(d) + [1.0, 2.0, 3.0], {"frame": "tracker"})
+    >>> cal = calibrate(data)
+    >>> cal.report["rows_fitted"], round(cal.report["after"]["fitted_rows"]["max"], 3)
+    (7, 0.0)
+    >>> cal.save("cal.json").name
+    'cal.json'
+    """
 
     model: CalibratedModel
     report: dict
@@ -267,7 +282,19 @@ def calibrate(
 @styled
 def plot_residuals(cal: Calibration, dataset, path) -> Path:
     """Histogram of the per-row error ``(N,)`` mm of ``dataset`` (a :class:`~tendonlab.data.Dataset`)
-    before (nominal model, rigid registration only) and after calibration ``cal``; a PNG at ``path``."""
+    before (nominal model, rigid registration only) and after calibration ``cal``; a PNG at ``path``.
+
+    Examples
+    --------
+    >>> from tendonlab.data import Dataset
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> from tendonlab.kinematics.calibration import calibrate
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> d = action_grid(3, 10.0)
+    >>> data = Dataset(d, ConstantCurvature().forward(d) + [1.0, 2.0, 3.0], {"frame": "tracker"})
+    >>> plot_residuals(calibrate(data), data, "residuals.png").name
+    'residuals.png'
+    """
     order = list(cal.model.cable_order)
     base = ConstantCurvature(max_displacement=cal.model.rails.max_displacement)
     nominal = base.forward(dataset.actions[:, order])

@@ -22,7 +22,13 @@ _RAIL_TRIES = 30
 
 
 def to_canonical(d: np.ndarray) -> np.ndarray:
-    """``(N, n)`` mm commands with the same bend and the smallest cable at zero."""
+    """``(N, n)`` mm commands with the same bend and the smallest cable at zero.
+
+    Examples
+    --------
+    >>> to_canonical(np.array([[3.0, 6.0, 1.0]]))
+    array([[2., 5., 0.]])
+    """
     return d - d.min(axis=1, keepdims=True)
 
 
@@ -33,6 +39,16 @@ def canonical_step(d: np.ndarray, J: np.ndarray, error: np.ndarray, rails: Rails
     ``error``: ``(N, 3)`` mm, target minus tip. Returns new canonical ``(N, n)`` mm commands.
     ``damping`` (relative to the mean squared column norm) regularises nearly singular Jacobians
     (the straight pose). Vectorised over the batch.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> model = ConstantCurvature()
+    >>> d = np.array([[0.0, 2.0, 0.0]])
+    >>> target = model.forward([[0.0, 3.0, 0.0]])
+    >>> new = canonical_step(d, model.jacobian(d), target - model.forward(d), model.rails)
+    >>> new.round(2)
+    array([[0., 3., 0.]])
     """
     d = np.atleast_2d(np.asarray(d, dtype=float))
     J = np.asarray(J, dtype=float).reshape(len(d), 3, d.shape[1])
@@ -89,6 +105,18 @@ def canonical_step_rule(rails: Rails, *, damping: float = 1e-3, gain: float = 1.
 
     Unknowns: canonical commands ``(M, n)`` mm; residual: tip minus target ``(M, 3)`` mm. Use with
     ``project=to_canonical``.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> from tendonlab.kinematics.solver import solve
+    >>> model = ConstantCurvature()
+    >>> target = model.forward([[0.0, 3.0, 1.0]])
+    >>> result = solve(lambda d, rows: model.forward(d) - target[rows], np.array([[[0.0, 1.0, 1.0]]]),
+    ...                jacobian=lambda d, rows: model.jacobian(d), project=to_canonical,
+    ...                step=canonical_step_rule(model.rails), tolerance=1e-9)
+    >>> result.solution.round(3), bool(result.converged[0])
+    (array([[0., 3., 1.]]), True)
     """
 
     def step(d, r, J, rows):

@@ -34,7 +34,10 @@ _SMALL_U2_DERIV = 1e-4
 def is_tensor(x) -> bool:
     """Whether ``x`` is a ``torch.Tensor``, without importing torch (a tensor implies it is loaded).
 
-    Example: ``is_tensor(np.zeros(3)) is False``.
+    Examples
+    --------
+    >>> is_tensor(np.zeros(3))
+    False
     """
     torch = sys.modules.get("torch")
     return torch is not None and isinstance(x, torch.Tensor)
@@ -70,7 +73,16 @@ def _bend(model, d):
 
 
 def forward(model, d):
-    """Tips ``(N, 3)`` mm (a tensor, differentiable) of displacements ``d`` ``(N, n)`` or ``(n,)`` mm."""
+    """Tips ``(N, 3)`` mm (a tensor, differentiable) of displacements ``d`` ``(N, n)`` or ``(n,)`` mm.
+
+    Examples
+    --------
+    >>> import torch
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> tip = forward(ConstantCurvature(), torch.tensor([[0.0, 2.0, 0.0]], dtype=torch.float64))
+    >>> tip.shape, np.allclose(tip.numpy(), ConstantCurvature().forward([[0.0, 2.0, 0.0]]))
+    (torch.Size([1, 3]), True)
+    """
     arr, single = _batch(model, d)
     torch, _, c = _constants(model, arr)
     b, _, s, sinc, cos = _bend(model, arr)
@@ -91,7 +103,16 @@ def _sinc_slope_over_u(torch, u2):
 
 def jacobian(model, d):
     """d(tip)/d(displacements) ``(N, 3, n)`` (mm/mm, a tensor, differentiable) of ``d`` ``(N, n)``
-    mm; the analytic form of :meth:`ConstantCurvature.jacobian`."""
+    mm; the analytic form of :meth:`ConstantCurvature.jacobian`.
+
+    Examples
+    --------
+    >>> import torch
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> J = jacobian(ConstantCurvature(), torch.tensor([[0.0, 2.0, 0.0]], dtype=torch.float64))
+    >>> J.shape, np.allclose(J.numpy(), ConstantCurvature().jacobian([[0.0, 2.0, 0.0]]))
+    (torch.Size([1, 3, 3]), True)
+    """
     arr, single = _batch(model, d)
     torch, dirs, c = _constants(model, arr)
     n = model.n_cables
@@ -114,7 +135,16 @@ def jacobian(model, d):
 
 def pose(model, d):
     """``T_base_tip`` ``(N, 4, 4)`` (a tensor; translation mm) of displacements ``(N, n)`` mm, as
-    :meth:`ConstantCurvature.pose`: the bending plane's angle is 0 at the straight pose."""
+    :meth:`ConstantCurvature.pose`: the bending plane's angle is 0 at the straight pose.
+
+    Examples
+    --------
+    >>> import torch
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> T = pose(ConstantCurvature(), torch.zeros((1, 3), dtype=torch.float64))
+    >>> T.shape, T[0, :3, 3].tolist()
+    (torch.Size([1, 4, 4]), [0.0, 0.0, 110.0])
+    """
     arr, single = _batch(model, d)
     torch, _, c = _constants(model, arr)
     b, _, _, sinc, cos = _bend(model, arr)

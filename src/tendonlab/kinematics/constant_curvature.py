@@ -52,8 +52,12 @@ _RAIL_ROUNDOFF_MM = 1e-9
 def cable_layout(n_cables: int, offset: float = 0.0) -> np.ndarray:
     """``(n,)`` rad: the angle of each cable about z, cable 1 first (see the module docstring).
 
-    ``psi_i = pi/2 + offset + 2*pi*(i-1)/n``; with ``offset = 0`` the thesis layout (90, 210 and
-    330 degrees for three cables).
+    ``psi_i = pi/2 + offset + 2*pi*(i-1)/n``; ``offset = 0``: the thesis layout (below).
+
+    Examples
+    --------
+    >>> np.degrees(cable_layout(3)).round(1)
+    array([ 90., 210., 330.])
     """
     return np.pi / 2 + offset + 2 * np.pi * np.arange(n_cables) / n_cables
 
@@ -75,10 +79,13 @@ def _sinc_slope_over_u(u: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ArcParameters:
-    """Arc parameters of a batch: all ``(N,)`` arrays.
+    """Arc parameters of a batch, all ``(N,)``: ``kappa`` curvature (1/mm), ``phi`` bending-plane
+    angle (rad, atan2, 0 when straight), ``theta`` bending angle (rad), ``length`` arc length (mm).
 
-    ``kappa`` curvature (1/mm), ``phi`` bending-plane angle (rad, atan2, 0 when straight),
-    ``theta`` bending angle (rad), ``length`` arc length of the backbone (mm).
+    Examples
+    --------
+    >>> ConstantCurvature().arc_parameters([[0.0, 2.0, 0.0]]).theta.round(4)
+    array([0.2667])
     """
 
     kappa: np.ndarray

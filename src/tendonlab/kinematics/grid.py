@@ -12,7 +12,15 @@ MAX_GRID_ACTIONS = 20_000_000
 
 def grid_size(n_cables: int, steps: int, *, canonical: bool = True) -> int:
     """Number of actions of a grid of ``steps + 1`` values per cable on ``n_cables`` cables
-    (``canonical``: at least one cable at zero), as an exact integer."""
+    (``canonical``: at least one cable at zero), as an exact integer.
+
+    Examples
+    --------
+    >>> grid_size(3, 2), grid_size(3, 2, canonical=False)
+    (19, 27)
+    >>> len(action_grid(3, 5.0, 10.0))
+    19
+    """
     full = (steps + 1) ** n_cables
     return full - steps**n_cables if canonical else full
 

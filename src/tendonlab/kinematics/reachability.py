@@ -212,6 +212,12 @@ def reach_floor(model: InvertibleModel, targets, *, canonical: bool = False) -> 
     box-bounded Gauss-Newton on the model's Jacobian from three starts, the canonical inverse
     plus :data:`FLOOR_SHIFTS_MM` on every cable (clipped to the rails); ``canonical=True``: the
     canonical surface only (smallest pull zero). No controller on the model gets closer.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> reach_floor(ConstantCurvature(), [[0.0, 0.0, 110.0], [0.0, 0.0, 120.0]]).round(3)
+    array([ 0., 10.])
     """
     pts = np.atleast_2d(np.asarray(targets, dtype=float))
     start = np.asarray(model.inverse(pts, on_miss="project"))
@@ -237,7 +243,15 @@ def check_targets(points, surface: ReachableSurface | None = None, *, max_distan
     and ``max_distance``, targets farther than that from it (:func:`refuse_far`).
 
     The error names the row (0-based), the point, and for a far target its distance and the limit.
-    Example: ``check_targets([[0, 0, 105]], ReachableSurface.from_model(ConstantCurvature()), max_distance=10.0)``.
+
+    Examples
+    --------
+    >>> check_targets([[0.0, 0.0, 105.0]])
+    array([[  0.,   0., 105.]])
+    >>> check_targets([[0.0, 0.0, 105.0], [np.nan, 0.0, 1.0]])
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: target row 1: [nan, 0.0, 1.0] is not a finite point
     """
     pts = np.atleast_2d(np.asarray(points, dtype=float))
     if pts.ndim != 2 or pts.shape[1] != 3:
@@ -258,8 +272,13 @@ def refuse_far(targets, reachable, max_distance: float | None, *, who: str = "",
     on its model). ``max_distance`` None: never refuse. ``who`` (a controller's name) starts the
     message.
 
-    Example: ``refuse_far([[0, 0, 400]], [[0, 0, 110]], 10.0, who="cc")`` raises
-    ``cc: target row 0 [0.0, 0.0, 400.0] is 290.00 mm from the reachable workspace (limit 10 mm); ...``.
+    Examples
+    --------
+    >>> refuse_far([[0, 0, 109]], [[0, 0, 110]], 10.0, who="cc")
+    >>> refuse_far([[0, 0, 400]], [[0, 0, 110]], 10.0, who="cc")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.TargetError: cc: target row 0 [0.0, 0.0, 400.0] is 290.00 mm from the reachable workspace (limit 10 mm); pass --nearest (nearest=True) to aim at its nearest reachable point, or raise --max-distance
     """
     if max_distance is None:
         return

@@ -39,7 +39,13 @@ PULL_TRIES, POLISH_TRIES = 10, 16
 
 
 def total_pull(d) -> np.ndarray:
-    """``(N,)`` mm: the total pull ``sum_i d_i`` of commands ``(N, n)`` mm (the least-pull objective)."""
+    """``(N,)`` mm: the total pull ``sum_i d_i`` of commands ``(N, n)`` mm (the least-pull objective).
+
+    Examples
+    --------
+    >>> total_pull(np.array([[0.0, 2.0, 3.0], [1.0, 0.0, 0.0]]))
+    array([5., 1.])
+    """
     return np.atleast_2d(np.asarray(d, dtype=float)).sum(axis=1)
 
 

@@ -34,6 +34,12 @@ class SolveResult:
     norm; ``converged`` ``(N,)`` bool, ``error <= tolerance``; ``iterations`` ``(N,)`` int, the
     Gauss-Newton steps kept from that start; ``start`` ``(N,)`` int, which start won (``S + j``
     for restart ``j``).
+
+    Examples
+    --------
+    >>> result = solve(lambda x, rows: x - 1.0, np.zeros((2, 1, 3)), tolerance=1e-9)
+    >>> result.solution.round(6).tolist(), result.converged.tolist(), result.error.shape
+    ([[1.0, 1.0, 1.0], [1.0, 1.0, 1.0]], [True, True], (2,))
     """
 
     solution: np.ndarray
@@ -53,6 +59,13 @@ def backtrack(x: np.ndarray, step: np.ndarray, accept, *, project=None, tries: i
     the full step when it is known exactly (``x + (full - x)`` can differ from it in the last bit,
     enough to cross a bound ``full`` respects); it is the first trial. Returns the new points
     ``(M, m)`` (rows never accepted keep ``x``) and which rows moved ``(M,)`` bool.
+
+    Examples
+    --------
+    >>> x = np.array([[4.0], [1.0]])
+    >>> new, moved = backtrack(x, -x, lambda trial, idx: np.abs(trial[:, 0]) < np.abs(x[idx, 0]) - 0.5)
+    >>> new.ravel().tolist(), moved.tolist()
+    ([0.0, 0.0], [True, True])
     """
     open_ = np.arange(len(x))
     out = None
@@ -83,6 +96,12 @@ def damped_step(r: np.ndarray, J: np.ndarray, damping: float) -> np.ndarray:
     """The damped Gauss-Newton step ``-(J^T J + damping I)^-1 J^T r``, ``(M, m)``.
 
     ``r`` ``(M, k)``, ``J`` ``(M, k, m)``; ``damping`` in the squared units of ``J``.
+
+    Examples
+    --------
+    >>> r = np.array([[1.0, -2.0]])
+    >>> damped_step(r, np.eye(2)[None], 0.0)
+    array([[-1.,  2.]])
     """
     Jt = J.transpose(0, 2, 1)
     JtJ = Jt @ J + damping * np.eye(J.shape[2])
@@ -95,6 +114,14 @@ def box_step(lower, upper, damping: float = 1e-9):
     A damped Gauss-Newton step on the free unknowns: one on a bound whose gradient ``J^T r``
     points out of the box stays there (its Jacobian column is zeroed; with ``damping > 0`` on the
     diagonal its row reads ``damping * dx = 0``). Use with ``project`` clipping to the box.
+
+    Examples
+    --------
+    >>> step = box_step(0.0, 10.0)
+    >>> x = np.array([[0.0, 5.0]])
+    >>> r = x - np.array([[-1.0, 2.0]])
+    >>> step(x, r, np.eye(2)[None], np.array([0])).round(6)
+    array([[0., 2.]])
     """
 
     def step(x, r, J, rows):
@@ -111,6 +138,14 @@ def forward_differences(residual: BatchFunction, x: np.ndarray, rows: np.ndarray
     ``r`` ``(M, k)``: the residual at ``x``. Each unknown moves by ``+h``, or by ``-h`` where
     ``x + h`` would pass ``upper`` (scalar or ``(m,)``); the moved point goes through
     ``project`` so the residual is only evaluated at feasible points.
+
+    Examples
+    --------
+    >>> f = lambda x, rows: x ** 2
+    >>> x = np.array([[1.0, 2.0]])
+    >>> forward_differences(f, x, np.array([0]), f(x, None), h=1e-6).round(4)
+    array([[[2., 0.],
+            [0., 4.]]])
     """
     M, m = x.shape
     top = None if upper is None else np.broadcast_to(np.asarray(upper, dtype=float), (m,))
@@ -206,8 +241,13 @@ def solve(
     residual); the Jacobian of every kept point is reused for its next step, so ``jacobian`` must
     be None. The iterates are the same as with a separate ``jacobian`` giving the same values.
 
-    Example: ``solve(lambda x, rows: x - 1.0, np.zeros((2, 1, 3)), jacobian=lambda x, rows: np.broadcast_to(np.eye(3), (len(x), 3, 3)))``
-    converges to ones.
+
+    Examples
+    --------
+    >>> result = solve(lambda x, rows: x - 1.0, np.zeros((2, 1, 3)),
+    ...                jacobian=lambda x, rows: np.broadcast_to(np.eye(3), (len(x), 3, 3)), tolerance=1e-9)
+    >>> result.solution.round(6).tolist(), result.converged.tolist()
+    ([[1.0, 1.0, 1.0], [1.0, 1.0, 1.0]], [True, True])
     """
     starts = np.asarray(starts, dtype=float)
     if starts.ndim != 3 or 0 in starts.shape:
