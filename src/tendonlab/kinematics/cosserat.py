@@ -74,6 +74,14 @@ class CosseratRod:
     all; ``tendons_push``: allow negative tension (no slack); ``marker`` mm: the tracked point in
     the tip frame; ``max_displacement`` mm; ``steps``: RK4 steps per segment; ``tolerance``: of the
     dimensionless boundary residual.
+
+    Examples
+    --------
+    >>> rod = CosseratRod()
+    >>> rod.n_cables, rod.length, rod.unknowns
+    (3, 110.0, 9)
+    >>> rod.forward([[0.0, 2.0, 0.0]]).round(2)
+    array([[-12.55,  -7.25, 108.04]])
     """
 
     segments: tuple = (RodSegment(),)

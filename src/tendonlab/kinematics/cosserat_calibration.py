@@ -232,6 +232,18 @@ def calibrate_cosserat(
     least-squares solver; ``pieces``: the rod as that many equal pieces whose bending stiffness
     ``profile`` may differ (the tendons end at the last). Returns a
     :class:`~tendonlab.kinematics.calibration.Calibration`.
+
+    Examples
+    --------
+    >>> from tendonlab.data import Dataset
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> d = action_grid(3, 10.0)
+    >>> data = Dataset(d, CosseratRod().forward(d) + [1.0, 2.0, 3.0], {"frame": "tracker"})
+    >>> cal = calibrate_cosserat(data, fit=("length",), rows=7, max_evaluations=2)
+    >>> cal.report["fitted_parameters"], round(cal.model.model.length, 1)
+    (['length'], 110.0)
+    >>> round(cal.report["after"]["fitted_rows"]["max"], 1)
+    0.0
     """
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation

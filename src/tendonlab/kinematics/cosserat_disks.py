@@ -37,7 +37,15 @@ __all__ = ["disk_layout", "disk_start", "shoot_disks"]
 
 
 def disk_layout(rod: RodTensors) -> tuple[list, list]:
-    """``(segment of each sub-segment, termination disk index of each tendon)``."""
+    """``(segment of each sub-segment, termination disk index of each tendon)``.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> seg_of, ends = disk_layout(CosseratRod(routing="disks").tensors())
+    >>> len(seg_of), ends
+    (10, [10, 10, 10])
+    """
     seg_of = [k for k in range(rod.n_segments) for _ in range(rod.disks[k])]
     first = np.cumsum([0] + list(rod.disks))
     term = [int(first[rod.ends[i] + 1]) for i in range(rod.n_tendons)]
@@ -47,7 +55,19 @@ def disk_layout(rod: RodTensors) -> tuple[list, list]:
 def shoot_disks(rod: RodTensors, y: torch.Tensor, d: torch.Tensor, *, record: bool = False) -> Shot:
     """One shooting pass of disk-constrained routing (unknowns ``y`` ``(B, 6 J + n)``, see the
     module docstring; commands ``d`` ``(B, n)`` mm). Returns a :class:`~tendonlab.kinematics.
-    cosserat_ode.Shot`."""
+    cosserat_ode.Shot`.
+
+    Examples
+    --------
+    >>> import torch
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> from tendonlab.kinematics.cosserat_solve import linear_start
+    >>> rod = CosseratRod(routing="disks").tensors()
+    >>> d = np.zeros((1, 3))
+    >>> shot = shoot_disks(rod, torch.as_tensor(linear_start(rod, d)), torch.as_tensor(d))
+    >>> float(shot.residual.abs().max()) < 1e-9, shot.tip.numpy().round(3).tolist()
+    (True, [[0.0, 0.0, 110.0]])
+    """
     seg_of, term = disk_layout(rod)
     J = len(seg_of)
     B = y.shape[0]
@@ -117,7 +137,17 @@ def shoot_disks(rod: RodTensors, y: torch.Tensor, d: torch.Tensor, *, record: bo
 def disk_start(rod: RodTensors, tau, z, g, Ft, Mt, rows) -> np.ndarray:
     """Unknowns ``(N, 6 J + n)`` of the straight rod with tensions ``tau`` ``(N, n)`` N (and tendon
     unknowns ``z``), gravity direction ``g``, tip force ``Ft`` and moment ``Mt`` ``(N, 3)``: each
-    sub-segment starts with the wrench of the tendons that pass it and of the loads beyond it."""
+    sub-segment starts with the wrench of the tendons that pass it and of the loads beyond it.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> rod = CosseratRod(routing="disks").tensors()
+    >>> zero = np.zeros((1, 3))
+    >>> y = disk_start(rod, np.zeros((1, 3)), np.zeros((1, 3)), np.array([[0.0, 0.0, -1.0]]), zero, zero, np.arange(1))
+    >>> y.shape, float(np.abs(y).max())
+    ((1, 63), 0.0)
+    """
     seg_of, term = disk_layout(rod)
     N = len(tau)
     r = np.broadcast_to(_scalar(rod.r, rows), (3, rod.n_tendons, N)).transpose(2, 1, 0)

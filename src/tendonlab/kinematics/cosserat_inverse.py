@@ -20,7 +20,14 @@ __all__ = ["command_table", "rod_inverse"]
 
 def command_table(rod) -> tuple[np.ndarray, np.ndarray]:
     """Canonical commands ``(M, n)`` mm of a grid and the rod's tips ``(M, 3)`` mm there (kept
-    in the rod's memory: solved once)."""
+    in the rod's memory: solved once).
+
+    Solving the grid (1261 commands for three cables) takes seconds, so the example is not run
+    with the others. Example::
+
+        grid, tips = command_table(CosseratRod())
+        grid.shape, tips.shape              # (1261, 3) mm, (1261, 3) mm
+    """
     mem = rod._memory
     if "table" not in mem:
         n = rod.n_cables
@@ -37,6 +44,13 @@ def rod_inverse(rod, p, *, tol: float = 1e-3, on_miss: str = "raise") -> np.ndar
     frame), see the module docstring. A target farther than ``tol`` mm from what the rod reaches
     raises :class:`~tendonlab.kinematics.WorkspaceError` (``on_miss="raise"``) or gets the
     commands of the nearest reachable point (``on_miss="project"``).
+
+    The first call solves the rod's :func:`command_table` (seconds), so the example is not run
+    with the others. Example::
+
+        rod = CosseratRod()
+        rod_inverse(rod, rod.forward([[0.0, 2.0, 0.0]]))      # [[0., 2., 0.]] mm
+        rod_inverse(rod, [[0.0, 0.0, 200.0]])                 # WorkspaceError: ... mm off the rod's reachable surface
     """
     from scipy.spatial import cKDTree
 

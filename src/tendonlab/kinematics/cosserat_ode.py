@@ -48,7 +48,16 @@ _P, _R, _V, _U, _ELL = slice(0, 3), slice(3, 12), slice(12, 15), slice(15, 18), 
 # ------------------------------------------------------------------------------ helpers
 def cross(a, b, dim: int = 0):
     """Cross product along ``dim`` (size 3) of broadcasting tensors (written out: for small
-    leading axes it is several times faster than ``torch.linalg.cross``)."""
+    leading axes it is several times faster than ``torch.linalg.cross``).
+
+    Examples
+    --------
+    >>> import torch
+    >>> a = torch.tensor([[1.0], [0.0], [0.0]], dtype=torch.float64)
+    >>> b = torch.tensor([[0.0], [1.0], [0.0]], dtype=torch.float64)
+    >>> cross(a, b).ravel().tolist()
+    [0.0, 0.0, 1.0]
+    """
     a0, a1, a2 = a.unbind(dim)
     b0, b1, b2 = b.unbind(dim)
     return torch.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], dim=dim)
@@ -76,7 +85,16 @@ _PMAP = _p_map()
 
 def ldl_solve(M: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Solve ``M x = b`` for symmetric positive definite ``M`` ``(k, k, B)``, ``b`` ``(k, B)``:
-    right-looking LDL^T, vectorised over the batch."""
+    right-looking LDL^T, vectorised over the batch.
+
+    Examples
+    --------
+    >>> import torch
+    >>> M = torch.tensor([[4.0, 2.0], [2.0, 3.0]], dtype=torch.float64)[:, :, None]
+    >>> b = torch.tensor([[2.0], [1.0]], dtype=torch.float64)
+    >>> ldl_solve(M, b).ravel().tolist()
+    [0.5, 0.0]
+    """
     k = M.shape[0]
     cols, D = [], []
     A = M
@@ -181,23 +199,68 @@ def _integrate(Y, seg, rod, tau, steps, h, record):
 
 
 def strain_from_wrench(nb, mb, kse, kbt):
-    """Strains ``(v, u)`` ``(3, B)`` of a body-frame internal force ``nb`` and moment ``mb``."""
+    """Strains ``(v, u)`` ``(3, B)`` of a body-frame internal force ``nb`` and moment ``mb``.
+
+    Examples
+    --------
+    >>> import torch
+    >>> kse = torch.tensor([[100.0], [100.0], [1000.0]], dtype=torch.float64)
+    >>> kbt = torch.tensor([[5e4], [5e4], [2e4]], dtype=torch.float64)
+    >>> nb = torch.tensor([[0.0], [0.0], [-10.0]], dtype=torch.float64)
+    >>> mb = torch.tensor([[50.0], [0.0], [0.0]], dtype=torch.float64)
+    >>> v, u = strain_from_wrench(nb, mb, kse, kbt)
+    >>> v.ravel().tolist(), u.ravel().tolist()
+    ([0.0, 0.0, 0.99], [0.001, 0.0, 0.0])
+    """
     return nb / kse + _E3, mb / kbt
 
 
 def wrench_from_strain(v, u, kse, kbt):
-    """Body-frame internal force and moment ``(3, B)`` of strains ``v``, ``u``."""
+    """Body-frame internal force and moment ``(3, B)`` of strains ``v``, ``u``.
+
+    Examples
+    --------
+    >>> import torch
+    >>> kse = torch.tensor([[100.0], [100.0], [1000.0]], dtype=torch.float64)
+    >>> kbt = torch.tensor([[5e4], [5e4], [2e4]], dtype=torch.float64)
+    >>> v = torch.tensor([[0.0], [0.0], [0.99]], dtype=torch.float64)
+    >>> u = torch.tensor([[0.001], [0.0], [0.0]], dtype=torch.float64)
+    >>> nb, mb = wrench_from_strain(v, u, kse, kbt)
+    >>> nb.ravel().round(decimals=6).tolist(), mb.ravel().tolist()
+    ([0.0, 0.0, -10.0], [50.0, 0.0, 0.0])
+    """
     return kse * (v - _E3), kbt * u
 
 
 def tensions(rod: RodTensors, z):
-    """Tensions ``(n, B)`` N from the tendon unknowns ``z`` ``(n, B)``."""
+    """Tensions ``(n, B)`` N from the tendon unknowns ``z`` ``(n, B)``.
+
+    Examples
+    --------
+    >>> import torch
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> rod = CosseratRod().tensors()
+    >>> z = torch.tensor([[0.5], [-0.2], [0.0]], dtype=torch.float64)
+    >>> (tensions(rod, z) / rod.force_scale).ravel().tolist()
+    [0.5, 0.0, 0.0]
+    """
     F = rod.force_scale
     return F * z if rod.can_push else F * torch.clamp(z, min=0.0)
 
 
 def length_residual(rod: RodTensors, z, tau, ell, d):
-    """Residual rows ``(n, B)`` of displacement control (see the module docstring)."""
+    """Residual rows ``(n, B)`` of displacement control (see the module docstring).
+
+    Examples
+    --------
+    >>> import torch
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> rod = CosseratRod().tensors()
+    >>> zero = torch.zeros((3, 1), dtype=torch.float64)
+    >>> ell = torch.full((3, 1), 110.0, dtype=torch.float64)
+    >>> length_residual(rod, zero, zero, ell, zero).ravel().tolist()
+    [0.0, 0.0, 0.0]
+    """
     path = torch.stack([torch.broadcast_to(torch.as_tensor(rod.path_length(i), dtype=z.dtype), z.shape[1:]) for i in range(rod.n_tendons)])
     e = path - ell + rod.compliance * tau - (d - rod.slack)
     if not rod.can_push:
@@ -206,18 +269,44 @@ def length_residual(rod: RodTensors, z, tau, ell, d):
 
 
 def start_state(p, R, v, u, n, B):
-    """State ``(S, B)`` from position ``(3, B)``, rotation ``(9, B)``, strains; tendon lengths 0."""
+    """State ``(S, B)`` from position ``(3, B)``, rotation ``(9, B)``, strains; tendon lengths 0.
+
+    Examples
+    --------
+    >>> import torch
+    >>> p = torch.zeros((3, 1), dtype=torch.float64)
+    >>> R = torch.eye(3, dtype=torch.float64).reshape(9, 1)
+    >>> v = torch.tensor([[0.0], [0.0], [1.0]], dtype=torch.float64)
+    >>> tuple(start_state(p, R, v, torch.zeros((3, 1), dtype=torch.float64), 3, 2).shape)
+    (21, 2)
+    """
     parts = [torch.broadcast_to(t, (t.shape[0], B)) for t in (p, R, v, u)]
     return torch.cat(parts + [torch.zeros((n, B), dtype=torch.float64)])
 
 
 def rot_t(R, x):
-    """``R^T x`` for ``R`` ``(9, B)`` row-major and ``x`` ``(3, ...)``."""
+    """``R^T x`` for ``R`` ``(9, B)`` row-major and ``x`` ``(3, ...)``.
+
+    Examples
+    --------
+    >>> import torch
+    >>> Rz = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64).reshape(9, 1)
+    >>> rot_t(Rz, torch.tensor([[1.0], [0.0], [0.0]], dtype=torch.float64)).ravel().tolist()
+    [0.0, -1.0, 0.0]
+    """
     return (R.reshape(3, 3, -1) * x[:, None]).sum(0)
 
 
 def rot(R, x):
-    """``R x`` for ``R`` ``(9, B)`` row-major and ``x`` ``(3, ...)``: ``(3, ...)``."""
+    """``R x`` for ``R`` ``(9, B)`` row-major and ``x`` ``(3, ...)``: ``(3, ...)``.
+
+    Examples
+    --------
+    >>> import torch
+    >>> Rz = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64).reshape(9, 1)
+    >>> rot(Rz, torch.tensor([[1.0], [0.0], [0.0]], dtype=torch.float64)).ravel().tolist()
+    [0.0, 1.0, 0.0]
+    """
     Rm = R.reshape(3, 3, -1)
     if x.ndim == 3:  # (3, n, B) per-tendon vectors
         return (Rm[:, :, None] * x[None]).sum(1)
@@ -249,6 +338,17 @@ def shoot_fully(rod: RodTensors, y: torch.Tensor, d: torch.Tensor, *, record: bo
     ``y = [n(0)/F, m(0)/M, z]``: the rod's internal force and moment at the base (base frame)
     and the tendon unknowns; ``F, M`` are ``rod.force_scale`` and ``rod.moment_scale``. Returns a
     :class:`Shot`; ``record`` keeps the grid points for the backbone.
+
+    Examples
+    --------
+    >>> import torch
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> from tendonlab.kinematics.cosserat_solve import linear_start
+    >>> rod = CosseratRod().tensors()
+    >>> d = np.zeros((1, 3))
+    >>> shot = shoot_fully(rod, torch.as_tensor(linear_start(rod, d)), torch.as_tensor(d))
+    >>> float(shot.residual.abs().max()) < 1e-9, shot.tip.numpy().round(3).tolist()
+    (True, [[0.0, 0.0, 110.0]])
     """
     yt, dt = y.T, d.T
     B = y.shape[0]

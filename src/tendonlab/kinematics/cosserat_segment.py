@@ -24,6 +24,14 @@ class RodSegment:
     ``pi/2 + angle_offset``); ``disks``: spacer disks along the segment (disk routing only), the last
     at its end. Defaults: the thesis robot's segment (110 mm, 3 tendons at 5 mm) with the
     stiffness of a solid 12 mm TPU rod (E ~ 30 MPa), no weight.
+
+    Examples
+    --------
+    >>> segment = RodSegment()
+    >>> segment.length, segment.n_tendons, segment.offsets().round(3)
+    (110.0, 3, array([[ 0.  ,  5.  ],
+           [-4.33, -2.5 ],
+           [ 4.33, -2.5 ]]))
     """
 
     length: float = 110.0

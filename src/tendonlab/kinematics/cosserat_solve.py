@@ -36,7 +36,19 @@ NEWTON_DAMPING = 1e-12
 
 
 def shoot(rod: RodTensors, y: torch.Tensor, d: torch.Tensor, *, record: bool = False) -> Shot:
-    """One shooting pass of either routing (see :func:`~tendonlab.kinematics.cosserat_ode.shoot_fully`)."""
+    """One shooting pass of either routing (see :func:`~tendonlab.kinematics.cosserat_ode.shoot_fully`).
+
+    Examples
+    --------
+    >>> import torch
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> rod = CosseratRod().tensors()
+    >>> d = np.array([[0.0, 2.0, 0.0]])
+    >>> sol = solve_rod(rod, d)
+    >>> shot = shoot(rod, torch.as_tensor(sol.unknowns), torch.as_tensor(d))
+    >>> shot.tip.numpy().round(2).tolist(), bool(float(shot.residual.abs().max()) < 1e-9)
+    ([[-12.55, -7.25, 108.04]], True)
+    """
     return shoot_disks(rod, y, d, record=record) if rod.disks[0] else shoot_fully(rod, y, d, record=record)
 
 
@@ -44,7 +56,15 @@ def shoot(rod: RodTensors, y: torch.Tensor, d: torch.Tensor, *, record: bool = F
 class RodSolution:
     """Solved configurations: ``unknowns`` ``(N, m)``, ``residual`` ``(N, m)`` (dimensionless),
     ``converged`` ``(N,)``, ``iterations`` ``(N,)``, ``tension`` ``(N, n)`` N, ``tip`` ``(N, 3)`` mm
-    and ``tangent`` ``(N, m, n)``: ``dy/dd`` where a Jacobian was computed (else NaN)."""
+    and ``tangent`` ``(N, m, n)``: ``dy/dd`` where a Jacobian was computed (else NaN).
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> sol = CosseratRod().solve([[0.0, 2.0, 0.0]])
+    >>> sol.converged.tolist(), sol.tip.round(2).tolist(), sol.tension.shape
+    ([True], [[-12.55, -7.25, 108.04]], (1, 3))
+    """
 
     unknowns: np.ndarray
     residual: np.ndarray
@@ -93,7 +113,16 @@ def _fd_jacobian(rod: RodTensors, y: np.ndarray, d: np.ndarray, rows: np.ndarray
 
 
 def shooting_jacobian(rod: RodTensors, y: np.ndarray, d: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
-    """``dF/dy`` ``(M, m, m)`` of the shooting residual at unknowns ``y`` ``(M, m)``, commands ``d``."""
+    """``dF/dy`` ``(M, m, m)`` of the shooting residual at unknowns ``y`` ``(M, m)``, commands ``d``.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> rod = CosseratRod().tensors()
+    >>> d = np.zeros((1, 3))
+    >>> shooting_jacobian(rod, linear_start(rod, d), d).shape
+    (1, 9, 9)
+    """
     rows = np.arange(len(y)) if rows is None else rows
     return _fd_jacobian(rod, np.asarray(y, dtype=float), np.asarray(d, dtype=float), rows)
 
@@ -106,6 +135,14 @@ def linear_start(rod: RodTensors, d: np.ndarray, rows: np.ndarray | None = None)
     that linear complementarity problem (``tau >= 0``, slack where the path shortens more than the
     pull) by an active-set iteration. The base wrench is what the tendons and the loads of the
     straight rod put on it.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> rod = CosseratRod().tensors()
+    >>> y = linear_start(rod, np.array([[0.0, 2.0, 0.0]]))
+    >>> y.shape, bool(np.all(y[:, 6:] >= 0))
+    ((1, 9), True)
     """
     d = np.atleast_2d(np.asarray(d, dtype=float))
     N, n = d.shape
@@ -177,6 +214,13 @@ def solve_rod(
     until the dimensionless residual is below ``tolerance``. The solution keeps, per row, the
     tangent ``dy/dd`` ``(m, n)`` of the last Jacobian (NaN where none was needed): a predictor
     for warm starts at nearby commands.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> sol = solve_rod(CosseratRod().tensors(), np.array([[0.0, 2.0, 0.0]]))
+    >>> sol.converged.tolist(), sol.tip.round(2).tolist()
+    ([True], [[-12.55, -7.25, 108.04]])
     """
     d = np.atleast_2d(np.asarray(d, dtype=float))
     N = len(d)
@@ -234,7 +278,20 @@ def solve_rod(
 
 def patch_rows(sol: RodSolution, redo) -> None:
     """Replace the unconverged rows of ``sol`` by ``redo(rows)`` (a :class:`RodSolution` of those
-    rows) where that converged."""
+    rows) where that converged.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> rod = CosseratRod(tip_force=(1.0, 0.0, 0.0)).tensors()
+    >>> d = np.array([[0.0, 2.0, 0.0]])
+    >>> sol = solve_rod(rod, d, max_iterations=1)
+    >>> sol.converged.tolist()
+    [False]
+    >>> patch_rows(sol, lambda rows: solve_rod(rod, d[rows]))
+    >>> sol.converged.tolist(), sol.tip.round(2).tolist()
+    ([True], [[-5.51, -9.2, 108.36]])
+    """
     bad = np.flatnonzero(~sol.converged)
     again = redo(bad)
     ok = again.converged
@@ -244,7 +301,18 @@ def patch_rows(sol: RodSolution, redo) -> None:
 
 def fd_sensitivities(rod: RodTensors, y: np.ndarray, d: np.ndarray) -> np.ndarray:
     """d(tip)/d(commands) ``(N, 3, n)`` like :func:`sensitivities`, from forward differences of
-    the shooting map on the coarse grid (a few times cheaper; for search directions)."""
+    the shooting map on the coarse grid (a few times cheaper; for search directions).
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> rod = CosseratRod().tensors()
+    >>> d = np.array([[0.0, 2.0, 0.0]])
+    >>> fd_sensitivities(rod, solve_rod(rod, d).unknowns, d).round(0) + 0.0
+    array([[[ 0., -6.,  6.],
+            [ 7., -4., -4.],
+            [ 0., -2.,  0.]]])
+    """
     y = np.asarray(y, dtype=float)
     d = np.asarray(d, dtype=float)
     N, m = y.shape
@@ -257,7 +325,15 @@ def fd_sensitivities(rod: RodTensors, y: np.ndarray, d: np.ndarray) -> np.ndarra
 
 def coarser(rod: RodTensors, factor: int = 4) -> RodTensors:
     """The same rod on a grid ``factor`` times coarser (at least 4 steps per segment; disk routing
-    keeps its grid)."""
+    keeps its grid).
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> rod = CosseratRod().tensors()
+    >>> rod.steps, coarser(rod).steps
+    ([16], [4])
+    """
     if rod.disks[0] or max(rod.steps) <= 4:
         return rod
     return replace(rod, steps=[max(4, k // factor) for k in rod.steps])
@@ -271,6 +347,17 @@ def sensitivities(rod: RodTensors, y: np.ndarray, d: np.ndarray) -> np.ndarray:
     differentiation (all ``m + 3`` output rows at once, ``is_grads_batched``); ``dF/dd`` is exact
     (``-1/length_scale`` on each tendon's row); then ``dtip/dd = -dtip/dy (dF/dy)^-1 dF/dd`` (the
     implicit function theorem).
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> rod = CosseratRod().tensors()
+    >>> d = np.array([[0.0, 2.0, 0.0]])
+    >>> J = sensitivities(rod, solve_rod(rod, d).unknowns, d)
+    >>> J.round(1) + 0.0
+    array([[[ 0. , -6.2,  6.3],
+            [ 7.2, -3.6, -3.6],
+            [ 0.3, -1.6,  0.3]]])
     """
     y = np.asarray(y, dtype=float)
     d = np.asarray(d, dtype=float)

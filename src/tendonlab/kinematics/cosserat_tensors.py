@@ -24,6 +24,13 @@ class RodTensors:
     N mm in the base frame; mm in the tip frame). ``force_scale`` (N), ``moment_scale`` (N mm)
     and ``length_scale`` (mm) make the unknowns and residuals dimensionless; ``can_push``: tendons
     take negative tension too (no slack).
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> rod = CosseratRod().tensors()
+    >>> rod.n_tendons, rod.n_segments, tuple(rod.r.shape), rod.batched
+    (3, 1, (3, 3, 1), False)
     """
 
     lengths: list
@@ -130,7 +137,14 @@ class RodTensors:
 
 
 def unknown_count(rod: RodTensors) -> int:
-    """Number of shooting unknowns: 6 per (sub-)segment start of the rod, plus one per tendon."""
+    """Number of shooting unknowns: 6 per (sub-)segment start of the rod, plus one per tendon.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> unknown_count(CosseratRod().tensors()), unknown_count(CosseratRod(routing="disks").tensors())
+    (9, 63)
+    """
     return 6 * max(rod.subsegments(), 1) + rod.n_tendons
 
 
@@ -139,7 +153,19 @@ class Shot:
     """One shooting pass: ``residual`` ``(B, k)``, ``tip`` ``(B, 3)`` mm (marker point),
     ``rotation`` ``(B, 3, 3)`` at the tip, ``tension`` ``(n, B)`` N, ``nodes`` ``(B, K, 3)`` mm and
     ``tangents`` ``(B, K, 3)`` (dp/ds) at the grid points from base to tip, ``arc`` ``(K, B)``
-    their reference arc lengths (mm)."""
+    their reference arc lengths (mm).
+
+    Examples
+    --------
+    >>> import torch
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> from tendonlab.kinematics.cosserat_solve import linear_start, shoot
+    >>> rod = CosseratRod().tensors()
+    >>> d = np.zeros((1, 3))
+    >>> shot = shoot(rod, torch.as_tensor(linear_start(rod, d)), torch.as_tensor(d))
+    >>> tuple(shot.residual.shape), shot.tip.numpy().round(3).tolist()
+    ((1, 9), [[0.0, 0.0, 110.0]])
+    """
 
     residual: torch.Tensor
     tip: torch.Tensor
@@ -152,7 +178,16 @@ class Shot:
 
 def param_numpy(x, rows):
     """A parameter tensor (last axis 1 or ``B``, or a scalar) as numpy, indexed by ``rows`` when
-    it is per configuration."""
+    it is per configuration.
+
+    Examples
+    --------
+    >>> import torch
+    >>> param_numpy(torch.tensor([[1.0, 2.0, 3.0]], dtype=torch.float64), [0, 2])
+    array([[1., 3.]])
+    >>> param_numpy(torch.tensor([[5.0]], dtype=torch.float64), [0, 2])
+    array([[5.]])
+    """
     a = x.detach().numpy() if isinstance(x, torch.Tensor) else np.asarray(x, dtype=float)
     if a.ndim and a.shape[-1] > 1:
         a = a[..., rows]
@@ -161,7 +196,19 @@ def param_numpy(x, rows):
 
 def resample_backbone(shot: Shot, points: int) -> np.ndarray:
     """``points`` positions ``(B, points, 3)`` mm at equal fractions of the reference arc length,
-    from a recorded :class:`Shot`'s grid points (cubic Hermite with the recorded tangents)."""
+    from a recorded :class:`Shot`'s grid points (cubic Hermite with the recorded tangents).
+
+    Examples
+    --------
+    >>> import torch
+    >>> from tendonlab.kinematics.cosserat import CosseratRod
+    >>> from tendonlab.kinematics.cosserat_solve import linear_start, shoot
+    >>> rod = CosseratRod().tensors()
+    >>> d = np.zeros((1, 3))
+    >>> shot = shoot(rod, torch.as_tensor(linear_start(rod, d)), torch.as_tensor(d), record=True)
+    >>> resample_backbone(shot, 3).round(3).tolist()
+    [[[0.0, 0.0, 0.0], [0.0, 0.0, 55.0], [0.0, 0.0, 110.0]]]
+    """
     nodes, tang = shot.nodes.numpy(), shot.tangents.numpy()
     arc = shot.arc.numpy().T  # (B, K)
     out = np.empty((len(nodes), points, 3))
