@@ -43,7 +43,18 @@ DEFAULT_WINDOW = 5
 class Shift:
     """One shift: ``row`` the first row (0-based, collection order) measured after it, its
     ``action`` (mm), the ``offset_mm`` vector (after minus before, mm) and its ``size_mm``, and
-    ``rows_after``: the rows from ``row`` to the next shift or the end of the data."""
+    ``rows_after``: the rows from ``row`` to the next shift or the end of the data.
+
+    Examples
+    --------
+    >>> from tendonlab.data import Dataset
+    >>> home = np.zeros((8, 3)); home[4:, 0] = 3.0
+    >>> actions = np.arange(8.0)[:, None] * [1.0, 0.0, 0.0]
+    >>> data = Dataset(actions, home + [0.0, 0.0, 110.0], extra={"home_x": home[:, 0], "home_y": home[:, 1], "home_z": home[:, 2] + 110.0})
+    >>> shift = check_shifts(data, window=2).shifts[0]
+    >>> shift.row, shift.offset_mm, shift.size_mm, shift.rows_after
+    (4, [3.0, 0.0, 0.0], 3.0, 4)
+    """
 
     row: int
     action: list[float]
@@ -56,7 +67,18 @@ class Shift:
 class ShiftReport:
     """What :func:`check_shifts` found: ``method`` (``"home tips"`` or ``"grid neighbours"``),
     the threshold ``jump_mm``, the ``rows`` checked, the ``shifts`` and the rows that looked like
-    single outliers on a grid line (``outliers``, not shifts)."""
+    single outliers on a grid line (``outliers``, not shifts).
+
+    Examples
+    --------
+    >>> from tendonlab.data import Dataset
+    >>> home = np.zeros((8, 3)); home[4:, 0] = 3.0
+    >>> actions = np.arange(8.0)[:, None] * [1.0, 0.0, 0.0]
+    >>> data = Dataset(actions, home + [0.0, 0.0, 110.0], extra={"home_x": home[:, 0], "home_y": home[:, 1], "home_z": home[:, 2] + 110.0})
+    >>> report = check_shifts(data, window=2)
+    >>> report.method, report.rows, report.ok, len(report.shifts)
+    ('home tips', 8, False, 1)
+    """
 
     method: str
     jump_mm: float
@@ -79,6 +101,17 @@ def check_shifts(dataset, *, jump_mm: float = DEFAULT_JUMP_MM, window: int = DEF
 
     ``dataset``: a :class:`~tendonlab.data.Dataset`, rows in collection order; ``jump_mm``: the
     smallest offset reported (mm, > 0); ``window``: home tips compared on each side (>= 1).
+
+    Examples
+    --------
+    >>> from tendonlab.data import Dataset
+    >>> home = np.zeros((8, 3)); home[4:, 0] = 3.0
+    >>> actions = np.arange(8.0)[:, None] * [1.0, 0.0, 0.0]
+    >>> data = Dataset(actions, home + [0.0, 0.0, 110.0], extra={"home_x": home[:, 0], "home_y": home[:, 1], "home_z": home[:, 2] + 110.0})
+    >>> [(s.row, s.size_mm) for s in check_shifts(data, window=2).shifts]
+    [(4, 3.0)]
+    >>> check_shifts(data, jump_mm=5.0, window=2).ok
+    True
     """
     if not (np.isfinite(jump_mm) and jump_mm > 0):
         raise ValueError(f"jump_mm must be a positive number of mm, got {jump_mm}")

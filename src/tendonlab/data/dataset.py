@@ -187,6 +187,19 @@ class Dataset:
 
 
 def read_dataset(path, format: str | None = None, *, max_displacement: float | None = None) -> Dataset:
-    """Read a dataset file, refusing malformed ones with the file, line and reason."""
+    """Read a dataset file, refusing malformed ones with the file, line and reason.
+
+    Examples
+    --------
+    >>> np.savetxt("tiny.csv", [[0, 0, 0, 0, 0, 110], [0, 5, 0, -8.1, -4.7, 107.1]], fmt="%g", delimiter=",", header="d1,d2,d3,x,y,z", comments="")
+    >>> data = read_dataset("tiny.csv")
+    >>> len(data), data.actions.tolist()[1], data.frame
+    (2, [0.0, 5.0, 0.0], 'base')
+    >>> np.savetxt("bad.csv", [[0, 0, 0, 0, 0]], fmt="%g", delimiter=",", header="d1,d2,d3,x,y,z", comments="")
+    >>> read_dataset("bad.csv")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: bad.csv: line 2: 5 columns, expected 6
+    """
     actions, tips, metadata, extra = read_arrays(path, format, max_displacement=max_displacement)
     return Dataset(actions, tips, metadata, extra)

@@ -71,11 +71,29 @@ _CONTENT_RANGE = re.compile(r"^\s*bytes\s+(\d+)-(\d+)/(\d+)\s*$")
 
 
 class DownloadError(RuntimeError):
-    """The download failed, or what came back is not what was expected."""
+    """The download failed, or what came back is not what was expected.
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> np.savetxt("Dataset-Actions-Positions.txt", [[0, 0, 1, -43.1, -144.2, 276.6]], fmt="%g", delimiter=",")
+    >>> download_armlab("data", url=Path("Dataset-Actions-Positions.txt").resolve().as_uri(), sha256="ab" * 32, rows=None, size=None, progress=False)
+    Traceback (most recent call last):
+    ...
+    tendonlab.data.download.DownloadError: file://.../Dataset-Actions-Positions.txt: SHA-256 4fc1611a9c57a8d511c11ebb6b647fbe7c7b598fa7d0196cead7674c9df2a7f1 does not match the expected abababababababababababababababababababababababababababababababab; the file was deleted
+    """
 
 
 def sha256_of(path, chunk: int = 1 << 20) -> str:
-    """The SHA-256 of a file as lower-case hex, read ``chunk`` bytes at a time."""
+    """The SHA-256 of a file as lower-case hex, read ``chunk`` bytes at a time.
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> _ = Path("abc.txt").write_bytes(b"abc")
+    >>> sha256_of("abc.txt")[:16]
+    'ba7816bf8f01cfea'
+    """
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(chunk), b""):
@@ -137,6 +155,18 @@ def download_armlab(
     sha256, expected digest, whether it was verified, rows, attempts and the files written.
     Files of an earlier download in ``out`` are refused unless ``overwrite`` (what a failed
     conversion left is replaced without it).
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> rows = [[0, 0, 1, -43.1, -144.2, 276.6], [0, 0, 2, -42.3, -144.2, 275.9], [10, 0, 0, -44.1, -144.0, 276.9]]
+    >>> np.savetxt("Dataset-Actions-Positions.txt", rows, fmt="%g", delimiter=",")  # ARM-Lab: 0.1 mm units
+    >>> url = Path("Dataset-Actions-Positions.txt").resolve().as_uri()
+    >>> manifest = download_armlab("data", url=url, sha256=None, rows=3, size=None, progress=False)
+    >>> manifest["rows"], manifest["verified"]
+    (3, False)
+    >>> read_dataset("data/armlab.parquet").actions.tolist()
+    [[0.0, 0.0, 0.1], [0.0, 0.0, 0.2], [1.0, 0.0, 0.0]]
     """
     expected = _check_digest(sha256)
     _check_count("rows", rows, minimum=1, optional=True)

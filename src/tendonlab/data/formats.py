@@ -49,14 +49,30 @@ _META_PREFIX = "# tendonlab:"
 
 
 def column_names(n_cables: int) -> list[str]:
-    """Dataset columns: ``d1..dn`` (mm of pull) then ``x, y, z`` (mm)."""
+    """Dataset columns: ``d1..dn`` (mm of pull) then ``x, y, z`` (mm).
+
+    Examples
+    --------
+    >>> column_names(3)
+    ['d1', 'd2', 'd3', 'x', 'y', 'z']
+    """
     return [f"d{i + 1}" for i in range(n_cables)] + ["x", "y", "z"]
 
 
 def split_header(names, *, where: str = "dataset") -> tuple[int, list[str]]:
     """``(n_cables, optional columns)`` of a header ``d1..dn, x, y, z, [optional...]``;
     DatasetError naming ``where`` for any other (n >= 3; the optional ones as
-    :func:`~tendonlab.data.validation.extra_columns` checks them, in any order)."""
+    :func:`~tendonlab.data.validation.extra_columns` checks them, in any order).
+
+    Examples
+    --------
+    >>> split_header(["d1", "d2", "d3", "x", "y", "z", "t"])
+    (3, ['t'])
+    >>> split_header(["d1", "d2", "x", "y", "z"], where="runs/a.csv")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: runs/a.csv: header ['d1', 'd2', 'x', 'y', 'z'] is not d1..dn,x,y,z (n >= 3) and the optional columns
+    """
     names = [str(x).strip() for x in names]
     n = 0
     while n < len(names) and names[n] == f"d{n + 1}":
@@ -67,7 +83,13 @@ def split_header(names, *, where: str = "dataset") -> tuple[int, list[str]]:
 
 
 def is_number(text: str) -> bool:
-    """Whether a CSV field parses as a float."""
+    """Whether a CSV field parses as a float.
+
+    Examples
+    --------
+    >>> is_number("1.5e-3"), is_number("nan"), is_number("x")
+    (True, True, False)
+    """
     try:
         float(text)
     except ValueError:
@@ -76,7 +98,13 @@ def is_number(text: str) -> bool:
 
 
 def detect_format(path) -> str:
-    """``parquet``, ``csv`` or ``armlab`` for a path (see the module docstring)."""
+    """``parquet``, ``csv`` or ``armlab`` for a path (see the module docstring).
+
+    Examples
+    --------
+    >>> detect_format("runs/a.parquet"), detect_format("runs/a.csv")
+    ('parquet', 'csv')
+    """
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix in (".parquet", ".pq"):
@@ -101,7 +129,15 @@ def detect_format(path) -> str:
 def read_arrays(path, format: str | None = None, *, max_displacement: float | None = None) -> tuple[np.ndarray, np.ndarray, dict, dict]:
     """Read a dataset file as ``(actions (N, n) mm, tips (N, 3) mm, metadata, optional columns
     {name: (N,)})``, refusing malformed ones with the file, line and reason
-    (:func:`tendonlab.data.read_dataset` wraps it in a Dataset)."""
+    (:func:`tendonlab.data.read_dataset` wraps it in a Dataset).
+
+    Examples
+    --------
+    >>> np.savetxt("tiny.csv", [[0, 0, 0, 0, 0, 110], [0, 5, 0, -8.1, -4.7, 107.1]], fmt="%g", delimiter=",", header="d1,d2,d3,x,y,z", comments="")
+    >>> actions, tips, metadata, extra = read_arrays("tiny.csv")
+    >>> actions.shape, tips.shape, extra
+    ((2, 3), (2, 3), {})
+    """
     path = Path(path)
     if not path.exists():
         raise DatasetError(f"{path}: no such file")
@@ -259,7 +295,20 @@ def _finish(path, actions, tips, metadata, max_displacement, line_of, extra) -> 
 
 # ----------------------------------------------------------------------------------- writing
 def write_dataset(dataset, path, format: str | None = None, *, overwrite: bool = False) -> None:
-    """Write ``dataset`` to ``path``; refuses to replace an existing file unless ``overwrite``."""
+    """Write ``dataset`` to ``path``; refuses to replace an existing file unless ``overwrite``.
+
+    Examples
+    --------
+    >>> from tendonlab.data import Dataset
+    >>> data = Dataset([[0.0, 0.0, 0.0], [0.0, 5.0, 0.0]], [[0.0, 0.0, 110.0], [-8.1, -4.7, 107.1]])
+    >>> write_dataset(data, "two.csv")
+    >>> open("two.csv").read().splitlines()[-1]
+    '0.0,5.0,0.0,-8.1,-4.7,107.1'
+    >>> write_dataset(data, "two.csv")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: two.csv: exists already; not overwriting a dataset (choose another path or pass overwrite)
+    """
     path = Path(path)
     fmt = format or format_for_writing(path)
     if path.exists() and not overwrite:
@@ -280,7 +329,17 @@ def write_dataset(dataset, path, format: str | None = None, *, overwrite: bool =
 
 def format_for_writing(path) -> str:
     """The format a new dataset at ``path`` is written in, by extension only (a new ``.csv`` is
-    tendonlab CSV, ARM-Lab files are written as ``.txt``); raises DatasetError for another one."""
+    tendonlab CSV, ARM-Lab files are written as ``.txt``); raises DatasetError for another one.
+
+    Examples
+    --------
+    >>> format_for_writing("a.parquet"), format_for_writing("a.csv"), format_for_writing("a.txt")
+    ('parquet', 'csv', 'armlab')
+    >>> format_for_writing("a.xlsx")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: a.xlsx: cannot tell the format from the extension '.xlsx'; use .parquet, .csv or .txt
+    """
     path = Path(path)
     suffix = path.suffix.lower()
     formats = {".parquet": "parquet", ".pq": "parquet", ".csv": "csv", ".txt": "armlab"}

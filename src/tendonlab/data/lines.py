@@ -27,6 +27,21 @@ def text_lines(path, *, require_newline: bool = True) -> list[tuple[int, str]]:
 
     Raises :class:`~tendonlab.errors.DatasetError` for a byte that is not UTF-8 (naming the line
     and the byte) and, with ``require_newline``, for a last line that does not end with one.
+
+    Examples
+    --------
+    >>> with open("two.txt", "w") as f:
+    ...     print("a,b", file=f)
+    ...     print("1,2", file=f)
+    >>> text_lines("two.txt")
+    [(1, 'a,b'), (2, '1,2')]
+    >>> with open("cut.txt", "w") as f:
+    ...     print("a,b", file=f)
+    ...     _ = f.write("1,")
+    >>> text_lines("cut.txt")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: cut.txt: line 2: the last line '1,' ends without a newline; the file looks truncated (every line tendonlab writes ends with one)
     """
     path = Path(path)
     try:
@@ -63,6 +78,15 @@ def split_fields(path, lineno: int, line: str, *, max_fields: int, limit_text: s
     Refuses more than ``max_fields`` fields (counted before splitting, so a line of millions of
     fields costs nothing; ``limit_text`` says where the limit comes from) and a field longer than
     :data:`FIELD_LIMIT` characters.
+
+    Examples
+    --------
+    >>> split_fields("a.csv", 2, "0,5,0", max_fields=6)
+    ['0', '5', '0']
+    >>> split_fields("a.csv", 2, "0,5,0,1,2,3,4", max_fields=6, limit_text="three cables and x, y, z")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: a.csv: line 2: 7 columns, at most 6 are accepted (three cables and x, y, z)
     """
     count = line.count(",") + 1
     if count > max_fields:

@@ -25,14 +25,28 @@ SIDECAR_SUFFIX = ".meta.json"
 
 
 def sidecar_path(path) -> Path:
-    """The sidecar of ``path``: ``FILE.meta.json`` beside it (``runs/a.csv`` -> ``runs/a.csv.meta.json``)."""
+    """The sidecar of ``path``: ``FILE.meta.json`` beside it (``runs/a.csv`` -> ``runs/a.csv.meta.json``).
+
+    Examples
+    --------
+    >>> sidecar_path("runs/a.csv").as_posix()
+    'runs/a.csv.meta.json'
+    """
     path = Path(path)
     return path.with_name(path.name + SIDECAR_SUFFIX)
 
 
 def write_sidecar(path, metadata: dict, columns: dict[str, str]) -> Path:
     """Write ``{"metadata": ..., "columns": {name: description}}`` to the sidecar of ``path``
-    (atomically; an old sidecar is replaced); returns the sidecar's path."""
+    (atomically; an old sidecar is replaced); returns the sidecar's path.
+
+    Examples
+    --------
+    >>> write_sidecar("a.csv", {"frame": "base"}, {"d1": "pull of cable 1, mm"}).name
+    'a.csv.meta.json'
+    >>> read_sidecar("a.csv")
+    {'frame': 'base'}
+    """
     side = sidecar_path(path)
     with atomic_open(side, "w") as f:
         json.dump({"metadata": metadata, "columns": columns}, f, indent=1, default=to_jsonable)
@@ -42,7 +56,16 @@ def write_sidecar(path, metadata: dict, columns: dict[str, str]) -> Path:
 
 def read_sidecar(path) -> dict | None:
     """The metadata in the sidecar of ``path``, or None without one; DatasetError naming the
-    sidecar for one that is not a JSON object with a ``metadata`` object."""
+    sidecar for one that is not a JSON object with a ``metadata`` object.
+
+    Examples
+    --------
+    >>> print(read_sidecar("nothing.csv"))
+    None
+    >>> _ = write_sidecar("a.csv", {"frame": "tracker"}, {})
+    >>> read_sidecar("a.csv")
+    {'frame': 'tracker'}
+    """
     side = sidecar_path(path)
     if not side.exists():
         return None

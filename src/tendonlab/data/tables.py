@@ -17,7 +17,13 @@ from tendonlab.data.validation import DatasetError
 
 
 def action_columns(n_cables: int = 3) -> list[str]:
-    """Displacement columns ``d1..dn`` (mm), cable 1 first."""
+    """Displacement columns ``d1..dn`` (mm), cable 1 first.
+
+    Examples
+    --------
+    >>> action_columns(3)
+    ['d1', 'd2', 'd3']
+    """
     return [f"d{i + 1}" for i in range(n_cables)]
 
 
@@ -34,6 +40,17 @@ def read_table(path, columns: list[str] | None = None, *, allow_nan: bool = Fals
 
     The file must be UTF-8 (a byte-order mark is skipped) and end with a newline (a file cut
     short is refused as truncated); errors name the file and line.
+
+    Examples
+    --------
+    >>> write_table("targets.csv", [[0.0, 0.0, 110.0], [5.0, 0.0, 108.0]], ["x", "y", "z"])
+    >>> read_table("targets.csv", ["x", "y", "z"])
+    array([[  0.,   0., 110.],
+           [  5.,   0., 108.]])
+    >>> read_table("targets.csv", ["x", "y"])
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: targets.csv: line 1: 3 columns, at most 2 are accepted (expected x,y)
     """
     path = Path(path)
     if not path.exists():
@@ -73,7 +90,14 @@ def read_table(path, columns: list[str] | None = None, *, allow_nan: bool = Fals
 
 def write_table(path, values, columns: list[str], *, overwrite: bool = True) -> None:
     """Write ``(N, k)`` values with a header row, atomically (:mod:`tendonlab.atomic`); the file
-    ends with a newline."""
+    ends with a newline.
+
+    Examples
+    --------
+    >>> write_table("targets.csv", [[0.0, 0.0, 110.0]], ["x", "y", "z"])
+    >>> open("targets.csv").read().splitlines()
+    ['x,y,z', '0.0,0.0,110.0']
+    """
     path = Path(path)
     if path.exists() and not overwrite:
         raise DatasetError(f"{path}: exists already")

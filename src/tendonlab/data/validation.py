@@ -45,7 +45,13 @@ _DOCS = {
 
 
 def describe_column(name: str) -> str:
-    """A short description of a dataset column with its unit (``"d2"`` -> ``"pull of cable 2, mm"``)."""
+    """A short description of a dataset column with its unit (``"d2"`` -> ``"pull of cable 2, mm"``).
+
+    Examples
+    --------
+    >>> describe_column("d2"), describe_column("z")
+    ('pull of cable 2, mm', 'tip z, mm')
+    """
     if name in _DOCS:
         return _DOCS[name]
     if name in ("x", "y", "z"):
@@ -59,7 +65,17 @@ def describe_column(name: str) -> str:
 def extra_columns(names, *, where: str = "dataset") -> list[str]:
     """``names`` of optional columns in their order (:data:`OPTIONAL_COLUMNS`, then the markers
     by number, x y z each), checked: DatasetError naming an unknown or repeated column, or a
-    marker without all of x, y, z, or markers not numbered 1..K."""
+    marker without all of x, y, z, or markers not numbered 1..K.
+
+    Examples
+    --------
+    >>> extra_columns(["home_x", "t", "home_y", "home_z"])
+    ['t', 'home_x', 'home_y', 'home_z']
+    >>> extra_columns(["speed"], where="a.csv")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: a.csv: unknown column 'speed'; after d1..dn,x,y,z come only t, frame, home_x, home_y, home_z and m1_x..mK_z
+    """
     names = list(names)
     seen = set()
     markers: dict[int, set[str]] = {}
@@ -87,7 +103,16 @@ def extra_columns(names, *, where: str = "dataset") -> list[str]:
 def validate_extra(extra: dict, n_rows: int, *, where: str = "dataset", line_of=lambda i: f"row {i}") -> None:
     """Refuse optional columns (``{name: (N,) array}``) of the wrong length or with bad values:
     ``t`` finite and >= 0 s, ``frame`` whole numbers >= 0, home tips finite; markers finite or
-    NaN (occluded; for ``frame``: not numbered). Errors name ``where``, the row and the column."""
+    NaN (occluded; for ``frame``: not numbered). Errors name ``where``, the row and the column.
+
+    Examples
+    --------
+    >>> validate_extra({"t": np.array([0.0, 0.5])}, 2)
+    >>> validate_extra({"t": np.array([0.0, -0.5])}, 2, where="a.csv")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: a.csv: row 1: t = -0.5 must be a finite time >= 0 s
+    """
     extra_columns(extra, where=where)
     for name, values in extra.items():
         if values.shape != (n_rows,):
@@ -107,7 +132,14 @@ def validate_extra(extra: dict, n_rows: int, *, where: str = "dataset", line_of=
 
 
 def now_iso() -> str:
-    """The current UTC time as ISO 8601 to the second (``2026-12-14T23:12:00+00:00``)."""
+    """The current UTC time as ISO 8601 to the second (``2026-12-14T23:12:00+00:00``).
+
+    Examples
+    --------
+    >>> stamp = now_iso()
+    >>> len(stamp), stamp.endswith("+00:00")
+    (25, True)
+    """
     return datetime.now(timezone.utc).replace(microsecond=0).isoformat()
 
 
@@ -117,6 +149,14 @@ def validate_metadata(metadata, *, n_cables: int | None = None, where: str = "da
     ``max_displacement`` (mm) must be a finite number > 0, ``n_cables`` an integer from 3 to
     :data:`MAX_CABLES` equal to ``n_cables`` (the columns of the actions) where given, ``frame`` one
     of :data:`FRAMES`. Each error names ``where``, the field, the value and the limit.
+
+    Examples
+    --------
+    >>> validate_metadata({"max_displacement": 10.0, "frame": "base"}, n_cables=3)
+    >>> validate_metadata({"max_displacement": -1.0}, where="a.csv")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: a.csv: metadata max_displacement = -1.0 must be a finite number of mm > 0
     """
     if not isinstance(metadata, dict):
         raise DatasetError(f"{where}: metadata must be a mapping of names to values, got {type(metadata).__name__}")
@@ -144,7 +184,16 @@ def validate(
     where: str = "dataset",
     line_of=lambda i: f"row {i}",
 ) -> None:
-    """Raise :class:`DatasetError` for the first broken rule, naming ``where`` and the line."""
+    """Raise :class:`DatasetError` for the first broken rule, naming ``where`` and the line.
+
+    Examples
+    --------
+    >>> validate(np.array([[0.0, 0.0, 0.0], [0.0, 5.0, 0.0]]), np.array([[0.0, 0.0, 110.0], [-8.1, -4.7, 107.1]]))
+    >>> validate(np.array([[0.0, 12.0, 0.0]]), np.array([[0.0, 0.0, 110.0]]), where="a.csv", line_of=lambda i: f"line {i + 2}")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: a.csv: line 2: displacement d2 = 12 mm is above the maximum 10 mm
+    """
     if actions.ndim != 2 or actions.shape[1] < 3:
         raise DatasetError(f"{where}: actions must be (N, n_cables >= 3), got shape {actions.shape}")
     if tips.ndim != 2 or tips.shape[1] != 3 or tips.shape[0] != actions.shape[0]:
