@@ -40,6 +40,14 @@ class BenchRobot(Robot):
 
     ``rails``: the PC-side limits (default 3 cables, 0..10 mm), checked before anything is sent.
     Link options (``ack_timeout``, ``done_margin``, ``retries``, ...) go to :class:`PLCLink`.
+
+    Examples
+    --------
+    >>> from tendonlab.virtual.bench import VirtualBench
+    >>> with VirtualBench("cc", speed=None, natnet=False) as bench, BenchRobot(bench.url, ack_timeout=0.2, done_margin=0.3) as robot:
+    ...     _ = robot.move([0.0, 5.0, 0.0])
+    ...     print(robot.position.tolist(), robot.frame)
+    [0.0, 5.0, 0.0] tracker
     """
 
     frame = "tracker"
@@ -272,7 +280,16 @@ def bench_robot(argument: str, options: dict) -> BenchRobot:
     pyserial URL (its own ``?...`` options kept) or a Modbus URL (``modbus-tcp://HOST:PORT``,
     ``modbus-rtu://DEVICE``: a :class:`~tendonlab.robots.bench_modbus.ModbusBenchRobot`),
     ``options`` the link options of the SPEC, ``name``, ``tracker`` and ``seed`` (unused: the
-    bench is not random)."""
+    bench is not random).
+
+    Examples
+    --------
+    >>> from tendonlab.robots import make_robot
+    >>> from tendonlab.virtual.bench import VirtualBench
+    >>> with VirtualBench("cc", speed=None, natnet=False) as bench, make_robot(f"bench:{bench.url}") as robot:
+    ...     print(type(robot).__name__, robot.n_cables)
+    BenchRobot 3
+    """
     options = dict(options)
     options.pop("seed", None)
     if is_modbus_url(argument):

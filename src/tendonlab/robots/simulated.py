@@ -36,7 +36,17 @@ from tendonlab.tracking.base import check_frames
 
 @dataclass(frozen=True)
 class NonIdealities:
-    """How a simulated structure departs from its kinematic model (see the module docstring)."""
+    """How a simulated structure departs from its kinematic model (see the module docstring).
+
+    Examples
+    --------
+    >>> NonIdealities.ideal().noise_std, NonIdealities(backlash=0.2).backlash
+    (0.0, 0.2)
+    >>> NonIdealities(noise_std=-1.0)
+    Traceback (most recent call last):
+    ...
+    ValueError: non-ideality noise_std must be a finite number >= 0, got -1.0
+    """
 
     noise_std: float = 0.1
     backlash: float = 0.0
@@ -66,6 +76,15 @@ class SimulatedRobot(Robot):
     plus the structure's current offset (homing error). ``measure()`` adds motion-capture noise;
     ``measure_markers()`` gives ``markers`` points along the backbone when the model is a
     :class:`~tendonlab.kinematics.BackboneModel`.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> robot = SimulatedRobot(ConstantCurvature(), NonIdealities.ideal(), seed=0)
+    >>> robot.move([0.0, 0.0, 0.0]).round(3).tolist()
+    [0.0, 0.0, 0.0]
+    >>> robot.measure().round(3).tolist(), robot.frame
+    ([0.0, 0.0, 110.0], 'base')
     """
 
     frame = "base"
@@ -228,6 +247,13 @@ class StructurePreset:
     The numbers are settings tuned so that the simulated experiments land near the thesis's
     figures (``targets``); they are not measurements of the real structures. ``model_type``:
     the kinematic model class, built from ``model_kwargs``.
+
+    Examples
+    --------
+    >>> preset = PRESETS["structure1"]
+    >>> robot = preset.robot(seed=0)
+    >>> robot.name, type(preset.model()).__name__, robot.move([0.0, 5.0, 0.0]).shape
+    ('sim:structure1', 'ConstantCurvature', (3,))
     """
 
     name: str

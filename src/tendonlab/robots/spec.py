@@ -123,6 +123,16 @@ def model_for(spec: str) -> ForwardMap:
 
     The map takes displacements ``(N, n)`` mm to tips ``(N, 3)`` mm in the robot's frame.
     Raises :class:`SpecError` for a robot without one (the bench).
+
+    Examples
+    --------
+    >>> model = model_for("sim:structure1")
+    >>> model.forward([0.0, 0.0, 0.0]).round(3).tolist()
+    [0.0, 0.0, 110.0]
+    >>> model_for("bench:/dev/ttyUSB0")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.SpecError: robot SPEC 'bench:/dev/ttyUSB0': bench:/dev/ttyUSB0 has no kinematic model (only measurements)
     """
     robot = make_robot(spec)
     if robot.model is None:
@@ -133,7 +143,15 @@ def model_for(spec: str) -> ForwardMap:
 def cc_robot(argument: str | None, options: dict) -> SimulatedRobot:
     """Factory of the robot SPEC ``cc[:CALIBRATION.json]``: the nominal constant-curvature model
     (base frame), or the calibrated one of a calibration JSON (tracker frame), noise-free;
-    ``options``: ``name``, ``seed``."""
+    ``options``: ``name``, ``seed``.
+
+    Examples
+    --------
+    >>> robot = cc_robot(None, {"name": "cc", "seed": 0})
+    >>> _ = robot.move([0.0, 0.0, 0.0])
+    >>> robot.measure().round(3).tolist(), robot.frame
+    ([0.0, 0.0, 110.0], 'base')
+    """
     if argument is None:
         return SimulatedRobot(ConstantCurvature(), NonIdealities.ideal(), seed=options.get("seed"), name=options["name"])
     return _calibrated_robot(argument, "cc", options)
@@ -142,7 +160,14 @@ def cc_robot(argument: str | None, options: dict) -> SimulatedRobot:
 def cosserat_robot(argument: str | None, options: dict) -> SimulatedRobot:
     """Factory of the robot SPEC ``cosserat[:CALIBRATION.json]``: the nominal Cosserat rod (base
     frame), or the one calibrated by ``tendonlab calibrate --model cosserat`` (tracker frame),
-    noise-free; ``options``: ``name``, ``seed``."""
+    noise-free; ``options``: ``name``, ``seed``.
+
+    Examples
+    --------
+    >>> robot = cosserat_robot(None, {"name": "cosserat", "seed": 0})
+    >>> robot.name, type(robot.model).__name__, robot.frame
+    ('cosserat', 'CosseratRod', 'base')
+    """
     if argument is None:
         from tendonlab.kinematics.cosserat import CosseratRod  # lazy: torch
 
@@ -163,5 +188,12 @@ def _calibrated_robot(path: str, kind: str, options: dict) -> SimulatedRobot:
 def sim_robot(argument: str, options: dict) -> SimulatedRobot:
     """Factory of the robot SPEC ``sim:NAME``: a simulated preset (``argument`` a key of
     :data:`~tendonlab.robots.simulated.PRESETS`: the thesis structures, the two-segment robot), its
-    non-idealities seeded by ``options["seed"]``."""
+    non-idealities seeded by ``options["seed"]``.
+
+    Examples
+    --------
+    >>> robot = sim_robot("structure1", {"name": "sim:structure1", "seed": 0})
+    >>> robot.name, robot.n_cables, robot.move([0.0, 5.0, 0.0]).shape
+    ('sim:structure1', 3, (3,))
+    """
     return PRESETS[argument].robot(seed=options.get("seed"))

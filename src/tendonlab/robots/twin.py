@@ -60,6 +60,19 @@ class DataTwin(Robot):
     :attr:`calibration_model`; default: calibrated on ``dataset``
     (:func:`tendonlab.kinematics.calibration.calibrate`). :attr:`model` is the twin itself. ``noise_std``,
     ``repeat_std``: mm, seeded by ``seed``.
+
+    Examples
+    --------
+    >>> from tendonlab.data import Dataset
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> d = action_grid(3, 5.0)
+    >>> twin = DataTwin(Dataset(d, ConstantCurvature().forward(d)), model=ConstantCurvature(), seed=0)
+    >>> _ = twin.move([0.0, 5.0, 0.0])
+    >>> twin.measure().round(2).tolist()
+    [-30.13, -17.4, 100.49]
+    >>> twin.forward(np.array([[0.0, 2.5, 0.0], [5.0, 0.0, 0.0]])).shape
+    (2, 3)
     """
 
     frame = "tracker"
@@ -200,7 +213,19 @@ class DataTwin(Robot):
 def twin_robot(argument: str, options: dict) -> DataTwin:
     """Factory of the ``twin`` robot kind (:data:`tendonlab.robots.spec.ROBOTS`): ``argument`` the
     dataset path; ``options`` the SPEC's ``noise_std``, ``repeat_std`` (mm), ``calibration`` (JSON
-    of the equal-pull model), ``format``, and ``name``, ``seed``."""
+    of the equal-pull model), ``format``, and ``name``, ``seed``.
+
+    Examples
+    --------
+    >>> from tendonlab.data import Dataset
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> d = action_grid(3, 5.0)
+    >>> Dataset(d, ConstantCurvature().forward(d)).save("grid.csv")
+    >>> twin = twin_robot("grid.csv", {"name": "twin:grid.csv", "seed": 0})
+    >>> type(twin).__name__, twin.frame, twin.move([0.0, 5.0, 0.0]).shape
+    ('DataTwin', 'base', (3,))
+    """
     calibration = options.get("calibration")
     return DataTwin(
         argument,

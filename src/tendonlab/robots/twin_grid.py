@@ -58,8 +58,18 @@ class GridTwinData:
     """The filled face grids of a canonical 3-cable grid dataset (the part of the twin without noise).
 
     ``faces[k]``: ``(K+1, K+1, 3)`` tips on the face where cable ``k`` is zero, indexed by the
-    other two cables in increasing cable order, in grid steps. ``measured[k]`` marks the nodes
-    that had a row; the others were filled.
+    other two cables in increasing cable order, in grid steps. ``nodes`` ``(M, 3)``: every grid
+    node (in steps); ``measured_nodes`` ``(M,)`` marks those that had a row; the others were filled.
+
+    Examples
+    --------
+    >>> from tendonlab.data import Dataset
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> d = action_grid(3, 5.0)
+    >>> grid = GridTwinData(Dataset(d, ConstantCurvature().forward(d)))
+    >>> grid.step, grid.K, len(grid.faces), grid.faces[0].shape, bool(grid.measured_nodes.all())
+    (5.0, 2, 3, (3, 3, 3), True)
     """
 
     def __init__(self, dataset: Dataset, *, step: float | None = None) -> None:
