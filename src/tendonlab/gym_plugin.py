@@ -46,7 +46,12 @@ _HOOKED = "gymnasium.envs"
 def register_envs() -> None:
     """Register every id of :data:`ENVS` with Gymnasium; ids already registered are left alone.
 
-    Example: ``register_envs(); gymnasium.make("tendonlab/ThesisReach-v0")``.
+    Examples
+    --------
+    >>> import gymnasium
+    >>> register_envs()
+    >>> gymnasium.spec("tendonlab/GoalReach-v0").max_episode_steps
+    100
     """
     from gymnasium.envs.registration import register, registry
 
@@ -95,8 +100,14 @@ class _GymnasiumHook(MetaPathFinder):
 def install_import_hook() -> None:
     """Register the ids as soon as Gymnasium is imported (at once if it already is).
 
-    Called by the installed ``tendonlab-gymnasium.pth``; idempotent. Example:
-    ``install_import_hook(); import gymnasium; gymnasium.make("tendonlab/GoalReach-v0")``.
+    Called by the installed ``tendonlab-gymnasium.pth``; idempotent.
+
+    Examples
+    --------
+    >>> install_import_hook()
+    >>> import gymnasium
+    >>> "tendonlab/ThesisReach-v0" in gymnasium.registry
+    True
     """
     if _HOOKED in sys.modules:
         register_envs()

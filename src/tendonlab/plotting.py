@@ -62,7 +62,14 @@ def styled(function: Callable) -> Callable:
 
 
 def new_figure(size=(6.4, 4.8), dpi: int = 110) -> Figure:
-    """A matplotlib Figure of ``size`` inches (width, height) at ``dpi``, constrained layout."""
+    """A matplotlib Figure of ``size`` inches (width, height) at ``dpi``, constrained layout.
+
+    Examples
+    --------
+    >>> fig = new_figure((4, 3), dpi=50)
+    >>> fig.get_size_inches().tolist(), fig.dpi
+    ([4.0, 3.0], 50)
+    """
     from matplotlib.figure import Figure
 
     return Figure(figsize=size, dpi=dpi, layout="constrained")
@@ -71,7 +78,11 @@ def new_figure(size=(6.4, 4.8), dpi: int = 110) -> Figure:
 def figure_rgb(fig: Figure) -> np.ndarray:
     """The figure drawn to pixels: ``(H, W, 3)`` uint8 RGB (``H, W`` = inches x dpi).
 
-    Example: ``figure_rgb(new_figure((4, 3), dpi=50)).shape == (150, 200, 3)``.
+    Examples
+    --------
+    >>> rgb = figure_rgb(new_figure((4, 3), dpi=50))
+    >>> rgb.shape, rgb.dtype
+    ((150, 200, 3), dtype('uint8'))
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
@@ -129,7 +140,15 @@ class ReachPicture:
 
 
 def save(fig: Figure, path) -> Path:
-    """Write ``fig`` to ``path`` (PNG by its suffix) atomically, creating the folder; returns the path."""
+    """Write ``fig`` to ``path`` (PNG by its suffix) atomically, creating the folder; returns the path.
+
+    Examples
+    --------
+    >>> fig = new_figure((4, 3), dpi=50)
+    >>> _ = fig.subplots().plot([0, 1], [0, 1])
+    >>> save(fig, "figures/line.png").name
+    'line.png'
+    """
     path = Path(path)
     with atomic_open(path, "wb") as f:
         fig.savefig(f, format=path.suffix.lstrip(".").lower() or "png", dpi=110)

@@ -42,7 +42,15 @@ AXES = "xyz"
 
 
 class TrajectoryError(ValueError):
-    """A trajectory that cannot be built or read (too few points at a plane, a bad CSV line)."""
+    """A trajectory that cannot be built or read (too few points at a plane, a bad CSV line).
+
+    Examples
+    --------
+    >>> line([0.0, 0.0, 110.0], [10.0, 0.0, 105.0], points=1)
+    Traceback (most recent call last):
+    ...
+    tendonlab.trajectories.TrajectoryError: a line needs at least 2 points, got 1
+    """
 
 
 @dataclass
@@ -168,6 +176,11 @@ def circle_points(centre, radius: float, normal, points: int = 100, *, start=Non
     The first point is along ``start`` (projected into the plane; default: the first coordinate
     axis not parallel to the normal); the circle runs counter-clockwise about ``normal`` and does
     not repeat its first point.
+
+    Examples
+    --------
+    >>> (circle_points([0.0, 0.0, 100.0], 10.0, [0.0, 0.0, 1.0], points=4).round(3) + 0.0).tolist()
+    [[10.0, 0.0, 100.0], [0.0, 10.0, 100.0], [-10.0, 0.0, 100.0], [0.0, -10.0, 100.0]]
     """
     if points < 3:
         raise TrajectoryError(f"a circle needs at least 3 points, got {points}")
@@ -187,7 +200,14 @@ def circle_points(centre, radius: float, normal, points: int = 100, *, start=Non
 
 def line(start, end, points: int = 100, *, frame: str | None = None) -> Trajectory:
     """``points`` evenly spaced points from ``start`` to ``end`` (both included), mm, in
-    ``frame`` (``"base"``/``"tracker"``; None: not recorded)."""
+    ``frame`` (``"base"``/``"tracker"``; None: not recorded).
+
+    Examples
+    --------
+    >>> path = line([0.0, 0.0, 110.0], [10.0, 0.0, 105.0], points=3, frame="base")
+    >>> path.points.tolist(), path.metadata["frame"]
+    ([[0.0, 0.0, 110.0], [5.0, 0.0, 107.5], [10.0, 0.0, 105.0]], 'base')
+    """
     if points < 2:
         raise TrajectoryError(f"a line needs at least 2 points, got {points}")
     a, b = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
@@ -252,6 +272,12 @@ def robot_axis(tips: np.ndarray) -> int:
 
     A one-segment robot bending up to ~90 degrees sweeps a bowl whose depth along its axis is
     smaller than its width across it (ARM-Lab data: y spans 52 mm, x and z over 120 mm).
+
+    Examples
+    --------
+    >>> tips = np.array([[0.0, 0.0, 110.0], [30.0, 0.0, 100.0], [-15.0, 26.0, 100.0], [-15.0, -26.0, 100.0]])
+    >>> robot_axis(tips)
+    2
     """
     span = tips.max(axis=0) - tips.min(axis=0)
     return int(np.argmin(span))
@@ -324,7 +350,16 @@ def circle_from_data(data, *, height: float | None = None, axis: int | str | Non
 
 
 def onto_surface(trajectory: Trajectory, surface: ReachableSurface) -> Trajectory:
-    """The trajectory moved onto the reachable surface: each target replaced by its projection."""
+    """The trajectory moved onto the reachable surface: each target replaced by its projection.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> surface = ReachableSurface.from_model(ConstantCurvature(), step=1.0)
+    >>> moved = onto_surface(line([0.0, 0.0, 112.0], [0.0, 0.0, 111.0], points=2), surface)
+    >>> moved.points.round(3).tolist(), round(moved.metadata["projection_max_mm"], 3)
+    ([[0.0, 0.0, 110.0], [0.0, 0.0, 110.0]], 2.0)
+    """
     proj = surface.project(trajectory.points)
     moved = np.linalg.norm(proj - trajectory.points, axis=1)
     meta = {**trajectory.metadata, "projected_onto_reachable": True, "projection_mean_mm": float(moved.mean()), "projection_max_mm": float(moved.max())}
