@@ -22,7 +22,14 @@ def check_frames(frames, what: str) -> int:
     """``frames``, the number of frames one measurement averages, as an ``int >= 1``; anything else
     (0, a fraction, NaN, a bool) raises ``ValueError`` naming ``what``, the value and the limit.
 
-    Example: ``check_frames(8, "measure on sim:structure1")`` gives ``8``.
+    Examples
+    --------
+    >>> check_frames(8, "measure on sim:structure1")
+    8
+    >>> check_frames(0.5, "measure on sim:structure1")
+    Traceback (most recent call last):
+    ...
+    ValueError: measure on sim:structure1: frames must be a whole number of frames >= 1, got 0.5
     """
     if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 1:
         raise ValueError(f"{what}: frames must be a whole number of frames >= 1, got {frames!r}")
@@ -30,11 +37,43 @@ def check_frames(frames, what: str) -> int:
 
 
 class OccludedError(TrackerError):
-    """The tracked tip was occluded in every fresh frame until the timeout."""
+    """The tracked tip was occluded in every fresh frame until the timeout.
+
+    Examples
+    --------
+    A simulated tracker whose cameras lose the tip in almost every frame:
+
+    >>> from tendonlab.robots import make_robot
+    >>> from tendonlab.virtual.tracker import SimulatedTracker
+    >>> tracker = SimulatedTracker(make_robot("sim:structure1", seed=0), dropout=0.99, max_frames=3, seed=0)
+    >>> tracker.measure()
+    Traceback (most recent call last):
+    ...
+    tendonlab.tracking.base.OccludedError: simulated tracker on sim:structure1: tip occluded in 3 consecutive frames
+    """
 
 
 class StaleFrameError(TrackerError):
-    """No frame newer than the request arrived in time (the stream stopped or stalled)."""
+    """No frame newer than the request arrived in time (the stream stopped or stalled).
+
+    Examples
+    --------
+    A NatNet stream on loopback that stops after the first measurement:
+
+    >>> from tendonlab.tracking.natnet import NatNetTracker
+    >>> from tendonlab.virtual.natnet_server import NatNetServer
+    >>> server = NatNetServer(lambda: (np.array([0.0, 0.0, 110.0]), np.empty((0, 3)))).start()
+    >>> tracker = NatNetTracker(port=server.port, timeout=0.2, reconnects=0)
+    >>> tracker.connect()
+    >>> tracker.measure().round(3).tolist()
+    [0.0, 0.0, 110.0]
+    >>> server.stop()
+    >>> tracker.measure()
+    Traceback (most recent call last):
+    ...
+    tendonlab.tracking.base.StaleFrameError: natnet:127.0.0.1:...: no new NatNet frame within 0.2 s (last frame ...)
+    >>> tracker.close()
+    """
 
 
 class Tracker(ABC):
@@ -44,6 +83,18 @@ class Tracker(ABC):
 
     ``noise_std``: the per-axis standard deviation (mm) of the tip in one frame, None when not
     known; a measurement of ``frames`` independent frames has ``noise_std / sqrt(frames)``.
+
+    Examples
+    --------
+    A tracker that always sees the tip at the same point:
+
+    >>> class Fixed(Tracker):
+    ...     name = "fixed"
+    ...     def measure(self, frames=None):
+    ...         return np.array([0.0, 0.0, 110.0])
+    >>> with Fixed() as tracker:
+    ...     print(tracker.measure().tolist(), tracker.default_frames, tracker.describe())
+    [0.0, 0.0, 110.0] 1 {'tracker': 'fixed', 'frame': 'tracker', 'noise_std_mm': None}
     """
 
     frame = "tracker"

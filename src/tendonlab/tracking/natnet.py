@@ -41,7 +41,15 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class Frame:
-    """One motion-capture frame as this tracker keeps it (mm, tracker frame)."""
+    """One motion-capture frame as this tracker keeps it (mm, tracker frame): the ``tip``
+    ``(3,)`` (None when not tracked) and the backbone ``markers`` ``(k, 3)`` (NaN rows occluded).
+
+    Examples
+    --------
+    >>> frame = Frame(7, 0.25, 12.5, np.array([0.0, 0.0, 110.0]), np.full((2, 3), np.nan))
+    >>> frame.number, frame.tip.tolist(), frame.markers.shape
+    (7, [0.0, 0.0, 110.0], (2, 3))
+    """
 
     number: int
     timestamp: float  # s, the server's clock
@@ -62,6 +70,23 @@ class NatNetTracker(Tracker):
     server that went silent, per measurement (0: never). ``noise_std``: the per-axis noise of
     the tip in one frame (mm; the system's quoted accuracy), None when not known.
     ``server``: the server's application and NatNet version once connected, else None.
+
+    Examples
+    --------
+    Against the virtual bench's NatNet server on loopback (Motive's stand-in; a free port), with
+    the tip at (1, 2, 110) mm and three backbone markers:
+
+    >>> from tendonlab.virtual.natnet_server import NatNetServer
+    >>> markers = np.array([[0.0, 0.0, 40.0], [0.0, 0.0, 75.0], [0.0, 0.0, 110.0]])
+    >>> server = NatNetServer(lambda: (np.array([1.0, 2.0, 110.0]), markers)).start()
+    >>> with NatNetTracker(port=server.port, markers=3, average=2) as tracker:
+    ...     print(tracker.server)
+    ...     print(tracker.measure().round(3).tolist())   # (3,) mm: the mean of 2 fresh frames
+    ...     print(tracker.measure_markers().round(3).tolist())   # (3, 3) mm, base to tip
+    {'application': 'tendonlab virtual bench', 'natnet': '3.1.0.0'}
+    [1.0, 2.0, 110.0]
+    [[0.0, 0.0, 40.0], [0.0, 0.0, 75.0], [0.0, 0.0, 110.0]]
+    >>> server.stop()
     """
 
     def __init__(

@@ -91,7 +91,16 @@ def make_tracker(spec) -> Tracker:
 
 def natnet_tracker(argument: tuple[str, int | None], options: dict) -> NatNetTracker:
     """Factory of the tracker SPEC ``natnet:HOST[:PORT]``: ``argument`` ``(host, port or None)``,
-    ``options`` the SPEC's typed options (keywords of :class:`NatNetTracker`) and ``name``."""
+    ``options`` the SPEC's typed options (keywords of :class:`NatNetTracker`) and ``name``.
+
+    Examples
+    --------
+    What ``make_tracker("natnet:192.168.1.10:1600?average=4")`` calls (nothing connects yet):
+
+    >>> tracker = natnet_tracker(("192.168.1.10", 1600), {"average": 4, "name": "natnet"})
+    >>> tracker.name, tracker.average
+    ('natnet:192.168.1.10:1600', 4)
+    """
     host, port = argument
     kwargs = {k: v for k, v in options.items() if k != "name"}
     if port is not None:
