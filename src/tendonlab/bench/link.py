@@ -28,19 +28,71 @@ log = logging.getLogger(__name__)
 
 
 class BenchError(RobotError):
-    """The bench could not do a command: names the command, motor and the PLC's reply."""
+    """The bench could not do a command: names the command, motor and the PLC's reply.
+
+    Examples
+    --------
+    Every refusal of the bench is one (a :class:`~tendonlab.errors.RobotError`), so one
+    ``except`` catches them all:
+
+    >>> from tendonlab.errors import RobotError
+    >>> issubclass(PLCError, BenchError), issubclass(BenchTimeout, BenchError), issubclass(BenchError, RobotError)
+    (True, True, True)
+    """
 
 
 class BenchTimeout(BenchError):
-    """No valid final reply to a command after every retry."""
+    """No valid final reply to a command after every retry.
+
+    Examples
+    --------
+    A TCP port that accepts the connection but never answers:
+
+    >>> import socket
+    >>> silent = socket.create_server(("127.0.0.1", 0))
+    >>> link = PLCLink(f"socket://127.0.0.1:{silent.getsockname()[1]}", ack_timeout=0.05, retries=1)
+    >>> link.open()
+    >>> link.identify()
+    Traceback (most recent call last):
+    ...
+    tendonlab.bench.link.BenchTimeout: bench PLC at socket://127.0.0.1:...: ID seq 1: no valid final reply after 2 tries (last problem: timed out waiting for ACK); the PLC's state is unknown: check the bench, then home
+    >>> link.close(); silent.close()
+    """
 
 
 class Resynced(Exception):
-    """Internal: the positions were re-read, the relative travel must be computed again."""
+    """Internal: the positions were re-read, the relative travel must be computed again.
+
+    :class:`~tendonlab.robots.bench.BenchRobot` raises and catches it inside one move; it is
+    not a :class:`BenchError` and never reaches a user.
+
+    Examples
+    --------
+    >>> issubclass(Resynced, BenchError)
+    False
+    """
 
 
 class PLCError(BenchError):
-    """The PLC refused or aborted a command (``ERR``): ``code``, ``motor`` (1-based or None)."""
+    """The PLC refused or aborted a command (``ERR``): ``code``, ``motor`` (1-based or None).
+
+    Examples
+    --------
+    The virtual bench refuses a travel beyond its range:
+
+    >>> from tendonlab.virtual.bench import VirtualBench
+    >>> with VirtualBench("cc", speed=None, natnet=False) as bench:
+    ...     link = PLCLink(bench.url)
+    ...     link.open(); link.open_session()
+    ...     try:
+    ...         link.command("MOVE", "+20.0000", "+0.0000", "+0.0000")
+    ...     except PLCError as exc:
+    ...         print(exc.code, exc.motor)
+    ...         print(exc)
+    ...     link.close()
+    RANGE 1
+    bench PLC at socket://127.0.0.1:...: MOVE seq 2: motor 1: target +20.0000 mm is outside the PLC's range +-10 mm (PLC said $...:2,ERR,RANGE,1,+20.0000,10)
+    """
 
     def __init__(self, message: str, code: str, motor: int | None, reply: str) -> None:
         super().__init__(message)
@@ -49,7 +101,15 @@ class PLCError(BenchError):
 
 @dataclass
 class LinkStats:
-    """Counts of what the link sent, resent, timed out on and dropped (``errors``: ERR code -> count)."""
+    """Counts of what the link sent, resent, timed out on and dropped (``errors``: ERR code -> count).
+
+    Examples
+    --------
+    >>> stats = LinkStats(commands=3, resends=1)
+    >>> stats.errors["BUSY"] = 1
+    >>> stats.as_dict()["resends"], stats.as_dict()["errors"]
+    (1, {'BUSY': 1})
+    """
 
     commands: int = 0
     resends: int = 0  # same line sent again (timeout, PLC saw a bad checksum, busy)
@@ -70,7 +130,17 @@ class LinkStats:
 @dataclass(frozen=True)
 class PLCIdentity:
     """What the PLC's ID reply says: its name, protocol version, motors, ``mm_per_rev`` mm per
-    revolution, ``steps_per_rev``, the travel ``range_mm`` it accepts and its runner ``speed``."""
+    revolution, ``steps_per_rev``, the travel ``range_mm`` it accepts and its runner ``speed``.
+
+    Examples
+    --------
+    What :meth:`PLCLink.identify` reads from the virtual bench's PLC (its reply
+    ``ID,tendonlab-virtual-plc,1.1,3,8,3200,10,instant``: instant runners):
+
+    >>> identity = PLCIdentity("tendonlab-virtual-plc", "1.1", 3, 8.0, 3200, 10.0, None)
+    >>> identity.motors, identity.range_mm, identity.mm_per_rev / identity.steps_per_rev   # mm per motor step
+    (3, 10.0, 0.0025)
+    """
 
     name: str
     protocol: str
@@ -93,6 +163,22 @@ class PLCLink:
     connection may still be closing) before :class:`PLCError` names the holder.
 
     ``session``: the token this link puts in every line (default 8 random hex digits).
+
+    Examples
+    --------
+    Against the virtual bench's PLC on a free TCP port (a real bench: ``/dev/ttyUSB0`` or any
+    pyserial URL). ``MOVE`` carries the relative travel per motor in mm:
+
+    >>> from tendonlab.virtual.bench import VirtualBench
+    >>> with VirtualBench("cc", speed=None, natnet=False) as bench:
+    ...     link = PLCLink(bench.url, session="DOCS01")
+    ...     link.open()
+    ...     link.open_session()
+    ...     print(link.command("MOVE", "+2.0000", "+0.0000", "+1.0000"))
+    ...     print(link.status())
+    ...     link.close_session(); link.close()
+    $DOCS01:2,DONE,+2.0000,+0.0000,+1.0000
+    {'state': 'IDLE', 'last_seq': 2, 'position_mm': [2.0, 0.0, 1.0], 'switches': '000'}
     """
 
     def __init__(
@@ -369,7 +455,17 @@ class PLCLink:
 
 
 def plc_error(url: str, what: str, reply: P.Message) -> PLCError:
-    """The :class:`PLCError` of an ERR reply to ``what``, in words (the code, the motor, what to do)."""
+    """The :class:`PLCError` of an ERR reply to ``what``, in words (the code, the motor, what to do).
+
+    Examples
+    --------
+    >>> reply = P.decode(P.encode(3, "ERR", "LIMIT", 2, "+6.0000"))
+    >>> error = plc_error("socket://127.0.0.1:5020", "MOVE seq 3", reply)
+    >>> error.code, error.motor
+    ('LIMIT', 2)
+    >>> print(error)
+    bench PLC at socket://127.0.0.1:5020: MOVE seq 3: limit switch hit on motor 2 at +6.0000 mm; the PLC is in FAULT and accepts only HOME (PLC said $3,ERR,LIMIT,2,+6.0000)
+    """
     f = reply.fields
     code = f[0] if f else "?"
     motor = None

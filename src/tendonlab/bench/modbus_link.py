@@ -38,7 +38,13 @@ _FATAL = {1: "illegal function", 2: "illegal data address", 3: "illegal data val
 
 
 def is_modbus_url(url: str) -> bool:
-    """Whether ``url`` names a Modbus PLC (``modbus-tcp://`` or ``modbus-rtu://``)."""
+    """Whether ``url`` names a Modbus PLC (``modbus-tcp://`` or ``modbus-rtu://``).
+
+    Examples
+    --------
+    >>> is_modbus_url("modbus-tcp://192.168.1.20:502"), is_modbus_url("/dev/ttyUSB0")
+    (True, False)
+    """
     return url.startswith(("modbus-tcp://", "modbus-rtu://"))
 
 
@@ -46,7 +52,14 @@ def is_modbus_url(url: str) -> bool:
 class ModbusStats:
     """Counts of the link: ``commands``, ``requests``, ``resends`` (a request or command block sent again),
     ``timeouts``, ``exceptions`` (retryable), ``bad_responses``, ``reconnects``, ``stale_status`` (reads
-    naming an older command) and the longest the heartbeat stood still (``heartbeat_max_stale_s``)."""
+    naming an older command) and the longest the heartbeat stood still (``heartbeat_max_stale_s``).
+
+    Examples
+    --------
+    >>> stats = ModbusStats(commands=1, requests=5)
+    >>> stats.as_dict()["requests"], stats.as_dict()["resends"]
+    (5, 0)
+    """
 
     commands: int = 0
     requests: int = 0
@@ -74,11 +87,23 @@ class ModbusLink:
     ``heartbeat_timeout``: the longest the heartbeat may stand still; ``poll_s``: the pause
     between status reads while a motion runs.
 
-    Example::
+    Examples
+    --------
+    Against the virtual bench's Modbus PLC (a pymodbus server on a free TCP port); ``execute``
+    takes absolute targets ``(motors,)`` mm and returns the positions read back, mm:
 
-        link = ModbusLink("modbus-tcp://127.0.0.1:5020")
-        link.open(); ident = link.identify(); link.attach()
-        link.execute(M.MOVE, [2.0, 0.0, 0.0], duration=0.4)   # -> positions (3,) mm
+    >>> from tendonlab.bench import modbus_map as M
+    >>> from tendonlab.virtual.modbus_bench import ModbusBench
+    >>> with ModbusBench("cc", speed=None, natnet=False) as bench:
+    ...     link = ModbusLink(bench.url)
+    ...     link.open()
+    ...     print(link.identify().protocol, link.attach().tolist())
+    ...     print(link.execute(M.MOVE, [2.0, 0.0, 0.5]).tolist())
+    ...     print(link.read_status().position_um)
+    ...     link.close()
+    modbus map 1 [0.0, 0.0, 0.0]
+    [2.0, 0.0, 0.5]
+    (2000, 0, 500)
     """
 
     def __init__(

@@ -46,11 +46,28 @@ MAX_WRITE = 123
 
 
 class MapError(ValueError):
-    """A register map that cannot be used: names the file, the field and the reason."""
+    """A register map that cannot be used: names the file, the field and the reason.
+
+    Examples
+    --------
+    >>> _ = Path("old.toml").write_text("version = 2\\n")
+    >>> RegisterMap.load("old.toml")
+    Traceback (most recent call last):
+    ...
+    tendonlab.bench.modbus_map.MapError: register map old.toml: version = 2: this tendonlab reads map version 1
+    """
 
 
 def require_pymodbus() -> None:
-    """Raise an ImportError that says how to install pymodbus (the optional extra ``modbus``) if it is missing."""
+    """Raise an ImportError that says how to install pymodbus (the optional extra ``modbus``) if it is missing.
+
+    Examples
+    --------
+    With pymodbus installed it returns quietly (without: ``ImportError: the bench over Modbus
+    needs pymodbus: pip install 'tendonlab[modbus]'``):
+
+    >>> require_pymodbus()
+    """
     try:
         import pymodbus  # noqa: F401
     except ImportError:
@@ -58,7 +75,14 @@ def require_pymodbus() -> None:
 
 
 def reference_map_path() -> Path:
-    """The reference map shipped with tendonlab (``tendonlab/bench/modbus_map.toml``)."""
+    """The reference map shipped with tendonlab (``tendonlab/bench/modbus_map.toml``).
+
+    Examples
+    --------
+    >>> path = reference_map_path()
+    >>> path.name, path.is_file()
+    ('modbus_map.toml', True)
+    """
     return Path(str(resources.files("tendonlab.bench") / "modbus_map.toml"))
 
 
@@ -66,7 +90,19 @@ def reference_map_path() -> Path:
 class ModbusStatus:
     """The status block: ``state`` (0..3, :data:`STATES`), ``state_seq`` (the command it refers
     to), ``error`` (:data:`ERRORS`), ``error_motor`` (1-based, 0: none), ``heartbeat``, ``limits``
-    (bit m-1: motor m's switch closed) and ``position_um`` (one int per motor, µm from home)."""
+    (bit m-1: motor m's switch closed) and ``position_um`` (one int per motor, µm from home).
+
+    Examples
+    --------
+    A finished command 7 with the runners at 2 mm, 0 mm and 0.5 mm, as registers and back:
+
+    >>> status = ModbusStatus(DONE, 7, E_NONE, 0, 42, 0b000, (2000, 0, 500))
+    >>> regs = RegisterMap.load().encode_status(status)
+    >>> regs
+    [2, 7, 0, 0, 42, 0, 0, 2000, 0, 0, 0, 500]
+    >>> RegisterMap.load().decode_status(regs) == status
+    True
+    """
 
     state: int
     state_seq: int
@@ -80,7 +116,16 @@ class ModbusStatus:
 @dataclass(frozen=True)
 class ModbusIdentity:
     """The identity block: map ``version``, ``motors``, ``um_per_rev``, ``steps_per_rev``,
-    ``range_um`` (travel either side of home), ``speed_um_s`` (0: instant) and ``heartbeat_ms``."""
+    ``range_um`` (travel either side of home), ``speed_um_s`` (0: instant) and ``heartbeat_ms``.
+
+    Examples
+    --------
+    The thesis's bench: 3 motors, 8 mm per revolution, 10 mm of travel, instant runners:
+
+    >>> identity = ModbusIdentity(1, 3, 8000, 3200, 10000, 0, 10)
+    >>> RegisterMap.load().encode_identity(identity)
+    [1, 3, 0, 8000, 3200, 0, 10000, 0, 0, 10]
+    """
 
     version: int
     motors: int
@@ -94,7 +139,13 @@ class ModbusIdentity:
 @dataclass(frozen=True)
 class Block:
     """One block of the map: ``name``, its first ``start`` address, ``count`` registers, and
-    ``fields``: name -> (address, registers)."""
+    ``fields``: name -> (address, registers).
+
+    Examples
+    --------
+    >>> RegisterMap.load().command
+    Block(name='command', start=0, count=8, fields={'target_um': (0, 6), 'command': (6, 1), 'seq': (7, 1)})
+    """
 
     name: str
     start: int
@@ -105,11 +156,16 @@ class Block:
 class RegisterMap:
     """A checked register map (``path``: a TOML file; None: the reference map).
 
-    Example::
+    Examples
+    --------
+    The reference map; a MOVE to 2 mm on motor 1 (targets in µm), command number 7:
 
-        m = RegisterMap.load()                      # the reference map
-        regs = m.encode_command([2000, 0, 0], MOVE, seq=7)   # 8 registers for address m.command.start
-        m.decode_command(regs)                      # ((2000, 0, 0), 1, 7)
+    >>> m = RegisterMap.load()
+    >>> regs = m.encode_command([2000, 0, 0], MOVE, seq=7)   # 8 registers from address m.command.start
+    >>> regs
+    [0, 2000, 0, 0, 0, 0, 1, 7]
+    >>> m.decode_command(regs)
+    ((2000, 0, 0), 1, 7)
     """
 
     def __init__(self, data: dict, source: str) -> None:

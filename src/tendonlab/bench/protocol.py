@@ -50,12 +50,26 @@ ERROR_CODES = (E_CHECKSUM, E_MALFORMED, E_UNKNOWN, E_RANGE, E_LIMIT, E_BUSY, E_F
 
 
 class ProtocolError(ValueError):
-    """A line that is not a valid message (bad framing, checksum, fields)."""
+    """A line that is not a valid message (bad framing, checksum, fields).
+
+    Examples
+    --------
+    >>> decode(b"$1,ID*00\\n")
+    Traceback (most recent call last):
+    ...
+    tendonlab.bench.protocol.ProtocolError: line '$1,ID*00': checksum '00', expected 10
+    """
 
 
 def checksum(body: str) -> str:
     """The XOR of the body's bytes as two upper-case hex digits (NMEA style); :class:`ProtocolError`
-    if the body is not ASCII."""
+    if the body is not ASCII.
+
+    Examples
+    --------
+    >>> checksum("1,ID")
+    '10'
+    """
     try:
         data = body.encode("ascii")
     except UnicodeEncodeError as exc:
@@ -67,7 +81,15 @@ def checksum(body: str) -> str:
 
 
 def encode(seq: int, verb: str, *fields, session: str = "") -> bytes:
-    """``$[session:]seq,verb,fields...*CK\\n`` as bytes (``session`` empty: no session)."""
+    """``$[session:]seq,verb,fields...*CK\\n`` as bytes (``session`` empty: no session).
+
+    Examples
+    --------
+    >>> encode(1, "ID")
+    b'$1,ID*10\\n'
+    >>> encode(7, "MOVE", "+2.5000", "+0.0000", "-1.0000", session="A1B2C3D4")
+    b'$A1B2C3D4:7,MOVE,+2.5000,+0.0000,-1.0000*29\\n'
+    """
     if session and not SESSION_RE.fullmatch(session):
         raise ProtocolError(f"session token {session!r}: must be 1 to 16 ASCII letters or digits")
     address = f"{session}:{int(seq)}" if session else str(int(seq))
@@ -76,13 +98,29 @@ def encode(seq: int, verb: str, *fields, session: str = "") -> bytes:
 
 
 def format_mm(value: float) -> str:
-    """A signed travel/position field: explicit sign, :data:`DECIMALS` places (``+2.5000``)."""
+    """A signed travel/position field (mm): explicit sign, :data:`DECIMALS` places (``+2.5000``).
+
+    Examples
+    --------
+    >>> format_mm(2.5), format_mm(-1.0), format_mm(-0.00001)
+    ('+2.5000', '-1.0000', '+0.0000')
+    """
     text = f"{value:+.{DECIMALS}f}"
     return "+0.0000" if text == "-0.0000" else text
 
 
 def parse_mm(field: str, what: str) -> float:
-    """A signed travel/position field in mm; :class:`ProtocolError` naming ``what`` if it is not one."""
+    """A signed travel/position field in mm; :class:`ProtocolError` naming ``what`` if it is not one.
+
+    Examples
+    --------
+    >>> parse_mm("-1.25", "motor 2")
+    -1.25
+    >>> parse_mm("1.25", "motor 2")
+    Traceback (most recent call last):
+    ...
+    tendonlab.bench.protocol.ProtocolError: motor 2: '1.25' has no direction sign (+ pull, - release)
+    """
     if not field or field[0] not in "+-":
         raise ProtocolError(f"{what}: {field!r} has no direction sign (+ pull, - release)")
     try:
@@ -97,7 +135,16 @@ def parse_mm(field: str, what: str) -> float:
 @dataclass(frozen=True)
 class Message:
     """A decoded line: ``seq`` (0 if unreadable), ``verb``, the remaining ``fields`` and the
-    ``session`` token of its address (empty: none)."""
+    ``session`` token of its address (empty: none).
+
+    Examples
+    --------
+    >>> message = decode(encode(7, "MOVE", "+2.5000", session="AB"))
+    >>> message.seq, message.verb, message.fields, message.session
+    (7, 'MOVE', ('+2.5000',), 'AB')
+    >>> print(message)
+    $AB:7,MOVE,+2.5000
+    """
 
     seq: int
     verb: str
@@ -113,6 +160,15 @@ def decode(line: bytes | str) -> Message:
     """Check and split one line (with or without the trailing newline).
 
     Any byte that is not printable ASCII (0x20..0x7E) makes the line corrupt: :class:`ProtocolError`.
+
+    Examples
+    --------
+    >>> decode(b"$1,ACK*54\\n")
+    Message(seq=1, verb='ACK', fields=(), raw='1,ACK', session='')
+    >>> decode("1,ACK*54")
+    Traceback (most recent call last):
+    ...
+    tendonlab.bench.protocol.ProtocolError: line '1,ACK*54' does not start with '$'
     """
     text = line.decode("latin-1") if isinstance(line, bytes) else line
     text = text.rstrip("\r\n")
@@ -143,7 +199,13 @@ def decode(line: bytes | str) -> Message:
 
 
 def next_seq(seq: int) -> int:
-    """The sequence number after ``seq`` (1 after :data:`SEQ_MAX`; 0 is reserved)."""
+    """The sequence number after ``seq`` (1 after :data:`SEQ_MAX`; 0 is reserved).
+
+    Examples
+    --------
+    >>> next_seq(5), next_seq(SEQ_MAX)
+    (6, 1)
+    """
     return 1 if seq >= SEQ_MAX else seq + 1
 
 
@@ -151,6 +213,13 @@ def seq_ahead(last: int, seq: int) -> int:
     """How many numbers ``seq`` lies ahead of ``last`` on the wrapping 1..SEQ_MAX circle (0: equal).
 
     A new MOVE/HOME must be 1..:data:`SEQ_WINDOW` ahead; more means it is behind (an old one).
+
+    Examples
+    --------
+    >>> seq_ahead(65530, 3)            # across the wrap: 8 ahead, a new command
+    8
+    >>> seq_ahead(5, 3) > SEQ_WINDOW   # behind: an old command
+    True
     """
     return (seq - last) % SEQ_MAX
 
@@ -160,6 +229,18 @@ class LineReader:
 
     ``feed(data)`` returns the valid messages completed by ``data``. Counters: ``garbage_bytes``
     (bytes outside any line), ``bad_lines`` (framing/checksum failures), ``last_error``.
+
+    Examples
+    --------
+    Garbage, a line split over two reads, then a line with a wrong checksum:
+
+    >>> reader = LineReader()
+    >>> reader.feed(b"xx$1,ACK*")
+    []
+    >>> reader.feed(b"54\\n$2,DONE*00\\n")
+    [Message(seq=1, verb='ACK', fields=(), raw='1,ACK', session='')]
+    >>> reader.garbage_bytes, reader.bad_lines, reader.last_error
+    (2, 1, "line '$2,DONE*00': checksum '00', expected 1E")
     """
 
     def __init__(self, max_line: int = MAX_LINE) -> None:
