@@ -47,6 +47,23 @@ class VirtualBench:
 
     A subclass serving another protocol sets :attr:`TRANSPORTS` and :attr:`FAULTS` and builds its
     PLC in :meth:`_make_plc` (:class:`~tendonlab.virtual.modbus_bench.ModbusBench`).
+
+    Examples
+    --------
+    The bench robot drives the virtual PLC over TCP and measures the tip ``(3,)`` mm through the
+    bench's NatNet stream (0.1 mm noise per axis):
+
+    >>> from tendonlab.robots import make_robot
+    >>> with VirtualBench("sim:structure1", speed=None, seed=0) as bench:
+    ...     with make_robot(f"bench:{bench.url}", tracker=bench.natnet_spec, seed=0) as robot:
+    ...         robot.home()
+    ...         print(robot.move([2.0, 0.0, 0.5]).tolist(), bench.plc.position_mm.tolist())
+    ...         tip = robot.measure()
+    ...         print(tip.shape, bool(np.linalg.norm(tip - bench.robot.true_tip()) < 1.0))
+    ...     print(bench.stats()["moves_executed"], bench.stats()["homes_executed"])
+    [2.0, 0.0, 0.5] [2.0, 0.0, 0.5]
+    (3,) True
+    1 1
     """
 
     #: The transports this bench serves, and the fault kinds it can inject.

@@ -25,7 +25,18 @@ __all__ = ["Drive", "ExecutedCommand", "Motion"]
 class Motion:
     """One running MOVE or HOME: ``start``/``target`` in steps per motor, the times it ``began``
     and will ``finish`` (s), the 0-based motor whose limit switch stops it (``tripped``, or None),
-    and what the PLC needs to answer it (``channel``, ``session``)."""
+    and what the PLC needs to answer it (``channel``, ``session``).
+
+    Examples
+    --------
+    A MOVE of motor 1 to 2 mm at 5 mm/s (8 mm per revolution, 3200 steps: 0.0025 mm a step):
+
+    >>> from tendonlab.robots import make_robot
+    >>> drive = Drive(make_robot("cc"), speed=5.0)
+    >>> motion = drive.start(1, "MOVE", drive.steps_of([2.0, 0.0, 0.0]), now=0.0)
+    >>> motion.target.tolist(), motion.finish, motion.tripped
+    ([800, 0, 0], 0.4, None)
+    """
 
     seq: int
     verb: str
@@ -40,7 +51,19 @@ class Motion:
 
 @dataclass
 class ExecutedCommand:
-    """What the PLC did for one MOVE/HOME (kept in :attr:`Drive.log` for the soak's audit)."""
+    """What the PLC did for one MOVE/HOME (kept in :attr:`Drive.log` for the soak's audit):
+    ``position`` ``(n,)`` mm from home and the simulated robot's true ``tip`` ``(3,)`` mm after it.
+
+    Examples
+    --------
+    >>> from tendonlab.robots import make_robot
+    >>> drive = Drive(make_robot("cc"), speed=None)
+    >>> _ = drive.start(1, "MOVE", drive.steps_of([2.0, 0.0, 0.0]), now=0.0)
+    >>> _ = drive.finish(now=0.0)
+    >>> entry = drive.log[-1]
+    >>> entry.seq, entry.verb, entry.position, np.round(entry.tip[1:], 2).tolist(), entry.ok   # tip: y, z
+    (1, 'MOVE', (2.0, 0.0, 0.0), [14.49, 108.04], True)
+    """
 
     seq: int
     verb: str
@@ -57,11 +80,13 @@ class Drive:
     side of home (default just beyond the range: a correct command never reaches them). A
     released cable (runner behind home) goes slack: the robot feels ``max(position, 0)``.
 
-    Example::
-
-        drive = Drive(make_robot("cc"), speed=None)
-        drive.start(1, "MOVE", drive.steps_of([2.0, 0.0, 0.0]), now=0.0)
-        drive.finish(now=0.0).verb  # 'MOVE'; drive.position_mm -> [2., 0., 0.]
+    Examples
+    --------
+    >>> from tendonlab.robots import make_robot
+    >>> drive = Drive(make_robot("cc"), speed=None)
+    >>> _ = drive.start(1, "MOVE", drive.steps_of([2.0, 0.0, 0.0]), now=0.0)
+    >>> drive.finish(now=0.0).verb, drive.position_mm.tolist()
+    ('MOVE', [2.0, 0.0, 0.0])
     """
 
     def __init__(

@@ -31,7 +31,14 @@ REPLY_FAULTS = FAULT_KINDS[:-1]
 
 @dataclass
 class FaultStats:
-    """Counts of the reply lines, the faults injected (kind -> count) and the PC's connections."""
+    """Counts of the reply lines, the faults injected (kind -> count) and the PC's connections.
+
+    Examples
+    --------
+    >>> stats = FaultStats(replies=8, injected={"garbage": 2, "lost": 1})
+    >>> stats.faults
+    3
+    """
 
     replies: int = 0  # reply lines the PLC produced
     injected: dict = field(default_factory=dict)  # kind -> count
@@ -44,14 +51,47 @@ class FaultStats:
 
 
 class Disconnect(Exception):
-    """Raised inside a connection loop to drop the connection (fault ``disconnect`` on TCP)."""
+    """Raised inside a connection loop to drop the connection (fault ``disconnect`` on TCP).
+
+    Examples
+    --------
+    A link whose every other reply is a ``disconnect`` fault (seeded):
+
+    >>> from tendonlab.virtual.bench import VirtualBench
+    >>> bench = VirtualBench("cc", fault_rate=0.5, faults=["disconnect"], natnet=False, seed=0)
+    >>> link = FaultyLink(bench, lambda line: None, can_disconnect=True)
+    >>> for seq in range(1, 9):
+    ...     link.send(P.encode(seq, "ACK"), now=0.0)
+    Traceback (most recent call last):
+    ...
+    tendonlab.virtual.faults.Disconnect
+    >>> bench.fault_stats.injected
+    {'disconnect': 1}
+    """
 
 
 class FaultyLink:
     """Writes the PLC's replies to one connection of ``bench`` (a :class:`VirtualBench`: its
     fault draw, random generator, stall and disconnect times) through the fault injector;
     ``write(bytes)`` sends, ``can_disconnect``: a ``disconnect`` fault closes the connection
-    (TCP) rather than going deaf (pty)."""
+    (TCP) rather than going deaf (pty).
+
+    Examples
+    --------
+    Eight ACK lines through a link that adds garbage or loses a line, each with probability
+    0.25 (seeded); the PC's :class:`~tendonlab.bench.protocol.LineReader` drops the garbage:
+
+    >>> from tendonlab.virtual.bench import VirtualBench
+    >>> bench = VirtualBench("cc", fault_rate=0.5, faults=["garbage", "lost"], natnet=False, seed=0)
+    >>> sent = []
+    >>> link = FaultyLink(bench, sent.append, can_disconnect=True)
+    >>> for seq in range(1, 9):
+    ...     link.send(P.encode(seq, "ACK"), now=0.0)
+    >>> bench.fault_stats
+    FaultStats(replies=8, injected={'garbage': 2, 'lost': 1}, connections=0)
+    >>> [message.seq for message in P.LineReader().feed(b"".join(sent))]
+    [1, 2, 3, 4, 5, 6, 7]
+    """
 
     def __init__(self, bench, write, can_disconnect: bool) -> None:
         self.bench = bench

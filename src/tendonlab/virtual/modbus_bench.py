@@ -56,6 +56,20 @@ class ModbusBench(VirtualBench):
     (a pty pair, ``baudrate``); ``register_map``: a path or :class:`RegisterMap` (default the
     reference map); ``heartbeat_ms``, ``freeze_s`` (a frozen heartbeat), ``disconnect_s`` (RTU);
     the other options are :class:`VirtualBench`'s.
+
+    Examples
+    --------
+    A bench robot over Modbus TCP on a free loopback port (no NatNet stream, instant runners):
+
+    >>> from tendonlab.robots import make_robot
+    >>> with ModbusBench("cc", speed=None, natnet=False) as bench:
+    ...     print(bench.url)
+    ...     with make_robot(f"bench:{bench.url}") as robot:
+    ...         print(robot.move([2.0, 0.0, 0.5]).tolist(), bench.plc.position_mm.tolist())
+    ...     print(bench.stats()["commands_executed"])
+    modbus-tcp://127.0.0.1:...
+    [2.0, 0.0, 0.5] [2.0, 0.0, 0.5]
+    {'MOVE': 1}
     """
 
     TRANSPORTS = ("modbus-tcp", "modbus-rtu")

@@ -29,7 +29,21 @@ __all__ = ["ModbusPLC", "ModbusPLCStats"]
 class ModbusPLCStats:
     """What the PLC was asked and did: register ``reads`` and ``writes``, commands ``executed``
     (word -> count), ``repeats`` (a write whose number is the last executed one: not executed
-    again), ``old`` (a number behind the last one: ignored) and ``errors`` (code name -> count)."""
+    again), ``old`` (a number behind the last one: ignored) and ``errors`` (code name -> count).
+
+    Examples
+    --------
+    The same command block written twice (a PC retrying a write whose response was lost) is
+    executed once:
+
+    >>> from tendonlab.robots import make_robot
+    >>> plc = ModbusPLC(make_robot("cc"), speed=None)
+    >>> block = plc.map.encode_command([2000, 0, 0], M.MOVE, seq=1)
+    >>> plc.write(plc.map.command.start, block, now=0.0)
+    >>> plc.write(plc.map.command.start, block, now=0.1)
+    >>> plc.stats
+    ModbusPLCStats(reads=0, writes=2, executed={'MOVE': 1}, repeats=1, old=0, errors={})
+    """
 
     reads: int = 0
     writes: int = 0
@@ -46,12 +60,18 @@ class ModbusPLC:
     map); ``heartbeat_ms``: the heartbeat counter's period; the motor options (``speed`` mm/s or
     None for instant, ``range_mm``, ``switch_mm``, ``steps_per_rev``) are the drive's.
 
-    Example::
+    Examples
+    --------
+    Driven step by step, time passed in (s): the PC writes a MOVE of motor 1 to 2000 µm and
+    reads the status block back:
 
-        plc = ModbusPLC(make_robot("cc"), speed=None)
-        m = plc.map
-        plc.write(m.command.start, m.encode_command([2000, 0, 0], M.MOVE, seq=1), now=0.0)
-        m.decode_status(plc.registers(m.status.start, m.status.count, now=0.0)).state  # 2 (DONE)
+    >>> from tendonlab.robots import make_robot
+    >>> plc = ModbusPLC(make_robot("cc"), speed=None)
+    >>> m = plc.map
+    >>> plc.write(m.command.start, m.encode_command([2000, 0, 0], M.MOVE, seq=1), now=0.0)
+    >>> status = m.decode_status(plc.registers(m.status.start, m.status.count, now=0.0))
+    >>> M.STATES[status.state], status.state_seq, status.position_um
+    ('DONE', 1, (2000, 0, 0))
     """
 
     name = "tendonlab-virtual-modbus-plc"

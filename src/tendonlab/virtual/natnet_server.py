@@ -41,7 +41,16 @@ def _packet(message_id: int, payload: bytes) -> bytes:
 
 
 def server_info_packet(name: str = "tendonlab virtual bench") -> bytes:
-    """The ``NAT_SERVERINFO`` reply to a client's connect request, naming the server ``name``."""
+    """The ``NAT_SERVERINFO`` reply to a client's connect request, naming the server ``name``.
+
+    Examples
+    --------
+    The message id and payload length, the name, then the server and protocol versions:
+
+    >>> packet = server_info_packet()
+    >>> struct.unpack_from("<HH", packet), packet[4:27], tuple(packet[260:])
+    ((1, 264), b'tendonlab virtual bench', (3, 1, 0, 0, 3, 1, 0, 0))
+    """
     raw = name.encode("utf-8")[:255]
     return _packet(NAT_SERVERINFO, raw + b"\0" * (256 - len(raw)) + bytes(SERVER_VERSION) + bytes(PROTOCOL))
 
@@ -56,7 +65,20 @@ def frame_packet(
     backbone_model: int = 2,
     stamp: int = 0,
 ) -> bytes:
-    """One ``NAT_FRAMEOFDATA`` packet (NatNet 3.1 layout). Positions in metres."""
+    """One ``NAT_FRAMEOFDATA`` packet (NatNet 3.1 layout). Positions in metres: ``tip_m``
+    ``(3,)`` (None: occluded), ``markers_m`` ``(k, 3)`` with NaN rows for occluded markers;
+    ``timestamp`` in s.
+
+    Examples
+    --------
+    Frame 42 with the tip and two backbone markers, the second one occluded: the message id,
+    the payload length and the frame number lead the packet:
+
+    >>> markers = np.array([[0.0, 0.0, 0.05], [np.nan, np.nan, np.nan]])
+    >>> packet = frame_packet(42, 1.25, np.array([0.001, 0.002, 0.11]), markers)
+    >>> struct.unpack_from("<HHI", packet)
+    (7, 164, 42)
+    """
     out = [struct.pack("<I", frame_number)]
     out.append(struct.pack("<I", 0))  # marker sets
     out.append(struct.pack("<I", 0))  # unlabelled markers
@@ -80,7 +102,24 @@ def frame_packet(
 
 
 class NatNetServer:
-    """Streams frames from ``source`` to unicast clients on ``host:port`` (UDP; 0 = a free port)."""
+    """Streams frames from ``source`` to unicast clients on ``host:port`` (UDP; 0 = a free port).
+
+    ``source()`` gives ``(tip (3,) mm or None if occluded, markers (k, 3) mm with NaN rows)``,
+    called once a frame at ``frame_rate`` Hz; the server sends them in metres.
+
+    Examples
+    --------
+    A tip at (1, 2, 110) mm, no backbone markers, read by tendonlab's NatNet client:
+
+    >>> from tendonlab.tracking.natnet import NatNetTracker
+    >>> server = NatNetServer(lambda: (np.array([1.0, 2.0, 110.0]), np.empty((0, 3))), frame_rate=240.0).start()
+    >>> with NatNetTracker(port=server.port, markers=0) as tracker:
+    ...     print(tracker.measure().round(3).tolist(), len(server.clients))
+    [1.0, 2.0, 110.0] 1
+    >>> server.stop()
+    >>> server.frames_sent > 0
+    True
+    """
 
     def __init__(
         self,

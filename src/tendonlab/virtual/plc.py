@@ -36,7 +36,19 @@ _GONE = object()
 
 @dataclass
 class PLCStats:
-    """Counts of what the PLC received, executed and refused (``errors``: ERR code -> count)."""
+    """Counts of what the PLC received, executed and refused (``errors``: ERR code -> count).
+
+    Examples
+    --------
+    A MOVE from a program that has not opened a session is refused and counted:
+
+    >>> from tendonlab.robots import make_robot
+    >>> plc = VirtualPLC(make_robot("cc"), speed=None)
+    >>> plc.handle(P.decode(P.encode(1, "MOVE", "+2.0000", "+0.0000", "+0.0000", session="A1")), now=0.0)
+    [b'$A1:1,ERR,SESSION,-*61\\n']
+    >>> plc.stats
+    PLCStats(received=1, executed_moves=0, executed_homes=0, duplicates=0, sessions_opened=0, refused_sessions=1, errors={'SESSION': 1})
+    """
 
     received: int = 0
     executed_moves: int = 0
@@ -58,6 +70,24 @@ class VirtualPLC:
     switches sit either side of home (default just beyond the range: a correct command never
     reaches them; set it inside the range to emulate a misplaced switch). A released cable
     (runner behind home) goes slack: the robot behind feels ``max(position, 0)``.
+
+    Examples
+    --------
+    Driven step by step, time passed in (s): a session opens, a MOVE of 2 mm at 5 mm/s is
+    acknowledged at once and reports DONE when it ends, 0.4 s later:
+
+    >>> from tendonlab.robots import make_robot
+    >>> plc = VirtualPLC(make_robot("cc"), speed=5.0)
+    >>> plc.handle(P.decode(P.encode(1, "OPEN", session="A1")), now=0.0, channel="pc")
+    [b'$A1:1,OPEN*43\\n']
+    >>> plc.handle(P.decode(P.encode(2, "MOVE", "+2.0000", "+0.0000", "+0.0000", session="A1")), now=0.0, channel="pc")
+    [b'$A1:2,ACK*1D\\n']
+    >>> plc.state, plc.next_event()
+    ('BUSY', 0.4)
+    >>> plc.poll(0.5, "pc")
+    [b'$A1:2,DONE,+2.0000,+0.0000,+0.0000*4F\\n']
+    >>> plc.state, plc.position_mm.tolist()
+    ('IDLE', [2.0, 0.0, 0.0])
     """
 
     name = "tendonlab-virtual-plc"

@@ -26,6 +26,16 @@ def serve(
     ``ready_file``, to that file as JSON, written atomically (a reader polling for it never sees
     half of it). Returns :meth:`VirtualBench.stats` after the stop.
     Must run on the main thread (it installs a SIGTERM handler, restored on return).
+
+    Examples
+    --------
+    Serve for 0.2 s, announcing the URL in ``ready.json``:
+
+    >>> stats = serve(VirtualBench("cc", speed=None, natnet=False), duration=0.2, ready_file="ready.json",
+    ...               about={"robot": "cc"}, on_ready=lambda info: print(info["url"]))
+    socket://127.0.0.1:...
+    >>> sorted(json.load(open("ready.json"))), stats["commands_received"]
+    (['natnet', 'robot', 'url'], 0)
     """
     stopping = []
     previous = signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))

@@ -28,6 +28,21 @@ class SimulatedTracker(Tracker):
     occluded tip raises :class:`OccludedError`. ``markers`` backbone markers (default the
     robot's) when the robot's model is a :class:`~tendonlab.kinematics.BackboneModel`, else none.
     ``lock``: shared with whatever moves the robot from another thread (the virtual PLC).
+
+    Examples
+    --------
+    Noise-free cameras on the thesis robot: the tip ``(3,)`` mm is the robot's true tip and
+    the backbone markers ``(markers, 3)`` mm end at it:
+
+    >>> from tendonlab.robots import make_robot
+    >>> robot = make_robot("sim:structure1", seed=0)
+    >>> tracker = SimulatedTracker(robot, noise_std=0.0, seed=0)
+    >>> _ = robot.move([2.0, 0.0, 0.0])
+    >>> bool(np.allclose(tracker.measure(frames=4), robot.true_tip()))
+    True
+    >>> markers = tracker.measure_markers()
+    >>> markers.shape, bool(np.allclose(markers[-1], robot.true_tip()))
+    ((6, 3), True)
     """
 
     def __init__(
