@@ -83,6 +83,17 @@ def backbone_model(robot: Robot, *, controller=None, calibration=None) -> tuple[
     draws a backbone in the robot's frame, a data twin's calibration, the controller's model when
     it is a backbone model in the robot's frame (``cc:CAL.json`` on a bench). ``(None, why)``
     when none fits: the console then offers a frame fit.
+
+    Examples
+    --------
+    A simulated robot draws its own model; its backbone ``(N, points, 3)`` mm:
+
+    >>> from tendonlab.robots import make_robot
+    >>> model, source = backbone_model(make_robot("sim:structure1", seed=0))
+    >>> type(model).__name__, source
+    ('ConstantCurvature', 'the model of sim:structure1')
+    >>> model.backbone(np.zeros((1, 3)), points=20).shape
+    (1, 20, 3)
     """
     if calibration is not None:
         model = load_calibrated_model(calibration)
@@ -120,7 +131,11 @@ def workspace_points(robot: Robot, model: BackboneModel | None = None) -> np.nda
     """Reachable tips ``(N, 3)`` mm to draw the workspace with: the robot's reachable surface,
     else ``model``'s tips on the canonical 0.5 mm grid, else None (a bench without a model).
 
-    Example: ``workspace_points(make_robot("sim:structure1")).shape`` is ``(1261, 3)``.
+    Examples
+    --------
+    >>> from tendonlab.robots import make_robot
+    >>> workspace_points(make_robot("sim:structure1", seed=0)).shape
+    (1261, 3)
     """
     try:
         return np.asarray(robot.reachable_surface().tips, dtype=float)

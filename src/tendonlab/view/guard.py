@@ -28,7 +28,17 @@ from tendonlab.robots.base import Robot
 
 
 class Stopped(RobotError):
-    """A console motion halted by Stop or the emergency stop before its next command."""
+    """A console motion halted by Stop or the emergency stop before its next command.
+
+    Examples
+    --------
+    >>> gate = MotionGate()
+    >>> gate.stop()
+    >>> gate.check()
+    Traceback (most recent call last):
+    ...
+    tendonlab.view.guard.Stopped: stopped: the console halted the motion before its next command
+    """
 
 
 class MotionGate:
@@ -99,6 +109,27 @@ class ConsoleRobot(Robot):
 
     Rails, name, frame and model are the inner robot's; :attr:`position` is the inner robot's
     last command.
+
+    Examples
+    --------
+    Every command is reported; once the gate is stopped nothing more is sent:
+
+    >>> from tendonlab.robots import make_robot
+    >>> sent, gate = [], MotionGate()
+    >>> robot = ConsoleRobot(make_robot("sim:structure1", seed=0), threading.RLock(), gate,
+    ...                      on_command=lambda kind, command: sent.append((kind, command.tolist())))
+    >>> robot.move([2.0, 0.0, 0.0]).tolist()
+    [2.0, 0.0, 0.0]
+    >>> robot.home()
+    >>> sent
+    [('move', [2.0, 0.0, 0.0]), ('home', [0.0, 0.0, 0.0])]
+    >>> gate.stop()
+    >>> robot.move([3.0, 0.0, 0.0])
+    Traceback (most recent call last):
+    ...
+    tendonlab.view.guard.Stopped: stopped: the console halted the motion before its next command
+    >>> robot.position.tolist()
+    [0.0, 0.0, 0.0]
     """
 
     def __init__(self, inner: Robot, lock, gate: MotionGate, *,

@@ -33,7 +33,14 @@ from tendonlab.tracking.base import OccludedError
 class Sample:
     """One live reading: ``tip`` ``(3,)`` mm or None (occluded), ``markers`` ``(k, 3)`` mm with NaN
     rows for occluded markers or None (none tracked), ``frame`` the tracker's frame number (or a
-    count of readings) and ``time`` (``time.monotonic()`` s when it was taken)."""
+    count of readings) and ``time`` (``time.monotonic()`` s when it was taken).
+
+    Examples
+    --------
+    >>> sample = Sample(np.array([0.0, 0.0, 110.0]), None, 1, 12.5)
+    >>> sample.tip.tolist(), sample.markers, sample.frame
+    ([0.0, 0.0, 110.0], None, 1)
+    """
 
     tip: np.ndarray | None
     markers: np.ndarray | None
@@ -45,7 +52,26 @@ class LiveSource:
     """Live tip and markers of ``robot`` (the robot itself, not the console's wrapper), read under
     ``lock`` only when it is free; ``tracker``: a tracker to read instead of the robot (default:
     the robot's own ``tracker`` attribute, as a bench has); a streaming tracker is read under
-    ``sensor_lock`` instead (default ``lock``), the lock every measurement takes."""
+    ``sensor_lock`` instead (default ``lock``), the lock every measurement takes.
+
+    Examples
+    --------
+    A simulated robot (no tracker): its own tip ``(3,)`` mm and 6 backbone markers ``(6, 3)``
+    mm, read while it is idle; nothing while another thread holds the lock:
+
+    >>> import threading
+    >>> from tendonlab.robots import make_robot
+    >>> lock = threading.RLock()
+    >>> source = LiveSource(make_robot("sim:structure1", seed=0), lock)
+    >>> sample = source.read()
+    >>> sample.tip.shape, sample.markers.shape, sample.frame, source.name
+    ((3,), (6, 3), 1, 'sim:structure1')
+    >>> busy = threading.Thread(target=lambda: (lock.acquire(), time.sleep(0.2), lock.release()))
+    >>> busy.start(); time.sleep(0.05)
+    >>> print(source.read())
+    None
+    >>> busy.join()
+    """
 
     def __init__(self, robot: Robot, lock, tracker=None, sensor_lock=None) -> None:
         self.robot = robot
@@ -137,8 +163,20 @@ def robot_status(robot: Robot, lock, *, query: bool = True) -> dict:
     and ``link``), the PLC identity, its state and limit switches (a STATUS query, only when
     ``query`` and the robot is idle) and the link statistics (resends, timeouts, ...).
 
-    Example: ``robot_status(make_robot("cc"), threading.RLock())`` is
-    ``{"robot": "cc", "kind": "SimulatedRobot", "frame": "base"}``.
+    Examples
+    --------
+    >>> import threading
+    >>> from tendonlab.robots import make_robot
+    >>> robot_status(make_robot("cc"), threading.RLock())
+    {'robot': 'cc', 'kind': 'SimulatedRobot', 'frame': 'base'}
+
+    A bench robot adds the PLC, its state and the link's counts (here the virtual bench):
+
+    >>> from tendonlab.virtual.bench import VirtualBench
+    >>> with VirtualBench("cc", speed=None, natnet=False) as bench, make_robot(f"bench:{bench.url}") as robot:
+    ...     status = robot_status(robot, threading.RLock())
+    >>> status["kind"], status["state"], status["switches"], status["plc"]["motors"]
+    ('BenchRobot', 'IDLE', '000', 3)
     """
     out = {"robot": robot.name, "kind": type(robot).__name__, "frame": robot.frame}
     link = getattr(robot, "link", None)
@@ -164,7 +202,14 @@ def robot_status(robot: Robot, lock, *, query: bool = True) -> dict:
 def status_markdown(robot: dict, tracker: dict) -> str:
     """The status pane as Markdown from :func:`robot_status` and :meth:`LiveSource.status`.
 
-    Example: ``status_markdown(robot_status(robot, lock), source.status())``.
+    Examples
+    --------
+    >>> import threading
+    >>> from tendonlab.robots import make_robot
+    >>> robot, lock = make_robot("sim:structure1", seed=0), threading.RLock()
+    >>> print(status_markdown(robot_status(robot, lock), LiveSource(robot, lock).status()))
+    **sim:structure1** (SimulatedRobot, base frame)
+    tracker sim:structure1: 0 Hz, tip occluded in 0 readings
     """
     lines = [f"**{robot['robot']}** ({robot['kind']}, {robot['frame']} frame)"]
     if "plc" in robot:

@@ -23,7 +23,25 @@ from tendonlab.view.safety import Refused
 
 
 class MotionSlot:
-    """The one running motion (:attr:`what`, ``""`` when idle) over ``gate``."""
+    """The one running motion (:attr:`what`, ``""`` when idle) over ``gate``.
+
+    Examples
+    --------
+    >>> from tendonlab.robots import make_robot
+    >>> robot = make_robot("sim:structure1", seed=0)
+    >>> slot = MotionSlot(MotionGate())
+    >>> slot.run("home", robot.home)
+    >>> slot.jog(np.array([2.0, 0.0, 0.0]), robot.move)     # the slot is free: sent at once
+    >>> robot.position.tolist(), slot.what
+    ([2.0, 0.0, 0.0], '')
+    >>> slot.begin("follow")
+    True
+    >>> slot.jog(np.array([3.0, 0.0, 0.0]), robot.move)
+    Traceback (most recent call last):
+    ...
+    tendonlab.view.safety.Refused: follow is running: wait for it, or pause or stop it first
+    >>> slot.end()
+    """
 
     def __init__(self, gate: MotionGate) -> None:
         self.gate = gate

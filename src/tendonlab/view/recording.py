@@ -45,7 +45,23 @@ class Recording:
     mm or None, ``t`` ``(N,)`` s or None (rows are then evenly paced), ``markers`` ``(N, k, 3)`` mm
     (NaN: occluded) or None, ``errors`` ``(N,)`` mm once known (see :meth:`reference`) and
     ``error_of`` what they are measured to; ``kind`` is ``"dataset"``, ``"follow run"`` or
-    ``"collect journal"``; ``model`` draws the backbone."""
+    ``"collect journal"``; ``model`` draws the backbone.
+
+    Examples
+    --------
+    Three rows made here, each tip 1 mm above the model's; no errors until
+    :meth:`reference` finds what they are measured to:
+
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> model = ConstantCurvature()
+    >>> commands = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 3.0, 0.0]])
+    >>> rec = Recording("dataset", "made here", commands, model.forward(commands) + [0.0, 0.0, 1.0], model.rails,
+    ...                 metadata={"robot": "cc"})
+    >>> len(rec), rec.errors is None
+    (3, True)
+    >>> rec.reference()[1], rec.errors.round(3).tolist()
+    ('the noise-free model of cc', [1.0, 1.0, 1.0])
+    """
 
     kind: str
     source: str
@@ -98,7 +114,17 @@ def calibrated_model(actions, tips, frame: str, max_displacement: float):
     """The constant-curvature model calibrated on rows ``actions`` ``(N, n)`` mm, ``tips``
     ``(N, 3)`` mm (in ``frame``, on ``0..max_displacement`` mm rails): a replay's reference.
 
-    Example: ``calibrated_model(ds.actions, ds.tips, ds.frame, 10.0).forward(ds.actions)``.
+    Examples
+    --------
+    Eight tracker-frame rows of the nominal model shifted 5 mm along z: the calibrated model
+    finds the shift:
+
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> actions = np.array([[0, 0, 0], [2, 0, 0], [0, 3, 0], [1, 0, 4], [0, 0, 2], [4, 4, 0], [0, 5, 5], [6, 0, 6.0]])
+    >>> tips = ConstantCurvature().forward(actions) + [0.0, 0.0, 5.0]
+    >>> model = calibrated_model(actions, tips, "tracker", 10.0)
+    >>> model.frame, bool(np.abs(model.forward(actions) - tips).max() < 0.01)
+    ('tracker', True)
     """
     return calibrate(Dataset(actions, tips, {"frame": frame, "max_displacement": max_displacement})).model
 
@@ -106,7 +132,24 @@ def calibrated_model(actions, tips, frame: str, max_displacement: float):
 def load_recording(path, *, calibration=None) -> Recording:
     """A :class:`Recording` of a follow run folder (holding ``follow.csv``), a collect journal
     (``*.partial``) or any dataset file :meth:`Dataset.load` reads. ``calibration``: a calibration
-    JSON to measure a dataset's errors against. Raises :class:`DatasetError` naming the path."""
+    JSON to measure a dataset's errors against. Raises :class:`DatasetError` naming the path.
+
+    Examples
+    --------
+    A 3-row dataset of the ``cc`` robot saved here, then read back as a recording:
+
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> commands = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 3.0, 0.0]])
+    >>> tips = ConstantCurvature().forward(commands)
+    >>> Dataset(commands, tips, {"frame": "base", "max_displacement": 10.0, "robot": "cc"}).save("three.csv")
+    >>> rec = load_recording("three.csv")
+    >>> rec.kind, len(rec), rec.commands.shape, rec.frame
+    ('dataset', 3, (3, 3), 'base')
+    >>> load_recording("missing.csv")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: missing.csv: no such file or folder to replay
+    """
     path = Path(path)
     if path.is_dir():
         rec = _follow_run(path)

@@ -19,7 +19,20 @@ import ipaddress
 
 
 class Refused(ValueError):
-    """A command the console did not send; the message says why (busy, not in control, read-only)."""
+    """A command the console did not send; the message says why (busy, not in control, read-only).
+
+    Examples
+    --------
+    >>> from tendonlab.view.guard import MotionGate
+    >>> from tendonlab.view.motion import MotionSlot
+    >>> slot = MotionSlot(MotionGate())
+    >>> slot.begin("follow")
+    True
+    >>> slot.run("home", lambda: None)
+    Traceback (most recent call last):
+    ...
+    tendonlab.view.safety.Refused: follow is running: wait for it, or pause or stop it first
+    """
 
 
 def is_loopback(host: str) -> bool:
@@ -39,7 +52,16 @@ def is_loopback(host: str) -> bool:
 def remote_policy(host: str, allow_remote_control: bool) -> tuple[bool, str]:
     """``(read_only, warning)`` for serving on ``host``: loopback is ``(False, "")``; any other
     address warns that anyone who can reach the port can move the robot, and is read-only
-    unless ``allow_remote_control``."""
+    unless ``allow_remote_control``.
+
+    Examples
+    --------
+    >>> remote_policy("localhost", False)
+    (False, '')
+    >>> read_only, warning = remote_policy("0.0.0.0", True)
+    >>> read_only, warning.endswith("can move the robot (--allow-remote-control is given)")
+    (False, True)
+    """
     if is_loopback(host):
         return False, ""
     where = f"WARNING: the console serves {host}, not a loopback address: anyone who can reach this port"

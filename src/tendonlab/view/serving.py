@@ -20,7 +20,16 @@ from tendonlab.atomic import write_text
 def serve_until_stopped(close: Callable[[], None], info: dict, *, duration: float | None = None, ready_file=None) -> None:
     """Write ``info`` as JSON to ``ready_file`` (if given), wait until SIGTERM, Ctrl-C or
     ``duration`` s (None: no limit), then ``close()``. On the main thread it handles SIGTERM
-    (restored on return); elsewhere it only waits."""
+    (restored on return); elsewhere it only waits.
+
+    Examples
+    --------
+    >>> serve_until_stopped(lambda: print("closed"), {"url": "http://127.0.0.1:8080"}, duration=0.1,
+    ...                     ready_file="ready.json")
+    closed
+    >>> json.load(open("ready.json"))
+    {'url': 'http://127.0.0.1:8080'}
+    """
     stopping = threading.Event()
     previous = None
     if threading.current_thread() is threading.main_thread():
