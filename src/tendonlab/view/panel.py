@@ -25,7 +25,30 @@ COMMAND_ERRORS = (ValueError, RuntimeError)
 
 
 class Panel:
-    """The GUI of ``console`` (a :class:`~tendonlab.view.console.Console`) on its viser server."""
+    """The GUI of ``console`` (a :class:`~tendonlab.view.console.Console`) on its viser server.
+
+    Examples
+    --------
+    What a viewer's click does (the console builds its panel; its banner kept off the output):
+    refused until the viewer holds control, then sent through the robot's rails check:
+
+    >>> import contextlib, io
+    >>> from tendonlab.robots import make_robot
+    >>> from tendonlab.view.console import Console
+    >>> robot = make_robot("sim:structure1", seed=0)
+    >>> with contextlib.redirect_stdout(io.StringIO()):
+    ...     console = Console(robot, port=0, live=False)
+    >>> panel = console.panel
+    >>> panel.act(1, lambda by: console.move([2.0, 0.0, 0.0], by=by)), console.message
+    (False, 'refused (viewer 1): viewer 1 does not hold control (nobody does): press Take control first')
+    >>> console.holder = 1
+    >>> panel.act(1, lambda by: console.move([2.0, 0.0, 0.0], by=by)), robot.position.tolist()
+    (True, [2.0, 0.0, 0.0])
+    >>> panel.act(1, lambda by: console.move([12.0, 0.0, 0.0], by=by)), console.message
+    (False, 'refused (viewer 1): move on sim:structure1: cable 1: 12 mm is above the rail maximum 10 mm')
+    >>> with contextlib.redirect_stdout(io.StringIO()):
+    ...     console.close()
+    """
 
     def __init__(self, console) -> None:
         self.console = c = console

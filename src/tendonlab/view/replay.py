@@ -48,7 +48,38 @@ OPEN_FIRST_S = 2.0
 class Replay:
     """``recording`` served read-only on ``host``:``port`` (port 0: a free one); ``speed`` the
     starting play speed (one of :data:`SPEEDS` without the ``x``); ``error_scale_mm`` the error
-    drawn red (default: the 95th percentile of the errors)."""
+    drawn red (default: the 95th percentile of the errors).
+
+    Examples
+    --------
+    Three rows of the ``cc`` robot, each tip 1 mm above the model's, their errors found
+    before serving (so the page is coloured at once), served on a free port (viser prints the
+    page's address on start and a line on close; kept off the output here):
+
+    >>> import contextlib, io
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> from tendonlab.view.recording import Recording
+    >>> model = ConstantCurvature()
+    >>> commands = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 3.0, 0.0]])
+    >>> rec = Recording("dataset", "made here", commands, model.forward(commands) + [0.0, 0.0, 1.0], model.rails,
+    ...                 metadata={"robot": "cc"})
+    >>> rec.reference()[1]
+    'the noise-free model of cc'
+    >>> with contextlib.redirect_stdout(io.StringIO()):
+    ...     replay = Replay(rec, port=0)
+    >>> replay.wait_until_coloured(10.0)
+    True
+    >>> replay.show_row(1)
+    >>> print(replay.readout.content)
+    row 2 of 3
+    command [mm]: 2.00, 0.00, 0.00
+    tip [mm]: 0.00, 14.49, 109.04
+    error 1.00 mm to the noise-free model of cc
+    >>> print(replay.summary.content)
+    errors to the noise-free model of cc: mean 1.00, median 1.00, max 1.00 mm; red from 1.00 mm
+    >>> with contextlib.redirect_stdout(io.StringIO()):
+    ...     replay.close()
+    """
 
     def __init__(self, recording: Recording, *, host: str = "127.0.0.1", port: int = 8080, speed: float = 1.0,
                  error_scale_mm: float | None = None) -> None:
@@ -230,7 +261,17 @@ def fit_elsewhere(actions, tips, frame: str, max_displacement: float):
     tendonlab), so that the calibration does not hold this process's interpreter while it serves
     the page; the model comes back as its JSON (:meth:`CalibratedModel.from_dict`).
 
-    Example: ``fit_elsewhere(ds.actions, ds.tips, "tracker", 10.0).forward(ds.actions)``.
+    Examples
+    --------
+    Eight tracker-frame rows of the nominal model shifted 5 mm along z, calibrated in another
+    process:
+
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> actions = np.array([[0, 0, 0], [2, 0, 0], [0, 3, 0], [1, 0, 4], [0, 0, 2], [4, 4, 0], [0, 5, 5], [6, 0, 6.0]])
+    >>> tips = ConstantCurvature().forward(actions) + [0.0, 0.0, 5.0]
+    >>> model = fit_elsewhere(actions, tips, "tracker", 10.0)
+    >>> type(model).__name__, model.frame, bool(np.abs(model.forward(actions) - tips).max() < 0.01)
+    ('CalibratedModel', 'tracker', True)
     """
     with tempfile.TemporaryDirectory(prefix="tendonlab-replay-") as tmp:
         rows = Path(tmp) / "rows.npz"

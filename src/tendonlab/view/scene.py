@@ -61,6 +61,25 @@ class ConsoleScene:
 
     Each ``set_*`` creates its node on first use and updates it after; None hides it. Threads
     may draw at once (a live view, a follow, a script): each change holds the scene's :attr:`lock`.
+
+    Examples
+    --------
+    On a viser server of one's own (a free port; its banner kept off the output), the backbone
+    ``(points, 3)`` mm and the tip ``(3,)`` mm of the straight robot:
+
+    >>> import contextlib, io
+    >>> import viser
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> with contextlib.redirect_stdout(io.StringIO()):
+    ...     server = viser.ViserServer(port=0, verbose=False)
+    >>> scene = ConsoleScene(server)
+    >>> scene.set_backbone(ConstantCurvature().backbone(np.zeros((1, 3)), points=10)[0])
+    >>> scene.set_tip([0.0, 0.0, 110.0])
+    >>> scene.set_target(None)                      # nothing to hide yet
+    >>> sorted(scene._nodes)
+    ['backbone', 'base', 'tip']
+    >>> with contextlib.redirect_stdout(io.StringIO()):
+    ...     server.stop()
     """
 
     def __init__(self, server, *, tip_radius_mm: float = 2.0) -> None:
