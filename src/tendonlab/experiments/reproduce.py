@@ -48,7 +48,18 @@ STEPS: tuple[tuple[str, str], ...] = (
 
 @dataclass
 class Context:
-    """What a step may use: the report folder, the run size, the seed, optional real data."""
+    """What a step may use: the report folder, the run size, the seed, optional real data.
+
+    Examples
+    --------
+    >>> ctx = Context(out=Path("report"), quick=True, seed=3)
+    >>> ctx.path("metrics.json").as_posix()
+    'report/metrics.json'
+    >>> ctx.artifact("dataset_collection", "dataset")
+    Traceback (most recent call last):
+    ...
+    RuntimeError: reproduce step 'dataset_collection' has not run; run it first (declare it in needs)
+    """
 
     out: Path
     quick: bool = False
@@ -79,7 +90,13 @@ class Context:
 
 @dataclass
 class Figure:
-    """A PNG of the report: its file, its caption and the thesis figure it mirrors."""
+    """A PNG of the report: its file, its caption and the thesis figure it mirrors.
+
+    Examples
+    --------
+    >>> Figure("fig4_3_model_workspace.png", "Workspace of the constant-curvature model", "Fig. 4.3")
+    Figure(file='fig4_3_model_workspace.png', caption='Workspace of the constant-curvature model', thesis='Fig. 4.3')
+    """
 
     file: str  # relative to the report folder
     caption: str
@@ -184,7 +201,16 @@ class Row:
 
 def target_counts(metrics: dict) -> dict:
     """Passes and fails over every step's ``metrics[step]["targets"]``: ``{"pass": n, "fail": m,
-    "failed": [row names]}`` (the report header's counts, from ``metrics.json``)."""
+    "failed": [row names]}`` (the report header's counts, from ``metrics.json``).
+
+    Examples
+    --------
+    >>> metrics = {"rl_following": {"targets": [Row("within 0.5 mm", 99.5, unit="%", target=(">=", 99)).target_record(),
+    ...                                         Row("mean error", 0.7, unit="mm", target=("<", 0.5)).target_record()]},
+    ...            "model_workspace": {"points": 9261}}
+    >>> target_counts(metrics)
+    {'pass': 1, 'fail': 1, 'failed': ['mean error']}
+    """
     records = [t for m in metrics.values() if isinstance(m, dict) for t in m.get("targets", [])]
     failed = [t["row"] for t in records if not t["pass"]]
     return {"pass": len(records) - len(failed), "fail": len(failed), "failed": failed}
@@ -193,7 +219,14 @@ def target_counts(metrics: dict) -> dict:
 @dataclass
 class StepResult:
     """What a step returns: metrics (JSON-ready), table rows, figures, a paragraph of text, and
-    in-memory ``artifacts`` for the steps that need this one."""
+    in-memory ``artifacts`` for the steps that need this one.
+
+    Examples
+    --------
+    >>> result = StepResult({"points": 9261}, [Row("grid points", 9261, 9261)], artifacts={"tips": np.zeros((9261, 3))})
+    >>> result.metrics, result.rows[0].name, result.artifacts["tips"].shape
+    ({'points': 9261}, 'grid points', (9261, 3))
+    """
 
     metrics: dict
     rows: list[Row] = field(default_factory=list)
@@ -205,7 +238,18 @@ class StepResult:
 @dataclass
 class Step:
     """One step of the report: ``key``, ``title``, ``run(ctx) -> StepResult``, and the keys of
-    the steps whose results it reads (``needs``: they run first)."""
+    the steps whose results it reads (``needs``: they run first).
+
+    Examples
+    --------
+    A step of one's own, run on a context as :func:`reproduce` runs it:
+
+    >>> def answer(ctx):
+    ...     return StepResult({"seed": ctx.seed}, [Row("the answer", 42, 42)])
+    >>> step = Step("answer", "The answer (section 4.2)", answer)
+    >>> step.run(Context(out=Path("."), seed=7)).metrics
+    {'seed': 7}
+    """
 
     key: str
     title: str
@@ -214,12 +258,24 @@ class Step:
 
 
 def step_keys() -> list[str]:
-    """The keys of :data:`STEPS` in run order (no step module is imported)."""
+    """The keys of :data:`STEPS` in run order (no step module is imported).
+
+    Examples
+    --------
+    >>> step_keys()
+    ['repeatability', 'model_workspace', 'dataset_collection', 'workspace_compare', 'rl_following', 'sl_following']
+    """
     return [key for key, _ in STEPS]
 
 
 def load_steps() -> list[Step]:
-    """The :class:`Step` objects of :data:`STEPS`, in run order (imports the experiment modules)."""
+    """The :class:`Step` objects of :data:`STEPS`, in run order (imports the experiment modules).
+
+    Examples
+    --------
+    >>> [(step.key, step.needs) for step in load_steps()][2:4]
+    [('dataset_collection', ()), ('workspace_compare', ('dataset_collection',))]
+    """
     steps = []
     for key, target in STEPS:
         step = load_target(target)
@@ -235,6 +291,15 @@ def plan(steps: list[Step], only: list[str] | None = None) -> list[tuple[Step, b
     ``steps`` in run order; ``only``: keys to run (None: all); every step a chosen step needs,
     directly or not, runs too, before it. Raises ValueError for an unknown key and for a step
     that needs an unknown or later step.
+
+    Examples
+    --------
+    >>> [(step.key, asked) for step, asked in plan(load_steps(), ["workspace_compare"])]
+    [('dataset_collection', False), ('workspace_compare', True)]
+    >>> plan(load_steps(), ["homing"])
+    Traceback (most recent call last):
+    ...
+    ValueError: unknown step(s) ['homing']; known: ['repeatability', 'model_workspace', 'dataset_collection', 'workspace_compare', 'rl_following', 'sl_following']
     """
     by_key = {s.key: s for s in steps}
     position = {s.key: i for i, s in enumerate(steps)}
@@ -273,7 +338,18 @@ def reproduce(
     ``complete`` marker is removed first and written last (it lists the report, the metrics, the
     config, ``sections.json`` and the figures). ``resume``: merge into the report already in
     ``out`` (made with the same ``quick``, ``seed`` and ``data``, else refused): the steps run now
-    replace their sections, every other section and its metrics stay."""
+    replace their sections, every other section and its metrics stay.
+
+    Examples
+    --------
+    The quick report of one step (the model's workspace, Fig. 4.3) in the folder ``report``:
+
+    >>> metrics = reproduce("report", quick=True, only=["model_workspace"], progress=False)
+    >>> metrics["model_workspace"]["points"], metrics["model_workspace"]["span_mm"]
+    (9261, [108.536, 120.45, 34.675])
+    >>> sorted(p.name for p in Path("report").iterdir())
+    ['complete', 'config.json', 'fig4_3_model_workspace.png', 'metrics.json', 'report.md', 'sections.json']
+    """
     out = Path(out)
     scheduled = plan(load_steps(), only or None)
     kept_metrics, kept_sections = _earlier(out, quick=quick, seed=seed, data=data) if resume else ({}, {})
