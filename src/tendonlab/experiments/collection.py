@@ -21,7 +21,14 @@ STRUCTURE1_FILE = "dataset_sim_structure1.parquet"
 
 
 def structure1_step(ctx: Context) -> float:
-    """The grid step of the report's structure-1 dataset: 0.5 mm quick, else 0.1 mm (the thesis's)."""
+    """The grid step of the report's structure-1 dataset: 0.5 mm quick, else 0.1 mm (the thesis's).
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> structure1_step(Context(out=Path("report"), quick=True)), structure1_step(Context(out=Path("report")))
+    (0.5, 0.1)
+    """
     return 0.5 if ctx.quick else 0.1
 
 
@@ -29,7 +36,17 @@ def structure1_dataset(ctx: Context) -> Dataset:
     """Collect the simulated structure-1 dataset (Algorithm 6): every canonical action of the
     0..10 mm grid at :func:`structure1_step`, seeded by ``ctx.seed``; written to
     :data:`STRUCTURE1_FILE` in the report folder (replacing an earlier run's) and returned:
-    actions ``(N, 3)`` mm, tips ``(N, 3)`` mm, base frame."""
+    actions ``(N, 3)`` mm, tips ``(N, 3)`` mm, base frame.
+
+    Examples
+    --------
+    The quick run's dataset (0.5 mm grid: 1261 moves) in the current folder:
+
+    >>> from pathlib import Path
+    >>> data = structure1_dataset(Context(out=Path("."), quick=True, progress=False))
+    >>> data.actions.shape, data.tips.shape, data.frame, Path(STRUCTURE1_FILE).is_file()
+    ((1261, 3), (1261, 3), 'base', True)
+    """
     out = ctx.path(STRUCTURE1_FILE)
     if out.exists():
         out.unlink()  # the report folder is ours: a rerun replaces its own dataset

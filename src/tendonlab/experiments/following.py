@@ -66,7 +66,20 @@ def _figures(ctx, result, stem: str, title: str, thesis_figs: tuple[str, str] | 
 def run_step(ctx: Context) -> StepResult:
     """The ``sl_following`` step: train on the collected structure-1 dataset, follow the data
     circle on the three simulated structures (open loop, ``--feedback 3``, fine-tuned), and with
-    ``ctx.data`` on its data twin; errors in mm."""
+    ``ctx.data`` on its data twin; errors in mm.
+
+    It trains a network and follows several circles (minutes): run it with
+    ``reproduce("report", quick=True, only=["sl_following"])``, which collects the dataset it
+    reads first. Without that step's result it refuses at once:
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> run_step(Context(out=Path("report"), quick=True))
+    Traceback (most recent call last):
+    ...
+    RuntimeError: reproduce step 'dataset_collection' has not run; run it first (declare it in needs)
+    """
     metrics: dict = {}
     rows: list[Row] = []
     figures: list[Figure] = []

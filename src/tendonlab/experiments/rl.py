@@ -43,7 +43,14 @@ QUICK_SAC = {"net_arch": (128, 128), "hyper": {"learning_rate": 3e-3, "learning_
 
 
 def circle_targets():
-    """Algorithm 7's circle on the nominal model: 100 points (the trajectory of Experiment 3)."""
+    """Algorithm 7's circle on the nominal model: 100 points (the trajectory of Experiment 3).
+
+    Examples
+    --------
+    >>> circle = circle_targets()
+    >>> circle.points.shape, circle.frame
+    ((100, 3), 'base')
+    """
     return circle_from_model()
 
 
@@ -54,12 +61,26 @@ def reachable_circle():
     :func:`tendonlab.kinematics.reachability.reach_floor`); this is the same
     trajectory with each point replaced by its nearest reachable point
     (:func:`tendonlab.trajectories.onto_surface`), so it measures the controller, not the circle.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.reachability import reach_floor
+    >>> moved = reachable_circle()
+    >>> moved.points.shape, bool(reach_floor(ConstantCurvature(), moved.points).max() < 1e-3)
+    ((100, 3), True)
     """
     return onto_surface(circle_targets(), ReachableSurface.from_model(ConstantCurvature()))
 
 
 def random_targets(n: int, seed: int = 20_261_213) -> np.ndarray:
-    """``n`` random reachable targets of the nominal model, from a generator no training uses."""
+    """``n`` random reachable targets of the nominal model, from a generator no training uses.
+
+    Examples
+    --------
+    >>> targets = random_targets(5)                  # (5, 3) mm, base frame
+    >>> targets.shape, bool(np.array_equal(targets, random_targets(5)))
+    ((5, 3), True)
+    """
     from tendonlab.control.rl.targets import ReachableTargets  # lazy: gymnasium
 
     return ReachableTargets(ConstantCurvature()).sample(np.random.default_rng(seed), n)
@@ -75,6 +96,17 @@ def heldout_twin(data, *, fraction: float = 0.9, seed: int = 0, targets: int = 2
     (they sit off the twin's surface by its interpolation error and the measurement noise, which
     bounds what any controller can reach). Returns ``(twin, held, floor)``: the twin, the target
     rows (a Dataset) and the twin's own leave-out error ``(targets,)`` mm at them.
+
+    Examples
+    --------
+    A grid dataset of the nominal model (61 canonical actions) saved here; 3 held-out targets:
+
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)
+    >>> Dataset(actions, ConstantCurvature().forward(actions), {"frame": "base", "max_displacement": 10.0}).save("grid.csv")
+    >>> twin, held, floor = heldout_twin("grid.csv", targets=3)
+    >>> type(twin).__name__, held.tips.shape, floor.shape
+    ('DataTwin', (3, 3), (3,))
     """
     leaveout = twin_leaveout(Dataset.load(data, format=data_format), fraction=round(1.0 - fraction, 12), seed=seed)
     if leaveout is None:
@@ -89,7 +121,13 @@ def _targets_of(leaveout: TwinLeaveOut, targets: int, seed: int):
 
 
 def distinct_positions(tips: np.ndarray, decimals: int = 3) -> int:
-    """How many distinct final positions among tips ``(N, 3)`` mm, rounded to ``decimals`` places of mm (3: 1 um)."""
+    """How many distinct final positions among tips ``(N, 3)`` mm, rounded to ``decimals`` places of mm (3: 1 um).
+
+    Examples
+    --------
+    >>> distinct_positions(np.array([[0.0, 0.0, 110.0], [0.0, 0.0, 110.0001], [1.0, 0.0, 109.0]]))
+    2
+    """
     return int(len(np.unique(np.round(tips, decimals), axis=0)))
 
 
