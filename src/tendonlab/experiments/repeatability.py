@@ -81,21 +81,42 @@ MOTIONS = {"up": 0.0, "down": np.pi, "left": np.pi / 2, "right": -np.pi / 2}
 # ------------------------------------------------------------------------------ geometry
 def cable_angles(robot: Robot) -> np.ndarray:
     """``(n,)`` rad: a simulated robot's cable angles (its model's layout), else the thesis layout
-    (90 deg + 120 deg steps)."""
+    (90 deg + 120 deg steps).
+
+    Examples
+    --------
+    >>> np.degrees(cable_angles(make_robot("sim:structure1", seed=0))).round(1).tolist()
+    [90.0, 210.0, 330.0]
+    """
     if isinstance(robot, SimulatedRobot):
         return np.asarray(robot.cable_angles, dtype=float)
     return cable_layout(robot.n_cables)
 
 
 def motion_command(angles: np.ndarray, direction: float, amplitude: float) -> np.ndarray:
-    """``(n,)`` mm: the canonical pull bending towards ``direction`` (rad about z), max ``amplitude``."""
+    """``(n,)`` mm: the canonical pull bending towards ``direction`` (rad about z), max ``amplitude``.
+
+    Examples
+    --------
+    Towards cable 1 (90 degrees) and away from it, on the thesis robot's layout:
+
+    >>> angles = np.radians([90.0, 210.0, 330.0])
+    >>> motion_command(angles, np.radians(90.0), 10.0).tolist(), motion_command(angles, np.radians(270.0), 10.0).tolist()
+    ([10.0, 0.0, 0.0], [0.0, 10.0, 10.0])
+    """
     c = np.cos(np.asarray(angles) - direction)
     span = c.max() - c.min()
     return np.round(amplitude * (c - c.min()) / span, 6)
 
 
 def shape_commands(robot: Robot, amplitude: float | None = None) -> dict[str, np.ndarray]:
-    """The four motions of part 2: ``{"up": (n,), "down": ..., "left": ..., "right": ...}`` mm."""
+    """The four motions of part 2: ``{"up": (n,), "down": ..., "left": ..., "right": ...}`` mm.
+
+    Examples
+    --------
+    >>> {name: d.tolist() for name, d in shape_commands(make_robot("sim:structure1", seed=0)).items()}
+    {'up': [10.0, 0.0, 0.0], 'down': [0.0, 10.0, 10.0], 'left': [5.0, 10.0, 0.0], 'right': [5.0, 0.0, 10.0]}
+    """
     amplitude = robot.rails.max_displacement if amplitude is None else float(amplitude)
     if not 0 < amplitude <= robot.rails.max_displacement:
         raise ValueError(f"amplitude {amplitude} mm must be in (0, {robot.rails.max_displacement}] mm (the rail)")
@@ -105,7 +126,20 @@ def shape_commands(robot: Robot, amplitude: float | None = None) -> dict[str, np
 
 
 def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares line through ``(k, 3)`` points (NaN rows ignored): ``(centroid, unit direction)``."""
+    """Least-squares line through ``(k, 3)`` points (NaN rows ignored): ``(centroid, unit direction)``.
+
+    Examples
+    --------
+    Three markers along z, one occluded; the direction points from the first marker to the last:
+
+    >>> centroid, direction = fit_line(np.array([[0.0, 0.0, 10.0], [np.nan, np.nan, np.nan], [0.0, 0.0, 110.0]]))
+    >>> centroid.tolist(), np.abs(direction).round(6).tolist(), bool(direction[2] > 0)
+    ([0.0, 0.0, 60.0], [0.0, 0.0, 1.0], True)
+    >>> fit_line(np.array([[0.0, 0.0, 10.0], [np.nan, np.nan, np.nan]]))
+    Traceback (most recent call last):
+    ...
+    ValueError: a straight line needs at least 2 visible markers, got 1
+    """
     p = points[np.isfinite(points).all(axis=1)]
     if len(p) < 2:
         raise ValueError(f"a straight line needs at least 2 visible markers, got {len(p)}")
@@ -116,7 +150,14 @@ def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def line_distances(points: np.ndarray, line: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """``(k,)`` mm: distance of each point from the line (NaN for occluded markers)."""
+    """``(k,)`` mm: distance of each point from the line (NaN for occluded markers).
+
+    Examples
+    --------
+    >>> z_axis = (np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    >>> line_distances(np.array([[0.0, 0.0, 10.0], [3.0, 4.0, 50.0], [np.nan, np.nan, np.nan]]), z_axis).tolist()
+    [0.0, 5.0, nan]
+    """
     centroid, direction = line
     rel = points - centroid
     return np.linalg.norm(rel - np.outer(rel @ direction, direction), axis=1)
@@ -125,7 +166,16 @@ def line_distances(points: np.ndarray, line: tuple[np.ndarray, np.ndarray]) -> n
 # ------------------------------------------------------------------------------ part 1
 @dataclass
 class HomingResult:
-    """``first`` ``(3,)`` the first home; ``homes`` ``(N, 3)``; ``actions`` ``(N, n)``; mm."""
+    """``first`` ``(3,)`` the first home; ``homes`` ``(N, 3)``; ``actions`` ``(N, n)``; mm.
+
+    Examples
+    --------
+    >>> result = HomingResult(np.array([0.0, 0.0, 110.0]), np.array([[0.3, 0.4, 110.0], [0.0, 0.0, 111.0]]), np.zeros((2, 3)))
+    >>> result.errors.tolist(), result.box.tolist()
+    ([0.5, 1.0], [0.3, 0.4, 1.0])
+    >>> result.summary()
+    {'moves': 2, 'mean_mm': 0.75, 'max_mm': 1.0, 'min_mm': 0.5, 'std_mm': 0.25, 'box_mm': [0.3, 0.4, 1.0]}
+    """
 
     first: np.ndarray
     homes: np.ndarray
@@ -156,7 +206,14 @@ class HomingResult:
 
 
 def random_moves(n: int, rails: Rails, rng: np.random.Generator) -> np.ndarray:
-    """``(n, n_cables)`` mm: uniform pulls on the rail made canonical (smallest at zero)."""
+    """``(n, n_cables)`` mm: uniform pulls on the rail made canonical (smallest at zero).
+
+    Examples
+    --------
+    >>> moves = random_moves(4, Rails(3, 10.0), np.random.default_rng(0))
+    >>> moves.shape, moves.min(axis=1).tolist(), bool(moves.max() <= 10.0)
+    ((4, 3), [0.0, 0.0, 0.0, 0.0], True)
+    """
     d = rng.uniform(0.0, rails.max_displacement, (n, rails.n_cables))
     return np.round(d - d.min(axis=1, keepdims=True), 4)
 
@@ -178,7 +235,17 @@ def moves_generator(seed: int | np.random.Generator | None) -> np.random.Generat
 
 def homing_test(robot: Robot, moves: int = 100, *, seed: int | np.random.Generator | None = 0, progress: bool = False) -> HomingResult:
     """Part 1 on a connected robot (see the module docstring); the moves come from
-    :func:`moves_generator` of ``seed``."""
+    :func:`moves_generator` of ``seed``.
+
+    Examples
+    --------
+    Five random moves on simulated structure 1, each followed by home; the homes ``(5, 3)`` mm
+    stay within a millimetre of the first one (the thesis: 0.62 mm mean):
+
+    >>> result = homing_test(make_robot("sim:structure1", seed=0), moves=5, seed=0)
+    >>> result.homes.shape, result.actions.shape, bool(result.errors.max() < 1.0)
+    ((5, 3), (5, 3), True)
+    """
     if int(moves) != moves or moves < 1:
         raise ValueError(f"moves must be a positive integer, got {moves}")
     rng = moves_generator(seed)
@@ -196,7 +263,18 @@ def homing_test(robot: Robot, moves: int = 100, *, seed: int | np.random.Generat
 # ------------------------------------------------------------------------------ part 2
 @dataclass
 class ShapeResult:
-    """``reference`` ``(k, 3)`` markers at the first home; ``shapes[motion]`` ``(k, 3)`` after it."""
+    """``reference`` ``(k, 3)`` markers at the first home; ``shapes[motion]`` ``(k, 3)`` after it.
+
+    Examples
+    --------
+    Three markers on the z axis at home; after "up" the middle one sits 2 mm off the line:
+
+    >>> reference = np.array([[0.0, 0.0, 40.0], [0.0, 0.0, 75.0], [0.0, 0.0, 110.0]])
+    >>> after_up = np.array([[0.0, 0.0, 40.0], [0.0, 2.0, 75.0], [0.0, 0.0, 110.0]])
+    >>> result = ShapeResult(reference, {"up": after_up}, {"up": np.array([10.0, 0.0, 0.0])})
+    >>> result.distances("up").round(6).tolist(), result.summary()["average_mm"]
+    ([0.0, 2.0, 0.0], 0.6667)
+    """
 
     reference: np.ndarray
     shapes: dict[str, np.ndarray]
@@ -227,7 +305,16 @@ class ShapeResult:
 
 
 def shape_test(robot: Robot, *, amplitude: float | None = None) -> ShapeResult:
-    """Part 2 on a connected robot (see the module docstring)."""
+    """Part 2 on a connected robot (see the module docstring).
+
+    Examples
+    --------
+    Six backbone markers ``(6, 3)`` mm of simulated structure 1 at home after each motion:
+
+    >>> result = shape_test(make_robot("sim:structure1", seed=0))
+    >>> result.reference.shape, sorted(result.shapes), bool(result.summary()["average_mm"] < 1.0)
+    ((6, 3), ['down', 'left', 'right', 'up'], True)
+    """
     commands = shape_commands(robot, amplitude)
     robot.home()
     reference = np.asarray(robot.measure_markers(), dtype=float)
@@ -251,7 +338,27 @@ def run_experiment(
     """Both parts, each on a fresh connection from ``make()`` (a fresh simulated robot starts
     straight, as the thesis's structures did when the markers were mounted for part 2). A robot
     that has no backbone markers at all (a data twin, a model) is refused before part 1 when
-    ``shape``, with the hint to run part 1 alone."""
+    ``shape``, with the hint to run part 1 alone.
+
+    Examples
+    --------
+    >>> homing, shape = run_experiment(lambda: make_robot("sim:structure1", seed=0), moves=5)
+    >>> homing.summary()["moves"], shape.reference.shape
+    (5, (6, 3))
+
+    A data twin has no backbone markers: part 2 is refused before anything moves:
+
+    >>> from tendonlab.data import Dataset
+    >>> from tendonlab.kinematics import ConstantCurvature
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> from tendonlab.robots.twin import DataTwin
+    >>> actions = action_grid(3, 2.5, 10.0)
+    >>> twin = DataTwin(Dataset(actions, ConstantCurvature().forward(actions), {"frame": "base", "max_displacement": 10.0}))
+    >>> run_experiment(lambda: twin, moves=5)
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.RobotError: twin:dataset has no backbone markers for the shape test (part 2): pass --no-shape (shape=False) to run the homing test (part 1) alone
+    """
     with make() as robot:
         if shape and type(robot).measure_markers is Robot.measure_markers:
             raise RobotError(f"{robot.name} has no backbone markers for the shape test (part 2): {NO_SHAPE_HINT}")
@@ -275,7 +382,21 @@ def run_to_folder(
     """:func:`run_experiment` written to the run folder ``out``: ``results.json`` (summary, every
     home and marker), ``config.json`` (``config``, then the run's settings, version and start
     time), ``homing.png`` and, with ``shape``, ``shapes.png`` (titles name ``label``, e.g. the robot
-    SPEC). Refuses a folder that holds a run unless ``overwrite``. Returns the summary (mm) and ``out``."""
+    SPEC). Refuses a folder that holds a run unless ``overwrite``. Returns the summary (mm) and ``out``.
+
+    Examples
+    --------
+    Part 1 alone, five moves, in the folder ``run``:
+
+    >>> summary = run_to_folder(lambda: make_robot("sim:structure1", seed=0), "run", label="sim:structure1",
+    ...                         moves=5, shape=False)
+    >>> summary["homing"]["moves"], sorted(p.name for p in Path("run").iterdir())
+    (5, ['config.json', 'homing.png', 'results.json'])
+    >>> run_to_folder(lambda: make_robot("sim:structure1", seed=0), "run", label="sim:structure1", moves=5)
+    Traceback (most recent call last):
+    ...
+    ValueError: run/results.json exists; repeatability refuses to overwrite a run: pass --overwrite, or choose another folder
+    """
     out = Path(out)
     if (out / "results.json").exists() and not overwrite:
         raise ValueError(f"{out}/results.json exists; repeatability refuses to overwrite a run: pass --overwrite, or choose another folder")
