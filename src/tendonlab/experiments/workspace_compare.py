@@ -48,7 +48,22 @@ _OVERLAY_POINTS = 2500
 
 @dataclass
 class WorkspaceComparison:
-    """Result of :func:`compare_workspaces`: JSON-ready ``summary`` plus arrays for the plots."""
+    """Result of :func:`compare_workspaces`: JSON-ready ``summary`` plus arrays for the plots.
+
+    Examples
+    --------
+    19 measured rows (the 5 mm grid) that are the nominal model shifted 5 mm along z: every
+    method finds no error:
+
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 5.0, 10.0)
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions) + [0.0, 0.0, 5.0], {"frame": "tracker", "max_displacement": 10.0})
+    >>> result = compare_workspaces(data)
+    >>> result.measured.shape, result.rigid_errors.shape, [m["key"] for m in result.summary["methods"]]
+    ((19, 3), (19,), ['thesis', 'set_rigid', 'rigid', 'calibrated', 'calibrated_all'])
+    >>> bool(result.method("rigid")["mean"] < 1e-6), result.method("calibrated")["n"]
+    (True, 2)
+    """
 
     summary: dict
     measured: np.ndarray  # (N, 3) mm, tracker frame
@@ -83,7 +98,13 @@ def _stats_row(key: str, method: str, distances: np.ndarray, **more) -> dict:
 
 
 def nearest_distances(points: np.ndarray, cloud: np.ndarray) -> np.ndarray:
-    """Distance from each of ``points`` ``(N, 3)`` to the nearest point of ``cloud`` ``(M, 3)`` (mm)."""
+    """Distance from each of ``points`` ``(N, 3)`` to the nearest point of ``cloud`` ``(M, 3)`` (mm).
+
+    Examples
+    --------
+    >>> nearest_distances(np.array([[0.0, 0.0, 0.0], [3.0, 4.0, 0.0]]), np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])).tolist()
+    [0.0, 5.0]
+    """
     from scipy.spatial import cKDTree
 
     dist, _ = cKDTree(np.asarray(cloud, dtype=float)).query(np.asarray(points, dtype=float))
@@ -91,7 +112,16 @@ def nearest_distances(points: np.ndarray, cloud: np.ndarray) -> np.ndarray:
 
 
 def highest_point_alignment(measured: np.ndarray, model: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    """Translation that puts the model cloud's extreme point along ``axis`` on the measured one's."""
+    """Translation ``(3,)`` mm that puts the model cloud's ``(M, 3)`` extreme point along ``axis``
+    on the measured one's ``(N, 3)``.
+
+    Examples
+    --------
+    >>> measured = np.array([[0.0, 0.0, 100.0], [0.0, 0.0, 110.0]])
+    >>> model = np.array([[0.0, 0.0, 98.0], [0.0, 1.0, 108.0]])
+    >>> highest_point_alignment(measured, model, np.array([0.0, 0.0, 1.0])).tolist()
+    [0.0, -1.0, 2.0]
+    """
     axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
     return measured[np.argmax(measured @ axis)] - model[np.argmax(model @ axis)]
 
@@ -125,6 +155,24 @@ def compare_workspaces(
     ``holdout``: fraction of rows the calibration does not see; its errors are reported on them.
     ``calibration_base``: the :class:`ConstantCurvature` to calibrate (default: ``model`` if it is
     one, else the nominal model).
+
+    Examples
+    --------
+    19 measured rows (the 5 mm grid) that are the nominal model shifted 5 mm along z: the
+    rigid registration finds the shift, and no error is left:
+
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 5.0, 10.0)
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions) + [0.0, 0.0, 5.0], {"frame": "tracker", "max_displacement": 10.0})
+    >>> result = compare_workspaces(data)
+    >>> bool(np.allclose(result.summary["alignment"]["translation_rigid_mm"], [0.0, 0.0, 5.0], atol=1e-6))
+    True
+    >>> bool(result.method("thesis")["max"] < 1e-6), bool(result.method("rigid")["max"] < 1e-6)
+    (True, True)
+    >>> compare_workspaces(data.subset(np.arange(5)))
+    Traceback (most recent call last):
+    ...
+    ValueError: dataset: 5 rows; a workspace comparison needs at least 10
     """
     if model is None:
         model = ConstantCurvature(max_displacement=dataset.rails.max_displacement)
@@ -228,7 +276,20 @@ def _subset(n: int, limit: int, seed: int = 0) -> np.ndarray:
 
 def robot_frame(result: WorkspaceComparison, points: np.ndarray) -> np.ndarray:
     """Points ``(N, 3)`` mm of the measured frame in the robot's base frame, by the calibrated
-    registration (``T_tracker_base`` of the calibration); unchanged without a calibration."""
+    registration (``T_tracker_base`` of the calibration); unchanged without a calibration.
+
+    Examples
+    --------
+    Tracker-frame rows 5 mm above the nominal model's: back in the base frame, the tips are
+    the model's:
+
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 5.0, 10.0)
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions) + [0.0, 0.0, 5.0], {"frame": "tracker", "max_displacement": 10.0})
+    >>> result = compare_workspaces(data)
+    >>> bool(np.allclose(robot_frame(result, data.tips), ConstantCurvature().forward(actions), atol=1e-3))
+    True
+    """
     if result.calibration is None:
         return np.asarray(points, dtype=float)
     return result.calibration.model.to_base(points)
@@ -238,7 +299,21 @@ def plot_overlay(result: WorkspaceComparison, path, *, title: str = "Measured vs
     """The two clouds after the thesis's highest-point alignment (cf. Fig. 6.6), as equal-aspect
     top and side views in the robot's base frame (the calibrated registration; a rigid motion,
     so the nearest-point distances are those of the table): model points as open blue circles,
-    measured points as small orange dots on top (the colours do not blend)."""
+    measured points as small orange dots on top (the colours do not blend).
+
+    Examples
+    --------
+    A comparison made by hand (:func:`compare_workspaces` makes one from a dataset): 19
+    points, each model point on its measured one:
+
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> tips = ConstantCurvature().forward(action_grid(3, 5.0, 10.0))     # (19, 3) mm
+    >>> errors = np.linspace(0.1, 1.0, len(tips))                          # (19,) mm
+    >>> methods = [{"key": "thesis", "mean": 0.55}, {"key": "calibrated", "mean": 0.55}]
+    >>> result = WorkspaceComparison({"methods": methods}, tips, tips, errors, errors, errors)
+    >>> plot_overlay(result, "overlay.png").name
+    'overlay.png'
+    """
     k = _subset(len(result.measured), _OVERLAY_POINTS)
     return views(
         path,
@@ -254,7 +329,20 @@ def plot_overlay(result: WorkspaceComparison, path, *, title: str = "Measured vs
 
 @styled
 def plot_histogram(result: WorkspaceComparison, path) -> Path:
-    """Distances of the thesis method next to the per-action errors (cf. Fig. 6.7)."""
+    """Distances of the thesis method next to the per-action errors (cf. Fig. 6.7).
+
+    Examples
+    --------
+    A comparison made by hand (:func:`compare_workspaces` makes one from a dataset):
+
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> tips = ConstantCurvature().forward(action_grid(3, 5.0, 10.0))     # (19, 3) mm
+    >>> errors = np.linspace(0.1, 1.0, len(tips))                          # (19,) mm
+    >>> methods = [{"key": "thesis", "mean": 0.55}, {"key": "calibrated", "mean": 0.55}]
+    >>> result = WorkspaceComparison({"methods": methods}, tips, tips, errors, errors, errors)
+    >>> plot_histogram(result, "histogram.png").name
+    'histogram.png'
+    """
     fig = new_figure((7.0, 4.4))
     ax = fig.add_subplot()
     held = result.method("calibrated")
@@ -281,7 +369,20 @@ def plot_histogram(result: WorkspaceComparison, path) -> Path:
 def plot_error_map(result: WorkspaceComparison, path, *, errors=None, label="calibrated per-action error") -> Path:
     """Each measured point coloured by its error (default: the calibrated model's, every row),
     equal-aspect top and side views in the robot's base frame, with the colourbar; the largest
-    errors are drawn on top."""
+    errors are drawn on top.
+
+    Examples
+    --------
+    A comparison made by hand (:func:`compare_workspaces` makes one from a dataset):
+
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> tips = ConstantCurvature().forward(action_grid(3, 5.0, 10.0))     # (19, 3) mm
+    >>> errors = np.linspace(0.1, 1.0, len(tips))                          # (19,) mm
+    >>> methods = [{"key": "thesis", "mean": 0.55}, {"key": "calibrated", "mean": 0.55}]
+    >>> result = WorkspaceComparison({"methods": methods}, tips, tips, errors, errors, errors)
+    >>> plot_error_map(result, "errors.png").name
+    'errors.png'
+    """
     errors = result.calibrated_errors if errors is None else np.asarray(errors, dtype=float)
     k = _subset(len(result.measured), _PLOT_POINTS)
     k = k[np.argsort(errors[k])]
@@ -295,7 +396,17 @@ def plot_error_map(result: WorkspaceComparison, path, *, errors=None, label="cal
 
 
 def write_outputs(result: WorkspaceComparison, out, *, prefix: str = "") -> dict:
-    """``compare.json``, the calibration and the three PNGs in ``out``; returns their names."""
+    """``compare.json``, the calibration and the three PNGs in ``out``; returns their names.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 5.0, 10.0)
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions) + [0.0, 0.0, 5.0], {"frame": "tracker", "max_displacement": 10.0})
+    >>> files = write_outputs(compare_workspaces(data), "compare", prefix="exp2_")
+    >>> files["json"], sorted(p.name for p in Path("compare").iterdir())
+    ('exp2_workspace_compare.json', ['exp2_calibration.json', 'exp2_error_on_workspace.png', 'exp2_fig6_6_workspace_overlay.png', 'exp2_fig6_7_distance_histogram.png', 'exp2_workspace_compare.json'])
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = {
@@ -315,7 +426,18 @@ def write_outputs(result: WorkspaceComparison, out, *, prefix: str = "") -> dict
 
 
 def table(summary: dict) -> str:
-    """A plain-text table of the methods, thesis values beside."""
+    """A plain-text table of the methods, thesis values beside.
+
+    Examples
+    --------
+    >>> summary = {"methods": [{"key": "thesis", "mean": 0.135, "median": 0.12, "max": 0.3, "n": 19},
+    ...                        {"key": "rigid", "mean": 0.13, "median": 0.122, "max": 0.267, "n": 19}]}
+    >>> print(table(summary))
+    method               mean   median      max       n   (mm)
+    thesis              0.135    0.120    0.300      19
+    rigid               0.130    0.122    0.267      19
+    thesis (6.2)         2.93              7.47
+    """
     lines = [f"{'method':<16}{'mean':>9}{'median':>9}{'max':>9}{'n':>8}   (mm)"]
     for m in summary["methods"]:
         lines.append(f"{m['key']:<16}{m['mean']:>9.3f}{m['median']:>9.3f}{m['max']:>9.3f}{m['n']:>8d}")
@@ -334,7 +456,19 @@ def _dataset_for(ctx: Context):
 class TwinLeaveOut:
     """The data twin's leave-out test: ``twin`` built without the rows of ``held`` (a
     :class:`~tendonlab.data.Dataset`), and ``errors`` ``(len(held),)`` mm, the distance of the
-    twin's tip to the measured one at each held-out action."""
+    twin's tip to the measured one at each held-out action.
+
+    Examples
+    --------
+    The twin of a grid dataset of the nominal model (61 rows), 20 % held out:
+
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)
+    >>> data = Dataset(actions, ConstantCurvature().forward(actions), {"frame": "base", "max_displacement": 10.0})
+    >>> leaveout = twin_leaveout(data, fraction=0.2)
+    >>> len(leaveout.held), leaveout.errors.shape, leaveout.stats()["n"]
+    (12, (12,), 12)
+    """
 
     twin: DataTwin
     held: Dataset
