@@ -224,9 +224,12 @@ def moves_generator(seed: int | np.random.Generator | None) -> np.random.Generat
     which a robot seeded with the same ``S`` (``make_robot(SPEC, seed=S)``, ``--seed S``) draws
     its noise from; a Generator is used as it is; None draws fresh entropy.
 
-    Example::
-
-        moves_generator(0).uniform()  # the same number on every run
+    Examples
+    --------
+    >>> moves_generator(0).uniform() == moves_generator(0).uniform()       # the same on every run
+    True
+    >>> moves_generator(0).uniform() == np.random.default_rng(0).uniform()  # not the robot's stream
+    False
     """
     if isinstance(seed, np.random.Generator):
         return seed
@@ -433,9 +436,11 @@ def structure_run(name: str, seed: int, moves: int = 100) -> tuple[HomingResult,
     a fresh ``make_robot("sim:NAME", seed=SEED)``, the moves from :func:`moves_generator` of SEED.
     The report's seed-S rows are this run.
 
-    Example::
-
-        homing, shape = structure_run("structure1", seed=0, moves=10)
+    Examples
+    --------
+    >>> homing, shape = structure_run("structure1", seed=0, moves=10)
+    >>> homing.homes.shape, shape.reference.shape, sorted(shape.shapes)
+    ((10, 3), (6, 3), ['down', 'left', 'right', 'up'])
     """
     return run_experiment(lambda: make_robot(f"sim:{name}", seed=seed), moves=moves, seed=seed)
 

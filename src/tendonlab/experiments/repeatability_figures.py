@@ -31,9 +31,13 @@ def plot_homing(results: list[HomingResult], path, *, title: str, labels: list[s
     what the report's row shows. ``labels``: one per run (default ``run 1..``); ``frame``: the
     measurements' frame, named in the panel titles. Saves a PNG at ``path``.
 
-    Example::
-
-        plot_homing([homing], "homing.png", title="Homing of sim:structure1 (100 moves, seed 0)")
+    Examples
+    --------
+    >>> from tendonlab.experiments.repeatability import homing_test
+    >>> from tendonlab.robots import make_robot
+    >>> homing = homing_test(make_robot("sim:structure1", seed=0), moves=5, seed=0)
+    >>> plot_homing([homing], "homing.png", title="Homing of sim:structure1 (5 moves, seed 0)").name
+    'homing.png'
     """
     labels = labels or [f"run {k + 1}" for k in range(len(results))]
     if len(labels) != len(results):
@@ -82,9 +86,13 @@ def plot_shapes(results: dict[str, ShapeResult], path, *, title: str = "Shapes i
     line against position along it (the black line is the straight ground truth), each legend
     entry with the motion's mean distance (the Table 6.1 value of that run); a PNG at ``path``.
 
-    Example::
-
-        plot_shapes({"structure1": shape}, "shapes.png")
+    Examples
+    --------
+    >>> from tendonlab.experiments.repeatability import shape_test
+    >>> from tendonlab.robots import make_robot
+    >>> shape = shape_test(make_robot("sim:structure1", seed=0))
+    >>> plot_shapes({"structure1": shape}, "shapes.png").name
+    'shapes.png'
     """
     fig = new_figure((9.0, 6.4))
     axes = fig.subplots(2, 2, sharex=True, sharey=True)

@@ -121,11 +121,12 @@ def format_value(value, unit: str = "", *, given: bool = False) -> str:
     column), printed with the digits it has (``2.93 mm``). Text is printed as it is, with the
     unit when it starts with a number (``1.0 x 1.0 x 0.5 mm``). The unit follows the number.
 
-    Example::
-
-        format_value(100.0, "%")   # '100 %'
-        format_value(0.50512, "mm")  # '0.505 mm'
-        format_value(9261)         # '9,261'
+    Examples
+    --------
+    >>> format_value(100.0, "%"), format_value(0.50512, "mm"), format_value(9261)
+    ('100 %', '0.505 mm', '9,261')
+    >>> format_value(2.93, "mm", given=True), format_value("1.0 x 1.0 x 0.5", "mm")
+    ('2.93 mm', '1.0 x 1.0 x 0.5 mm')
     """
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
         text = str(value)
@@ -154,10 +155,15 @@ class Row:
     optionally a ``target`` the value must meet: ``(op, threshold)`` with ``op`` one of
     ``<``, ``<=``, ``>``, ``>=`` and ``threshold`` in ``unit``.
 
-    Example::
-
-        Row("random targets within 0.5 mm", 100.0, unit="%", target=(">=", 99))
-        # the report prints "100 %" and "target >= 99 %: pass"
+    Examples
+    --------
+    >>> row = Row("random targets within 0.5 mm", 100.0, unit="%", target=(">=", 99))
+    >>> format_value(row.ours, row.unit), row.target_text(), row.passed
+    ('100 %', 'target \u2265 99 %: pass', True)
+    >>> Row("mean error", "small", unit="mm", target=("<", 0.5))
+    Traceback (most recent call last):
+    ...
+    ValueError: row 'mean error': a target needs a number to judge, got 'small'
     """
 
     name: str

@@ -485,10 +485,19 @@ def twin_leaveout(dataset: Dataset, *, fraction: float = 0.1, seed: int = 0) -> 
     holds out the first part, the twin is built on the rest; None when the rest is not a grid
     (a twin needs one).
 
-    Example::
+    Examples
+    --------
+    A grid dataset of the nominal model (61 rows) and a dataset of random actions (no grid):
 
-        lo = twin_leaveout(Dataset.load("measured.csv"), seed=0)
-        lo.errors.mean()  # mm
+    >>> from tendonlab.kinematics.grid import action_grid
+    >>> actions = action_grid(3, 2.5, 10.0)
+    >>> grid = Dataset(actions, ConstantCurvature().forward(actions), {"frame": "base", "max_displacement": 10.0})
+    >>> leaveout = twin_leaveout(grid, seed=0)
+    >>> len(leaveout.held), leaveout.errors.shape
+    (6, (6,))
+    >>> scattered = np.random.default_rng(0).uniform(0.0, 10.0, (20, 3))
+    >>> print(twin_leaveout(Dataset(scattered, ConstantCurvature().forward(scattered), {"max_displacement": 10.0})))
+    None
     """
     held, kept = dataset.split(fraction, seed)
     try:
