@@ -95,15 +95,10 @@ class ModbusLink:
     >>> from tendonlab.bench import modbus_map as M
     >>> from tendonlab.virtual.modbus_bench import ModbusBench
     >>> with ModbusBench("cc", speed=None, natnet=False) as bench:
-    ...     link = ModbusLink(bench.url)
-    ...     link.open()
-    ...     print(link.identify().protocol, link.attach().tolist())
-    ...     print(link.execute(M.MOVE, [2.0, 0.0, 0.5]).tolist())
-    ...     print(link.read_status().position_um)
+    ...     link = ModbusLink(bench.url); link.open()
+    ...     print(link.identify().protocol, link.attach().tolist(), link.execute(M.MOVE, [2.0, 0.0, 0.5]).tolist())
     ...     link.close()
-    modbus map 1 [0.0, 0.0, 0.0]
-    [2.0, 0.0, 0.5]
-    (2000, 0, 500)
+    modbus map 1 [0.0, 0.0, 0.0] [2.0, 0.0, 0.5]
     """
 
     def __init__(

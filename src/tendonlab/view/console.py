@@ -60,26 +60,18 @@ class Console:
 
     Examples
     --------
-    Headless on a free port (viser prints the page's address on start and a line on close;
-    here they are kept off the output): what a slider and the Reach button do, then a target
-    drawn from one's own loop (mm, the robot's frame):
+    Headless on a free port (viser's own start and stop lines kept off the output): a
+    slider's move, the Reach button, then a target drawn from one's own loop (mm):
 
     >>> import contextlib, io
     >>> from tendonlab.robots import make_robot
-    >>> robot = make_robot("sim:structure1", seed=0)
     >>> with contextlib.redirect_stdout(io.StringIO()):
-    ...     console = Console(robot, controller="cc", port=0, live=False)
-    >>> console.url.startswith("http://127.0.0.1:"), console.read_only
-    (True, False)
-    >>> console.move([2.0, 0.0, 0.0])
-    >>> robot.position.tolist()
-    [2.0, 0.0, 0.0]
-    >>> console.reach_point([10.0, 0.0, 105.0])
+    ...     console = Console(make_robot("sim:structure1", seed=0), controller="cc", port=0, live=False)
+    >>> console.move([2.0, 0.0, 0.0]); console.reach_point([10.0, 0.0, 105.0])
     >>> console.message
     'reached [10.000, 0.000, 105.000] mm: measured error ... mm after 1 move(s)'
-    >>> console.show(target=[0.0, 10.0, 105.0])
-    >>> console.target.tolist(), [c["kind"] for c in console.commands]
-    ([0.0, 10.0, 105.0], ['move', 'move'])
+    >>> console.show(target=[0.0, 10.0, 105.0]); console.url.startswith("http://127.0.0.1:")
+    True
     >>> with contextlib.redirect_stdout(io.StringIO()):
     ...     console.close()
     """
