@@ -70,10 +70,12 @@ def run_step(ctx: Context) -> StepResult:
 
     It trains a network and follows several circles (minutes): run it with
     ``reproduce("report", quick=True, only=["sl_following"])``, which collects the dataset it
-    reads first. Without that step's result it refuses at once:
+    reads first.
 
     Examples
     --------
+    Without the dataset step's result it refuses at once:
+
     >>> from pathlib import Path
     >>> run_step(Context(out=Path("report"), quick=True))
     Traceback (most recent call last):

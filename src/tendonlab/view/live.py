@@ -57,20 +57,18 @@ class LiveSource:
     Examples
     --------
     A simulated robot (no tracker): its own tip ``(3,)`` mm and 6 backbone markers ``(6, 3)``
-    mm, read while it is idle; nothing while another thread holds the lock:
+    mm, read while it is idle; nothing while a command holds the robot's lock:
 
     >>> import threading
     >>> from tendonlab.robots import make_robot
-    >>> lock = threading.RLock()
+    >>> lock = threading.Lock()
     >>> source = LiveSource(make_robot("sim:structure1", seed=0), lock)
     >>> sample = source.read()
     >>> sample.tip.shape, sample.markers.shape, sample.frame, source.name
     ((3,), (6, 3), 1, 'sim:structure1')
-    >>> busy = threading.Thread(target=lambda: (lock.acquire(), time.sleep(0.2), lock.release()))
-    >>> busy.start(); time.sleep(0.05)
-    >>> print(source.read())
+    >>> with lock:                  # a move in progress
+    ...     print(source.read())
     None
-    >>> busy.join()
     """
 
     def __init__(self, robot: Robot, lock, tracker=None, sensor_lock=None) -> None:
