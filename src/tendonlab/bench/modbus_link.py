@@ -96,9 +96,9 @@ class ModbusLink:
     >>> from tendonlab.virtual.modbus_bench import ModbusBench
     >>> with ModbusBench("cc", speed=None, natnet=False) as bench:
     ...     link = ModbusLink(bench.url); link.open()
-    ...     print(link.identify().protocol, link.attach().tolist(), link.execute(M.MOVE, [2.0, 0.0, 0.5]).tolist())
+    ...     print(link.identify().protocol, (link.attach().tolist(), link.execute(M.MOVE, [2.0, 0.0, 0.5]).tolist()))
     ...     link.close()
-    modbus map 1 [0.0, 0.0, 0.0] [2.0, 0.0, 0.5]
+    modbus map 1 ([0.0, 0.0, 0.0], [2.0, 0.0, 0.5])
     """
 
     def __init__(

@@ -393,7 +393,8 @@ def run_to_folder(
 
     >>> summary = run_to_folder(lambda: make_robot("sim:structure1", seed=0), "run", label="sim:structure1",
     ...                         moves=5, shape=False)
-    >>> summary["homing"]["moves"], sorted(p.name for p in Path("run").iterdir())
+    >>> homing = summary["homing"]
+    >>> homing["moves"], sorted(p.name for p in Path("run").iterdir())
     (5, ['config.json', 'homing.png', 'results.json'])
     >>> run_to_folder(lambda: make_robot("sim:structure1", seed=0), "run", label="sim:structure1", moves=5)
     Traceback (most recent call last):

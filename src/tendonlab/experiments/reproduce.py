@@ -279,7 +279,7 @@ def load_steps() -> list[Step]:
 
     Examples
     --------
-    >>> [(step.key, step.needs) for step in load_steps()][2:4]
+    >>> print([(step.key, step.needs) for step in load_steps()[2:4]])
     [('dataset_collection', ()), ('workspace_compare', ('dataset_collection',))]
     """
     steps = []
@@ -300,7 +300,7 @@ def plan(steps: list[Step], only: list[str] | None = None) -> list[tuple[Step, b
 
     Examples
     --------
-    >>> [(step.key, asked) for step, asked in plan(load_steps(), ["workspace_compare"])]
+    >>> print([(step.key, asked) for step, asked in plan(load_steps(), ["workspace_compare"])])
     [('dataset_collection', False), ('workspace_compare', True)]
     >>> plan(load_steps(), ["homing"])
     Traceback (most recent call last):
@@ -351,7 +351,8 @@ def reproduce(
     The quick report of one step (the model's workspace, Fig. 4.3) in the folder ``report``:
 
     >>> metrics = reproduce("report", quick=True, only=["model_workspace"], progress=False)
-    >>> metrics["model_workspace"]["points"], metrics["model_workspace"]["span_mm"]
+    >>> workspace = metrics["model_workspace"]
+    >>> workspace["points"], workspace["span_mm"]
     (9261, [108.536, 120.45, 34.675])
     >>> sorted(p.name for p in Path("report").iterdir())
     ['complete', 'config.json', 'fig4_3_model_workspace.png', 'metrics.json', 'report.md', 'sections.json']

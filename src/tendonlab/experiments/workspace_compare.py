@@ -165,7 +165,8 @@ def compare_workspaces(
     >>> actions = action_grid(3, 5.0, 10.0)
     >>> data = Dataset(actions, ConstantCurvature().forward(actions) + [0.0, 0.0, 5.0], {"frame": "tracker", "max_displacement": 10.0})
     >>> result = compare_workspaces(data)
-    >>> bool(np.allclose(result.summary["alignment"]["translation_rigid_mm"], [0.0, 0.0, 5.0], atol=1e-6))
+    >>> alignment = result.summary["alignment"]
+    >>> bool(np.allclose(alignment["translation_rigid_mm"], [0.0, 0.0, 5.0], atol=1e-6))
     True
     >>> bool(result.method("thesis")["max"] < 1e-6), bool(result.method("rigid")["max"] < 1e-6)
     (True, True)

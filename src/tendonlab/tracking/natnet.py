@@ -81,11 +81,11 @@ class NatNetTracker(Tracker):
     >>> server = NatNetServer(lambda: (np.array([1.0, 2.0, 110.0]), markers)).start()
     >>> with NatNetTracker(port=server.port, markers=3, average=2) as tracker:
     ...     print(tracker.server)
-    ...     print(tracker.measure().round(3).tolist())   # (3,) mm: the mean of 2 fresh frames
-    ...     print(tracker.measure_markers().round(3).tolist())   # (3, 3) mm, base to tip
+    ...     print("tip", tracker.measure().round(3).tolist())   # (3,) mm: the mean of 2 fresh frames
+    ...     print("markers", tracker.measure_markers().round(3).tolist())   # (3, 3) mm, base to tip
     {'application': 'tendonlab virtual bench', 'natnet': '3.1.0.0'}
-    [1.0, 2.0, 110.0]
-    [[0.0, 0.0, 40.0], [0.0, 0.0, 75.0], [0.0, 0.0, 110.0]]
+    tip [1.0, 2.0, 110.0]
+    markers [[0.0, 0.0, 40.0], [0.0, 0.0, 75.0], [0.0, 0.0, 110.0]]
     >>> server.stop()
     """
 

@@ -173,7 +173,8 @@ def robot_status(robot: Robot, lock, *, query: bool = True) -> dict:
     >>> from tendonlab.virtual.bench import VirtualBench
     >>> with VirtualBench("cc", speed=None, natnet=False) as bench, make_robot(f"bench:{bench.url}") as robot:
     ...     status = robot_status(robot, threading.RLock())
-    >>> status["kind"], status["state"], status["switches"], status["plc"]["motors"]
+    >>> plc = status["plc"]
+    >>> status["kind"], status["state"], status["switches"], plc["motors"]
     ('BenchRobot', 'IDLE', '000', 3)
     """
     out = {"robot": robot.name, "kind": type(robot).__name__, "frame": robot.frame}

@@ -57,11 +57,11 @@ class VirtualBench:
     >>> with VirtualBench("sim:structure1", speed=None, seed=0) as bench:
     ...     with make_robot(f"bench:{bench.url}", tracker=bench.natnet_spec, seed=0) as robot:
     ...         robot.home()
-    ...         print(robot.move([2.0, 0.0, 0.5]).tolist(), bench.plc.position_mm.tolist())
+    ...         print((robot.move([2.0, 0.0, 0.5]).tolist(), bench.plc.position_mm.tolist()))
     ...         tip = robot.measure()
     ...         print(tip.shape, bool(np.linalg.norm(tip - bench.robot.true_tip()) < 1.0))
     ...     print(bench.stats()["moves_executed"], bench.stats()["homes_executed"])
-    [2.0, 0.0, 0.5] [2.0, 0.0, 0.5]
+    ([2.0, 0.0, 0.5], [2.0, 0.0, 0.5])
     (3,) True
     1 1
     """

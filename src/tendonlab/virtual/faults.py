@@ -89,7 +89,7 @@ class FaultyLink:
     ...     link.send(P.encode(seq, "ACK"), now=0.0)
     >>> bench.fault_stats
     FaultStats(replies=8, injected={'garbage': 2, 'lost': 1}, connections=0)
-    >>> [message.seq for message in P.LineReader().feed(b"".join(sent))]
+    >>> print([message.seq for message in P.LineReader().feed(b"".join(sent))])
     [1, 2, 3, 4, 5, 6, 7]
     """
 

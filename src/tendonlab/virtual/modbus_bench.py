@@ -65,10 +65,10 @@ class ModbusBench(VirtualBench):
     >>> with ModbusBench("cc", speed=None, natnet=False) as bench:
     ...     print(bench.url)
     ...     with make_robot(f"bench:{bench.url}") as robot:
-    ...         print(robot.move([2.0, 0.0, 0.5]).tolist(), bench.plc.position_mm.tolist())
+    ...         print((robot.move([2.0, 0.0, 0.5]).tolist(), bench.plc.position_mm.tolist()))
     ...     print(bench.stats()["commands_executed"])
     modbus-tcp://127.0.0.1:...
-    [2.0, 0.0, 0.5] [2.0, 0.0, 0.5]
+    ([2.0, 0.0, 0.5], [2.0, 0.0, 0.5])
     {'MOVE': 1}
     """
 
