@@ -24,7 +24,7 @@ plugins:
         python:
           paths: [src]
           options:
-            docstring_style: null
+            docstring_style: numpy
             show_source: false
             show_signature_annotations: true
             separate_signature: true

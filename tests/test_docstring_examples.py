@@ -55,6 +55,25 @@ def missing_examples(package: str = "") -> list[str]:
     return [m for path in _public_modules() if str(path.relative_to(SRC)).startswith(package) for m in _without_example(path)]
 
 
+def test_every_public_function_and_class_shows_an_example():
+    missing = missing_examples()
+    assert not missing, f"{len(missing)} public names without an example in their docstring:\n" + "\n".join(missing)
+
+
+def test_examples_sit_in_an_examples_section():
+    """The site renders docstrings numpy-style: ``>>>`` lines outside an ``Examples`` section
+    would show as quoted text instead of code."""
+    bare = []
+    for path in sorted(SRC.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.Module, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                doc = ast.get_docstring(node) or ""
+                head = doc.split(">>>", 1)[0]
+                if ">>>" in doc and head.strip() and not re.search(r"^Examples\n-+\s*$", head, re.M):
+                    bare.append(f"{path.relative_to(SRC)}:{getattr(node, 'lineno', 1)} {getattr(node, 'name', 'module')}")
+    assert not bare, "doctests before any 'Examples' section:\n" + "\n".join(bare)
+
+
 MODULES = [_module_name(p) for p in _public_modules() if ">>>" in p.read_text()]
 
 

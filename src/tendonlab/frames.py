@@ -9,14 +9,14 @@ record theirs; robots, models and controllers say theirs in a ``frame`` attribut
 different frames with a :class:`FrameError` that names both frames and the fix. A frame that is
 not known (a trajectory CSV without a metadata line) is not checked.
 
-Example::
-
-    >>> check_frames("base", "base", what="the targets are", against="robot cc measures")
-    >>> check_frames("tracker", "base", what="the targets are", against="robot cc measures",
-    ...              fix="make the targets in the base frame")
-    Traceback (most recent call last):
-    ...
-    tendonlab.errors.FrameError: the targets are in frame 'tracker' but robot cc measures in frame 'base'; make the targets in the base frame
+Examples
+--------
+>>> check_frames("base", "base", what="the targets are", against="robot cc measures")
+>>> check_frames("tracker", "base", what="the targets are", against="robot cc measures",
+...              fix="make the targets in the base frame")
+Traceback (most recent call last):
+...
+tendonlab.errors.FrameError: the targets are in frame 'tracker' but robot cc measures in frame 'base'; make the targets in the base frame
 """
 
 from __future__ import annotations

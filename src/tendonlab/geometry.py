@@ -23,6 +23,8 @@ class RigidTransform:
     """``p_to = rotation @ p_from + translation``: ``rotation`` ``(3, 3)`` proper, ``translation``
     ``(3,)`` mm.
 
+    Examples
+    --------
     >>> T = RigidTransform(np.eye(3), np.array([0.0, 0.0, 5.0]))
     >>> T.apply([[1.0, 2.0, 3.0]]).tolist()
     [[1.0, 2.0, 8.0]]
@@ -98,6 +100,8 @@ class RigidTransform:
 class CableOrder:
     """``order[k]``: the robot cable (data column, 0-based) that drives model cable ``k``.
 
+    Examples
+    --------
     >>> CableOrder((0, 2, 1)).to_model(np.array([1.0, 2.0, 3.0])).tolist()
     [1.0, 3.0, 2.0]
     """

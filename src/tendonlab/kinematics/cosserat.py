@@ -22,6 +22,8 @@ constant curvature and reproduces the constant-curvature model's tip for every c
 tendons all stay taut (a known property of the model); gravity, tip loads, slack and tendon
 compliance are what it adds.
 
+Examples
+--------
 >>> rod = CosseratRod()
 >>> rod.forward([0.0, 0.0, 0.0]).round(6).tolist()
 [0.0, 0.0, 110.0]

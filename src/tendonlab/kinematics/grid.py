@@ -34,6 +34,8 @@ def action_grid(n_cables: int = 3, step: float = 0.1, max_displacement: float = 
     slowest), as in the ARM-Lab file. ``max`` must be a whole number (>= 1) of steps, and the
     grid at most :data:`MAX_GRID_ACTIONS` actions (a larger one is refused with its count).
 
+    Examples
+    --------
     >>> action_grid(3, 5.0, 10.0).shape
     (19, 3)
     """
@@ -63,6 +65,8 @@ def coarse_step(n_cables: int, max_displacement: float, max_actions: int) -> flo
     on ``n_cables`` cables has at most ``max_actions`` actions (one step of the whole rail if
     even that has more).
 
+    Examples
+    --------
     >>> coarse_step(3, 10.0, 30301), coarse_step(6, 10.0, 40000)
     (0.1, 2.0)
     """
@@ -81,6 +85,8 @@ def spread_indices(points, count: int, *, seed: int = 0) -> np.ndarray:
     ones when a model is fitted to them (``tendonlab collect --spread K``; the learning-curve
     benchmarks compare both).
 
+    Examples
+    --------
     >>> grid = action_grid(3, 1.0, 10.0)
     >>> grid[spread_indices(grid, 4)].tolist()
     [[0.0, 9.0, 0.0], [0.0, 10.0, 10.0], [5.0, 0.0, 10.0], [8.0, 3.0, 0.0]]

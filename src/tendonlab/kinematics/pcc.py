@@ -89,6 +89,8 @@ class PiecewiseConstantCurvature:
     segment (rad), default interleaved; ``max_displacement``: the rail of every cable (mm).
     Commands are ``(N, m n)`` mm, segment 1's cables first.
 
+    Examples
+    --------
     >>> model = PiecewiseConstantCurvature()          # two segments of 55 mm, 3 cables each
     >>> model.forward([0, 0, 0, 0, 0, 0]).round(6).tolist()
     [0.0, 0.0, 110.0]

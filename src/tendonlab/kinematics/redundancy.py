@@ -117,6 +117,8 @@ def pull_starts(actions, tips, targets, count: int, *, tree=None) -> np.ndarray:
     nearest, then the ``count - 1`` of least total pull among the :data:`NEIGHBOURS` nearest.
     ``tree``: a ``scipy.spatial.cKDTree`` of ``tips`` already built.
 
+    Examples
+    --------
     >>> pull_starts([[0, 0, 1.0], [2, 0, 0], [1, 1, 1]], [[0, 0, 1.0], [0, 0, 2], [0, 0, 3]], [[0, 0, 2.1]], 2).tolist()
     [[[2.0, 0.0, 0.0], [0.0, 0.0, 1.0]]]
     """
@@ -147,6 +149,8 @@ def least_pull(model: KinematicModel, targets, *, tol: float = 1e-3, on_miss: st
     ``solution`` ``(N, n)`` mm, ``residual`` (tip minus target, mm), ``error``, ``converged``
     (``error <= tol``), ``start`` (the winning start).
 
+    Examples
+    --------
     >>> from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
     >>> model = PiecewiseConstantCurvature()
     >>> target = model.forward([4.0, 0.0, 1.0, 6.0, 0.0, 2.0])
@@ -203,6 +207,8 @@ def feasible_alternatives(model: KinematicModel, targets, rng: np.random.Generat
     Returns ``(commands (N, count, n) mm, reached (N, count) bool)``: ``reached`` where the tip
     is within ``tol`` mm of the target (the others found no way there from their start).
 
+    Examples
+    --------
     >>> from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
     >>> model = PiecewiseConstantCurvature()
     >>> d, ok = feasible_alternatives(model, model.forward([[4.0, 0, 1, 6, 0, 2]]), 0, count=4)

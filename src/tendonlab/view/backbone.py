@@ -31,6 +31,8 @@ class FittedBackbone:
     with ``m = d[cable_order]`` (a :class:`~tendonlab.control.rl.frames.FrameFit`'s rotation,
     translation and cable order; ``rms_mm`` its residual).
 
+    Examples
+    --------
     >>> fit = FittedBackbone(ConstantCurvature(), np.eye(3), np.array([0.0, 0.0, 5.0]))
     >>> float(fit.forward(np.zeros(3))[2])
     115.0
@@ -118,6 +120,8 @@ def backbone_model(robot: Robot, *, controller=None, calibration=None) -> tuple[
 def backbone_points(model: BackboneModel | None, command, points: int = BACKBONE_POINTS) -> np.ndarray | None:
     """``(points, 3)`` mm along the backbone at ``command`` ``(n,)`` mm, or None without a model.
 
+    Examples
+    --------
     >>> backbone_points(ConstantCurvature(), np.zeros(3))[-1].tolist()
     [0.0, 0.0, 110.0]
     """

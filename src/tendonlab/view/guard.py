@@ -47,6 +47,8 @@ class MotionGate:
     ``pause()`` makes :meth:`check` wait until ``resume()``; ``stop()`` makes it raise
     :class:`Stopped` (also while paused) until ``clear()``.
 
+    Examples
+    --------
     >>> gate = MotionGate()
     >>> gate.check()            # running: returns at once
     >>> gate.stop(); gate.stopped

@@ -121,6 +121,8 @@ class MotionSlot:
 def fmt_mm(values) -> str:
     """``[a.aaa, b.bbb, ...]``: displacements or a point (mm) for messages.
 
+    Examples
+    --------
     >>> fmt_mm([2, 0.5, 0])
     '[2.000, 0.500, 0.000]'
     """

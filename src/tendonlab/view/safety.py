@@ -7,6 +7,8 @@
 * A refused command moves nothing and raises :class:`Refused` (or the rails' or controller's own
   error), whose message the page shows.
 
+Examples
+--------
 >>> remote_policy("127.0.0.1", False)
 (False, '')
 >>> remote_policy("0.0.0.0", False)[0]
@@ -38,6 +40,8 @@ class Refused(ValueError):
 def is_loopback(host: str) -> bool:
     """Whether ``host`` is a loopback address (127.0.0.0/8, ``::1``) or ``localhost``.
 
+    Examples
+    --------
     >>> is_loopback("127.0.0.1"), is_loopback("192.168.1.2")
     (True, False)
     """
@@ -73,6 +77,8 @@ def remote_policy(host: str, allow_remote_control: bool) -> tuple[bool, str]:
 def read_only_reason(host: str) -> str:
     """What a read-only page served on ``host`` says when a command is refused.
 
+    Examples
+    --------
     >>> read_only_reason("0.0.0.0").split(";")[0]
     'read-only: the console serves 0.0.0.0, a network address, without --allow-remote-control'
     """

@@ -29,6 +29,8 @@ def error_colours(errors, scale_mm: float) -> np.ndarray:
     """``(N, 3)`` uint8 RGB for errors ``(N,)`` mm: green at 0 to yellow at ``scale_mm / 2`` to red
     at ``scale_mm`` and beyond; NaN errors are grey.
 
+    Examples
+    --------
     >>> error_colours(np.array([0.0, 10.0]), 10.0).tolist()
     [[30, 170, 60], [220, 40, 40]]
     """
@@ -47,6 +49,8 @@ def error_colours(errors, scale_mm: float) -> np.ndarray:
 def decimate(points: np.ndarray, limit: int) -> np.ndarray:
     """At most ``limit`` rows of ``points`` ``(N, ...)``, evenly spaced (all of them if fewer).
 
+    Examples
+    --------
     >>> decimate(np.arange(10), 3).tolist()
     [0, 4, 9]
     """
@@ -233,6 +237,8 @@ def pick_point(origin, direction, candidates=None, near=None) -> np.ndarray:
     ``(3,)``: of ``candidates`` ``(N, 3)`` mm (the workspace) the one closest to the ray in front
     of it; without candidates, the point of the ray closest to ``near`` ``(3,)`` mm (the tip).
 
+    Examples
+    --------
     >>> pick_point(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([[5.0, 0, 50], [1.0, 0, 80]])).tolist()
     [1.0, 0.0, 80.0]
     """
