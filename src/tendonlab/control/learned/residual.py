@@ -37,17 +37,18 @@ from tendonlab.rails import Rails
 
 @dataclass(frozen=True)
 class ResidualConfig:
-    """The correction network: ``width`` random tanh features scaled by ``init_scale``, the
-    ``ridges`` tried by cross-validation, ``refine`` Gauss-Newton steps at predict time, ``seed``.
+    """The correction network: ``width`` random tanh features; their scale (how fast they vary
+    over the rails) and the readout's ridge are chosen together by cross-validation among
+    ``init_scales`` and ``ridges``; ``refine`` Gauss-Newton steps at predict time, ``seed``.
 
     Examples
     --------
     >>> ResidualConfig(width=20, refine=2)
-    ResidualConfig(width=20, init_scale=1.5, ridges=(1e-06, 0.0001, 0.001, 0.01, 0.1), refine=2, seed=0)
+    ResidualConfig(width=20, init_scales=(0.75, 1.0, 1.5), ridges=(1e-06, 0.0001, 0.001, 0.01, 0.1), refine=2, seed=0)
     """
 
-    width: int = 200
-    init_scale: float = 1.5
+    width: int = 400
+    init_scales: tuple = (0.75, 1.0, 1.5)
     ridges: tuple = (1e-6, 1e-4, 1e-3, 1e-2, 1e-1)
     refine: int = 4
     seed: int = 0
@@ -119,7 +120,7 @@ class ResidualModel:
         """One ``.safetensors`` file; refuses to replace an existing one unless ``overwrite``."""
         header = {
             "units": {"targets": "mm", "commands": "mm"},
-            "frame": self.frame, "rails": self.rails.to_dict(), "config": {**asdict(self.config), "ridges": list(self.config.ridges)},
+            "frame": self.frame, "rails": self.rails.to_dict(), "config": {**asdict(self.config), "ridges": list(self.config.ridges), "init_scales": list(self.config.init_scales)},
             "activation": self.correction.activation, "prior": self.prior.to_dict(),
             "residual_normalisation": self.res_norm.to_dict(), "metadata": self.metadata,
         }
@@ -143,8 +144,9 @@ def load_residual(path, header: dict, tensors: dict) -> ResidualModel:
     ('tendonlab-residual', 20)
     """
     cfg = dict(header_field(header, "config", dict, path))
-    if "ridges" in cfg:
-        cfg["ridges"] = tuple(header_field(cfg, "ridges", list, path))
+    for key in ("ridges", "init_scales"):
+        if key in cfg:
+            cfg[key] = tuple(header_field(cfg, key, list, path))
     config = build(ResidualConfig, cfg, path, "config")
     rails = build(Rails, header_field(header, "rails", dict, path), path, "rails")
     try:
@@ -270,29 +272,35 @@ def train_residual(dataset: Dataset, config: ResidualConfig | None = None, *, pr
     Y = (R - norm.mean) / norm.std
     rng = np.random.default_rng(config.seed)
     n = dataset.n_cables
-    A = rng.normal(0.0, config.init_scale, (config.width, n))
-    c = rng.uniform(-1.0, 1.0, config.width) * config.init_scale
-    H = np.column_stack([_features(X, A, c), np.ones(len(X))])
+    # One seeded draw of features, scaled by each candidate: a larger scale varies faster.
+    A0 = rng.normal(0.0, 1.0, (config.width, n))
+    c0 = rng.uniform(-1.0, 1.0, config.width)
+
+    def design(scale):
+        return np.column_stack([_features(X, scale * A0, scale * c0), np.ones(len(X))])
 
     def solve(Hs, Ys, ridge):
         G = Hs.T @ Hs
         G[np.diag_indices_from(G)] += ridge * len(Hs)
         return np.linalg.solve(G, Hs.T @ Ys)
 
-    # Ridge by seeded 5-fold cross-validation: few rows need more regularisation than many.
+    # Scale and ridge by seeded 5-fold cross-validation: few rows need smoother features and
+    # more regularisation than many.
     folds = np.array_split(rng.permutation(len(X)), 5)
-    scores = []
-    for ridge in config.ridges:
-        err = 0.0
-        for k in range(5):
-            test = folds[k]
-            fit = np.concatenate([folds[j] for j in range(5) if j != k])
-            W = solve(H[fit], Y[fit], ridge)
-            err += float(((H[test] @ W - Y[test]) ** 2).sum())
-        scores.append(err)
-    ridge = config.ridges[int(np.argmin(scores))]
-    W = solve(H, Y, ridge)
-    net = NumpyMLP([(A, c), (W[:-1].T, W[-1])], "tanh")
+    scores = {}
+    for scale in config.init_scales:
+        H = design(scale)
+        for ridge in config.ridges:
+            err = 0.0
+            for k in range(5):
+                test = folds[k]
+                fit = np.concatenate([folds[j] for j in range(5) if j != k])
+                W = solve(H[fit], Y[fit], ridge)
+                err += float(((H[test] @ W - Y[test]) ** 2).sum())
+            scores[scale, ridge] = err
+    scale, ridge = min(scores, key=scores.get)
+    W = solve(design(scale), Y, ridge)
+    net = NumpyMLP([(scale * A0, scale * c0), (W[:-1].T, W[-1])], "tanh")
     # No training time in the header: a seeded run writes the same file, SHA-256 included.
-    meta = {"dataset_fingerprint": dataset.fingerprint(), "train_rows": len(dataset), "ridge": ridge}
+    meta = {"dataset_fingerprint": dataset.fingerprint(), "train_rows": len(dataset), "ridge": ridge, "init_scale": scale}
     return ResidualModel(prior, net, norm, rails, config=config, frame=dataset.frame, metadata=meta)

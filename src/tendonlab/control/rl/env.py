@@ -57,6 +57,10 @@ def base_frame_model(robot: Robot) -> ForwardMap | None:
 class ReachEnv(gym.Env):
     """Reach a target from the robot's home with the actions of a :class:`ReachTask`.
 
+    ``gymnasium.make("tendonlab/GoalReach-v0", robot="sim:structure1")`` builds one (keyword
+    arguments of ``make`` come here); the registered ``max_episode_steps`` is the default task's
+    ``max_steps``: pass ``max_episode_steps=`` to ``make`` with a task of another length.
+
     Parameters
     ----------
     robot
@@ -85,14 +89,15 @@ class ReachEnv(gym.Env):
         Options of :func:`~tendonlab.robots.make_robot` for a SPEC string, e.g. ``{"seed": 0}``
         for a simulated robot's reproducible noise.
 
-    ``gymnasium.make("tendonlab/GoalReach-v0", robot="sim:structure1")`` builds one (keyword
-    arguments of ``make`` come here); the registered ``max_episode_steps`` is the default task's
-    ``max_steps``: pass ``max_episode_steps=`` to ``make`` with a task of another length. Example::
-
-        env = ReachEnv("cc", task="goal", dict_observation=True)
-        obs, info = env.reset(seed=0)
-        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-        env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)  # == reward
+    Examples
+    --------
+    >>> env = ReachEnv("cc", task="goal", dict_observation=True)
+    >>> obs, info = env.reset(seed=0)
+    >>> sorted(obs), obs["desired_goal"].shape                  # the target, (3,) mm
+    (['achieved_goal', 'desired_goal', 'observation'], (3,))
+    >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    >>> bool(env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == reward)
+    True
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
