@@ -54,6 +54,9 @@ def test_one_segment_of_three_cables_is_constant_curvature():
 def test_jacobian_matches_central_differences(model):
     d = _actions(np.random.default_rng(1), 200, model.n_cables)
     d = np.clip(d, FD_STEP, 10.0 - FD_STEP)
+    # Next to the straight pose, each segment's cables pulled 1e-3 mm more than the one before (taut,
+    # off the kink where a segment goes slack).
+    d[:4] = 2 * FD_STEP + 1e-3 * (np.arange(model.n_cables) // model.cables_per_segment) + 1e-9 * np.arange(model.n_cables)
     J = model.jacobian(d)
     for j in range(model.n_cables):
         e = np.zeros(model.n_cables)
@@ -84,13 +87,15 @@ def test_distal_cables_that_follow_the_proximal_bend_keep_the_distal_segment_str
     beta, c = TWO.segment_parameters(np.hstack([d1, np.zeros_like(d1)]))
     psi2 = TWO.cable_angles[3:]
     d2 = c[:, :1] + 5.0 * (beta[:, 0, :1] * np.cos(psi2) + beta[:, 0, 1:] * np.sin(psi2))
-    d = np.hstack([d1, d2])
+    d = np.hstack([d1, d2])  # a cable on the outside of segment 1's bend is let out: below zero
     beta, c = TWO.segment_parameters(d)
     assert_allclose(beta[:, 1], 0.0, atol=1e-12)
     assert_allclose(c[:, 1], 0.0, atol=1e-12)
     proximal = ConstantCurvature(length=55.0)
     T = proximal.pose(d1)
-    assert_allclose(TWO.forward(d), T[:, :3, 3] + 55.0 * T[:, :3, 2], atol=ATOL_MM)  # straight along the tangent
+    tips = TWO.forward(d, extrapolate=True)
+    assert_allclose(tips, T[:, :3, 3] + 55.0 * T[:, :3, 2], atol=ATOL_MM)  # straight along the tangent
+    assert_allclose(TWO.slack(d), 0.0, atol=1e-12)  # every cable taut
 
 
 def test_batch_equals_loop_and_single_rows_keep_their_shape():
@@ -137,7 +142,7 @@ def test_least_pull_reaches_the_target_with_less_pull_than_any_alternative():
     found = TWO.inverse(targets)
     assert_allclose(TWO.forward(found), targets, atol=1e-6)
     assert found.min() >= 0.0 and found.max() <= 10.0
-    assert (found.min(axis=1) == 0.0).all()  # least pull leaves a cable slack
+    assert (found.min(axis=1) <= 1e-6).all()  # least pull leaves a cable (all but) at zero
     assert (total_pull(found) <= total_pull(d) + 1e-9).all()  # the commands the targets came from
     alternatives, ok = feasible_alternatives(TWO, targets, 4, count=12)
     assert ok.mean() > 0.5

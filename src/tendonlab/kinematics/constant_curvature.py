@@ -49,6 +49,25 @@ _FORWARD_BLOCK = 8192
 _RAIL_ROUNDOFF_MM = 1e-9
 
 
+def check_rails(rails: Rails, d, what: str) -> None:
+    """RailError (:meth:`Rails.check`'s) unless every displacement of ``d`` (an array or a torch
+    tensor, mm) is on ``rails`` within the round-off :data:`_RAIL_ROUNDOFF_MM`: the one check of
+    the models' ``forward``, ``pose`` and ``jacobian`` (without ``extrapolate``).
+
+    >>> check_rails(Rails(3, 10.0), [[0.0, 5.0, 10.0 + 1e-12]], "forward kinematics")  # round-off passes
+    """
+    tensor = cc_torch.is_tensor(d)
+    values = d.detach().cpu().numpy() if tensor else np.asarray(d, dtype=float)
+    if values.size == 0:
+        return
+    low, high = values.min(), values.max()  # NaN makes both comparisons below fail
+    if low >= -_RAIL_ROUNDOFF_MM and high <= rails.max_displacement + _RAIL_ROUNDOFF_MM:
+        return
+    # Round-off within the tolerance is not what is refused: name the value that is.
+    near = (values >= -_RAIL_ROUNDOFF_MM) & (values <= rails.max_displacement + _RAIL_ROUNDOFF_MM)
+    rails.check(np.where(near, np.clip(values, 0.0, rails.max_displacement), values), what=what)
+
+
 def cable_layout(n_cables: int, offset: float = 0.0) -> np.ndarray:
     """``(n,)`` rad: the angle of each cable about z, cable 1 first (see the module docstring).
 
@@ -178,18 +197,8 @@ class ConstantCurvature:
         return b, u, s
 
     def _check_rails(self, d, what: str) -> None:
-        """RailError (:meth:`Rails.check`'s) unless every displacement of ``d`` (an array or a
-        tensor) is on the rails within the round-off :data:`_RAIL_ROUNDOFF_MM`."""
-        tensor = cc_torch.is_tensor(d)
-        values = d.detach().cpu().numpy() if tensor else d
-        if values.size == 0:
-            return
-        low, high = values.min(), values.max()  # NaN makes both comparisons below fail
-        if low >= -_RAIL_ROUNDOFF_MM and high <= self.max_displacement + _RAIL_ROUNDOFF_MM:
-            return
-        # Round-off within the tolerance is not what is refused: name the value that is.
-        near = (values >= -_RAIL_ROUNDOFF_MM) & (values <= self.max_displacement + _RAIL_ROUNDOFF_MM)
-        self.rails.check(np.where(near, np.clip(values, 0.0, self.max_displacement), values), what=what)
+        """:func:`check_rails` on this model's rails."""
+        check_rails(self.rails, d, what)
 
     # ----------------------------------------------------------------------------- forward
     def forward(self, d, *, extrapolate: bool = False):

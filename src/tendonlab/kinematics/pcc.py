@@ -34,9 +34,23 @@ a segment's end in its base frame is ``p = s (f beta/2, g)`` and its torsion-fre
 segments' transforms. One segment of three cables is :class:`ConstantCurvature` (same tips,
 backbone and Jacobian; its ``pose`` differs by the tip twist: ``R_cc = R R_z(phi)``).
 
-A negative ``c_j`` (segment ``j`` longer than at rest) is what the linear map gives for commands
-that pull a distal segment's cables less than the proximal segments shorten them: such cables
-would go slack on a real robot.
+Slack
+-----
+A cable can pull, never push. Segment ``j``'s cables ask of the segment's own arc the local pulls
+``a_i = d_{j,i} - (C_{j-1} + r_j B_{j-1} . e(psi_{j,i}))`` (mm; their pull less what the proximal
+segments already shorten their path), read as one segment reads its cables:
+``beta_j = 2/(n r_j) sum_i a_i e(psi_{j,i})``, ``c_j = mean_i a_i``. A negative ``c_j`` would
+stretch the segment beyond its rest length, which only a push can do: there the segment is
+**slack**. It keeps its rest length (``c_j = 0``) and bends by the least ``|beta_j|`` for which no
+cable's path is longer than the cable, ``r_j beta_j . e(psi_{j,i}) >= a_i`` (the backbone
+relaxes towards straight until its cables hold it; with every ``a_i <= 0`` it stays straight).
+For three cables that set is a triangle that shrinks to the taut point as ``c_j`` reaches zero,
+so the map is continuous; it is piecewise linear in the displacements, and the readings ``B_j``,
+``C_j`` of the segments after a slack one start from what it really does. On a segment that is
+not slack every cable is taut, as in :class:`ConstantCurvature`, which a single segment on its
+rails never leaves (its ``c = mean d >= 0``). A pull below zero (a cable let out past home,
+``extrapolate=True``) is a cable let out: taut if the bend lengthens its path that much, slack
+otherwise, never a push.
 """
 
 from __future__ import annotations
@@ -46,7 +60,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tendonlab.kinematics.base import as_batch
-from tendonlab.kinematics.constant_curvature import _sinc, _sinc_slope_over_u, cable_layout
+from tendonlab.kinematics.constant_curvature import _sinc, _sinc_slope_over_u, cable_layout, check_rails
 from tendonlab.kinematics.redundancy import least_pull
 from tendonlab.rails import Rails
 
@@ -55,6 +69,30 @@ __all__ = ["PiecewiseConstantCurvature"]
 # d K / d beta_x and d K / d beta_y.
 _KX = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
 _KY = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+#: A slack segment's candidate bend keeps a cable's path this much (mm) shorter than asked at most.
+_SLACK_ROUNDOFF_MM = 1e-9
+
+
+def _slack_candidates(angles: np.ndarray, radius: float) -> np.ndarray:
+    """``(K, 3, n)``: the linear maps from a slack segment's local pulls ``a`` ``(n,)`` mm to the
+    candidates ``(beta_x, beta_y, c = 0)`` of its least bend (module docstring): straight, one
+    cable taut (``beta = a_i e_i / r``), two taut (``r beta . e_i = a_i``, ``r beta . e_k = a_k``)."""
+    n = len(angles)
+    e = np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (n, 2)
+    out = [np.zeros((3, n))]
+    for i in range(n):
+        W = np.zeros((3, n))
+        W[:2, i] = e[i] / radius
+        out.append(W)
+    for i in range(n):
+        for k in range(i + 1, n):
+            M = np.stack([e[i], e[k]])
+            if abs(np.linalg.det(M)) < 1e-9:  # opposite cables: no single taut bend
+                continue
+            W = np.zeros((3, n))
+            W[:2, [i, k]] = np.linalg.inv(M) / radius
+            out.append(W)
+    return np.stack(out)
 
 
 @dataclass(frozen=True)
@@ -103,7 +141,7 @@ class PiecewiseConstantCurvature:
     segment_offsets: tuple | None = None
     rails: Rails = field(init=False, repr=False, compare=False)
     _angles: np.ndarray = field(init=False, repr=False, compare=False)
-    _G: np.ndarray = field(init=False, repr=False, compare=False)
+    _read: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         lengths = tuple(float(v) for v in np.atleast_1d(self.lengths))
@@ -125,16 +163,16 @@ class PiecewiseConstantCurvature:
         object.__setattr__(self, "rails", Rails(m * n, self.max_displacement))
         angles = np.stack([cable_layout(n, off) for off in offsets])  # (m, n)
         object.__setattr__(self, "_angles", angles)
-        # G (3m, m n): (beta_k, c_k) of every segment from the displacements (module docstring).
-        read = np.zeros((m, 3, m * n))  # (B_j, C_j) of segment j's cables
+        # Per segment: the cable directions (n, 2), the taut reading (3, n) of the local pulls, the
+        # slack candidates (K, 3, n) and the fallback of a slack segment with no candidate (n > 3).
+        read = []
         for j in range(m):
-            cols = slice(j * n, (j + 1) * n)
-            read[j, 0, cols] = 2.0 / (n * radii[j]) * np.cos(angles[j])
-            read[j, 1, cols] = 2.0 / (n * radii[j]) * np.sin(angles[j])
-            read[j, 2, cols] = 1.0 / n
-        G = read.copy()
-        G[1:] -= read[:-1]
-        object.__setattr__(self, "_G", G.reshape(3 * m, m * n))
+            e = np.stack([np.cos(angles[j]), np.sin(angles[j])], axis=1)
+            taut = np.vstack([2.0 / (n * radii[j]) * e.T, np.full((1, n), 1.0 / n)])
+            fallback = taut.copy()
+            fallback[2] = 0.0
+            read.append((e, radii[j], taut, _slack_candidates(angles[j], radii[j]), fallback))
+        object.__setattr__(self, "_read", tuple(read))
 
     # ----------------------------------------------------------------------- description
     @property
@@ -171,14 +209,82 @@ class PiecewiseConstantCurvature:
 
     def segment_parameters(self, d) -> tuple[np.ndarray, np.ndarray]:
         """Bends ``(N, m, 2)`` rad and compressions ``(N, m)`` mm of displacements ``(N, m n)`` mm:
-        ``beta_k`` (its norm the bending angle, its direction the bending plane) and ``c_k``."""
+        ``beta_k`` (its norm the bending angle, its direction the bending plane) and ``c_k >= 0``
+        (a slack segment keeps its rest length, module docstring).
+
+        >>> beta, c = PiecewiseConstantCurvature().segment_parameters([3.0, 3.0, 3.0, 0.0, 0.0, 0.0])
+        >>> c.round(9).tolist(), float(abs(beta).max().round(9))   # segment 2's cables are slack: it stays straight
+        ([[3.0, 0.0]], 0.0)
+        """
         arr, _ = as_batch(d, self.n_cables, "displacements")
-        q = (arr @ self._G.T).reshape(len(arr), self.segments, 3)
+        q = self._parameters(arr)[0]
         return q[..., :2], q[..., 2]
 
+    def slack(self, d) -> np.ndarray:
+        """``(N, m n)`` mm: how much longer each cable is than its path in the robot (0: taut) for
+        displacements ``(N, m n)`` mm; non-zero only on the cables of a slack segment.
+
+        >>> PiecewiseConstantCurvature().slack([3.0, 3.0, 3.0, 1.0, 0.0, 0.0]).round(6).tolist()
+        [0.0, 0.0, 0.0, 2.0, 3.0, 3.0]
+        """
+        arr, single = as_batch(d, self.n_cables, "displacements")
+        q = self._parameters(arr)[0]
+        B, C = np.cumsum(q[..., :2], axis=1), np.cumsum(q[..., 2], axis=1)  # (N, m, 2), (N, m)
+        e = np.stack([np.cos(self._angles), np.sin(self._angles)], axis=-1)  # (m, n, 2)
+        radii = np.broadcast_to(np.asarray(self.cable_radius, dtype=float), (self.segments,))
+        path = C[:, :, None] + radii[None, :, None] * np.einsum("nka,kia->nki", B, e)  # (N, m, n)
+        out = np.maximum(path.reshape(len(arr), -1) - arr, 0.0)
+        out[out < _SLACK_ROUNDOFF_MM] = 0.0
+        return out[0] if single else out
+
+    def _parameters(self, d: np.ndarray, derivative: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+        """``(beta_x, beta_y, c)`` of every segment ``(N, m, 3)`` of displacements ``(N, m n)`` mm,
+        segment by segment from the base (module docstring, slack included), and with
+        ``derivative`` their Jacobian ``(N, 3 m, m n)`` (constant on each piece of the map)."""
+        N, m, n = len(d), self.segments, self.cables_per_segment
+        q = np.empty((N, m, 3))
+        B, C = np.zeros((N, 2)), np.zeros(N)
+        G = np.zeros((N, 3 * m, m * n)) if derivative else None
+        dB, dC = np.zeros((N, 2, m * n)), np.zeros((N, m * n))
+        for j, (e, radius, taut, candidates, fallback) in enumerate(self._read):
+            cols = slice(j * n, (j + 1) * n)
+            a = d[:, cols] - C[:, None] - radius * (B @ e.T)  # (N, n) local pulls
+            W = np.broadcast_to(taut, (N, 3, n))
+            qj = a @ taut.T
+            slack = np.flatnonzero(qj[:, 2] < 0.0)
+            if slack.size:
+                local = a[slack]
+                cand = np.einsum("kpn,sn->skp", candidates, local)  # (S, K, 3)
+                path = radius * cand[..., :2] @ e.T  # (S, K, n), c = 0
+                ok = (path >= local[:, None, :] - _SLACK_ROUNDOFF_MM).all(axis=2)
+                size = np.where(ok, (cand[..., :2] ** 2).sum(axis=2), np.inf)
+                best = np.argmin(size, axis=1)
+                pick = np.where(np.isfinite(size[np.arange(slack.size), best])[:, None, None], candidates[best], fallback)
+                W = W.copy()
+                W[slack] = pick
+                qj[slack] = np.einsum("spn,sn->sp", pick, local)
+            q[:, j] = qj
+            if derivative:
+                # da/dd: the segment's own cables, less what the proximal readings' derivatives move.
+                da = -dC[:, None, :] - radius * np.einsum("ia,nab->nib", e, dB)
+                da[:, np.arange(n), j * n + np.arange(n)] += 1.0
+                G[:, 3 * j : 3 * j + 3] = W @ da
+                dB, dC = dB + G[:, 3 * j : 3 * j + 2], dC + G[:, 3 * j + 2]
+            B, C = B + qj[:, :2], C + qj[:, 2]
+        return q, G
+
     # ---------------------------------------------------------------------------- forward
-    def _segments(self, d: np.ndarray) -> _Segments:
-        beta, c = self.segment_parameters(d)
+    def _commands(self, d, extrapolate: bool, what: str) -> tuple[np.ndarray, bool]:
+        """``d`` as ``(N, m n)`` mm and whether it came as one row; off the rails a RailError
+        (:func:`~tendonlab.kinematics.constant_curvature.check_rails`) unless ``extrapolate``."""
+        arr, single = as_batch(d, self.n_cables, "displacements")
+        if not extrapolate:
+            check_rails(self.rails, arr, what)
+        return arr, single
+
+    def _segments(self, d: np.ndarray, q: np.ndarray | None = None) -> _Segments:
+        q = self._parameters(d)[0] if q is None else q
+        beta, c = q[..., :2], q[..., 2]
         s = np.asarray(self.lengths) - c
         theta = np.linalg.norm(beta, axis=-1)
         u = theta / 2.0
@@ -201,26 +307,29 @@ class PiecewiseConstantCurvature:
             R[:, k + 1] = R[:, k] @ seg.R[:, k]
         return P, R
 
-    def forward(self, d) -> np.ndarray:
-        """Tip position in the base frame. ``d``: ``(N, m n)`` mm -> ``(N, 3)`` mm."""
-        arr, single = as_batch(d, self.n_cables, "displacements")
+    def forward(self, d, *, extrapolate: bool = False) -> np.ndarray:
+        """Tip position in the base frame. ``d``: ``(N, m n)`` mm -> ``(N, 3)`` mm. Off the rails a
+        :class:`~tendonlab.rails.RailError` unless ``extrapolate`` (a pull below zero lets a cable
+        out, module docstring)."""
+        arr, single = self._commands(d, extrapolate, "forward kinematics")
         tip = self._chain(self._segments(arr))[0][:, -1]
         return tip[0] if single else tip
 
-    def pose(self, d) -> np.ndarray:
-        """``T_base_tip`` ``(N, 4, 4)`` (translation mm) of ``(N, m n)`` mm, torsion-free frames."""
-        arr, single = as_batch(d, self.n_cables, "displacements")
+    def pose(self, d, *, extrapolate: bool = False) -> np.ndarray:
+        """``T_base_tip`` ``(N, 4, 4)`` (translation mm) of ``(N, m n)`` mm, torsion-free frames; its
+        third column is the tip's tangent. Off the rails a RailError unless ``extrapolate``."""
+        arr, single = self._commands(d, extrapolate, "pose")
         P, R = self._chain(self._segments(arr))
         T = np.zeros((len(arr), 4, 4))
         T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = R[:, -1], P[:, -1], 1.0
         return T[0] if single else T
 
-    def backbone(self, d, points: int = 20) -> np.ndarray:
+    def backbone(self, d, points: int = 20, *, extrapolate: bool = False) -> np.ndarray:
         """``points`` points ``(N, points, 3)`` mm at equal fractions of the whole arc length,
-        base to tip, for ``(N, m n)`` mm."""
+        base to tip, for ``(N, m n)`` mm. Off the rails a RailError unless ``extrapolate``."""
         if points < 2:
             raise ValueError(f"points must be >= 2, got {points}")
-        arr, single = as_batch(d, self.n_cables, "displacements")
+        arr, single = self._commands(d, extrapolate, "backbone")
         seg = self._segments(arr)
         P, R = self._chain(seg)
         N, m = seg.s.shape
@@ -240,15 +349,18 @@ class PiecewiseConstantCurvature:
         return out[0] if single else out
 
     # ---------------------------------------------------------------------------- jacobian
-    def jacobian(self, d) -> np.ndarray:
+    def jacobian(self, d, *, extrapolate: bool = False) -> np.ndarray:
         """d(tip)/d(displacements): ``(N, m n)`` mm -> ``(N, 3, m n)`` (mm/mm), analytic.
 
         With ``w_k`` the tip in the frame of disk ``k`` and ``R_<k`` the rotation of the disk
         before it: ``dtip/dbeta_k = R_<k (dp_k/dbeta_k + dR_k/dbeta_k w_k)``,
-        ``dtip/dc_k = -R_<k p_k / s_k``, then the constant ``d(beta, c)/dd`` of the coupling.
+        ``dtip/dc_k = -R_<k p_k / s_k``, then ``d(beta, c)/dd`` of the coupling (constant on each
+        piece of the map: where a segment is slack, that of its least bend). Off the rails a
+        RailError unless ``extrapolate``.
         """
-        arr, single = as_batch(d, self.n_cables, "displacements")
-        seg = self._segments(arr)
+        arr, single = self._commands(d, extrapolate, "jacobian")
+        q, G = self._parameters(arr, derivative=True)
+        seg = self._segments(arr, q)
         P, Rc = self._chain(seg)
         N, m = seg.s.shape
         theta = 2.0 * seg.u
@@ -271,7 +383,7 @@ class PiecewiseConstantCurvature:
                       + (h_slope[:, k] * ba)[:, None, None] * KK[:, k] + h[:, k, None, None] * (Ka @ K[:, k] + K[:, k] @ Ka))
                 dq[:, :, k, a] = np.einsum("nij,nj->ni", Rc[:, k], dp + np.einsum("nij,nj->ni", dR, w))
             dq[:, :, k, 2] = -np.einsum("nij,nj->ni", Rc[:, k], seg.p[:, k]) / seg.s[:, k, None]
-        J = dq.reshape(N, 3, 3 * m) @ self._G
+        J = dq.reshape(N, 3, 3 * m) @ G
         return J[0] if single else J
 
     # ----------------------------------------------------------------------------- inverse

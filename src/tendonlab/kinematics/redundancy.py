@@ -135,7 +135,7 @@ def pull_starts(actions, tips, targets, count: int, *, tree=None) -> np.ndarray:
     return np.concatenate([cand[:, :1], np.take_along_axis(cand, cheapest[:, :, None], axis=1)], axis=1)[:, :count]
 
 
-def least_pull(model: KinematicModel, targets, *, tol: float = 1e-3, on_miss: str = "raise", starts=8,
+def least_pull(model: KinematicModel, targets, *, tol: float = 1e-3, on_miss: str = "raise", starts=16,
                weights=PULL_WEIGHTS, iterations: int = STAGE_ITERATIONS) -> SolveResult:
     """The commands of least total pull on ``model``'s rails whose tips are ``targets`` ``(N, 3)`` mm.
 

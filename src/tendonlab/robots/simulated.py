@@ -169,8 +169,9 @@ class SimulatedRobot(Robot):
         """The noise-free tip ``(3,)`` mm of the structure feeling the pull ``pull`` ``(n,)`` mm
         (:meth:`effective_pull`, or that plus the runners' travel during a motion), e.g.
         ``robot.tip_of(robot.effective_pull())``."""
-        if isinstance(self.model, (ConstantCurvature, CalibratedModel)):
-            # Homing error and backlash may take the pull the structure feels just off the rails.
+        if isinstance(self.model, (ConstantCurvature, CalibratedModel, PiecewiseConstantCurvature)):
+            # Homing error and backlash may take the pull the structure feels just off the rails
+            # (below zero a cable is let out: slack, or taut on the outside of a bend).
             return np.asarray(self.model.forward(pull, extrapolate=True), dtype=float)
         return np.asarray(self.model.forward(pull), dtype=float)
 
@@ -194,7 +195,12 @@ class SimulatedRobot(Robot):
         motion-capture noise; a model without a backbone raises :class:`~tendonlab.errors.RobotError`."""
         if not isinstance(self.model, BackboneModel):
             return super().measure_markers()
-        pts = np.asarray(self.model.backbone(self.effective_pull(), points=self.markers + 1)[1:], dtype=float)
+        pull = self.effective_pull()
+        if isinstance(self.model, PiecewiseConstantCurvature):  # as in tip_of: the pull felt, off the rails too
+            pts = self.model.backbone(pull, points=self.markers + 1, extrapolate=True)[1:]
+        else:
+            pts = self.model.backbone(pull, points=self.markers + 1)[1:]
+        pts = np.asarray(pts, dtype=float)
         if self.nonideal.noise_std:
             pts = pts + self._rng.normal(0.0, self.nonideal.noise_std, pts.shape)
         return pts
