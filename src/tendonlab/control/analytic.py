@@ -3,7 +3,8 @@
 ``cc`` inverts the nominal constant-curvature model (base frame); ``cc:FILE`` the model calibrated
 to measured data by :mod:`tendonlab.kinematics.calibration` (tracker frame), the baseline a user
 would pick instead of a learned model. ``pcc`` inverts a piecewise constant-curvature model (a
-multi-segment robot's own, or the nominal two-segment one) with the least total pull.
+multi-segment robot's own, or the nominal two-segment one) with the least total pull, or with
+``pcc?direction=X,Y,Z`` the tip tangent closest in angle to that direction.
 ``cosserat[:FILE]`` inverts the Cosserat rod, nominal or calibrated (numerically). Targets off the model's reachable surface get the actions
 of their nearest reachable point; targets farther than ``max_distance`` mm from it are refused,
 naming the row, unless ``nearest=True``.
@@ -25,7 +26,8 @@ class AnalyticController(Controller):
     """Inverse kinematics of an invertible model (``inverse(p, on_miss="project")``, ``forward``,
     ``jacobian``): targets ``(N, 3)`` mm in ``frame`` (default the model's, base when it has
     none) -> commands ``(N, n)`` mm; targets farther than ``max_distance`` mm from the reachable
-    surface are refused (None: never).
+    surface are refused (None: never). ``inverse_options``: keywords of ``model.inverse`` (e.g.
+    ``{"direction": (0, 0, 1)}`` for a piecewise constant-curvature model).
 
     Examples
     --------
@@ -41,8 +43,9 @@ class AnalyticController(Controller):
     """
 
     def __init__(self, model: InvertibleModel, *, name: str = "cc", frame: str | None = None,
-                 max_distance: float | None = DEFAULT_MAX_DISTANCE_MM) -> None:
+                 max_distance: float | None = DEFAULT_MAX_DISTANCE_MM, inverse_options: dict | None = None) -> None:
         self.model = model
+        self.inverse_options = dict(inverse_options or {})
         self.rails = model.rails
         self.name = name
         self.frame = frame or frame_of(model, "base")
@@ -54,7 +57,7 @@ class AnalyticController(Controller):
         the surface gets the commands of its nearest reachable point."""
         arr = np.asarray(targets, dtype=float)
         pts = check_targets(np.atleast_2d(arr))
-        d = self.model.inverse(pts, on_miss="project")
+        d = self.model.inverse(pts, on_miss="project", **self.inverse_options)
         miss = np.linalg.norm(self.model.forward(d) - pts, axis=1) > 1e-6
         if miss.any():
             # Off the surface: the polished nearest reachable point (see ReachableSurface.from_model).
@@ -111,10 +114,11 @@ def cc_controller(argument: str | None, options: dict) -> AnalyticController:
 
 
 def pcc_controller(argument: str | None, options: dict) -> AnalyticController:
-    """Factory of the controller SPEC ``pcc``: the least-pull inverse of the piecewise
-    constant-curvature model of ``options["robot"]`` when it has one (``sim:two-segment``), else
-    of the nominal two-segment model on that robot's rails (base frame). ``options``: ``nearest``,
-    ``max_distance`` (mm).
+    """Factory of the controller SPEC ``pcc[?direction=X,Y,Z]``: the least-pull inverse of the
+    piecewise constant-curvature model of ``options["robot"]`` when it has one
+    (``sim:two-segment``), else of the nominal two-segment model on that robot's rails (base
+    frame); with ``direction`` (a unit vector, base frame) the least-angle inverse instead.
+    ``options``: ``direction``, ``nearest``, ``max_distance`` (mm).
 
     Examples
     --------
@@ -124,13 +128,19 @@ def pcc_controller(argument: str | None, options: dict) -> AnalyticController:
     >>> target = controller.forward(np.array([[2.0, 0, 0, 0, 0, 0]]))   # (1, 3) mm
     >>> np.round(controller.predict(target), 3)                         # (1, 6) mm
     array([[2., 0., 0., 0., 0., 0.]])
+    >>> aimed = pcc_controller(None, {"direction": (0.0, 0.0, 1.0)})   # the least angle to z instead
+    >>> d = aimed.predict(np.array([[0.0, 0.0, 104.0]]))
+    >>> np.round(aimed.model.pose(d)[0, :3, 2], 6) + 0.0                  # the tip points along z
+    array([0., 0., 1.])
     """
     max_distance = None if options.get("nearest") else options.get("max_distance", DEFAULT_MAX_DISTANCE_MM)
     robot = options.get("robot")
     model = getattr(robot, "model", None)
     if not isinstance(model, PiecewiseConstantCurvature):
         model = PiecewiseConstantCurvature(max_displacement=robot.rails.max_displacement if robot is not None else 10.0)
-    return AnalyticController(model, name="pcc", max_distance=max_distance)
+    direction = options.get("direction")
+    return AnalyticController(model, name="pcc", max_distance=max_distance,
+                              inverse_options=None if direction is None else {"direction": direction})
 
 
 def cosserat_controller(argument: str | None, options: dict) -> AnalyticController:

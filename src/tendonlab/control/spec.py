@@ -1,7 +1,8 @@
 """Controller SPEC strings of the CLI: ``KIND[:ARGUMENT]``, one table (:data:`CONTROLLERS`).
 
 * ``cc``, ``cc:CALIBRATION.json``  analytic constant-curvature IK (:mod:`tendonlab.control.analytic`)
-* ``pcc``                          analytic piecewise constant-curvature IK, least total pull
+* ``pcc[?direction=X,Y,Z]``        analytic piecewise constant-curvature IK, least total pull (or
+                                   the least angle of the tip to a direction)
 * ``cosserat[:CALIBRATION.json]``  numerical IK of the Cosserat rod (:mod:`tendonlab.control.analytic`)
 * ``model:PATH[?refine=K]``        a learned inverse model (:mod:`tendonlab.control.learned`)
 * ``agent:PATH``                   a trained RL agent (:mod:`tendonlab.control.rl.controller`)
@@ -14,8 +15,27 @@ imports neither torch nor gymnasium. A factory gets ``(argument, options)``; ``o
 
 from __future__ import annotations
 
+import numpy as np
+
 from tendonlab.control.base import Controller
 from tendonlab.spec import Kind, Option, Registry
+
+
+def parse_direction(text: str) -> tuple[float, float, float]:
+    """``"X,Y,Z"`` -> a unit vector (normalised), for the ``direction`` option of the ``pcc`` SPEC;
+    ValueError unless three finite numbers, not all zero.
+
+    >>> parse_direction("0,0,2")
+    (0.0, 0.0, 1.0)
+    """
+    try:
+        v = np.array([float(p) for p in text.split(",")])
+    except ValueError:
+        v = np.empty(0)
+    if v.shape != (3,) or not np.isfinite(v).all() or not np.linalg.norm(v) > 0:
+        raise ValueError(f"{text!r} is not three numbers X,Y,Z, not all zero")
+    return tuple(float(x) for x in v / np.linalg.norm(v))
+
 
 CONTROLLERS = Registry(
     "controller",
@@ -29,7 +49,11 @@ CONTROLLERS = Registry(
         Kind(
             "pcc",
             "tendonlab.control.analytic:pcc_controller",
-            "analytic piecewise constant-curvature IK with the least total pull (multi-segment robots, base frame)",
+            "analytic piecewise constant-curvature IK with the least total pull (multi-segment robots, base frame), "
+            "or pcc?direction=X,Y,Z: the tip tangent closest in angle to that direction",
+            options=(Option("direction", parse_direction, "desired tip direction, base frame (normalised); "
+                            "the least angle to it replaces the least pull", metavar="X,Y,Z",
+                            what="three numbers X,Y,Z, not all zero"),),
         ),
         Kind(
             "cosserat",

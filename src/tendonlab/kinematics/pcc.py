@@ -61,7 +61,7 @@ import numpy as np
 
 from tendonlab.kinematics.base import as_batch
 from tendonlab.kinematics.constant_curvature import _sinc, _sinc_slope_over_u, cable_layout, check_rails
-from tendonlab.kinematics.redundancy import least_pull
+from tendonlab.kinematics.redundancy import least_angle, least_pull
 from tendonlab.rails import Rails
 
 __all__ = ["PiecewiseConstantCurvature"]
@@ -124,8 +124,9 @@ class PiecewiseConstantCurvature:
 
     ``lengths``: rest length of each segment, base first (mm); ``cable_radius``: one radius for
     every cable or one per segment (mm); ``segment_offsets``: the cable-angle offset of each
-    segment (rad), default interleaved; ``max_displacement``: the rail of every cable (mm).
-    Commands are ``(N, m n)`` mm, segment 1's cables first.
+    segment (rad), default interleaved; ``max_displacement``: the rail of every cable (mm);
+    ``tendons_push``: read every segment as taut, a stretched one too (the linear map; as
+    the Cosserat rod's flag of that name), instead of letting its cables go slack. Commands are ``(N, m n)`` mm, segment 1's cables first.
 
     Examples
     --------
@@ -139,6 +140,7 @@ class PiecewiseConstantCurvature:
     cable_radius: float | tuple = 5.0
     max_displacement: float = 10.0
     segment_offsets: tuple | None = None
+    tendons_push: bool = False
     rails: Rails = field(init=False, repr=False, compare=False)
     _angles: np.ndarray = field(init=False, repr=False, compare=False)
     _read: tuple = field(init=False, repr=False, compare=False)
@@ -205,6 +207,7 @@ class PiecewiseConstantCurvature:
             "cable_radius": list(radius) if isinstance(radius, tuple) else float(radius),
             "max_displacement": float(self.max_displacement),
             "segment_offsets": list(self.segment_offsets),
+            "tendons_push": bool(self.tendons_push),
         }
 
     def segment_parameters(self, d) -> tuple[np.ndarray, np.ndarray]:
@@ -251,7 +254,7 @@ class PiecewiseConstantCurvature:
             a = d[:, cols] - C[:, None] - radius * (B @ e.T)  # (N, n) local pulls
             W = np.broadcast_to(taut, (N, 3, n))
             qj = a @ taut.T
-            slack = np.flatnonzero(qj[:, 2] < 0.0)
+            slack = np.flatnonzero(qj[:, 2] < 0.0) if not self.tendons_push else np.empty(0, dtype=int)
             if slack.size:
                 local = a[slack]
                 cand = np.einsum("kpn,sn->skp", candidates, local)  # (S, K, 3)
@@ -396,15 +399,26 @@ class PiecewiseConstantCurvature:
         out = arr - arr.min(axis=1, keepdims=True)
         return out[0] if single else out
 
-    def inverse(self, p, *, tol: float = 1e-3, on_miss: str = "raise") -> np.ndarray:
-        """The commands of least total pull (``sum d``) whose tip is ``p``: ``(N, 3)`` mm -> ``(N, m n)`` mm.
+    def inverse(self, p, *, tol: float = 1e-3, on_miss: str = "raise", direction=None) -> np.ndarray:
+        """The commands whose tip is ``p`` with the least total pull (``sum d``), or with
+        ``direction`` (a unit vector ``(3,)`` or ``(N, 3)``, base frame) the tip tangent closest in
+        angle to it: ``(N, 3)`` mm -> ``(N, m n)`` mm.
 
         With more than three cables a tip leaves the command redundant; the secondary objective
-        that resolves it is the least total pull (:func:`~tendonlab.kinematics.redundancy.least_pull`).
-        A tip farther than ``tol`` mm from every command's tip raises
+        that resolves it is the least total pull (:func:`~tendonlab.kinematics.redundancy.least_pull`)
+        or the least angle (:func:`~tendonlab.kinematics.redundancy.least_angle`, which also reports
+        the angle reached). A tip farther than ``tol`` mm from every command's tip raises
         :class:`~tendonlab.kinematics.WorkspaceError` naming the row (``on_miss="raise"``) or gets
-        the least-pull commands of its nearest reachable point (``on_miss="project"``).
+        the commands of its nearest reachable point (``on_miss="project"``).
+
+        >>> model = PiecewiseConstantCurvature()
+        >>> d = model.inverse([0.0, 0.0, 100.0], direction=[0.0, 0.0, 1.0])   # straight up, 100 mm high
+        >>> (model.forward(d).round(6) + 0.0).tolist(), (model.pose(d)[:3, 2].round(6) + 0.0).tolist()
+        ([0.0, 0.0, 100.0], [0.0, 0.0, 1.0])
         """
         pts, single = as_batch(p, 3, "tip positions")
-        d = least_pull(self, pts, tol=tol, on_miss=on_miss).solution
+        if direction is None:
+            d = least_pull(self, pts, tol=tol, on_miss=on_miss).solution
+        else:
+            d = least_angle(self, pts, direction, tol=tol, on_miss=on_miss).solution
         return d[0] if single else d

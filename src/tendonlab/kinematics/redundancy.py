@@ -1,13 +1,24 @@
 """Redundant actuation: with more than three cables a tip target leaves the command free in
-``n - 3`` directions; a secondary objective picks one command.
+``n - 3`` directions; a secondary objective picks one command. Two objectives, one search:
 
-The objective here is the **least total pull**: of all commands on the rails whose tip is the
-target, the one with the smallest ``sum_i d_i`` (mm). :func:`least_pull` finds it with the one
-solver (:func:`~tendonlab.kinematics.solver.solve`): box-bounded damped Gauss-Newton on the tip
-residual extended by ``sqrt(w) sum_i d_i``, for decreasing weights ``w`` (:data:`PULL_WEIGHTS`),
-then on the tip alone (the final polish moves the command by the least amount that removes the
-remaining miss), from several starts: the commands of nearby tips of a coarse grid, those of
-least pull first. The start that reaches the target (within ``tol``) with the least pull wins.
+* the **least total pull** (:func:`least_pull`): of all commands on the rails whose tip is the
+  target, the one with the smallest ``sum_i d_i`` (mm);
+* the **least angle** to a desired tip direction (:func:`least_angle`): of all commands on the
+  rails whose tip is the target, the one whose tip tangent (the third column of the model's
+  ``pose``) is closest in angle to a given unit vector. The tip position takes three of the
+  command's degrees of freedom; a direction asks two more (a two-segment robot of six cables has
+  six: two bends and a compression per segment), so at a given position some directions are met
+  exactly, and the others as closely as the rails allow: the angle achieved is reported.
+
+Both are found with the one solver (:func:`~tendonlab.kinematics.solver.solve`): box-bounded
+damped Gauss-Newton on the tip residual extended by ``sqrt(w)`` times the objective's residual
+(``sum_i d_i``; the tangent minus the desired direction), for decreasing weights ``w``
+(:data:`PULL_WEIGHTS`, :data:`DIRECTION_WEIGHTS`), each stage followed by a polish on the tip
+alone (it moves the command by the least amount that removes the remaining miss) and kept only if
+it still reaches the target with a better objective, from several starts: the commands of nearby
+tips of a coarse grid (:func:`pull_starts`: those of least pull first; :func:`direction_starts`:
+nearest in tip and direction together). The start that reaches the target (within ``tol``) with
+the best objective wins.
 
 :func:`feasible_alternatives` gives other commands that reach the same tips (the solver on the
 tip alone from random starts): what a check of the objective compares against.
@@ -15,18 +26,26 @@ tip alone from random starts): what a check of the objective compares against.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
 from tendonlab.kinematics.base import KinematicModel, WorkspaceError, as_batch
 from tendonlab.kinematics.grid import action_grid, coarse_step
-from tendonlab.kinematics.solver import SolveResult, box_step, solve
+from tendonlab.kinematics.solver import SolveResult, box_step, forward_differences, solve
 
-__all__ = ["PULL_WEIGHTS", "feasible_alternatives", "least_pull", "pull_starts", "total_pull"]
+__all__ = ["DIRECTION_SCALE_MM", "DIRECTION_WEIGHTS", "PULL_WEIGHTS", "DirectionResult", "direction_starts",
+           "feasible_alternatives", "least_angle", "least_pull", "pull_starts", "tip_angle", "tip_tangent", "total_pull"]
 
 #: Weights ``w`` (1/mm^0: mm^2 of tip miss per mm^2 of total pull) of the pull term, in turn.
 PULL_WEIGHTS = (1e-2, 1e-4, 1e-6)
+#: Weights ``w`` (mm^2 of tip miss per unit^2 of tangent minus direction) of the direction term, in turn.
+DIRECTION_WEIGHTS = (1e2, 1.0, 1e-2)
+#: mm of tip distance that weigh as much as a unit of tangent difference when starts are picked.
+DIRECTION_SCALE_MM = 50.0
+#: Step (mm) of the forward differences of the tip tangent.
+TANGENT_FD_STEP = 1e-6
 #: Gauss-Newton steps per weight and for the final polish.
 STAGE_ITERATIONS = 40
 #: Grid tips near a target whose commands are candidate starts, and the most grid actions sampled.
@@ -47,6 +66,68 @@ def total_pull(d) -> np.ndarray:
     array([5., 1.])
     """
     return np.atleast_2d(np.asarray(d, dtype=float)).sum(axis=1)
+
+
+def tip_tangent(model, d) -> np.ndarray:
+    """``(N, 3)``: the unit tangent of the backbone at the tip (the third column of ``model.pose``,
+    base frame) of commands ``(N, n)`` mm.
+
+    >>> from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
+    >>> tip_tangent(PiecewiseConstantCurvature(), [[0.0] * 6]).tolist()
+    [[0.0, 0.0, 1.0]]
+    """
+    T = np.asarray(model.pose(np.atleast_2d(np.asarray(d, dtype=float))), dtype=float)
+    return T.reshape(-1, 4, 4)[:, :3, 2]
+
+
+def tip_angle(model, d, directions) -> np.ndarray:
+    """``(N,)`` rad: the angle between the tip tangent of commands ``(N, n)`` mm and unit
+    ``directions`` ``(N, 3)`` (or one ``(3,)`` for all), ``2 asin(|t - u| / 2)`` (exact near 0).
+
+    >>> from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
+    >>> tip_angle(PiecewiseConstantCurvature(), [[0.0] * 6], [1.0, 0.0, 0.0]).round(6).tolist()
+    [1.570796]
+    """
+    chord = np.linalg.norm(tip_tangent(model, d) - np.asarray(directions, dtype=float), axis=-1)
+    return 2.0 * np.arcsin(np.minimum(chord / 2.0, 1.0))
+
+
+class _Pull:
+    """The least-pull objective of :func:`_solve_from`: residual ``sum d`` ``(M, 1)`` mm, its value the same."""
+
+    def residual(self, model, d, rows):
+        return d.sum(axis=1, keepdims=True)
+
+    def jacobian(self, model, d, rows):
+        return np.ones((len(d), 1, d.shape[1]))
+
+    def value(self, model, d, rows):
+        return d.sum(axis=1)
+
+    def subset(self, idx):
+        return self
+
+
+@dataclass(frozen=True)
+class _Direction:
+    """The least-angle objective of :func:`_solve_from`: residual tip tangent minus the problem's
+    unit direction ``(M, 3)``, its Jacobian by forward differences, its value the angle (rad)."""
+
+    directions: np.ndarray  # (N, 3) unit
+
+    def residual(self, model, d, rows):
+        return tip_tangent(model, d) - self.directions[rows]
+
+    def jacobian(self, model, d, rows):
+        limit = model.rails.max_displacement
+        return forward_differences(lambda x, idx: self.residual(model, x, idx), d, rows, self.residual(model, d, rows),
+                                   h=TANGENT_FD_STEP, project=lambda x: np.clip(x, 0.0, limit), upper=limit)
+
+    def value(self, model, d, rows):
+        return tip_angle(model, d, self.directions[rows])
+
+    def subset(self, idx):
+        return _Direction(self.directions[idx])
 
 
 def _grid_samples(model: KinematicModel) -> tuple[np.ndarray, np.ndarray, object]:
@@ -72,13 +153,13 @@ def _samples(model: KinematicModel) -> tuple[np.ndarray, np.ndarray, object]:
 
 
 def _solve_from(model: KinematicModel, pts: np.ndarray, rows: np.ndarray, x: np.ndarray, weights, tol: float,
-                iterations: int = STAGE_ITERATIONS) -> SolveResult:
+                iterations: int = STAGE_ITERATIONS, objective=_Pull()) -> SolveResult:
     """Each start ``x`` ``(M, n)`` for target ``pts[rows]`` on its own: polished onto the target
     (to ``POLISH_FRACTION * tol`` mm), then through the weights, each stage polished again and
-    kept only where it still reaches the target (within ``tol`` mm) with less pull, or comes
-    closer to a target not yet reached."""
+    kept only where it still reaches the target (within ``tol`` mm) with a better ``objective``
+    value (:class:`_Pull`: less pull; :class:`_Direction`: a smaller angle), or comes closer to a
+    target not yet reached."""
     limit = model.rails.max_displacement
-    n = model.rails.n_cables
 
     def clip(d):
         return np.clip(d, 0.0, limit)
@@ -93,17 +174,17 @@ def _solve_from(model: KinematicModel, pts: np.ndarray, rows: np.ndarray, x: np.
         root = np.sqrt(w)
 
         def residual(d, idx, root=root):
-            return np.concatenate([np.asarray(model.forward(d)) - pts[rows[idx]], root * d.sum(axis=1, keepdims=True)], axis=1)
+            return np.concatenate([np.asarray(model.forward(d)) - pts[rows[idx]], root * objective.residual(model, d, rows[idx])], axis=1)
 
         def jacobian(d, idx, root=root):
-            return np.concatenate([np.asarray(model.jacobian(d)), np.full((len(d), 1, n), root)], axis=1)
+            return np.concatenate([np.asarray(model.jacobian(d)), root * objective.jacobian(model, d, rows[idx])], axis=1)
 
         moved = solve(residual, best.solution[:, None, :], jacobian=jacobian, project=clip, step=box_step(0.0, limit),
                       max_iterations=iterations, tries=PULL_TRIES).solution
         trial = polish(moved)
         reached = best.error <= tol
-        keep = np.where(reached, (trial.error <= tol) & (trial.solution.sum(axis=1) < best.solution.sum(axis=1)),
-                        trial.error < best.error)
+        better = objective.value(model, trial.solution, rows) < objective.value(model, best.solution, rows)
+        keep = np.where(reached, (trial.error <= tol) & better, trial.error < best.error)
         best = SolveResult(*(np.where(keep.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
                              for a, b in zip((best.solution, best.residual, best.error, best.converged, best.iterations, best.start),
                                              (trial.solution, trial.residual, trial.error, trial.converged,
@@ -135,6 +216,56 @@ def pull_starts(actions, tips, targets, count: int, *, tree=None) -> np.ndarray:
     return np.concatenate([cand[:, :1], np.take_along_axis(cand, cheapest[:, :, None], axis=1)], axis=1)[:, :count]
 
 
+def _checked_targets(targets) -> np.ndarray:
+    pts, _ = as_batch(targets, 3, "targets (mm)")
+    if not np.isfinite(pts).all():
+        row = int(np.argwhere(~np.isfinite(pts))[0][0])
+        raise WorkspaceError(f"target row {row}: {pts[row].tolist()} is not finite")
+    return pts
+
+
+def _given_starts(starts, N: int, n: int) -> np.ndarray:
+    x0 = np.asarray(starts, dtype=float)
+    if x0.ndim != 3 or x0.shape[0] != N or x0.shape[2] != n or x0.shape[1] < 1:
+        raise ValueError(f"starts must be an integer or ({N}, S, {n}) mm, got shape {x0.shape}")
+    return x0
+
+
+def _resolve(model: KinematicModel, pts: np.ndarray, x0: np.ndarray, objective, *, tol: float, on_miss: str, weights,
+             iterations: int) -> SolveResult:
+    """The search of :func:`least_pull` and :func:`least_angle` from starts ``x0`` ``(N, S, n)``:
+    the best ``objective`` value among the starts that reach their target, else the nearest tip
+    (raised or projected per ``on_miss``)."""
+    if on_miss not in ("raise", "project"):
+        raise ValueError(f"on_miss must be 'raise' or 'project', got {on_miss!r}")
+    N, S, n = x0.shape
+    rows = np.repeat(np.arange(N), S)
+    found = _solve_from(model, pts, rows, x0.reshape(N * S, n), weights, tol=tol, iterations=iterations, objective=objective)
+    err = found.error.reshape(N, S)
+    value = objective.value(model, found.solution, rows).reshape(N, S)
+    ok = err <= tol
+    # The best value among the starts that reach the target; where none does, the nearest tip.
+    best = np.where(ok.any(axis=1), np.argmin(np.where(ok, value, np.inf), axis=1), np.argmin(err, axis=1))
+    pick = np.arange(N) * S + best
+    solution, error = found.solution[pick], err[np.arange(N), best]
+    residual, iterations_kept = found.residual[pick], found.iterations[pick]
+    bad = error > tol
+    if bad.any():
+        row = int(np.argmax(bad))
+        if on_miss == "raise":
+            raise WorkspaceError(f"target row {row} {pts[row].round(3).tolist()} is {error[row]:.3f} mm from every tip "
+                                 f"the commands on the rails reach (tolerance {tol:g} mm)")
+        # The nearest tips found are reachable: their best commands, from the same starts and the command found.
+        nearest = np.asarray(model.forward(solution[bad]), dtype=float).reshape(-1, 3)
+        again = _resolve(model, nearest, np.concatenate([solution[bad][:, None, :], x0[bad]], axis=1),
+                         objective.subset(np.flatnonzero(bad)), tol=max(tol, 1e-6), on_miss="project", weights=weights,
+                         iterations=iterations)
+        solution[bad], iterations_kept[bad] = again.solution, again.iterations
+        residual[bad] = np.asarray(model.forward(again.solution)).reshape(-1, 3) - pts[bad]
+        error[bad] = np.linalg.norm(residual[bad], axis=1)
+    return SolveResult(solution, residual, error, error <= tol, iterations_kept, best)
+
+
 def least_pull(model: KinematicModel, targets, *, tol: float = 1e-3, on_miss: str = "raise", starts=16,
                weights=PULL_WEIGHTS, iterations: int = STAGE_ITERATIONS) -> SolveResult:
     """The commands of least total pull on ``model``'s rails whose tips are ``targets`` ``(N, 3)`` mm.
@@ -158,45 +289,108 @@ def least_pull(model: KinematicModel, targets, *, tol: float = 1e-3, on_miss: st
     >>> bool(found.error[0] < 1e-6 and found.solution.sum() <= 13.0)
     True
     """
-    if on_miss not in ("raise", "project"):
-        raise ValueError(f"on_miss must be 'raise' or 'project', got {on_miss!r}")
-    pts, _ = as_batch(targets, 3, "targets (mm)")
-    if not np.isfinite(pts).all():
-        row = int(np.argwhere(~np.isfinite(pts))[0][0])
-        raise WorkspaceError(f"target row {row}: {pts[row].tolist()} is not finite")
-    n = model.rails.n_cables
+    pts = _checked_targets(targets)
     if np.ndim(starts) == 0:
         actions, tips, tree = _samples(model)
         x0 = pull_starts(actions, tips, pts, starts, tree=tree)
     else:
-        x0 = np.asarray(starts, dtype=float)
-        if x0.ndim != 3 or x0.shape[0] != len(pts) or x0.shape[2] != n or x0.shape[1] < 1:
-            raise ValueError(f"starts must be an integer or ({len(pts)}, S, {n}) mm, got shape {x0.shape}")
-    N, S, _ = x0.shape
-    found = _solve_from(model, pts, np.repeat(np.arange(N), S), x0.reshape(N * S, n), weights, tol=tol,
-                        iterations=iterations)
-    err = found.error.reshape(N, S)
-    pull = found.solution.sum(axis=1).reshape(N, S)
-    ok = err <= tol
-    # The least pull among the starts that reach the target; where none does, the nearest tip.
-    best = np.where(ok.any(axis=1), np.argmin(np.where(ok, pull, np.inf), axis=1), np.argmin(err, axis=1))
-    pick = np.arange(N) * S + best
-    solution, error = found.solution[pick], err[np.arange(N), best]
-    residual, iterations_kept = found.residual[pick], found.iterations[pick]
-    bad = error > tol
+        x0 = _given_starts(starts, len(pts), model.rails.n_cables)
+    return _resolve(model, pts, x0, _Pull(), tol=tol, on_miss=on_miss, weights=weights, iterations=iterations)
+
+
+@dataclass(frozen=True)
+class DirectionResult(SolveResult):
+    """:class:`~tendonlab.kinematics.solver.SolveResult` of :func:`least_angle`, plus ``angle``
+    ``(N,)`` rad: the angle between the tip tangent of ``solution`` and the desired direction."""
+
+    angle: np.ndarray
+
+
+def _unit_directions(directions, N: int) -> np.ndarray:
+    u = np.asarray(directions, dtype=float)
+    u = np.broadcast_to(u, (N, 3)) if u.shape == (3,) else u
+    if u.shape != (N, 3):
+        raise ValueError(f"directions: expected one (3,) or ({N}, 3) unit vectors, got shape {np.shape(directions)}")
+    norm = np.linalg.norm(u, axis=1)
+    bad = ~np.isfinite(norm) | (norm < 1e-12)
     if bad.any():
         row = int(np.argmax(bad))
-        if on_miss == "raise":
-            raise WorkspaceError(f"target row {row} {pts[row].round(3).tolist()} is {error[row]:.3f} mm from every tip "
-                                 f"the commands on the rails reach (tolerance {tol:g} mm)")
-        # The nearest tips found are reachable: their least pull, from the same starts and the command found.
-        nearest = np.asarray(model.forward(solution[bad]), dtype=float).reshape(-1, 3)
-        again = least_pull(model, nearest, tol=max(tol, 1e-6), on_miss="project", weights=weights, iterations=iterations,
-                           starts=np.concatenate([solution[bad][:, None, :], x0[bad]], axis=1))
-        solution[bad], iterations_kept[bad] = again.solution, again.iterations
-        residual[bad] = np.asarray(model.forward(again.solution)).reshape(-1, 3) - pts[bad]
-        error[bad] = np.linalg.norm(residual[bad], axis=1)
-    return SolveResult(solution, residual, error, error <= tol, iterations_kept, best)
+        raise ValueError(f"directions row {row}: {u[row].tolist()} is not a direction (finite, non-zero)")
+    return u / norm[:, None]
+
+
+def _direction_grid(model: KinematicModel) -> tuple[np.ndarray, np.ndarray, object]:
+    """The grid commands of :func:`_samples`, their tips and tangents ``(M, 3)`` each, and a k-d tree
+    of ``(tip, DIRECTION_SCALE_MM tangent)``."""
+    from scipy.spatial import cKDTree
+
+    actions, tips, _ = _samples(model)
+    tangents = tip_tangent(model, actions)
+    return actions, np.hstack([tips, tangents]), cKDTree(np.hstack([tips, DIRECTION_SCALE_MM * tangents]))
+
+
+_cached_direction_grid = lru_cache(maxsize=8)(_direction_grid)
+
+
+def direction_starts(actions, tips, tangents, targets, directions, count: int, *, tree=None) -> np.ndarray:
+    """Starts ``(N, count, n)`` mm for :func:`least_angle` from samples of a map (``actions``
+    ``(M, n)`` mm, their ``tips`` ``(M, 3)`` mm and unit tip ``tangents`` ``(M, 3)``): per target
+    ``(N, 3)`` mm and unit direction ``(N, 3)`` the ``count`` samples nearest in
+    ``(tip, DIRECTION_SCALE_MM tangent)``, nearest first. ``tree``: a ``scipy.spatial.cKDTree`` of
+    those points already built.
+
+    >>> direction_starts([[1.0, 0, 0], [0, 2.0, 0]], [[0, 0, 9.0], [0, 0, 9.0]], [[1.0, 0, 0], [0, 0, 1.0]],
+    ...                  [[0, 0, 9.0]], [[0, 0, 1.0]], 1).tolist()
+    [[[0.0, 2.0, 0.0]]]
+    """
+    from scipy.spatial import cKDTree
+
+    if int(count) != count or count < 1:
+        raise ValueError(f"count must be an integer >= 1, got {count}")
+    actions = np.asarray(actions, dtype=float)
+    pts = np.atleast_2d(np.asarray(targets, dtype=float))
+    u = np.atleast_2d(np.asarray(directions, dtype=float))
+    if tree is None:
+        tree = cKDTree(np.hstack([np.asarray(tips, dtype=float), DIRECTION_SCALE_MM * np.asarray(tangents, dtype=float)]))
+    k = min(int(count), len(actions))
+    _, idx = tree.query(np.hstack([pts, DIRECTION_SCALE_MM * u]), k=k)
+    return actions[np.asarray(idx).reshape(len(pts), k)]
+
+
+def least_angle(model: KinematicModel, targets, directions, *, tol: float = 1e-3, on_miss: str = "raise", starts=16,
+                weights=DIRECTION_WEIGHTS, iterations: int = STAGE_ITERATIONS) -> DirectionResult:
+    """The commands on ``model``'s rails whose tips are ``targets`` ``(N, 3)`` mm with the tip
+    tangent closest in angle to ``directions`` (unit vectors in the base frame, ``(N, 3)`` or one
+    ``(3,)`` for all; normalised here).
+
+    The position is the constraint (met within ``tol`` mm, else :class:`WorkspaceError` naming the
+    row, or with ``on_miss="project"`` the nearest tip found), the angle the objective: a direction
+    the robot can take at that position is met (to about 1e-6 rad), any other as closely as the
+    rails allow. ``model``: anything with ``rails``, ``forward``, ``jacobian`` and ``pose`` (the
+    tangent is the third column of its rotation). ``starts``: an integer ``S``, the
+    :func:`direction_starts` on the finest canonical grid of at most :data:`MAX_SAMPLES` actions,
+    or the starts ``(N, S, n)`` mm themselves. Returns a :class:`DirectionResult` (``angle`` rad).
+
+    >>> from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
+    >>> model = PiecewiseConstantCurvature()
+    >>> d = [[4.0, 0.0, 1.0, 6.0, 0.0, 2.0]]
+    >>> found = least_angle(model, model.forward(d), tip_tangent(model, d))   # a pose the robot has
+    >>> bool(found.error[0] < 1e-6 and found.angle[0] < 1e-6)
+    True
+    """
+    pts = _checked_targets(targets)
+    u = _unit_directions(directions, len(pts))
+    if np.ndim(starts) == 0:
+        try:
+            actions, samples, tree = _cached_direction_grid(model)
+        except TypeError:  # a model that cannot be a cache key
+            actions, samples, tree = _direction_grid(model)
+        x0 = direction_starts(actions, samples[:, :3], samples[:, 3:], pts, u, starts, tree=tree)
+    else:
+        x0 = _given_starts(starts, len(pts), model.rails.n_cables)
+    found = _resolve(model, pts, x0, _Direction(u), tol=tol, on_miss=on_miss, weights=weights, iterations=iterations)
+    return DirectionResult(*(getattr(found, f) for f in ("solution", "residual", "error", "converged", "iterations", "start")),
+                           angle=tip_angle(model, found.solution, u))
 
 
 def feasible_alternatives(model: KinematicModel, targets, rng: np.random.Generator | int, count: int = 16,
