@@ -10,6 +10,7 @@ from numpy.testing import assert_allclose
 from tendonlab.control.analytic import AnalyticController
 from tendonlab.kinematics import ConstantCurvature, PiecewiseConstantCurvature, WorkspaceError
 from tendonlab.kinematics.redundancy import feasible_alternatives, least_pull, pull_starts, total_pull
+from tendonlab.rails import RailError
 
 ATOL_MM = 1e-9
 FD_STEP = 1e-6
@@ -174,3 +175,67 @@ def test_pull_starts_take_the_nearest_then_the_cheapest():
     assert_allclose(starts, [[[5.0, 5.0, 5.0], [1.0, 0.0, 0.0]]])
     with pytest.raises(ValueError, match="count"):
         pull_starts(actions, tips, [[0.0, 0.0, 0.9]], 0)
+
+
+# ------------------------------------------------------------------------------------ slack
+PUSH = PiecewiseConstantCurvature(tendons_push=True)  # the linear map: every segment taut
+
+
+def test_distal_cables_pulled_less_than_the_proximal_compression_are_slack():
+    # Segment 1 compressed by 3 mm; segment 2's cables, not pulled, would have to stretch it: slack.
+    d = np.array([3.0, 3.0, 3.0, 0.0, 0.0, 0.0])
+    assert_allclose(TWO.forward(d), [0.0, 0.0, 107.0], atol=ATOL_MM)
+    assert_allclose(TWO.slack(d), [0.0, 0.0, 0.0, 3.0, 3.0, 3.0], atol=1e-12)
+    assert_allclose(PUSH.forward(d), [0.0, 0.0, 110.0], atol=ATOL_MM)  # pushing: segment 2 stretched by 3 mm
+    assert_allclose(PUSH.segment_parameters(d)[1], [[3.0, -3.0]], atol=1e-12)
+
+
+def test_a_slack_segment_bends_by_the_least_its_taut_cables_allow():
+    # Cable 1 pulled 5 mm bends segment 1 towards 90 degrees (c_1 = 5/3 mm, r beta_1 = 10/3 mm):
+    # in segment 1 the path of cable 5 (270 degrees) lengthens by 5/3 mm, those of cables 4 and 6
+    # (150, 30 degrees) shorten by 10/3 mm. Not pulled, cable 5 bends segment 2 back towards 270
+    # degrees by 1/3 rad (5/3 mm at 5 mm) at its rest length; cables 4 and 6 are 2.5 mm slack.
+    d = np.array([5.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    beta, c = TWO.segment_parameters(d)
+    assert_allclose(beta[0, 1], [0.0, -1.0 / 3.0], atol=1e-12)
+    assert_allclose(c[0], [5.0 / 3.0, 0.0], atol=1e-12)
+    assert_allclose(TWO.slack(d), [0.0, 0.0, 0.0, 2.5, 0.0, 2.5], atol=1e-12)
+    # Pulling the slack cables up to their slack changes nothing; it is the taut command of that shape.
+    for pull in (0.5, 1.7, 2.5):
+        assert_allclose(TWO.forward(d + [0, 0, 0, pull, 0, pull]), TWO.forward(d), atol=ATOL_MM)
+    taut = d + [0, 0, 0, 2.5, 0, 2.5]
+    assert_allclose(PUSH.forward(taut), TWO.forward(d), atol=ATOL_MM)
+    assert_allclose(TWO.slack(taut), 0.0, atol=1e-12)
+    # Letting a slack cable out, past home too, changes nothing either.
+    assert_allclose(TWO.forward(d - [0, 0, 0, 2.0, 0, 0], extrapolate=True), TWO.forward(d), atol=ATOL_MM)
+
+
+def test_slack_cables_change_nothing_and_the_map_is_continuous_at_the_slack_edge():
+    rng = np.random.default_rng(4)
+    d = rng.uniform(0.0, 10.0, (400, 6))
+    slack = TWO.slack(d)
+    rows, cables = np.nonzero(slack > 1e-3)
+    assert 50 < len(np.unique(rows)) < 400  # some segments slack, some taut
+    moved = d.copy()
+    moved[rows, cables] += 0.9 * slack[rows, cables]  # every slack cable pulled, short of taut
+    assert_allclose(TWO.forward(moved, extrapolate=True), TWO.forward(d), atol=ATOL_MM)  # past the rail, some
+    assert_allclose(TWO.forward(d[~(slack > 0).any(axis=1)]), PUSH.forward(d[~(slack > 0).any(axis=1)]), atol=ATOL_MM)
+    # Through the edge where segment 2 goes slack (equal pulls) the tip moves by O(step).
+    up = np.array([0.0, 0.0, 0.0, 1.0, 1.0, 1.0])
+    edge = np.array([4.0, 1.0, 2.0, 2.0, 4.0, 1.0])  # mean pulls 7/3 and 7/3: c_2 = 0
+    line = edge + np.linspace(-1e-3, 1e-3, 21)[:, None] * up
+    steps = np.linalg.norm(np.diff(TWO.forward(line), axis=0), axis=1)
+    assert steps.max() < 1e-3
+
+
+def test_commands_off_the_rails_are_refused_unless_extrapolated():
+    with pytest.raises(RailError, match=r"forward kinematics: row 0, cable 2: -1 mm is below the rail minimum 0 mm"):
+        TWO.forward([[0.0, -1.0, 0.0, 0.0, 0.0, 0.0]])
+    with pytest.raises(RailError, match="jacobian: row 0, cable 6: 12 mm is above"):
+        TWO.jacobian([0.0, 0.0, 0.0, 0.0, 0.0, 12.0])
+    with pytest.raises(RailError, match="pose"):
+        TWO.pose([0.0, 0.0, 0.0, 0.0, 0.0, 12.0])
+    # A cable let out past home on the straight robot is slack: nothing moves; never a push.
+    assert_allclose(TWO.forward([0.0, -1.0, 0.0, 0.0, 0.0, 0.0], extrapolate=True), [0.0, 0.0, 110.0], atol=ATOL_MM)
+    assert_allclose(TWO.slack([0.0, -1.0, 0.0, 0.0, 0.0, 0.0]), [0.0, 1.0, 0.0, 0.0, 0.0, 0.0], atol=1e-12)
+    assert PUSH.to_dict()["tendons_push"] and not TWO.to_dict()["tendons_push"]

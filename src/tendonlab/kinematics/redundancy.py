@@ -141,15 +141,16 @@ def _grid_samples(model: KinematicModel) -> tuple[np.ndarray, np.ndarray, object
     return grid, tips, cKDTree(tips)
 
 
-_cached_samples = lru_cache(maxsize=8)(_grid_samples)
+_CACHED = {}
 
 
-def _samples(model: KinematicModel) -> tuple[np.ndarray, np.ndarray, object]:
-    """:func:`_grid_samples`, kept for models that can be hashed (frozen dataclasses: one grid per model)."""
+def _samples(model: KinematicModel, build=_grid_samples):
+    """``build(model)`` (default :func:`_grid_samples`), kept for models that can be hashed (frozen
+    dataclasses: one grid per model)."""
     try:
-        return _cached_samples(model)
+        return _CACHED.setdefault(build, lru_cache(maxsize=8)(build))(model)
     except TypeError:  # a model that cannot be a cache key
-        return _grid_samples(model)
+        return build(model)
 
 
 def _solve_from(model: KinematicModel, pts: np.ndarray, rows: np.ndarray, x: np.ndarray, weights, tol: float,
@@ -217,6 +218,7 @@ def pull_starts(actions, tips, targets, count: int, *, tree=None) -> np.ndarray:
 
 
 def _checked_targets(targets) -> np.ndarray:
+    """``(N, 3)`` mm targets, refused (naming the row) unless finite."""
     pts, _ = as_batch(targets, 3, "targets (mm)")
     if not np.isfinite(pts).all():
         row = int(np.argwhere(~np.isfinite(pts))[0][0])
@@ -225,6 +227,7 @@ def _checked_targets(targets) -> np.ndarray:
 
 
 def _given_starts(starts, N: int, n: int) -> np.ndarray:
+    """Starts ``(N, S, n)`` mm given by the caller, checked."""
     x0 = np.asarray(starts, dtype=float)
     if x0.ndim != 3 or x0.shape[0] != N or x0.shape[2] != n or x0.shape[1] < 1:
         raise ValueError(f"starts must be an integer or ({N}, S, {n}) mm, got shape {x0.shape}")
@@ -232,15 +235,24 @@ def _given_starts(starts, N: int, n: int) -> np.ndarray:
 
 
 def _resolve(model: KinematicModel, pts: np.ndarray, x0: np.ndarray, objective, *, tol: float, on_miss: str, weights,
-             iterations: int) -> SolveResult:
+             iterations: int, rescue=None) -> SolveResult:
     """The search of :func:`least_pull` and :func:`least_angle` from starts ``x0`` ``(N, S, n)``:
     the best ``objective`` value among the starts that reach their target, else the nearest tip
-    (raised or projected per ``on_miss``)."""
+    (raised or projected per ``on_miss``). ``rescue(rows) -> (R, n)``: one more start for each
+    target no start reached, before that."""
     if on_miss not in ("raise", "project"):
         raise ValueError(f"on_miss must be 'raise' or 'project', got {on_miss!r}")
     N, S, n = x0.shape
     rows = np.repeat(np.arange(N), S)
     found = _solve_from(model, pts, rows, x0.reshape(N * S, n), weights, tol=tol, iterations=iterations, objective=objective)
+    missed = np.flatnonzero((found.error.reshape(N, S) > tol).all(axis=1))
+    if rescue is not None and missed.size:
+        # The rescue start replaces the start nearest to no avail of each target missed.
+        x0 = x0.copy()
+        x0[missed, 0] = rescue(missed)
+        again = _solve_from(model, pts, missed, x0[missed, 0], weights, tol=tol, iterations=iterations, objective=objective)
+        for field in ("solution", "residual", "error", "converged", "iterations"):
+            getattr(found, field)[missed * S] = getattr(again, field)
     err = found.error.reshape(N, S)
     value = objective.value(model, found.solution, rows).reshape(N, S)
     ok = err <= tol
@@ -307,6 +319,7 @@ class DirectionResult(SolveResult):
 
 
 def _unit_directions(directions, N: int) -> np.ndarray:
+    """``(N, 3)`` unit vectors of one ``(3,)`` or ``(N, 3)`` directions, refused unless finite and non-zero."""
     u = np.asarray(directions, dtype=float)
     u = np.broadcast_to(u, (N, 3)) if u.shape == (3,) else u
     if u.shape != (N, 3):
@@ -328,8 +341,6 @@ def _direction_grid(model: KinematicModel) -> tuple[np.ndarray, np.ndarray, obje
     tangents = tip_tangent(model, actions)
     return actions, np.hstack([tips, tangents]), cKDTree(np.hstack([tips, DIRECTION_SCALE_MM * tangents]))
 
-
-_cached_direction_grid = lru_cache(maxsize=8)(_direction_grid)
 
 
 def direction_starts(actions, tips, tangents, targets, directions, count: int, *, tree=None) -> np.ndarray:
@@ -381,14 +392,12 @@ def least_angle(model: KinematicModel, targets, directions, *, tol: float = 1e-3
     pts = _checked_targets(targets)
     u = _unit_directions(directions, len(pts))
     if np.ndim(starts) == 0:
-        try:
-            actions, samples, tree = _cached_direction_grid(model)
-        except TypeError:  # a model that cannot be a cache key
-            actions, samples, tree = _direction_grid(model)
+        actions, samples, tree = _samples(model, _direction_grid)
         x0 = direction_starts(actions, samples[:, :3], samples[:, 3:], pts, u, starts, tree=tree)
     else:
         x0 = _given_starts(starts, len(pts), model.rails.n_cables)
-    found = _resolve(model, pts, x0, _Direction(u), tol=tol, on_miss=on_miss, weights=weights, iterations=iterations)
+    found = _resolve(model, pts, x0, _Direction(u), tol=tol, on_miss=on_miss, weights=weights, iterations=iterations,
+                     rescue=lambda rows: least_pull(model, pts[rows], tol=tol, on_miss="project").solution)
     return DirectionResult(*(getattr(found, f) for f in ("solution", "residual", "error", "converged", "iterations", "start")),
                            angle=tip_angle(model, found.solution, u))
 
