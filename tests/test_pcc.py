@@ -225,7 +225,8 @@ def test_slack_cables_change_nothing_and_the_map_is_continuous_at_the_slack_edge
     edge = np.array([4.0, 1.0, 2.0, 2.0, 4.0, 1.0])  # mean pulls 7/3 and 7/3: c_2 = 0
     line = edge + np.linspace(-1e-3, 1e-3, 21)[:, None] * up
     steps = np.linalg.norm(np.diff(TWO.forward(line), axis=0), axis=1)
-    assert steps.max() < 1e-3
+    assert abs(steps[0] - steps[-1]) > 1e-4  # slack, then taut: a kink, two slopes
+    assert steps.max() <= max(steps[0], steps[-1]) * (1 + 1e-6)  # and no jump between them
 
 
 def test_commands_off_the_rails_are_refused_unless_extrapolated():
