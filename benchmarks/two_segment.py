@@ -1,6 +1,6 @@
 """The supervised controller on the simulated two-segment, six-cable robot, with least total pull.
 
-    python benchmarks/two_segment.py [--train-targets 3000] [--grid-step 2.5] [--heldout 200] [--seed 0]
+    python benchmarks/two_segment.py [--train-targets 3000] [--grid-step 2.5] [--heldout 200] [--seed 0] [--direction-only]
 
 Six cables for a 3-D tip: every target has many commands, and the controller must pick one by a
 stated secondary objective, the least total pull (sum of the six displacements). The run:
@@ -18,6 +18,11 @@ stated secondary objective, the least total pull (sum of the six displacements).
    (``least_pull`` on the model) and 16 other commands that reach it (the solver from random
    starts); the controller's pull above the least, and how often an alternative pulls less.
    The same for the inverse network alone and for the analytic controller.
+6. the other objective, a tip direction: for each held-out target the tangent at the tip of the
+   command it came from (a direction the robot takes there), and that tangent tilted by 0.3 rad
+   in a random direction (mostly out of reach); ``least_angle`` on the model: the position error
+   and the angle reached, against the angle of the least-pull command (``--direction-only``:
+   this step alone, no training).
 
 Prints a table and one JSON object (``--json``: the JSON only).
 """
@@ -36,12 +41,48 @@ from pathlib import Path
 import numpy as np
 
 
-def reachable_targets(model, rng: np.random.Generator, n: int) -> np.ndarray:
-    """Tips ``(n, 3)`` mm of random commands: one random cable at zero, the others uniform."""
+def random_commands(model, rng: np.random.Generator, n: int) -> np.ndarray:
+    """Commands ``(n, n_cables)`` mm: one random cable at zero, the others uniform on the rail."""
     rails = model.rails
     d = rng.uniform(0.0, rails.max_displacement, (n, rails.n_cables))
     d[np.arange(n), rng.integers(0, rails.n_cables, n)] = 0.0
-    return model.forward(d)
+    return d
+
+
+def reachable_targets(model, rng: np.random.Generator, n: int) -> np.ndarray:
+    """Tips ``(n, 3)`` mm of :func:`random_commands`."""
+    return model.forward(random_commands(model, rng, n))
+
+
+def _spread(x: np.ndarray) -> dict:
+    """Mean, median, 90th percentile and maximum of ``x``."""
+    return {"mean": float(x.mean()), "median": float(np.median(x)), "p90": float(np.percentile(x, 90)), "max": float(x.max())}
+
+
+def direction_check(model, commands: np.ndarray, seed: int, tilt: float = 0.3) -> dict:
+    """``least_angle`` at the tips of ``commands`` ``(N, n)`` mm, for their own tip tangents and for
+    those tilted by ``tilt`` rad: position error (mm) and angle (rad), against the least pull's angle."""
+    from tendonlab.kinematics.redundancy import least_angle, least_pull, tip_angle, tip_tangent
+    from tendonlab.metrics import error_stats
+
+    tips, own = model.forward(commands), tip_tangent(model, commands)
+    rng = np.random.default_rng(seed)
+    axis = np.cross(own, rng.normal(size=own.shape))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    tilted = np.cos(tilt) * own + np.sin(tilt) * np.cross(axis, own)  # own rotated by tilt about axis
+    pull = least_pull(model, tips, on_miss="project").solution
+    out = {}
+    for name, u in (("own_tangent", own), (f"tilted_{tilt:g}_rad", tilted)):
+        started = time.perf_counter()
+        found = least_angle(model, tips, u, on_miss="project")
+        out[name] = {
+            "position_error": error_stats(found.error),
+            "angle_rad": _spread(found.angle),
+            "angle_below_1e-6_rad_fraction": float((found.angle < 1e-6).mean()),
+            "least_pull_angle_rad": _spread(tip_angle(model, pull, u)),
+            "seconds": round(time.perf_counter() - started, 1),
+        }
+    return out
 
 
 def objective_check(model, commands: np.ndarray, seed: int, alternatives: int = 16) -> dict:
@@ -77,7 +118,21 @@ def main() -> None:
     ap.add_argument("--heldout", type=int, default=200, help="held-out reachable targets (default 200)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", action="store_true", help="print only the JSON result")
+    ap.add_argument("--direction-only", action="store_true", help="only step 6, the tip-direction objective (no training)")
     args = ap.parse_args()
+    if args.direction_only:
+        from tendonlab.robots import make_robot
+
+        load = os.getloadavg()
+        model = make_robot("sim:two-segment", seed=args.seed).model
+        commands = random_commands(model, np.random.default_rng(2000 + args.seed), args.heldout)
+        out = {"heldout_targets": args.heldout, "seed": args.seed, "direction": direction_check(model, commands, args.seed),
+               "machine": f"{platform.machine()}, {os.cpu_count()} cores", "load_before": [round(v, 2) for v in load],
+               "load_after": [round(v, 2) for v in os.getloadavg()]}
+        if not args.json:
+            _print_direction(out["direction"], args.heldout)
+        print(json.dumps(out, indent=None if args.json else 2))
+        return
 
     from tendonlab.control.analytic import AnalyticController
     from tendonlab.control.collect import collect
@@ -108,7 +163,8 @@ def main() -> None:
     timings["training_s"] = time.perf_counter() - started
     net = trained.model
 
-    heldout = reachable_targets(model, np.random.default_rng(2000 + args.seed), args.heldout)
+    heldout_commands = random_commands(model, np.random.default_rng(2000 + args.seed), args.heldout)
+    heldout = model.forward(heldout_commands)
     controller = SupervisedController(net, name="model", max_distance=None)
     started = time.perf_counter()
     result = follow(controller, make_robot("sim:two-segment", seed=args.seed + 1), heldout)
@@ -127,6 +183,7 @@ def main() -> None:
         "analytic_pcc": objective_check(model, analytic_commands, args.seed),
     }
     timings["objective_check_s"] = time.perf_counter() - started
+    direction = direction_check(model, heldout_commands, args.seed)
 
     out = {
         "robot": "sim:two-segment",
@@ -142,6 +199,7 @@ def main() -> None:
         "analytic_pcc_measured": error_stats(analytic_follow.measured_errors),
         "analytic_pcc_noise_free": error_stats(analytic_follow.true_errors),
         "objective": objective,
+        "direction": direction,
         "validation": trained.metrics,
         "seconds": {k: round(v, 1) for k, v in timings.items()},
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
@@ -157,7 +215,17 @@ def main() -> None:
         for key, o in objective.items():
             print(f"{key:32s} {o['pull_mean_mm']:8.2f} {o['gap_mean_mm']:8.3f} {o['gap_p90_mm']:8.3f} "
                   f"{o['alternatives_cheaper_fraction']:12.3%}")
+        _print_direction(direction, args.heldout)
     print(json.dumps(out, indent=None if args.json else 2))
+
+
+def _print_direction(direction: dict, n: int) -> None:
+    print(f"{'tip direction (least angle)':32s} {'pos. mean':>9s} {'pos. max':>9s} {'angle mean':>10s} {'p90':>8s} "
+          f"{'max':>8s} {'< 1e-6':>7s} {'least pull':>10s}   (mm, rad; {n} targets)")
+    for key, o in direction.items():
+        a, lp = o["angle_rad"], o["least_pull_angle_rad"]
+        print(f"{key:32s} {o['position_error']['mean_mm']:9.2e} {o['position_error']['max_mm']:9.2e} {a['mean']:10.2e} "
+              f"{a['p90']:8.2e} {a['max']:8.2e} {o['angle_below_1e-6_rad_fraction']:7.1%} {lp['mean']:10.3f}")
 
 
 if __name__ == "__main__":

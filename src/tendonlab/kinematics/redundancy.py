@@ -368,7 +368,7 @@ def direction_starts(actions, tips, tangents, targets, directions, count: int, *
     return actions[np.asarray(idx).reshape(len(pts), k)]
 
 
-def least_angle(model: KinematicModel, targets, directions, *, tol: float = 1e-3, on_miss: str = "raise", starts=16,
+def least_angle(model: KinematicModel, targets, directions, *, tol: float = 1e-3, on_miss: str = "raise", starts=32,
                 weights=DIRECTION_WEIGHTS, iterations: int = STAGE_ITERATIONS) -> DirectionResult:
     """The commands on ``model``'s rails whose tips are ``targets`` ``(N, 3)`` mm with the tip
     tangent closest in angle to ``directions`` (unit vectors in the base frame, ``(N, 3)`` or one
