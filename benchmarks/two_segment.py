@@ -1,6 +1,7 @@
 """The supervised controller on the simulated two-segment, six-cable robot, with least total pull.
 
-    python benchmarks/two_segment.py [--train-targets 3000] [--grid-step 2.5] [--heldout 200] [--seed 0] [--direction-only]
+    python benchmarks/two_segment.py [--train-targets 3000] [--grid-step 2.5] [--heldout 200] [--seed 0]
+                                     [--direction-only] [--tendons-push]
 
 Six cables for a 3-D tip: every target has many commands, and the controller must pick one by a
 stated secondary objective, the least total pull (sum of the six displacements). The run:
@@ -39,6 +40,16 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+
+
+def two_segment_robot(seed: int, tendons_push: bool = False):
+    """``sim:two-segment`` with ``seed``; ``tendons_push``: its model's cables push (no slack)."""
+    from tendonlab.robots.simulated import PRESETS
+
+    preset = PRESETS["two-segment"]
+    if tendons_push:
+        preset = replace(preset, model_kwargs={**preset.model_kwargs, "tendons_push": True})
+    return preset.robot(seed=seed)
 
 
 def random_commands(model, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -118,13 +129,13 @@ def main() -> None:
     ap.add_argument("--heldout", type=int, default=200, help="held-out reachable targets (default 200)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", action="store_true", help="print only the JSON result")
+    ap.add_argument("--tendons-push", action="store_true",
+                    help="the robot's model without slack (PiecewiseConstantCurvature(tendons_push=True): cables push)")
     ap.add_argument("--direction-only", action="store_true", help="only step 6, the tip-direction objective (no training)")
     args = ap.parse_args()
     if args.direction_only:
-        from tendonlab.robots import make_robot
-
         load = os.getloadavg()
-        model = make_robot("sim:two-segment", seed=args.seed).model
+        model = two_segment_robot(args.seed, args.tendons_push).model
         commands = random_commands(model, np.random.default_rng(2000 + args.seed), args.heldout)
         out = {"heldout_targets": args.heldout, "seed": args.seed, "direction": direction_check(model, commands, args.seed),
                "machine": f"{platform.machine()}, {os.cpu_count()} cores", "load_before": [round(v, 2) for v in load],
@@ -142,11 +153,10 @@ def main() -> None:
     from tendonlab.control.learned.training import train_supervised
     from tendonlab.kinematics.grid import action_grid
     from tendonlab.metrics import error_stats
-    from tendonlab.robots import make_robot
 
     load = os.getloadavg()
     timings = {}
-    robot = make_robot("sim:two-segment", seed=args.seed)
+    robot = two_segment_robot(args.seed, args.tendons_push)
     model = robot.model
     started = time.perf_counter()
     train_targets = reachable_targets(model, np.random.default_rng(1000 + args.seed), args.train_targets)
@@ -167,13 +177,13 @@ def main() -> None:
     heldout = model.forward(heldout_commands)
     controller = SupervisedController(net, name="model", max_distance=None)
     started = time.perf_counter()
-    result = follow(controller, make_robot("sim:two-segment", seed=args.seed + 1), heldout)
+    result = follow(controller, two_segment_robot(args.seed + 1, args.tendons_push), heldout)
     timings["follow_s"] = time.perf_counter() - started
     commands = np.vstack([c[-1] for c in result.commands])
     raw = net.inverse_raw(heldout)
     analytic = AnalyticController(model, name="pcc", max_distance=None)
     started = time.perf_counter()
-    analytic_follow = follow(analytic, make_robot("sim:two-segment", seed=args.seed + 1), heldout)
+    analytic_follow = follow(analytic, two_segment_robot(args.seed + 1, args.tendons_push), heldout)
     timings["analytic_follow_s"] = time.perf_counter() - started
     analytic_commands = np.vstack([c[-1] for c in analytic_follow.commands])
     started = time.perf_counter()
@@ -186,7 +196,7 @@ def main() -> None:
     direction = direction_check(model, heldout_commands, args.seed)
 
     out = {
-        "robot": "sim:two-segment",
+        "robot": "sim:two-segment" + (" (tendons_push=True)" if args.tendons_push else ""),
         "train_targets": args.train_targets,
         "least_pull_rows": len(rows),
         "grid_rows": len(grid),
