@@ -21,6 +21,8 @@ LARGE_MODULES: dict[str, str] = {
     "experiments/repeatability.py": "its code is under 400 lines; the examples in its docstrings (one per public name) take it past 420",
     "experiments/reproduce.py": "its code is under 400 lines; the examples in its docstrings (one per public name) take it past 420",
     "experiments/workspace_compare.py": "its code is under 400 lines; the examples in its docstrings (one per public name) take it past 420",
+    "kinematics/pcc.py": "its code is under 300 lines; the examples in its docstrings (one per public name) take it past 420",
+    "kinematics/redundancy.py": "its code is under 300 lines; the examples in its docstrings (one per public name) take it past 420",
 }
 
 

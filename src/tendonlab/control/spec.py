@@ -25,6 +25,8 @@ def parse_direction(text: str) -> tuple[float, float, float]:
     """``"X,Y,Z"`` -> a unit vector (normalised), for the ``direction`` option of the ``pcc`` SPEC;
     ValueError unless three finite numbers, not all zero.
 
+    Examples
+    --------
     >>> parse_direction("0,0,2")
     (0.0, 0.0, 1.0)
     """

@@ -34,7 +34,7 @@ from typing import ClassVar
 import numpy as np
 
 from tendonlab.kinematics import cc_torch
-from tendonlab.kinematics.base import WorkspaceError, as_batch
+from tendonlab.kinematics.base import RAIL_ROUNDOFF_MM, WorkspaceError, as_batch, check_rails
 from tendonlab.kinematics.solver import solve
 from tendonlab.rails import Rails
 
@@ -44,28 +44,8 @@ _SMALL_U = 1e-4
 _SMALL_U_DERIV = 1e-2
 #: Rows per block in the batched forward kinematics (temporaries of 64 KiB stay in cache).
 _FORWARD_BLOCK = 8192
-#: Float round-off allowed above a rail in inverse kinematics (mm); snapped to the rail. Also
-#: what ``forward`` / ``pose`` / ``jacobian`` accept beyond a rail without ``extrapolate``.
-_RAIL_ROUNDOFF_MM = 1e-9
-
-
-def check_rails(rails: Rails, d, what: str) -> None:
-    """RailError (:meth:`Rails.check`'s) unless every displacement of ``d`` (an array or a torch
-    tensor, mm) is on ``rails`` within the round-off :data:`_RAIL_ROUNDOFF_MM`: the one check of
-    the models' ``forward``, ``pose`` and ``jacobian`` (without ``extrapolate``).
-
-    >>> check_rails(Rails(3, 10.0), [[0.0, 5.0, 10.0 + 1e-12]], "forward kinematics")  # round-off passes
-    """
-    tensor = cc_torch.is_tensor(d)
-    values = d.detach().cpu().numpy() if tensor else np.asarray(d, dtype=float)
-    if values.size == 0:
-        return
-    low, high = values.min(), values.max()  # NaN makes both comparisons below fail
-    if low >= -_RAIL_ROUNDOFF_MM and high <= rails.max_displacement + _RAIL_ROUNDOFF_MM:
-        return
-    # Round-off within the tolerance is not what is refused: name the value that is.
-    near = (values >= -_RAIL_ROUNDOFF_MM) & (values <= rails.max_displacement + _RAIL_ROUNDOFF_MM)
-    rails.check(np.where(near, np.clip(values, 0.0, rails.max_displacement), values), what=what)
+#: Float round-off allowed above a rail in inverse kinematics (mm); snapped to the rail.
+_RAIL_ROUNDOFF_MM = RAIL_ROUNDOFF_MM
 
 
 def cable_layout(n_cables: int, offset: float = 0.0) -> np.ndarray:
@@ -196,21 +176,17 @@ class ConstantCurvature:
         s = self.length - d.mean(axis=1)
         return b, u, s
 
-    def _check_rails(self, d, what: str) -> None:
-        """:func:`check_rails` on this model's rails."""
-        check_rails(self.rails, d, what)
-
     # ----------------------------------------------------------------------------- forward
     def forward(self, d, *, extrapolate: bool = False):
         """Tip position in the base frame. ``d``: ``(N, n)`` mm -> ``(N, 3)`` mm (a numpy array, or
         a torch tensor for a tensor ``d``). Off the rails: RailError unless ``extrapolate``."""
         if cc_torch.is_tensor(d):
             if not extrapolate:
-                self._check_rails(d, "forward kinematics")
+                check_rails(self.rails, d, "forward kinematics")
             return cc_torch.forward(self, d)
         arr = np.asarray(d, dtype=float)
         if not extrapolate:
-            self._check_rails(arr, "forward kinematics")
+            check_rails(self.rails, arr, "forward kinematics")
         if arr.shape == (self.n_cables,):
             return self._forward_single(arr)
         arr, _ = self._actions(arr)
@@ -265,7 +241,7 @@ class ConstantCurvature:
         """``T_base_tip`` of eq. 4.2: ``(N, n)`` mm -> ``(N, 4, 4)`` (translation in mm); a tensor
         for a tensor ``d``. Off the rails: RailError unless ``extrapolate``."""
         if not extrapolate:
-            self._check_rails(d if cc_torch.is_tensor(d) else np.asarray(d, dtype=float), "pose")
+            check_rails(self.rails, d, "pose")
         if cc_torch.is_tensor(d):
             return cc_torch.pose(self, d)
         arr, single = self._actions(d)
@@ -308,7 +284,7 @@ class ConstantCurvature:
         ``dp_z/dd_j = -p_z/(n s) + s c^2 (g'/u) (b.e_j)``; ``f'/u`` and ``g'/u`` are finite at 0.
         """
         if not extrapolate:
-            self._check_rails(d if cc_torch.is_tensor(d) else np.asarray(d, dtype=float), "jacobian")
+            check_rails(self.rails, d, "jacobian")
         if cc_torch.is_tensor(d):
             return cc_torch.jacobian(self, d)
         arr, single = self._actions(d)

@@ -59,8 +59,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tendonlab.kinematics.base import as_batch
-from tendonlab.kinematics.constant_curvature import _sinc, _sinc_slope_over_u, cable_layout, check_rails
+from tendonlab.kinematics.base import as_batch, check_rails
+from tendonlab.kinematics.constant_curvature import _sinc, _sinc_slope_over_u, cable_layout
 from tendonlab.kinematics.redundancy import least_angle, least_pull
 from tendonlab.rails import Rails
 
@@ -215,6 +215,8 @@ class PiecewiseConstantCurvature:
         ``beta_k`` (its norm the bending angle, its direction the bending plane) and ``c_k >= 0``
         (a slack segment keeps its rest length, module docstring).
 
+        Examples
+        --------
         >>> beta, c = PiecewiseConstantCurvature().segment_parameters([3.0, 3.0, 3.0, 0.0, 0.0, 0.0])
         >>> c.round(9).tolist(), float(abs(beta).max().round(9))   # segment 2's cables are slack: it stays straight
         ([[3.0, 0.0]], 0.0)
@@ -227,6 +229,8 @@ class PiecewiseConstantCurvature:
         """``(N, m n)`` mm: how much longer each cable is than its path in the robot (0: taut) for
         displacements ``(N, m n)`` mm; non-zero only on the cables of a slack segment.
 
+        Examples
+        --------
         >>> PiecewiseConstantCurvature().slack([3.0, 3.0, 3.0, 1.0, 0.0, 0.0]).round(6).tolist()
         [0.0, 0.0, 0.0, 2.0, 3.0, 3.0]
         """
@@ -279,7 +283,7 @@ class PiecewiseConstantCurvature:
     # ---------------------------------------------------------------------------- forward
     def _commands(self, d, extrapolate: bool, what: str) -> tuple[np.ndarray, bool]:
         """``d`` as ``(N, m n)`` mm and whether it came as one row; off the rails a RailError
-        (:func:`~tendonlab.kinematics.constant_curvature.check_rails`) unless ``extrapolate``."""
+        (:func:`~tendonlab.kinematics.base.check_rails`) unless ``extrapolate``."""
         arr, single = as_batch(d, self.n_cables, "displacements")
         if not extrapolate:
             check_rails(self.rails, arr, what)
@@ -411,6 +415,8 @@ class PiecewiseConstantCurvature:
         :class:`~tendonlab.kinematics.WorkspaceError` naming the row (``on_miss="raise"``) or gets
         the commands of its nearest reachable point (``on_miss="project"``).
 
+        Examples
+        --------
         >>> model = PiecewiseConstantCurvature()
         >>> d = model.inverse([0.0, 0.0, 100.0], direction=[0.0, 0.0, 1.0])   # straight up, 100 mm high
         >>> (model.forward(d).round(6) + 0.0).tolist(), (model.pose(d)[:3, 2].round(6) + 0.0).tolist()

@@ -72,6 +72,8 @@ def tip_tangent(model, d) -> np.ndarray:
     """``(N, 3)``: the unit tangent of the backbone at the tip (the third column of ``model.pose``,
     base frame) of commands ``(N, n)`` mm.
 
+    Examples
+    --------
     >>> from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
     >>> tip_tangent(PiecewiseConstantCurvature(), [[0.0] * 6]).tolist()
     [[0.0, 0.0, 1.0]]
@@ -84,6 +86,8 @@ def tip_angle(model, d, directions) -> np.ndarray:
     """``(N,)`` rad: the angle between the tip tangent of commands ``(N, n)`` mm and unit
     ``directions`` ``(N, 3)`` (or one ``(3,)`` for all), ``2 asin(|t - u| / 2)`` (exact near 0).
 
+    Examples
+    --------
     >>> from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
     >>> tip_angle(PiecewiseConstantCurvature(), [[0.0] * 6], [1.0, 0.0, 0.0]).round(6).tolist()
     [1.570796]
@@ -313,7 +317,15 @@ def least_pull(model: KinematicModel, targets, *, tol: float = 1e-3, on_miss: st
 @dataclass(frozen=True)
 class DirectionResult(SolveResult):
     """:class:`~tendonlab.kinematics.solver.SolveResult` of :func:`least_angle`, plus ``angle``
-    ``(N,)`` rad: the angle between the tip tangent of ``solution`` and the desired direction."""
+    ``(N,)`` rad: the angle between the tip tangent of ``solution`` and the desired direction.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
+    >>> found = least_angle(PiecewiseConstantCurvature(), [[0.0, 0.0, 110.0]], [1.0, 0.0, 0.0])
+    >>> type(found).__name__, found.angle.round(6).tolist()   # only the zero command reaches 110 mm
+    ('DirectionResult', [1.570796])
+    """
 
     angle: np.ndarray
 
@@ -350,6 +362,8 @@ def direction_starts(actions, tips, tangents, targets, directions, count: int, *
     ``(tip, DIRECTION_SCALE_MM tangent)``, nearest first. ``tree``: a ``scipy.spatial.cKDTree`` of
     those points already built.
 
+    Examples
+    --------
     >>> direction_starts([[1.0, 0, 0], [0, 2.0, 0]], [[0, 0, 9.0], [0, 0, 9.0]], [[1.0, 0, 0], [0, 0, 1.0]],
     ...                  [[0, 0, 9.0]], [[0, 0, 1.0]], 1).tolist()
     [[[0.0, 2.0, 0.0]]]
@@ -382,6 +396,8 @@ def least_angle(model: KinematicModel, targets, directions, *, tol: float = 1e-3
     :func:`direction_starts` on the finest canonical grid of at most :data:`MAX_SAMPLES` actions,
     or the starts ``(N, S, n)`` mm themselves. Returns a :class:`DirectionResult` (``angle`` rad).
 
+    Examples
+    --------
     >>> from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
     >>> model = PiecewiseConstantCurvature()
     >>> d = [[4.0, 0.0, 1.0, 6.0, 0.0, 2.0]]
