@@ -227,7 +227,8 @@ class PiecewiseConstantCurvature:
 
     def slack(self, d) -> np.ndarray:
         """``(N, m n)`` mm: how much longer each cable is than its path in the robot (0: taut) for
-        displacements ``(N, m n)`` mm; non-zero only on the cables of a slack segment.
+        displacements ``(N, m n)`` mm; with three cables a segment, non-zero only on the cables of a
+        slack segment.
 
         Examples
         --------
