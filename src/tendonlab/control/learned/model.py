@@ -35,13 +35,13 @@ from tendonlab.control.learned.checkpoint import (
     unpack_layers,
     write_checkpoint,
 )
-from tendonlab.control.learned.config import CONVERGED_MM, RESTART_MM, NetConfig, TrainConfig
+from tendonlab.control.learned.config import CONVERGED_MM, NetConfig, TrainConfig
+from tendonlab.control.learned.memory import ResidualMemory
 from tendonlab.control.learned.mlp import Normaliser, NumpyMLP
+from tendonlab.control.learned.refine import refine as refine_commands
 from tendonlab.control.learned.residual import ResidualModel, load_frame, load_normaliser, load_residual
 from tendonlab.kinematics.base import as_batch
-from tendonlab.kinematics.canonical import canonical_step_rule, to_canonical
 from tendonlab.kinematics.redundancy import least_pull, pull_starts
-from tendonlab.kinematics.solver import solve
 from tendonlab.rails import Rails
 
 
@@ -80,37 +80,29 @@ class SupervisedModel:
         self._inv = NumpyMLP(inverse_layers, config.inverse.activation)
         self._fwd = NumpyMLP(forward_layers, config.forward.activation)
         self._jacobian_scale = self.tip_norm.std[None, :, None] * (2.0 / self.rails.max_displacement)
+        #: Run the refinement compiled (numba) where it applies: None when numba is installed,
+        #: False never (the one solver in numpy), True required.
+        self.compiled: bool | None = None
         self.memory = None
-        self._tree = None
+        self._memory = None
         self._tip_tree = None
         if memory is not None:
             self.set_memory(*memory)
 
-    # The residual memory: the forward network is smooth, the measured map is not everywhere
-    # (the ARM-Lab data has steps of several mm where the collection drifted). The model keeps
-    # the network's residuals at its training commands and adds their Gaussian-weighted mean
-    # near a command (weights exp(-(distance/scale)^2), fading to zero away from the data).
+    # The residual memory (:class:`~tendonlab.control.learned.memory.ResidualMemory`): the forward
+    # network's residuals at its training commands, their weighted mean added near a command.
     def set_memory(self, actions: np.ndarray, residuals: np.ndarray) -> None:
         """Keep the residuals ``(N, 3)`` mm of the forward network at training commands ``(N, n)`` mm."""
         from scipy.spatial import cKDTree
 
         self.memory = (np.asarray(actions, dtype=float), np.asarray(residuals, dtype=float))
-        self._tree = cKDTree(self.memory[0])
-        # A zero row after the residuals: the index cKDTree gives a neighbour it did not find.
-        self._residuals = np.vstack([self.memory[1], np.zeros((1, 3))])
+        self._memory = ResidualMemory(*self.memory, self.config.memory_scale)
         # The training tips (network + residual): extra starting points of the refinement.
         self._tips = self._fwd(self._d_in(self.memory[0])) * self.tip_norm.std + self.tip_norm.mean + self.memory[1]
         self._tip_tree = cKDTree(self._tips)
 
     def _memory_term(self, d: np.ndarray) -> np.ndarray:
-        if self._tree is None:
-            return 0.0
-        h = self.config.memory_scale
-        dist, idx = self._tree.query(d, k=8, distance_upper_bound=3.0 * h)
-        w = np.exp(-((dist / h) ** 2))  # 0 where no neighbour was found (an infinite distance)
-        r = self._residuals[idx]  # (N, k, 3); the zero row where none was found
-        # The +0.05 pulls the correction towards zero where only far rows weigh in.
-        return np.einsum("nk,nkj->nj", w, r) / (w.sum(axis=1, keepdims=True) + 0.05)
+        return 0.0 if self._memory is None else self._memory.term(d)
 
     @property
     def n_cables(self) -> int:
@@ -191,30 +183,8 @@ class SupervisedModel:
                 starts = np.concatenate([starts, pull_starts(self.memory[0], self._tips, p, k, tree=self._tip_tree)], axis=1)
             found = least_pull(self, p, tol=CONVERGED_MM, on_miss="project", starts=starts, iterations=steps)
             return _with_tips(found.solution, self.forward(found.solution) if with_tips else None, single)
-        restarts = None
-        if self._tip_tree is not None and k > 0:
-
-            def restarts(rows: np.ndarray) -> np.ndarray:
-                _, idx = self._tip_tree.query(p[rows], k=k)
-                return self.memory[0][np.asarray(idx).reshape(len(rows), k)]
-
-        def residual(x: np.ndarray, rows: np.ndarray):
-            tip, J = self._tip_and_jacobian(x)
-            return tip - p[rows], J
-
-        result = solve(
-            residual,
-            d[:, None, :],
-            with_jacobian=True,
-            project=to_canonical,
-            step=canonical_step_rule(self.rails),
-            max_iterations=steps,
-            tries=2,
-            tolerance=CONVERGED_MM,
-            restarts=restarts,
-            restart_above=RESTART_MM,
-        )
-        return _with_tips(result.solution, p + result.residual if with_tips else None, single)
+        solution, res = refine_commands(self, p, d, steps)
+        return _with_tips(solution, p + res if with_tips else None, single)
 
     # -------------------------------------------------------------------------- files
     def to_header(self) -> dict:

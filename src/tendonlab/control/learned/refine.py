@@ -1,0 +1,151 @@
+"""The refinement of a learned model's inverse (:meth:`SupervisedModel.inverse`): damped
+Gauss-Newton steps on the forward model's predicted tip from the inverse network's command, with
+restarts from the nearest training rows where it still misses by more than :data:`RESTART_MM`.
+
+One algorithm, two ways to run it, with the same results (the tests check 1e-9 mm):
+
+* :func:`refine_numpy`: the one solver, :func:`tendonlab.kinematics.solver.solve`, with the
+  canonical step, on the whole batch at once (every model and robot);
+* with the optional ``fast`` extra (numba) installed, for three cables and a forward network of one
+  tanh layer (the default and ``fast`` presets), the same steps compiled, row by row
+  (:func:`tendonlab.control.learned._kernels.descend`): no numpy call per step, so one target
+  costs tens of microseconds instead of about a millisecond. A row whose residual-memory lookup
+  the k-d tree must decide (two training commands tie for the eighth nearest) goes to
+  :func:`refine_numpy`.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from tendonlab.control.learned.config import CONVERGED_MM, RESTART_MM
+from tendonlab.control.learned.memory import NEIGHBOURS, compiled_available
+from tendonlab.kinematics.canonical import canonical_step_rule, to_canonical
+from tendonlab.kinematics.solver import solve
+
+if TYPE_CHECKING:
+    from tendonlab.control.learned.model import SupervisedModel
+
+__all__ = ["compiled_applies", "refine", "refine_numpy"]
+
+#: Damping of the canonical step (relative to the mean squared column norm), as canonical_step's default.
+_DAMPING = 1e-3
+
+
+def compiled_applies(model: "SupervisedModel") -> bool:
+    """Whether :func:`refine` runs ``model``'s refinement compiled: numba installed, the model's
+    ``compiled`` not False, three cables, a forward network of one tanh layer.
+
+    >>> from tendonlab.control.learned.model import SupervisedModel
+    >>> compiled_applies.__name__
+    'compiled_applies'
+    """
+    fwd = model._fwd
+    return (model.compiled is not False and model.n_cables == 3 and len(fwd.layers) == 2 and fwd.activation == "tanh"
+            and compiled_available())
+
+
+def refine(model: "SupervisedModel", p: np.ndarray, d: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Refined commands ``(N, n)`` mm and their residuals on the model (tip minus target, ``(N,
+    3)`` mm) for targets ``p`` ``(N, 3)`` mm from the inverse network's commands ``d`` ``(N, n)``
+    mm, ``steps`` Gauss-Newton steps per start: compiled where :func:`compiled_applies`, else
+    :func:`refine_numpy`.
+
+    >>> refine.__name__
+    'refine'
+    """
+    if not compiled_applies(model):
+        return refine_numpy(model, p, d, steps)
+    from tendonlab.control.learned import _kernels  # lazy: numba compiles it
+
+    net, mem, grid_ok = _kernel_args(model)
+    if not grid_ok:
+        return refine_numpy(model, p, d, steps)
+    limit = float(model.rails.max_displacement)
+    none = np.full((len(p), 3), np.nan)
+    x, r, err, _, amb = _kernels.descend(d, p, net, mem, int(steps), CONVERGED_MM, limit, _DAMPING, none)
+    k = model.config.starts - 1
+    again = np.flatnonzero((err > RESTART_MM) & ~amb)
+    if again.size and model._tip_tree is not None and k > 0:
+        _, idx = model._tip_tree.query(p[again], k=k)
+        idx = np.asarray(idx).reshape(len(again), k)
+        starts = model.memory[0][idx].reshape(-1, 3)
+        # The memory term at the restarts (training commands, where neighbours often tie): the tree's.
+        first = model._memory._tree_term(starts) if model._memory is not None else np.zeros((len(starts), 3))
+        x2, r2, e2, _, amb2 = _kernels.descend(starts, np.repeat(p[again], k, axis=0), net, mem, int(steps), CONVERGED_MM, limit,
+                                               _DAMPING, first)
+        amb[again] |= amb2.reshape(-1, k).any(axis=1)
+        e2 = e2.reshape(-1, k)
+        best = np.argmin(e2, axis=1)
+        pick = np.arange(len(again)) * k + best
+        better = (e2[np.arange(len(again)), best] < err[again]) & ~amb[again]
+        rows = again[better]
+        x[rows], r[rows], err[rows] = x2[pick[better]], r2[pick[better]], e2[np.arange(len(again)), best][better]
+    if amb.any():
+        rows = np.flatnonzero(amb)
+        x[rows], r[rows] = refine_numpy(model, p[rows], d[rows], steps)
+    return x, r
+
+
+def refine_numpy(model: "SupervisedModel", p: np.ndarray, d: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`refine` with the one solver (:func:`tendonlab.kinematics.solver.solve`) on the whole
+    batch: any number of cables and any forward network.
+
+    >>> refine_numpy.__name__
+    'refine_numpy'
+    """
+    k = model.config.starts - 1
+    restarts = None
+    if model._tip_tree is not None and k > 0:
+
+        def restarts(rows: np.ndarray) -> np.ndarray:
+            _, idx = model._tip_tree.query(p[rows], k=k)
+            return model.memory[0][np.asarray(idx).reshape(len(rows), k)]
+
+    def residual(x: np.ndarray, rows: np.ndarray):
+        tip, J = model._tip_and_jacobian(x)
+        return tip - p[rows], J
+
+    result = solve(
+        residual,
+        d[:, None, :],
+        with_jacobian=True,
+        project=to_canonical,
+        step=canonical_step_rule(model.rails, damping=_DAMPING),
+        max_iterations=steps,
+        tries=2,
+        tolerance=CONVERGED_MM,
+        restarts=restarts,
+        restart_above=RESTART_MM,
+    )
+    return result.solution, result.residual
+
+
+def _kernel_args(model: "SupervisedModel"):
+    """The compiled refinement's network and memory arguments (kept on the model), and whether
+    the memory's cells fit the compiled lookup."""
+    cached = getattr(model, "_kernel_cache", None)
+    if cached is not None:
+        return cached
+    (W1, b1), (W2, b2) = model._fwd.layers
+    M = model.rails.max_displacement
+    std, mean = model.tip_norm.std, model.tip_norm.mean
+    net = (2.0 / M, np.ascontiguousarray(W1), np.ascontiguousarray(b1), np.ascontiguousarray(W2), np.ascontiguousarray(b2),
+           np.ascontiguousarray(model._fwd._K), np.ascontiguousarray(model._jacobian_scale.reshape(3)),
+           np.asarray(mean, dtype=float), np.asarray(std, dtype=float))
+    memory = model._memory
+    grid = memory._grid_cells() if memory is not None else None
+    if memory is None:
+        empty = np.zeros((1, 3))
+        mem = (False, np.zeros(3), 1.0, np.ones(3, dtype=np.int64), np.zeros(2, dtype=np.int64), np.zeros(1, dtype=np.int64),
+               empty, empty, 1.0, 0.0, NEIGHBOURS)
+    elif grid:
+        low, cell, counts, starts, order = grid
+        mem = (True, low, cell, counts, starts, order, memory.actions, memory.residuals, memory.scale, memory.radius * memory.radius,
+               NEIGHBOURS)
+    else:
+        mem = None
+    model._kernel_cache = (net, mem, mem is not None)
+    return model._kernel_cache
