@@ -16,8 +16,10 @@ import numba
 import numpy as np
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
-# The network's loops: sums may be reordered and multiply-adds fused (vectorised reductions); no
-# assumption about infinities or NaN. Changes the last bits of the sums only.
+# tanh's polynomial: its terms may be reordered and fused (it vectorises); no assumption about
+# infinities or NaN. The network's sums stay in order: reordered (vectorised) sums moved the
+# commands of 10 of 32,225 targets by up to 8e-3 mm from the numpy path's (a step that barely
+# improves the predicted error kept by one and refused by the other), sums in order of none.
 _JIT_SUMS = dict(_JIT, fastmath={"reassoc", "contract"})
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
@@ -139,21 +141,25 @@ def _tanh_into(z, out, bits):
 
 
 @numba.njit(**_JIT)
-def descend(x0, targets, net, mem, steps_max, tol, limit, damping, first):
+def descend(x0, targets, net, mem, steps_max, tol, limit, damping, first, inv):
     """The refinement of one start per row (:func:`tendonlab.kinematics.solver.solve` with
     ``project=to_canonical``, the canonical step and ``tries=2``, for three cables and a forward
     network of one tanh layer): starts ``x0`` ``(M, 3)`` mm, targets ``(M, 3)`` mm.
 
-    ``net``: ``(cin, W1 (H, 3), b1, W2 (3, H), b2, K (H, 9), jscale (3,), mean, std)``; ``mem``:
+    ``net``: ``(cin, W1 transposed (3, H), b1, W2 (3, H), b2, K (H, 9), jscale (3,), mean, std)``; ``mem``:
     ``(on, low, cell, counts, starts, order, actions, residuals, scale, bound, k)``; ``first``
     ``(M, 3)``: the memory term at each start when known (NaN: look it up). Returns ``x``, the
     residual ``r`` ``(M, 3)``, its norm ``(M,)``, the steps kept ``(M,)`` and ``ambiguous``
     ``(M,)`` (a memory lookup the tree must decide: that row's result is not valid).
+
+    ``inv``: ``(on, flat, shapes (L, 2), mean, std)``, the inverse network (tanh layers, weights
+    ``flat``, layer ``l`` an ``(out, in)`` matrix then its bias): with ``on``, the starts are its
+    commands for the targets (``x0`` unused) and are returned as the sixth value.
     """
     cin, W1, b1, W2, b2, K, jscale, mean, std = net
     on, low, cell, counts, starts, order, actions, residuals, scale, bound, k = mem
     M = x0.shape[0]
-    H = W1.shape[0]
+    H = W1.shape[1]
     X = np.empty((M, 3))
     R = np.empty((M, 3))
     E = np.empty(M)
@@ -161,6 +167,7 @@ def descend(x0, targets, net, mem, steps_max, tol, limit, damping, first):
     A = np.zeros(M, dtype=np.bool_)
     z = np.empty(H)
     h = np.empty(H)
+    ht = np.empty(H)
     bits = np.empty(H, dtype=np.int64)
     best_d = np.empty(k + 1)
     best_i = np.empty(k + 1, dtype=np.int64)
@@ -172,19 +179,31 @@ def descend(x0, targets, net, mem, steps_max, tol, limit, damping, first):
     J = np.empty(9)
     trial = np.empty(3)
     rt = np.empty(3)
-    Jt = np.empty(9)
     full = np.empty(3)
     step = np.empty(3)
+    inv_on, inv_flat, inv_shapes, inv_mean, inv_std = inv
+    D = np.empty((M, 3))
+    width = 3
+    for layer in range(inv_shapes.shape[0]):
+        width = max(width, inv_shapes[layer, 0])
+    u = np.empty(width)
+    v = np.empty(width)
+    ubits = np.empty(width, dtype=np.int64)
     for row in range(M):
         p = targets[row]
+        if inv_on:
+            _inverse_row(p, inv_flat, inv_shapes, inv_mean, inv_std, limit, u, v, ubits, D[row])
+        else:
+            for j in range(3):
+                D[row, j] = x0[row, j]
         # project the start
-        lo = min(x0[row, 0], min(x0[row, 1], x0[row, 2]))
+        lo = min(D[row, 0], min(D[row, 1], D[row, 2]))
         for j in range(3):
-            x[j] = x0[row, j] - lo
+            x[j] = D[row, j] - lo
         use_first = not math.isnan(first[row, 0])
         given = first[row]
-        ok, err = _evaluate(x, p, cin, W1, b1, W2, b2, K, jscale, mean, std, on, low, cell, counts, starts, order, actions,
-                            residuals, scale, bound, k, best_d, best_i, base, offset, term, z, h, bits, r, J, given, use_first)
+        ok, err = _evaluate(x, p, cin, W1, b1, W2, b2, mean, std, on, low, cell, counts, starts, order, actions,
+                            residuals, scale, bound, k, best_d, best_i, base, offset, term, z, h, bits, r, given, use_first)
         if not ok:
             A[row] = True
             continue
@@ -193,6 +212,7 @@ def descend(x0, targets, net, mem, steps_max, tol, limit, damping, first):
         for _ in range(steps_max):
             if not live:
                 break
+            _jacobian(h, K, jscale, J)  # at the current point, from its hidden values
             _canonical_step(x, J, r, limit, damping, full, step)
             for attempt in range(2):  # the full step, then the half step
                 if attempt == 0:
@@ -204,8 +224,8 @@ def descend(x0, targets, net, mem, steps_max, tol, limit, damping, first):
                 lo = min(trial[0], min(trial[1], trial[2]))
                 for j in range(3):
                     trial[j] = trial[j] - lo
-                ok, et = _evaluate(trial, p, cin, W1, b1, W2, b2, K, jscale, mean, std, on, low, cell, counts, starts, order,
-                                   actions, residuals, scale, bound, k, best_d, best_i, base, offset, term, z, h, bits, rt, Jt,
+                ok, et = _evaluate(trial, p, cin, W1, b1, W2, b2, mean, std, on, low, cell, counts, starts, order,
+                                   actions, residuals, scale, bound, k, best_d, best_i, base, offset, term, z, ht, bits, rt,
                                    given, False)
                 if not ok:
                     break
@@ -220,8 +240,7 @@ def descend(x0, targets, net, mem, steps_max, tol, limit, damping, first):
             for j in range(3):
                 x[j] = trial[j]
                 r[j] = rt[j]
-            for q in range(9):
-                J[q] = Jt[q]
+            h, ht = ht, h
             err = et
             steps += 1
             live = err > tol
@@ -230,14 +249,48 @@ def descend(x0, targets, net, mem, steps_max, tol, limit, damping, first):
             R[row, j] = r[j]
         E[row] = err
         S[row] = steps
-    return X, R, E, S, A
+    return X, R, E, S, A, D
 
 
 @numba.njit(**_JIT)
-def _evaluate(x, p, cin, W1, b1, W2, b2, K, jscale, mean, std, on, low, cell, counts, starts, order, actions, residuals, scale,
-              bound, k, best_d, best_i, base, offset, term, z, h, bits, r, J, given, use_given):
-    """Residual ``r`` (tip minus target ``p``, mm) and Jacobian ``J`` (9,) at ``x``; returns
-    ``(ok, |r|)`` (ok False: the memory lookup is the tree's to decide)."""
+def _inverse_row(p, flat, shapes, mean, std, rail, u, v, bits, out):
+    """The inverse network's commands ``out`` ``(3,)`` mm for one target ``p`` (as
+    ``SupervisedModel.inverse_raw``: tanh layers, ``d = rail * (s - min s)``, ``s`` the outputs'
+    sigmoid); ``u``, ``v``, ``bits`` scratch of the widest layer."""
+    n_in = 3
+    for j in range(3):
+        u[j] = (p[j] - mean[j]) / std[j]
+    at = 0
+    L = shapes.shape[0]
+    for layer in range(L):
+        n_out = shapes[layer, 0]
+        W = flat[at : at + n_out * n_in].reshape((n_out, n_in))
+        b = flat[at + n_out * n_in : at + n_out * n_in + n_out]
+        at += n_out * n_in + n_out
+        for i in range(n_out):
+            acc = 0.0
+            for j in range(n_in):
+                acc += W[i, j] * u[j]
+            v[i] = acc + b[i]
+        if layer < L - 1:
+            _tanh_into(v[:n_out], u[:n_out], bits[:n_out])
+        else:
+            for i in range(n_out):
+                u[i] = v[i]
+        n_in = n_out
+    smin = np.inf
+    for j in range(3):
+        u[j] = 1.0 / (1.0 + math.exp(-u[j]))
+        smin = min(smin, u[j])
+    for j in range(3):
+        out[j] = rail * (u[j] - smin)
+
+
+@numba.njit(**_JIT)
+def _evaluate(x, p, cin, W1T, b1, W2, b2, mean, std, on, low, cell, counts, starts, order, actions, residuals, scale,
+              bound, k, best_d, best_i, base, offset, term, z, h, bits, r, given, use_given):
+    """Residual ``r`` (tip minus target ``p``, mm) at ``x``, the hidden layer's values in ``h``;
+    returns ``(ok, |r|)`` (ok False: the memory lookup is the tree's to decide)."""
     if on:
         if use_given:
             for j in range(3):
@@ -250,19 +303,31 @@ def _evaluate(x, p, cin, W1, b1, W2, b2, K, jscale, mean, std, on, low, cell, co
     u0 = x[0] * cin - 1.0
     u1 = x[1] * cin - 1.0
     u2 = x[2] * cin - 1.0
-    H = W1.shape[0]
+    H = W1T.shape[1]
     for i in range(H):
-        z[i] = ((u0 * W1[i, 0] + u1 * W1[i, 1]) + u2 * W1[i, 2]) + b1[i]
+        z[i] = ((u0 * W1T[0, i] + u1 * W1T[1, i]) + u2 * W1T[2, i]) + b1[i]
     _tanh_into(z, h, bits)
     y0 = 0.0
     y1 = 0.0
     y2 = 0.0
-    j0 = j1 = j2 = j3 = j4 = j5 = j6 = j7 = j8 = 0.0
     for i in range(H):
         t = h[i]
         y0 += t * W2[0, i]
         y1 += t * W2[1, i]
         y2 += t * W2[2, i]
+    r[0] = (((y0 + b2[0]) * std[0] + mean[0]) + term[0]) - p[0]
+    r[1] = (((y1 + b2[1]) * std[1] + mean[1]) + term[1]) - p[1]
+    r[2] = (((y2 + b2[2]) * std[2] + mean[2]) + term[2]) - p[2]
+    return True, math.sqrt((r[0] * r[0] + r[1] * r[1]) + r[2] * r[2])
+
+
+@numba.njit(**_JIT)
+def _jacobian(h, K, jscale, J):
+    """The forward network's Jacobian ``J`` (9,) (mm/mm, row-major 3 x 3) from its hidden values
+    ``h``: ``(1 - h^2) @ K`` scaled per tip coordinate, as ``NumpyMLP`` and the model compute it."""
+    j0 = j1 = j2 = j3 = j4 = j5 = j6 = j7 = j8 = 0.0
+    for i in range(h.size):
+        t = h[i]
         g = 1.0 - t * t
         j0 += g * K[i, 0]
         j1 += g * K[i, 1]
@@ -282,10 +347,6 @@ def _evaluate(x, p, cin, W1, b1, W2, b2, K, jscale, mean, std, on, low, cell, co
     J[6] = j6 * jscale[2]
     J[7] = j7 * jscale[2]
     J[8] = j8 * jscale[2]
-    r[0] = (((y0 + b2[0]) * std[0] + mean[0]) + term[0]) - p[0]
-    r[1] = (((y1 + b2[1]) * std[1] + mean[1]) + term[1]) - p[1]
-    r[2] = (((y2 + b2[2]) * std[2] + mean[2]) + term[2]) - p[2]
-    return True, math.sqrt((r[0] * r[0] + r[1] * r[1]) + r[2] * r[2])
 
 
 @numba.njit(**_JIT)

@@ -85,6 +85,7 @@ class SupervisedModel:
         self.compiled: bool | None = None
         self.memory = None
         self._memory = None
+        self._kernel = None  # the compiled refinement's arguments (refine.py), built on first use
         self._tip_tree = None
         if memory is not None:
             self.set_memory(*memory)
@@ -97,6 +98,7 @@ class SupervisedModel:
 
         self.memory = (np.asarray(actions, dtype=float), np.asarray(residuals, dtype=float))
         self._memory = ResidualMemory(*self.memory, self.config.memory_scale)
+        self._kernel = None
         # The training tips (network + residual): extra starting points of the refinement.
         self._tips = self._fwd(self._d_in(self.memory[0])) * self.tip_norm.std + self.tip_norm.mean + self.memory[1]
         self._tip_tree = cKDTree(self._tips)
@@ -172,18 +174,19 @@ class SupervisedModel:
         cannot reach gets its nearest predicted tip's).
         """
         p, single = _points(targets)
-        d = self.inverse_raw(p)
         steps = self.config.refine if refine is None else int(refine)
         if steps == 0:
+            d = self.inverse_raw(p)
             return _with_tips(d, self.forward(d) if with_tips else None, single)
         k = self.config.starts - 1
         if self.config.objective == "least-pull":
+            d = self.inverse_raw(p)
             starts = d[:, None, :]
             if self._tip_tree is not None and k > 0:
                 starts = np.concatenate([starts, pull_starts(self.memory[0], self._tips, p, k, tree=self._tip_tree)], axis=1)
             found = least_pull(self, p, tol=CONVERGED_MM, on_miss="project", starts=starts, iterations=steps)
             return _with_tips(found.solution, self.forward(found.solution) if with_tips else None, single)
-        solution, res = refine_commands(self, p, d, steps)
+        solution, res = refine_commands(self, p, steps)  # the inverse network's commands, refined
         return _with_tips(solution, p + res if with_tips else None, single)
 
     # -------------------------------------------------------------------------- files

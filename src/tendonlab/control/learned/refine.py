@@ -30,6 +30,8 @@ if TYPE_CHECKING:
 
 __all__ = ["compiled_applies", "refine", "refine_numpy"]
 
+#: The compiled refinement's ``inv`` argument when the starts are given.
+_NO_INVERSE = (False, np.zeros(0), np.zeros((0, 2), dtype=np.int64), np.zeros(3), np.ones(3))
 #: Damping of the canonical step (relative to the mean squared column norm), as canonical_step's default.
 _DAMPING = 1e-3
 
@@ -38,51 +40,76 @@ def compiled_applies(model: "SupervisedModel") -> bool:
     """Whether :func:`refine` runs ``model``'s refinement compiled: numba installed, the model's
     ``compiled`` not False, three cables, a forward network of one tanh layer.
 
+    >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
+    >>> from tendonlab.control.learned.mlp import Normaliser
     >>> from tendonlab.control.learned.model import SupervisedModel
-    >>> compiled_applies.__name__
-    'compiled_applies'
+    >>> from tendonlab.rails import Rails
+    >>> rng = np.random.default_rng(0)
+    >>> model = SupervisedModel(inverse_layers=[(rng.normal(size=(3, 3)), np.zeros(3))],
+    ...     forward_layers=[(rng.normal(size=(8, 3)), np.zeros(8)), (rng.normal(size=(3, 8)), np.zeros(3))],
+    ...     config=TrainConfig(forward=NetConfig(depth=1, width=8)), tip_norm=Normaliser(np.zeros(3), np.ones(3)),
+    ...     rails=Rails(), frame="base")
+    >>> compiled_applies(model) == compiled_available()
+    True
+    >>> model.compiled = False
+    >>> compiled_applies(model)
+    False
     """
     fwd = model._fwd
     return (model.compiled is not False and model.n_cables == 3 and len(fwd.layers) == 2 and fwd.activation == "tanh"
             and compiled_available())
 
 
-def refine(model: "SupervisedModel", p: np.ndarray, d: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+def refine(model: "SupervisedModel", p: np.ndarray, steps: int, d: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Refined commands ``(N, n)`` mm and their residuals on the model (tip minus target, ``(N,
     3)`` mm) for targets ``p`` ``(N, 3)`` mm from the inverse network's commands ``d`` ``(N, n)``
-    mm, ``steps`` Gauss-Newton steps per start: compiled where :func:`compiled_applies`, else
-    :func:`refine_numpy`.
+    mm (None: computed here), ``steps`` Gauss-Newton steps per start: compiled where
+    :func:`compiled_applies`, else :func:`refine_numpy`.
 
-    >>> refine.__name__
-    'refine'
+    >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
+    >>> from tendonlab.control.learned.mlp import Normaliser
+    >>> from tendonlab.control.learned.model import SupervisedModel
+    >>> from tendonlab.rails import Rails
+    >>> rng = np.random.default_rng(0)
+    >>> model = SupervisedModel(inverse_layers=[(rng.normal(size=(3, 3)), np.zeros(3))],
+    ...     forward_layers=[(rng.normal(size=(8, 3)), np.zeros(8)), (rng.normal(size=(3, 8)), np.zeros(3))],
+    ...     config=TrainConfig(forward=NetConfig(depth=1, width=8)), tip_norm=Normaliser(np.zeros(3), np.ones(3)),
+    ...     rails=Rails(), frame="base")
+    >>> targets = model.forward(np.array([[0.0, 2.0, 5.0], [3.0, 0.0, 1.0]]))
+    >>> d, residual = refine(model, targets, 3)
+    >>> d.shape, bool(np.allclose(residual, model.forward(d) - targets, rtol=0, atol=1e-9))
+    ((2, 3), True)
     """
-    if not compiled_applies(model):
-        return refine_numpy(model, p, d, steps)
+    args = _kernel_args(model) if compiled_applies(model) else None
+    if args is None:
+        return refine_numpy(model, p, model.inverse_raw(p) if d is None else d, steps)
     from tendonlab.control.learned import _kernels  # lazy: numba compiles it
 
-    net, mem, grid_ok = _kernel_args(model)
-    if not grid_ok:
-        return refine_numpy(model, p, d, steps)
+    net, mem, inv = args
+    if d is None and not inv[0]:
+        d = model.inverse_raw(p)
+    x0 = p if d is None else d
     limit = float(model.rails.max_displacement)
-    none = np.full((len(p), 3), np.nan)
-    x, r, err, _, amb = _kernels.descend(d, p, net, mem, int(steps), CONVERGED_MM, limit, _DAMPING, none)
+    first = np.full((len(p), 3), np.nan)
+    x, r, err, _, amb, d = _kernels.descend(x0, p, net, mem, int(steps), CONVERGED_MM, limit, _DAMPING, first, inv if d is None else _NO_INVERSE)
     k = model.config.starts - 1
-    again = np.flatnonzero((err > RESTART_MM) & ~amb)
-    if again.size and model._tip_tree is not None and k > 0:
-        _, idx = model._tip_tree.query(p[again], k=k)
-        idx = np.asarray(idx).reshape(len(again), k)
-        starts = model.memory[0][idx].reshape(-1, 3)
-        # The memory term at the restarts (training commands, where neighbours often tie): the tree's.
-        first = model._memory._tree_term(starts) if model._memory is not None else np.zeros((len(starts), 3))
-        x2, r2, e2, _, amb2 = _kernels.descend(starts, np.repeat(p[again], k, axis=0), net, mem, int(steps), CONVERGED_MM, limit,
-                                               _DAMPING, first)
-        amb[again] |= amb2.reshape(-1, k).any(axis=1)
-        e2 = e2.reshape(-1, k)
-        best = np.argmin(e2, axis=1)
-        pick = np.arange(len(again)) * k + best
-        better = (e2[np.arange(len(again)), best] < err[again]) & ~amb[again]
-        rows = again[better]
-        x[rows], r[rows], err[rows] = x2[pick[better]], r2[pick[better]], e2[np.arange(len(again)), best][better]
+    if (err.max() > RESTART_MM or amb.any()) and model._tip_tree is not None and k > 0:
+        again = np.flatnonzero((err > RESTART_MM) & ~amb)
+        if again.size:
+            _, idx = model._tip_tree.query(p[again], k=k)
+            starts = model.memory[0][np.asarray(idx).reshape(len(again), k)].reshape(-1, 3)
+            # The memory term at the restarts (training commands, where neighbours often tie): the tree's.
+            first = model._memory._tree_term(starts) if model._memory is not None else np.zeros((len(starts), 3))
+            x2, r2, e2, _, amb2, _ = _kernels.descend(starts, np.repeat(p[again], k, axis=0), net, mem, int(steps), CONVERGED_MM, limit,
+                                                      _DAMPING, first, _NO_INVERSE)
+            amb[again] |= amb2.reshape(-1, k).any(axis=1)
+            e2 = e2.reshape(-1, k)
+            best = np.argmin(e2, axis=1)  # the first of equals, as solve
+            e_best = e2[np.arange(len(again)), best]
+            better = (e_best < err[again]) & ~amb[again]
+            pick = (np.arange(len(again)) * k + best)[better]
+            rows = again[better]
+            x[rows], r[rows], err[rows] = x2[pick], r2[pick], e_best[better]
     if amb.any():
         rows = np.flatnonzero(amb)
         x[rows], r[rows] = refine_numpy(model, p[rows], d[rows], steps)
@@ -93,8 +120,19 @@ def refine_numpy(model: "SupervisedModel", p: np.ndarray, d: np.ndarray, steps: 
     """:func:`refine` with the one solver (:func:`tendonlab.kinematics.solver.solve`) on the whole
     batch: any number of cables and any forward network.
 
-    >>> refine_numpy.__name__
-    'refine_numpy'
+    >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
+    >>> from tendonlab.control.learned.mlp import Normaliser
+    >>> from tendonlab.control.learned.model import SupervisedModel
+    >>> from tendonlab.rails import Rails
+    >>> rng = np.random.default_rng(0)
+    >>> model = SupervisedModel(inverse_layers=[(rng.normal(size=(3, 3)), np.zeros(3))],
+    ...     forward_layers=[(rng.normal(size=(8, 3)), np.zeros(8)), (rng.normal(size=(3, 8)), np.zeros(3))],
+    ...     config=TrainConfig(forward=NetConfig(depth=1, width=8)), tip_norm=Normaliser(np.zeros(3), np.ones(3)),
+    ...     rails=Rails(), frame="base")
+    >>> targets = model.forward(np.array([[0.0, 2.0, 5.0]]))
+    >>> d, residual = refine_numpy(model, targets, model.inverse_raw(targets), 3)
+    >>> bool(np.allclose(d, refine(model, targets, 3)[0], rtol=0, atol=1e-9))
+    True
     """
     k = model.config.starts - 1
     restarts = None
@@ -124,15 +162,14 @@ def refine_numpy(model: "SupervisedModel", p: np.ndarray, d: np.ndarray, steps: 
 
 
 def _kernel_args(model: "SupervisedModel"):
-    """The compiled refinement's network and memory arguments (kept on the model), and whether
-    the memory's cells fit the compiled lookup."""
-    cached = getattr(model, "_kernel_cache", None)
-    if cached is not None:
-        return cached
+    """The compiled refinement's forward network, memory and inverse network arguments (kept on
+    the model); None where the memory's cells do not fit the compiled lookup."""
+    if model._kernel is not None:
+        return model._kernel or None
     (W1, b1), (W2, b2) = model._fwd.layers
     M = model.rails.max_displacement
     std, mean = model.tip_norm.std, model.tip_norm.mean
-    net = (2.0 / M, np.ascontiguousarray(W1), np.ascontiguousarray(b1), np.ascontiguousarray(W2), np.ascontiguousarray(b2),
+    net = (2.0 / M, np.ascontiguousarray(W1.T), np.ascontiguousarray(b1), np.ascontiguousarray(W2), np.ascontiguousarray(b2),
            np.ascontiguousarray(model._fwd._K), np.ascontiguousarray(model._jacobian_scale.reshape(3)),
            np.asarray(mean, dtype=float), np.asarray(std, dtype=float))
     memory = model._memory
@@ -147,5 +184,12 @@ def _kernel_args(model: "SupervisedModel"):
                NEIGHBOURS)
     else:
         mem = None
-    model._kernel_cache = (net, mem, mem is not None)
-    return model._kernel_cache
+    layers = model._inv.layers
+    if model._inv.activation == "tanh" and layers[0][0].shape[1] == 3:
+        flat = np.concatenate([np.concatenate([np.ravel(W), np.ravel(b)]) for W, b in layers]).astype(float)
+        shapes = np.array([W.shape for W, _ in layers], dtype=np.int64)
+        inv = (True, flat, shapes, np.asarray(model.tip_norm.mean, dtype=float), np.asarray(model.tip_norm.std, dtype=float))
+    else:
+        inv = _NO_INVERSE
+    model._kernel = () if mem is None else (net, mem, inv)
+    return model._kernel or None
