@@ -12,6 +12,9 @@ included):
 * all targets in one call, ``--repeats`` times: each wall time and the best;
 * that the batch's commands equal the one-by-one commands (largest difference, mm).
 
+The refinement runs compiled where numba (the ``fast`` extra) is installed; ``--numpy`` measures
+the one solver in numpy instead (the JSON's ``refinement`` says which ran).
+
 The machine's load average is recorded before and after, with the CPU count, the BLAS thread
 setting (``OPENBLAS_NUM_THREADS``; one thread is faster for these small products on a shared
 machine), Python and numpy versions and the date. Prints a table and one JSON object
@@ -44,6 +47,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=3025, help="targets (default 3025)")
     ap.add_argument("--warmup", type=int, default=100, help="single calls before timing (default 100)")
     ap.add_argument("--repeats", type=int, default=5, help="timed batch calls (default 5)")
+    ap.add_argument("--numpy", action="store_true", help="refine with the one solver in numpy even where numba is installed")
     ap.add_argument("--json", default=None, metavar="FILE", help="also write the JSON result here")
     ap.add_argument("--train-to", default=None, metavar="FILE", help=argparse.SUPPRESS)  # the child's job
     args = ap.parse_args()
@@ -66,6 +70,14 @@ def main() -> None:
             subprocess.run([sys.executable, __file__, "--data", args.data, "--seed", str(args.seed), "--train-to", str(path)], check=True)
             trained = round(time.perf_counter() - started, 2)
             model = load_model(path)
+    if args.numpy:
+        model.compiled = False
+    try:
+        from tendonlab.control.learned.refine import compiled_applies
+
+        refinement = "compiled (numba)" if compiled_applies(model) else "numpy (the one solver)"
+    except ImportError:  # code from before the compiled refinement
+        refinement = "numpy (the one solver)"
     ctrl = SupervisedController(model, name="model")
     targets = data.tips[np.random.default_rng(args.seed).choice(len(data), args.batch, replace=False)]
 
@@ -90,11 +102,12 @@ def main() -> None:
             "cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
             "loadavg_before": [round(x, 2) for x in load_before], "loadavg_after": [round(x, 2) for x in load_after],
             "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "(unset)"),
-            "python": platform.python_version(), "numpy": np.__version__,
+            "python": platform.python_version(), "numpy": np.__version__, "numba": _numba_version(),
         },
         "model": args.model or f"default preset trained on 90 % of {args.data} (seed {args.seed}), {trained} s with start-up",
         "forward_network": {"depth": model.config.forward.depth, "width": model.config.forward.width},
         "refine_steps": model.config.refine,
+        "refinement": refinement,
         "targets": len(targets),
         "single_ms": {
             "median": round(1e3 * float(np.median(single)), 4),
@@ -113,11 +126,19 @@ def main() -> None:
     ]
     for name, value, target in rows:
         print(f"{name:48s} {value:12.6g}   {target}")
-    print(f"load average before {out['machine']['loadavg_before']}, after {out['machine']['loadavg_after']}")
+    print(f"refinement: {refinement}; load average before {out['machine']['loadavg_before']}, after {out['machine']['loadavg_after']}")
     text = json.dumps(out, indent=2)
     print(text)
     if args.json:
         Path(args.json).write_text(text + "\n")
+
+
+def _numba_version() -> str:
+    try:
+        import numba
+    except ImportError:
+        return "(not installed)"
+    return numba.__version__
 
 
 def _train(data, seed: int, path: str) -> None:
