@@ -4,6 +4,9 @@ no command ever executed twice."""
 
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 import pytest
 
@@ -134,6 +137,77 @@ def test_rails_and_range_are_refused_before_any_write():
             with pytest.raises(BenchError, match="motor 1: target \\+12.0000 mm is outside the PLC's range \\+-10 mm; nothing was sent"):
                 robot.link.execute(M.MOVE, [12.0, 0.0, 0.0])
             assert bench.plc.stats.writes == writes == 0
+
+
+# --------------------------------------------------------------------------- STOP and RESET
+def test_stop_halts_a_move_in_progress():
+    """A STOP through the driver while a MOVE runs (from another PC): the runners stop between
+    start and target at once, the PLC is IDLE naming the STOP, the MOVE never reports DONE and
+    its driver reports it as stopped from elsewhere."""
+    with ModbusBench("cc", speed=2.0, natnet=False) as bench:
+        with ModbusBenchRobot(bench.url, **FAST) as mover:
+            outcome = []
+
+            def move():
+                try:
+                    mover.move([8.0, 4.0, 0.0])  # 4 s at 2 mm/s
+                    outcome.append("returned")
+                except PLCError as exc:
+                    outcome.append(exc)
+
+            thread = threading.Thread(target=move)
+            thread.start()
+            deadline = time.monotonic() + 5.0
+            while bench.plc.state != M.BUSY and time.monotonic() < deadline:
+                time.sleep(0.005)
+            time.sleep(0.3)
+            with ModbusBenchRobot(bench.url, **FAST) as operator:  # attached while BUSY: numbers after the MOVE
+                move_seq = bench.plc.state_seq
+                stopped = operator.link.execute(M.STOP)
+                stop_seq = operator.link.seq
+                thread.join(10.0)
+                status = operator.link.status()
+                time.sleep(0.3)  # nothing moves after a STOP
+                later = operator.link.status()
+        assert stop_seq != move_seq and (status["state"], status["last_seq"], status["error"]) == ("IDLE", stop_seq, "NONE")
+        assert 0.2 < stopped[0] < 8.0 and 0.2 < stopped[1] < 4.0 and stopped[2] == 0.0  # between start and target
+        assert status["position_mm"] == later["position_mm"] == stopped.tolist()
+        np.testing.assert_allclose(bench.plc.position_mm, stopped, atol=1e-3)  # read back in whole µm
+        assert [(e.seq, e.verb, e.ok) for e in bench.plc.log] == [(move_seq, "MOVE", False)]  # no DONE for it
+        assert bench.plc.stats.executed == {"MOVE": 1, "STOP": 1}
+        assert len(outcome) == 1 and isinstance(outcome[0], PLCError) and outcome[0].code == "SUPERSEDED"
+        assert f"MOVE seq {move_seq}" in str(outcome[0]) and f"later command (seq {stop_seq}, state IDLE)" in str(outcome[0])
+
+
+def test_reset_clears_a_fault_so_that_move_and_home_are_accepted_again():
+    """A limit switch puts the PLC in FAULT; a MOVE is then refused (error FAULT, the PLC stays in
+    FAULT, nothing moves); RESET clears it without moving, and MOVE and HOME run again."""
+    with ModbusBench("cc", speed=None, natnet=False, switch_mm=8.0) as bench:
+        with ModbusBenchRobot(bench.url, ack_timeout=0.3) as robot:
+            robot.home()
+            with pytest.raises(PLCError, match="limit switch hit on motor 3") as info:
+                robot.move([0.0, 0.0, 9.0])  # the injected fault: the switch at 8 mm
+            assert info.value.code == "LIMIT" and robot.link.status()["state"] == "FAULT"
+            with pytest.raises(PLCError, match=r"the PLC is in FAULT \(a limit switch tripped earlier\) and refused the MOVE; "
+                                                r"send the robot home \(HOME\) or clear the fault \(RESET\)") as info:
+                robot.move([1.0, 0.0, 0.0])
+            assert info.value.code == "FAULT"
+            status = robot.link.status()
+            assert (status["state"], status["error"], status["position_mm"]) == ("FAULT", "FAULT", [0.0, 0.0, 8.0])
+            at = robot.link.execute(M.RESET)
+            status = robot.link.status()
+            assert (status["state"], status["error"], status["last_seq"]) == ("IDLE", "NONE", robot.link.seq)
+            assert at.tolist() == status["position_mm"] == [0.0, 0.0, 8.0]  # RESET moves nothing
+            robot.move([1.0, 0.0, 2.0])  # accepted again
+            assert robot.link.status()["state"] == "DONE"
+            np.testing.assert_allclose(bench.plc.position_mm, [1.0, 0.0, 2.0])
+            with pytest.raises(PLCError, match="limit switch hit on motor 1"):
+                robot.move([9.5, 0.0, 0.0])
+            robot.link.execute(M.RESET)
+            robot.home()  # and HOME after a RESET
+            assert robot.link.status()["state"] == "DONE" and bench.plc.position_mm.tolist() == [0.0, 0.0, 0.0]
+        assert [(e.verb, e.ok) for e in bench.plc.log] == [("HOME", True), ("MOVE", False), ("MOVE", True), ("MOVE", False), ("HOME", True)]
+        assert bench.plc.stats.executed["RESET"] == 2 and bench.plc.stats.errors == {"LIMIT": 2, "FAULT": 1}
 
 
 # --------------------------------------------------------------------------- faults

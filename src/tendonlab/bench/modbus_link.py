@@ -385,6 +385,14 @@ class ModbusLink:
                             f"bench PLC at {self.url}: {what}: still BUSY {now - deadline + 1.5 * duration + self.done_margin * stretch:.2f} s "
                             f"after it started (expected {duration:.2f} s); the PLC's state is unknown: check the bench, then home"
                         )
+                elif 0 < seq_ahead(seq, status.state_seq) <= SEQ_WINDOW:
+                    # A later number than ours (a STOP or a command from another PC): ours can never
+                    # run now (the PLC ignores a number behind its last), and if it ran it was cut short.
+                    raise PLCError(
+                        f"bench PLC at {self.url}: {what}: the PLC executed a later command (seq {status.state_seq}, state "
+                        f"{M.STATES.get(status.state, status.state)}) before this one finished: it was stopped or replaced from "
+                        f"elsewhere (status {status}); read the positions, then home",
+                        "SUPERSEDED", None, str(status))
                 else:
                     self.stats.stale_status += 1
                     if status.state == M.BUSY:  # an earlier command still runs: ours waits in the registers
@@ -411,7 +419,7 @@ class ModbusLink:
             M.E_RANGE: f"motor {m}: the target is outside the PLC's range +-{limit:g} mm; nothing moved",
             M.E_LIMIT: f"limit switch hit on motor {m} at {pos_um[m - 1] / 1000 if 0 < m <= pos_um.size else float('nan'):+.4f} mm; "
                        "the PLC is in FAULT and accepts only HOME or RESET",
-            M.E_FAULT: "the PLC is in FAULT (a limit switch tripped earlier); send the robot home",
+            M.E_FAULT: "the PLC is in FAULT (a limit switch tripped earlier) and refused the MOVE; send the robot home (HOME) or clear the fault (RESET)",
             M.E_COMMAND: "the PLC does not know this command word (register map version mismatch?)",
         }
         name = M.ERRORS.get(code, str(code))
