@@ -148,7 +148,7 @@ def descend(x0, targets, net, mem, steps_max, tol, limit, damping, first, inv):
 
     ``net``: ``(cin, W1 transposed (3, H), b1, W2 (3, H), b2, K (H, 9), jscale (3,), mean, std)``; ``mem``:
     ``(on, low, cell, counts, starts, order, actions, residuals, scale, bound, k)``; ``first``
-    ``(M, 3)``: the memory term at each start when known (NaN: look it up). Returns ``x``, the
+    ``(M, 3)``: the memory term at each start, or ``(0, 3)``: look them up. Returns ``x``, the
     residual ``r`` ``(M, 3)``, its norm ``(M,)``, the steps kept ``(M,)`` and ``ambiguous``
     ``(M,)`` (a memory lookup the tree must decide: that row's result is not valid).
 
@@ -200,8 +200,8 @@ def descend(x0, targets, net, mem, steps_max, tol, limit, damping, first, inv):
         lo = min(D[row, 0], min(D[row, 1], D[row, 2]))
         for j in range(3):
             x[j] = D[row, j] - lo
-        use_first = not math.isnan(first[row, 0])
-        given = first[row]
+        use_first = first.shape[0] > 0
+        given = first[row] if use_first else term
         ok, err = _evaluate(x, p, cin, W1, b1, W2, b2, mean, std, on, low, cell, counts, starts, order, actions,
                             residuals, scale, bound, k, best_d, best_i, base, offset, term, z, h, bits, r, given, use_first)
         if not ok:

@@ -18,6 +18,8 @@ result to the last bits of the sums.
 
 from __future__ import annotations
 
+from functools import cache
+
 import numpy as np
 
 __all__ = ["NEIGHBOURS", "ResidualMemory", "compiled_available"]
@@ -30,6 +32,7 @@ RADIUS_SCALES = 3.0
 _MAX_CELLS = 2**22
 
 
+@cache
 def compiled_available() -> bool:
     """Whether the compiled lookup can be used (numba importable).
 

@@ -32,6 +32,8 @@ __all__ = ["compiled_applies", "refine", "refine_numpy"]
 
 #: The compiled refinement's ``inv`` argument when the starts are given.
 _NO_INVERSE = (False, np.zeros(0), np.zeros((0, 2), dtype=np.int64), np.zeros(3), np.ones(3))
+#: The compiled refinement's ``first`` argument when no memory term at the starts is known.
+_NO_FIRST = np.zeros((0, 3))
 #: Damping of the canonical step (relative to the mean squared column norm), as canonical_step's default.
 _DAMPING = 1e-3
 
@@ -90,8 +92,8 @@ def refine(model: "SupervisedModel", p: np.ndarray, steps: int, d: np.ndarray | 
         d = model.inverse_raw(p)
     x0 = p if d is None else d
     limit = float(model.rails.max_displacement)
-    first = np.full((len(p), 3), np.nan)
-    x, r, err, _, amb, d = _kernels.descend(x0, p, net, mem, int(steps), CONVERGED_MM, limit, _DAMPING, first, inv if d is None else _NO_INVERSE)
+    x, r, err, _, amb, d = _kernels.descend(x0, p, net, mem, int(steps), CONVERGED_MM, limit, _DAMPING, _NO_FIRST,
+                                            inv if d is None else _NO_INVERSE)
     k = model.config.starts - 1
     if (err.max() > RESTART_MM or amb.any()) and model._tip_tree is not None and k > 0:
         again = np.flatnonzero((err > RESTART_MM) & ~amb)
