@@ -86,6 +86,7 @@ class SupervisedModel:
         self.memory = None
         self._memory = None
         self._kernel = None  # the compiled refinement's arguments (refine.py), built on first use
+        self._memory_at_rows = None  # its memory terms at the training commands, likewise
         self._tip_tree = None
         if memory is not None:
             self.set_memory(*memory)
@@ -98,7 +99,7 @@ class SupervisedModel:
 
         self.memory = (np.asarray(actions, dtype=float), np.asarray(residuals, dtype=float))
         self._memory = ResidualMemory(*self.memory, self.config.memory_scale)
-        self._kernel = None
+        self._kernel = self._memory_at_rows = None
         # The training tips (network + residual): extra starting points of the refinement.
         self._tips = self._fwd(self._d_in(self.memory[0])) * self.tip_norm.std + self.tip_norm.mean + self.memory[1]
         self._tip_tree = cKDTree(self._tips)

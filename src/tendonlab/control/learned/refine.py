@@ -99,9 +99,9 @@ def refine(model: "SupervisedModel", p: np.ndarray, steps: int, d: np.ndarray | 
         again = np.flatnonzero((err > RESTART_MM) & ~amb)
         if again.size:
             _, idx = model._tip_tree.query(p[again], k=k)
-            starts = model.memory[0][np.asarray(idx).reshape(len(again), k)].reshape(-1, 3)
-            # The memory term at the restarts (training commands, where neighbours often tie): the tree's.
-            first = model._memory._tree_term(starts) if model._memory is not None else np.zeros((len(starts), 3))
+            idx = np.asarray(idx).reshape(-1)
+            starts = model.memory[0][idx]
+            first = _memory_at_training_rows(model)[idx]
             x2, r2, e2, _, amb2, _ = _kernels.descend(starts, np.repeat(p[again], k, axis=0), net, mem, int(steps), CONVERGED_MM, limit,
                                                       _DAMPING, first, _NO_INVERSE)
             amb[again] |= amb2.reshape(-1, k).any(axis=1)
@@ -161,6 +161,15 @@ def refine_numpy(model: "SupervisedModel", p: np.ndarray, d: np.ndarray, steps: 
         restart_above=RESTART_MM,
     )
     return result.solution, result.residual
+
+
+def _memory_at_training_rows(model: "SupervisedModel") -> np.ndarray:
+    """The memory term ``(M, 3)`` mm at every training command (the restarts' starts, where
+    neighbours often tie for the eighth place): the k-d tree's, computed once on first use."""
+    if model._memory_at_rows is None:
+        memory = model._memory
+        model._memory_at_rows = memory._tree_term(memory.actions) if memory is not None else np.zeros((len(model.memory[0]), 3))
+    return model._memory_at_rows
 
 
 def _kernel_args(model: "SupervisedModel"):
