@@ -36,6 +36,8 @@ _MAX_CELLS = 2**22
 def compiled_available() -> bool:
     """Whether the compiled lookup can be used (numba importable).
 
+    Examples
+    --------
     >>> isinstance(compiled_available(), bool)
     True
     """
@@ -54,6 +56,8 @@ class ResidualMemory:
     lookup (True: required, an error without numba; False: the k-d tree alone; None: when numba
     is installed).
 
+    Examples
+    --------
     >>> mem = ResidualMemory(np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]]), 0.1)
     >>> mem.term(np.array([[0.0, 0.0, 0.0], [0.0, 0.5, 0.0]])).round(4).tolist()
     [[0.9524, 0.0, 0.0], [0.0, 0.0, 0.0]]

@@ -42,6 +42,8 @@ def compiled_applies(model: "SupervisedModel") -> bool:
     """Whether :func:`refine` runs ``model``'s refinement compiled: numba installed, the model's
     ``compiled`` not False, three cables, a forward network of one tanh layer.
 
+    Examples
+    --------
     >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
     >>> from tendonlab.control.learned.mlp import Normaliser
     >>> from tendonlab.control.learned.model import SupervisedModel
@@ -68,6 +70,8 @@ def refine(model: "SupervisedModel", p: np.ndarray, steps: int, d: np.ndarray | 
     mm (None: computed here), ``steps`` Gauss-Newton steps per start: compiled where
     :func:`compiled_applies`, else :func:`refine_numpy`.
 
+    Examples
+    --------
     >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
     >>> from tendonlab.control.learned.mlp import Normaliser
     >>> from tendonlab.control.learned.model import SupervisedModel
@@ -122,6 +126,8 @@ def refine_numpy(model: "SupervisedModel", p: np.ndarray, d: np.ndarray, steps: 
     """:func:`refine` with the one solver (:func:`tendonlab.kinematics.solver.solve`) on the whole
     batch: any number of cables and any forward network.
 
+    Examples
+    --------
     >>> from tendonlab.control.learned.config import NetConfig, TrainConfig
     >>> from tendonlab.control.learned.mlp import Normaliser
     >>> from tendonlab.control.learned.model import SupervisedModel
