@@ -342,8 +342,7 @@ class ModbusLink:
                 m = int(bad[0])
                 raise BenchError(f"bench PLC at {self.url}: {name}: motor {m + 1}: target {target[m]:+.4f} mm is outside the PLC's range +-{limit:g} mm; nothing was sent")
         target_um = np.rint(target * 1000.0).astype(np.int64)
-        self.seq = next_seq(self.seq)
-        seq = self.seq
+        seq = self.seq = next_seq(self.seq)
         regs = self.map.encode_command(target_um.tolist() if word == M.MOVE else [0] * n, word, seq)
         what = f"{name} seq {seq}" + (f" ({describe})" if describe else "")
         self.stats.commands += 1
@@ -385,14 +384,10 @@ class ModbusLink:
                             f"bench PLC at {self.url}: {what}: still BUSY {now - deadline + 1.5 * duration + self.done_margin * stretch:.2f} s "
                             f"after it started (expected {duration:.2f} s); the PLC's state is unknown: check the bench, then home"
                         )
-                elif 0 < seq_ahead(seq, status.state_seq) <= SEQ_WINDOW:
-                    # A later number than ours (a STOP or a command from another PC): ours can never
-                    # run now (the PLC ignores a number behind its last), and if it ran it was cut short.
-                    raise PLCError(
-                        f"bench PLC at {self.url}: {what}: the PLC executed a later command (seq {status.state_seq}, state "
-                        f"{M.STATES.get(status.state, status.state)}) before this one finished: it was stopped or replaced from "
-                        f"elsewhere (status {status}); read the positions, then home",
-                        "SUPERSEDED", None, str(status))
+                elif 0 < seq_ahead(seq, status.state_seq) <= SEQ_WINDOW:  # a later STOP or another PC's command: ours cannot run
+                    raise PLCError(f"bench PLC at {self.url}: {what}: the PLC executed a later command (seq {status.state_seq}, state "
+                                   f"{M.STATES.get(status.state, status.state)}) before this one finished: it was stopped or replaced "
+                                   f"from elsewhere (status {status}); read the positions, then home", "SUPERSEDED", None, str(status))
                 else:
                     self.stats.stale_status += 1
                     if status.state == M.BUSY:  # an earlier command still runs: ours waits in the registers
@@ -410,8 +405,7 @@ class ModbusLink:
         )
 
     def _raise_error(self, status: M.ModbusStatus, what: str, pos_um: np.ndarray) -> None:
-        code = status.error
-        if code == M.E_NONE:
+        if (code := status.error) == M.E_NONE:
             return
         m = status.error_motor
         limit = self.identity.range_um / 1000.0 if self.identity else float("nan")
@@ -422,6 +416,5 @@ class ModbusLink:
             M.E_FAULT: "the PLC is in FAULT (a limit switch tripped earlier) and refused the MOVE; send the robot home (HOME) or clear the fault (RESET)",
             M.E_COMMAND: "the PLC does not know this command word (register map version mismatch?)",
         }
-        name = M.ERRORS.get(code, str(code))
         raise PLCError(f"bench PLC at {self.url}: {what}: {texts.get(code, f'error code {code}')} (status {status})",
-                       name, m or None, str(status))
+                       M.ERRORS.get(code, str(code)), m or None, str(status))
