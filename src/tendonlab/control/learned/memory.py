@@ -75,12 +75,14 @@ class ResidualMemory:
         self._padded = np.vstack([self.residuals, np.zeros((1, 3))])
         if compiled and not compiled_available():
             raise ImportError("ResidualMemory(compiled=True) needs numba: pip install 'tendonlab[fast]'")
-        self.compiled = compiled_available() if compiled is None else bool(compiled)
+        self.compiled = compiled  # None: decided on first use (numba is imported only then)
         self._grid = None  # the compiled lookup's cells, built on first use
 
     def term(self, d: np.ndarray) -> np.ndarray:
         """The weighted mean residual ``(N, 3)`` mm at commands ``d`` ``(N, n)`` mm (zero where no
         training command is within ``3 * scale``)."""
+        if self.compiled is None:
+            self.compiled = compiled_available()
         if self.compiled:
             grid = self._grid_cells()
             if grid:

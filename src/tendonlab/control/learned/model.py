@@ -50,7 +50,9 @@ class SupervisedModel:
 
     ``inverse(targets)``: ``(N, 3)`` mm -> ``(N, n)`` mm canonical commands on the rails.
     ``forward(d)``: ``(N, n)`` mm -> ``(N, 3)`` mm; ``jacobian(d)``: ``(N, 3, n)``.
-    Single ``(3,)`` / ``(n,)`` inputs give outputs without the batch axis.
+    Single ``(3,)`` / ``(n,)`` inputs give outputs without the batch axis. ``compiled``: run the
+    refinement compiled where it applies (:mod:`~tendonlab.control.learned.refine`; None, the
+    default: when numba is installed; False: always the one solver in numpy).
 
     Examples
     --------
