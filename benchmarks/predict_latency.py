@@ -12,8 +12,9 @@ included):
 * all targets in one call, ``--repeats`` times: each wall time and the best;
 * that the batch's commands equal the one-by-one commands (largest difference, mm).
 
-The refinement runs compiled where numba (the ``fast`` extra) is installed; ``--numpy`` measures
-the one solver in numpy instead (the JSON's ``refinement`` says which ran).
+With numba (the ``fast`` extra) installed, one target per call runs compiled and a large batch in
+numpy (``SupervisedModel.compiled``, default None); ``--numpy`` measures the one solver in numpy
+for both, ``--compiled`` the compiled refinement for both (the JSON's ``refinement`` says which ran).
 
 The machine's load average is recorded before and after, with the CPU count, the BLAS thread
 setting (``OPENBLAS_NUM_THREADS``; one thread is faster for these small products on a shared
@@ -48,6 +49,7 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=100, help="single calls before timing (default 100)")
     ap.add_argument("--repeats", type=int, default=5, help="timed batch calls (default 5)")
     ap.add_argument("--numpy", action="store_true", help="refine with the one solver in numpy even where numba is installed")
+    ap.add_argument("--compiled", action="store_true", help="refine compiled (numba) for the batch too")
     ap.add_argument("--json", default=None, metavar="FILE", help="also write the JSON result here")
     ap.add_argument("--train-to", default=None, metavar="FILE", help=argparse.SUPPRESS)  # the child's job
     args = ap.parse_args()
@@ -70,12 +72,13 @@ def main() -> None:
             subprocess.run([sys.executable, __file__, "--data", args.data, "--seed", str(args.seed), "--train-to", str(path)], check=True)
             trained = round(time.perf_counter() - started, 2)
             model = load_model(path)
-    if args.numpy:
-        model.compiled = False
+    if args.numpy or args.compiled:
+        model.compiled = args.compiled
     try:
         from tendonlab.control.learned.refine import compiled_applies
 
-        refinement = "compiled (numba)" if compiled_applies(model) else "numpy (the one solver)"
+        refinement = {f"{rows} target(s) per call": "compiled (numba)" if compiled_applies(model, rows) else "numpy (the one solver)"
+                      for rows in (1, args.batch)}
     except ImportError:  # code from before the compiled refinement
         refinement = "numpy (the one solver)"
     ctrl = SupervisedController(model, name="model")

@@ -15,7 +15,7 @@ from numpy.testing import assert_allclose
 from tendonlab.control.learned import mlp
 from tendonlab.control.learned.config import PRESETS, RESTART_MM
 from tendonlab.control.learned.controller import SupervisedController
-from tendonlab.control.learned.memory import ResidualMemory, compiled_available
+from tendonlab.control.learned.memory import AUTO_ROWS, ResidualMemory, compiled_available
 from tendonlab.control.learned.mlp import NumpyMLP
 from tendonlab.control.learned.refine import compiled_applies, refine, refine_numpy
 from tendonlab.control.learned.training import train_supervised
@@ -102,6 +102,16 @@ def test_compiled_refinement_gives_the_numpy_commands(model):
     for x, r in (refine(fast, targets, 3, d), refine_numpy(slow, targets, d, 3)):
         assert_allclose(x, batch, rtol=0, atol=BATCH_TOL_MM)
         assert_allclose(r, tips - targets, rtol=0, atol=1e-9)
+
+
+@needs_numba
+def test_by_default_one_target_and_small_batches_run_compiled(model):
+    """``compiled=None`` (the default): compiled up to AUTO_ROWS targets, the numpy path above, the
+    same commands either way (the batch test above compares them at 1e-9 mm)."""
+    assert model.compiled is None
+    assert compiled_applies(model, 1) and compiled_applies(model, AUTO_ROWS) and not compiled_applies(model, AUTO_ROWS + 1)
+    targets = _targets(model)[: AUTO_ROWS + 1]
+    assert_allclose(model.inverse(targets[:AUTO_ROWS]), model.inverse(targets)[:AUTO_ROWS], rtol=0, atol=BATCH_TOL_MM)
 
 
 @needs_numba

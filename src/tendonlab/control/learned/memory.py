@@ -22,12 +22,17 @@ from functools import cache
 
 import numpy as np
 
-__all__ = ["NEIGHBOURS", "ResidualMemory", "compiled_available"]
+__all__ = ["AUTO_ROWS", "NEIGHBOURS", "ResidualMemory", "compiled_available", "use_compiled"]
 
 #: Training commands that weigh in at one command (the nearest within ``3 * scale``).
 NEIGHBOURS = 8
 #: The lookup radius in units of the memory's scale.
 RADIUS_SCALES = 3.0
+#: Rows up to which a call runs compiled by default (``compiled=None``): one target and small
+#: batches. A larger batch runs in numpy: its matrix products over many rows at once are as fast
+#: (faster from about a thousand rows), and a process that only predicts batches (``tendonlab
+#: predict --targets FILE``) does not pay for loading numba (about a second).
+AUTO_ROWS = 32
 #: Most grid cells the compiled lookup indexes (a table of as many offsets; beyond, the k-d tree).
 _MAX_CELLS = 2**22
 
@@ -48,13 +53,29 @@ def compiled_available() -> bool:
     return True
 
 
+def use_compiled(compiled: bool | None, rows: int) -> bool:
+    """Whether a call of ``rows`` rows runs compiled: ``compiled`` True always (an error without
+    numba), False never, None for at most :data:`AUTO_ROWS` rows where numba is installed.
+
+    Examples
+    --------
+    >>> use_compiled(False, 1), use_compiled(None, AUTO_ROWS + 1)
+    (False, False)
+    """
+    if compiled is True and not compiled_available():
+        raise ImportError("compiled=True needs numba: pip install 'tendonlab[fast]'")
+    if compiled is None:
+        return rows <= AUTO_ROWS and compiled_available()
+    return bool(compiled)
+
+
 class ResidualMemory:
     """Residuals ``(M, 3)`` mm of a forward network at training commands ``(M, n)`` mm, and their
     weighted mean near commands (:meth:`term`).
 
     ``scale``: mm of command, the length scale of the weights. ``compiled``: use the compiled
-    lookup (True: required, an error without numba; False: the k-d tree alone; None: when numba
-    is installed).
+    lookup (:func:`use_compiled`: True always, an error without numba; False: the k-d tree alone;
+    None: for calls of at most :data:`AUTO_ROWS` commands where numba is installed).
 
     Examples
     --------
@@ -73,17 +94,14 @@ class ResidualMemory:
         self._tree = cKDTree(self.actions)
         # A zero row after the residuals: the index cKDTree gives a neighbour it did not find.
         self._padded = np.vstack([self.residuals, np.zeros((1, 3))])
-        if compiled and not compiled_available():
-            raise ImportError("ResidualMemory(compiled=True) needs numba: pip install 'tendonlab[fast]'")
-        self.compiled = compiled  # None: decided on first use (numba is imported only then)
+        use_compiled(compiled, 0)  # refuses True without numba
+        self.compiled = compiled  # None: decided per call (numba is imported only then)
         self._grid = None  # the compiled lookup's cells, built on first use
 
-    def term(self, d: np.ndarray) -> np.ndarray:
+    def term(self, d: np.ndarray, *, compiled: bool | None | str = "own") -> np.ndarray:
         """The weighted mean residual ``(N, 3)`` mm at commands ``d`` ``(N, n)`` mm (zero where no
-        training command is within ``3 * scale``)."""
-        if self.compiled is None:
-            self.compiled = compiled_available()
-        if self.compiled:
+        training command is within ``3 * scale``); ``compiled`` overrides the memory's own."""
+        if use_compiled(self.compiled if compiled == "own" else compiled, len(d)):
             grid = self._grid_cells()
             if grid:
                 from tendonlab.control.learned import _kernels  # lazy: numba compiles it

@@ -52,7 +52,8 @@ class SupervisedModel:
     ``forward(d)``: ``(N, n)`` mm -> ``(N, 3)`` mm; ``jacobian(d)``: ``(N, 3, n)``.
     Single ``(3,)`` / ``(n,)`` inputs give outputs without the batch axis. ``compiled``: run the
     refinement compiled where it applies (:mod:`~tendonlab.control.learned.refine`; None, the
-    default: when numba is installed; False: always the one solver in numpy).
+    default: one target and small batches, where numba is installed; True: every call; False:
+    always the one solver in numpy).
 
     Examples
     --------
@@ -82,8 +83,8 @@ class SupervisedModel:
         self._inv = NumpyMLP(inverse_layers, config.inverse.activation)
         self._fwd = NumpyMLP(forward_layers, config.forward.activation)
         self._jacobian_scale = self.tip_norm.std[None, :, None] * (2.0 / self.rails.max_displacement)
-        #: Run the refinement compiled (numba) where it applies: None when numba is installed,
-        #: False never (the one solver in numpy), True required.
+        #: Run the refinement compiled (numba) where it applies: None for one target and small
+        #: batches when numba is installed, True always (an error without numba), False never.
         self.compiled: bool | None = None
         self.memory = None
         self._memory = None
@@ -107,7 +108,7 @@ class SupervisedModel:
         self._tip_tree = cKDTree(self._tips)
 
     def _memory_term(self, d: np.ndarray) -> np.ndarray:
-        return 0.0 if self._memory is None else self._memory.term(d)
+        return 0.0 if self._memory is None else self._memory.term(d, compiled=self.compiled)
 
     @property
     def n_cables(self) -> int:

@@ -7,7 +7,8 @@ One algorithm, two ways to run it, with the same results (the tests check 1e-9 m
 * :func:`refine_numpy`: the one solver, :func:`tendonlab.kinematics.solver.solve`, with the
   canonical step, on the whole batch at once (every model and robot);
 * with the optional ``fast`` extra (numba) installed, for three cables and a forward network of one
-  tanh layer (the default and ``fast`` presets), the same steps compiled, row by row
+  tanh layer (the default and ``fast`` presets), and by default for one target and small batches
+  (:data:`~tendonlab.control.learned.memory.AUTO_ROWS`), the same steps compiled, row by row
   (:func:`tendonlab.control.learned._kernels.descend`): no numpy call per step, so one target
   costs tens of microseconds instead of about a millisecond. A row whose residual-memory lookup
   the k-d tree must decide (two training commands tie for the eighth nearest) goes to
@@ -21,7 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tendonlab.control.learned.config import CONVERGED_MM, RESTART_MM
-from tendonlab.control.learned.memory import NEIGHBOURS, compiled_available
+from tendonlab.control.learned.memory import NEIGHBOURS, use_compiled
 from tendonlab.kinematics.canonical import canonical_step_rule, to_canonical
 from tendonlab.kinematics.solver import solve
 
@@ -38,9 +39,12 @@ _NO_FIRST = np.zeros((0, 3))
 _DAMPING = 1e-3
 
 
-def compiled_applies(model: "SupervisedModel") -> bool:
-    """Whether :func:`refine` runs ``model``'s refinement compiled: numba installed, the model's
-    ``compiled`` not False, three cables, a forward network of one tanh layer.
+def compiled_applies(model: "SupervisedModel", rows: int = 1) -> bool:
+    """Whether :func:`refine` runs ``model``'s refinement of ``rows`` targets compiled: three
+    cables, a forward network of one tanh layer, and the model's ``compiled``
+    (:func:`~tendonlab.control.learned.memory.use_compiled`: True always, False never, None, the
+    default, for at most :data:`~tendonlab.control.learned.memory.AUTO_ROWS` targets where numba
+    is installed).
 
     Examples
     --------
@@ -53,15 +57,15 @@ def compiled_applies(model: "SupervisedModel") -> bool:
     ...     forward_layers=[(rng.normal(size=(8, 3)), np.zeros(8)), (rng.normal(size=(3, 8)), np.zeros(3))],
     ...     config=TrainConfig(forward=NetConfig(depth=1, width=8)), tip_norm=Normaliser(np.zeros(3), np.ones(3)),
     ...     rails=Rails(), frame="base")
-    >>> compiled_applies(model) == compiled_available()
-    True
+    >>> from tendonlab.control.learned.memory import AUTO_ROWS
+    >>> compiled_applies(model, AUTO_ROWS + 1)  # a larger batch: the one solver in numpy
+    False
     >>> model.compiled = False
     >>> compiled_applies(model)
     False
     """
     fwd = model._fwd
-    return (model.compiled is not False and model.n_cables == 3 and len(fwd.layers) == 2 and fwd.activation == "tanh"
-            and compiled_available())
+    return model.n_cables == 3 and len(fwd.layers) == 2 and fwd.activation == "tanh" and use_compiled(model.compiled, rows)
 
 
 def refine(model: "SupervisedModel", p: np.ndarray, steps: int, d: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -86,7 +90,7 @@ def refine(model: "SupervisedModel", p: np.ndarray, steps: int, d: np.ndarray | 
     >>> d.shape, bool(np.allclose(residual, model.forward(d) - targets, rtol=0, atol=1e-9))
     ((2, 3), True)
     """
-    args = _kernel_args(model) if compiled_applies(model) else None
+    args = _kernel_args(model) if compiled_applies(model, len(p)) else None
     if args is None:
         return refine_numpy(model, p, model.inverse_raw(p) if d is None else d, steps)
     from tendonlab.control.learned import _kernels  # lazy: numba compiles it
