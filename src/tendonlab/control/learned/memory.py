@@ -94,7 +94,8 @@ class ResidualMemory:
         self._tree = cKDTree(self.actions)
         # A zero row after the residuals: the index cKDTree gives a neighbour it did not find.
         self._padded = np.vstack([self.residuals, np.zeros((1, 3))])
-        use_compiled(compiled, 0)  # refuses True without numba
+        if compiled is True:
+            use_compiled(True, 0)  # refuses True without numba
         self.compiled = compiled  # None: decided per call (numba is imported only then)
         self._grid = None  # the compiled lookup's cells, built on first use
 

@@ -107,8 +107,11 @@ class SupervisedModel:
         self._tips = self._fwd(self._d_in(self.memory[0])) * self.tip_norm.std + self.tip_norm.mean + self.memory[1]
         self._tip_tree = cKDTree(self._tips)
 
-    def _memory_term(self, d: np.ndarray) -> np.ndarray:
-        return 0.0 if self._memory is None else self._memory.term(d, compiled=self.compiled)
+    def _memory_term(self, d: np.ndarray, compiled: bool | None | str = "model") -> np.ndarray:
+        """The memory term at ``d``; ``compiled``: the lookup's (default the model's ``compiled``)."""
+        if self._memory is None:
+            return 0.0
+        return self._memory.term(d, compiled=self.compiled if compiled == "model" else compiled)
 
     @property
     def n_cables(self) -> int:
@@ -150,11 +153,12 @@ class SupervisedModel:
             return (None if tip is None else tip[0]), J[0]
         return tip, J
 
-    def _tip_and_jacobian(self, d: np.ndarray, tips: bool = True) -> tuple[np.ndarray | None, np.ndarray]:
-        """:meth:`forward_and_jacobian` of a checked batch ``(N, n)`` mm (the refinement's inner call)."""
+    def _tip_and_jacobian(self, d: np.ndarray, tips: bool = True, compiled: bool | None | str = "model") -> tuple[np.ndarray | None, np.ndarray]:
+        """:meth:`forward_and_jacobian` of a checked batch ``(N, n)`` mm (the refinement's inner
+        call; ``compiled``: the memory lookup's, see :meth:`_memory_term`)."""
         y, J = self._fwd.value_and_jacobian(self._d_in(d), value=tips)
         J *= self._jacobian_scale
-        tip = None if y is None else y * self.tip_norm.std + self.tip_norm.mean + self._memory_term(d)
+        tip = None if y is None else y * self.tip_norm.std + self.tip_norm.mean + self._memory_term(d, compiled)
         return tip, J
 
     def inverse(self, targets, *, refine: int | None = None, with_tips: bool = False):

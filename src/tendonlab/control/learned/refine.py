@@ -155,7 +155,7 @@ def refine_numpy(model: "SupervisedModel", p: np.ndarray, d: np.ndarray, steps: 
             return model.memory[0][np.asarray(idx).reshape(len(rows), k)]
 
     def residual(x: np.ndarray, rows: np.ndarray):
-        tip, J = model._tip_and_jacobian(x)
+        tip, J = model._tip_and_jacobian(x, compiled=False)  # numpy throughout, the memory's k-d tree too
         return tip - p[rows], J
 
     result = solve(
