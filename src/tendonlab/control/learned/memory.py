@@ -29,8 +29,8 @@ NEIGHBOURS = 8
 #: The lookup radius in units of the memory's scale.
 RADIUS_SCALES = 3.0
 #: Rows up to which a call runs compiled by default (``compiled=None``): one target and small
-#: batches. A larger batch runs in numpy: its matrix products over many rows at once are as fast
-#: (faster from about a thousand rows), and a process that only predicts batches (``tendonlab
+#: batches. A larger batch runs in numpy: its matrix products over many rows at once come close
+#: (as fast from about a thousand rows), and a process that only predicts batches (``tendonlab
 #: predict --targets FILE``) does not pay for loading numba (about a second).
 AUTO_ROWS = 32
 #: Most grid cells the compiled lookup indexes (a table of as many offsets; beyond, the k-d tree).
