@@ -46,7 +46,7 @@ def around_workspace(model: ConstantCurvature, n: int, rng: np.random.Generator)
     of them near the straight tip (where the faces of the canonical surface meet)."""
     k = n // 10
     d = rng.uniform(-3.0, 13.0, (n - k, 3))
-    around = model.forward(d) + rng.normal(0.0, 1.5, (n - k, 3))
+    around = model.forward(d, extrapolate=True) + rng.normal(0.0, 1.5, (n - k, 3))  # beyond the rails on purpose
     straight = np.column_stack([rng.normal(0.0, 1.0, (k, 2)), model.length + rng.normal(0.0, 2.0, k)])
     return np.vstack([around, straight])
 
@@ -105,6 +105,9 @@ def library(inp: dict) -> dict:
 
 # --------------------------------------------------------------------------------- REFERENCE
 # Frozen copies of the earlier algorithms, for this comparison only: the library has one solver.
+# The earlier models evaluated their formulas beyond the rails without a word; the models now refuse
+# that (RailError) unless asked with extrapolate=True, so the frozen code asks wherever it evaluated
+# a model (the library's solver does the same where it may step past a rail).
 _RAIL_ROUNDOFF_MM = 1e-9
 
 
@@ -164,7 +167,7 @@ def ref_cc_inverse_project(m: ConstantCurvature, pts: np.ndarray) -> np.ndarray:
     bnorm = u * m.n_cables * m.cable_radius
     b = bnorm[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
     d = m._bend_to_canonical(b)
-    miss = np.linalg.norm(m.forward(d) - pts, axis=1)
+    miss = np.linalg.norm(m.forward(d, extrapolate=True) - pts, axis=1)
     over = d.max(axis=1) > m.max_displacement + _RAIL_ROUNDOFF_MM
     bad = (miss > 1e-3) | over
     d = np.where(over[:, None], d, np.minimum(d, m.max_displacement))
@@ -178,13 +181,13 @@ def _ref_cc_project(m, pts, b, iterations=50):
     starts = np.concatenate([b, np.zeros_like(b)])
     targets = np.concatenate([pts, pts])
     bend = _ref_clamp_bend(m, starts)
-    dist = np.linalg.norm(m.forward(m._bend_to_canonical(bend)) - targets, axis=1)
+    dist = np.linalg.norm(m.forward(m._bend_to_canonical(bend), extrapolate=True) - targets, axis=1)
     for _ in range(iterations):
         step = _ref_gauss_newton_step(m, bend, targets)
         moved = np.zeros(len(bend), dtype=bool)
         for _halving in range(12):
             trial = _ref_clamp_bend(m, bend - step)
-            trial_dist = np.linalg.norm(m.forward(m._bend_to_canonical(trial)) - targets, axis=1)
+            trial_dist = np.linalg.norm(m.forward(m._bend_to_canonical(trial), extrapolate=True) - targets, axis=1)
             better = (trial_dist < dist - 1e-13) & ~moved
             bend[better], dist[better] = trial[better], trial_dist[better]
             moved |= better
@@ -200,11 +203,11 @@ def _ref_cc_project(m, pts, b, iterations=50):
 def _ref_gauss_newton_step(m, b, pts):
     n = m.n_cables
     d = m._bend_to_canonical(b)
-    r = m.forward(d) - pts
+    r = m.forward(d, extrapolate=True) - pts
     v = (2.0 / n) * (b @ m._cable_dirs.T)
     lowest = v.argmin(axis=1)
     dd_db = (2.0 / n) * (m._cable_dirs[None, :, :] - m._cable_dirs[lowest][:, None, :])
-    Jb = m.jacobian(d) @ dd_db
+    Jb = m.jacobian(d, extrapolate=True) @ dd_db
     JtJ = Jb.transpose(0, 2, 1) @ Jb + 1e-9 * np.eye(2)
     return np.linalg.solve(JtJ, (Jb.transpose(0, 2, 1) @ r[:, :, None]))[..., 0]
 
@@ -275,7 +278,7 @@ def ref_reach_floor(model, pts, *, canonical=False):
     out = np.empty(len(pts))
     for i, (p, d0) in enumerate(zip(pts, start)):
         if canonical:
-            out[i] = np.linalg.norm(model.forward(d0) - p)
+            out[i] = np.linalg.norm(model.forward(d0, extrapolate=True) - p)
             continue
         best = np.inf
         for shift in (0.0, 0.3, 1.0):
