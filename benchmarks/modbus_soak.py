@@ -29,16 +29,12 @@ import argparse
 import json
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-from soak_bench import _uptime, run_killed_and_resumed
+from soak_bench import _uptime, check_collection, collect_command, run_killed_and_resumed, soak_setup
 
-from tendonlab.control.collect import journal_path
-from tendonlab.data import read_dataset
-from tendonlab.kinematics.grid import action_grid
 from tendonlab.robots import make_robot
 from tendonlab.virtual.bench import VirtualBench
 from tendonlab.virtual.modbus_bench import ModbusBench
@@ -87,33 +83,19 @@ def main() -> int:
     parser.add_argument("--out", default=None, help="folder for the dataset (default: a temporary one)")
     args = parser.parse_args()
 
-    out_dir = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="tendonlab-modbus-soak-"))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    out = out_dir / "soak.parquet"
-    if out.exists():
-        raise SystemExit(f"{out} exists; choose another --out")
-    journal = journal_path(out)
-    grid = action_grid(3, args.step, 10.0)
-    kills = [float(k) for k in args.kills.split(",") if k.strip()]
+    out, journal, grid, kills = soak_setup(args, "tendonlab-modbus-soak-")
     load_before = _uptime()
     started = time.perf_counter()
     with ModbusBench(
         "sim:structure1", transport=args.transport, seed=args.seed, speed=None, fault_rate=args.fault_rate,
         disconnect_s=0.2, freeze_s=0.3, frame_rate=args.frame_rate,
     ) as bench:
-        cmd = [
-            sys.executable, "-m", "tendonlab", "collect", "--robot", f"bench:{bench.url}?{args.link}",
-            "--tracker", bench.natnet_spec, "--out", str(out), "--no-progress", "--step", str(args.step),
-        ]
-        runs = run_killed_and_resumed(cmd, journal, len(grid), kills)
+        runs = run_killed_and_resumed(collect_command(bench, args, out), journal, len(grid), kills)
         wall = time.perf_counter() - started
         log = list(bench.plc.log)
         stats = bench.stats()
     load_after = _uptime()
 
-    ds = read_dataset(out)  # validates: shapes, finite, rails, no action twice
-    assert not journal.exists(), "journal left behind"
-    assert np.allclose(ds.actions, grid), "dataset actions are not the grid, in order"
     seen: dict[int, int] = {}
     doubles = 0
     for i, entry in enumerate(log):  # a number repeats only after 65,535 commands (it wraps)
@@ -121,20 +103,14 @@ def main() -> int:
             doubles += 1
         seen[entry.seq] = i
     assert doubles == 0, f"{doubles} command numbers executed twice"
-    moves = [e for e in log if e.verb == "MOVE"]
-    extra = len(moves) - len(grid)
-    assert 0 <= extra <= len(kills), f"{extra} extra moves for {len(kills)} kills"
-    truth = {tuple(np.round(e.position, 3)): np.array(e.tip) for e in moves}
-    err = np.array([np.linalg.norm(t - truth[tuple(np.round(a, 3))]) for a, t in zip(ds.actions, ds.tips)])
-    wrong = int((err >= 1.0).sum())
-    assert wrong == 0, f"{wrong} wrong rows; row {int(err.argmax())}: tip {err.max():.2f} mm from the pose the PLC was in"
+    checks = check_collection(out, journal, grid, [e for e in log if e.verb == "MOVE"], kills)
     fraction = stats["faults_total"] / max(stats["requests"], 1)
     if args.fault_rate >= 0.01:
         assert fraction >= 0.01, f"only {fraction:.4f} of the requests were faulted"
     report = {
         "transport": args.transport,
         "grid_moves": len(grid),
-        "rows": len(ds),
+        **checks,
         "runs": runs,
         "wall_s": round(wall, 1),
         "ms_per_action": round(1000 * wall / len(grid), 2),
@@ -146,11 +122,7 @@ def main() -> int:
         "commands_executed": stats["commands_executed"],
         "repeats_not_executed": stats["repeats_not_executed"],
         "old_ignored": stats["old_ignored"],
-        "extra_moves_after_kills": extra,
         "commands_executed_twice": doubles,
-        "wrong_rows": wrong,
-        "max_tip_error_mm": round(float(err.max()), 3),
-        "mean_tip_error_mm": round(float(err.mean()), 3),
         "loadavg_before": load_before,
         "loadavg_after": load_after,
         "dataset": str(out),

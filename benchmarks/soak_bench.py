@@ -166,6 +166,48 @@ def run_killed_and_resumed(cmd: list, journal: Path, total: int, kills: list, on
             return runs
 
 
+def soak_setup(args, prefix: str) -> tuple[Path, Path, np.ndarray, list[float]]:
+    """The soak's dataset ``soak.parquet`` in ``args.out`` (default a new temporary folder named
+    ``prefix...``; refused when it exists), its collection journal, the grid of ``args.step`` mm
+    ``(N, 3)`` and the kill fractions of ``args.kills``."""
+    out_dir = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix=prefix))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out = out_dir / "soak.parquet"
+    if out.exists():
+        raise SystemExit(f"{out} exists; choose another --out")
+    kills = [float(k) for k in args.kills.split(",") if k.strip()]
+    return out, journal_path(out), action_grid(3, args.step, 10.0), kills
+
+
+def collect_command(bench, args, out: Path) -> list[str]:
+    """``tendonlab collect`` of the ``args.step`` grid from ``bench`` (its link options ``args.link``,
+    its NatNet stream) into ``out``, as the soak runs it in a child process."""
+    return [
+        sys.executable, "-m", "tendonlab", "collect", "--robot", f"bench:{bench.url}?{args.link}",
+        "--tracker", bench.natnet_spec, "--out", str(out), "--no-progress", "--step", str(args.step),
+    ]
+
+
+def check_collection(out: Path, journal: Path, grid: np.ndarray, moves: list, kills: list) -> dict:
+    """The checks of the collected dataset against the PLC's log (``moves``: its executed MOVEs):
+    it reads back valid (shapes, finite, rails, no action twice), its journal is gone, it holds
+    every grid action once in order, the PLC moved at most once more per kill (the move in flight
+    when the process died), and every recorded tip is within 1 mm (10 sigma of the 0.1 mm tracker
+    noise) of the true tip of the last execution of its action. Fails loudly if a check does not
+    hold; returns what the report says of it: rows, extra moves, wrong rows, tip errors (mm)."""
+    ds = read_dataset(out)
+    assert not journal.exists(), "journal left behind"
+    assert np.allclose(ds.actions, grid), "dataset actions are not the grid, in order"
+    extra = len(moves) - len(grid)
+    assert 0 <= extra <= len(kills), f"{extra} extra moves for {len(kills)} kills"
+    truth = {tuple(np.round(e.position, 3)): np.array(e.tip) for e in moves}
+    err = np.array([np.linalg.norm(t - truth[tuple(np.round(a, 3))]) for a, t in zip(ds.actions, ds.tips)])
+    wrong = int((err >= 1.0).sum())
+    assert wrong == 0, f"{wrong} wrong rows; row {int(err.argmax())}: tip {err.max():.2f} mm from the pose the PLC was in"
+    return {"rows": len(ds), "extra_moves_after_kills": extra, "wrong_rows": wrong,
+            "max_tip_error_mm": round(float(err.max()), 3), "mean_tip_error_mm": round(float(err.mean()), 3)}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--step", type=float, default=0.1, help="grid step, mm (0.1: 30,301 moves)")
@@ -181,14 +223,7 @@ def main() -> int:
     parser.add_argument("--out", default=None, help="folder for the dataset and report (default: a temporary one)")
     args = parser.parse_args()
 
-    out_dir = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="tendonlab-soak-"))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    out = out_dir / "soak.parquet"
-    if out.exists():
-        raise SystemExit(f"{out} exists; choose another --out")
-    journal = journal_path(out)
-    grid = action_grid(3, args.step, 10.0)
-    kills = [float(k) for k in args.kills.split(",") if k.strip()]
+    out, journal, grid, kills = soak_setup(args, "tendonlab-soak-")
     restarts = [float(k) for k in args.natnet_restarts.split(",") if k.strip()]
     load_before = _uptime()
     started = time.perf_counter()
@@ -205,10 +240,6 @@ def main() -> int:
                                                        held=lambda: bench.plc.session not in (None, "EVIL0001"),
                                                        session=lambda: bench.plc.session))
         pending_restarts = list(restarts)
-        cmd = [
-            sys.executable, "-m", "tendonlab", "collect", "--robot", f"bench:{bench.url}?{args.link}",
-            "--tracker", bench.natnet_spec, "--out", str(out), "--no-progress", "--step", str(args.step),
-        ]
 
         def restart_natnet(rows: int) -> None:
             if pending_restarts and rows >= pending_restarts[0] * len(grid):
@@ -216,7 +247,7 @@ def main() -> int:
                 bench.natnet_server.restart(down_s=args.natnet_down)
                 print(f"[soak] NatNet server restarted at row {rows}", file=sys.stderr, flush=True)
 
-        runs = run_killed_and_resumed(cmd, journal, len(grid), kills, on_rows=restart_natnet)
+        runs = run_killed_and_resumed(collect_command(bench, args, out), journal, len(grid), kills, on_rows=restart_natnet)
         wall = time.perf_counter() - started
         log = list(bench.plc.log)
         stats = bench.stats()
@@ -227,24 +258,15 @@ def main() -> int:
         intrusion = {"attempts": intruder.attempts, "refused": intruder.refused, "replays": intruder.replays,
                      "replays_refused": intruder.replays_refused}
 
-    ds = read_dataset(out)  # validates: shapes, finite, rails, no action twice
-    assert not journal.exists(), "journal left behind"
-    assert np.allclose(ds.actions, grid), "dataset actions are not the grid, in order"
-    moves = [e for e in log if e.verb == "MOVE"]
     doubles = sum(1 for a, b in zip(log, log[1:]) if a.seq == b.seq)
     assert doubles == 0, f"{doubles} commands executed twice"
-    extra = len(moves) - len(grid)
-    assert 0 <= extra <= len(kills), f"{extra} extra moves for {len(kills)} kills"
-    truth = {tuple(np.round(e.position, 3)): np.array(e.tip) for e in moves}
-    err = np.array([np.linalg.norm(t - truth[tuple(np.round(a, 3))]) for a, t in zip(ds.actions, ds.tips)])
-    wrong = int((err >= 1.0).sum())
-    assert wrong == 0, f"{wrong} wrong rows; row {int(err.argmax())}: tip {err.max():.2f} mm from the pose the PLC was in"
+    checks = check_collection(out, journal, grid, [e for e in log if e.verb == "MOVE"], kills)
     assert natnet_restarts == len(restarts), f"{natnet_restarts} NatNet restarts of {len(restarts)}"
     exchanges = stats["moves_executed"] + stats["homes_executed"]
     report = {
         "transport": args.transport,
         "grid_moves": len(grid),
-        "rows": len(ds),
+        **checks,
         "runs": runs,
         "wall_s": round(wall, 1),
         "ms_per_move": round(1000 * wall / len(grid), 2),
@@ -254,14 +276,10 @@ def main() -> int:
         "exchanges": exchanges,
         "faulted_exchange_fraction": round(stats["faults_total"] / exchanges, 4),
         "duplicates_answered": stats["duplicates_answered"],
-        "extra_moves_after_kills": extra,
         "commands_executed_twice": doubles,
-        "wrong_rows": wrong,
         "fault_kinds": list(bench.faults),
         "second_program": intrusion,
         "natnet_restarts": natnet_restarts,
-        "max_tip_error_mm": round(float(err.max()), 3),
-        "mean_tip_error_mm": round(float(err.mean()), 3),
         "bench": stats,
         "loadavg_before": load_before,
         "loadavg_after": _uptime(),

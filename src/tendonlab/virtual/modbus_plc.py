@@ -57,8 +57,9 @@ class ModbusPLC:
     """The register-map PLC driving ``robot`` (a :class:`SimulatedRobot`) through a :class:`Drive`.
 
     ``register_map``: a :class:`~tendonlab.bench.modbus_map.RegisterMap` (default the reference
-    map); ``heartbeat_ms``: the heartbeat counter's period; the motor options (``speed`` mm/s or
-    None for instant, ``range_mm``, ``switch_mm``, ``steps_per_rev``) are the drive's.
+    map); ``heartbeat_ms``: the heartbeat counter's period; ``motors``: the
+    :class:`~tendonlab.virtual.drive.Drive`'s options (``speed`` mm/s or None for instant,
+    ``mm_per_rev``, ``steps_per_rev``, ``range_mm``, ``switch_mm``, ``keep_log``).
 
     Examples
     --------
@@ -81,19 +82,11 @@ class ModbusPLC:
         robot: SimulatedRobot,
         *,
         register_map: M.RegisterMap | None = None,
-        speed: float | None = 5.0,
-        mm_per_rev: float = 8.0,
-        steps_per_rev: int = 3200,
-        range_mm: float | None = None,
-        switch_mm: float | None = None,
         heartbeat_ms: int = 10,
         lock: threading.RLock | None = None,
-        keep_log: bool = True,
+        **motors,
     ) -> None:
-        self.drive = Drive(
-            robot, speed=speed, mm_per_rev=mm_per_rev, steps_per_rev=steps_per_rev, range_mm=range_mm,
-            switch_mm=switch_mm, keep_log=keep_log,
-        )
+        self.drive = Drive(robot, **motors)
         self.map = register_map or M.RegisterMap.load()
         if self.map.motors != self.drive.n:
             raise ValueError(f"register map {self.map.source}: {self.map.motors} motors, the robot has {self.drive.n} cables")

@@ -65,11 +65,13 @@ class VirtualPLC:
     ``robot``: the :class:`SimulatedRobot` behind the motors (its rail bounds the range; its
     true tip is logged after each command).
 
-    ``speed``: runner speed in mm/s (``None``: instant, for tests). ``range_mm``: the travel the
-    PLC accepts either side of home (default the robot's rail). ``switch_mm``: where the limit
-    switches sit either side of home (default just beyond the range: a correct command never
-    reaches them; set it inside the range to emulate a misplaced switch). A released cable
-    (runner behind home) goes slack: the robot behind feels ``max(position, 0)``.
+    ``motors``: the :class:`~tendonlab.virtual.drive.Drive`'s options: ``speed`` (runner speed in
+    mm/s, default 5; ``None``: instant, for tests), ``mm_per_rev``, ``steps_per_rev``, ``range_mm``
+    (the travel the PLC accepts either side of home, default the robot's rail), ``switch_mm``
+    (where the limit switches sit either side of home, default just beyond the range: a correct
+    command never reaches them; set it inside the range to emulate a misplaced switch) and
+    ``keep_log``. A released cable (runner behind home) goes slack: the robot behind feels
+    ``max(position, 0)``.
 
     Examples
     --------
@@ -96,18 +98,10 @@ class VirtualPLC:
         self,
         robot: SimulatedRobot,
         *,
-        speed: float | None = 5.0,
-        mm_per_rev: float = 8.0,
-        steps_per_rev: int = 3200,
-        range_mm: float | None = None,
-        switch_mm: float | None = None,
         lock: threading.RLock | None = None,
-        keep_log: bool = True,
+        **motors,
     ) -> None:
-        self.drive = Drive(
-            robot, speed=speed, mm_per_rev=mm_per_rev, steps_per_rev=steps_per_rev, range_mm=range_mm,
-            switch_mm=switch_mm, keep_log=keep_log,
-        )
+        self.drive = Drive(robot, **motors)
         d = self.drive
         self.robot, self.n, self.speed = robot, d.n, d.speed
         self.mm_per_rev, self.steps_per_rev, self.mm_per_step = d.mm_per_rev, d.steps_per_rev, d.mm_per_step
