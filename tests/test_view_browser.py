@@ -12,10 +12,10 @@ browser and server helpers are the console benchmarks' (``benchmarks/_browser.py
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import io
 import os
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,8 +23,10 @@ import pytest
 
 pytest.importorskip("viser", reason="the console needs the optional extra tendonlab[view]")
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import _browser  # noqa: E402  (benchmarks/_browser.py: shared with the console's benchmarks)
+# benchmarks/_browser.py, shared with the console's benchmarks (loaded by path: benchmarks/ is not a package)
+_spec = importlib.util.spec_from_file_location("_browser", Path(__file__).resolve().parents[1] / "benchmarks" / "_browser.py")
+_browser = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_browser)
 
 REQUIRED = os.environ.get("TENDONLAB_REQUIRE_BROWSER") == "1"
 BACKBONE = np.array([40, 90, 200])  # tendonlab.view.scene.BACKBONE_COLOUR
@@ -163,13 +165,15 @@ def _two_windows(browser, url: str, log, proc) -> None:
     assert np.linalg.norm(_tip(browser, a) - moved) < 1.0
     _until("showed A's cable 1 in window B", lambda: _cable(browser, b, "cable 1") == 5.0)
 
-    # B watches: its command is refused, nothing reaches the robot, both sliders go back to the command.
+    # B watches: its slider and its Home are refused, nothing reaches the robot, both sliders go back to the command.
     _set_number(_in(browser, b), "cable 1", "8")
     refusal = log.wait_for(f"refused (viewer {id_b})")
     assert f"viewer {id_b} does not hold control (viewer {id_a} does)" in refusal, refusal
     _until("showed window B the refusal", lambda: "does not hold control" in _browser.page_text(_in(browser, b)))
     _until("set window B's cable 1 back to the command", lambda: _cable(browser, b, "cable 1") == 5.0)
     _until("kept window A's cable 1 at the command", lambda: _cable(browser, a, "cable 1") == 5.0)
+    _in(browser, b).find_element("xpath", "//button[normalize-space(.)='Home']").click()
+    assert f"viewer {id_b} does not hold control" in log.wait_for(f"refused (viewer {id_b})")
     assert np.linalg.norm(_tip(browser, b) - moved) < 1.0
     assert _moves_by(log, id_b) == []
 
@@ -191,4 +195,4 @@ def _two_windows(browser, url: str, log, proc) -> None:
 
     # What the robot received, as the server counts it when it stops: A's move and B's move.
     _browser.stop(proc)
-    assert log.wait_for("commands sent") == "view: 2 commands sent, 2 refused"
+    assert log.wait_for("commands sent") == "view: 2 commands sent, 3 refused"
