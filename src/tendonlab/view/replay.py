@@ -164,10 +164,10 @@ class Replay:
             else:
                 row = int(ahead)
             row = min(max(row, 0), len(self.recording) - 1)
-            if row == len(self.recording) - 1:
-                self.playing = False
             if row != self.row:
                 self.slider.value = row  # calls show_row
+            if row == len(self.recording) - 1:
+                self.playing = False  # after the last row is shown: whoever waits for the end sees it
 
     # ------------------------------------------------------------------------- drawing
     def show_row(self, row: int) -> None:
