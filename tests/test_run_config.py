@@ -104,3 +104,21 @@ def test_bench_serve_takes_its_options_from_a_config_file(tmp_path, capsys):
     assert lines[0]["ready"]["url"].startswith("socket://127.0.0.1:") and lines[0]["ready"]["natnet"] is None
     assert lines[0]["ready"]["speed_mm_s"] is None  # 'instant', from the file
     assert "stats" in lines[-1]
+
+
+def test_a_run_never_takes_over_another_commands_run_folder(tmp_path, capsys):
+    """collect few.parquet and train supervised few.safetensors share few.run by default: the
+    training refuses it (even with --overwrite) and leaves the collection's record as it was."""
+    data = tmp_path / "few.parquet"
+    assert main(["collect", "--robot", "cc", "--step", "2", "--out", str(data), "--no-progress"]) == 0
+    record = (tmp_path / "few.run" / "config.toml").read_text()
+    for extra in ([], ["--overwrite"]):
+        args = ["train", "supervised", "--data", str(data), "--residual", "--out", str(tmp_path / "few.safetensors"), "--no-progress"]
+        assert main(args + extra) == 2
+        err = capsys.readouterr().err
+        assert "few.run" in err and "`tendonlab collect` run" in err and "--run-dir" in err
+    assert (tmp_path / "few.run" / "config.toml").read_text() == record
+    assert not (tmp_path / "few.safetensors").exists()
+    args = ["train", "supervised", "--data", str(data), "--residual", "--out", str(tmp_path / "few.safetensors"),
+            "--run-dir", str(tmp_path / "train.run"), "--no-progress"]
+    assert main(args) == 0 and (tmp_path / "train.run" / "config.toml").exists()

@@ -309,6 +309,24 @@ def config_options(args: argparse.Namespace) -> dict:
 RUN_LOG_LEVEL = [logging.INFO]
 
 
+def refuse_another_run(folder: Path, command: str) -> None:
+    """Refuse ``folder`` as the run folder of ``command`` if it holds the record of another
+    command's run (its ``config.toml``), whatever ``--overwrite`` says: a ``collect`` and a
+    ``train supervised`` of ``few.parquet`` and ``few.safetensors`` would share ``few.run`` by
+    default, and the second would replace the first's log and configuration."""
+    config = folder / CONFIG_FILE
+    if not config.is_file():
+        return
+    try:
+        other, _ = read_config(config)
+    except ValueError:
+        other = None
+    if other is not None and other != command:
+        raise OutputExistsError(f"run folder {folder}: holds the record of a `tendonlab {other}` run; "
+                                f"give this `tendonlab {command}` run another folder (--run-dir DIR where the command has it, "
+                                "or another --out name)")
+
+
 @contextlib.contextmanager
 def run_folder(args: argparse.Namespace, folder, *, append: bool = False) -> Iterator[dict]:
     """``with run_folder(args, folder) as settings:`` the run writes ``folder/log.txt`` (every
@@ -324,6 +342,7 @@ def run_folder(args: argparse.Namespace, folder, *, append: bool = False) -> Ite
             settings["controller"] = controller.name
     """
     folder = Path(folder)
+    refuse_another_run(folder, args._command)
     options = config_options(args)
     write_config(folder, args._command, options)
     settings: dict = {}
