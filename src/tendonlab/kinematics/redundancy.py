@@ -1,8 +1,15 @@
 """Redundant actuation: with more than three cables a tip target leaves the command free in
-``n - 3`` directions; a secondary objective picks one command. Two objectives, one search:
+``n - 3`` directions; a secondary objective picks one command. Three objectives, one search:
 
 * the **least total pull** (:func:`least_pull`): of all commands on the rails whose tip is the
   target, the one with the smallest ``sum_i d_i`` (mm);
+* the **least taut pull** (:func:`least_taut_pull`): the same among the commands that keep every
+  cable taut (a multi-segment robot's distal cables go slack where they are pulled less than the
+  proximal segments shorten their path), each segment compressed by at least a ``margin`` (mm):
+  the pretension real tendon robots run with. Tautness is a linear inequality on the command
+  (:func:`taut_margins`), held in the same search as a one-sided penalty of fixed weight one (an
+  active set: zero where it holds) in every stage and every polish, and only taut commands
+  count as reaching the target;
 * the **least angle** to a desired tip direction (:func:`least_angle`): of all commands on the
   rails whose tip is the target, the one whose tip tangent (the third column of the model's
   ``pose``) is closest in angle to a given unit vector. The tip position takes three of the
@@ -10,7 +17,7 @@
   six: two bends and a compression per segment), so at a given position some directions are met
   exactly, and the others as closely as the rails allow: the angle achieved is reported.
 
-Both are found with the one solver (:func:`~tendonlab.kinematics.solver.solve`): box-bounded
+All are found with the one solver (:func:`~tendonlab.kinematics.solver.solve`): box-bounded
 damped Gauss-Newton on the tip residual extended by ``sqrt(w)`` times the objective's residual
 (``sum_i d_i``; the tangent minus the desired direction), for decreasing weights ``w``
 (:data:`PULL_WEIGHTS`, :data:`DIRECTION_WEIGHTS`), each stage followed by a polish on the tip
@@ -36,7 +43,8 @@ from tendonlab.kinematics.grid import action_grid, coarse_step
 from tendonlab.kinematics.solver import SolveResult, box_step, forward_differences, solve
 
 __all__ = ["DIRECTION_SCALE_MM", "DIRECTION_WEIGHTS", "PULL_WEIGHTS", "DirectionResult", "direction_starts",
-           "feasible_alternatives", "least_angle", "least_pull", "pull_starts", "tip_angle", "tip_tangent", "total_pull"]
+           "feasible_alternatives", "least_angle", "least_pull", "least_taut_pull", "pull_starts", "taut_margins",
+           "tip_angle", "tip_tangent", "total_pull"]
 
 #: Weights ``w`` (1/mm^0: mm^2 of tip miss per mm^2 of total pull) of the pull term, in turn.
 PULL_WEIGHTS = (1e-2, 1e-4, 1e-6)
@@ -134,6 +142,58 @@ class _Direction:
         return _Direction(self.directions[idx])
 
 
+def taut_margins(d, cables_per_segment: int) -> np.ndarray:
+    """``(N, m)`` mm: the compression each segment's cables ask of its arc, commands ``(N, m n)``
+    mm of ``m`` segments of ``n = cables_per_segment`` cables (segment 1's first, as
+    :class:`~tendonlab.kinematics.PiecewiseConstantCurvature` numbers them), when the proximal
+    segments are taut: the mean pull of segment ``j``'s cables less that of segment ``j - 1``'s.
+
+    Every cable is taut (``slack(d) == 0``, evenly spaced cables, three a segment) exactly where
+    every entry is ``>= 0``: a segment of taut proximal segments is compressed by its entry, and
+    one whose entry is negative is slack. The geometry (lengths, radii, offsets) plays no part.
+
+    Examples
+    --------
+    >>> taut_margins([[3.0, 3.0, 3.0, 1.0, 0.0, 0.0], [1.0, 2.0, 0.0, 4.0, 2.0, 3.0]], 3).tolist()
+    [[3.0, -2.6666666666666665], [1.0, 2.0]]
+    """
+    arr = np.atleast_2d(np.asarray(d, dtype=float))
+    n = int(cables_per_segment)
+    if n != cables_per_segment or n < 1 or arr.shape[1] % n:
+        raise ValueError(f"cables_per_segment must divide the {arr.shape[1]} cables, got {cables_per_segment}")
+    means = arr.reshape(len(arr), -1, n).mean(axis=2)  # (N, m)
+    return np.diff(means, axis=1, prepend=0.0)
+
+
+@dataclass(frozen=True)
+class _Taut:
+    """The tautness constraint of :func:`_solve_from`: residual ``max(margin - taut_margins, 0)``
+    ``(M, m)`` mm (zero where it holds), its Jacobian the rows of the linear margins where active."""
+
+    cables_per_segment: int
+    margin: float
+
+    def residual(self, model, d, rows):
+        return np.maximum(self.margin - taut_margins(d, self.cables_per_segment), 0.0)
+
+    def jacobian(self, model, d, rows):
+        n = self.cables_per_segment
+        m = d.shape[1] // n
+        A = np.kron(np.eye(m) - np.eye(m, k=-1), np.full((1, n), 1.0 / n))  # (m, m n): taut_margins = d A^T
+        active = self.residual(model, d, rows) > 0.0
+        return np.where(active[:, :, None], -A[None], 0.0)
+
+    def lift(self, d, limit: float):
+        """Commands ``(M, m n)`` mm made taut: segment by segment from the base, every cable of a
+        segment short of the margin pulled by what it lacks (clipped to the rail ``limit`` mm)."""
+        out = np.array(d, dtype=float)
+        n = self.cables_per_segment
+        for j in range(out.shape[1] // n):
+            short = np.maximum(self.margin - taut_margins(out, n)[:, j], 0.0)
+            out[:, j * n : (j + 1) * n] = np.minimum(out[:, j * n : (j + 1) * n] + short[:, None], limit)
+        return out
+
+
 def _grid_samples(model: KinematicModel) -> tuple[np.ndarray, np.ndarray, object]:
     """The model's commands and tips ``(M, n)``, ``(M, 3)`` mm on the finest canonical grid of at
     most :data:`MAX_SAMPLES` actions, and a k-d tree of the tips."""
@@ -158,20 +218,29 @@ def _samples(model: KinematicModel, build=_grid_samples):
 
 
 def _solve_from(model: KinematicModel, pts: np.ndarray, rows: np.ndarray, x: np.ndarray, weights, tol: float,
-                iterations: int = STAGE_ITERATIONS, objective=_Pull()) -> SolveResult:
+                iterations: int = STAGE_ITERATIONS, objective=_Pull(), constraint=None) -> SolveResult:
     """Each start ``x`` ``(M, n)`` for target ``pts[rows]`` on its own: polished onto the target
     (to ``POLISH_FRACTION * tol`` mm), then through the weights, each stage polished again and
     kept only where it still reaches the target (within ``tol`` mm) with a better ``objective``
     value (:class:`_Pull`: less pull; :class:`_Direction`: a smaller angle), or comes closer to a
-    target not yet reached."""
+    target not yet reached. ``constraint`` (:class:`_Taut`): residual rows appended to the tip's
+    in every polish and stage, so that reaching the target means meeting it too (the residual and
+    error returned include them)."""
     limit = model.rails.max_displacement
 
     def clip(d):
         return np.clip(d, 0.0, limit)
 
+    def tip_residual(d, idx):
+        r = np.asarray(model.forward(d)) - pts[rows[idx]]
+        return r if constraint is None else np.concatenate([r, constraint.residual(model, d, rows[idx])], axis=1)
+
+    def tip_jacobian(d, idx):
+        J = np.asarray(model.jacobian(d))
+        return J if constraint is None else np.concatenate([J, constraint.jacobian(model, d, rows[idx])], axis=1)
+
     def polish(d):
-        return solve(lambda d, idx: np.asarray(model.forward(d)) - pts[rows[idx]], d[:, None, :],
-                     jacobian=lambda d, idx: np.asarray(model.jacobian(d)), project=clip, step=box_step(0.0, limit),
+        return solve(tip_residual, d[:, None, :], jacobian=tip_jacobian, project=clip, step=box_step(0.0, limit),
                      max_iterations=iterations, tolerance=POLISH_FRACTION * tol, tries=POLISH_TRIES)
 
     best = polish(x)
@@ -179,10 +248,10 @@ def _solve_from(model: KinematicModel, pts: np.ndarray, rows: np.ndarray, x: np.
         root = np.sqrt(w)
 
         def residual(d, idx, root=root):
-            return np.concatenate([np.asarray(model.forward(d)) - pts[rows[idx]], root * objective.residual(model, d, rows[idx])], axis=1)
+            return np.concatenate([tip_residual(d, idx), root * objective.residual(model, d, rows[idx])], axis=1)
 
         def jacobian(d, idx, root=root):
-            return np.concatenate([np.asarray(model.jacobian(d)), root * objective.jacobian(model, d, rows[idx])], axis=1)
+            return np.concatenate([tip_jacobian(d, idx), root * objective.jacobian(model, d, rows[idx])], axis=1)
 
         moved = solve(residual, best.solution[:, None, :], jacobian=jacobian, project=clip, step=box_step(0.0, limit),
                       max_iterations=iterations, tries=PULL_TRIES).solution
@@ -239,22 +308,25 @@ def _given_starts(starts, N: int, n: int) -> np.ndarray:
 
 
 def _resolve(model: KinematicModel, pts: np.ndarray, x0: np.ndarray, objective, *, tol: float, on_miss: str, weights,
-             iterations: int, rescue=None) -> SolveResult:
-    """The search of :func:`least_pull` and :func:`least_angle` from starts ``x0`` ``(N, S, n)``:
-    the best ``objective`` value among the starts that reach their target, else the nearest tip
-    (raised or projected per ``on_miss``). ``rescue(rows) -> (R, n)``: one more start for each
-    target no start reached, before that."""
+             iterations: int, rescue=None, constraint=None, projected: bool = False) -> SolveResult:
+    """The search of :func:`least_pull`, :func:`least_taut_pull` and :func:`least_angle` from
+    starts ``x0`` ``(N, S, n)``: the best ``objective`` value among the starts that reach their
+    target (meeting ``constraint`` too), else the nearest tip (raised or projected per
+    ``on_miss``). ``rescue(rows) -> (R, n)``: one more start for each target no start reached,
+    before that. ``projected``: the targets are nearest tips already, projected no further."""
     if on_miss not in ("raise", "project"):
         raise ValueError(f"on_miss must be 'raise' or 'project', got {on_miss!r}")
     N, S, n = x0.shape
     rows = np.repeat(np.arange(N), S)
-    found = _solve_from(model, pts, rows, x0.reshape(N * S, n), weights, tol=tol, iterations=iterations, objective=objective)
+    found = _solve_from(model, pts, rows, x0.reshape(N * S, n), weights, tol=tol, iterations=iterations, objective=objective,
+                        constraint=constraint)
     missed = np.flatnonzero((found.error.reshape(N, S) > tol).all(axis=1))
     if rescue is not None and missed.size:
         # The rescue start replaces the start nearest to no avail of each target missed.
         x0 = x0.copy()
         x0[missed, 0] = rescue(missed)
-        again = _solve_from(model, pts, missed, x0[missed, 0], weights, tol=tol, iterations=iterations, objective=objective)
+        again = _solve_from(model, pts, missed, x0[missed, 0], weights, tol=tol, iterations=iterations, objective=objective,
+                            constraint=constraint)
         for field in ("solution", "residual", "error", "converged", "iterations"):
             getattr(found, field)[missed * S] = getattr(again, field)
     err = found.error.reshape(N, S)
@@ -264,18 +336,21 @@ def _resolve(model: KinematicModel, pts: np.ndarray, x0: np.ndarray, objective, 
     best = np.where(ok.any(axis=1), np.argmin(np.where(ok, value, np.inf), axis=1), np.argmin(err, axis=1))
     pick = np.arange(N) * S + best
     solution, error = found.solution[pick], err[np.arange(N), best]
-    residual, iterations_kept = found.residual[pick], found.iterations[pick]
+    residual, iterations_kept = found.residual[pick][:, :3], found.iterations[pick]
     bad = error > tol
-    if bad.any():
+    if bad.any() and not projected:
         row = int(np.argmax(bad))
         if on_miss == "raise":
+            which = "the commands on the rails" if constraint is None else "the taut commands on the rails"
             raise WorkspaceError(f"target row {row} {pts[row].round(3).tolist()} is {error[row]:.3f} mm from every tip "
-                                 f"the commands on the rails reach (tolerance {tol:g} mm)")
+                                 f"{which} reach (tolerance {tol:g} mm)")
         # The nearest tips found are reachable: their best commands, from the same starts and the command found.
-        nearest = np.asarray(model.forward(solution[bad]), dtype=float).reshape(-1, 3)
-        again = _resolve(model, nearest, np.concatenate([solution[bad][:, None, :], x0[bad]], axis=1),
+        # With a constraint, the command found made to meet it first (its tip then has such a command).
+        near = solution[bad] if constraint is None else constraint.lift(solution[bad], model.rails.max_displacement)
+        nearest = np.asarray(model.forward(near), dtype=float).reshape(-1, 3)
+        again = _resolve(model, nearest, np.concatenate([near[:, None, :], x0[bad]], axis=1),
                          objective.subset(np.flatnonzero(bad)), tol=max(tol, 1e-6), on_miss="project", weights=weights,
-                         iterations=iterations)
+                         iterations=iterations, constraint=constraint, projected=True)
         solution[bad], iterations_kept[bad] = again.solution, again.iterations
         residual[bad] = np.asarray(model.forward(again.solution)).reshape(-1, 3) - pts[bad]
         error[bad] = np.linalg.norm(residual[bad], axis=1)
@@ -314,6 +389,64 @@ def least_pull(model: KinematicModel, targets, *, tol: float = 1e-3, on_miss: st
     return _resolve(model, pts, x0, _Pull(), tol=tol, on_miss=on_miss, weights=weights, iterations=iterations)
 
 
+def _taut_grid(model: KinematicModel) -> tuple[np.ndarray, np.ndarray]:
+    """The grid commands of :func:`_samples` and their tips, with the margins of every segment
+    ``(M, m)`` mm (:func:`taut_margins`) beside the commands: ``(M, n + m)``."""
+    actions, tips, _ = _samples(model)
+    return np.hstack([actions, taut_margins(actions, model.cables_per_segment)]), tips
+
+
+def least_taut_pull(model: KinematicModel, targets, *, margin: float = 0.0, cables_per_segment: int | None = None,
+                    tol: float = 1e-3, on_miss: str = "raise", starts=16, weights=PULL_WEIGHTS,
+                    iterations: int = STAGE_ITERATIONS) -> SolveResult:
+    """The commands of least total pull on ``model``'s rails whose tips are ``targets`` ``(N, 3)``
+    mm and whose cables are all taut, every segment compressed by at least ``margin`` mm
+    (:func:`taut_margins` ``>= margin``; ``margin=0``: ``slack(d) == 0``, the least pull of a robot
+    run with its cables just taut).
+
+    ``cables_per_segment``: the segment layout of the command (default ``model.cables_per_segment``,
+    a :class:`~tendonlab.kinematics.PiecewiseConstantCurvature`; give it for a learned model).
+    ``starts``: an integer ``S``, the :func:`pull_starts` among the taut commands of the finest
+    canonical grid of at most :data:`MAX_SAMPLES` actions, or the starts ``(N, S, n)`` mm
+    themselves (they need not be taut). The search is :func:`least_pull`'s with the tautness held
+    as a one-sided penalty in every stage and polish; a target that no taut command reaches
+    within ``tol`` mm raises :class:`WorkspaceError` naming its row (``on_miss="raise"``) or gets
+    the taut commands of the nearest tip found (``on_miss="project"``). Returns a
+    :class:`~tendonlab.kinematics.solver.SolveResult` as :func:`least_pull`'s.
+
+    Examples
+    --------
+    >>> from tendonlab.kinematics.pcc import PiecewiseConstantCurvature
+    >>> model = PiecewiseConstantCurvature()
+    >>> target = model.forward([[4.0, 0.0, 1.0, 6.0, 0.0, 2.0]])
+    >>> found = least_taut_pull(model, target)
+    >>> bool(found.error[0] < 1e-6), float(model.slack(found.solution).max())
+    (True, 0.0)
+    """
+    if not (np.isfinite(margin) and margin >= 0.0):
+        raise ValueError(f"margin must be finite mm >= 0, got {margin}")
+    if cables_per_segment is None:
+        cables_per_segment = getattr(model, "cables_per_segment", None)
+        if cables_per_segment is None:
+            raise ValueError(f"cables_per_segment: {type(model).__name__} has none; give the robot's segment layout")
+    pts = _checked_targets(targets)
+    n = model.rails.n_cables
+    taut_margins(np.zeros((1, n)), cables_per_segment)  # checks the layout
+    # The constraint aims above the margin by the polish's tolerance, so that what the polish
+    # leaves of it still keeps every cable taut.
+    constraint = _Taut(int(cables_per_segment), float(margin) + POLISH_FRACTION * tol)
+    if np.ndim(starts) == 0:
+        samples, tips = _samples(model, _taut_grid)
+        taut = (samples[:, n:] >= margin).all(axis=1)
+        if not taut.any():
+            raise WorkspaceError(f"margin {margin:g} mm: no command of the grid keeps every segment compressed that much")
+        x0 = pull_starts(samples[taut, :n], tips[taut], pts, starts)
+    else:
+        x0 = _given_starts(starts, len(pts), n)
+    return _resolve(model, pts, x0, _Pull(), tol=tol, on_miss=on_miss, weights=weights, iterations=iterations,
+                    constraint=constraint)
+
+
 @dataclass(frozen=True)
 class DirectionResult(SolveResult):
     """:class:`~tendonlab.kinematics.solver.SolveResult` of :func:`least_angle`, plus ``angle``
@@ -338,7 +471,7 @@ def _unit_directions(directions, N: int) -> np.ndarray:
         raise ValueError(f"directions: expected one (3,) or ({N}, 3) unit vectors, got shape {np.shape(directions)}")
     norm = np.linalg.norm(u, axis=1)
     bad = ~np.isfinite(norm) | (norm < 1e-12)
-    if bad.any():
+    if bad.any() and not projected:
         row = int(np.argmax(bad))
         raise ValueError(f"directions row {row}: {u[row].tolist()} is not a direction (finite, non-zero)")
     return u / norm[:, None]
