@@ -1,10 +1,13 @@
 """The supervised controller on the simulated two-segment, six-cable robot, with least total pull.
 
     python benchmarks/two_segment.py [--train-targets 3000] [--grid-step 2.5] [--heldout 200] [--seed 0]
-                                     [--direction-only] [--tendons-push]
+                                     [--objective least-taut-pull|least-pull] [--direction-only] [--tendons-push]
 
 Six cables for a 3-D tip: every target has many commands, and the controller must pick one by a
-stated secondary objective, the least total pull (sum of the six displacements). The run:
+stated secondary objective: the least total pull (sum of the six displacements) among the
+commands that keep every cable taut (``--objective least-taut-pull``, the default: a robot run
+with its cables under pretension), or among all commands (``--objective least-pull``; half of
+those leave a cable slack). "Least pull" below is the chosen objective's. The run:
 
 1. training targets: tips of random commands on the robot's noise-free model (one random cable
    at zero, the others uniform on the rail); their least-pull commands from the analytic
@@ -96,19 +99,33 @@ def direction_check(model, commands: np.ndarray, seed: int, tilt: float = 0.3) -
     return out
 
 
-def objective_check(model, commands: np.ndarray, seed: int, alternatives: int = 16) -> dict:
-    """Pull of ``commands`` ``(N, n)`` mm against the least pull and random alternatives that
-    reach the same noise-free tips (mm)."""
-    from tendonlab.kinematics.redundancy import feasible_alternatives, least_pull, total_pull
+def least_of(model, objective: str, tips, **kw):
+    """``least_taut_pull`` (``objective == "least-taut-pull"``) or ``least_pull`` of ``tips`` on ``model``."""
+    from tendonlab.kinematics.redundancy import least_pull, least_taut_pull
+
+    return (least_taut_pull if objective == "least-taut-pull" else least_pull)(model, tips, **kw)
+
+
+def objective_check(model, commands: np.ndarray, seed: int, alternatives: int = 16, objective: str = "least-pull") -> dict:
+    """Pull of ``commands`` ``(N, n)`` mm against the least pull (of ``objective``) and random
+    alternatives that reach the same noise-free tips (mm; for ``least-taut-pull`` the taut ones),
+    and the fraction of commands whose cables are all taut."""
+    from tendonlab.kinematics.redundancy import feasible_alternatives, total_pull
 
     tips = model.forward(commands)
     pull = total_pull(commands)
-    best = least_pull(model, tips, on_miss="project")
+    best = least_of(model, objective, tips, on_miss="project")
     gap = pull - total_pull(best.solution)
     alt, ok = feasible_alternatives(model, tips, seed, alternatives)
+    if objective == "least-taut-pull":
+        ok &= (model.slack(alt.reshape(-1, alt.shape[2])).max(axis=1) == 0.0).reshape(ok.shape)
     alt_pull = np.where(ok, alt.sum(axis=2), np.inf)
     cheaper = ok & (alt_pull < pull[:, None] - 1e-6)
+    slack = model.slack(commands).max(axis=1)
     return {
+        "objective": objective,
+        "taut_fraction": float((slack == 0.0).mean()),
+        "slack_max_mm": float(slack.max()),
         "pull_mean_mm": float(pull.mean()),
         "least_pull_mean_mm": float(total_pull(best.solution).mean()),
         "gap_mean_mm": float(gap.mean()),
@@ -131,6 +148,8 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="print only the JSON result")
     ap.add_argument("--tendons-push", action="store_true",
                     help="the robot's model without slack (PiecewiseConstantCurvature(tendons_push=True): cables push)")
+    ap.add_argument("--objective", choices=("least-taut-pull", "least-pull"), default="least-taut-pull",
+                    help="the secondary objective of the labels and the controller (default least-taut-pull)")
     ap.add_argument("--direction-only", action="store_true", help="only step 6, the tip-direction objective (no training)")
     args = ap.parse_args()
     if args.direction_only:
@@ -160,7 +179,7 @@ def main() -> None:
     model = robot.model
     started = time.perf_counter()
     train_targets = reachable_targets(model, np.random.default_rng(1000 + args.seed), args.train_targets)
-    least = model.inverse(train_targets, on_miss="project")
+    least = least_of(model, args.objective, train_targets, on_miss="project").solution
     timings["least_pull_labels_s"] = time.perf_counter() - started
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -169,7 +188,7 @@ def main() -> None:
         grid = collect(robot, Path(tmp) / "grid.parquet", actions=action_grid(6, args.grid_step, 10.0), progress=False)
         timings["collection_s"] = time.perf_counter() - started
     started = time.perf_counter()
-    trained = train_supervised(rows, replace(PRESETS["redundant"], seed=args.seed), forward_data=grid)
+    trained = train_supervised(rows, replace(PRESETS["redundant"], seed=args.seed, objective=args.objective), forward_data=grid)
     timings["training_s"] = time.perf_counter() - started
     net = trained.model
 
@@ -180,23 +199,28 @@ def main() -> None:
     result = follow(controller, two_segment_robot(args.seed + 1, args.tendons_push), heldout)
     timings["follow_s"] = time.perf_counter() - started
     commands = np.vstack([c[-1] for c in result.commands])
+    # The held-out targets a command of the objective reaches on the model (taut: not every tip of a random command).
+    reachable = least_of(model, args.objective, heldout, on_miss="project").error <= 1e-3
     raw = net.inverse_raw(heldout)
-    analytic = AnalyticController(model, name="pcc", max_distance=None)
+    analytic = AnalyticController(model, name="pcc", max_distance=None,
+                                  inverse_options={"taut": 0.0} if args.objective == "least-taut-pull" else None)
     started = time.perf_counter()
     analytic_follow = follow(analytic, two_segment_robot(args.seed + 1, args.tendons_push), heldout)
     timings["analytic_follow_s"] = time.perf_counter() - started
     analytic_commands = np.vstack([c[-1] for c in analytic_follow.commands])
     started = time.perf_counter()
     objective = {
-        "controller": objective_check(model, commands, args.seed),
-        "inverse_network_alone": objective_check(model, raw, args.seed),
-        "analytic_pcc": objective_check(model, analytic_commands, args.seed),
+        "controller": objective_check(model, commands, args.seed, objective=args.objective),
+        "inverse_network_alone": objective_check(model, raw, args.seed, objective=args.objective),
+        "analytic_pcc": objective_check(model, analytic_commands, args.seed, objective=args.objective),
     }
     timings["objective_check_s"] = time.perf_counter() - started
     direction = direction_check(model, heldout_commands, args.seed)
 
     out = {
         "robot": "sim:two-segment" + (" (tendons_push=True)" if args.tendons_push else ""),
+        "objective": args.objective,
+        "labels_taut_fraction": float((model.slack(least).max(axis=1) == 0.0).mean()),
         "train_targets": args.train_targets,
         "least_pull_rows": len(rows),
         "grid_rows": len(grid),
@@ -205,6 +229,9 @@ def main() -> None:
         "seed": args.seed,
         "controller_measured": error_stats(result.measured_errors),
         "controller_noise_free": error_stats(result.true_errors),
+        "heldout_reachable_fraction": float(reachable.mean()),
+        "controller_measured_on_reachable": error_stats(result.measured_errors[reachable]),
+        "controller_noise_free_on_reachable": error_stats(result.true_errors[reachable]),
         "inverse_network_alone_noise_free": error_stats(np.linalg.norm(model.forward(raw) - heldout, axis=1)),
         "analytic_pcc_measured": error_stats(analytic_follow.measured_errors),
         "analytic_pcc_noise_free": error_stats(analytic_follow.true_errors),
@@ -218,13 +245,15 @@ def main() -> None:
     }
     if not args.json:
         print(f"{'':32s} {'mean':>8s} {'max':>8s}   (mm, {args.heldout} held-out targets)")
-        for key in ("controller_measured", "controller_noise_free", "inverse_network_alone_noise_free",
+        for key in ("controller_measured", "controller_noise_free", "controller_measured_on_reachable",
+                    "controller_noise_free_on_reachable", "inverse_network_alone_noise_free",
                     "analytic_pcc_measured", "analytic_pcc_noise_free"):
             print(f"{key:32s} {out[key]['mean_mm']:8.3f} {out[key]['max_mm']:8.3f}")
-        print(f"{'total pull':32s} {'mean':>8s} {'gap':>8s} {'gap p90':>8s} {'cheaper alt.':>12s}")
+        print(f"{'total pull (' + args.objective + ')':32s} {'mean':>8s} {'gap':>8s} {'gap p90':>8s} {'cheaper alt.':>12s} "
+              f"{'taut':>7s}")
         for key, o in objective.items():
             print(f"{key:32s} {o['pull_mean_mm']:8.2f} {o['gap_mean_mm']:8.3f} {o['gap_p90_mm']:8.3f} "
-                  f"{o['alternatives_cheaper_fraction']:12.3%}")
+                  f"{o['alternatives_cheaper_fraction']:12.3%} {o['taut_fraction']:7.1%}")
         _print_direction(direction, args.heldout)
     print(json.dumps(out, indent=None if args.json else 2))
 

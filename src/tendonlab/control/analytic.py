@@ -117,8 +117,9 @@ def pcc_controller(argument: str | None, options: dict) -> AnalyticController:
     """Factory of the controller SPEC ``pcc[?direction=X,Y,Z]``: the least-pull inverse of the
     piecewise constant-curvature model of ``options["robot"]`` when it has one
     (``sim:two-segment``), else of the nominal two-segment model on that robot's rails (base
-    frame); with ``direction`` (a unit vector, base frame) the least-angle inverse instead.
-    ``options``: ``direction``, ``nearest``, ``max_distance`` (mm).
+    frame); with ``direction`` (a unit vector, base frame) the least-angle inverse instead, with
+    ``taut`` (a margin, mm) the least pull among the commands that keep every cable taut.
+    ``options``: ``direction``, ``taut`` (mm), ``nearest``, ``max_distance`` (mm).
 
     Examples
     --------
@@ -132,15 +133,17 @@ def pcc_controller(argument: str | None, options: dict) -> AnalyticController:
     >>> d = aimed.predict(np.array([[0.0, 0.0, 104.0]]))
     >>> np.round(aimed.model.pose(d)[0, :3, 2], 6) + 0.0                  # the tip points along z
     array([0., 0., 1.])
+    >>> taut = pcc_controller(None, {"taut": 0.0})   # the least pull with every cable taut
+    >>> float(taut.model.slack(taut.predict(np.array([[20.0, 0.0, 100.0]]))).max())
+    0.0
     """
     max_distance = None if options.get("nearest") else options.get("max_distance", DEFAULT_MAX_DISTANCE_MM)
     robot = options.get("robot")
     model = getattr(robot, "model", None)
     if not isinstance(model, PiecewiseConstantCurvature):
         model = PiecewiseConstantCurvature(max_displacement=robot.rails.max_displacement if robot is not None else 10.0)
-    direction = options.get("direction")
-    return AnalyticController(model, name="pcc", max_distance=max_distance,
-                              inverse_options=None if direction is None else {"direction": direction})
+    inverse_options = {key: options[key] for key in ("direction", "taut") if options.get(key) is not None}
+    return AnalyticController(model, name="pcc", max_distance=max_distance, inverse_options=inverse_options)
 
 
 def cosserat_controller(argument: str | None, options: dict) -> AnalyticController:

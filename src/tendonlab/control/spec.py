@@ -39,6 +39,23 @@ def parse_direction(text: str) -> tuple[float, float, float]:
     return tuple(float(x) for x in v / np.linalg.norm(v))
 
 
+def parse_margin(text: str) -> float:
+    """A margin ``MM`` (mm, finite, ``>= 0``) of ``pcc?taut=MM``.
+
+    Examples
+    --------
+    >>> parse_margin("0.2")
+    0.2
+    """
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not (np.isfinite(v) and v >= 0.0):
+        raise ValueError(f"{text!r} is not a margin in mm, >= 0")
+    return v
+
+
 CONTROLLERS = Registry(
     "controller",
     (
@@ -52,10 +69,14 @@ CONTROLLERS = Registry(
             "pcc",
             "tendonlab.control.analytic:pcc_controller",
             "analytic piecewise constant-curvature IK with the least total pull (multi-segment robots, base frame), "
-            "or pcc?direction=X,Y,Z: the tip tangent closest in angle to that direction",
+            "or pcc?direction=X,Y,Z: the tip tangent closest in angle to that direction, "
+            "or pcc?taut=MM: the least pull with every cable taut",
             options=(Option("direction", parse_direction, "desired tip direction, base frame (normalised); "
                             "the least angle to it replaces the least pull", metavar="X,Y,Z",
-                            what="three numbers X,Y,Z, not all zero"),),
+                            what="three numbers X,Y,Z, not all zero"),
+                     Option("taut", parse_margin, "keep every cable taut, each segment compressed by at least "
+                            "this margin (mm); the least pull among those commands", metavar="MM",
+                            what="a margin in mm, >= 0")),
         ),
         Kind(
             "cosserat",

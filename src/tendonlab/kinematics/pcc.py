@@ -61,7 +61,7 @@ import numpy as np
 
 from tendonlab.kinematics.base import as_batch, check_rails
 from tendonlab.kinematics.constant_curvature import _sinc, _sinc_slope_over_u, cable_layout
-from tendonlab.kinematics.redundancy import least_angle, least_pull
+from tendonlab.kinematics.redundancy import least_angle, least_pull, least_taut_pull
 from tendonlab.rails import Rails
 
 __all__ = ["PiecewiseConstantCurvature"]
@@ -404,10 +404,12 @@ class PiecewiseConstantCurvature:
         out = arr - arr.min(axis=1, keepdims=True)
         return out[0] if single else out
 
-    def inverse(self, p, *, tol: float = 1e-3, on_miss: str = "raise", direction=None) -> np.ndarray:
+    def inverse(self, p, *, tol: float = 1e-3, on_miss: str = "raise", direction=None, taut: float | None = None) -> np.ndarray:
         """The commands whose tip is ``p`` with the least total pull (``sum d``), or with
         ``direction`` (a unit vector ``(3,)`` or ``(N, 3)``, base frame) the tip tangent closest in
-        angle to it: ``(N, 3)`` mm -> ``(N, m n)`` mm.
+        angle to it, or with ``taut`` (a margin, mm) the least total pull among the commands that
+        keep every cable taut, each segment compressed by at least that margin
+        (:func:`~tendonlab.kinematics.redundancy.least_taut_pull`): ``(N, 3)`` mm -> ``(N, m n)`` mm.
 
         With more than three cables a tip leaves the command redundant; the secondary objective
         that resolves it is the least total pull (:func:`~tendonlab.kinematics.redundancy.least_pull`)
@@ -424,7 +426,11 @@ class PiecewiseConstantCurvature:
         ([0.0, 0.0, 100.0], [0.0, 0.0, 1.0])
         """
         pts, single = as_batch(p, 3, "tip positions")
-        if direction is None:
+        if direction is not None and taut is not None:
+            raise ValueError(f"direction {direction} and taut {taut}: give one secondary objective, not both")
+        if taut is not None:
+            d = least_taut_pull(self, pts, margin=taut, tol=tol, on_miss=on_miss).solution
+        elif direction is None:
             d = least_pull(self, pts, tol=tol, on_miss=on_miss).solution
         else:
             d = least_angle(self, pts, direction, tol=tol, on_miss=on_miss).solution

@@ -406,9 +406,9 @@ def least_taut_pull(model: KinematicModel, targets, *, margin: float = 0.0, cabl
 
     ``cables_per_segment``: the segment layout of the command (default ``model.cables_per_segment``,
     a :class:`~tendonlab.kinematics.PiecewiseConstantCurvature`; give it for a learned model).
-    ``starts``: an integer ``S``, the :func:`pull_starts` among the taut commands of the finest
-    canonical grid of at most :data:`MAX_SAMPLES` actions, or the starts ``(N, S, n)`` mm
-    themselves (they need not be taut). The search is :func:`least_pull`'s with the tautness held
+    ``starts``: an integer ``S``, the :func:`pull_starts` of the finest canonical grid of at most
+    :data:`MAX_SAMPLES` actions (half among its taut commands, half among all), or the starts
+    ``(N, S, n)`` mm themselves (they need not be taut). The search is :func:`least_pull`'s with the tautness held
     as a one-sided penalty in every stage and polish; a target that no taut command reaches
     within ``tol`` mm raises :class:`WorkspaceError` naming its row (``on_miss="raise"``) or gets
     the taut commands of the nearest tip found (``on_miss="project"``). Returns a
@@ -440,7 +440,11 @@ def least_taut_pull(model: KinematicModel, targets, *, margin: float = 0.0, cabl
         taut = (samples[:, n:] >= margin).all(axis=1)
         if not taut.any():
             raise WorkspaceError(f"margin {margin:g} mm: no command of the grid keeps every segment compressed that much")
-        x0 = pull_starts(samples[taut, :n], tips[taut], pts, starts)
+        # Half the starts among the taut commands, half among all (the penalty brings them taut).
+        actions, all_tips, tree = _samples(model)
+        x0 = np.concatenate([pull_starts(samples[taut, :n], tips[taut], pts, starts - starts // 2),
+                             pull_starts(actions, all_tips, pts, starts // 2, tree=tree)], axis=1) if starts > 1 else \
+            pull_starts(samples[taut, :n], tips[taut], pts, starts)
     else:
         x0 = _given_starts(starts, len(pts), n)
     return _resolve(model, pts, x0, _Pull(), tol=tol, on_miss=on_miss, weights=weights, iterations=iterations,
@@ -471,7 +475,7 @@ def _unit_directions(directions, N: int) -> np.ndarray:
         raise ValueError(f"directions: expected one (3,) or ({N}, 3) unit vectors, got shape {np.shape(directions)}")
     norm = np.linalg.norm(u, axis=1)
     bad = ~np.isfinite(norm) | (norm < 1e-12)
-    if bad.any() and not projected:
+    if bad.any():
         row = int(np.argmax(bad))
         raise ValueError(f"directions row {row}: {u[row].tolist()} is not a direction (finite, non-zero)")
     return u / norm[:, None]

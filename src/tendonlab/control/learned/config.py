@@ -7,8 +7,9 @@ from dataclasses import asdict, dataclass, field
 
 ACTIVATIONS = ("tanh", "silu", "gelu", "relu", "softplus")
 #: Secondary objectives of the inverse (more than three cables leave a target's command redundant):
-#: ``none`` (the refined network's command) or ``least-pull`` (the least total pull on the forward model).
-OBJECTIVES = ("none", "least-pull")
+#: ``none`` (the refined network's command), ``least-pull`` (the least total pull on the forward model)
+#: or ``least-taut-pull`` (the least total pull among the commands that keep every cable taut).
+OBJECTIVES = ("none", "least-pull", "least-taut-pull")
 
 
 @dataclass(frozen=True)
@@ -49,7 +50,10 @@ class TrainConfig:
     predict time. ``objective`` (one of :data:`OBJECTIVES`): ``least-pull`` makes the refinement
     the least-total-pull search on the forward model (:func:`~tendonlab.kinematics.redundancy.least_pull`,
     ``refine`` steps per stage) from the network's command and ``starts - 1`` training rows; for
-    robots with more than three cables, trained on rows of least pull.
+    robots with more than three cables, trained on rows of least pull. ``least-taut-pull``: the
+    same among the commands that keep every cable taut
+    (:func:`~tendonlab.kinematics.redundancy.least_taut_pull`), the robot's segments of
+    ``cables_per_segment`` cables each, trained on rows of least taut pull.
 
     Examples
     --------
@@ -77,6 +81,7 @@ class TrainConfig:
     memory_scale: float = 0.1  # mm of command: length scale of the residual memory's weights
     starts: int = 3  # refinement starts: the inverse network's answer + the nearest training rows
     objective: str = "none"
+    cables_per_segment: int = 3  # the segment layout that decides which commands are taut (least-taut-pull)
     seed: int = 0
     # One torch thread: on a 2-core machine shared with other jobs, two OpenMP threads spin and
     # wait on each other (measured: 40 epochs of the default in 5 s with 1 thread, 40-80 s with 2).
@@ -87,10 +92,11 @@ class TrainConfig:
             raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
         if self.readout not in ("lstsq", "adam"):
             raise ValueError(f"readout must be 'lstsq' or 'adam', got {self.readout!r}")
-        for name in ("inverse_epochs", "forward_epochs", "batch", "refine", "threads"):
+        for name in ("inverse_epochs", "forward_epochs", "batch", "refine", "threads", "cables_per_segment"):
             value = getattr(self, name)
-            if int(value) != value or value < (1 if name in ("batch", "threads") else 0):
-                raise ValueError(f"{name} must be an integer >= {1 if name in ('batch', 'threads') else 0}, got {value}")
+            least = 1 if name in ("batch", "threads", "cables_per_segment") else 0
+            if int(value) != value or value < least:
+                raise ValueError(f"{name} must be an integer >= {least}, got {value}")
         if not (self.lr > 0):
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if not 0.0 <= self.val_fraction < 1.0:

@@ -41,7 +41,7 @@ from tendonlab.control.learned.mlp import Normaliser, NumpyMLP
 from tendonlab.control.learned.refine import refine as refine_commands
 from tendonlab.control.learned.residual import ResidualModel, load_frame, load_normaliser, load_residual
 from tendonlab.kinematics.base import as_batch
-from tendonlab.kinematics.redundancy import least_pull, pull_starts
+from tendonlab.kinematics.redundancy import least_pull, least_taut_pull, pull_starts
 from tendonlab.rails import Rails
 
 
@@ -179,7 +179,9 @@ class SupervisedModel:
         steps per stage) from the network's command and the ``config.starts - 1``
         :func:`~tendonlab.kinematics.redundancy.pull_starts` of the training rows: of the commands
         the model predicts to reach the target, the one of least total pull (a target the model
-        cannot reach gets its nearest predicted tip's).
+        cannot reach gets its nearest predicted tip's). ``least-taut-pull``: the same search among the
+        commands that keep every cable taut (:func:`~tendonlab.kinematics.redundancy.least_taut_pull`,
+        the segments of ``config.cables_per_segment`` cables).
         """
         p, single = _points(targets)
         steps = self.config.refine if refine is None else int(refine)
@@ -187,12 +189,16 @@ class SupervisedModel:
             d = self.inverse_raw(p)
             return _with_tips(d, self.forward(d) if with_tips else None, single)
         k = self.config.starts - 1
-        if self.config.objective == "least-pull":
+        if self.config.objective in ("least-pull", "least-taut-pull"):
             d = self.inverse_raw(p)
             starts = d[:, None, :]
             if self._tip_tree is not None and k > 0:
                 starts = np.concatenate([starts, pull_starts(self.memory[0], self._tips, p, k, tree=self._tip_tree)], axis=1)
-            found = least_pull(self, p, tol=CONVERGED_MM, on_miss="project", starts=starts, iterations=steps)
+            if self.config.objective == "least-pull":
+                found = least_pull(self, p, tol=CONVERGED_MM, on_miss="project", starts=starts, iterations=steps)
+            else:
+                found = least_taut_pull(self, p, cables_per_segment=self.config.cables_per_segment, tol=CONVERGED_MM,
+                                        on_miss="project", starts=starts, iterations=steps)
             return _with_tips(found.solution, self.forward(found.solution) if with_tips else None, single)
         solution, res = refine_commands(self, p, steps)  # the inverse network's commands, refined
         return _with_tips(solution, p + res if with_tips else None, single)
