@@ -3,6 +3,7 @@ seeded supervised run that reaches held-out targets with the least total pull.""
 
 from __future__ import annotations
 
+import copy
 from dataclasses import replace
 
 import numpy as np
@@ -21,7 +22,7 @@ from tendonlab.data import Dataset, DatasetError
 from tendonlab.data.tables import action_columns, read_table, write_table
 from tendonlab.kinematics import PiecewiseConstantCurvature
 from tendonlab.kinematics.grid import action_grid
-from tendonlab.kinematics.redundancy import feasible_alternatives, least_pull, total_pull
+from tendonlab.kinematics.redundancy import feasible_alternatives, least_pull, taut_margins, total_pull
 from tendonlab.robots import make_robot
 
 #: The small run: a forward network narrower than the preset's, a 5 mm grid, 300 least-pull rows.
@@ -83,7 +84,7 @@ def test_forward_rows_must_match_the_dataset():
     other = Dataset(np.eye(3) * 2.0, np.zeros((3, 3)), {"max_displacement": 10.0})
     with pytest.raises(DatasetError, match="forward_data has 3 cables"):
         train_supervised(rows, replace(SMALL, val_fraction=0.0), forward_data=other)
-    with pytest.raises(ValueError, match="objective must be one of none, least-pull"):
+    with pytest.raises(ValueError, match="objective must be one of none, least-pull, least-taut-pull"):
         TrainConfig(objective="least-effort")
 
 
@@ -110,6 +111,16 @@ def test_small_run_reaches_held_out_targets_with_the_least_pull(trained, tmp_pat
     loaded = load_model(tmp_path / "m.safetensors")
     assert loaded.config.objective == "least-pull"
     assert_allclose(loaded.inverse(heldout[:3]), net.inverse(heldout[:3]), atol=1e-9)
+
+
+def test_the_taut_objective_refines_the_learned_commands_to_taut_ones(trained):
+    net = copy.copy(trained[0].model)
+    net.config = replace(net.config, objective="least-taut-pull")
+    model = PiecewiseConstantCurvature()
+    heldout = _targets(model, 2, 12)
+    d = net.inverse(heldout)
+    assert (taut_margins(d, 3) >= 0.0).all() and model.slack(d).max() == 0.0
+    assert np.linalg.norm(model.forward(d) - heldout, axis=1).mean() < 2.0
 
 
 def test_the_pcc_controller_spec_drives_the_robot_with_its_own_model():
