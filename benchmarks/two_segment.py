@@ -106,19 +106,20 @@ def least_of(model, objective: str, tips, **kw):
     return (least_taut_pull if objective == "least-taut-pull" else least_pull)(model, tips, **kw)
 
 
-def objective_check(model, commands: np.ndarray, seed: int, alternatives: int = 16, objective: str = "least-pull") -> dict:
+def objective_check(model, commands: np.ndarray, seed: int, alternatives: int = 16, objective: str = "least-pull",
+                    margin: float = 0.0) -> dict:
     """Pull of ``commands`` ``(N, n)`` mm against the least pull (of ``objective``) and random
     alternatives that reach the same noise-free tips (mm; for ``least-taut-pull`` the taut ones),
-    and the fraction of commands whose cables are all taut."""
-    from tendonlab.kinematics.redundancy import feasible_alternatives, total_pull
+    and the fraction of commands whose cables are all taut (and keep ``margin`` mm of compression)."""
+    from tendonlab.kinematics.redundancy import feasible_alternatives, taut_margins, total_pull
 
     tips = model.forward(commands)
     pull = total_pull(commands)
-    best = least_of(model, objective, tips, on_miss="project")
+    best = least_of(model, objective, tips, on_miss="project", **({"margin": margin} if objective == "least-taut-pull" else {}))
     gap = pull - total_pull(best.solution)
     alt, ok = feasible_alternatives(model, tips, seed, alternatives)
     if objective == "least-taut-pull":
-        ok &= (model.slack(alt.reshape(-1, alt.shape[2])).max(axis=1) == 0.0).reshape(ok.shape)
+        ok &= (taut_margins(alt.reshape(-1, alt.shape[2]), model.cables_per_segment).min(axis=1) >= margin).reshape(ok.shape)
     alt_pull = np.where(ok, alt.sum(axis=2), np.inf)
     cheaper = ok & (alt_pull < pull[:, None] - 1e-6)
     slack = model.slack(commands).max(axis=1)
@@ -126,6 +127,7 @@ def objective_check(model, commands: np.ndarray, seed: int, alternatives: int = 
         "objective": objective,
         "taut_fraction": float((slack == 0.0).mean()),
         "slack_max_mm": float(slack.max()),
+        "margin_met_fraction": float((taut_margins(commands, model.cables_per_segment).min(axis=1) >= margin - 1e-6).mean()),
         "pull_mean_mm": float(pull.mean()),
         "least_pull_mean_mm": float(total_pull(best.solution).mean()),
         "gap_mean_mm": float(gap.mean()),
@@ -150,6 +152,8 @@ def main() -> None:
                     help="the robot's model without slack (PiecewiseConstantCurvature(tendons_push=True): cables push)")
     ap.add_argument("--objective", choices=("least-taut-pull", "least-pull"), default="least-taut-pull",
                     help="the secondary objective of the labels and the controller (default least-taut-pull)")
+    ap.add_argument("--taut-margin", type=float, default=0.0,
+                    help="least-taut-pull: the compression (mm) every segment keeps, a pretension (default 0)")
     ap.add_argument("--direction-only", action="store_true", help="only step 6, the tip-direction objective (no training)")
     args = ap.parse_args()
     if args.direction_only:
@@ -179,7 +183,8 @@ def main() -> None:
     model = robot.model
     started = time.perf_counter()
     train_targets = reachable_targets(model, np.random.default_rng(1000 + args.seed), args.train_targets)
-    least = least_of(model, args.objective, train_targets, on_miss="project").solution
+    taut = {"margin": args.taut_margin} if args.objective == "least-taut-pull" else {}
+    least = least_of(model, args.objective, train_targets, on_miss="project", **taut).solution
     timings["least_pull_labels_s"] = time.perf_counter() - started
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -188,7 +193,8 @@ def main() -> None:
         grid = collect(robot, Path(tmp) / "grid.parquet", actions=action_grid(6, args.grid_step, 10.0), progress=False)
         timings["collection_s"] = time.perf_counter() - started
     started = time.perf_counter()
-    trained = train_supervised(rows, replace(PRESETS["redundant"], seed=args.seed, objective=args.objective), forward_data=grid)
+    trained = train_supervised(rows, replace(PRESETS["redundant"], seed=args.seed, objective=args.objective,
+                                                taut_margin=args.taut_margin), forward_data=grid)
     timings["training_s"] = time.perf_counter() - started
     net = trained.model
 
@@ -200,19 +206,19 @@ def main() -> None:
     timings["follow_s"] = time.perf_counter() - started
     commands = np.vstack([c[-1] for c in result.commands])
     # The held-out targets a command of the objective reaches on the model (taut: not every tip of a random command).
-    reachable = least_of(model, args.objective, heldout, on_miss="project").error <= 1e-3
+    reachable = least_of(model, args.objective, heldout, on_miss="project", **taut).error <= 1e-3
     raw = net.inverse_raw(heldout)
     analytic = AnalyticController(model, name="pcc", max_distance=None,
-                                  inverse_options={"taut": 0.0} if args.objective == "least-taut-pull" else None)
+                                  inverse_options={"taut": args.taut_margin} if args.objective == "least-taut-pull" else None)
     started = time.perf_counter()
     analytic_follow = follow(analytic, two_segment_robot(args.seed + 1, args.tendons_push), heldout)
     timings["analytic_follow_s"] = time.perf_counter() - started
     analytic_commands = np.vstack([c[-1] for c in analytic_follow.commands])
     started = time.perf_counter()
     objective = {
-        "controller": objective_check(model, commands, args.seed, objective=args.objective),
-        "inverse_network_alone": objective_check(model, raw, args.seed, objective=args.objective),
-        "analytic_pcc": objective_check(model, analytic_commands, args.seed, objective=args.objective),
+        "controller": objective_check(model, commands, args.seed, objective=args.objective, margin=args.taut_margin),
+        "inverse_network_alone": objective_check(model, raw, args.seed, objective=args.objective, margin=args.taut_margin),
+        "analytic_pcc": objective_check(model, analytic_commands, args.seed, objective=args.objective, margin=args.taut_margin),
     }
     timings["objective_check_s"] = time.perf_counter() - started
     direction = direction_check(model, heldout_commands, args.seed)
@@ -220,6 +226,7 @@ def main() -> None:
     out = {
         "robot": "sim:two-segment" + (" (tendons_push=True)" if args.tendons_push else ""),
         "objective": args.objective,
+        "taut_margin_mm": args.taut_margin,
         "labels_taut_fraction": float((model.slack(least).max(axis=1) == 0.0).mean()),
         "train_targets": args.train_targets,
         "least_pull_rows": len(rows),

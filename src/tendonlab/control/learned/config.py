@@ -53,7 +53,8 @@ class TrainConfig:
     robots with more than three cables, trained on rows of least pull. ``least-taut-pull``: the
     same among the commands that keep every cable taut
     (:func:`~tendonlab.kinematics.redundancy.least_taut_pull`), the robot's segments of
-    ``cables_per_segment`` cables each, trained on rows of least taut pull.
+    ``cables_per_segment`` cables each and compressed by at least ``taut_margin`` mm, trained on
+    rows of least taut pull.
 
     Examples
     --------
@@ -82,6 +83,7 @@ class TrainConfig:
     starts: int = 3  # refinement starts: the inverse network's answer + the nearest training rows
     objective: str = "none"
     cables_per_segment: int = 3  # the segment layout that decides which commands are taut (least-taut-pull)
+    taut_margin: float = 0.0  # mm each segment stays compressed by (least-taut-pull)
     seed: int = 0
     # One torch thread: on a 2-core machine shared with other jobs, two OpenMP threads spin and
     # wait on each other (measured: 40 epochs of the default in 5 s with 1 thread, 40-80 s with 2).
@@ -97,6 +99,8 @@ class TrainConfig:
             least = 1 if name in ("batch", "threads", "cables_per_segment") else 0
             if int(value) != value or value < least:
                 raise ValueError(f"{name} must be an integer >= {least}, got {value}")
+        if not (self.taut_margin >= 0.0):
+            raise ValueError(f"taut_margin must be mm >= 0, got {self.taut_margin}")
         if not (self.lr > 0):
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if not 0.0 <= self.val_fraction < 1.0:

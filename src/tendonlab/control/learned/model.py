@@ -181,7 +181,8 @@ class SupervisedModel:
         the model predicts to reach the target, the one of least total pull (a target the model
         cannot reach gets its nearest predicted tip's). ``least-taut-pull``: the same search among the
         commands that keep every cable taut (:func:`~tendonlab.kinematics.redundancy.least_taut_pull`,
-        the segments of ``config.cables_per_segment`` cables).
+        the segments of ``config.cables_per_segment`` cables, each compressed by at least
+        ``config.taut_margin`` mm).
         """
         p, single = _points(targets)
         steps = self.config.refine if refine is None else int(refine)
@@ -197,7 +198,8 @@ class SupervisedModel:
             if self.config.objective == "least-pull":
                 found = least_pull(self, p, tol=CONVERGED_MM, on_miss="project", starts=starts, iterations=steps)
             else:
-                found = least_taut_pull(self, p, cables_per_segment=self.config.cables_per_segment, tol=CONVERGED_MM,
+                found = least_taut_pull(self, p, cables_per_segment=self.config.cables_per_segment, margin=self.config.taut_margin,
+                                        tol=CONVERGED_MM,
                                         on_miss="project", starts=starts, iterations=steps)
             return _with_tips(found.solution, self.forward(found.solution) if with_tips else None, single)
         solution, res = refine_commands(self, p, steps)  # the inverse network's commands, refined
