@@ -225,7 +225,7 @@ def main() -> None:
 
     out = {
         "robot": "sim:two-segment" + (" (tendons_push=True)" if args.tendons_push else ""),
-        "objective": args.objective,
+        "secondary_objective": args.objective,
         "taut_margin_mm": args.taut_margin,
         "labels_taut_fraction": float((model.slack(least).max(axis=1) == 0.0).mean()),
         "train_targets": args.train_targets,
