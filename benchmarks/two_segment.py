@@ -1,21 +1,23 @@
 """The supervised controller on the simulated two-segment, six-cable robot, with least total pull.
 
     python benchmarks/two_segment.py [--train-targets 3000] [--grid-step 2.5] [--heldout 200] [--seed 0]
-                                     [--objective least-taut-pull|least-pull] [--direction-only] [--tendons-push]
+                                     [--objective least-taut-pull|least-pull] [--taut-margin 1.0]
+                                     [--direction-only] [--tendons-push]
 
 Six cables for a 3-D tip: every target has many commands, and the controller must pick one by a
 stated secondary objective: the least total pull (sum of the six displacements) among the
-commands that keep every cable taut (``--objective least-taut-pull``, the default: a robot run
-with its cables under pretension), or among all commands (``--objective least-pull``; half of
+commands that keep every cable taut, each segment compressed by ``--taut-margin`` mm
+(``--objective least-taut-pull``, the default: a robot run with its cables under pretension), or among all commands (``--objective least-pull``; half of
 those leave a cable slack). "Least pull" below is the chosen objective's. The run:
 
 1. training targets: tips of random commands on the robot's noise-free model (one random cable
-   at zero, the others uniform on the rail); their least-pull commands from the analytic
-   piecewise constant-curvature inverse (``PiecewiseConstantCurvature.inverse``);
+   at zero, the others uniform on the rail); their commands of least (taut) pull from the
+   analytic piecewise constant-curvature model (``least_taut_pull`` with ``--taut-margin``, or
+   ``least_pull``);
 2. collection on ``sim:two-segment`` (tracker noise, backlash): those commands, and a canonical
    grid of ``--grid-step`` mm for the forward network;
-3. training: preset ``redundant`` (the inverse network on the least-pull rows, the forward
-   network on both);
+3. training: preset ``redundant`` with the objective (the inverse network on those rows, the
+   forward network on both);
 4. evaluation on held-out reachable targets (another seed) through ``follow`` on a fresh robot:
    measured and noise-free tip errors;
 5. the objective: for each command, the least pull that reaches the same noise-free tip
@@ -152,8 +154,8 @@ def main() -> None:
                     help="the robot's model without slack (PiecewiseConstantCurvature(tendons_push=True): cables push)")
     ap.add_argument("--objective", choices=("least-taut-pull", "least-pull"), default="least-taut-pull",
                     help="the secondary objective of the labels and the controller (default least-taut-pull)")
-    ap.add_argument("--taut-margin", type=float, default=0.0,
-                    help="least-taut-pull: the compression (mm) every segment keeps, a pretension (default 0)")
+    ap.add_argument("--taut-margin", type=float, default=1.0,
+                    help="least-taut-pull: the compression (mm) every segment keeps, a pretension (default 1; 0: just taut)")
     ap.add_argument("--direction-only", action="store_true", help="only step 6, the tip-direction objective (no training)")
     args = ap.parse_args()
     if args.direction_only:
