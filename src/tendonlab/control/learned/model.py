@@ -199,8 +199,7 @@ class SupervisedModel:
                 found = least_pull(self, p, tol=CONVERGED_MM, on_miss="project", starts=starts, iterations=steps)
             else:
                 found = least_taut_pull(self, p, cables_per_segment=self.config.cables_per_segment, margin=self.config.taut_margin,
-                                        tol=CONVERGED_MM,
-                                        on_miss="project", starts=starts, iterations=steps)
+                                        tol=CONVERGED_MM, on_miss="project", starts=starts, iterations=steps)
             return _with_tips(found.solution, self.forward(found.solution) if with_tips else None, single)
         solution, res = refine_commands(self, p, steps)  # the inverse network's commands, refined
         return _with_tips(solution, p + res if with_tips else None, single)
