@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 import torch
 
-from tendonlab.kinematics.base import WorkspaceError, as_batch
+from tendonlab.kinematics.base import WorkspaceError, as_batch, check_rails
 from tendonlab.kinematics.cosserat_inverse import rod_inverse
 from tendonlab.kinematics.cosserat_segment import RodSegment
 from tendonlab.kinematics.cosserat_solve import RodSolution, fd_sensitivities, linear_start, patch_rows, sensitivities, shoot, solve_rod
@@ -45,8 +45,6 @@ from tendonlab.rails import Rails
 
 __all__ = ["CosseratRod", "RodSegment"]
 
-#: Round-off (mm) beyond a rail that the model interface accepts without ``extrapolate``.
-_RAIL_ROUNDOFF_MM = 1e-9
 #: Remembered solutions (latest first) that warm-start later solves.
 _WARM_ROWS = 40_000
 #: A remembered command within this distance (mm, Euclidean over the cables) warm-starts a new one.
@@ -294,11 +292,8 @@ class CosseratRod:
         """RailError (:meth:`~tendonlab.rails.Rails.check`'s) for commands off the rails, beyond
         1e-9 mm of round-off, unless ``extrapolate`` (the rod is solved there all the same: a
         negative pull lets a tendon out)."""
-        if extrapolate or not arr.size:
-            return
-        if arr.min() >= -_RAIL_ROUNDOFF_MM and arr.max() <= self.max_displacement + _RAIL_ROUNDOFF_MM:
-            return
-        self.rails.check(arr, what=what)
+        if not extrapolate:
+            check_rails(self.rails, arr, what)
 
     def forward(self, d, *, extrapolate: bool = False) -> np.ndarray:
         """Tip (marker) position in the base frame: ``(N, n)`` mm -> ``(N, 3)`` mm; off the rails
