@@ -1,12 +1,15 @@
 """Build step of the package (the configuration is in pyproject.toml): puts
 ``tendonlab-gymnasium.pth`` at the top of the installed packages, so that Python runs
 :func:`tendonlab.gym_plugin.install_import_hook` at start-up and ``gymnasium.make("tendonlab/...")``
-works without importing tendonlab first (Gymnasium 1.x reads no plugin entry points)."""
+works without importing tendonlab first (Gymnasium 1.x reads no plugin entry points), in a
+regular install (``pip install .``) and in an editable one (``pip install -e .``)."""
 
+import shutil
 from pathlib import Path
 
 from setuptools import setup
 from setuptools.command.build_py import build_py
+from setuptools.command.editable_wheel import editable_wheel
 
 PTH = "tendonlab-gymnasium.pth"
 SOURCE = Path(__file__).resolve().parent / "src" / PTH
@@ -23,4 +26,15 @@ class BuildPyWithPth(build_py):
         return [*super().get_outputs(include_bytecode), str(Path(self.build_lib) / PTH)]
 
 
-setup(cmdclass={"build_py": BuildPyWithPth})
+class EditableWheelWithPth(editable_wheel):
+    """editable_wheel that also puts the .pth file at the root of the editable wheel: setuptools
+    writes only its own path file there, so `pip install -e .` would otherwise register no ids."""
+
+    def _install_namespaces(self, installation_dir, pth_prefix):
+        # Called with the unpacked wheel's root before the wheel is written: the one place an
+        # editable build lets a file land beside setuptools' own __editable__ .pth.
+        super()._install_namespaces(installation_dir, pth_prefix)
+        shutil.copy(SOURCE, Path(installation_dir) / PTH)
+
+
+setup(cmdclass={"build_py": BuildPyWithPth, "editable_wheel": EditableWheelWithPth})

@@ -46,6 +46,24 @@ def test_an_installed_tendonlab_registers_its_ids_when_gymnasium_is_imported(tmp
     assert out.stdout.split() == ["100", "sim:structure1", "-"]
 
 
+@pytest.mark.parametrize("hook", ["build_wheel", "build_editable"])
+def test_both_a_wheel_and_an_editable_wheel_carry_the_pth_file(tmp_path, hook):
+    """`pip install .` installs the wheel, `pip install -e .` the editable wheel (PEP 660): both
+    must put the .pth file at the root of site-packages, or `gymnasium.make` finds no ids."""
+    import zipfile
+
+    project = tmp_path / "project"
+    project.mkdir()
+    for name in ("pyproject.toml", "setup.py", "README.md", "MANIFEST.in"):
+        shutil.copy(ROOT / name, project / name)
+    shutil.copytree(ROOT / "src", project / "src", ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+    code = f"import setuptools.build_meta as b; print(b.{hook}({str(tmp_path / 'dist')!r}))"
+    out = subprocess.run([sys.executable, "-c", code], cwd=project, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    wheel = tmp_path / "dist" / out.stdout.strip().splitlines()[-1]
+    assert PTH.name in zipfile.ZipFile(wheel).namelist()
+
+
 def test_the_package_declares_the_gymnasium_plugin_entry_point():
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
     entry = meta["project"]["entry-points"]["gymnasium.envs"]["tendonlab"]

@@ -10,9 +10,8 @@ without ``import tendonlab`` first:
   :func:`register_envs` right after ``gymnasium.envs`` is first imported, where Gymnasium 0.29
   loaded its plugins. The hook costs nothing until Gymnasium is imported, and imports neither
   Gymnasium nor anything else of tendonlab.
-* An editable install (``pip install -e .``) gets no ``.pth`` file of ours (setuptools puts only
-  its own path file there): import :mod:`tendonlab.control.rl` first, which registers the ids,
-  or name the module in the id, ``gymnasium.make("tendonlab.control.rl:tendonlab/GoalReach-v0")``.
+* An editable install (``pip install -e .``) gets the same ``.pth`` file: ``setup.py`` adds it
+  to the editable wheel beside setuptools' own path file.
 
 A registration is a table entry: the environment's module (``tendonlab.control.rl.env``) is
 imported by ``gymnasium.make``, not here. Each id has its episode length as
