@@ -94,7 +94,10 @@ def loaded():
 def test_jacobian_matches_central_differences(loaded):
     d = np.array([[1.0, 4.0, 0.0], [0.0, 2.5, 7.0]])
     J = loaded.jacobian(d)
-    h = 1e-5
+    # h = 1e-3 mm: the solver's round-off divided by h stays far below the check (an h of 1e-5
+    # amplified it to 5.7e-6 on one CPU); the truncation error is O(h**2). Measured: 1.9e-8 at
+    # 1e-3, 1.3e-8 at 1e-4, 5.7e-6 at 1e-5 (AMD EPYC).
+    h = 1e-3
     fd = np.stack([(loaded.forward(d + h * e, extrapolate=True) - loaded.forward(d - h * e, extrapolate=True)) / (2 * h)
                    for e in np.eye(3)], axis=2)
     assert_allclose(J, fd, atol=1e-6)

@@ -89,23 +89,27 @@ def test_forward_rows_must_match_the_dataset():
 
 
 def test_small_run_reaches_held_out_targets_with_the_least_pull(trained, tmp_path):
+    # Spread over training seeds 0-4 on 40 held-out targets (AMD EPYC; the same settings):
+    # true mean 1.44-1.70 mm, median gap to the least pull 0.014-0.41 mm (the network alone
+    # 5.7-7.6 mm), cheaper feasible alternatives 2-9 of 252-265 (at most 3.5 %). With 12
+    # targets the median gap ranged 0.01-1.0 mm over the same seeds: too few to judge.
     result, *_ = trained
     net = result.model
     model = PiecewiseConstantCurvature()
-    heldout = _targets(model, 2, 12)
+    heldout = _targets(model, 2, 40)
     outcome = follow(SupervisedController(net, max_distance=None), make_robot("sim:two-segment", seed=5), heldout)
-    assert outcome.true_errors.mean() < 2.0  # 1.45 mm measured: slack cables kink the map the forward net learns
+    assert outcome.true_errors.mean() < 2.5  # slack cables kink the map the forward net learns
     commands = np.vstack([c[-1] for c in outcome.commands])
     tips = model.forward(commands)
     gap = total_pull(commands) - total_pull(least_pull(model, tips, on_miss="project").solution)
-    assert np.median(gap) < 0.5  # near the least pull of the tip reached (0.28 mm measured)
+    assert np.median(gap) < 1.0  # near the least pull of the tip reached
     alternatives, ok = feasible_alternatives(model, tips, 7, count=8)
     cheaper = ok & (alternatives.sum(axis=2) < total_pull(commands)[:, None] - 1e-6)
-    assert ok.sum() > 40 and cheaper.sum() <= 0.05 * ok.sum()
-    # The network alone, without the least-pull refinement, does not meet the objective as well.
+    assert ok.sum() > 150 and cheaper.sum() <= 0.08 * ok.sum()
+    # The network alone, without the least-pull refinement, is far from the objective.
     raw = net.inverse_raw(heldout)
     raw_gap = total_pull(raw) - total_pull(least_pull(model, model.forward(raw), on_miss="project").solution)
-    assert np.median(raw_gap) > np.median(gap)
+    assert np.median(raw_gap) > 4 * np.median(gap)
     # The objective is part of the checkpoint.
     net.save(tmp_path / "m.safetensors")
     loaded = load_model(tmp_path / "m.safetensors")

@@ -1,0 +1,183 @@
+"""The one safety gate between a controller and a robot: what may leave for the robot.
+
+Every target a controller is asked to reach on a robot, and every command sent for it, passes
+:class:`SafetyGate` once, where it is sent (:func:`~tendonlab.control.follow.follow`,
+``tendonlab predict``, the console, the RL environment): targets must be finite ``(N, 3)`` mm, in
+the frame they are reached in, and no farther than ``max_distance`` mm from the reachable
+workspace; commands must be finite and on the rails (:meth:`~tendonlab.rails.Rails.check`, the
+same check :meth:`~tendonlab.robots.Robot.move` makes). Nothing moves before the whole batch of
+targets has passed.
+
+The workspace is judged by what knows it, in this order: the controller's own model or data
+(:meth:`~tendonlab.control.Controller.workspace`), else the robot's model or data
+(:meth:`~tendonlab.robots.Robot.reachable_surface`). A far-target limit with neither is refused
+with a message that says how to go on. docs/guide/follow.md explains the rules.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from tendonlab.control.base import Controller, ControllerError
+from tendonlab.errors import RobotError, TargetError
+from tendonlab.kinematics.base import ForwardMap
+from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, ReachableSurface, refuse_far
+from tendonlab.robots.base import Robot
+
+__all__ = ["SafetyGate", "check_limit", "finite_targets"]
+
+#: Marks "take the controller's own limit" (its SPEC's ``nearest`` / ``max_distance``).
+_CONTROLLER_LIMIT = object()
+
+
+def check_limit(max_distance: float | None, what: str = "max_distance") -> float | None:
+    """``max_distance`` (mm) if it is None (never refuse) or a number ``>= 0``; NaN, infinite or
+    negative limits are refused: NaN would switch the check off.
+
+    Examples
+    --------
+    >>> check_limit(10.0), check_limit(None)
+    (10.0, None)
+    >>> check_limit(float("nan"), "--max-distance")
+    Traceback (most recent call last):
+    ...
+    ValueError: --max-distance nan: must be a finite number of mm >= 0 (or --nearest to never refuse)
+    """
+    if max_distance is None:
+        return None
+    value = float(max_distance)
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"{what} {max_distance}: must be a finite number of mm >= 0 (or --nearest to never refuse)")
+    return value
+
+
+def finite_targets(points, what: str = "target") -> np.ndarray:
+    """``points`` as ``(N, 3)`` mm targets, each finite: the one check of a target's numbers
+    (:class:`~tendonlab.errors.TargetError` naming the row and the point otherwise).
+
+    Examples
+    --------
+    >>> finite_targets([0.0, 0.0, 105.0])
+    array([[  0.,   0., 105.]])
+    >>> finite_targets([[0.0, 0.0, 105.0], [np.nan, 0.0, 1.0]])
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.TargetError: target row 1: [nan, 0.0, 1.0] is not a finite point
+    """
+    try:
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+    except (TypeError, ValueError) as exc:
+        raise TargetError(f"{what}s must be numbers in mm: {exc}") from None
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise TargetError(f"{what}s must be (N, 3) mm, got shape {pts.shape}")
+    bad = ~np.isfinite(pts).all(axis=1)
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise TargetError(f"{what} row {row}: {pts[row].tolist()} is not a finite point")
+    return pts
+
+
+class SafetyGate:
+    """The checks between ``controller`` and ``robot`` (a :class:`~tendonlab.robots.Robot`, a
+    noise-free model with ``rails`` and ``forward``, or None: commands for the nominal robot).
+
+    Built once per run: it refuses a controller made for other rails or another frame than the
+    robot (:meth:`Controller.check_robot`), then :meth:`check_targets` refuses bad targets before
+    anything moves and :meth:`check_command` every command. ``max_distance``: the far-target
+    limit in mm (None: never refuse; default: the controller's own, set by its SPEC's
+    ``nearest`` / ``max_distance``, else 10 mm). ``open_loop``: the commands answer targets in the
+    controller's frame (``predict``), not the robot's (closed loop, ``reach``).
+
+    Examples
+    --------
+    >>> from tendonlab import make_controller, make_robot
+    >>> robot = make_robot("cc")
+    >>> gate = SafetyGate(make_controller("cc"), robot)
+    >>> gate.check_targets([[0.0, 14.49, 108.04]]).shape                       # (N, 3) mm
+    (1, 3)
+    >>> gate.check_targets([[0.0, 0.0, 300.0]])
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.TargetError: cc: target row 0 [0.0, 0.0, 300.0] is 190.00 mm from the reachable workspace (limit 10 mm); ...
+    >>> gate.check_command([2.0, 0.0, 11.0])
+    Traceback (most recent call last):
+    ...
+    tendonlab.rails.RailError: command for cc: cable 3: 11 mm is above the rail maximum 10 mm
+    """
+
+    def __init__(self, controller: Controller, robot: Robot | ForwardMap | None = None, *,
+                 max_distance=_CONTROLLER_LIMIT, open_loop: bool = False) -> None:
+        if max_distance is _CONTROLLER_LIMIT:
+            max_distance = getattr(controller, "max_distance", DEFAULT_MAX_DISTANCE_MM)
+        self.controller = controller
+        self.robot = robot
+        self.max_distance = check_limit(max_distance)
+        self.open_loop = open_loop
+        self._workspace = None
+        self._judged = False
+        if isinstance(robot, Robot):
+            controller.check_robot(robot)
+            if open_loop:  # the commands answer targets in the controller's frame, an agent's too
+                controller.check_frame(robot.frame, what=f"robot {robot.name} measures")
+        elif robot is not None:
+            if not isinstance(robot, ForwardMap):
+                raise TypeError(f"robot must be a Robot or a kinematic model with rails and forward(d), got {type(robot).__name__}")
+            controller.check_model(robot)
+        self.rails = controller.rails if robot is None else robot.rails
+
+    @property
+    def name(self) -> str:
+        """The robot's name (a model's class name; the controller's for the nominal robot)."""
+        if isinstance(self.robot, Robot):
+            return self.robot.name
+        return self.controller.name if self.robot is None else type(self.robot).__name__
+
+    def workspace(self) -> ReachableSurface | None:
+        """The reachable workspace the targets are judged by, in the frame they are reached in:
+        the controller's model or data, else the robot's model or data; None when neither knows
+        it (a bench with a controller without a model). Built on first use, then kept."""
+        if not self._judged:
+            target = None if self.open_loop else self.robot
+            surface = self.controller.workspace(target)
+            if surface is None and isinstance(self.robot, Robot):
+                try:
+                    surface = self.robot.reachable_surface()
+                except RobotError:
+                    surface = None
+            elif surface is None and self.robot is not None:
+                surface = ReachableSurface.of_map(self.robot)
+            self._workspace, self._judged = surface, True
+        return self._workspace
+
+    def check_targets(self, points, *, frame: str | None = None, what: str = "target") -> np.ndarray:
+        """``points`` ``(N, 3)`` mm (a ``(3,)`` point is one row) as checked targets: each finite
+        (:func:`finite_targets`), the frame they are declared in (``frame``; None: not known, not
+        checked) that of the robot (closed loop) or the controller (open loop), and each within
+        ``max_distance`` of the workspace (:meth:`workspace`). Raises before anything moves:
+        :class:`~tendonlab.errors.TargetError`, :class:`~tendonlab.errors.FrameError`, or
+        :class:`~tendonlab.control.ControllerError` when a limit is set and nothing knows the
+        workspace."""
+        pts = finite_targets(points, what)
+        if self.open_loop or self.robot is None:
+            self.controller.check_targets_frame(frame)
+        else:
+            self.controller.check_targets_frame(frame, self.robot)
+        if self.max_distance is None:
+            return pts
+        surface = self.workspace()
+        if surface is None:
+            raise ControllerError(
+                f"{self.controller.name} on {self.name}: nothing knows the reachable workspace to judge the targets "
+                "against (the controller has no model or data, the robot no model); pass --nearest (nearest=True) "
+                "to send them unjudged, or use a controller with a model (cc:CAL.json, model:PATH)"
+            )
+        refuse_far(pts, surface.project(pts), self.max_distance, who=self.controller.name, what=what)
+        return pts
+
+    def check_command(self, d) -> np.ndarray:
+        """``d`` ``(n,)`` or ``(N, n)`` mm as a float array if every value is finite and on the rails
+        (:meth:`~tendonlab.rails.Rails.check`), else :class:`~tendonlab.rails.RailError` naming
+        the row, the cable, the value and the limit."""
+        return self.rails.check(d, what=f"command for {self.name}")
