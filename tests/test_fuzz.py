@@ -302,6 +302,7 @@ def _version() -> Version:
 @given(edits=EDITS, random=st.booleans(), noise=st.binary(max_size=200))
 @example(edits=[("flip", 0, 0)], random=True, noise=b"")
 @example(edits=[("cut", 20, 0)], random=False, noise=b"")
+@example(edits=[("dup", 596, 66)] * 3, random=False, noise=b"")  # claimed a multi-GB array: a 55 s stall
 def test_natnet_packets(edits, random, noise):
     tracker = NatNetTracker("127.0.0.1", timeout=0.01, markers=2)
     client = _PacketClient(tracker._on_frame)

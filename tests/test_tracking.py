@@ -278,3 +278,19 @@ def test_simulated_dropouts():
             blind.measure()
     with pytest.raises(ValueError, match="dropout"):
         SimulatedTracker(robot, dropout=1.5)
+
+
+def test_a_damaged_packet_that_claims_a_huge_array_is_dropped_at_once():
+    """natnet builds a struct format of the count a packet claims: 2**31 floats was a multi-GB
+    string and a stall of up to a minute. The tracker bounds the read by the bytes left."""
+    import struct
+
+    from natnet.packet_buffer import PacketBuffer
+
+    from tendonlab.tracking.natnet import NatNetTracker
+
+    NatNetTracker("127.0.0.1", timeout=0.01)  # installs the bound
+    buffer = PacketBuffer(bytes(16))
+    assert buffer.read_float32_array(2) == (0.0, 0.0)
+    with pytest.raises(struct.error, match="asks for 2147483648 floats with 8 bytes left"):
+        buffer.read_float32_array(2**31)

@@ -39,6 +39,32 @@ from tendonlab.tracking.base import OccludedError, StaleFrameError, Tracker, Tra
 log = logging.getLogger(__name__)
 
 
+def bound_packet_reads() -> None:
+    """Make natnet refuse, at once, an array longer than what is left of its packet.
+
+    natnet builds a ``struct`` format of ``count`` letters from a count it reads off the packet:
+    one damaged packet that says 2**31 floats made it build a multi-GB string and stall the
+    tracker for up to a minute before a MemoryError. A bounded read raises ``struct.error``
+    instead, which drops the packet like any other damaged one. Idempotent.
+    """
+    import struct
+
+    from natnet.packet_buffer import PacketBuffer
+
+    original = PacketBuffer.read_float32_array
+    if getattr(original, "_tendonlab_bounded", False):
+        return
+
+    def read_float32_array(self, count: int):
+        left = len(self.data) - self.pointer
+        if not 0 <= count <= left // 4:
+            raise struct.error(f"a packet asks for {count} floats with {left} bytes left")
+        return original(self, count)
+
+    read_float32_array._tendonlab_bounded = True
+    PacketBuffer.read_float32_array = read_float32_array
+
+
 @dataclass(frozen=True)
 class Frame:
     """One motion-capture frame as this tracker keeps it (mm, tracker frame): the ``tip``
@@ -148,6 +174,7 @@ class NatNetTracker(Tracker):
         self.occluded_frames = 0
         self.bad_packets = 0  # packets dropped because they could not be unpacked
         self.last_bad_packet: str | None = None
+        bound_packet_reads()
 
     # ------------------------------------------------------------------------- lifecycle
     def connect(self) -> None:
