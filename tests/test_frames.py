@@ -13,6 +13,7 @@ from tendonlab.cli import main
 from tendonlab.control import make_controller
 from tendonlab.control.feedback import FeedbackController, jacobian_of
 from tendonlab.control.follow import follow
+from tendonlab.control.gate import SafetyGate
 from tendonlab.control.learned.config import PRESETS
 from tendonlab.control.learned.residual import train_residual
 from tendonlab.control.learned.training import train_supervised
@@ -187,7 +188,7 @@ def test_the_three_wrong_frame_cases_are_refused_by_the_cli(files, tmp_path, cap
                      "--no-progress"]) == 2
         err = capsys.readouterr().err
         assert "the targets are in frame 'base' but robot twin:" in err and "measures in frame 'tracker'" in err
-        assert "from the reachable workspace" not in err and "--from data:FILE" in err
+        assert "from the reachable workspace" not in err and "tendonlab trajectory circle --data FILE --out circle.csv" in err
     # predict: a robot whose frame is not the controller's is refused too (open loop).
     base_line = tmp_path / "base.csv"
     line([0, 0, 105], [5, 0, 105], 3, frame="base").save(base_line)
@@ -196,24 +197,30 @@ def test_the_three_wrong_frame_cases_are_refused_by_the_cli(files, tmp_path, cap
     assert "robot twin:" in capsys.readouterr().err
 
 
-def test_the_agent_refuses_far_targets_as_the_others_do(files):
+def test_the_one_gate_refuses_far_targets_for_every_controller(files):
     far = np.array([[0.0, 0.0, 105.0], [0.0, 0.0, 300.0]])
     for kind in ("cc", "agent:{root}/agent"):
         ctrl = make_controller(kind.format(root=files), max_distance=10.0)
         with pytest.raises(TargetError, match=r"row 1 \[0.0, 0.0, 300.0\] is 190.00 mm from the reachable workspace \(limit 10 mm\)"):
-            ctrl.predict(far)
+            SafetyGate(ctrl, open_loop=True).check_targets(far)
     agent = make_controller(f"agent:{files}/agent", max_distance=10.0)
     robot = make_robot("cc")
     with pytest.raises(TargetError, match="row 0 .* from the reachable workspace"):
-        agent.reach(robot, far[1])
+        follow(agent, robot, far[1:])
     assert not robot.position.any()  # refused before any move
-    assert make_controller(f"agent:{files}/agent", nearest=True).predict(far).shape == (2, 3)
+    assert SafetyGate(make_controller(f"agent:{files}/agent", nearest=True)).check_targets(far).shape == (2, 3)
     # A robot known only by measuring it, in a tracker frame: judged through the agent's frame fit.
     blind = Blind()
     with pytest.raises(TargetError, match="row 0 .* 190.00 mm from the reachable workspace"):
-        agent.reach(blind, far[1] @ ROT.T + TRANS)
+        follow(agent, blind, far[1:] @ ROT.T + TRANS)
     assert agent.frame_for(blind).rms_mm < 1e-6 and not blind.position.any()
-    # The one refusal: a surface's check and a controller's name the same distance.
+    # NaN is one error kind wherever it enters, and a NaN limit does not switch the check off.
+    for ctrl in (make_controller("cc"), agent):
+        with pytest.raises(TargetError, match="target row 1: \\[nan, 0.0, 100.0\\] is not a finite point"):
+            SafetyGate(ctrl, make_robot("cc")).check_targets([[0.0, 0.0, 105.0], [np.nan, 0.0, 100.0]])
+    with pytest.raises(ValueError, match="max_distance nan: must be a finite number"):
+        SafetyGate(make_controller("cc"), make_robot("cc"), max_distance=float("nan"))
+    # The one refusal: a surface's check and the gate name the same distance.
     with pytest.raises(TargetError, match="row 1 .* is 190.00 mm from the reachable workspace"):
         check_targets(far, ReachableSurface.from_model(ConstantCurvature()), max_distance=10.0)
 

@@ -19,6 +19,7 @@ from tendonlab.control.learned.mlp import NumpyMLP
 from tendonlab.control.learned.model import load_model
 from tendonlab.control.learned.training import train_supervised
 from tendonlab.data import Dataset
+from tendonlab.control.gate import SafetyGate
 from tendonlab.errors import FrameError, TargetError
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.canonical import canonical_step
@@ -128,10 +129,11 @@ def test_far_and_nan_targets_are_refused_naming_the_row(trained):
     result, test = trained
     ctrl = SupervisedController(result.model, max_distance=10.0)
     targets = np.vstack([test.tips[:3], [[0.0, 0.0, 400.0]]])
-    with pytest.raises(TargetError, match="row 3"):
-        ctrl.predict(targets)
-    assert SupervisedController(result.model, max_distance=None).predict(targets).shape == (4, 3)
-    with pytest.raises(ValueError, match="row 1"):
+    with pytest.raises(TargetError, match="row 3"):  # judged by the model's own reach, at the gate
+        SafetyGate(ctrl, open_loop=True).check_targets(targets)
+    assert SafetyGate(SupervisedController(result.model, max_distance=None)).check_targets(targets).shape == (4, 3)
+    assert ctrl.predict(targets).shape == (4, 3)  # computing commands sends nothing: the gate refuses
+    with pytest.raises(TargetError, match="row 1"):
         ctrl.predict([[0.0, 0.0, 100.0], [np.nan, 0.0, 100.0]])
 
 

@@ -145,7 +145,7 @@ def test_bad_csv_and_nan_targets(tmp_path):
     nan = tmp_path / "nan.csv"
     nan.write_text("x,y,z\n1,2,3\nnan,2,3\n")
     pts = load_trajectory(nan).points
-    with pytest.raises(DatasetError, match="row 1"):
+    with pytest.raises(TargetError, match="row 1"):
         check_targets(pts)
     surf = ReachableSurface.from_model(ConstantCurvature())
     with pytest.raises(TargetError, match="row 0.*from the reachable workspace"):

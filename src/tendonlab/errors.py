@@ -71,8 +71,9 @@ class FrameError(ValueError):
 
 
 class TargetError(ValueError):
-    """A target farther than the limit from the reachable workspace: names the row, the point,
-    its distance and the limit (see :func:`tendonlab.kinematics.reachability.refuse_far`).
+    """A target that may not be sent: not finite, of the wrong shape, or farther than the limit
+    from the reachable workspace; names the row, the point and, for a far one, its distance and
+    the limit (see :func:`tendonlab.kinematics.reachability.check_targets` and ``refuse_far``).
 
     Examples
     --------

@@ -8,7 +8,8 @@ from tendonlab.cli._common import add_json_option, add_output_option, command_pa
 from tendonlab.control import make_controller
 from tendonlab.control.base import ControllerError
 from tendonlab.data.tables import action_columns, write_table
-from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, check_targets
+from tendonlab.control.gate import SafetyGate, check_limit
+from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM
 from tendonlab.rails import Rails
 from tendonlab.robots.spec import make_robot
 from tendonlab.trajectories import load_trajectory
@@ -28,29 +29,23 @@ def add_controller_option(parser, *, required: bool = True) -> None:
 
 
 def controller_from_args(args, robot=None):
-    """The controller a SPEC names (each kind's module loads only when it is built)."""
-    options = {"nearest": args.nearest, "max_distance": args.max_distance}
+    """The controller a SPEC names (each kind's module loads only when it is built); its far-target
+    limit is --max-distance (NaN, infinite or negative refused), none with --nearest."""
+    options = {"nearest": args.nearest, "max_distance": None if args.nearest else check_limit(args.max_distance, "--max-distance")}
     if robot is not None:
         options["robot"] = robot
     return make_controller(args.controller, **options)
 
 
-def check_controller(controller, robot=None, frame=None) -> None:
-    """Refuse a controller whose open-loop commands do not fit ``robot`` (its cables, rails and
-    frame; None: the nominal robot's rails), or targets in another ``frame`` than the controller's
-    (the frame their file names, None where it names none)."""
-    if robot is not None:
-        controller.check_robot(robot)
-        # Open loop: the commands answer targets in the controller's frame, an agent's too.
-        controller.check_frame(robot.frame, what=f"robot {robot.name} measures")
-    elif controller.rails != Rails():
+def check_nominal_rails(controller) -> None:
+    """Refuse a controller for other rails than the nominal robot's (commands with no --robot)."""
+    if controller.rails != Rails():
         rails, nominal = controller.rails, Rails()
         raise ControllerError(
             f"{controller.name} was made for {rails.n_cables} cables on 0..{rails.max_displacement:g} mm rails; "
             f"the nominal robot has {nominal.n_cables} cables on 0..{nominal.max_displacement:g} mm "
             "(pass --robot SPEC for the robot the commands are for)"
         )
-    controller.check_targets_frame(frame)
 
 
 def register(sub) -> None:
@@ -82,16 +77,19 @@ def register(sub) -> None:
 def run(args) -> int:
     out = refuse_existing(args.out, args.overwrite)
     trajectory = load_trajectory(args.targets)
-    targets = check_targets(trajectory.points)
+    # Open loop: the commands answer targets in the controller's frame (an agent's too), and
+    # the one gate checks them (frame, rails, far targets) as for any command sent to a robot.
     if args.robot:
         with make_robot(args.robot) as robot:
             controller = controller_from_args(args, robot=robot)
-            check_controller(controller, robot, trajectory.frame)
+            gate = SafetyGate(controller, robot, open_loop=True)
     else:
         controller = controller_from_args(args)
-        check_controller(controller, None, trajectory.frame)
+        check_nominal_rails(controller)
+        gate = SafetyGate(controller, None, open_loop=True)
+    targets = gate.check_targets(trajectory.points, frame=trajectory.frame)
     started = time.perf_counter()
-    commands = controller.predict(targets)
+    commands = gate.check_command(controller.predict(targets))
     seconds = time.perf_counter() - started
     write_table(out, commands, action_columns(commands.shape[1]))
     result = {"controller": controller.name, "targets": len(targets), "out": str(out), "seconds": round(seconds, 4),

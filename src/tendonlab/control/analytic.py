@@ -19,14 +19,14 @@ from tendonlab.frames import frame_of
 from tendonlab.kinematics import ConstantCurvature, PiecewiseConstantCurvature
 from tendonlab.kinematics.base import InvertibleModel
 from tendonlab.kinematics.calibrated import load_calibrated_model, model_kind
-from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, ReachableSurface, check_targets, refuse_far
+from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, ReachableSurface, check_targets
 
 
 class AnalyticController(Controller):
     """Inverse kinematics of an invertible model (``inverse(p, on_miss="project")``, ``forward``,
     ``jacobian``): targets ``(N, 3)`` mm in ``frame`` (default the model's, base when it has
-    none) -> commands ``(N, n)`` mm; targets farther than ``max_distance`` mm from the reachable
-    surface are refused (None: never). ``inverse_options``: keywords of ``model.inverse`` (e.g.
+    none) -> commands ``(N, n)`` mm; ``max_distance`` mm: the far-target limit the safety gate
+    applies for it (:class:`~tendonlab.control.gate.SafetyGate`; None: never). ``inverse_options``: keywords of ``model.inverse`` (e.g.
     ``{"direction": (0, 0, 1)}`` for a piecewise constant-curvature model).
 
     Examples
@@ -62,8 +62,13 @@ class AnalyticController(Controller):
         if miss.any():
             # Off the surface: the polished nearest reachable point (see ReachableSurface.from_model).
             d[miss] = self._surface().nearest_actions(pts[miss])
-        refuse_far(pts, self.model.forward(d), self.max_distance, who=self.name)
         return d[0] if arr.ndim == 1 else d
+
+    def workspace(self, robot=None) -> "_ModelReach":
+        """The model's reachable surface, in this controller's frame: a target's nearest
+        reachable point is the model's tip of :meth:`predict`'s command (exact on the surface,
+        the polished projection off it)."""
+        return _ModelReach(self)
 
     def _surface(self) -> ReachableSurface:
         if self._surf is None:
@@ -84,6 +89,17 @@ class AnalyticController(Controller):
             return ("calibrate the model to the robot's measured data (tendonlab calibrate --data FILE --out CAL.json) "
                     "and use --controller cc:CAL.json")
         return "use --controller cc (the nominal model, base frame)"
+
+
+class _ModelReach:
+    """``project(points)``: the model's tips of the controller's commands, ``(N, 3)`` mm."""
+
+    def __init__(self, controller: AnalyticController) -> None:
+        self.controller = controller
+
+    def project(self, points) -> np.ndarray:
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        return np.asarray(self.controller.model.forward(self.controller.predict(pts)), dtype=float).reshape(len(pts), 3)
 
 
 def cc_controller(argument: str | None, options: dict) -> AnalyticController:

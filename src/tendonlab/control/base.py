@@ -29,8 +29,9 @@ from tendonlab.robots.base import Robot
 #: What to do about targets in another frame than the robot (or model) they are reached on, by its frame.
 TARGETS_FRAME_FIX = {
     "tracker": "make the targets in the tracker frame: from the robot's measured data (tendonlab trajectory circle "
-               "--from data:FILE) or its calibrated model (--from model --model cc:CALIBRATION.json)",
-    "base": "make the targets in the base frame: from the model (tendonlab trajectory circle --from model --model SPEC)",
+               "--data FILE --out circle.csv) or its calibrated model (tendonlab trajectory circle --model cc:CALIBRATION.json "
+               "--out circle.csv)",
+    "base": "make the targets in the base frame: from the model (tendonlab trajectory circle --model cc --out circle.csv)",
 }
 
 
@@ -179,6 +180,14 @@ class Controller(ABC):
     def frame_fix(self, frame: str | None) -> str:
         """What to do when this controller meets something in ``frame``: a hint for the error."""
         return f"use a controller made for the {frame!r} frame"
+
+    def workspace(self, robot: Robot | None = None):
+        """What this controller knows of the reachable workspace, to judge targets against
+        (:class:`~tendonlab.control.gate.SafetyGate`): an object with ``project(points)``
+        ``(N, 3)`` -> ``(N, 3)`` mm giving each target's nearest reachable point in the frame it is
+        reached in on ``robot`` (None: open loop, in :attr:`frame`). This default knows nothing
+        (None): the gate asks the robot."""
+        return None
 
     @property
     def has_forward_model(self) -> bool:

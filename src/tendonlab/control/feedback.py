@@ -91,6 +91,10 @@ class FeedbackController(Controller):
         """The inner controller's check (rails, frame)."""
         self.inner.check_robot(robot)
 
+    def workspace(self, robot=None):
+        """The inner controller's knowledge of the workspace."""
+        return self.inner.workspace(robot)
+
     def frame_fix(self, frame: str | None) -> str:
         """The inner controller's hint for another frame."""
         return self.inner.frame_fix(frame)

@@ -29,7 +29,9 @@ from tendonlab.control.base import Controller, Reach
 from tendonlab.data.tables import write_table
 from tendonlab.frames import frame_of
 from tendonlab.kinematics.base import ForwardMap
-from tendonlab.kinematics.reachability import ReachableSurface, check_targets
+from tendonlab.control.gate import SafetyGate
+from tendonlab.errors import RobotError
+from tendonlab.kinematics.reachability import ReachableSurface
 from tendonlab.metrics import error_stats
 from tendonlab.plotting import COLOURS, new_figure, plane_axes, save, short_label, styled
 from tendonlab.progress import progress_iter
@@ -220,9 +222,12 @@ def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajec
     called on a robot after target ``i`` is reached (a live view's progress); what it raises
     ends the run.
 
-    Refused before anything moves: a controller for other rails or another frame than the robot
-    or model, and a trajectory whose metadata names another frame than the robot's or model's
-    (:class:`~tendonlab.errors.FrameError`, naming both frames and the fix).
+    Refused before anything moves, by the one safety gate (:class:`~tendonlab.control.gate.SafetyGate`):
+    a controller for other rails or another frame than the robot or model, a trajectory whose
+    metadata names another frame than the robot's or model's (:class:`~tendonlab.errors.FrameError`,
+    naming both frames and the fix), a target that is not finite or farther than the controller's
+    ``max_distance`` from the workspace (:class:`~tendonlab.errors.TargetError`). ``surface="auto"``
+    judges the floor by the robot's reachable set, or on a bench by the controller's model.
 
     Example::
 
@@ -233,26 +238,23 @@ def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajec
             moving = follow(make_controller("cc", robot=robot), robot, circle, continuous=True, frames=16)
         result.summary()["measured_error"]["mean_mm"], moving.summary()["true_error"]["mean_mm"]
     """
-    targets = check_targets(trajectory.points if isinstance(trajectory, Trajectory) else trajectory)
     on_robot = isinstance(robot, Robot)
-    if on_robot:
-        controller.check_robot(robot)
-        if frames is not None:
-            check_frames(frames, f"follow on {robot.name}")
-    elif not isinstance(robot, ForwardMap):
-        raise TypeError(f"follow: robot must be a Robot or a kinematic model with rails and forward(d), got {type(robot).__name__}")
-    elif continuous or frames is not None:
+    if on_robot and frames is not None:
+        check_frames(frames, f"follow on {robot.name}")
+    elif not on_robot and isinstance(robot, ForwardMap) and (continuous or frames is not None):
         raise ValueError("follow on a noise-free model runs every episode from home and measures nothing: "
                          "continuous and frames need a Robot (e.g. make_robot('cc'))")
-    else:
-        controller.check_model(robot)
-    controller.check_targets_frame(frame_of(trajectory), robot)
+    if isinstance(surface, str) and surface != "auto":
+        raise ValueError(f"surface must be a ReachableSurface, 'auto' or None, got {surface!r}")
+    if surface == "auto" and not on_robot:
+        raise ValueError("surface='auto' needs a Robot; pass a ReachableSurface to follow on a model")
+    # The one gate: the controller fits the robot, every target is finite, in the robot's frame and
+    # near the workspace, all before anything moves.
+    gate = SafetyGate(controller, robot)
+    points = trajectory.points if isinstance(trajectory, Trajectory) else trajectory
+    targets = gate.check_targets(points, frame=frame_of(trajectory))
     if isinstance(surface, str):
-        if surface != "auto":
-            raise ValueError(f"surface must be a ReachableSurface, 'auto' or None, got {surface!r}")
-        if not on_robot:
-            raise ValueError("surface='auto' needs a Robot; pass a ReachableSurface to follow on a model")
-        surface = robot.reachable_surface()
+        surface = _floor_surface(robot, gate)
     if on_robot:
         result = _follow_robot(controller, robot, targets, progress=progress, continuous=continuous, frames=frames,
                                on_target=on_target)
@@ -263,6 +265,15 @@ def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajec
     if isinstance(trajectory, Trajectory):
         result.metadata["trajectory"] = {k: v for k, v in trajectory.metadata.items() if k in _TRAJECTORY_KEYS}
     return result
+
+
+def _floor_surface(robot: Robot, gate: SafetyGate):
+    """What the floor is judged by: the robot's own reachable set when it knows one (a model,
+    measured data), else the gate's workspace (a bench: the controller's model), else none."""
+    try:
+        return robot.reachable_surface()
+    except RobotError:
+        return gate.workspace()
 
 
 def _follow_robot(controller: Controller, robot: Robot, targets: np.ndarray, *, progress: bool | str, continuous: bool,

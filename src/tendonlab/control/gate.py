@@ -23,10 +23,10 @@ import numpy as np
 from tendonlab.control.base import Controller, ControllerError
 from tendonlab.errors import RobotError, TargetError
 from tendonlab.kinematics.base import ForwardMap
-from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, ReachableSurface, refuse_far
+from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, ReachableSurface, check_targets, refuse_far
 from tendonlab.robots.base import Robot
 
-__all__ = ["SafetyGate", "check_limit", "finite_targets"]
+__all__ = ["SafetyGate", "check_limit"]
 
 #: Marks "take the controller's own limit" (its SPEC's ``nearest`` / ``max_distance``).
 _CONTROLLER_LIMIT = object()
@@ -51,32 +51,6 @@ def check_limit(max_distance: float | None, what: str = "max_distance") -> float
     if not math.isfinite(value) or value < 0:
         raise ValueError(f"{what} {max_distance}: must be a finite number of mm >= 0 (or --nearest to never refuse)")
     return value
-
-
-def finite_targets(points, what: str = "target") -> np.ndarray:
-    """``points`` as ``(N, 3)`` mm targets, each finite: the one check of a target's numbers
-    (:class:`~tendonlab.errors.TargetError` naming the row and the point otherwise).
-
-    Examples
-    --------
-    >>> finite_targets([0.0, 0.0, 105.0])
-    array([[  0.,   0., 105.]])
-    >>> finite_targets([[0.0, 0.0, 105.0], [np.nan, 0.0, 1.0]])
-    Traceback (most recent call last):
-    ...
-    tendonlab.errors.TargetError: target row 1: [nan, 0.0, 1.0] is not a finite point
-    """
-    try:
-        pts = np.atleast_2d(np.asarray(points, dtype=float))
-    except (TypeError, ValueError) as exc:
-        raise TargetError(f"{what}s must be numbers in mm: {exc}") from None
-    if pts.ndim != 2 or pts.shape[1] != 3:
-        raise TargetError(f"{what}s must be (N, 3) mm, got shape {pts.shape}")
-    bad = ~np.isfinite(pts).all(axis=1)
-    if bad.any():
-        row = int(np.argmax(bad))
-        raise TargetError(f"{what} row {row}: {pts[row].tolist()} is not a finite point")
-    return pts
 
 
 class SafetyGate:
@@ -134,10 +108,12 @@ class SafetyGate:
             return self.robot.name
         return self.controller.name if self.robot is None else type(self.robot).__name__
 
-    def workspace(self) -> ReachableSurface | None:
+    def workspace(self):
         """The reachable workspace the targets are judged by, in the frame they are reached in:
         the controller's model or data, else the robot's model or data; None when neither knows
-        it (a bench with a controller without a model). Built on first use, then kept."""
+        it (a bench with a controller without a model). Anything with ``project(points)`` ``(N, 3)`` ->
+        ``(N, 3)`` mm (a :class:`~tendonlab.kinematics.reachability.ReachableSurface`). Built on
+        first use, then kept."""
         if not self._judged:
             target = None if self.open_loop else self.robot
             surface = self.controller.workspace(target)
@@ -153,13 +129,13 @@ class SafetyGate:
 
     def check_targets(self, points, *, frame: str | None = None, what: str = "target") -> np.ndarray:
         """``points`` ``(N, 3)`` mm (a ``(3,)`` point is one row) as checked targets: each finite
-        (:func:`finite_targets`), the frame they are declared in (``frame``; None: not known, not
+        (:func:`~tendonlab.kinematics.reachability.check_targets`), the frame they are declared in (``frame``; None: not known, not
         checked) that of the robot (closed loop) or the controller (open loop), and each within
         ``max_distance`` of the workspace (:meth:`workspace`). Raises before anything moves:
         :class:`~tendonlab.errors.TargetError`, :class:`~tendonlab.errors.FrameError`, or
         :class:`~tendonlab.control.ControllerError` when a limit is set and nothing knows the
         workspace."""
-        pts = finite_targets(points, what)
+        pts = check_targets(points, what=what)
         if self.open_loop or self.robot is None:
             self.controller.check_targets_frame(frame)
         else:

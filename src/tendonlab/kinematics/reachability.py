@@ -11,7 +11,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from tendonlab.errors import DatasetError, TargetError
+from tendonlab.errors import TargetError
 from tendonlab.kinematics.base import InvertibleModel
 from tendonlab.kinematics.canonical import canonical_step_rule, to_canonical
 from tendonlab.kinematics.grid import action_grid, coarse_step
@@ -154,7 +154,7 @@ class ReachableSurface:
         pts = np.atleast_2d(np.asarray(points, dtype=float))
         if not np.isfinite(pts).all():
             row = int(np.argmax(~np.isfinite(pts).all(axis=1)))
-            raise DatasetError(f"point {row} {pts[row].tolist()} is not finite")
+            raise TargetError(f"point {row} {pts[row].tolist()} is not finite")
         if self.forward is not None:
             return self._project_forward(pts)
         dist, idx = self._tree.query(pts, k=self.k)
@@ -239,7 +239,8 @@ def reach_floor(model: InvertibleModel, targets, *, canonical: bool = False) -> 
 
 
 def check_targets(points, surface: ReachableSurface | None = None, *, max_distance: float | None = None, what: str = "target") -> np.ndarray:
-    """``points`` as checked targets ``(N, 3)`` mm: NaN targets are refused, and with ``surface``
+    """``points`` as checked targets ``(N, 3)`` mm, the one check of a target's numbers: a
+    non-finite target or a wrong shape is a :class:`~tendonlab.errors.TargetError`; with ``surface``
     and ``max_distance``, targets farther than that from it (:func:`refuse_far`).
 
     The error names the row (0-based), the point, and for a far target its distance and the limit.
@@ -251,15 +252,18 @@ def check_targets(points, surface: ReachableSurface | None = None, *, max_distan
     >>> check_targets([[0.0, 0.0, 105.0], [np.nan, 0.0, 1.0]])
     Traceback (most recent call last):
     ...
-    tendonlab.errors.DatasetError: target row 1: [nan, 0.0, 1.0] is not a finite point
+    tendonlab.errors.TargetError: target row 1: [nan, 0.0, 1.0] is not a finite point
     """
-    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    try:
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+    except (TypeError, ValueError) as exc:
+        raise TargetError(f"{what}s must be numbers in mm: {exc}") from None
     if pts.ndim != 2 or pts.shape[1] != 3:
-        raise DatasetError(f"{what}s must be (N, 3) mm, got shape {pts.shape}")
+        raise TargetError(f"{what}s must be (N, 3) mm, got shape {pts.shape}")
     bad = ~np.isfinite(pts).all(axis=1)
     if bad.any():
         row = int(np.argmax(bad))
-        raise DatasetError(f"{what} row {row}: {pts[row].tolist()} is not a finite point")
+        raise TargetError(f"{what} row {row}: {pts[row].tolist()} is not a finite point")
     if surface is not None and max_distance is not None:
         refuse_far(pts, surface.project(pts), max_distance, what=what)
     return pts

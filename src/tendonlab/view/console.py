@@ -28,6 +28,7 @@ import numpy as np
 import viser
 
 from tendonlab.control.base import Controller, check_target_frame
+from tendonlab.control.gate import SafetyGate
 from tendonlab.control.feedback import FeedbackController, jacobian_of
 from tendonlab.control.follow import follow
 from tendonlab.control.spec import make_controller
@@ -200,8 +201,9 @@ class Console:
     def reach_point(self, target, *, by: str = "python") -> None:
         """Send the tip to ``target`` ``(3,)`` mm (robot frame) with the controller (and feedback)."""
         controller = self._controller()
-        point = check_targets(np.asarray(target, dtype=float).reshape(1, 3), what="reach target")[0]
-        controller.check_robot(self.inner)
+        # The one safety gate, before the motion starts: a refusal is a message on the page.
+        point = SafetyGate(controller, self.inner).check_targets(np.asarray(target, dtype=float).reshape(1, 3),
+                                                                what="reach target")[0]
 
         def run() -> None:
             self.target = point
@@ -216,7 +218,7 @@ class Console:
         if self.trajectory is None:
             raise Refused("no trajectory to follow: start the console with a trajectory (--trajectory FILE)")
         controller = self._controller()
-        controller.check_robot(self.inner)
+        SafetyGate(controller, self.inner).check_targets(self.trajectory, what="trajectory target")
         self.slot.begin("follow")
         self._actor = by
         self.progress = (0, len(self.trajectory))

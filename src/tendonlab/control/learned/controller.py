@@ -10,13 +10,14 @@ import numpy as np
 from tendonlab.control.base import Controller, ControllerError
 from tendonlab.control.learned.model import SupervisedModel, load_model
 from tendonlab.control.learned.residual import ResidualModel
-from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, check_targets, refuse_far
+from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, check_targets
 
 
 class SupervisedController(Controller):
     """A :class:`SupervisedModel` (or residual model) as a controller: targets ``(N, 3)`` mm ->
-    commands ``(N, n)`` mm, refused when the model's tip of the command is farther than
-    ``max_distance`` mm from the target (None: never refused).
+    commands ``(N, n)`` mm. ``max_distance`` mm: the far-target limit the safety gate applies for
+    it (:class:`~tendonlab.control.gate.SafetyGate`), judged by the model's tip of its command
+    (None: never refused).
 
     Examples
     --------
@@ -32,7 +33,8 @@ class SupervisedController(Controller):
     >>> target = ConstantCurvature().forward(np.array([2.0, 0.0, 0.0]))           # (3,) mm
     >>> np.round(controller.predict(target)), controller.frame      # (3,) mm, near [2, 0, 0] for so tiny a model
     (array([2., 0., 0.]), 'base')
-    >>> controller.predict([0.0, 0.0, 300.0])
+    >>> from tendonlab.control.gate import SafetyGate
+    >>> SafetyGate(controller).check_targets([0.0, 0.0, 300.0])
     Traceback (most recent call last):
     ...
     tendonlab.errors.TargetError: tiny: target row 0 [0.0, 0.0, 300.0] is ... mm from the reachable workspace (limit 10 mm); ...
@@ -51,13 +53,13 @@ class SupervisedController(Controller):
         """Commands ``(N, n)`` mm for targets ``(N, 3)`` mm (``(3,)`` gives ``(n,)``)."""
         arr = np.asarray(targets, dtype=float)
         pts = check_targets(np.atleast_2d(arr))
-        if self.max_distance is None:
-            d = self.model.inverse(pts, refine=self.refine)
-        else:
-            # The model's tip of the command: how far the target is from what it can reach.
-            d, tips = self.model.inverse(pts, refine=self.refine, with_tips=True)
-            refuse_far(pts, tips, self.max_distance, who=self.name)
+        d = self.model.inverse(pts, refine=self.refine)
         return d[0] if arr.ndim == 1 else d
+
+    def workspace(self, robot=None) -> "_LearnedReach":
+        """What the model reaches, in its frame: a target's nearest reachable point is the
+        model's tip of the command it gives for it (the refined inverse)."""
+        return _LearnedReach(self)
 
     def jacobian(self, d) -> np.ndarray:
         """``(N, 3, n)`` d(tip)/d(command) of the model (mm/mm)."""
@@ -71,6 +73,17 @@ class SupervisedController(Controller):
         """A model for the other frame: trained on data measured in it."""
         where = "measured on the robot (tracker frame)" if frame == "tracker" else "of a model or simulated robot (base frame)"
         return f"train a model on data {where}: tendonlab train supervised --data FILE --out MODEL"
+
+
+class _LearnedReach:
+    """``project(points)``: the learned model's tips of its own commands, ``(N, 3)`` mm."""
+
+    def __init__(self, controller: SupervisedController) -> None:
+        self.controller = controller
+
+    def project(self, points) -> np.ndarray:
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        return self.controller.model.inverse(pts, refine=self.controller.refine, with_tips=True)[1]
 
 
 def model_controller(argument: str | None, options: dict) -> SupervisedController:

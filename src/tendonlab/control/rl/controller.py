@@ -16,10 +16,10 @@ takes targets in the robot's frame, whichever it is, while :meth:`AgentControlle
 (``frame == "base"``); a tracker-frame target or model there is refused, naming both frames.
 
 Targets farther than ``max_distance`` mm from the reachable workspace are refused before the
-rollout moves the robot, as by the other controllers
-(:func:`~tendonlab.kinematics.reachability.refuse_far`): the robot's workspace on a robot with a
-model (a simulation, a data twin), the agent's model's for :meth:`AgentController.predict` and on
-a bench (through its frame fit, which the rollout needs anyway).
+rollout moves the robot by the safety gate (:class:`~tendonlab.control.gate.SafetyGate`), as
+for the other controllers: judged by the robot's workspace on a robot with a model (a
+simulation, a data twin), by the agent's model for :meth:`AgentController.predict` and on a bench
+(through its frame fit, which the rollout needs anyway): :meth:`AgentController.workspace`.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from tendonlab.control.rl.frames import FrameFit, probe_frame
 from tendonlab.control.rl.rollout import rollout_on_model
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.base import ForwardMap
-from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, ReachableSurface, refuse_far
+from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, ReachableSurface, check_targets
 from tendonlab.robots.base import Robot
 
 #: Default stop tolerance of the goal agent (mm): well below the 0.1 mm target on the model; on
@@ -118,11 +118,8 @@ class AgentController(Controller):
     def reach_many(self, model: ForwardMap, targets) -> BatchReach:
         """The greedy rollout from home for each target ``(N, 3)`` mm on a noise-free ``model``
         (base frame), batched: final commands ``(N, n)`` mm, final tips ``(N, 3)`` mm, steps ``(N,)``."""
-        pts = np.atleast_2d(np.asarray(targets, dtype=float))
-        if pts.ndim != 2 or pts.shape[1] != 3 or not np.isfinite(pts).all():
-            raise ControllerError(f"{self.name}: targets must be finite (N, 3) mm, got shape {np.shape(targets)}")
+        pts = check_targets(targets)
         self.check_model(model)
-        self.refuse_far(pts, model)
         return rollout_on_model(self.agent, model, pts, budget=self.budget, stop_mm=self.stop_mm)
 
     # ------------------------------------------------------------------- refusals
@@ -137,27 +134,20 @@ class AgentController(Controller):
                 f"that frame (tendonlab follow --controller {self.name} --robot SPEC): the agent fits the robot's frame "
                 "from 13 probe moves")
 
-    def refuse_far(self, targets: np.ndarray, where: Robot | ForwardMap | None = None) -> None:
-        """Refuse targets ``(N, 3)`` mm farther than ``max_distance`` from the reachable workspace of
-        ``where``: a robot's (:meth:`Robot.reachable_surface`), a noise-free model's, or (None) the
-        agent's model's; a robot without a model (a bench) is judged by the agent's model, through
-        its frame fit in the tracker frame. Each surface is built once."""
-        if self.max_distance is None:
-            return
-        fit = None
-        if where is None:
-            where = self.model
-        elif isinstance(where, Robot) and where.model is None:
-            fit, where = self.frame_for(where), self.model
+    def workspace(self, robot: Robot | ForwardMap | None = None):
+        """The workspace targets are judged by (:class:`~tendonlab.control.gate.SafetyGate`):
+        the agent's model's (base frame) open loop (``robot`` None) or on a model; on a robot
+        known only by measuring it (a bench), the agent's model's through the robot's frame fit
+        (:meth:`frame_for`); None on a robot with a model of its own (the gate asks it). Each
+        surface is built once."""
+        if isinstance(robot, Robot) and robot.model is not None:
+            return None
+        where = robot if robot is not None and not isinstance(robot, Robot) else self.model
         kept = self._surfaces.get(id(where))
         if kept is None or kept[0] is not where:
-            surface = where.reachable_surface() if isinstance(where, Robot) else ReachableSurface.of_map(where)
-            kept = self._surfaces[id(where)] = (where, surface)  # keeps ``where`` alive: its id stays its own
-        if fit is None:
-            nearest = kept[1].project(targets)
-        else:
-            nearest = fit.transform.apply(kept[1].project(fit.transform.apply_inverse(targets)))
-        refuse_far(targets, nearest, self.max_distance, who=self.name)
+            kept = self._surfaces[id(where)] = (where, ReachableSurface.of_map(where))  # keeps ``where`` alive
+        fit = self.frame_for(robot) if isinstance(robot, Robot) else None
+        return kept[1] if fit is None else _FittedSurface(kept[1], fit)
 
     # --------------------------------------------------------------------- closed loop
     def frame_for(self, robot: Robot) -> FrameFit | None:
@@ -174,10 +164,10 @@ class AgentController(Controller):
         """The closed-loop rollout towards ``target`` ``(3,)`` mm on ``robot`` (module docstring),
         every measurement the mean of ``frames`` frames (None: the robot's default)."""
         self.check_robot(robot)
-        target = np.asarray(target, dtype=float)
-        if target.shape != (3,) or not np.isfinite(target).all():
-            raise ControllerError(f"{self.name}: target must be 3 finite coordinates in mm, got {target.tolist()}")
-        self.refuse_far(target[None, :], robot)
+        target = check_targets(np.asarray(target, dtype=float).reshape(-1))
+        if len(target) != 1:
+            raise ControllerError(f"{self.name}: reach takes one target (3,) mm, got {len(target)}")
+        target = target[0]
         task = self.agent.task
         fit = self.frame_for(robot)
         R = np.eye(3) if fit is None else fit.rotation
@@ -202,6 +192,17 @@ class AgentController(Controller):
             tip = np.asarray(robot.measure(frames=frames), dtype=float)
         commands = np.array(sent).reshape(-1, robot.n_cables)
         return Reach(commands=commands, tip=tip, steps=steps)
+
+
+class _FittedSurface:
+    """A base-frame surface seen through a robot's frame fit: ``project`` in the robot's frame."""
+
+    def __init__(self, surface: ReachableSurface, fit: FrameFit) -> None:
+        self.surface, self.fit = surface, fit
+
+    def project(self, points) -> np.ndarray:
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        return self.fit.transform.apply(self.surface.project(self.fit.transform.apply_inverse(pts)))
 
 
 def agent_controller(argument: str | None, options: dict) -> AgentController:
