@@ -17,9 +17,11 @@ import numpy as np
 
 from tendonlab.control.rl.mdp import ReachTask, workspace_delta_max
 from tendonlab.control.rl.targets import FixedTarget, ReachableTargets, TargetSampler
+from tendonlab.errors import TargetError
 from tendonlab.gym_plugin import ENVS
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.base import BackboneModel, ForwardMap
+from tendonlab.kinematics.reachability import check_targets
 from tendonlab.plotting import ReachPicture
 from tendonlab.robots import make_robot
 from tendonlab.robots.base import Robot
@@ -196,9 +198,11 @@ class ReachEnv(gym.Env):
             self.robot.reseed(seed)
         options = options or {}
         if "target" in options:
-            target = np.array(options["target"], dtype=float)  # a copy: the caller may reuse its array
-            if target.shape != (3,) or not np.isfinite(target).all():
-                raise ValueError(f"reset option target must be 3 finite coordinates in mm, got {options['target']}")
+            # The one check of a target's numbers (a copy: the caller may reuse its array).
+            target = check_targets(np.array(options["target"], dtype=float).reshape(-1), what="reset option target")
+            if len(target) != 1:
+                raise TargetError(f"reset option target must be one point (3,) mm, got {options['target']}")
+            target = target[0]
         else:
             target = self.targets.sample(self.np_random, 1)[0]
         self.target = target
