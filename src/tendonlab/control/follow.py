@@ -309,6 +309,7 @@ def _follow_robot(controller: Controller, robot: Robot, targets: np.ndarray, *, 
     if not continuous:
         robot.home()
     metadata = {
+        "frame": robot.frame,
         "mode": "continuous" if continuous else "homing before each point",
         "frames_per_measurement": robot.default_frames if frames is None else int(frames),
         "tracker_noise_std_mm": robot.noise_std,
@@ -330,7 +331,7 @@ def _follow_model(controller: Controller, model: ForwardMap, targets: np.ndarray
         targets, batch.tips, home, [c[None, :] for c in batch.commands],
         controller=controller.name,
         robot=f"{type(model).__name__} (batched)", seconds=time.perf_counter() - started,
-        metadata={"rollout": "batched on the model"},
+        metadata={"frame": frame_of(model, "base"), "rollout": "batched on the model"},
         steps=np.asarray(batch.steps, dtype=np.int64), true_tips=batch.tips.copy(),
     )
 

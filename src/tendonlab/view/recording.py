@@ -28,6 +28,7 @@ import numpy as np
 from tendonlab.control.journal import JOURNAL_SUFFIX, journal_header, parse_journal
 from tendonlab.data import Dataset, DatasetError
 from tendonlab.data.tables import read_table
+from tendonlab.frames import check_frame_name, check_frames, frame_of
 from tendonlab.kinematics.base import BackboneModel
 from tendonlab.kinematics.calibrated import load_calibrated_model
 from tendonlab.kinematics.calibration import calibrate
@@ -160,6 +161,8 @@ def load_recording(path, *, calibration=None) -> Recording:
     else:
         rec = _of_dataset("dataset", str(path), Dataset.load(path))
     rec.calibration = None if calibration is None else str(calibration)
+    if calibration is not None:
+        _apply_calibration(rec, path)
     if rec.t is not None and (rec.t.shape != (len(rec),) or not np.isfinite(rec.t).all() or (np.diff(rec.t) < 0).any()):
         raise DatasetError(f"{path}: its t column must hold {len(rec)} finite, non-decreasing times in s")
     if len(rec) == 0:
@@ -194,11 +197,27 @@ def _follow_run(path: Path) -> Recording:
         model = candidate if isinstance(candidate, BackboneModel) else None
     except (ValueError, RuntimeError):
         pass
-    frame = getattr(model, "frame", "base") if model is not None else "base"
+    # The frame the run measured in (recorded by follow); older runs: the robot's model's.
+    recorded = summary.get("frame")
+    frame = check_frame_name(recorded, f"{path / 'summary.json'}: field 'frame'") if recorded is not None else None
+    frame = frame or (getattr(model, "frame", "base") if model is not None else "base")
     return Recording("follow run", str(path), commands, values[:, [col["x"], col["y"], col["z"]]],
                      model.rails if model is not None else Rails(len(cables), limit), frame,
                      targets=values[:, [col["tx"], col["ty"], col["tz"]]], errors=values[:, col["measured_error_mm"]],
                      error_of="to the target (measured)", model=model, metadata=summary)
+
+
+def _apply_calibration(rec: Recording, path: Path) -> None:
+    """A calibration given for a recording: it must be in the recording's frame (a follow run
+    that recorded none takes the calibration's), and it draws the robot when nothing else does."""
+    model = load_calibrated_model(rec.calibration)
+    frame = frame_of(model, "base")
+    if rec.kind == "follow run" and "frame" not in rec.metadata:
+        rec.frame = frame
+    check_frames(frame, rec.frame, what=f"calibration {rec.calibration} is", against=f"the {rec.kind} {path} is",
+                 fix="give the calibration of the robot that recorded it")
+    if rec.model is None and isinstance(model, BackboneModel):
+        rec.model = model
 
 
 def _journal(path: Path) -> Recording:
