@@ -6,6 +6,8 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 
+from tendonlab.extras import MissingExtraError, missing_extra_message
+
 
 def lazy_names(package: str, namespace: dict, exports: dict[str, str]) -> tuple[Callable[[str], object], Callable[[], list[str]]]:
     """``(__getattr__, __dir__)`` for ``package``: ``exports`` maps a public name to the module that
@@ -16,7 +18,14 @@ def lazy_names(package: str, namespace: dict, exports: dict[str, str]) -> tuple[
         module = exports.get(name)
         if module is None:
             raise AttributeError(f"module {package!r} has no attribute {name!r}")
-        value = getattr(importlib.import_module(module), name)
+        try:
+            loaded = importlib.import_module(module)
+        except ImportError as exc:  # a module of an optional extra: say which one to install
+            message = missing_extra_message(exc, f"{package}.{name}")
+            if message is None:
+                raise
+            raise MissingExtraError(message, name=exc.name) from None
+        value = getattr(loaded, name)
         namespace[name] = value
         return value
 

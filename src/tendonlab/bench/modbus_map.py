@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from tendonlab.extras import require
+
 __all__ = [
     "COMMANDS", "ERRORS", "STATES", "MapError", "ModbusIdentity", "ModbusStatus", "RegisterMap", "reference_map_path",
 ]
@@ -59,19 +61,17 @@ class MapError(ValueError):
 
 
 def require_pymodbus() -> None:
-    """Raise an ImportError that says how to install pymodbus (the optional extra ``modbus``) if it is missing.
+    """Raise a :class:`~tendonlab.extras.MissingExtraError` that says how to install pymodbus (the
+    optional extra ``modbus``) if it is missing.
 
     Examples
     --------
-    With pymodbus installed it returns quietly (without: ``ImportError: the bench over Modbus
-    needs pymodbus: pip install 'tendonlab[modbus]'``):
+    With pymodbus installed it returns quietly (without: ``MissingExtraError: the bench over
+    Modbus needs the optional extra [modbus] (pymodbus is not installed): pip install "tendonlab[modbus]"``):
 
     >>> require_pymodbus()
     """
-    try:
-        import pymodbus  # noqa: F401
-    except ImportError:
-        raise ImportError("the bench over Modbus needs pymodbus: pip install 'tendonlab[modbus]'") from None
+    require("pymodbus", "the bench over Modbus")
 
 
 def reference_map_path() -> Path:

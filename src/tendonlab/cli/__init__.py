@@ -33,6 +33,7 @@ from tendonlab.cli import (
     workspace,
 )
 from tendonlab.cli._common import RUN_LOG_LEVEL, HelpFormatter, parse_command_line
+from tendonlab.extras import missing_extra_message
 from tendonlab.progress import NOTE
 
 #: The command modules, in the order ``tendonlab --help`` lists them.
@@ -136,6 +137,12 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         _quiet_stdout()  # the reader stopped reading: not an error of ours
         return 141
+    except ImportError as exc:  # a module of an optional extra that is not installed: name the extra
+        message = missing_extra_message(exc, f"tendonlab {name}")
+        if message is None or os.environ.get("TENDONLAB_DEBUG"):
+            raise
+        print(f"tendonlab {name}: error: {message}", file=sys.stderr)
+        return 2
     except (ValueError, RuntimeError, OSError) as exc:
         if os.environ.get("TENDONLAB_DEBUG"):
             raise

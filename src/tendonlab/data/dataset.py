@@ -21,6 +21,7 @@ import numpy as np
 
 from tendonlab.data.formats import column_names, read_arrays, split_header, write_dataset
 from tendonlab.data.validation import DatasetError, extra_columns, validate, validate_extra, validate_metadata
+from tendonlab.extras import require
 from tendonlab.rails import Rails
 
 
@@ -149,7 +150,7 @@ class Dataset:
         """A ``pandas.DataFrame`` with the file columns (``d1..dn, x, y, z`` mm, then the optional
         ones) and the metadata in ``df.attrs["tendonlab"]``. Needs pandas (``pip install
         tendonlab[pandas]``). Example: ``Dataset.from_pandas(ds.to_pandas())`` equals ``ds``."""
-        import pandas as pd
+        pd = require("pandas", "Dataset.to_pandas")
 
         values = {name: self.actions[:, i] for i, name in enumerate(column_names(self.n_cables)[: self.n_cables])}
         values.update({axis: self.tips[:, i] for i, axis in enumerate("xyz")})

@@ -22,6 +22,8 @@ from functools import cache
 
 import numpy as np
 
+from tendonlab.extras import require
+
 __all__ = ["AUTO_ROWS", "NEIGHBOURS", "ResidualMemory", "compiled_available", "use_compiled"]
 
 #: Training commands that weigh in at one command (the nearest within ``3 * scale``).
@@ -63,7 +65,7 @@ def use_compiled(compiled: bool | None, rows: int) -> bool:
     (False, False)
     """
     if compiled is True and not compiled_available():
-        raise ImportError("compiled=True needs numba: pip install 'tendonlab[fast]'")
+        require("numba", "compiled=True")  # raises, naming the extra to install
     if compiled is None:
         return rows <= AUTO_ROWS and compiled_available()
     return bool(compiled)
