@@ -13,13 +13,13 @@ from numpy.testing import assert_allclose
 
 from tendonlab.control.base import ControllerError
 from tendonlab.control.feedback import FeedbackController
+from tendonlab.control.gate import SafetyGate
 from tendonlab.control.learned.config import PRESETS
 from tendonlab.control.learned.controller import SupervisedController
 from tendonlab.control.learned.mlp import NumpyMLP
 from tendonlab.control.learned.model import load_model
 from tendonlab.control.learned.training import train_supervised
 from tendonlab.data import Dataset
-from tendonlab.control.gate import SafetyGate
 from tendonlab.errors import FrameError, TargetError
 from tendonlab.kinematics import ConstantCurvature
 from tendonlab.kinematics.canonical import canonical_step

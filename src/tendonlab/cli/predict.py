@@ -7,8 +7,8 @@ import time
 from tendonlab.cli._common import add_json_option, add_output_option, command_parser, refuse_existing, report, spec_help
 from tendonlab.control import make_controller
 from tendonlab.control.base import ControllerError
-from tendonlab.data.tables import action_columns, write_table
 from tendonlab.control.gate import SafetyGate, check_limit
+from tendonlab.data.tables import action_columns, write_table
 from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM
 from tendonlab.rails import Rails
 from tendonlab.robots.spec import make_robot

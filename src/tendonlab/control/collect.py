@@ -164,6 +164,8 @@ def _measure(
     last_sync = time.monotonic()
     measured = done
     try:
+        if set(columns) <= {"t", "home_x", "home_y", "home_z"}:  # the tips alone: a robot that can answers in batches
+            done = measured = _measure_batches(robot, journal, actions, done, bar, columns, started)
         for i in range(done, len(actions)):
             robot.home()
             home = check_tip(robot.measure(), f"{robot.name}: measurement at home before action {i}") if "home_x" in columns else None
@@ -184,6 +186,37 @@ def _measure(
         raise
     journal.sync()
     bar.close()
+
+
+#: Rows per batch of a robot that measures in batches (a journal line each, synced per batch).
+BATCH_ROWS = 1024
+
+
+def _measure_batches(robot: Robot, journal: Journal, actions: np.ndarray, done: int, bar, columns: list[str],
+                     started: float) -> int:
+    """Actions ``done..`` in batches of :data:`BATCH_ROWS` while the robot answers them at once
+    (:meth:`~tendonlab.robots.Robot.measure_many`: its tip depends on the command alone, so the
+    homing between moves changes nothing); each row still one journal line. Returns the first
+    action not measured (``len(actions)``, or ``done`` for a robot that cannot)."""
+    home_too = "home_x" in columns
+    while done < len(actions):
+        chunk = actions[done : done + BATCH_ROWS]
+        # The tip at home, measured before each move: the same for every row of such a robot.
+        home = robot.measure_many(np.zeros((1, robot.n_cables))) if home_too else np.zeros((1, 3))
+        tips = None if home is None else robot.measure_many(chunk)
+        if tips is None:
+            return done
+        home = check_tip(home[0], f"{robot.name}: measurement at home before action {done}")
+        state = robot.snapshot()  # the robot after the batch's last move, as after that row alone
+        for j, tip in enumerate(tips):
+            i = done + j
+            what = f"{robot.name}: measurement of action {i} {chunk[j].tolist()}"
+            extra = [time.time() - started] + (list(home) if home_too else [])
+            journal.append(i, chunk[j], check_tip(tip, what), state, extra)
+        journal.sync()
+        bar.update(len(chunk))
+        done += len(chunk)
+    return done
 
 
 def _restore(robot: Robot, found, journal: Journal) -> None:
@@ -211,7 +244,8 @@ def _dataset_from_journal(journal: Journal, config: dict, actions: np.ndarray) -
 
 def run_actions(robot: Robot, actions, *, home_each: bool = True, progress: bool = False) -> np.ndarray:
     """Tip positions ``(N, 3)`` mm for actions ``(N, n)`` mm, homing before each move (Algorithm 6;
-    ``home_each=False``: move from where the last action left the robot).
+    ``home_each=False``: move from where the last action left the robot); in one batch on a robot
+    that can (:meth:`~tendonlab.robots.Robot.measure_many`).
 
     Examples
     --------
@@ -221,6 +255,11 @@ def run_actions(robot: Robot, actions, *, home_each: bool = True, progress: bool
            [  0.  ,  14.49, 108.04]])
     """
     actions = robot.rails.check(np.atleast_2d(np.asarray(actions, dtype=float)), what="actions")
+    # A robot whose tip depends on the command alone answers the whole batch at once (homing
+    # between moves changes nothing there).
+    batch = robot.measure_many(actions)
+    if batch is not None:
+        return batch
     tips = np.empty((actions.shape[0], 3))
     for i in progress_iter(range(actions.shape[0]), desc=f"moves on {robot.name}", unit="move", enabled=progress):
         if home_each:

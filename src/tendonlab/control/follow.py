@@ -26,11 +26,11 @@ import numpy as np
 
 from tendonlab.atomic import begin_run, mark_complete, write_text
 from tendonlab.control.base import Controller, Reach
+from tendonlab.control.gate import SafetyGate
 from tendonlab.data.tables import write_table
+from tendonlab.errors import RobotError
 from tendonlab.frames import frame_of
 from tendonlab.kinematics.base import ForwardMap
-from tendonlab.control.gate import SafetyGate
-from tendonlab.errors import RobotError
 from tendonlab.kinematics.reachability import ReachableSurface
 from tendonlab.metrics import error_stats
 from tendonlab.plotting import COLOURS, new_figure, plane_axes, save, short_label, styled
@@ -255,7 +255,12 @@ def follow(controller: Controller, robot: Robot | ForwardMap, trajectory: Trajec
     targets = gate.check_targets(points, frame=frame_of(trajectory))
     if isinstance(surface, str):
         surface = _floor_surface(robot, gate)
-    if on_robot:
+    batched = None
+    if on_robot and on_target is None and type(controller).reach is Controller.reach:
+        batched = _follow_batched(controller, robot, targets, gate, continuous=continuous, frames=frames)
+    if batched is not None:
+        result = batched
+    elif on_robot:
         result = _follow_robot(controller, robot, targets, progress=progress, continuous=continuous, frames=frames,
                                on_target=on_target)
     else:
@@ -319,6 +324,35 @@ def _follow_robot(controller: Controller, robot: Robot, targets: np.ndarray, *, 
         controller=controller.name,
         robot=robot.name,
         seconds=seconds, steps=steps, true_tips=true_tips, point_seconds=point_seconds, metadata=metadata,
+    )
+
+
+def _follow_batched(controller: Controller, robot: Robot, targets: np.ndarray, gate: SafetyGate, *, continuous: bool,
+                    frames: int | None) -> FollowResult | None:
+    """The loop of :func:`follow` as one batch, for an open-loop controller on a robot whose tip
+    depends on the command alone (:meth:`~tendonlab.robots.Robot.measure_many`: a noise-free
+    model, a deterministic twin): the same commands and tips as homing, moving and measuring
+    each point; None (nothing moved) on a robot that cannot."""
+    n = robot.n_cables
+    started = time.perf_counter()
+    commands = gate.check_command(controller.predict(targets))
+    home = robot.measure_many(np.zeros((1, n)))
+    if home is None:
+        return None
+    tips = robot.measure_many(commands)
+    seconds = time.perf_counter() - started
+    if not continuous:
+        robot.home()
+    metadata = {
+        "frame": robot.frame,
+        "mode": ("continuous" if continuous else "homing before each point") + ", batched on the robot's model",
+        "frames_per_measurement": robot.default_frames if frames is None else int(frames),
+        "tracker_noise_std_mm": robot.noise_std,
+    }
+    return FollowResult(
+        targets, tips, None if continuous else np.tile(home, (len(targets), 1)), [c[None, :] for c in commands],
+        controller=controller.name, robot=robot.name, seconds=seconds, steps=np.ones(len(targets), dtype=np.int64),
+        true_tips=tips.copy(), point_seconds=np.full(len(targets), seconds / max(len(targets), 1)), metadata=metadata,
     )
 
 

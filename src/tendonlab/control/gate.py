@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from tendonlab.control.base import Controller, ControllerError
-from tendonlab.errors import RobotError, TargetError
+from tendonlab.errors import RobotError
 from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, ReachableSurface, check_targets, refuse_far
 from tendonlab.robots.base import Robot

@@ -98,6 +98,34 @@ class Robot(ABC):
         self._position = command.copy()
         return command.copy()
 
+    def measure_many(self, actions) -> np.ndarray | None:
+        """The measured tips ``(N, 3)`` mm of moving to each of ``actions`` ``(N, n)`` mm from home,
+        as one batch, where the robot can compute them at once (its tip depends on the command
+        alone: a noise-free model, a deterministic data twin); the robot is left at the last
+        action. None (this default) where it cannot: the caller homes, moves and measures one
+        action at a time. The actions are checked against the rails first.
+
+        Examples
+        --------
+        >>> from tendonlab import make_robot
+        >>> np.round(make_robot("cc").measure_many([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]]), 2)
+        array([[  0.  ,   0.  , 110.  ],
+               [  0.  ,  14.49, 108.04]])
+        >>> print(make_robot("sim:structure1", seed=0).measure_many([[2.0, 0.0, 0.0]]))   # noise, backlash
+        None
+        """
+        return None
+
+    def _batched(self, actions, forward) -> np.ndarray:
+        """:meth:`measure_many` for a robot whose tip is ``forward(actions)``: checked, computed
+        in one batch, the robot left at the last action (as :meth:`move` leaves it)."""
+        commands = self.rails.check(np.atleast_2d(np.asarray(actions, dtype=float)), what=f"moves on {self.name}")
+        tips = np.asarray(forward(commands), dtype=float).reshape(len(commands), 3)
+        if len(commands):
+            self.home()
+            self.move(commands[-1])
+        return tips
+
     @abstractmethod
     def _home(self) -> None: ...
 

@@ -190,6 +190,13 @@ class SimulatedRobot(Robot):
             tip = tip + self._rng.normal(0.0, self.nonideal.noise_std, (n, 3)).mean(axis=0)
         return tip
 
+    def measure_many(self, actions) -> np.ndarray | None:
+        """The tips ``(N, 3)`` mm of ``actions`` in one batch of the model when the robot is ideal
+        (no non-ideality, no noise: its tip is the model's of the command); None otherwise."""
+        if self.nonideal != NonIdealities.ideal():
+            return None
+        return self._batched(actions, self.model.forward)
+
     def measure_markers(self) -> np.ndarray:
         """``markers`` points ``(markers, 3)`` mm along the backbone, base excluded, with the
         motion-capture noise; a model without a backbone raises :class:`~tendonlab.errors.RobotError`."""

@@ -161,6 +161,13 @@ class DataTwin(Robot):
         the pose scatter of the move (``repeat_std``; the pose really is there)."""
         return self.forward(self._position) + self._offset
 
+    def measure_many(self, actions) -> np.ndarray | None:
+        """The twin's tips ``(N, 3)`` mm of ``actions`` in one batch when it is deterministic (no
+        ``noise_std``, no ``repeat_std``); None otherwise."""
+        if self.noise_std or self.repeat_std:
+            return None
+        return self._batched(actions, self.forward)
+
     def measure(self, frames: int | None = None) -> np.ndarray:
         """The tip ``(3,)`` mm of the last command (data frame), with the pose scatter of the move
         and, if ``noise_std`` is set, tracker noise: the mean of ``frames`` (default 1)
