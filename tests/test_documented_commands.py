@@ -51,7 +51,7 @@ NOT_RUN = {
 #: Extra flags that make a long job short here (the command itself is the documented one).
 SHORT = {
     "train supervised": ["--epochs", "3"],
-    "train rl": ["--timesteps", "256"],
+    "train rl": ["--timesteps", "256", "--eval-targets", "4"],
     "calibrate --model cosserat": ["--rows", "30", "--evaluations", "4"],
 }
 
@@ -161,8 +161,8 @@ def kit(tmp_path_factory) -> Path:
     from tendonlab.data.tables import write_table
     from tendonlab.kinematics import PiecewiseConstantCurvature
 
-    two = np.random.default_rng(2).uniform(0.0, 10.0, (6, 6))
-    two[np.arange(6), np.random.default_rng(3).integers(0, 6, 6)] = 0.0
+    two = np.random.default_rng(2).uniform(0.0, 10.0, (24, 6))
+    two[np.arange(24), np.random.default_rng(3).integers(0, 6, 24)] = 0.0
     write_table(kit / "two-targets.csv", PiecewiseConstantCurvature().forward(two), ["x", "y", "z"])
     with contextlib.chdir(kit):
         for argv in (
@@ -170,7 +170,7 @@ def kit(tmp_path_factory) -> Path:
             ["train", "supervised", "--data", "measured.csv", "--out", "model-tracker.safetensors", "--preset", "fast", *quiet],
             ["collect", "--robot", "sim:structure1", "--step", "2.5", "--out", "base.parquet", *quiet],
             ["train", "supervised", "--data", "base.parquet", "--out", "model-base.safetensors", "--preset", "fast", *quiet],
-            ["train", "rl", "--out", "agent", "--timesteps", "256", *quiet],
+            ["train", "rl", "--out", "agent", "--timesteps", "256", "--eval-targets", "4", *quiet],
             ["trajectory", "circle", "--data", "measured.csv", "--on-surface", "--points", "12", "--out", "circle-tracker.csv"],
             ["trajectory", "circle", "--points", "12", "--out", "circle-base.csv"],
             ["predict", "--controller", "pcc", "--robot", "sim:two-segment", "--targets", "two-targets.csv", "--out", "least.csv"],
@@ -352,7 +352,7 @@ def _run(command: str, work: Path, kit: Path, benches: Benches, capsys, request)
     code = main(argv)
     captured = capsys.readouterr()
     assert code == 0, f"{command}\n  ran as: tendonlab {' '.join(argv)}\n  stderr: {captured.err[-1500:]}"
-    if out:
+    if out and "--tune-only" not in argv:  # a tuning worker only adds trials to the shared study
         assert (work / out).exists(), f"{command}: wrote no {out}"
 
 

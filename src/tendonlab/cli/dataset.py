@@ -56,7 +56,7 @@ def register(sub) -> None:
         description="Read --data and write it to --out in the format of --to (default: from the extension: "
                     ".parquet, .csv, or .txt for ARM-Lab).",
         examples=["tendonlab dataset convert --data measured.csv --out measured.parquet",
-                  "tendonlab dataset convert --data d.parquet --out d.txt --to armlab --overwrite"],
+                  "tendonlab dataset convert --data d.parquet --out d.txt --to armlab --drop-optional --overwrite"],
     )
     add_data_option(conv, help="dataset file to read")
     add_output_option(conv, metavar="FILE", help="dataset file to write (.parquet, .csv, or .txt for ARM-Lab)")
