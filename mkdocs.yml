@@ -54,6 +54,7 @@ nav:
       - Bench protocol: bench-protocol.md
       - Bench over Modbus: bench-modbus.md
       - Architecture: architecture.md
+      - Testing: testing.md
       - API reference: reference/index.md
   - Results:
       - Overview: results.md

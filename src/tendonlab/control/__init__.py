@@ -15,6 +15,7 @@ from tendonlab.control.base import BatchReach, Controller, ControllerError, Reac
 from tendonlab.control.collect import collect
 from tendonlab.control.feedback import FeedbackController
 from tendonlab.control.follow import FollowResult, follow
+from tendonlab.control.gate import SafetyGate
 from tendonlab.control.spec import CONTROLLERS, make_controller
 
 #: Public names that load on first use -> the module that defines them.
@@ -33,6 +34,7 @@ __all__ = [
     "FeedbackController",
     "FollowResult",
     "Reach",
+    "SafetyGate",
     "SupervisedController",
     "collect",
     "follow",

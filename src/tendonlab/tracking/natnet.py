@@ -39,7 +39,7 @@ from tendonlab.tracking.base import OccludedError, StaleFrameError, Tracker, Tra
 log = logging.getLogger(__name__)
 
 
-def bound_packet_reads() -> None:
+def _bound_packet_reads() -> None:
     """Make natnet refuse, at once, an array longer than what is left of its packet.
 
     natnet builds a ``struct`` format of ``count`` letters from a count it reads off the packet:
@@ -174,7 +174,7 @@ class NatNetTracker(Tracker):
         self.occluded_frames = 0
         self.bad_packets = 0  # packets dropped because they could not be unpacked
         self.last_bad_packet: str | None = None
-        bound_packet_reads()
+        _bound_packet_reads()
 
     # ------------------------------------------------------------------------- lifecycle
     def connect(self) -> None:

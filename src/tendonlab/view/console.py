@@ -28,9 +28,9 @@ import numpy as np
 import viser
 
 from tendonlab.control.base import Controller, check_target_frame
-from tendonlab.control.gate import SafetyGate
 from tendonlab.control.feedback import FeedbackController, jacobian_of
 from tendonlab.control.follow import follow
+from tendonlab.control.gate import SafetyGate
 from tendonlab.control.spec import make_controller
 from tendonlab.frames import frame_of
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
@@ -200,10 +200,8 @@ class Console:
 
     def reach_point(self, target, *, by: str = "python") -> None:
         """Send the tip to ``target`` ``(3,)`` mm (robot frame) with the controller (and feedback)."""
-        controller = self._controller()
-        # The one safety gate, before the motion starts: a refusal is a message on the page.
-        point = SafetyGate(controller, self.inner).check_targets(np.asarray(target, dtype=float).reshape(1, 3),
-                                                                what="reach target")[0]
+        controller = self._controller()  # the one safety gate below refuses before the motion starts
+        point = SafetyGate(controller, self.inner).check_targets(np.reshape(target, (1, 3)), what="reach target")[0]
 
         def run() -> None:
             self.target = point
