@@ -316,6 +316,10 @@ def _shorten(argv: list[str]) -> list[str]:
         out += ["--port", "0", "--duration", "1"]
     if argv[0] == "collect" and not {"--step", "--spread", "--actions", "--config"} & set(out):
         out += ["--step", "2.5"]  # the default 0.1 mm grid is 30,301 moves
+    if argv[0] == "collect" and "sim:two-segment" in out and "--step" in out:
+        out[out.index("--step") + 1] = "5"  # six cables: 665 moves, not 11,529
+    if argv[:2] == ["trajectory", "circle"] and "--points" not in out:
+        out += ["--points", "12"]  # what follows it runs 12 targets, not 100
     if argv[0] == "repeatability" and "--moves" not in out:
         out += ["--moves", "4"]
     if "--no-progress" not in out and "--no-progress" in _options(out):
