@@ -419,6 +419,40 @@ def test_every_suggested_command_names_flags_that_exist():
     assert any("trajectory circle --data FILE" in c for _, c in suggested_commands())
 
 
+#: Placeholders of suggested commands, filled for running them.
+FILL = {"FILE": "measured.csv", "CAL.json": "cal.json", "CALIBRATION.json": "cal.json", "MODEL": "model.safetensors",
+        "PATH": "agent", "S": "0", "SPEC": "cc"}
+
+
+def complete_suggestions() -> list[str]:
+    """The suggested commands (not also a help example or a documented line) that are complete
+    once their placeholders are filled: they parse with every required argument."""
+    parser = build_parser()
+    known = {c for cs in help_examples().values() for c in cs} | {c for _, cs in documented() for c in cs}
+    out = []
+    for _, command in suggested_commands():
+        if command in known:
+            continue
+        filled = command
+        for placeholder, value in FILL.items():
+            filled = re.sub(rf"(?<![\w.]){re.escape(placeholder)}(?![\w.])", value, filled)
+        try:
+            with contextlib.redirect_stderr(io.StringIO()):
+                _, unknown = parser.parse_known_args(shlex.split(filled)[1:])
+        except (SystemExit, ValueError):
+            continue
+        if not unknown and filled not in out:
+            out.append(filled)
+    return out
+
+
+def test_every_complete_suggested_command_runs(kit, tmp_path, capsys, monkeypatch, request):
+    """A command a message suggests, placeholders filled, runs (each in the order found, in one folder)."""
+    commands = complete_suggestions()
+    assert "tendonlab trajectory circle --data measured.csv --out circle.csv" in commands  # the frame error's fix
+    assert _run_all(commands, tmp_path, kit, capsys, monkeypatch, request) == len(commands) >= 6
+
+
 def test_the_collection_finds_what_the_docs_hold():
     pages = dict(documented())
     assert "tendonlab follow --controller model:model --robot twin:$D --trajectory circle.csv --feedback 3 --out run" in pages["README.md"]

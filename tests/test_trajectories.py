@@ -169,3 +169,20 @@ def test_floor_column_round_trip(tmp_path):
 
 def test_the_circles_are_public_names():
     assert tendonlab.circle_from_model is circle_from_model and tendonlab.circle_from_data is circle_from_data
+
+
+def test_a_calibrated_models_circle_lies_across_the_robots_own_axis():
+    """A calibrated model hanging along the tracker's y (as the ARM-Lab robot): Algorithm 7's
+    plane is across the robot's axis, carried into the tracker frame."""
+    from tendonlab.kinematics.calibrated import CalibratedModel
+
+    hang = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # base z -> tracker -y
+    cal = CalibratedModel(ConstantCurvature(), rotation=hang, translation=np.array([3.0, -2.0, 50.0]), cable_order=(0, 1, 2))
+    circle = circle_from_model(cal, points=24)
+    base = circle_from_model(ConstantCurvature(), points=24)
+    assert circle.frame == "tracker"
+    assert_allclose(circle.points, cal.to_tracker(base.points), atol=1e-9)
+    assert_allclose(circle.metadata["normal"], [0.0, -1.0, 0.0], atol=1e-12)
+    # As far from the reachable set as the nominal circle from the nominal model's (a rigid move).
+    assert_allclose(ReachableSurface.from_model(cal).distance(circle.points),
+                    ReachableSurface.from_model(ConstantCurvature()).distance(base.points), atol=1e-3)

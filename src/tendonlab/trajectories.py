@@ -225,8 +225,11 @@ def circle_from_model(model: ForwardMap | None = None, *, plane: float = 8.0, st
     (base when it has none: z along the straight robot); the metadata records its frame and a kinematic model's ``to_dict()``, else the
     map's type name (a data twin). The grid is every canonical action ``0..max`` at ``step`` (at least
     one cable at zero); the tips within ``tol`` (default ``step / 4`` mm) of the plane
-    ``z = z_top - plane`` are "the saved points"; the circle has their centre and their mean
-    distance from it as radius, in that plane. Raises :class:`TrajectoryError` when fewer than 6
+    ``z = z_top - plane`` are "the saved points" (the default band doubles, up to two steps,
+    until six tips lie in it: a fitted model's grid has none exactly at the plane); the circle has their centre and their mean
+    distance from it as radius, in that plane. A calibrated model (tracker frame) gives the
+    circle of its base-frame model carried into the tracker frame (the plane across the robot's
+    own axis, not the tracker's z). Raises :class:`TrajectoryError` when fewer than 6
     grid tips lie at the plane (a plane outside the workspace).
 
     Example::
@@ -235,12 +238,20 @@ def circle_from_model(model: ForwardMap | None = None, *, plane: float = 8.0, st
     """
 
     model = ConstantCurvature() if model is None else model
+    if hasattr(model, "to_tracker") and isinstance(getattr(model, "model", None), KinematicModel):
+        return _placed_circle(model, plane=plane, step=step, points=points, tol=tol)
+    widen = tol is None
     tol = step / 4 if tol is None else tol
     actions = action_grid(model.rails.n_cables, step, model.rails.max_displacement)
     tips = np.asarray(model.forward(actions))
     top = float(tips[:, 2].max())
     z = top - plane
     near = np.abs(tips[:, 2] - z) <= tol
+    # The nominal model's symmetric grid puts many tips exactly at the plane; a fitted model's
+    # do not, so the default band widens (up to 2 steps) until six tips lie in it.
+    while widen and near.sum() < 6 and tol < 2 * step:
+        tol *= 2
+        near = np.abs(tips[:, 2] - z) <= tol
     if near.sum() < 6:
         raise TrajectoryError(
             f"model circle: only {int(near.sum())} grid tips within {tol:g} mm of the plane {plane:g} mm below "
@@ -265,6 +276,22 @@ def circle_from_model(model: ForwardMap | None = None, *, plane: float = 8.0, st
         "points": points,
     }
     return Trajectory(pts, meta)
+
+
+def _placed_circle(model, *, plane: float, step: float, points: int, tol: float | None) -> Trajectory:
+    """Algorithm 7 for a calibrated model (its base-frame model placed in the tracker frame): the
+    circle of the base model, its plane across the robot's own axis, carried into the tracker
+    frame. Along the tracker's z the plane would cut a tilted workspace anywhere (the ARM-Lab
+    robot hangs along y)."""
+    base = circle_from_model(model.model, plane=plane, step=step, points=points, tol=tol)
+    meta = dict(base.metadata)
+    meta.update({
+        "model": model.to_dict(),
+        "frame": frame_of(model, "tracker"),
+        "centre_mm": np.asarray(model.to_tracker(np.array(meta["centre_mm"]))).reshape(3).tolist(),
+        "normal": (np.asarray(model.rotation) @ np.array([0.0, 0.0, 1.0])).tolist(),
+    })
+    return Trajectory(np.asarray(model.to_tracker(base.points)).reshape(-1, 3), meta)
 
 
 def robot_axis(tips: np.ndarray) -> int:
