@@ -227,7 +227,6 @@ def _substitute(command: str, kit: Path, benches: Benches) -> str:
     if "bench serve" in command:
         command = re.sub(r"--port \d+", "--port 0", command)
         command = re.sub(r"--modbus-tcp [\d.]+:\d+", "--modbus-tcp 127.0.0.1:0", command)
-        command = command.replace("--modbus-rtu --pty", "--modbus-rtu --pty")
         return command + " --natnet-port 0 --duration 1"
     if re.search(r"bench:|natnet:", command):
         bench = benches.get(kind)
@@ -244,7 +243,7 @@ def _tracker_frame(argv: list[str]) -> bool:
     spec = _value(argv, "--robot") or _value(argv, "--model") or ""
     controller = _value(argv, "--controller") or ""
     if spec:
-        return spec.startswith(("twin:", "bench:")) or (spec.startswith(("cc:", "cosserat:")))
+        return spec.startswith(("twin:", "bench:", "cc:", "cosserat:"))
     return controller.startswith(("cc:", "model:")) and "base" not in controller
 
 
@@ -284,8 +283,10 @@ def _provide(argv: list[str], work: Path, kit: Path) -> None:
             continue
         target = work / path
         target.parent.mkdir(parents=True, exist_ok=True)
-        if kind == "model":
-            shutil.copy(kit / ("model-tracker.safetensors" if _tracker_frame([a for a in argv if a != value] + ["--robot", _value(argv, "--robot") or ""]) else "model-base.safetensors"), target)
+        if kind == "model":  # trained on data of the robot's frame
+            robot = _value(argv, "--robot") or ""
+            measured = robot.startswith(("twin:", "bench:", "cc:", "cosserat:"))
+            shutil.copy(kit / ("model-tracker.safetensors" if measured else "model-base.safetensors"), target)
         elif kind in ("cc", "cosserat"):
             shutil.copy(kit / "cal.json", target)
         elif kind == "agent":
@@ -295,10 +296,9 @@ def _provide(argv: list[str], work: Path, kit: Path) -> None:
 def _shorten(argv: list[str]) -> list[str]:
     """``argv`` with the short settings of :data:`SHORT` and no progress bars."""
     words = " ".join(a for a in argv if not a.startswith("-"))
-    line = " ".join(argv)
     out = list(argv)
     for name, extra in SHORT.items():
-        if line.startswith(name) or (name in line and name.startswith("calibrate")):
+        if set(name.split()) <= set(argv):
             for flag, value in zip(extra[::2], extra[1::2]):
                 if flag in out:
                     out[out.index(flag) + 1] = value
@@ -392,8 +392,7 @@ def test_every_suggested_command_names_flags_that_exist():
     """Each command a message suggests parses with its placeholders filled: no flag or
     subcommand that does not exist (a message once suggested ``--from data:FILE``)."""
     parser = build_parser()
-    fill = {"FILE": "d.csv", "CAL.json": "cal.json", "CALIBRATION.json": "cal.json", "SPEC": "cc", "MODEL": "m.safetensors",
-            "PATH": "p", "X": "x", "N": "2", "DIR": "d", "MM": "1", "S": "0"}
+    fill = {**FILL, "X": "x", "N": "2", "DIR": "d", "MM": "1"}
     bad = []
     for where, command in suggested_commands():
         try:

@@ -3,10 +3,9 @@ that keeps a heavy dependency (torch, gymnasium) behind a public name."""
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 
-from tendonlab.extras import MissingExtraError, missing_extra_message
+from tendonlab.extras import require
 
 
 def lazy_names(package: str, namespace: dict, exports: dict[str, str]) -> tuple[Callable[[str], object], Callable[[], list[str]]]:
@@ -18,14 +17,8 @@ def lazy_names(package: str, namespace: dict, exports: dict[str, str]) -> tuple[
         module = exports.get(name)
         if module is None:
             raise AttributeError(f"module {package!r} has no attribute {name!r}")
-        try:
-            loaded = importlib.import_module(module)
-        except ImportError as exc:  # a module of an optional extra: say which one to install
-            message = missing_extra_message(exc, f"{package}.{name}")
-            if message is None:
-                raise
-            raise MissingExtraError(message, name=exc.name) from None
-        value = getattr(loaded, name)
+        # A module of an optional extra that is not installed: the error names the extra.
+        value = getattr(require(module, f"{package}.{name}"), name)
         namespace[name] = value
         return value
 

@@ -332,12 +332,11 @@ def _follow_batched(controller: Controller, robot: Robot, targets: np.ndarray, g
     depends on the command alone (:meth:`~tendonlab.robots.Robot.measure_many`: a noise-free
     model, a deterministic twin): the same commands and tips as homing, moving and measuring
     each point; None (nothing moved) on a robot that cannot."""
-    n = robot.n_cables
     started = time.perf_counter()
-    commands = gate.check_command(controller.predict(targets))
-    home = robot.measure_many(np.zeros((1, n)))
+    home = robot.measure_many(np.zeros((1, robot.n_cables)))  # None: this robot cannot batch; nothing moved
     if home is None:
         return None
+    commands = gate.check_command(controller.predict(targets))
     tips = robot.measure_many(commands)
     seconds = time.perf_counter() - started
     if not continuous:
