@@ -44,7 +44,8 @@ def test_the_lab_session_runs_end_to_end_from_the_command_line(tmp_path, transpo
     assert summary["points"] == 20 and summary["robot"].startswith("bench:") and summary["frame"] == "tracker"
     assert summary["true_error"] is None and "floor_mean_mm" in summary
     # The simulated structure behind the bench, a 1 mm grid, feedback: well under a millimetre
-    # (0.24-0.28 mm measured over both transports and seeds 1-3, tracker noise included).
+    # (0.204-0.268 mm measured over bench seeds 1-5 on both transports, tracker noise included;
+    # the test runs seed 1: 0.268 line, 0.239 Modbus).
     assert summary["measured_error"]["mean_mm"] < 1.0
     assert {"follow.csv", "summary.json", "path.png", "errors.png", "log.txt", "config.toml"} <= set(os.listdir(work / "run"))
     assert (work / "report" / "report.md").exists()
