@@ -108,7 +108,7 @@ def library(inp: dict) -> dict:
 # The earlier models evaluated their formulas beyond the rails without a word; the models now refuse
 # that (RailError) unless asked with extrapolate=True, so the frozen code asks wherever it evaluated
 # a model (the library's solver does the same where it may step past a rail).
-_RAIL_ROUNDOFF_MM = 1e-9
+from tendonlab.rails import ROUNDOFF_MM as _RAIL_ROUNDOFF_MM
 
 
 def ref_canonical_step(d, J, error, rails, *, damping=1e-3, gain=1.0):

@@ -127,11 +127,11 @@ def test_every_controller_kind_refuses_a_wrong_frame_target_naming_both_frames(k
     own, other = ctrl.frame, OTHER[ctrl.frame]
     # Open loop (predict): the targets must be in the controller's frame.
     with pytest.raises(FrameError) as info:
-        ctrl.check_targets_frame(other)
+        SafetyGate(ctrl, open_loop=True).check_frame(other)
     message = str(info.value)
     assert f"frame {other!r}" in message and f"frame {own!r}" in message and ctrl.name in message
-    ctrl.check_targets_frame(own)
-    ctrl.check_targets_frame(None)  # not recorded: not checked
+    SafetyGate(ctrl, open_loop=True).check_frame(own)
+    SafetyGate(ctrl, open_loop=True).check_frame(None)  # not recorded: not checked
     # Following on a robot in the controller's frame: targets in the other frame are refused
     # before anything moves, naming both frames (not a distance to the workspace).
     robot = _robot_in(own, files, kind)

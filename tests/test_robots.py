@@ -8,7 +8,7 @@ from numpy.testing import assert_allclose
 
 from tendonlab.control.collect import run_actions
 from tendonlab.kinematics import ConstantCurvature
-from tendonlab.rails import RailError, Rails
+from tendonlab.rails import ROUNDOFF_MM, RailError, Rails
 from tendonlab.robots import STRUCTURES, NonIdealities, SimulatedRobot, SpecError, make_robot
 
 
@@ -35,6 +35,20 @@ def test_commands_off_the_rails_are_refused_and_nothing_moves(command, message):
 def test_batch_rail_error_names_the_row():
     with pytest.raises(RailError, match="row 2, cable 3: 10.5 mm"):
         Rails().check([[0, 0, 0], [1, 1, 1], [0, 0, 10.5]])
+
+
+def test_one_rails_tolerance_round_off_passes_on_the_rail_and_more_is_refused_everywhere():
+    rails = Rails(3, 10.0)
+    tiny = ROUNDOFF_MM / 10
+    # Round-off is returned on the rail, by the robots' check and the models' alike.
+    assert_allclose(rails.check([10.0 + tiny, 5.0, -tiny]), [10.0, 5.0, 0.0], atol=0)
+    model = ConstantCurvature()
+    assert_allclose(model.forward([10.0 + tiny, 0.0, 0.0]), model.forward([10.0, 0.0, 0.0]), atol=1e-9)
+    # Ten times the tolerance is a command off the rails for every one of them.
+    past = [10.0 + 10 * ROUNDOFF_MM, 0.0, 0.0]
+    for check in (rails.check, model.forward, make_robot("cc").move):
+        with pytest.raises(RailError, match="cable 1: 10.00000001 mm is above the rail maximum 10 mm"):
+            check(past)
 
 
 def test_move_returns_the_command_sent_and_cc_is_the_model():

@@ -10,8 +10,8 @@ given a model instead of a robot.
 
 Frames (:mod:`tendonlab.frames`): ``frame`` is the frame a controller's targets and forward model
 are in. :meth:`Controller.check_robot` and :meth:`Controller.check_model` refuse a robot or model
-in another frame, :meth:`Controller.check_targets_frame` targets declared in another frame than
-they are reached in; each error names both frames and :meth:`Controller.frame_fix`.
+in another frame, the safety gate (:class:`~tendonlab.control.gate.SafetyGate`) targets declared
+in another frame than they are reached in; each error names both frames and how to fix it.
 """
 
 from __future__ import annotations
@@ -25,34 +25,6 @@ from tendonlab.frames import check_frames, frame_of
 from tendonlab.kinematics.base import ForwardMap
 from tendonlab.rails import Rails
 from tendonlab.robots.base import Robot
-
-#: What to do about targets in another frame than the robot (or model) they are reached on, by its frame.
-TARGETS_FRAME_FIX = {
-    "tracker": "make the targets in the tracker frame: from the robot's measured data (tendonlab trajectory circle "
-               "--data FILE --out circle.csv) or its calibrated model (tendonlab trajectory circle --model cc:CALIBRATION.json "
-               "--out circle.csv)",
-    "base": "make the targets in the base frame: from the model (tendonlab trajectory circle --model cc --out circle.csv)",
-}
-
-
-def check_target_frame(frame: str | None, robot: Robot | ForwardMap) -> None:
-    """Refuse targets declared in ``frame`` (None: not known, not checked) to be reached on
-    ``robot`` (or a noise-free model; base frame when it names none) in another frame:
-    :class:`~tendonlab.errors.FrameError` naming both frames and how to make targets in the
-    robot's.
-
-    Examples
-    --------
-    >>> from tendonlab import make_robot
-    >>> check_target_frame("base", make_robot("cc"))        # passes
-    >>> check_target_frame("tracker", make_robot("cc"))
-    Traceback (most recent call last):
-    ...
-    tendonlab.errors.FrameError: the targets are in frame 'tracker' but robot cc measures in frame 'base'; ...
-    """
-    where = f"robot {robot.name} measures" if isinstance(robot, Robot) else f"the model ({type(robot).__name__}) is"
-    expected = frame_of(robot, "base")
-    check_frames(frame, expected, what="the targets are", against=where, fix=TARGETS_FRAME_FIX.get(expected, ""))
 
 
 class ControllerError(ValueError):
@@ -167,15 +139,6 @@ class Controller(ABC):
         another; None (not known) is not checked. Example: ``make_controller("cc").check_frame("tracker")``
         raises ``the targets are in frame 'tracker' but controller cc works in frame 'base'; ...``."""
         check_frames(frame, self.frame, what=what, against=f"controller {self.name} works", fix=self.frame_fix(frame))
-
-    def check_targets_frame(self, frame: str | None, robot: Robot | ForwardMap | None = None) -> None:
-        """Refuse targets declared in ``frame`` (None: not known, not checked) when they are not in
-        the frame they will be reached in: the robot's (or model's) when given
-        (:func:`check_target_frame`), else this controller's own (open-loop :meth:`predict`)."""
-        if robot is None:
-            self.check_frame(frame)
-        else:
-            check_target_frame(frame, robot)
 
     def frame_fix(self, frame: str | None) -> str:
         """What to do when this controller meets something in ``frame``: a hint for the error."""

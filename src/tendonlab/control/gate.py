@@ -22,11 +22,20 @@ import numpy as np
 
 from tendonlab.control.base import Controller, ControllerError
 from tendonlab.errors import RobotError
+from tendonlab.frames import check_frames, frame_of
 from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.reachability import DEFAULT_MAX_DISTANCE_MM, ReachableSurface, check_targets, refuse_far
 from tendonlab.robots.base import Robot
 
-__all__ = ["SafetyGate", "check_limit"]
+__all__ = ["SafetyGate", "check_limit", "check_target_frame"]
+
+#: What to do about targets in another frame than the robot (or model) they are reached on, by its frame.
+TARGETS_FRAME_FIX = {
+    "tracker": "make the targets in the tracker frame: from the robot's measured data (tendonlab trajectory circle "
+               "--data FILE --out circle.csv) or its calibrated model (tendonlab trajectory circle --model cc:CALIBRATION.json "
+               "--out circle.csv)",
+    "base": "make the targets in the base frame: from the model (tendonlab trajectory circle --model cc --out circle.csv)",
+}
 
 #: Marks "take the controller's own limit" (its SPEC's ``nearest`` / ``max_distance``).
 _CONTROLLER_LIMIT = object()
@@ -51,6 +60,26 @@ def check_limit(max_distance: float | None, what: str = "max_distance") -> float
     if not math.isfinite(value) or value < 0:
         raise ValueError(f"{what} {max_distance}: must be a finite number of mm >= 0 (or --nearest to never refuse)")
     return value
+
+
+def check_target_frame(frame: str | None, robot: Robot | ForwardMap) -> None:
+    """Refuse targets declared in ``frame`` (None: not known, not checked) to be reached on
+    ``robot`` (or a noise-free model; base frame when it names none) in another frame:
+    :class:`~tendonlab.errors.FrameError` naming both frames and how to make targets in the
+    robot's.
+
+    Examples
+    --------
+    >>> from tendonlab import make_robot
+    >>> check_target_frame("base", make_robot("cc"))        # passes
+    >>> check_target_frame("tracker", make_robot("cc"))
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.FrameError: the targets are in frame 'tracker' but robot cc measures in frame 'base'; ...
+    """
+    where = f"robot {robot.name} measures" if isinstance(robot, Robot) else f"the model ({type(robot).__name__}) is"
+    expected = frame_of(robot, "base")
+    check_frames(frame, expected, what="the targets are", against=where, fix=TARGETS_FRAME_FIX.get(expected, ""))
 
 
 class SafetyGate:
@@ -136,10 +165,7 @@ class SafetyGate:
         :class:`~tendonlab.control.ControllerError` when a limit is set and nothing knows the
         workspace."""
         pts = check_targets(points, what=what)
-        if self.open_loop or self.robot is None:
-            self.controller.check_targets_frame(frame)
-        else:
-            self.controller.check_targets_frame(frame, self.robot)
+        self.check_frame(frame)
         if self.max_distance is None:
             return pts
         surface = self.workspace()
@@ -151,6 +177,15 @@ class SafetyGate:
             )
         refuse_far(pts, surface.project(pts), self.max_distance, who=self.controller.name, what=what)
         return pts
+
+    def check_frame(self, frame: str | None) -> None:
+        """Refuse targets declared in ``frame`` (None: not known, not checked) when they are not in
+        the frame they are reached in: the robot's in closed loop (:func:`check_target_frame`),
+        the controller's in open loop."""
+        if self.open_loop or self.robot is None:
+            self.controller.check_frame(frame)
+        else:
+            check_target_frame(frame, self.robot)
 
     def check_command(self, d) -> np.ndarray:
         """``d`` ``(n,)`` or ``(N, n)`` mm as a float array if every value is finite and on the rails

@@ -11,6 +11,7 @@ import numpy as np
 
 from tendonlab.errors import DatasetError
 from tendonlab.frames import FRAMES
+from tendonlab.rails import ROUNDOFF_MM
 
 __all__ = [
     "FRAMES",
@@ -207,7 +208,7 @@ def validate(
     if low.any():
         i, j = np.argwhere(low)[0]
         raise DatasetError(f"{where}: {line_of(i)}: displacement d{j + 1} = {actions[i, j]:g} mm is negative")
-    high = actions > max_displacement + 1e-9
+    high = actions > max_displacement + ROUNDOFF_MM
     if high.any():
         i, j = np.argwhere(high)[0]
         raise DatasetError(

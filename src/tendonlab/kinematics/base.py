@@ -158,32 +158,3 @@ def as_batch(values, width: int, what: str) -> tuple[np.ndarray, bool]:
     if arr.ndim != 2 or arr.shape[1] != width:
         raise ValueError(f"{what}: expected shape (N, {width}), got {np.shape(values)}")
     return arr, single
-
-
-#: Float round-off (mm) past a rail that the models' ``forward``, ``pose`` and ``jacobian`` accept
-#: without ``extrapolate``.
-RAIL_ROUNDOFF_MM = 1e-9
-
-
-def check_rails(rails: Rails, d, what: str) -> None:
-    """RailError (:meth:`Rails.check`'s) unless every displacement of ``d`` (an array or a torch
-    tensor, mm) is on ``rails`` within the round-off :data:`RAIL_ROUNDOFF_MM`: the one check of
-    the models' ``forward``, ``pose`` and ``jacobian`` (without ``extrapolate``).
-
-    Examples
-    --------
-    >>> check_rails(Rails(3, 10.0), [[0.0, 5.0, 10.0 + 1e-12]], "forward kinematics")  # round-off passes
-    >>> check_rails(Rails(3, 10.0), [[0.0, -0.5, 0.0]], "forward kinematics")
-    Traceback (most recent call last):
-    ...
-    tendonlab.rails.RailError: forward kinematics: row 0, cable 2: -0.5 mm is below the rail minimum 0 mm
-    """
-    values = d.detach().cpu().numpy() if hasattr(d, "detach") else np.asarray(d, dtype=float)  # a torch tensor too
-    if values.size == 0:
-        return
-    low, high = values.min(), values.max()  # NaN makes both comparisons below fail
-    if low >= -RAIL_ROUNDOFF_MM and high <= rails.max_displacement + RAIL_ROUNDOFF_MM:
-        return
-    # Round-off within the tolerance is not what is refused: name the value that is.
-    near = (values >= -RAIL_ROUNDOFF_MM) & (values <= rails.max_displacement + RAIL_ROUNDOFF_MM)
-    rails.check(np.where(near, np.clip(values, 0.0, rails.max_displacement), values), what=what)

@@ -34,9 +34,9 @@ from typing import ClassVar
 import numpy as np
 
 from tendonlab.kinematics import cc_torch
-from tendonlab.kinematics.base import RAIL_ROUNDOFF_MM, WorkspaceError, as_batch, check_rails
+from tendonlab.kinematics.base import WorkspaceError, as_batch
 from tendonlab.kinematics.solver import solve
-from tendonlab.rails import Rails
+from tendonlab.rails import ROUNDOFF_MM, Rails
 
 #: Below this half bending angle (rad) the series of sin(u)/u is used (error < 1e-17).
 _SMALL_U = 1e-4
@@ -44,8 +44,6 @@ _SMALL_U = 1e-4
 _SMALL_U_DERIV = 1e-2
 #: Rows per block in the batched forward kinematics (temporaries of 64 KiB stay in cache).
 _FORWARD_BLOCK = 8192
-#: Float round-off allowed above a rail in inverse kinematics (mm); snapped to the rail.
-_RAIL_ROUNDOFF_MM = RAIL_ROUNDOFF_MM
 
 
 def cable_layout(n_cables: int, offset: float = 0.0) -> np.ndarray:
@@ -182,11 +180,11 @@ class ConstantCurvature:
         a torch tensor for a tensor ``d``). Off the rails: RailError unless ``extrapolate``."""
         if cc_torch.is_tensor(d):
             if not extrapolate:
-                check_rails(self.rails, d, "forward kinematics")
+                self.rails.check(d, what="forward kinematics")
             return cc_torch.forward(self, d)
         arr = np.asarray(d, dtype=float)
         if not extrapolate:
-            check_rails(self.rails, arr, "forward kinematics")
+            self.rails.check(arr, what="forward kinematics")
         if arr.shape == (self.n_cables,):
             return self._forward_single(arr)
         arr, _ = self._actions(arr)
@@ -241,7 +239,7 @@ class ConstantCurvature:
         """``T_base_tip`` of eq. 4.2: ``(N, n)`` mm -> ``(N, 4, 4)`` (translation in mm); a tensor
         for a tensor ``d``. Off the rails: RailError unless ``extrapolate``."""
         if not extrapolate:
-            check_rails(self.rails, d, "pose")
+            self.rails.check(d, what="pose")
         if cc_torch.is_tensor(d):
             return cc_torch.pose(self, d)
         arr, single = self._actions(d)
@@ -284,7 +282,7 @@ class ConstantCurvature:
         ``dp_z/dd_j = -p_z/(n s) + s c^2 (g'/u) (b.e_j)``; ``f'/u`` and ``g'/u`` are finite at 0.
         """
         if not extrapolate:
-            check_rails(self.rails, d, "jacobian")
+            self.rails.check(d, what="jacobian")
         if cc_torch.is_tensor(d):
             return cc_torch.jacobian(self, d)
         arr, single = self._actions(d)
@@ -344,7 +342,7 @@ class ConstantCurvature:
         b = bnorm[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
         d = self._bend_to_canonical(b)
         miss = np.linalg.norm(self.forward(d, extrapolate=True) - pts, axis=1)  # `over` is checked below
-        over = d.max(axis=1) > self.max_displacement + _RAIL_ROUNDOFF_MM
+        over = d.max(axis=1) > self.max_displacement + ROUNDOFF_MM
         bad = (miss > tol) | over
         d = np.where(over[:, None], d, np.minimum(d, self.max_displacement))  # round-off only
         if not bad.any():

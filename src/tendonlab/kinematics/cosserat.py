@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 import torch
 
-from tendonlab.kinematics.base import WorkspaceError, as_batch, check_rails
+from tendonlab.kinematics.base import WorkspaceError, as_batch
 from tendonlab.kinematics.cosserat_inverse import rod_inverse
 from tendonlab.kinematics.cosserat_segment import RodSegment
 from tendonlab.kinematics.cosserat_solve import RodSolution, fd_sensitivities, linear_start, patch_rows, sensitivities, shoot, solve_rod
@@ -293,7 +293,7 @@ class CosseratRod:
         1e-9 mm of round-off, unless ``extrapolate`` (the rod is solved there all the same: a
         negative pull lets a tendon out)."""
         if not extrapolate:
-            check_rails(self.rails, arr, what)
+            self.rails.check(arr, what=what)
 
     def forward(self, d, *, extrapolate: bool = False) -> np.ndarray:
         """Tip (marker) position in the base frame: ``(N, n)`` mm -> ``(N, 3)`` mm; off the rails

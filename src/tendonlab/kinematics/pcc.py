@@ -59,7 +59,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tendonlab.kinematics.base import as_batch, check_rails
+from tendonlab.kinematics.base import as_batch
 from tendonlab.kinematics.constant_curvature import _sinc, _sinc_slope_over_u, cable_layout
 from tendonlab.kinematics.redundancy import least_angle, least_pull, least_taut_pull
 from tendonlab.rails import Rails
@@ -284,10 +284,10 @@ class PiecewiseConstantCurvature:
     # ---------------------------------------------------------------------------- forward
     def _commands(self, d, extrapolate: bool, what: str) -> tuple[np.ndarray, bool]:
         """``d`` as ``(N, m n)`` mm and whether it came as one row; off the rails a RailError
-        (:func:`~tendonlab.kinematics.base.check_rails`) unless ``extrapolate``."""
+        (:meth:`~tendonlab.rails.Rails.check`) unless ``extrapolate``."""
         arr, single = as_batch(d, self.n_cables, "displacements")
         if not extrapolate:
-            check_rails(self.rails, arr, what)
+            self.rails.check(arr, what=what)
         return arr, single
 
     def _segments(self, d: np.ndarray, q: np.ndarray | None = None) -> _Segments:

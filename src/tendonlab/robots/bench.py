@@ -30,7 +30,7 @@ from tendonlab.bench import protocol as P
 from tendonlab.bench.link import BenchError, PLCIdentity, PLCLink, Resynced
 from tendonlab.bench.modbus_link import ModbusLink, is_modbus_url
 from tendonlab.errors import SpecError
-from tendonlab.rails import Rails
+from tendonlab.rails import ROUNDOFF_MM, Rails
 from tendonlab.robots.base import Robot
 from tendonlab.tracking import make_tracker
 
@@ -80,7 +80,7 @@ class BenchRobot(Robot):
             ident = self._attach()
             if ident.motors != self.rails.n_cables:
                 raise BenchError(f"bench PLC at {self.url}: has {ident.motors} motors, this robot has {self.rails.n_cables} cables")
-            if ident.range_mm + 1e-9 < self.rails.max_displacement:
+            if ident.range_mm + ROUNDOFF_MM < self.rails.max_displacement:
                 raise BenchError(
                     f"bench PLC at {self.url}: travel range +-{ident.range_mm:g} mm is shorter than the rail "
                     f"{self.rails.max_displacement:g} mm"

@@ -46,7 +46,7 @@ from tendonlab.kinematics.base import ForwardMap, KinematicModel
 from tendonlab.kinematics.calibrated import load_calibrated_model
 from tendonlab.kinematics.calibration import calibrate
 from tendonlab.kinematics.reachability import ReachableSurface
-from tendonlab.rails import Rails
+from tendonlab.rails import ROUNDOFF_MM, Rails
 from tendonlab.robots.base import Robot
 from tendonlab.robots.twin_grid import GridTwinData
 from tendonlab.tracking.base import check_frames
@@ -98,7 +98,7 @@ class DataTwin(Robot):
         self.dataset = dataset
         self.grid = GridTwinData(dataset)
         limit = dataset.rails.max_displacement
-        if self.grid.max_displacement > limit + 1e-9:
+        if self.grid.max_displacement > limit + ROUNDOFF_MM:
             raise DatasetError(
                 f"data twin: the grid reaches {self.grid.max_displacement:g} mm, above the dataset's rail {limit:g} mm"
             )

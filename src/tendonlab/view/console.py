@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 import viser
 
-from tendonlab.control.base import Controller, check_target_frame
+from tendonlab.control.base import Controller
 from tendonlab.control.feedback import FeedbackController, jacobian_of
 from tendonlab.control.follow import follow
-from tendonlab.control.gate import SafetyGate
+from tendonlab.control.gate import SafetyGate, check_target_frame
 from tendonlab.control.spec import make_controller
 from tendonlab.frames import frame_of
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
@@ -95,8 +95,8 @@ class Console:
         self.feedback = int(feedback)
         if isinstance(trajectory, (str, Path)):
             trajectory = load_trajectory(trajectory)
-        if trajectory is not None:
-            check_target_frame(frame_of(trajectory), robot)  # a trajectory file records its frame
+        self.trajectory_frame = frame_of(trajectory)  # a trajectory file records its frame
+        check_target_frame(self.trajectory_frame, robot)
         self.trajectory = None if trajectory is None else check_targets(
             trajectory.points if isinstance(trajectory, Trajectory) else trajectory, what="trajectory target")
         self.model, self.model_source = backbone_model(robot, controller=controller, calibration=calibration)
@@ -216,7 +216,7 @@ class Console:
         if self.trajectory is None:
             raise Refused("no trajectory to follow: start the console with a trajectory (--trajectory FILE)")
         controller = self._controller()
-        SafetyGate(controller, self.inner).check_targets(self.trajectory, what="trajectory target")
+        SafetyGate(controller, self.inner).check_targets(self.trajectory, frame=self.trajectory_frame, what="trajectory target")
         self.slot.begin("follow")
         self._actor = by
         self.progress = (0, len(self.trajectory))

@@ -55,7 +55,7 @@ from gymnasium import spaces
 
 from tendonlab.kinematics.base import ForwardMap
 from tendonlab.kinematics.grid import action_grid
-from tendonlab.rails import Rails
+from tendonlab.rails import ROUNDOFF_MM, Rails
 
 TASKS = ("thesis", "goal")
 
@@ -110,8 +110,8 @@ def keep_on_rails(d: np.ndarray, delta: np.ndarray, rails: Rails, *, canonical: 
     low = new.min(axis=1, keepdims=True)
     new = new - low if canonical else new - np.minimum(low, 0.0)
     # Float round-off of the shift must not make a cable -1e-17 mm.
-    new = np.where(np.abs(new) < 1e-12, 0.0, new)
-    blocked = new.max(axis=1) > rails.max_displacement + 1e-12
+    new = np.where(np.abs(new) < ROUNDOFF_MM, 0.0, new)
+    blocked = new.max(axis=1) > rails.max_displacement + ROUNDOFF_MM
     out = np.where(blocked[:, None], d, np.minimum(new, rails.max_displacement))
     return out, blocked
 
