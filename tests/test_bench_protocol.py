@@ -30,7 +30,7 @@ def test_encode_decode_round_trip():
         (b"$1,ID\n", "no '*'"),
         (b"$1,ID*11\n", "checksum"),
         (b"$x,ID*" + P.checksum("x,ID").encode() + b"\n", "not an integer"),
-        (b"$70000,ID*" + P.checksum("70000,ID").encode() + b"\n", "outside"),
+        (b"$1000000000000000000,ID*" + P.checksum("1000000000000000000,ID").encode() + b"\n", "outside"),
         (b"$5*" + P.checksum("5").encode() + b"\n", "verb"),
     ],
 )
@@ -82,6 +82,7 @@ def cmd(seq: int, verb: str, *fields) -> bytes:
 
 
 def plc(**kw) -> VirtualPLC:
+    kw.setdefault("lease", None)  # these tests jump the clock; the lease has its own tests
     p = VirtualPLC(make_robot("cc"), **kw)
     assert [r.verb for r in send(p, cmd(1000, P.OPEN))] == ["OPEN"]
     return p
@@ -156,18 +157,18 @@ def test_limit_switch_stops_all_motors_and_faults_until_home():
     (fault,) = send(p, cmd(2, P.MOVE, "-1.0000", "+0.0000", "+0.0000"))
     assert fault.fields[0] == "FAULT"
     (stat,) = send(p, cmd(3, P.STATUS))  # a refused command does not become the last one
-    assert stat.fields[:2] == ("FAULT", "1") and stat.fields[-1] == "100"
+    assert stat.fields[:2] == ("FAULT", "1") and stat.fields[-2:] == ("100", "SELF")
     replies = send(p, cmd(4, P.HOME))
     assert replies[1].verb == "DONE" and p.state == "IDLE"
     assert p.steps.tolist() == [0, 0, 0]
 
 
 def test_identify_and_status():
-    p = plc(speed=None)
+    p = plc(speed=None, lease=5.0)
     (ident,) = send(p, cmd(1, P.ID))
-    assert ident.fields == (VirtualPLC.name, P.PROTOCOL_VERSION, "3", "8", "3200", "10", "instant")
+    assert ident.fields == (VirtualPLC.name, P.PROTOCOL_VERSION, "3", "8", "3200", "10", "instant", "5")
     (stat,) = send(p, cmd(2, P.STATUS))
-    assert stat.fields == ("IDLE", "0", "+0.0000", "+0.0000", "+0.0000", "000")
+    assert stat.fields == ("IDLE", "0", "+0.0000", "+0.0000", "+0.0000", "000", "NONE")
 
 
 def test_released_runner_leaves_the_cable_slack():
@@ -194,14 +195,15 @@ def test_the_protocol_documents_examples_are_what_the_plc_does():
             text = rest.strip().split("  ")[0]
             if who == "PLC":
                 documented.append(text)
-            elif who in ("PC", "PC2"):
+            elif who in ("PC", "PC2", "PC3"):
                 P.decode(text)  # every documented command is a valid line
                 if "flipped" in rest:
                     produced.append(p.bad_line("checksum").decode().strip())
                     continue
                 channel = who  # each program on its own connection
                 produced += [r.decode().strip() for r in p.handle(P.decode(text), now, channel)]
-                now += 10.0  # let any motion end
+                # Let a motion end (the longest: 8 mm at 5 mm/s); the sessions' 5 s lease never lapses here.
+                now += 2.0 if P.decode(text).verb in (P.MOVE, P.HOME) else 0.1
                 produced += [r.decode().strip() for r in p.poll(now, channel)]
         it = iter(produced)
         assert all(any(d == q for q in it) for d in documented), (documented, produced)

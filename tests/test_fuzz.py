@@ -236,7 +236,7 @@ LINES = [
     P.encode(2, P.STATUS),
     P.encode(3, P.ID),
     P.encode(9, P.ACK, session="ab12"),
-    P.encode(9, P.STAT, "IDLE", 9, "+0.0000", "+0.0000", "+0.0000", "000"),
+    P.encode(9, P.STAT, "IDLE", 9, "+0.0000", "+0.0000", "+0.0000", "000", "SELF"),
     P.encode(9, P.ERR, P.E_RANGE, 1, "+99.0000", "30"),
 ]
 

@@ -282,7 +282,7 @@ def test_a_bench_console_streams_natnet_and_shows_the_plc():
         _wait(lambda: c.live.rate_hz() > 100.0)  # the stream's frames, not the page's rate
         _wait(lambda: "state **IDLE**" in c.panel.status.content)
         status = c.panel.status.content
-        assert "PLC tendonlab-virtual-plc, protocol 1.1, 3 motors" in status and "limit switches: all open" in status
+        assert "PLC tendonlab-virtual-plc, protocol 1.2, 3 motors" in status and "limit switches: all open" in status
         assert "0 resends, 0 timeouts" in status
         assert c.model is None and "fit the frame" in c.panel.backbone_note.content
         fire(c.panel.sliders[1], 1, 10.5)

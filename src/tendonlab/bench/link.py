@@ -115,6 +115,7 @@ class LinkStats:
     resends: int = 0  # same line sent again (timeout, PLC saw a bad checksum, busy)
     timeouts: int = 0
     reconnects: int = 0
+    lapsed_sessions: int = 0  # sessions the PLC released after its lease, resumed untouched
     stale_replies: int = 0  # valid lines for another sequence number or session (late or wrong)
     unknown_replies: int = 0  # valid lines with our number but a verb we did not expect
     busy: int = 0
@@ -135,9 +136,9 @@ class PLCIdentity:
     Examples
     --------
     What :meth:`PLCLink.identify` reads from the virtual bench's PLC (its reply
-    ``ID,tendonlab-virtual-plc,1.1,3,8,3200,10,instant``: instant runners):
+    ``ID,tendonlab-virtual-plc,1.2,3,8,3200,10,instant,5``: instant runners, a 5 s session lease):
 
-    >>> identity = PLCIdentity("tendonlab-virtual-plc", "1.1", 3, 8.0, 3200, 10.0, None)
+    >>> identity = PLCIdentity("tendonlab-virtual-plc", "1.2", 3, 8.0, 3200, 10.0, None, 5.0)
     >>> identity.motors, identity.range_mm, identity.mm_per_rev / identity.steps_per_rev   # mm per motor step
     (3, 10.0, 0.0025)
     """
@@ -149,6 +150,7 @@ class PLCIdentity:
     steps_per_rev: int
     range_mm: float
     speed: float | None  # mm/s, None: instant
+    lease: float | None = None  # s a silent session is kept (None: for ever, or not reported)
 
 
 class PLCLink:
@@ -160,7 +162,7 @@ class PLCLink:
     one command's line is resent before :class:`BenchTimeout`; ``busy_timeout``: how long a
     ``BUSY`` PLC (finishing an earlier motion) is waited for; ``session_wait``: how long an
     ``OPEN`` refused because another session holds the PLC is retried (a crashed program's
-    connection may still be closing) before :class:`PLCError` names the holder.
+    connection may still be closing) before :class:`PLCError` says another program holds it.
 
     ``session``: the token this link puts in every line (default 8 random hex digits).
 
@@ -178,7 +180,7 @@ class PLCLink:
     ...     print(link.status())
     ...     link.close_session(); link.close()
     $DOCS01:2,DONE,+2.0000,+0.0000,+1.0000
-    {'state': 'IDLE', 'last_seq': 2, 'position_mm': [2.0, 0.0, 1.0], 'switches': '000'}
+    {'state': 'IDLE', 'last_seq': 2, 'position_mm': [2.0, 0.0, 1.0], 'switches': '000', 'last_by': 'SELF'}
     """
 
     def __init__(
@@ -221,6 +223,10 @@ class PLCLink:
         self._reader = P.LineReader()
         self._pending: list[P.Message] = []
         self.seq = 0
+        #: The PLC's last accepted MOVE/HOME as this link knows it (STATUS at attach, then its own):
+        #: after a lapsed lease the session is resumed only if nobody commanded the PLC meanwhile.
+        self.known_last = 0
+        self.lease: float | None = None  # the PLC's session lease (s), from its ID
         self.stats = LinkStats()
 
     # ---------------------------------------------------------------------------- port
@@ -258,7 +264,7 @@ class PLCLink:
         """Whether the serial link is open."""
         return self._port is not None
 
-    def _reconnect(self, what: str, why) -> None:
+    def _reconnect(self, what: str, why, seq: int | None = None) -> None:
         import serial
 
         self.stats.reconnects += 1
@@ -277,17 +283,33 @@ class PLCLink:
                     ) from exc
                 time.sleep(0.1)
         if self.session_open and not self._reopening:
-            # The PLC released the session when the connection closed: resume it first.
-            self._reopening = True
-            try:
-                self.open_session()
-            finally:
-                self._reopening = False
+            # The PLC released the session when the connection closed (or holds it for the old,
+            # dead connection until its lease ends): resume it first.
+            self._resume(what, seq, "the link was lost", wait=max(self.session_wait, (self.lease or 0.0) + 1.0))
 
-    def open_session(self) -> None:
+    def _resume(self, what: str, seq: int | None, why: str, *, wait: float) -> None:
+        """Take this link's session again (``why`` it was lost), then go on only if the PLC's last
+        command is still this program's own (nobody moved the robot meanwhile); otherwise
+        :class:`BenchError`: its pose is unknown to this program."""
+        self._reopening = True
+        try:
+            self.open_session(wait=wait)
+            status = self.status()
+        finally:
+            self._reopening = False
+        by = status["last_by"]
+        if by == P.BY_SELF or (by == P.BY_NONE and self.known_last == 0):
+            return
+        whom = "the PLC restarted" if by == P.BY_NONE else "another program commanded the bench meanwhile"
+        raise BenchError(
+            f"bench PLC at {self.url}: {what}: {why} and {whom} (the PLC's last command: {status['last_seq']}, "
+            f"this program's: {self.known_last}); the robot's pose is unknown here: home it and start again"
+        )
+
+    def open_session(self, *, wait: float | None = None) -> None:
         """Take control of the PLC (``OPEN`` with this link's token). Another program's session
-        is waited out for ``session_wait`` s, then refused: :class:`PLCError` naming its holder."""
-        deadline = time.monotonic() + self.session_wait
+        is waited out for ``wait`` s (default ``session_wait``), then refused: :class:`PLCError`."""
+        deadline = time.monotonic() + (self.session_wait if wait is None else wait)
         while True:
             try:
                 self.command(P.OPEN, describe=f"session {self.session}")
@@ -371,9 +393,11 @@ class PLCLink:
                 outcome, reply = self._await(seq, final_verb, duration, self.backoff ** (tries - 1))
             except (serial.SerialException, OSError) as exc:
                 last_problem = f"link error: {exc}"
-                self._reconnect(what, exc)
+                self._reconnect(what, exc, seq)
                 continue
             if outcome == "final":
+                if verb in (P.MOVE, P.HOME):
+                    self.known_last = seq
                 return reply
             if outcome == "timeout":
                 self.stats.timeouts += 1
@@ -384,6 +408,8 @@ class PLCLink:
                 continue
             # an ERR with our number
             code = reply.fields[0] if reply.fields else "?"
+            if code == P.E_LIMIT:
+                self.known_last = seq  # accepted, then stopped by a switch: the PLC's last command is this one
             self.stats.errors[code] = self.stats.errors.get(code, 0) + 1
             if code == P.E_BUSY:
                 self.stats.busy += 1
@@ -396,6 +422,15 @@ class PLCLink:
                     )
                 tries -= 1  # waiting for a busy PLC is not a failed try
                 time.sleep(0.05)
+                continue
+            if (code == P.E_SESSION and reply.fields[1:2] == (P.SESSION_NONE,) and self.session_open
+                    and not self._reopening and verb in (P.MOVE, P.HOME)):
+                # The PLC released the session after its lease (this program was silent for it).
+                self._resume(what, seq, "this program's session lapsed (silent for longer than the PLC's lease)",
+                             wait=self.session_wait)
+                self.stats.lapsed_sessions += 1
+                log.warning("%s: %s: the session had lapsed (lease); resumed, nobody moved the robot meanwhile", self.url, what)
+                tries -= 1  # not a failed try: the same line is sent again
                 continue
             raise plc_error(self.url, what, reply)
 
@@ -432,23 +467,28 @@ class PLCLink:
         msg = self.command(P.ID)
         f = msg.fields
         try:
-            return PLCIdentity(
+            ident = PLCIdentity(
                 name=f[0], protocol=f[1], motors=int(f[2]), mm_per_rev=float(f[3]), steps_per_rev=int(f[4]),
                 range_mm=float(f[5]), speed=None if f[6] == "instant" else float(f[6]),
+                lease=None if len(f) < 8 or f[7] == "none" else float(f[7]),  # from protocol 1.2
             )
+            self.lease = ident.lease
+            return ident
         except (IndexError, ValueError):
-            raise BenchError(f"bench PLC at {self.url}: ID reply {msg} does not have the 7 fields of protocol {P.PROTOCOL_VERSION}") from None
+            raise BenchError(f"bench PLC at {self.url}: ID reply {msg} does not have the fields of protocol {P.PROTOCOL_VERSION}") from None
 
     def status(self) -> dict:
-        """The PLC's STATUS: ``state``, ``last_seq``, ``position_mm`` per motor and the ``switches`` flags."""
+        """The PLC's STATUS: ``state``, ``last_seq``, ``position_mm`` per motor, the ``switches``
+        flags and ``last_by``: who sent the last MOVE/HOME (``SELF``: this link, ``OTHER``, ``NONE``)."""
         msg = self.command(P.STATUS)
         f = msg.fields
         try:
             return {
                 "state": f[0],
                 "last_seq": int(f[1]),
-                "position_mm": [float(v) for v in f[2:-1]],
-                "switches": f[-1],
+                "position_mm": [float(v) for v in f[2:-2]],
+                "switches": f[-2],
+                "last_by": f[-1],
             }
         except (IndexError, ValueError):
             raise BenchError(f"bench PLC at {self.url}: STAT reply {msg} is malformed") from None
@@ -481,14 +521,15 @@ def plc_error(url: str, what: str, reply: P.Message) -> PLCError:
     elif code == P.E_FAULT:
         text = "the PLC is in FAULT (a limit switch tripped earlier); send the robot home"
     elif code == P.E_SESSION:
-        holder = f[1] if len(f) > 1 else "?"
         text = (
-            f"another program controls this bench (session {holder}); stop it first"
-            if holder != "-" else "this program's session is not open on the PLC (was it restarted?)"
+            "this program's session is not open on the PLC (was the PLC restarted, or the session's lease lapsed?)"
+            if f[1:2] == (P.SESSION_NONE,) else
+            "another program controls this bench; stop it first (a program that stopped answering loses the bench "
+            "after the PLC's lease)"
         )
     elif code == P.E_OLD:
         text = (
-            f"the sequence number lies behind the PLC's last accepted one ({f[1] if len(f) > 1 else '?'}): "
+            f"the sequence number lies below the PLC's last accepted one ({f[1] if len(f) > 1 else '?'}): "
             "an old command, not executed"
         )
     elif code == P.E_SEQ:

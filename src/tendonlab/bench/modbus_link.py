@@ -26,7 +26,7 @@ import numpy as np
 
 from tendonlab.bench import modbus_map as M
 from tendonlab.bench.link import BenchError, BenchTimeout, PLCError, PLCIdentity
-from tendonlab.bench.protocol import SEQ_WINDOW, next_seq, seq_ahead
+from tendonlab.bench.modbus_map import SEQ_WINDOW, next_seq, seq_ahead
 
 __all__ = ["ModbusLink", "ModbusStats", "is_modbus_url"]
 

@@ -36,6 +36,34 @@ STATES = {IDLE: "IDLE", BUSY: "BUSY", DONE: "DONE", FAULT: "FAULT"}
 E_NONE, E_RANGE, E_LIMIT, E_FAULT, E_COMMAND = 0, 1, 2, 3, 4
 ERRORS = {E_NONE: "NONE", E_RANGE: "RANGE", E_LIMIT: "LIMIT", E_FAULT: "FAULT", E_COMMAND: "COMMAND"}
 
+#: Command numbers live in one 16-bit register: they run 1..SEQ_MAX and wrap to 1. A number is
+#: ahead of another when it lies 1..SEQ_WINDOW after it around the circle.
+SEQ_MAX = 65535
+SEQ_WINDOW = SEQ_MAX // 2
+
+
+def next_seq(seq: int) -> int:
+    """The command number after ``seq`` in the 16-bit register (1 after :data:`SEQ_MAX`; 0: none yet).
+
+    Examples
+    --------
+    >>> next_seq(5), next_seq(SEQ_MAX)
+    (6, 1)
+    """
+    return 1 if seq >= SEQ_MAX else seq + 1
+
+
+def seq_ahead(last: int, seq: int) -> int:
+    """How many numbers ``seq`` lies ahead of ``last`` around the 1..SEQ_MAX circle (0: equal).
+
+    Examples
+    --------
+    >>> seq_ahead(65535, 1), seq_ahead(5, 3) > SEQ_WINDOW   # wrapped ahead; behind: an old command
+    (1, True)
+    """
+    return (seq - last) % SEQ_MAX
+
+
 #: Fields of each block; a width of -2 means one int32 (two registers) per motor.
 _BLOCKS = {
     "command": {"target_um": -2, "command": 1, "seq": 1},

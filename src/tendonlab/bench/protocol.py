@@ -16,14 +16,17 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-PROTOCOL_VERSION = "1.1"
+PROTOCOL_VERSION = "1.2"
 #: Longest line either side accepts, ``$`` to ``\n`` inclusive; longer ones are garbage.
 MAX_LINE = 120
-#: Sequence numbers run 1..SEQ_MAX and wrap to 1; 0 marks a reply to a line whose number was unreadable.
-SEQ_MAX = 65535
-#: A MOVE/HOME is accepted only if its number lies 1..SEQ_WINDOW ahead of the last accepted one
-#: (modulo :data:`SEQ_MAX`); a number behind it is an old (replayed, delayed) command: ``ERR,OLD``.
-SEQ_WINDOW = SEQ_MAX // 2
+#: Sequence numbers run 1..SEQ_MAX (18 decimal digits) and never wrap: a MOVE/HOME is accepted
+#: only with a number above the last accepted one, so no line can ever be replayed (a thousand
+#: commands a second would take 30 million years to reach it). 0 marks a reply to a line whose
+#: number was unreadable.
+SEQ_MAX = 10**18 - 1
+#: Seconds the PLC keeps a session without a line from its connection (the lease): a program
+#: that vanished or froze releases the bench after it; never during a motion (counted from its end).
+LEASE_S = 5.0
 #: A session token: 1 to 16 ASCII letters or digits (the driver draws 8 random hex digits).
 SESSION_RE = re.compile(r"[0-9A-Za-z]{1,16}")
 #: Decimal places of a travel or position field (0.1 micrometre: finer than any motor step).
@@ -45,7 +48,12 @@ E_BUSY = "BUSY"  # another command is executing; nothing was done
 E_FAULT = "FAULT"  # the PLC is in FAULT after a limit switch; only HOME is accepted
 E_SEQ = "SEQ"  # same sequence number as the last command but a different command
 E_OLD = "OLD"  # OLD,last: the sequence number lies behind the last accepted one; nothing was done
-E_SESSION = "SESSION"  # SESSION,holder: another session controls the PLC (holder "-": none is open)
+E_SESSION = "SESSION"  # SESSION,HELD: another connection's session controls the PLC; SESSION,NONE: none is open
+#: The second field of ``ERR,SESSION``: never a token (a reply must not tell one program another's).
+SESSION_HELD, SESSION_NONE = "HELD", "NONE"
+#: The last field of ``STAT``: who sent the last accepted MOVE/HOME, as seen by the asking line's
+#: token (``NONE``: none since power-up).
+BY_SELF, BY_OTHER, BY_NONE = "SELF", "OTHER", "NONE"
 ERROR_CODES = (E_CHECKSUM, E_MALFORMED, E_UNKNOWN, E_RANGE, E_LIMIT, E_BUSY, E_FAULT, E_SEQ, E_OLD, E_SESSION)
 
 
@@ -199,29 +207,17 @@ def decode(line: bytes | str) -> Message:
 
 
 def next_seq(seq: int) -> int:
-    """The sequence number after ``seq`` (1 after :data:`SEQ_MAX`; 0 is reserved).
+    """The sequence number after ``seq``; :class:`ProtocolError` past :data:`SEQ_MAX` (never
+    reached: the numbers never wrap, so an old line can never pass for a new one).
 
     Examples
     --------
-    >>> next_seq(5), next_seq(SEQ_MAX)
-    (6, 1)
+    >>> next_seq(5), next_seq(65535)
+    (6, 65536)
     """
-    return 1 if seq >= SEQ_MAX else seq + 1
-
-
-def seq_ahead(last: int, seq: int) -> int:
-    """How many numbers ``seq`` lies ahead of ``last`` on the wrapping 1..SEQ_MAX circle (0: equal).
-
-    A new MOVE/HOME must be 1..:data:`SEQ_WINDOW` ahead; more means it is behind (an old one).
-
-    Examples
-    --------
-    >>> seq_ahead(65530, 3)            # across the wrap: 8 ahead, a new command
-    8
-    >>> seq_ahead(5, 3) > SEQ_WINDOW   # behind: an old command
-    True
-    """
-    return (seq - last) % SEQ_MAX
+    if seq >= SEQ_MAX:
+        raise ProtocolError(f"sequence number {seq}: no number after {SEQ_MAX} (the numbers never wrap)")
+    return seq + 1
 
 
 class LineReader:

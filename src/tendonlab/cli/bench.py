@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from tendonlab.bench import protocol as P
 from tendonlab.cli._common import (
     add_config_option,
     add_json_option,
@@ -112,6 +113,9 @@ def register(sub) -> None:
     s.add_argument("--no-natnet", action="store_true", help="do not stream NatNet frames")
     s.add_argument("--frame-rate", type=float, default=240.0, help="NatNet frames per second")
     s.add_argument("--dropout", type=float, default=0.0, help="probability a marker is occluded in a frame")
+    s.add_argument("--lease", type=float, default=P.LEASE_S, metavar="S",
+                   help=f"seconds the PLC keeps a session whose program sends nothing (default {P.LEASE_S:g}): a program "
+                        "that vanished or froze releases the bench after it, never during a motion")
     s.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: run until Ctrl-C)")
     s.add_argument("--ready-file", default=None, metavar="FILE", help="write the URL and NatNet SPEC as JSON here once serving")
     add_config_option(s)
@@ -170,7 +174,7 @@ def run_serve(args) -> int:
     common = dict(
         seed=args.seed, speed=args.speed, fault_rate=args.fault_rate, faults=faults, disconnect_s=args.disconnect,
         natnet=not args.no_natnet, natnet_port=args.natnet_port, frame_rate=args.frame_rate, dropout=args.dropout,
-        range_mm=args.range, switch_mm=args.switch_at,
+        range_mm=args.range, switch_mm=args.switch_at, lease=args.lease,
         keep_log=False,  # the audit log is for in-process tests; a served bench may run for days
     )
     if modbus is None:

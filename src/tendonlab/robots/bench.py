@@ -106,8 +106,9 @@ class BenchRobot(Robot):
             )
         if not minor.isdigit() or int(minor) < int(my_minor):
             raise BenchError(
-                f"bench PLC at {self.url}: speaks protocol {ident.protocol}, without sessions (needs "
-                f"{P.PROTOCOL_VERSION}: a second program could interleave its commands); refusing to drive it"
+                f"bench PLC at {self.url}: speaks protocol {ident.protocol}, this driver needs {P.PROTOCOL_VERSION} "
+                "(sessions bound to their connection, with a lease; sequence numbers that never wrap): on an older "
+                "PLC another program could move the robot; refusing to drive it"
             )
         self.identity = ident
         # Half a motor step, plus the 4-decimal rounding of the reply.
@@ -116,7 +117,7 @@ class BenchRobot(Robot):
         status = self.link.status()
         # Continue numbering after the PLC's last command: after a PC crash and restart, a
         # fresh number can never be mistaken for a retry of the command before the crash.
-        self.link.seq = status["last_seq"]
+        self.link.seq = self.link.known_last = status["last_seq"]
         self._plc_pos = np.asarray(status["position_mm"], dtype=float)
         return ident
 

@@ -43,7 +43,8 @@ class VirtualBench:
     """A virtual test bench. ``robot``: a simulated robot or its SPEC (``make_robot``); ``transport``:
     ``"tcp"`` (``port``, 0 = a free one) or ``"pty"``; ``speed`` mm/s or ``None`` (instant);
     ``natnet``: also stream NatNet frames (``natnet_port``, ``frame_rate`` Hz, ``dropout``);
-    ``faults``: the kinds to draw from (default all of :attr:`FAULTS`).
+    ``faults``: the kinds to draw from (default all of :attr:`FAULTS`); ``lease``: seconds the
+    PLC keeps a session whose connection sends nothing (None: for ever).
 
     A subclass serving another protocol sets :attr:`TRANSPORTS` and :attr:`FAULTS` and builds its
     PLC in :meth:`_make_plc` (:class:`~tendonlab.virtual.modbus_bench.ModbusBench`).
@@ -91,6 +92,7 @@ class VirtualBench:
         switch_mm: float | None = None,
         steps_per_rev: int = 3200,
         keep_log: bool = True,
+        lease: float | None = P.LEASE_S,
     ) -> None:
         if transport not in self.TRANSPORTS:
             raise ValueError(f"transport must be one of {', '.join(map(repr, self.TRANSPORTS))}, got {transport!r}")
@@ -112,7 +114,7 @@ class VirtualBench:
         self.lock = threading.RLock()
         self.plc = self._make_plc(
             robot, speed=speed, range_mm=range_mm, switch_mm=switch_mm, steps_per_rev=steps_per_rev,
-            lock=self.lock, keep_log=keep_log,
+            lock=self.lock, keep_log=keep_log, lease=lease,
         )
         self.transport, self.host, self._port = transport, host, port
         self.fault_rate, self.faults = float(fault_rate), faults

@@ -101,6 +101,7 @@ class ModbusBench(VirtualBench):
         self._ptys: list[int] = []
 
     def _make_plc(self, robot: SimulatedRobot, **options) -> ModbusPLC:
+        options.pop("lease", None)  # the line protocol's session lease
         return ModbusPLC(robot, register_map=self.register_map, heartbeat_ms=self.heartbeat_ms, **options)
 
     # ---------------------------------------------------------------------------- faults

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tendonlab.bench import modbus_map as M
-from tendonlab.bench.protocol import SEQ_WINDOW, seq_ahead
+from tendonlab.bench.modbus_map import SEQ_WINDOW, seq_ahead
 from tendonlab.robots.simulated import SimulatedRobot
 from tendonlab.virtual.drive import Drive, ExecutedCommand
 

@@ -3,11 +3,12 @@
 :class:`VirtualPLC` holds what a PLC holds (step counters, the state IDLE/BUSY/FAULT, the last
 sequence number and its final reply), executes MOVE/HOME on a
 :class:`~tendonlab.robots.SimulatedRobot` with realistic timing, trips limit switches, and
-answers ID/STATUS. It serves one controlling session at a time (``OPEN``/``CLOSE``; MOVE and HOME
-only from the session's holder) and accepts only sequence numbers ahead of the last one. It does
-no I/O: a transport (:mod:`tendonlab.virtual.bench`) feeds it decoded messages with the
-*channel* they came on (a connection, the serial line), sends what it returns, and releases a
-channel's session when the channel closes.
+answers ID/STATUS. It serves one controlling session at a time, bound to the channel that opened
+it (``OPEN``/``CLOSE``; MOVE and HOME only from the holder's token on the holder's channel, whatever
+token another channel sends), held on a lease that any line of the holder renews, and accepts only
+sequence numbers above the last one. It does no I/O: a transport (:mod:`tendonlab.virtual.bench`)
+feeds it decoded messages with the *channel* they came on (a connection, the serial line), sends
+what it returns, and releases a channel's session when the channel closes.
 
 Time is passed in (``now``, seconds on any monotonic clock), so tests drive it step by step.
 """
@@ -45,9 +46,9 @@ class PLCStats:
     >>> from tendonlab.robots import make_robot
     >>> plc = VirtualPLC(make_robot("cc"), speed=None)
     >>> plc.handle(P.decode(P.encode(1, "MOVE", "+2.0000", "+0.0000", "+0.0000", session="A1")), now=0.0)
-    [b'$A1:1,ERR,SESSION,-*61\\n']
+    [b'$A1:1,ERR,SESSION,NONE*46\\n']
     >>> plc.stats
-    PLCStats(received=1, executed_moves=0, executed_homes=0, duplicates=0, sessions_opened=0, refused_sessions=1, errors={'SESSION': 1})
+    PLCStats(received=1, executed_moves=0, executed_homes=0, duplicates=0, sessions_opened=0, refused_sessions=1, leases_expired=0, errors={'SESSION': 1})
     """
 
     received: int = 0
@@ -56,6 +57,7 @@ class PLCStats:
     duplicates: int = 0  # retried commands answered from the stored reply, not executed again
     sessions_opened: int = 0
     refused_sessions: int = 0  # commands or OPENs from a program that does not hold the session
+    leases_expired: int = 0  # sessions released because their connection fell silent for the lease
     errors: dict = field(default_factory=dict)  # ERR code -> count sent
 
 
@@ -71,7 +73,8 @@ class VirtualPLC:
     (where the limit switches sit either side of home, default just beyond the range: a correct
     command never reaches them; set it inside the range to emulate a misplaced switch) and
     ``keep_log``. A released cable (runner behind home) goes slack: the robot behind feels
-    ``max(position, 0)``.
+    ``max(position, 0)``. ``lease``: seconds a session is kept without a line from its channel
+    (default :data:`~tendonlab.bench.protocol.LEASE_S`; None: for ever).
 
     Examples
     --------
@@ -99,8 +102,12 @@ class VirtualPLC:
         robot: SimulatedRobot,
         *,
         lock: threading.RLock | None = None,
+        lease: float | None = P.LEASE_S,
         **motors,
     ) -> None:
+        if lease is not None and not lease > 0:
+            raise ValueError(f"lease must be > 0 s (or None: for ever), got {lease}")
+        self.lease = None if lease is None else float(lease)
         self.drive = Drive(robot, **motors)
         d = self.drive
         self.robot, self.n, self.speed = robot, d.n, d.speed
@@ -111,8 +118,10 @@ class VirtualPLC:
         self.last_seq = 0
         self._last_body: str | None = None
         self._last_final: bytes | None = None
+        self._last_session: str | None = None  # the token of the last accepted MOVE/HOME
         self.session: str | None = None  # token of the session in control, None: none open
         self._session_channel: object = None
+        self._session_seen = 0.0  # when the holder's channel last sent a line (or its motion ended)
         self._outbox: dict = {}  # channel -> final replies of motions that ended, not yet sent
         self.stats = PLCStats()
 
@@ -165,47 +174,71 @@ class VirtualPLC:
             out = self.poll(now, channel)
             self.stats.received += 1
             verb, session = msg.verb, msg.session
+            self._expire(now)
+            if self.session is not None and channel == self._session_channel:
+                self._session_seen = now  # any line of the holder renews the lease (STATUS: the heartbeat)
             if verb == P.ID:
                 speed = "instant" if self.speed is None else f"{self.speed:g}"
+                lease = "none" if self.lease is None else f"{self.lease:g}"
                 out.append(
                     P.encode(
                         msg.seq, P.ID, self.name, P.PROTOCOL_VERSION, self.n, f"{self.mm_per_rev:g}",
-                        self.steps_per_rev, f"{self.range_mm:g}", speed, session=session,
+                        self.steps_per_rev, f"{self.range_mm:g}", speed, lease, session=session,
                     )
                 )
             elif verb == P.STATUS:
                 switches = "".join("1" if closed else "0" for closed in self.drive.switches())
-                out.append(P.encode(msg.seq, P.STAT, self.state, self.last_seq, *self._positions(), switches, session=session))
+                by = P.BY_NONE if not self.last_seq else (P.BY_SELF if session and session == self._last_session else P.BY_OTHER)
+                out.append(P.encode(msg.seq, P.STAT, self.state, self.last_seq, *self._positions(), switches, by, session=session))
             elif verb in (P.OPEN, P.CLOSE):
-                out.append(self._session_command(msg, channel))
+                out.append(self._session_command(msg, channel, now))
             elif verb in (P.MOVE, P.HOME):
-                if not session or session != self.session:
-                    self.stats.refused_sessions += 1
-                    out.append(self._err(msg.seq, P.E_SESSION, self.session or "-", session=session))
+                if not self._holds(session, channel):
+                    out.append(self._refuse_session(msg))
                 else:
                     out.extend(self._command(msg, now, channel))
             else:
                 out.append(self._err(msg.seq, P.E_UNKNOWN, verb[:16], session=session))
             return out
 
-    def _session_command(self, msg: P.Message, channel: object) -> bytes:
-        """OPEN: take control if no session is open, if it is this token's own (a reconnect of
-        the same program) or if it was opened on this same channel (one serial line has one
-        peer: its new program); otherwise refuse naming the holder. CLOSE: release it."""
+    def _holds(self, session: str, channel: object) -> bool:
+        """Whether a line with token ``session`` on ``channel`` comes from the session in control:
+        both must match (a token sent from another connection is not its holder)."""
+        return bool(session) and session == self.session and channel == self._session_channel
+
+    def _refuse_session(self, msg: P.Message) -> bytes:
+        """``ERR,SESSION,HELD`` (another connection's session is in control) or ``ERR,SESSION,NONE``:
+        never the holder's token."""
+        self.stats.refused_sessions += 1
+        state = P.SESSION_NONE if self.session is None else P.SESSION_HELD
+        return self._err(msg.seq, P.E_SESSION, state, session=msg.session)
+
+    def _expire(self, now: float) -> None:
+        """Release a session whose channel sent nothing for the lease; never during a motion (the
+        lease counts from its end)."""
+        if self.session is None or self.lease is None or self._motion is not None:
+            return
+        if now - self._session_seen > self.lease:
+            self.session, self._session_channel = None, None
+            self.stats.leases_expired += 1
+
+    def _session_command(self, msg: P.Message, channel: object, now: float) -> bytes:
+        """OPEN: take control if no session is open or if it was opened on this same channel (the
+        same connection resuming, or one serial line's new program: one wire has one peer);
+        otherwise refuse, whatever the token. CLOSE: release it (the holder only)."""
         session = msg.session
         if not session or msg.fields:
             return self._err(msg.seq, P.E_MALFORMED, f"{msg.verb} takes a session token in its address and no fields", session=session)
         if msg.verb == P.OPEN:
-            if self.session in (None, session) or self._session_channel == channel:
+            if self.session is None or self._session_channel == channel:
                 if self.session != session:
                     self.stats.sessions_opened += 1
-                self.session, self._session_channel = session, channel
+                self.session, self._session_channel, self._session_seen = session, channel, now
                 return P.encode(msg.seq, P.OPEN, session=session)
-        elif self.session == session:
+        elif self._holds(session, channel):
             self.session, self._session_channel = None, None
             return P.encode(msg.seq, P.CLOSE, session=session)
-        self.stats.refused_sessions += 1
-        return self._err(msg.seq, P.E_SESSION, self.session or "-", session=session)
+        return self._refuse_session(msg)
 
     def release(self, channel: object) -> None:
         """The connection ``channel`` closed: its session (if it holds one) is released, so the
@@ -236,8 +269,8 @@ class VirtualPLC:
                 self._motion.channel = channel  # a reconnect resent it: the DONE goes there
                 return [P.encode(seq, P.ACK, session=session)]
             return [self._last_final] if self._last_final else []
-        if self.last_seq and P.seq_ahead(self.last_seq, seq) > P.SEQ_WINDOW:
-            # Behind the last accepted number: a replayed or delayed old command. Never executed.
+        if seq < self.last_seq:
+            # Below the last accepted number: a replayed or delayed old command. Never executed.
             return [self._err(seq, P.E_OLD, self.last_seq, session=session)]
         if self._motion is not None:
             return [self._err(seq, P.E_BUSY, self._motion.seq, session=session)]
@@ -259,7 +292,7 @@ class VirtualPLC:
             if msg.fields:
                 return [self._err(seq, P.E_MALFORMED, "HOME takes no fields", session=session)]
             target = np.zeros(self.n, dtype=np.int64)
-        self.last_seq, self._last_body, self._last_final = seq, msg.raw, None
+        self.last_seq, self._last_body, self._last_final, self._last_session = seq, msg.raw, None, session
         self.drive.start(seq, msg.verb, target, now, channel=channel, session=session)
         self.state = "BUSY"
         return [P.encode(seq, P.ACK, session=session)] + self.poll(now, channel)
@@ -289,5 +322,7 @@ class VirtualPLC:
                 m = motion.tripped
                 reply = self._err(motion.seq, P.E_LIMIT, m + 1, P.format_mm(self.position_mm[m]), session=motion.session)
         self._last_final = reply
+        if self.session is not None and motion.session == self.session:
+            self._session_seen = now  # the lease counts from the end of the holder's motion
         if motion.channel is not _GONE:
             self._outbox.setdefault(motion.channel, []).append(reply)
