@@ -88,7 +88,8 @@ def test_cli_calibrates_the_cosserat_rod(tmp_path, capsys):
     data = tmp_path / "d.csv"
     synthetic().save(data)
     out = tmp_path / "cal.json"
-    args = ["calibrate", "--model", "cosserat", "--data", str(data), "--out", str(out), "--fit", "length,gravity,tip_load"]
+    args = ["calibrate", "--model", "cosserat", "--data", str(data), "--out", str(out), "--fit", "length,gravity,tip_load",
+            "--rows", "30", "--evaluations", "4"]  # the wiring, not the fit (test_calibration_recovers_... checks that)
     assert main(args) == 0
     assert "calibrated the Cosserat rod" in capsys.readouterr().out
     assert model_kind(load_calibrated_model(out)) == "cosserat"
