@@ -11,7 +11,9 @@ bench:modbus-tcp://...`` in a child process, killed with SIGKILL when the journa
 fraction of ``--kills`` of the grid and started again until it finishes (the kill and resume loop
 of ``soak_bench.py``). Every Modbus request is faulted with probability ``--fault-rate``, the kind
 drawn from timeout (request or response lost), exception response, dropped connection (RTU: a dead
-line), stale status block and frozen heartbeat.
+line), stale status block and frozen heartbeat. On TCP a second program (``--intrude-s``) writes a
+HOME with its own owner id while the collection owns the bench, as ``tendonlab bench home`` from
+another terminal would: every write must be refused (exception 03), and no row may be wrong.
 
 Checks (the run fails loudly if one does not hold): the dataset reads back valid and holds every
 grid action exactly once, in order; the PLC executed no command number twice and at most one
@@ -29,15 +31,51 @@ import argparse
 import json
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 from soak_bench import _uptime, check_collection, collect_command, run_killed_and_resumed, soak_setup
 
+from tendonlab.bench import modbus_map as M
 from tendonlab.robots import make_robot
 from tendonlab.virtual.bench import VirtualBench
 from tendonlab.virtual.modbus_bench import ModbusBench
+
+
+class ModbusIntruder(threading.Thread):
+    """Every ``period`` s, while the collection owns the bench (``bench.plc.owner``), a client with
+    its own owner id writes a HOME block; counts the writes and the refusals (exception 03)."""
+
+    OWNER = 4242
+
+    def __init__(self, bench: ModbusBench, period: float) -> None:
+        super().__init__(name="modbus-intruder", daemon=True)
+        self.bench, self.period, self.stop = bench, period, threading.Event()
+        self.writes = self.refused = 0
+        self.obeyed: list[str] = []
+
+    def run(self) -> None:
+        from pymodbus.client import ModbusTcpClient
+
+        m, seq = self.bench.register_map, 40000
+        client = ModbusTcpClient(self.bench.host, port=self.bench.port, timeout=1.0, retries=0)
+        while not self.stop.wait(self.period):
+            held = lambda: self.bench.plc.owner not in (0, self.OWNER)  # noqa: E731
+            if not held() or not (client.connected or client.connect()):
+                continue
+            seq += 1
+            try:
+                reply = client.write_registers(m.command.start, m.encode_command([0, 0, 0], M.HOME, seq, self.OWNER), device_id=1)
+            except Exception:  # noqa: BLE001 - a faulted request (timeout, dropped connection): try again later
+                continue
+            self.writes += 1
+            if reply.isError() and reply.exception_code == M.E_OWNED:
+                self.refused += 1
+            elif not reply.isError() and held():
+                self.obeyed.append(f"HOME seq {seq} written while owner {self.bench.plc.owner} held the bench")
+        client.close()
 
 
 def overhead_client(url: str, moves: int) -> dict:
@@ -78,6 +116,7 @@ def main() -> int:
     parser.add_argument("--frame-rate", type=float, default=500.0, help="NatNet frame rate, Hz")
     parser.add_argument("--link", default="ack_timeout=0.15&done_margin=0.2&retries=8&heartbeat_timeout=1",
                         help="bench SPEC link options")
+    parser.add_argument("--intrude-s", type=float, default=0.5, help="s between a second program's HOME writes (TCP; 0: none)")
     parser.add_argument("--overhead", type=int, default=2000, help="MOVEs timed for the driver overhead (0: skip)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="folder for the dataset (default: a temporary one)")
@@ -90,7 +129,15 @@ def main() -> int:
         "sim:structure1", transport=args.transport, seed=args.seed, speed=None, fault_rate=args.fault_rate,
         disconnect_s=0.2, freeze_s=0.3, frame_rate=args.frame_rate,
     ) as bench:
-        runs = run_killed_and_resumed(collect_command(bench, args, out), journal, len(grid), kills)
+        intruder = ModbusIntruder(bench, args.intrude_s) if args.transport == "modbus-tcp" and args.intrude_s > 0 else None
+        if intruder is not None:
+            intruder.start()
+        try:
+            runs = run_killed_and_resumed(collect_command(bench, args, out), journal, len(grid), kills)
+        finally:
+            if intruder is not None:
+                intruder.stop.set()
+                intruder.join(5)
         wall = time.perf_counter() - started
         log = list(bench.plc.log)
         stats = bench.stats()
@@ -103,6 +150,8 @@ def main() -> int:
             doubles += 1
         seen[entry.seq] = i
     assert doubles == 0, f"{doubles} command numbers executed twice"
+    if intruder is not None:
+        assert not intruder.obeyed, f"a second program was obeyed: {intruder.obeyed[:3]}"
     checks = check_collection(out, journal, grid, [e for e in log if e.verb == "MOVE"], kills)
     fraction = stats["faults_total"] / max(stats["requests"], 1)
     if args.fault_rate >= 0.01:
@@ -123,6 +172,8 @@ def main() -> int:
         "repeats_not_executed": stats["repeats_not_executed"],
         "old_ignored": stats["old_ignored"],
         "commands_executed_twice": doubles,
+        "second_program": None if intruder is None else {"home_writes": intruder.writes, "refused": intruder.refused,
+                                                          "writes_refused_by_the_plc": stats["writes_refused"]},
         "loadavg_before": load_before,
         "loadavg_after": load_after,
         "dataset": str(out),

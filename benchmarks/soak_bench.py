@@ -10,8 +10,10 @@ PLC is faulted with probability ``--fault-rate`` (all kinds: garbage, corrupt, t
 wrongseq, unknown, stall, disconnect; garbage and corrupt put bytes of 0x80 and above on the line),
 so about twice that fraction of exchanges (a command and its ACK + DONE) is hit, and what the PC
 sends is hit by ``noise_in`` at the same rate. On TCP a second program tries to take the bench
-every ``--intrude-s`` s (OPEN with its own token, MOVE with it and without one) and replays old
-MOVE lines of the collection on the wire; every one must be refused. The NatNet server restarts
+every ``--intrude-s`` s (OPEN with its own token, MOVE with it and without one), sends the
+collection's own next lines with its token from its own connection (the token thief: HOME and MOVE
+with the number the collection uses next, CLOSE, OPEN) and replays old MOVE lines of the
+collection on the wire; every one must be refused, and no row may be wrong. The NatNet server restarts
 (silent ``--natnet-down`` s, frame numbers from 1) when the journal holds each fraction of
 ``--natnet-restarts``.
 
@@ -62,7 +64,7 @@ class Intruder:
 
     def __init__(self, host: str, port: int, seen: list, period: float, held, session) -> None:
         self.host, self.port, self.seen, self.period, self.held, self.session = host, port, seen, period, held, session
-        self.attempts = self.refused = self.replays = self.replays_refused = 0
+        self.attempts = self.refused = self.replays = self.replays_refused = self.thefts = self.thefts_refused = 0
         self.executed: list[str] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="intruder", daemon=True)
@@ -115,14 +117,28 @@ class Intruder:
                         elif reply.verb in (P.ACK, P.DONE, P.OPEN) and self.held():  # obeyed (not a faulted reply, no kill in between)
                             self.executed.append(f"{line!r} -> {reply.raw}")
                     current = self.session()
+                    if current and self.held():
+                        # The token thief: the collection's token and its next number, from this connection.
+                        n = max((m.seq for m in list(self.seen)[-50:] if m.session == current), default=0) + 1
+                        for line in (P.encode(n, P.HOME, session=current),
+                                     P.encode(n, P.MOVE, "+2.0000", "+0.0000", "+0.0000", session=current),
+                                     P.encode(n + 1, P.CLOSE, session=current), P.encode(n + 2, P.OPEN, session=current)):
+                            reply = self._ask(sock, reader, line)
+                            if reply is None or self.session() != current:
+                                continue  # a faulted reply, or a kill in between
+                            self.thefts += 1
+                            if reply.verb == "ERR" and reply.fields[:2] == ("SESSION", "HELD"):
+                                self.thefts_refused += 1
+                            elif reply.verb in (P.ACK, P.DONE, P.OPEN, P.CLOSE):
+                                self.executed.append(f"theft {line!r} -> {reply.raw}")
                     moves = [m for m in list(self.seen) if m.verb == P.MOVE and m.session == current]
                     if len(moves) > 20 and self.held():
                         old = moves[-20]  # well behind the collection: an old sequence number
                         reply = self._ask(sock, reader, P.encode(old.seq, old.verb, *old.fields, session=old.session))
                         if reply is not None:
                             self.replays += 1
-                            if reply.verb == "ERR" and (reply.fields[:1] == ("OLD",) or self.session() != current):
-                                self.replays_refused += 1  # OLD; or SESSION when a kill came in between
+                            if reply.verb == "ERR" and reply.fields[:1] in (("OLD",), ("SESSION",)):
+                                self.replays_refused += 1  # another connection's line: SESSION (OLD on its own)
                             elif reply.verb in (P.ACK, P.DONE):  # executed again (a faulted reply is neither)
                                 self.executed.append(f"replay {old.raw} -> {reply.raw}")
             except OSError:
@@ -256,7 +272,8 @@ def main() -> int:
     if intruder is not None:
         assert not intruder.executed, f"a second program was obeyed: {intruder.executed[:3]}"
         intrusion = {"attempts": intruder.attempts, "refused": intruder.refused, "replays": intruder.replays,
-                     "replays_refused": intruder.replays_refused}
+                     "replays_refused": intruder.replays_refused, "token_thefts": intruder.thefts,
+                     "token_thefts_refused": intruder.thefts_refused}
 
     doubles = sum(1 for a, b in zip(log, log[1:]) if a.seq == b.seq)
     assert doubles == 0, f"{doubles} commands executed twice"

@@ -16,6 +16,7 @@ from pymodbus.client import ModbusTcpClient  # noqa: E402
 
 from tendonlab.bench import modbus_map as M  # noqa: E402
 from tendonlab.bench.link import BenchError, PLCError  # noqa: E402
+from tendonlab.cli import main  # noqa: E402
 from tendonlab.errors import SpecError  # noqa: E402
 from tendonlab.rails import RailError  # noqa: E402
 from tendonlab.robots import make_robot  # noqa: E402
@@ -32,15 +33,15 @@ def executed_seqs(bench) -> list[int]:
 # --------------------------------------------------------------------------- the register map
 def test_reference_map_round_trips_and_word_orders(tmp_path):
     m = M.RegisterMap.load()
-    assert (m.command.start, m.command.count, m.status.start, m.status.count) == (0, 8, 100, 12)
-    regs = m.encode_command([2000, -5, 10000], M.MOVE, seq=65535)
+    assert (m.command.start, m.command.count, m.status.start, m.status.count) == (0, 9, 100, 13)
+    regs = m.encode_command([2000, -5, 10000], M.MOVE, seq=65535, owner=4242)
     assert regs[:2] == [0, 2000] and regs[2:4] == [0xFFFF, 0xFFFB]  # high word first, two's complement
-    assert m.decode_command(regs) == ((2000, -5, 10000), M.MOVE, 65535)
+    assert m.decode_command(regs) == ((2000, -5, 10000), M.MOVE, 65535, 4242)
     text = M.reference_map_path().read_text().replace('word_order = "high-first"', 'word_order = "low-first"')
     (tmp_path / "cdab.toml").write_text(text)
     low = M.RegisterMap.load(tmp_path / "cdab.toml")
     assert low.encode_command([2000, 0, 0], M.MOVE, 1)[:2] == [2000, 0]
-    status = M.ModbusStatus(M.DONE, 7, 0, 0, 65535, 0b101, (1, -2, 3))
+    status = M.ModbusStatus(M.DONE, 7, 0, 0, 65535, 0b101, (1, -2, 3), 4242)
     assert low.decode_status(low.encode_status(status)) == status
 
 
@@ -49,11 +50,11 @@ def test_reference_map_round_trips_and_word_orders(tmp_path):
     [
         (("seq = 7", "seq = 8"), r"\[command\] has a gap at addresses 7..7"),
         (("seq = 7", "seq = 6"), r"\[command\] fields 'command' and 'seq' overlap at address 6"),
-        (("target_um = 0 ", "target_um = 96 ", "command = 6 ", "command = 102 ", "seq = 7 ", "seq = 103 "),
+        (("target_um = 0 ", "target_um = 96 ", "command = 6 ", "command = 102 ", "seq = 7 ", "seq = 103 ", "owner = 8 ", "owner = 104 "),
          r"blocks \[command\] and \[status\] overlap at address 100"),
         (("heartbeat = 104", "heartbat = 104"), r"\[status\] has unknown field\(s\) \['heartbat'\]"),
         (('word_order = "high-first"', 'word_order = "middle"'), r"word_order = 'middle': must be one of"),
-        (("version = 1\n", "version = 2\n"), r"version = 2: this tendonlab reads map version 1"),
+        (("version = 2\n", "version = 1\n"), r"version = 1: this tendonlab reads map version 2"),
     ],
 )
 def test_bad_maps_are_refused_naming_the_field(tmp_path, edit, message):
@@ -105,10 +106,10 @@ def test_motion_timing_and_a_restarted_pc_continues_numbering():
             robot.move([4.0, 0.0, 0.0])  # 0.2 s at 20 mm/s: polled until DONE
             last = robot.link.seq
         with ModbusBenchRobot(bench.url, ack_timeout=0.2) as robot:
-            assert robot.link.seq == last  # read back from the PLC: the next number is new
+            assert robot.link.seq == last + 1  # read back from the PLC (the close's RELEASE): the next number is new
             np.testing.assert_allclose(robot._plc_pos, [4.0, 0.0, 0.0])
             robot.home()
-        assert executed_seqs(bench) == [last, last + 1]
+        assert executed_seqs(bench) == [last, last + 2]
 
 
 def test_a_rewritten_command_block_is_executed_once():
@@ -116,12 +117,12 @@ def test_a_rewritten_command_block_is_executed_once():
         m = bench.register_map
         client = ModbusTcpClient("127.0.0.1", port=bench.port, timeout=1.0)
         assert client.connect()
-        block = m.encode_command([3000, 0, 0], M.MOVE, seq=5)
+        block = m.encode_command([3000, 0, 0], M.MOVE, seq=5, owner=77)
         for _ in range(3):  # a retry after a lost response writes the very same block
             assert not client.write_registers(m.command.start, block, device_id=1).isError()
         status = m.decode_status(client.read_holding_registers(m.status.start, count=m.status.count, device_id=1).registers)
         assert (status.state, status.state_seq, status.position_um) == (M.DONE, 5, (3000, 0, 0))
-        old = m.encode_command([6000, 0, 0], M.MOVE, seq=4)  # behind the last number: a delayed old write
+        old = m.encode_command([6000, 0, 0], M.MOVE, seq=4, owner=77)  # behind the last number: a delayed old write
         assert not client.write_registers(m.command.start, old, device_id=1).isError()
         client.close()
         assert executed_seqs(bench) == [5]
@@ -174,7 +175,7 @@ def test_stop_halts_a_move_in_progress():
         assert status["position_mm"] == later["position_mm"] == stopped.tolist()
         np.testing.assert_allclose(bench.plc.position_mm, stopped, atol=1e-3)  # read back in whole µm
         assert [(e.seq, e.verb, e.ok) for e in bench.plc.log] == [(move_seq, "MOVE", False)]  # no DONE for it
-        assert bench.plc.stats.executed == {"MOVE": 1, "STOP": 1}
+        assert bench.plc.stats.executed == {"MOVE": 1, "STOP": 1, "RELEASE": 1}  # a STOP is obeyed from any program
         assert len(outcome) == 1 and isinstance(outcome[0], PLCError) and outcome[0].code == "SUPERSEDED"
         assert f"MOVE seq {move_seq}" in str(outcome[0]) and f"later command (seq {stop_seq}, state IDLE)" in str(outcome[0])
 
@@ -241,7 +242,8 @@ def test_a_lost_write_response_is_rewritten_and_not_executed_again():
             bench._draw = lambda read: next(script, None)
             robot.move([1.0, 2.0, 3.0])
             assert robot.link.stats.timeouts == 4 and robot.link.stats.resends >= 4
-        assert executed_seqs(bench) == [robot.link.seq]
+            moved = robot.link.seq
+        assert executed_seqs(bench) == [moved]
 
 
 def test_a_frozen_heartbeat_is_reported_with_its_seconds_and_limit():
@@ -260,7 +262,7 @@ def test_a_frozen_heartbeat_is_reported_with_its_seconds_and_limit():
 def test_a_stale_status_block_is_waited_out():
     with ModbusBench("cc", speed=None, natnet=False) as bench:
         with ModbusBenchRobot(bench.url, **FAST) as robot:
-            script = iter([None, "stale", "stale"])  # the write, then two reads that show the old status
+            script = iter([None, None, "stale", "stale"])  # the owner check, the write, then two reads that show the old status
             bench._draw = lambda read: next(script, None)
             robot.move([2.0, 0.0, 0.0])
             assert robot.link.stats.stale_status == 2
@@ -272,7 +274,8 @@ def test_a_map_that_does_not_match_the_plc_is_a_clear_error(tmp_path):
     text = M.reference_map_path().read_text()
     for old, new in (("version = 200", "version = 300"), ("motors = 201", "motors = 301"), ("um_per_rev = 202", "um_per_rev = 302"),
                      ("steps_per_rev = 204", "steps_per_rev = 304"), ("range_um = 205", "range_um = 305"),
-                     ("speed_um_s = 207", "speed_um_s = 307"), ("heartbeat_ms = 209", "heartbeat_ms = 309")):
+                     ("speed_um_s = 207", "speed_um_s = 307"), ("heartbeat_ms = 209", "heartbeat_ms = 309"),
+                     ("lease_ms = 210", "lease_ms = 310")):
         text = text.replace(old, new)
     path.write_text(text)
     with ModbusBench("cc", speed=None, natnet=False) as bench:
@@ -315,7 +318,7 @@ def test_cli_serve_modbus_tcp_and_collect_end_to_end(tmp_path):
         server_out, _ = server.communicate(timeout=20)
     stats = json.loads(server_out.strip().splitlines()[-1])["stats"]
     np.testing.assert_allclose(read_dataset(out).actions, action_grid(3, 2.5, 10.0))
-    assert stats["commands_executed"] == {"HOME": 62, "MOVE": 61} and stats["faults_total"] > 0
+    assert stats["commands_executed"] == {"HOME": 62, "MOVE": 61, "RELEASE": 1} and stats["faults_total"] > 0
 
 
 @pytest.mark.parametrize(
@@ -333,3 +336,84 @@ def test_cli_serve_refuses_bad_modbus_options(args, message, capsys):
 
     assert main(["bench", "serve", *args, "--duration", "0", "--no-natnet"]) == 2
     assert message in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------- one owner at a time
+def test_another_program_s_writes_are_refused_while_one_owns_the_bench_and_bench_home_names_the_owner(capsys):
+    with ModbusBench("cc", speed=None, natnet=False) as bench:
+        m = bench.register_map
+        with ModbusBenchRobot(bench.url, **FAST) as robot:
+            robot.move([2.0, 0.0, 0.0])
+            owner = robot.link.owner
+            # A raw client: without an owner id, and with another one: exception 03, nothing stored.
+            client = ModbusTcpClient("127.0.0.1", port=bench.port, timeout=1.0)
+            assert client.connect()
+            for writer in (0, owner % 65535 + 1):
+                reply = client.write_registers(m.command.start, m.encode_command([0, 0, 0], M.HOME, seq=999, owner=writer), device_id=1)
+                assert reply.isError() and reply.exception_code == 3, writer
+            part = client.write_registers(m.command.start, [0, 0], device_id=1)  # part of the block: refused too
+            assert part.isError() and part.exception_code == 2
+            client.close()
+            # `tendonlab bench home` from a second terminal is refused, naming the owner.
+            assert main(["bench", "home", "--robot", f"bench:{bench.url}?owner_wait=0.3"]) != 0
+            err = capsys.readouterr().err
+            assert f"another program owns this bench (owner id {owner}" in err and "stop it first" in err
+            robot.move([3.0, 0.0, 0.0])  # undisturbed
+            np.testing.assert_allclose(bench.plc.position_mm, [3.0, 0.0, 0.0])
+        # Closing gave the bench back (RELEASE): another program may drive it at once.
+        assert bench.plc.owner == 0
+        assert main(["bench", "home", "--robot", f"bench:{bench.url}"]) == 0
+        np.testing.assert_allclose(bench.plc.position_mm, [0.0, 0.0, 0.0])
+        assert bench.plc.stats.refused == 3 and [e.verb for e in bench.plc.log].count("MOVE") == 2
+
+
+def test_the_owner_lease_lapses_after_silence_never_during_a_motion():
+    from tendonlab.virtual.modbus_plc import ModbusPLC, WriteRefused
+
+    plc = ModbusPLC(make_robot("cc"), speed=1.0, lease=2.0)
+    m = plc.map
+    plc.write(m.command.start, m.encode_command([5000, 0, 0], M.MOVE, seq=1, owner=7), now=0.0)  # 5 s of motion
+    for now in (4.0, 6.9):  # the lease counts from the motion's end (5 s)
+        with pytest.raises(WriteRefused, match="program 7 owns the bench"):
+            plc.write(m.command.start, m.encode_command([0, 0, 0], M.HOME, seq=2, owner=9), now=now)
+    assert m.decode_status(plc.registers(m.status.start, m.status.count, now=7.1)).owner == 0  # lapsed
+    plc.write(m.command.start, m.encode_command([0, 0, 0], M.HOME, seq=2, owner=9), now=7.2)
+    assert plc.owner == 9 and plc.stats.leases_expired == 1 and plc.stats.refused == 2
+    with pytest.raises(ValueError, match="lease must be > 0 s"):
+        ModbusPLC(make_robot("cc"), lease=-1.0)
+
+
+def test_a_lapsed_owner_goes_on_untouched_but_stops_when_another_program_moved_the_bench():
+    import time
+
+    with ModbusBench("cc", speed=None, natnet=False, lease=60.0) as bench:
+        with ModbusBenchRobot(bench.url, **FAST) as robot:
+            robot.move([1.0, 0.0, 0.0])
+            bench.plc.lease = 0.1
+            time.sleep(0.2)  # silent for longer than the lease: the bench is free, nobody took it
+            robot.move([2.0, 0.0, 0.0])
+            assert bench.plc.owner == robot.link.owner
+            time.sleep(0.2)
+            with ModbusBenchRobot(bench.url, **FAST) as other:  # the bench lapsed: another program homes it
+                other.home()
+            with pytest.raises(PLCError, match="another program commanded the bench meanwhile"):
+                robot.move([3.0, 0.0, 0.0])
+        np.testing.assert_allclose(bench.plc.position_mm, [0.0, 0.0, 0.0])
+
+
+def test_a_client_that_homes_after_a_done_leaves_no_wrong_row():
+    """The probe of map version 1: a second client wrote HOME (here with the owner id it read
+    from the status block) after each DONE; the rows looked normal. Now the measurement is refused."""
+    with ModbusBench("cc", speed=None, natnet=True) as bench:
+        with ModbusBenchRobot(bench.url, tracker=bench.natnet_spec, **FAST) as robot:
+            m = bench.register_map
+            robot.move([2.0, 0.0, 0.0])
+            robot.measure()  # nobody in between: kept
+            client = ModbusTcpClient("127.0.0.1", port=bench.port, timeout=1.0)
+            assert client.connect()
+            status = m.decode_status(client.read_holding_registers(m.status.start, count=m.status.count, device_id=1).registers)
+            forged = m.encode_command([0, 0, 0], M.HOME, seq=status.state_seq + 1, owner=status.owner)
+            assert not client.write_registers(m.command.start, forged, device_id=1).isError()
+            client.close()
+            with pytest.raises(PLCError, match="the bench was commanded from elsewhere after this program's command"):
+                robot.measure()

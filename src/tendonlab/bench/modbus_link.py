@@ -7,7 +7,9 @@ simply written again, never executed twice. Requests that time out, exception re
 (busy, device failure) and responses that do not answer the request are retried, a lost
 connection is reopened; the status must show the command's own number (a stale status block is
 waited out), the heartbeat must advance (a frozen one is a stopped PLC program) and the readback
-must equal the target to half a motor step. Whatever cannot be recovered is a
+must equal the target to half a motor step. The link owns the bench (its id in the owner
+register) from its first command until it gives it back (RELEASE) or stays silent for the
+PLC's lease; another program's commands are refused meanwhile. Whatever cannot be recovered is a
 :class:`~tendonlab.bench.link.BenchError` naming the command, the register and what the PLC
 said. Resends and reconnects are logged to this module's logger.
 
@@ -17,66 +19,23 @@ URLs: ``modbus-tcp://HOST[:PORT]`` (port 502 by default) and ``modbus-rtu://DEVI
 
 from __future__ import annotations
 
-import contextlib
 import logging
+import secrets
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from tendonlab.bench import modbus_map as M
 from tendonlab.bench.link import BenchError, BenchTimeout, PLCError, PLCIdentity
+from tendonlab.bench.modbus_client import ModbusClient, ModbusStats, OwnedWrite, is_modbus_url
 from tendonlab.bench.modbus_map import SEQ_WINDOW, next_seq, seq_ahead
 
 __all__ = ["ModbusLink", "ModbusStats", "is_modbus_url"]
 
 log = logging.getLogger(__name__)
 
-#: Exception codes a retry can clear: 04 device failure, 05 acknowledge, 06 busy, 0A/0B gateway.
-_RETRYABLE = {4: "device failure", 5: "acknowledge", 6: "device busy", 10: "gateway path unavailable", 11: "gateway: no response"}
-_FATAL = {1: "illegal function", 2: "illegal data address", 3: "illegal data value", 8: "memory parity error"}
 
-
-def is_modbus_url(url: str) -> bool:
-    """Whether ``url`` names a Modbus PLC (``modbus-tcp://`` or ``modbus-rtu://``).
-
-    Examples
-    --------
-    >>> is_modbus_url("modbus-tcp://192.168.1.20:502"), is_modbus_url("/dev/ttyUSB0")
-    (True, False)
-    """
-    return url.startswith(("modbus-tcp://", "modbus-rtu://"))
-
-
-@dataclass
-class ModbusStats:
-    """Counts of the link: ``commands``, ``requests``, ``resends`` (a request or command block sent again),
-    ``timeouts``, ``exceptions`` (retryable), ``bad_responses``, ``reconnects``, ``stale_status`` (reads
-    naming an older command) and the longest the heartbeat stood still (``heartbeat_max_stale_s``).
-
-    Examples
-    --------
-    >>> stats = ModbusStats(commands=1, requests=5)
-    >>> stats.as_dict()["requests"], stats.as_dict()["resends"]
-    (5, 0)
-    """
-
-    commands: int = 0
-    requests: int = 0
-    resends: int = 0
-    timeouts: int = 0
-    exceptions: int = 0
-    bad_responses: int = 0
-    reconnects: int = 0
-    stale_status: int = 0
-    heartbeat_max_stale_s: float = 0.0
-
-    def as_dict(self) -> dict:
-        """The counters as a plain dict, JSON-ready."""
-        return dict(self.__dict__)
-
-
-class ModbusLink:
+class ModbusLink(ModbusClient):
     """One Modbus link to a bench PLC that implements the register map ``register_map`` (a path,
     a :class:`~tendonlab.bench.modbus_map.RegisterMap`, or None: the reference map).
 
@@ -85,7 +44,10 @@ class ModbusLink:
     motion; each retry stretches both by ``backoff``. ``retries``: resends of one request or
     command block; ``busy_timeout``: how long an earlier command may keep the PLC busy;
     ``heartbeat_timeout``: the longest the heartbeat may stand still; ``poll_s``: the pause
-    between status reads while a motion runs.
+    between status reads while a motion runs; ``owner``: this program's id in the owner register
+    (default drawn at random); ``owner_wait``: how long another program's ownership is waited
+    out before a command is refused (default the PLC's lease + 1 s: a crashed program's id
+    stays until its lease ends).
 
     Examples
     --------
@@ -98,7 +60,7 @@ class ModbusLink:
     ...     link = ModbusLink(bench.url); link.open()
     ...     print(link.identify().protocol, (link.attach().tolist(), link.execute(M.MOVE, [2.0, 0.0, 0.5]).tolist()))
     ...     link.close()
-    modbus map 1 ([0.0, 0.0, 0.0], [2.0, 0.0, 0.5])
+    modbus map 2 ([0.0, 0.0, 0.0], [2.0, 0.0, 0.5])
     """
 
     def __init__(
@@ -115,170 +77,25 @@ class ModbusLink:
         backoff: float = 1.5,
         heartbeat_timeout: float = 1.0,
         poll_s: float = 0.01,
+        owner: int | None = None,
+        owner_wait: float | None = None,
     ) -> None:
-        for name, value in (("ack_timeout", ack_timeout), ("done_margin", done_margin), ("busy_timeout", busy_timeout),
-                            ("heartbeat_timeout", heartbeat_timeout), ("reconnect_timeout", reconnect_timeout)):
-            if not value > 0:
-                raise ValueError(f"{name} must be > 0 s, got {value}")
-        if int(retries) != retries or retries < 0:
-            raise ValueError(f"retries must be an integer >= 0, got {retries}")
-        if not backoff >= 1.0:
-            raise ValueError(f"backoff must be >= 1 (the factor by which each retry waits longer), got {backoff}")
-        if not is_modbus_url(url):
-            raise ValueError(f"{url!r} is not a Modbus URL (modbus-tcp://HOST:PORT or modbus-rtu:///dev/ttyUSB0)")
-        self.url = url
-        self.scheme, _, self.address = url.partition("://")
-        if not self.address or "?" in self.address:
-            extra = self.address.partition("?")[2]
-            raise ValueError(f"{url!r}: " + (f"unknown option(s) {extra!r} for a Modbus PLC" if extra else "no host or device"))
-        self.map = register_map if isinstance(register_map, M.RegisterMap) else M.RegisterMap.load(register_map)
-        self.baudrate, self.ack_timeout, self.done_margin, self.retries = int(baudrate), float(ack_timeout), float(done_margin), int(retries)
-        self.busy_timeout, self.reconnect_timeout, self.backoff = float(busy_timeout), float(reconnect_timeout), float(backoff)
-        self.heartbeat_timeout, self.poll_s = float(heartbeat_timeout), float(poll_s)
-        self._client = None
-        self._heartbeat: tuple[int, float] | None = None  # (value, when first seen)
+        super().__init__(url, register_map=register_map, baudrate=baudrate, ack_timeout=ack_timeout,
+                         done_margin=done_margin, retries=retries, busy_timeout=busy_timeout,
+                         reconnect_timeout=reconnect_timeout, backoff=backoff, heartbeat_timeout=heartbeat_timeout,
+                         poll_s=poll_s)
         self.identity: M.ModbusIdentity | None = None
         self.tolerance_um = 1.0
         self.seq = 0
-        self.stats = ModbusStats()
-
-    # ------------------------------------------------------------------------ connection
-    def _new_client(self):
-        M.require_pymodbus()
-        from pymodbus import FramerType  # lazy: pymodbus
-        from pymodbus.client import ModbusSerialClient, ModbusTcpClient  # lazy: pymodbus
-
-        if logging.getLogger("pymodbus").level == logging.NOTSET:
-            logging.getLogger("pymodbus").setLevel(logging.CRITICAL)  # this link logs its own retries
-        if self.scheme == "modbus-tcp":
-            host, _, port = self.address.rpartition(":") if ":" in self.address else (self.address, "", "502")
-            if not port.isdigit() or not 0 < int(port) < 65536:
-                raise BenchError(f"bench PLC at {self.url}: port {port!r} is not a TCP port 1..65535")
-            client = ModbusTcpClient(host, port=int(port), timeout=self.ack_timeout, retries=0)
-        else:
-            client = ModbusSerialClient(self.address, framer=FramerType.RTU, baudrate=self.baudrate, timeout=self.ack_timeout, retries=0)
-        client.set_max_no_responses(1 << 30)  # this link decides when a connection is dead
-        return client
-
-    def open(self) -> None:
-        """Connect (TCP) or open the serial port (RTU); :class:`BenchError` if it cannot."""
-        client = self._new_client()
-        if not client.connect():
-            raise BenchError(f"bench PLC at {self.url}: cannot connect (is the PLC on, the address right, the port free?)")
-        self._client = client
-
-    def close(self) -> None:
-        """Close the connection (never raises: closing a dead link must not mask the real error)."""
-        client, self._client = self._client, None
-        if client is not None:
-            with contextlib.suppress(Exception):
-                client.close()
-
-    @property
-    def is_open(self) -> bool:
-        """Whether the link is open."""
-        return self._client is not None
-
-    def _reconnect(self, what: str, why) -> None:
-        self.stats.reconnects += 1
-        log.warning("%s: %s: link lost (%s); reconnecting", self.url, what, why)
-        self.close()
-        deadline = time.monotonic() + self.reconnect_timeout
-        while True:
-            client = self._new_client()
-            if client.connect():
-                self._client = client
-                return
-            if time.monotonic() > deadline:
-                raise BenchError(f"bench PLC at {self.url}: {what}: link lost ({why}) and not back within {self.reconnect_timeout:g} s")
-            time.sleep(0.1)
-
-    # ------------------------------------------------------------------------ requests
-    def _request(self, what: str, op, check) -> object:
-        """Run ``op(client)`` until it returns a response that ``check`` accepts (retries, reconnects)."""
-        from pymodbus.exceptions import ConnectionException, ModbusIOException  # lazy: pymodbus
-
-        if self._client is None:
-            raise BenchError(f"bench PLC at {self.url}: not connected (use the robot as a context manager)")
-        problem = "no response"
-        for tries in range(self.retries + 1):
-            if tries:
-                self.stats.resends += 1
-                log.info("%s: %s: resending (%s)", self.url, what, problem)
-            self.stats.requests += 1
-            try:
-                if self._client is None:
-                    self._reconnect(what, problem)
-                self._client.comm_params.timeout_connect = self.ack_timeout * self.backoff**tries
-                pdu = op(self._client)
-            except ConnectionException as exc:
-                problem = f"connection lost: {exc}"
-                self._reconnect(what, exc)
-                continue
-            except ModbusIOException as exc:
-                self.stats.timeouts += 1
-                problem = f"no response within {self.ack_timeout * self.backoff**tries:.2f} s ({exc})"
-                continue
-            except OSError as exc:
-                problem = f"link error: {exc}"
-                self._reconnect(what, exc)
-                continue
-            if pdu.isError():
-                code = int(getattr(pdu, "exception_code", 0))
-                if code in _RETRYABLE:
-                    self.stats.exceptions += 1
-                    problem = f"exception response {code:02X} ({_RETRYABLE[code]})"
-                    time.sleep(min(0.01 * (tries + 1), 0.1))
-                    continue
-                raise BenchError(
-                    f"bench PLC at {self.url}: {what}: exception response {code:02X} ({_FATAL.get(code, 'unknown')}): "
-                    f"the PLC program does not implement the register map {self.map.source} as tendonlab reads it"
-                )
-            if not check(pdu):
-                self.stats.bad_responses += 1
-                problem = f"a response that does not answer this request ({type(pdu).__name__})"
-                continue
-            return pdu
-        raise BenchTimeout(
-            f"bench PLC at {self.url}: {what}: no valid response after {self.retries + 1} tries (last problem: {problem}); "
-            "the PLC's state is unknown: check the bench, then home"
-        )
-
-    def _read(self, block: M.Block, what: str) -> list[int]:
-        def op(client):
-            return client.read_holding_registers(block.start, count=block.count, device_id=self.map.unit)
-
-        def check(pdu):  # a late response to another request (RTU) does not pass
-            return pdu.function_code == 3 and len(getattr(pdu, "registers", ())) == block.count
-        return list(self._request(f"{what}: read [{block.name}] {block.start}..{block.start + block.count - 1}", op, check).registers)
-
-    def _write(self, regs: list[int], what: str) -> None:
-        block = self.map.command
-
-        def op(client):
-            return client.write_registers(block.start, regs, device_id=self.map.unit)
-
-        def check(pdu):
-            return pdu.function_code == 16 and getattr(pdu, "address", None) == block.start
-
-        self._request(f"{what}: write [command] {block.start}..{block.start + block.count - 1}", op, check)
-
-    def read_status(self, what: str = "STATUS") -> M.ModbusStatus:
-        """Read the status block; :class:`BenchError` if the heartbeat stood still too long."""
-        status = self.map.decode_status(self._read(self.map.status, what))
-        now = time.monotonic()
-        if self._heartbeat is None or self._heartbeat[0] != status.heartbeat:
-            self._heartbeat = (status.heartbeat, now)
-        else:
-            still = now - self._heartbeat[1]
-            self.stats.heartbeat_max_stale_s = max(self.stats.heartbeat_max_stale_s, still)
-            if still > self.heartbeat_timeout:
-                raise BenchError(
-                    f"bench PLC at {self.url}: {what}: the heartbeat (register {self.map.address_of('status', 'heartbeat')}) "
-                    f"has not changed for {still:.2f} s (limit {self.heartbeat_timeout:g} s, heartbeat_timeout): the PLC "
-                    "program is not running (stopped, in STOP mode or crashed); check the PLC, then home"
-                )
-        return status
+        #: This program's id in the owner register (1..65535; default drawn at random).
+        self.owner = secrets.randbelow(65535) + 1 if owner is None else int(owner)
+        if not 1 <= self.owner <= 65535:
+            raise ValueError(f"owner {owner}: must be an integer 1..65535 (0 means no owner)")
+        if owner_wait is not None and not owner_wait >= 0:
+            raise ValueError(f"owner_wait must be >= 0 s (or None: the PLC's lease + 1 s), got {owner_wait}")
+        self.owner_wait = owner_wait
+        self._readback_um: np.ndarray | None = None  # the positions this program's last command left
+        self._known_seq = 0  # the PLC's last command as this program knows it (its own, or the one at attach)
 
     # ------------------------------------------------------------------------ queries
     def identify(self) -> PLCIdentity:
@@ -306,12 +123,68 @@ class ModbusLink:
             speed=ident.speed_um_s / 1000.0 if ident.speed_um_s else None,
         )
 
+    def claim(self, what: str) -> None:
+        """Before a command: refuse when another program owns the bench (naming its owner id),
+        and, when this program's ownership lapsed (it wrote nothing for the lease), go on only if
+        nobody commanded the bench meanwhile: :class:`PLCError` (code ``OWNER``) otherwise."""
+        status = self.read_status(what)
+        if status.owner not in (0, self.owner):
+            # A crashed program's id stays until the PLC's lease ends: wait that long for it.
+            lease = self.identity.lease_ms / 1000.0 if self.identity and self.identity.lease_ms else 0.0
+            deadline = time.monotonic() + (lease + 1.0 if self.owner_wait is None else self.owner_wait)
+            while status.owner not in (0, self.owner) and time.monotonic() < deadline:
+                time.sleep(0.05)
+                status = self.read_status(what)
+        if 0 < seq_ahead(self.seq, status.state_seq) <= SEQ_WINDOW:
+            self.seq = status.state_seq  # a STOP from elsewhere took a number: never reuse it (it would pass for a resend)
+        if status.owner == self.owner:
+            return
+        if status.owner:
+            raise self._owned_error(what, status)
+        if status.state_seq != self._known_seq:
+            raise PLCError(
+                f"bench PLC at {self.url}: {what}: this program's ownership lapsed (it wrote nothing for the PLC's "
+                f"lease) and another program commanded the bench meanwhile (the PLC's last command: {status.state_seq}, "
+                f"this program's: {self._known_seq}); the robot's pose is unknown here: home it and start again",
+                "OWNER", None, str(status))
+
+    def _owned_error(self, what: str, status: M.ModbusStatus) -> PLCError:
+        lease = f"{self.identity.lease_ms / 1000:g} s" if self.identity and self.identity.lease_ms else "its lease"
+        return PLCError(
+            f"bench PLC at {self.url}: {what}: another program owns this bench (owner id {status.owner}, register "
+            f"{self.map.address_of('status', 'owner')}); stop it first: it gives the bench back when it closes, or "
+            f"{lease} after its last write", "OWNER", None, str(status))
+
+    def check_unchanged(self, what: str) -> None:
+        """After a measurement: :class:`PLCError` unless the PLC's status still shows this
+        program's last command done at its readback (nobody moved the robot between its DONE
+        and the measurement), so a row is kept only for the pose this program commanded."""
+        status = self.read_status(what)
+        pos = np.asarray(status.position_um, dtype=float)
+        moved = self._readback_um is not None and np.abs(pos - self._readback_um).max() > self.tolerance_um
+        if status.state_seq != self._known_seq or moved:
+            raise PLCError(
+                f"bench PLC at {self.url}: {what}: the bench was commanded from elsewhere after this program's command "
+                f"{self.seq} (status {status}); the measurement is not kept: home it and start again", "OWNER", None, str(status))
+
+    def close_session(self) -> None:
+        """Give the bench back (RELEASE) if this program owns it; never raises: a dead link or a
+        lapsed lease gave it back anyway."""
+        if self._client is None or self.identity is None:
+            return
+        try:
+            if self.read_status("RELEASE").owner == self.owner:
+                self.execute(M.RELEASE, describe="give the bench back")
+        except BenchError as exc:
+            log.info("%s: giving the bench back: %s", self.url, exc)
+
     def attach(self) -> np.ndarray:
         """Continue after the last command the PLC saw (a PC restart never reuses a number) and
         return the runner positions ``(motors,)`` mm."""
         status = self.read_status("ATTACH")
         written = self.map.decode_command(self._read(self.map.command, "ATTACH"))[2]
-        last = status.state_seq
+        self._readback_um = np.asarray(status.position_um, dtype=float)
+        last = self._known_seq = status.state_seq
         if written and seq_ahead(last, written) <= SEQ_WINDOW:
             last = written  # a command written but not yet taken: the next number must differ from it too
         self.seq = last
@@ -324,6 +197,7 @@ class ModbusLink:
             "state": M.STATES.get(s.state, str(s.state)), "last_seq": s.state_seq, "error": M.ERRORS.get(s.error, str(s.error)),
             "error_motor": s.error_motor, "position_mm": [v / 1000.0 for v in s.position_um],
             "switches": "".join("1" if s.limits >> m & 1 else "0" for m in range(self.map.motors)), "heartbeat": s.heartbeat,
+            "owner": s.owner,
         }
 
     # ------------------------------------------------------------------------ commands
@@ -342,11 +216,17 @@ class ModbusLink:
                 m = int(bad[0])
                 raise BenchError(f"bench PLC at {self.url}: {name}: motor {m + 1}: target {target[m]:+.4f} mm is outside the PLC's range +-{limit:g} mm; nothing was sent")
         target_um = np.rint(target * 1000.0).astype(np.int64)
+        if word != M.STOP:  # a STOP is obeyed from any program: it claims nothing
+            self.claim(f"{name} ({describe})" if describe else name)
         seq = self.seq = next_seq(self.seq)
-        regs = self.map.encode_command(target_um.tolist() if word == M.MOVE else [0] * n, word, seq)
         what = f"{name} seq {seq}" + (f" ({describe})" if describe else "")
+        regs = self.map.encode_command(target_um.tolist() if word == M.MOVE else [0] * n, word, seq, self.owner)
         self.stats.commands += 1
-        status = self._until_done(regs, seq, duration, what)
+        try:
+            status = self._until_done(regs, seq, duration, what)
+        except OwnedWrite:
+            raise self._owned_error(what, self.read_status(what)) from None
+        self._readback_um, self._known_seq = np.asarray(status.position_um, dtype=float), seq
         pos_um = np.asarray(status.position_um, dtype=float)
         self._raise_error(status, what, pos_um)
         if word in (M.MOVE, M.HOME):
@@ -363,6 +243,7 @@ class ModbusLink:
     def _until_done(self, regs: list[int], seq: int, duration: float, what: str) -> M.ModbusStatus:
         """Write the command block, and again while the PLC's status names an older number."""
         busy_since = None
+        stop = self.map.decode_command(regs)[1] == M.STOP  # obeyed from any program
         for writes in range(self.retries + 1):
             stretch = self.backoff**writes
             if writes:
@@ -374,6 +255,8 @@ class ModbusLink:
             while True:
                 status = self.read_status(what)
                 now = time.monotonic()
+                if status.owner not in (0, self.owner) and not stop:  # the stack took the write, the program ignored it
+                    raise OwnedWrite(what)
                 if status.state_seq == seq:
                     if status.state != M.BUSY:
                         return status

@@ -25,10 +25,12 @@ __all__ = [
 ]
 
 #: The map version this driver implements (the PLC reports its own in ``identity.version``).
-MAP_VERSION = 1
+MAP_VERSION = 2
 #: Command words.
-MOVE, HOME, STOP, RESET = 1, 2, 3, 4
-COMMANDS = {MOVE: "MOVE", HOME: "HOME", STOP: "STOP", RESET: "RESET"}
+MOVE, HOME, STOP, RESET, RELEASE = 1, 2, 3, 4, 5
+COMMANDS = {MOVE: "MOVE", HOME: "HOME", STOP: "STOP", RESET: "RESET", RELEASE: "RELEASE"}
+#: The exception code of a command write refused because another program owns the bench.
+E_OWNED = 3  # ILLEGAL DATA VALUE: the owner register's value
 #: States.
 IDLE, BUSY, DONE, FAULT = 0, 1, 2, 3
 STATES = {IDLE: "IDLE", BUSY: "BUSY", DONE: "DONE", FAULT: "FAULT"}
@@ -66,9 +68,10 @@ def seq_ahead(last: int, seq: int) -> int:
 
 #: Fields of each block; a width of -2 means one int32 (two registers) per motor.
 _BLOCKS = {
-    "command": {"target_um": -2, "command": 1, "seq": 1},
-    "status": {"state": 1, "state_seq": 1, "error": 1, "error_motor": 1, "heartbeat": 1, "limits": 1, "position_um": -2},
-    "identity": {"version": 1, "motors": 1, "um_per_rev": 2, "steps_per_rev": 1, "range_um": 2, "speed_um_s": 2, "heartbeat_ms": 1},
+    "command": {"target_um": -2, "command": 1, "seq": 1, "owner": 1},
+    "status": {"state": 1, "state_seq": 1, "error": 1, "error_motor": 1, "heartbeat": 1, "limits": 1, "position_um": -2, "owner": 1},
+    "identity": {"version": 1, "motors": 1, "um_per_rev": 2, "steps_per_rev": 1, "range_um": 2, "speed_um_s": 2, "heartbeat_ms": 1,
+                 "lease_ms": 1},
 }
 _WORD_ORDERS = ("high-first", "low-first")
 #: The most registers one Write Multiple Registers (FC16) request may carry.
@@ -80,11 +83,11 @@ class MapError(ValueError):
 
     Examples
     --------
-    >>> _ = Path("old.toml").write_text("version = 2\\n")
+    >>> _ = Path("old.toml").write_text("version = 1\\n")
     >>> RegisterMap.load("old.toml")
     Traceback (most recent call last):
     ...
-    tendonlab.bench.modbus_map.MapError: register map old.toml: version = 2: this tendonlab reads map version 1
+    tendonlab.bench.modbus_map.MapError: register map old.toml: version = 1: this tendonlab reads map version 2
     """
 
 
@@ -118,16 +121,18 @@ def reference_map_path() -> Path:
 class ModbusStatus:
     """The status block: ``state`` (0..3, :data:`STATES`), ``state_seq`` (the command it refers
     to), ``error`` (:data:`ERRORS`), ``error_motor`` (1-based, 0: none), ``heartbeat``, ``limits``
-    (bit m-1: motor m's switch closed) and ``position_um`` (one int per motor, µm from home).
+    (bit m-1: motor m's switch closed), ``position_um`` (one int per motor, µm from home) and
+    ``owner`` (the id of the program that owns the bench, 0: none).
 
     Examples
     --------
-    A finished command 7 with the runners at 2 mm, 0 mm and 0.5 mm, as registers and back:
+    A finished command 7 with the runners at 2 mm, 0 mm and 0.5 mm, owned by program 513, as
+    registers and back:
 
-    >>> status = ModbusStatus(DONE, 7, E_NONE, 0, 42, 0b000, (2000, 0, 500))
+    >>> status = ModbusStatus(DONE, 7, E_NONE, 0, 42, 0b000, (2000, 0, 500), 513)
     >>> regs = RegisterMap.load().encode_status(status)
     >>> regs
-    [2, 7, 0, 0, 42, 0, 0, 2000, 0, 0, 0, 500]
+    [2, 7, 0, 0, 42, 0, 0, 2000, 0, 0, 0, 500, 513]
     >>> RegisterMap.load().decode_status(regs) == status
     True
     """
@@ -139,20 +144,22 @@ class ModbusStatus:
     heartbeat: int
     limits: int
     position_um: tuple
+    owner: int = 0
 
 
 @dataclass(frozen=True)
 class ModbusIdentity:
     """The identity block: map ``version``, ``motors``, ``um_per_rev``, ``steps_per_rev``,
-    ``range_um`` (travel either side of home), ``speed_um_s`` (0: instant) and ``heartbeat_ms``.
+    ``range_um`` (travel either side of home), ``speed_um_s`` (0: instant), ``heartbeat_ms`` and
+    ``lease_ms`` (how long an owner that writes nothing is kept; 0: for ever).
 
     Examples
     --------
-    The thesis's bench: 3 motors, 8 mm per revolution, 10 mm of travel, instant runners:
+    The thesis's bench: 3 motors, 8 mm per revolution, 10 mm of travel, instant runners, a 5 s lease:
 
-    >>> identity = ModbusIdentity(1, 3, 8000, 3200, 10000, 0, 10)
+    >>> identity = ModbusIdentity(2, 3, 8000, 3200, 10000, 0, 10, 5000)
     >>> RegisterMap.load().encode_identity(identity)
-    [1, 3, 0, 8000, 3200, 0, 10000, 0, 0, 10]
+    [2, 3, 0, 8000, 3200, 0, 10000, 0, 0, 10, 5000]
     """
 
     version: int
@@ -162,6 +169,7 @@ class ModbusIdentity:
     range_um: int
     speed_um_s: int
     heartbeat_ms: int
+    lease_ms: int = 0
 
 
 @dataclass(frozen=True)
@@ -172,7 +180,7 @@ class Block:
     Examples
     --------
     >>> RegisterMap.load().command
-    Block(name='command', start=0, count=8, fields={'target_um': (0, 6), 'command': (6, 1), 'seq': (7, 1)})
+    Block(name='command', start=0, count=9, fields={'target_um': (0, 6), 'command': (6, 1), 'seq': (7, 1), 'owner': (8, 1)})
     """
 
     name: str
@@ -186,14 +194,15 @@ class RegisterMap:
 
     Examples
     --------
-    The reference map; a MOVE to 2 mm on motor 1 (targets in µm), command number 7:
+    The reference map; a MOVE to 2 mm on motor 1 (targets in µm), command number 7, from the
+    program whose owner id is 513:
 
     >>> m = RegisterMap.load()
-    >>> regs = m.encode_command([2000, 0, 0], MOVE, seq=7)   # 8 registers from address m.command.start
+    >>> regs = m.encode_command([2000, 0, 0], MOVE, seq=7, owner=513)   # 9 registers from m.command.start
     >>> regs
-    [0, 2000, 0, 0, 0, 0, 1, 7]
+    [0, 2000, 0, 0, 0, 0, 1, 7, 513]
     >>> m.decode_command(regs)
-    ((2000, 0, 0), 1, 7)
+    ((2000, 0, 0), 1, 7, 513)
     """
 
     def __init__(self, data: dict, source: str) -> None:
@@ -303,17 +312,19 @@ class RegisterMap:
         return values if _BLOCKS[block.name][key] < 0 else values[0]  # one per motor, or one int32
 
     # ------------------------------------------------------------------------ blocks
-    def encode_command(self, target_um, command: int, seq: int) -> list[int]:
-        """The command block's registers: ``target_um`` ``(motors,)`` int µm, the command word, ``seq``."""
+    def encode_command(self, target_um, command: int, seq: int, owner: int = 0) -> list[int]:
+        """The command block's registers: ``target_um`` ``(motors,)`` int µm, the command word,
+        ``seq`` and the writing program's ``owner`` id."""
         regs = [0] * self.command.count
         self._put(self.command, regs, "target_um", tuple(int(v) for v in target_um))
         self._put(self.command, regs, "command", command)
         self._put(self.command, regs, "seq", seq)
+        self._put(self.command, regs, "owner", owner)
         return regs
 
-    def decode_command(self, regs) -> tuple[tuple, int, int]:
-        """``(target_um, command, seq)`` of the command block's registers."""
-        return self._get(self.command, regs, "target_um"), self._get(self.command, regs, "command"), self._get(self.command, regs, "seq")
+    def decode_command(self, regs) -> tuple[tuple, int, int, int]:
+        """``(target_um, command, seq, owner)`` of the command block's registers."""
+        return tuple(self._get(self.command, regs, key) for key in ("target_um", "command", "seq", "owner"))
 
     def encode_status(self, status: ModbusStatus) -> list[int]:
         """The status block's registers of ``status``."""

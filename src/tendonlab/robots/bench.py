@@ -232,7 +232,9 @@ class ModbusBenchRobot(BenchRobot):
     ``heartbeat_timeout``, ``ack_timeout``, ``retries``, ...) go to :class:`ModbusLink`.
 
     Targets are absolute (µm), so a command whose outcome was unknown cannot shift later poses;
-    every MOVE's readback must equal its target to half a motor step.
+    every MOVE's readback must equal its target to half a motor step. The robot owns the bench
+    from its first command to :meth:`close` (the owner register); a measurement counts only if
+    the PLC still shows this program's last command afterwards.
 
     Example::
 
@@ -248,12 +250,13 @@ class ModbusBenchRobot(BenchRobot):
         self._plc_pos = self.link.attach()
         return self.identity
 
-    def close(self) -> None:
-        """Close the tracker and the link (Modbus has no session to give back)."""
-        if self.tracker is not None:
-            self.tracker.close()
-            self.tracker = None
-        self.link.close()
+    def measure(self, frames: int | None = None) -> np.ndarray:
+        """The tracker's tip ``(3,)`` mm, kept only if nobody commanded the bench between this
+        program's last DONE and the measurement (:meth:`ModbusLink.check_unchanged`)."""
+        tip = super().measure(frames)
+        if self.link.is_open:
+            self.link.check_unchanged("measure")
+        return tip
 
     def _run(self, word: int, command: np.ndarray | None, describe: str) -> None:
         # After a failed command the positions are unknown: wait as if for the longest travel.
@@ -273,7 +276,7 @@ class ModbusBenchRobot(BenchRobot):
 
 
 #: SPEC options that only a Modbus link takes.
-MODBUS_ONLY = ("register_map", "heartbeat_timeout")
+MODBUS_ONLY = ("register_map", "heartbeat_timeout", "owner_wait")
 
 
 def bench_robot(argument: str, options: dict) -> BenchRobot:

@@ -44,6 +44,7 @@ BENCH_OPTIONS = (
     Option("baud", int, "the same as baudrate", dest="baudrate"),
     Option("map", Path, "Modbus only: the register map TOML, default the reference map", dest="register_map"),
     Option("heartbeat_timeout", float, "Modbus only: s the PLC's heartbeat may stand still, default 1"),
+    Option("owner_wait", float, "Modbus only: s to wait for another program's ownership to end, default the PLC's lease + 1"),
 )
 
 ROBOTS = Registry(

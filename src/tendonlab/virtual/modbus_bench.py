@@ -36,10 +36,11 @@ import select
 import threading
 import time
 
+from tendonlab.bench import modbus_map as M
 from tendonlab.bench.modbus_map import RegisterMap, require_pymodbus
 from tendonlab.robots.simulated import SimulatedRobot
 from tendonlab.virtual.bench import VirtualBench
-from tendonlab.virtual.modbus_plc import ModbusPLC
+from tendonlab.virtual.modbus_plc import ModbusPLC, WriteRefused
 from tendonlab.virtual.natnet_server import NatNetServer
 
 __all__ = ["MODBUS_FAULT_KINDS", "ModbusBench"]
@@ -66,10 +67,10 @@ class ModbusBench(VirtualBench):
     ...     print(bench.url)
     ...     with make_robot(f"bench:{bench.url}") as robot:
     ...         print((robot.move([2.0, 0.0, 0.5]).tolist(), bench.plc.position_mm.tolist()))
-    ...     print(bench.stats()["commands_executed"])
+    ...     print(bench.stats()["commands_executed"])               # the robot gave the bench back on close
     modbus-tcp://127.0.0.1:...
     ([2.0, 0.0, 0.5], [2.0, 0.0, 0.5])
-    {'MOVE': 1}
+    {'MOVE': 1, 'RELEASE': 1}
     """
 
     TRANSPORTS = ("modbus-tcp", "modbus-rtu")
@@ -101,7 +102,6 @@ class ModbusBench(VirtualBench):
         self._ptys: list[int] = []
 
     def _make_plc(self, robot: SimulatedRobot, **options) -> ModbusPLC:
-        options.pop("lease", None)  # the line protocol's session lease
         return ModbusPLC(robot, register_map=self.register_map, heartbeat_ms=self.heartbeat_ms, **options)
 
     # ---------------------------------------------------------------------------- faults
@@ -137,7 +137,10 @@ class ModbusBench(VirtualBench):
             if kind == "heartbeat":
                 self.plc.freeze_heartbeat(now, self.freeze_s)
             if values is not None:
-                self.plc.write(address, list(values), now)
+                try:
+                    self.plc.write(address, list(values), now)
+                except WriteRefused as exc:
+                    return ExcCodes.ILLEGAL_VALUE if exc.code == M.E_OWNED else ExcCodes.ILLEGAL_ADDRESS
             else:
                 self.plc.stats.reads += 1
             regs = self.plc.fill({}, now)
@@ -270,6 +273,8 @@ class ModbusBench(VirtualBench):
             "commands_executed": dict(s.executed),
             "repeats_not_executed": s.repeats,
             "old_ignored": s.old,
+            "writes_refused": s.refused,
+            "leases_expired": s.leases_expired,
             "errors": dict(s.errors),
             "faults_injected": dict(self.fault_stats.injected),
             "faults_total": self.fault_stats.faults,

@@ -5,7 +5,10 @@ docs page, played on the virtual bench's one motor model (:class:`~tendonlab.vir
 the PC writes the command block (targets in µm, the command word, a sequence number); on each
 scan the PLC executes a command once, when its number differs from the last one it executed
 and lies ahead of it, and reports state, the number the state refers to, error code, positions,
-limit switches and a heartbeat in the status block. It does no I/O: the Modbus server
+limit switches, a heartbeat and the owner in the status block. One program owns the bench at a
+time: a command write claims it (its owner register), each of its writes renews the lease,
+another program's writes are refused with exception 03 until the owner gives the bench back
+(RELEASE) or stays silent for the lease (never during a motion). It does no I/O: the Modbus server
 (:mod:`tendonlab.virtual.modbus_bench`) calls :meth:`ModbusPLC.write` and :meth:`ModbusPLC.fill`
 with the time (``now``, seconds on any monotonic clock), so tests drive it step by step.
 """
@@ -19,10 +22,26 @@ import numpy as np
 
 from tendonlab.bench import modbus_map as M
 from tendonlab.bench.modbus_map import SEQ_WINDOW, seq_ahead
+from tendonlab.bench.protocol import LEASE_S
 from tendonlab.robots.simulated import SimulatedRobot
 from tendonlab.virtual.drive import Drive, ExecutedCommand
 
-__all__ = ["ModbusPLC", "ModbusPLCStats"]
+__all__ = ["ModbusPLC", "ModbusPLCStats", "WriteRefused"]
+
+
+class WriteRefused(ValueError):
+    """A command write the PLC refuses, answered with Modbus exception ``code`` (03: another
+    program owns the bench, or no owner id; 02: not the whole command block).
+
+    Examples
+    --------
+    >>> WriteRefused(3, "owned by program 7").code
+    3
+    """
+
+    def __init__(self, code: int, message: str) -> None:
+        super().__init__(message)
+        self.code = code
 
 
 @dataclass
@@ -38,11 +57,11 @@ class ModbusPLCStats:
 
     >>> from tendonlab.robots import make_robot
     >>> plc = ModbusPLC(make_robot("cc"), speed=None)
-    >>> block = plc.map.encode_command([2000, 0, 0], M.MOVE, seq=1)
+    >>> block = plc.map.encode_command([2000, 0, 0], M.MOVE, seq=1, owner=7)
     >>> plc.write(plc.map.command.start, block, now=0.0)
     >>> plc.write(plc.map.command.start, block, now=0.1)
     >>> plc.stats
-    ModbusPLCStats(reads=0, writes=2, executed={'MOVE': 1}, repeats=1, old=0, errors={})
+    ModbusPLCStats(reads=0, writes=2, executed={'MOVE': 1}, repeats=1, old=0, refused=0, leases_expired=0, errors={})
     """
 
     reads: int = 0
@@ -50,6 +69,8 @@ class ModbusPLCStats:
     executed: dict = field(default_factory=dict)
     repeats: int = 0
     old: int = 0
+    refused: int = 0  # command writes refused: another program owned the bench, no owner id, part of the block
+    leases_expired: int = 0  # owners released because they wrote nothing for the lease
     errors: dict = field(default_factory=dict)
 
 
@@ -57,22 +78,27 @@ class ModbusPLC:
     """The register-map PLC driving ``robot`` (a :class:`SimulatedRobot`) through a :class:`Drive`.
 
     ``register_map``: a :class:`~tendonlab.bench.modbus_map.RegisterMap` (default the reference
-    map); ``heartbeat_ms``: the heartbeat counter's period; ``motors``: the
+    map); ``heartbeat_ms``: the heartbeat counter's period; ``lease``: seconds an owner that
+    writes nothing is kept (None: until it gives the bench back); ``motors``: the
     :class:`~tendonlab.virtual.drive.Drive`'s options (``speed`` mm/s or None for instant,
     ``mm_per_rev``, ``steps_per_rev``, ``range_mm``, ``switch_mm``, ``keep_log``).
 
     Examples
     --------
-    Driven step by step, time passed in (s): the PC writes a MOVE of motor 1 to 2000 µm and
-    reads the status block back:
+    Driven step by step, time passed in (s): program 7 writes a MOVE of motor 1 to 2000 µm and
+    reads the status block back; program 9's HOME is refused while 7 owns the bench:
 
     >>> from tendonlab.robots import make_robot
     >>> plc = ModbusPLC(make_robot("cc"), speed=None)
     >>> m = plc.map
-    >>> plc.write(m.command.start, m.encode_command([2000, 0, 0], M.MOVE, seq=1), now=0.0)
+    >>> plc.write(m.command.start, m.encode_command([2000, 0, 0], M.MOVE, seq=1, owner=7), now=0.0)
     >>> status = m.decode_status(plc.registers(m.status.start, m.status.count, now=0.0))
-    >>> M.STATES[status.state], status.state_seq, status.position_um
-    ('DONE', 1, (2000, 0, 0))
+    >>> M.STATES[status.state], status.state_seq, status.position_um, status.owner
+    ('DONE', 1, (2000, 0, 0), 7)
+    >>> plc.write(m.command.start, m.encode_command([0, 0, 0], M.HOME, seq=2, owner=9), now=0.1)
+    Traceback (most recent call last):
+    ...
+    tendonlab.virtual.modbus_plc.WriteRefused: program 9 wrote the command block while program 7 owns the bench
     """
 
     name = "tendonlab-virtual-modbus-plc"
@@ -84,8 +110,12 @@ class ModbusPLC:
         register_map: M.RegisterMap | None = None,
         heartbeat_ms: int = 10,
         lock: threading.RLock | None = None,
+        lease: float | None = LEASE_S,
         **motors,
     ) -> None:
+        if lease is not None and not 0 < lease <= 65.535:
+            raise ValueError(f"lease must be > 0 s and at most 65.535 s (one register of ms), or None: for ever; got {lease}")
+        self.lease = None if lease is None else float(lease)
         self.drive = Drive(robot, **motors)
         self.map = register_map or M.RegisterMap.load()
         if self.map.motors != self.drive.n:
@@ -99,6 +129,8 @@ class ModbusPLC:
         self.last_seq = 0  # the last command number executed (RETAIN on a real PLC)
         self._ignored = 0  # an old number already counted
         self._frozen: tuple[float, int] | None = None  # (until, value) of a frozen heartbeat
+        self.owner = 0  # the id of the program that owns the bench, 0: none
+        self._owner_seen = 0.0  # its last write (or the end of a motion)
         self.stats = ModbusPLCStats()
 
     # ---------------------------------------------------------------------- the drive's view
@@ -138,32 +170,56 @@ class ModbusPLC:
 
     # ---------------------------------------------------------------------------- registers
     def write(self, address: int, values, now: float) -> None:
-        """The PC wrote ``values`` at ``address`` (inside the command block); then a scan runs."""
+        """The PC wrote ``values`` at ``address`` (the whole command block); then a scan runs.
+        :class:`WriteRefused` (nothing stored) for part of the block, no owner id, or while
+        another program owns the bench."""
         with self.lock:
             block = self.map.command
-            at = address - block.start
-            if at < 0 or at + len(values) > block.count:
-                raise ValueError(f"registers {address}..{address + len(values) - 1} are not in the command block")
-            self.command_regs[at : at + len(values)] = [int(v) & 0xFFFF for v in values]
             self.stats.writes += 1
+            if address != block.start or len(values) != block.count:
+                self.stats.refused += 1
+                raise WriteRefused(2, f"registers {address}..{address + len(values) - 1}: the command block "
+                                      f"{block.start}..{block.start + block.count - 1} is written whole, in one request")
+            regs = [int(v) & 0xFFFF for v in values]
+            _, word, _, writer = self.map.decode_command(regs)
+            self._expire(now)
+            # A STOP is obeyed from any program (an emergency stop must not wait for a lease).
+            if word != M.STOP and (writer == 0 or self.owner not in (0, writer)):
+                self.stats.refused += 1
+                raise WriteRefused(3, "a command block without an owner id" if writer == 0 else
+                                      f"program {writer} wrote the command block while program {self.owner} owns the bench")
+            if word != M.STOP:
+                self.owner, self._owner_seen = writer, now  # claimed, or renewed
+            self.command_regs = regs
             if self.last_seq and self.map.decode_command(self.command_regs)[2] == self.last_seq:
                 self.stats.repeats += 1  # a resend of the last command: not executed again
             self.scan(now)
+
+    def _expire(self, now: float) -> None:
+        """Release an owner that wrote nothing for the lease; never during a motion (the lease
+        counts from its end)."""
+        self._settle(now)
+        if self.owner and self.lease is not None and self.drive.motion is None and now - self._owner_seen > self.lease:
+            self.owner = 0
+            self.stats.leases_expired += 1
 
     def status(self, now: float) -> M.ModbusStatus:
         """The status block at ``now`` (after a scan)."""
         with self.lock:
             self.scan(now)
+            self._expire(now)
             limits = sum(1 << m for m, closed in enumerate(self.drive.switches()) if closed)
             pos = tuple(int(round(v * 1000.0)) for v in self.drive.position_mm)
-            return M.ModbusStatus(self.state, self.state_seq, self.error, self.error_motor, self.heartbeat(now), limits, pos)
+            return M.ModbusStatus(self.state, self.state_seq, self.error, self.error_motor, self.heartbeat(now), limits, pos,
+                                  self.owner)
 
     def identity(self) -> M.ModbusIdentity:
         """The identity block: map version, motors, travel per revolution, steps, range, speed."""
         d = self.drive
         speed = 0 if d.speed is None else int(round(d.speed * 1000.0))
         return M.ModbusIdentity(M.MAP_VERSION, d.n, int(round(d.mm_per_rev * 1000.0)), d.steps_per_rev,
-                                int(round(d.range_mm * 1000.0)), speed, self.heartbeat_ms)
+                                int(round(d.range_mm * 1000.0)), speed, self.heartbeat_ms,
+                                0 if self.lease is None else int(round(self.lease * 1000.0)))
 
     def registers(self, address: int, count: int, now: float) -> list[int]:
         """The registers ``address .. address + count - 1`` as the PC reads them (every address
@@ -192,7 +248,7 @@ class ModbusPLC:
         """One PLC scan at ``now``: end a motion that is over, then execute a new command."""
         with self.lock:
             self._settle(now)
-            targets, word, seq = self.map.decode_command(self.command_regs)
+            targets, word, seq, _ = self.map.decode_command(self.command_regs)
             if seq == 0 or seq == self.last_seq:
                 return
             if self.last_seq and seq_ahead(self.last_seq, seq) > SEQ_WINDOW:
@@ -220,6 +276,8 @@ class ModbusPLC:
             elif word in (M.STOP, M.RESET):
                 self.drive.stop(now)
                 self.state = M.IDLE
+            elif word == M.RELEASE:
+                self.owner = 0  # the owner gives the bench back; the runners stay where they are
             else:
                 return self._refuse(M.E_COMMAND, 0, keep_fault=True)
             self.stats.executed[name] = self.stats.executed.get(name, 0) + 1
@@ -233,9 +291,11 @@ class ModbusPLC:
         self.stats.errors[name] = self.stats.errors.get(name, 0) + 1
 
     def _settle(self, now: float) -> None:
+        ends = self.drive.next_event()
         motion = self.drive.finish(now)
         if motion is None:
             return
+        self._owner_seen = max(self._owner_seen, ends if ends is not None else now)  # the lease counts from the motion's end
         if motion.tripped is None:
             self.state = M.DONE
         else:
