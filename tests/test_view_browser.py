@@ -196,3 +196,41 @@ def _two_windows(browser, url: str, log, proc) -> None:
     # What the robot received, as the server counts it when it stops: A's move and B's move.
     _browser.stop(proc)
     assert log.wait_for("commands sent") == "view: 2 commands sent, 3 refused"
+
+
+def test_a_page_of_another_origin_cannot_connect_even_knowing_the_secret(served, browser):
+    """The probe: a page served from another loopback address opened the console's websocket and
+    took control. Now its websocket is refused (403), even with the secret path, and nothing moves."""
+    import http.server
+    import threading
+
+    import viser
+
+    url, log, _ = served
+    ws_url = url.replace("http://", "ws://").rstrip("/")
+    page = (f"<html><body><script>const ws = new WebSocket({ws_url!r}, ['viser-v{viser.__version__}']);"
+            "ws.onopen = () => { document.title = 'open'; };"
+            "ws.onclose = () => { if (document.title !== 'open') document.title = 'refused'; };</script></body></html>")
+
+    class Evil(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802 - http.server's name
+            body = page.encode()
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args):
+            pass
+
+    evil = http.server.ThreadingHTTPServer(("127.0.0.2", 0), Evil)
+    threading.Thread(target=evil.serve_forever, daemon=True).start()
+    try:
+        browser.get(f"http://127.0.0.2:{evil.server_address[1]}/")
+        assert _until("closed the foreign websocket", lambda: browser.title in ("open", "refused")) and browser.title == "refused"
+        browser.get(url)  # the console's own page, in the same browser, still connects
+        _until("said the viewer holds control", lambda: "You hold control" in _browser.page_text(browser))
+    finally:
+        evil.shutdown()
+    assert not _moves_by(log, 0) and not [line for line in log.lines if line.startswith("console: move")]

@@ -206,7 +206,12 @@ def test_pause_blocks_other_commands_and_the_emergency_stop_halts_and_homes(cons
     assert robot.calls[n:] == [("home",)]
     assert sum(c[0] == "move" for c in robot.calls) == 2
     assert "EMERGENCY STOP by viewer 2" in console.message
-    fire(console.panel.sliders[0], 1, 1.0)  # commands work again after the stop
+    # The stop took control from every viewer: nothing moves until one takes it again.
+    assert console.holder is None
+    fire(console.panel.sliders[0], 1, 1.0)
+    assert robot.calls[-1] == ("home",) and "does not hold control (nobody does)" in console.message
+    fire(console.panel.take, 1, True)
+    fire(console.panel.sliders[0], 1, 1.0)
     assert robot.calls[-1] == ("move", [1.0, 0.0, 0.0])
 
 
@@ -318,3 +323,60 @@ def _wait(condition, timeout: float = 10.0) -> None:
             return
         done.wait(0.01)
     raise AssertionError("timed out waiting for the console")
+
+
+def test_every_input_is_bounded_and_every_failure_reaches_the_page(console, robot):
+    n = len(robot.calls)
+    fire(console.panel.feedback, 1, 1e9)  # K far beyond the field's maximum
+    assert console.feedback == 0 and "feedback K 1000000000.0: must be a whole number of corrective moves from 0 to 50" in console.message
+    fire(console.panel.target, 1, (1e300, 0.0, 100.0))
+    fire(console.panel.reach, 1, True)
+    assert "lies more than 100000 mm from the base" in console.message and len(robot.calls) == n
+    # A failure that is not a refusal (a bug, a broken robot) is still told to the page.
+    console.home = lambda by="python": (_ for _ in ()).throw(IndexError("index 7 is out of bounds"))
+    fire(console.panel.home, 1, True)
+    assert "IndexError: index 7 is out of bounds (an error of the console; nothing was sent)" in console.message
+    assert len(robot.calls) == n
+
+
+def test_the_page_lives_under_a_secret_and_only_a_same_origin_page_may_connect(console):
+    import asyncio
+    import urllib.error
+    import urllib.request
+
+    import viser as _viser
+    from websockets.asyncio.client import connect
+
+    url = console.url
+    port = console.server.get_port()
+    secret = url.rstrip("/").rsplit("/", 1)[1]
+    assert url == f"http://127.0.0.1:{port}/{secret}/" and len(secret) >= 16
+    assert urllib.request.urlopen(url).status == 200  # the page, under its secret
+    for path in ("/", "/index.html", "/wrong/"):
+        with pytest.raises(urllib.error.HTTPError) as info:
+            urllib.request.urlopen(f"http://127.0.0.1:{port}{path}")
+        assert info.value.code == 403
+    protocol = f"viser-v{_viser.__version__}"
+
+    async def attempt(path, origin):
+        headers = {} if origin is None else {"Origin": origin}
+        try:
+            async with connect(f"ws://127.0.0.1:{port}{path}", subprotocols=[protocol], additional_headers=headers,
+                               open_timeout=5):
+                return "open"
+        except Exception as exc:  # noqa: BLE001 - the refusal is what is tested
+            return getattr(getattr(exc, "response", None), "status_code", type(exc).__name__)
+
+    here = f"http://127.0.0.1:{port}"
+    cases = [(f"/{secret}", here),                              # the console's own page
+             (f"/{secret}", f"http://localhost:{port}"),        # another name of it: Host differs
+             (f"/{secret}", "http://127.0.0.2:8000"),           # a page another local server serves
+             (f"/{secret}", "https://example.org"),             # a web site
+             ("/", here),                                       # without the secret
+             ("/guess", here)]
+
+    async def all_cases():
+        return [await attempt(path, origin) for path, origin in cases]
+
+    results = asyncio.run(asyncio.wait_for(all_cases(), 30))
+    assert results == ["open", 403, 403, 403, 403, 403]

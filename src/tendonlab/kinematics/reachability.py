@@ -238,6 +238,11 @@ def reach_floor(model: InvertibleModel, targets, *, canonical: bool = False) -> 
     return result.error
 
 
+#: A target coordinate beyond this (mm, 100 m) is refused before any projection: no continuum
+#: robot reaches it, and its square overflows the distance computations.
+MAX_TARGET_MM = 1e5
+
+
 def check_targets(points, surface: ReachableSurface | None = None, *, max_distance: float | None = None, what: str = "target") -> np.ndarray:
     """``points`` as checked targets ``(N, 3)`` mm, the one check of a target's numbers: a
     non-finite target or a wrong shape is a :class:`~tendonlab.errors.TargetError`; with ``surface``
@@ -253,6 +258,10 @@ def check_targets(points, surface: ReachableSurface | None = None, *, max_distan
     Traceback (most recent call last):
     ...
     tendonlab.errors.TargetError: target row 1: [nan, 0.0, 1.0] is not a finite point
+    >>> check_targets([[1e300, 0.0, 100.0]])
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.TargetError: target row 0: [1e+300, 0.0, 100.0] lies more than 100000 mm from the base on an axis: no robot reaches it (a unit mistake?)
     """
     try:
         pts = np.atleast_2d(np.asarray(points, dtype=float))
@@ -264,6 +273,11 @@ def check_targets(points, surface: ReachableSurface | None = None, *, max_distan
     if bad.any():
         row = int(np.argmax(bad))
         raise TargetError(f"{what} row {row}: {pts[row].tolist()} is not a finite point")
+    far = np.abs(pts).max(axis=1) > MAX_TARGET_MM
+    if far.any():
+        row = int(np.argmax(far))
+        raise TargetError(f"{what} row {row}: {pts[row].tolist()} lies more than {MAX_TARGET_MM:g} mm from the base "
+                          "on an axis: no robot reaches it (a unit mistake?)")
     if surface is not None and max_distance is not None:
         refuse_far(pts, surface.project(pts), max_distance, what=what)
     return pts

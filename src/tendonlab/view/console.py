@@ -25,7 +25,6 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
-import viser
 
 from tendonlab.control.base import Controller
 from tendonlab.control.feedback import FeedbackController, jacobian_of
@@ -45,6 +44,7 @@ from tendonlab.view.motion import MotionSlot, fmt_mm
 from tendonlab.view.panel import Panel
 from tendonlab.view.safety import Refused, read_only_reason, remote_policy
 from tendonlab.view.scene import ConsoleScene
+from tendonlab.view.serving import guarded_server, page_url
 
 
 class Console:
@@ -127,7 +127,7 @@ class Console:
         self._started = time.monotonic()
         self._dirty = True
         self._closing = threading.Event()
-        self.server = viser.ViserServer(host=host, port=int(port), label=f"tendonlab console: {robot.name}", verbose=False)
+        self.server, self._secret = guarded_server(host, port, f"tendonlab console: {robot.name}")  # secret URL, same origin
         self.scene = ConsoleScene(self.server)
         self.panel = Panel(self)
         self.scene.set_trajectory(self.trajectory)
@@ -142,8 +142,8 @@ class Console:
     # ------------------------------------------------------------------------ lifecycle
     @property
     def url(self) -> str:
-        """The page's address, ``http://HOST:PORT``."""
-        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+        """The page's address, ``http://HOST:PORT/SECRET/`` (the secret changes at every start)."""
+        return page_url(self.server, self._secret)
 
     @property
     def busy(self) -> str:
@@ -245,15 +245,12 @@ class Console:
         self._note(f"stop: {self.slot.what} halted before its next command ({by})")
 
     def emergency_stop(self, *, by: str = "python") -> None:
-        """Halt any motion before its next command, drop a waiting jog, then home. A command
-        already sent to a bench finishes first: the bench's own emergency stop cuts the motors."""
-
-        def home() -> None:
-            self._actor = by
-            self.robot.home()
-
-        self.slot.emergency_stop(home)
-        self._note(f"EMERGENCY STOP by {by}: motion halted, robot homed")
+        """Halt any motion before its next command, drop a waiting jog, home, and take control from
+        every viewer. A command already sent to a bench finishes first (its own stop cuts the motors)."""
+        self.slot.emergency_stop(lambda: (setattr(self, "_actor", by), self.robot.home()))
+        self.holder = None  # nobody commands until a viewer takes control again
+        self.panel.show_holder()
+        self._note(f"EMERGENCY STOP by {by}: motion halted, robot homed; press Take control to command again")
 
     def fit_frame(self, *, by: str = "python") -> None:
         """Probe the robot (13 moves, homing before each) and fit the nominal model's frame, to

@@ -22,6 +22,8 @@ from tendonlab.view.scene import SCALE, pick_point
 
 #: Errors a command may end in; each is shown on the page (all name the thing and the limit).
 COMMAND_ERRORS = (ValueError, RuntimeError)
+#: The most corrective moves per target the page accepts (the field's own maximum, checked here too).
+MAX_FEEDBACK = 50
 
 
 class Panel:
@@ -66,7 +68,7 @@ class Panel:
         with gui.add_folder("Reach", order=20):
             self.target = gui.add_vector3("target [mm]", initial_value=(0.0, 0.0, 0.0), step=0.1)
             self.pick = gui.add_checkbox("pick target in scene", initial_value=False)
-            self.feedback = gui.add_number("feedback K", initial_value=int(c.feedback), min=0, max=50, step=1)
+            self.feedback = gui.add_number("feedback K", initial_value=int(c.feedback), min=0, max=MAX_FEEDBACK, step=1)
             self.reach = gui.add_button("Reach", disabled=c.controller is None)
         with gui.add_folder("Follow", order=30):
             self.progress = gui.add_markdown(self._progress_text())
@@ -134,8 +136,8 @@ class Panel:
 
     def _set_feedback(self, by: str) -> None:
         value = self.feedback.value
-        if int(value) != value or value < 0:
-            raise Refused(f"feedback K {value}: must be a whole number of corrective moves >= 0")
+        if not isinstance(value, (int, float)) or value != value or int(value) != value or not 0 <= value <= MAX_FEEDBACK:
+            raise Refused(f"feedback K {value}: must be a whole number of corrective moves from 0 to {MAX_FEEDBACK}")
         self.console.feedback = int(value)
 
     def act(self, client_id: int, run, *, control: bool = True) -> bool:
@@ -151,13 +153,14 @@ class Panel:
                 raise Refused(f"{by} does not hold control ({holder} does): press Take control first")
             run(by)
             return True
-        except COMMAND_ERRORS as exc:
-            text = f"refused ({by}): {exc}"
+        except Exception as exc:  # noqa: BLE001 - every failure of an input reaches the page, none only the log
+            refused = isinstance(exc, COMMAND_ERRORS)
+            said = str(exc) if refused else f"{type(exc).__name__}: {exc} (an error of the console; nothing was sent)"
             c.refused += 1
-            c._note(text)
+            c._note(f"refused ({by}): {said}")
             client = c.server.get_clients().get(client_id)
             if client is not None:
-                client.add_notification("Refused", str(exc), color="red", auto_close_seconds=8.0)
+                client.add_notification("Refused" if refused else "Error", said, color="red", auto_close_seconds=8.0)
             return False
         finally:
             self.show_command()

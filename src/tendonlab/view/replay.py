@@ -26,7 +26,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import viser
 
 import tendonlab
 from tendonlab.kinematics.calibrated import CalibratedModel, CalibrationError
@@ -34,6 +33,7 @@ from tendonlab.metrics import error_stats
 from tendonlab.view.backbone import backbone_points
 from tendonlab.view.recording import Recording
 from tendonlab.view.scene import ConsoleScene, decimate, error_colours
+from tendonlab.view.serving import guarded_server, page_url
 
 #: Rows per second of a recording without a ``t`` column, at speed 1.
 ROWS_PER_SECOND = 10.0
@@ -91,7 +91,7 @@ class Replay:
         self.playing = False
         self._clock = (time.monotonic(), 0.0)  # (when, recording time or row there)
         self._closing = threading.Event()
-        self.server = viser.ViserServer(host=host, port=int(port), label=f"tendonlab replay: {rec.source}", verbose=False)
+        self.server, self._secret = guarded_server(host, port, f"tendonlab replay: {rec.source}")
         self.scene = ConsoleScene(self.server)
         gui = self.server.gui
         timing = "real time from its t column" if rec.t is not None else f"{ROWS_PER_SECOND:g} rows per second at 1x"
@@ -119,8 +119,8 @@ class Replay:
 
     @property
     def url(self) -> str:
-        """The page's address, ``http://HOST:PORT``."""
-        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+        """The page's address, ``http://HOST:PORT/SECRET/`` (the secret changes at every start)."""
+        return page_url(self.server, self._secret)
 
     def wait_until_coloured(self, timeout: float | None = None) -> bool:
         """Wait for the errors (and colours) to be known; True once they are."""
