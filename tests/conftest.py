@@ -96,3 +96,22 @@ def postgres_url():
     finally:
         pg(str(bindir / "pg_ctl"), "-D", str(data), "-m", "fast", "-w", "stop")
         shutil.rmtree(root, ignore_errors=True)
+
+
+@pytest.fixture
+def accept_edit():
+    """``accept_edit(path)``: what the refusal of an edited CSV says to do when the edit is one's
+    own, drop the sidecar's record of the bytes tendonlab wrote (the reader's other checks then
+    judge the file)."""
+    return _accept_edit
+
+
+def _accept_edit(path) -> None:
+    import json as _json
+
+    from tendonlab.data.sidecar import sidecar_path
+
+    side = sidecar_path(path)
+    content = _json.loads(side.read_text())
+    content.pop("data", None)
+    side.write_text(_json.dumps(content))

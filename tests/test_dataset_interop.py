@@ -67,12 +67,13 @@ def test_old_files_are_still_read(tmp_path):
     assert load_trajectory(traj).metadata["kind"] == "circle"
 
 
-def test_bad_optional_columns_are_refused_naming_them(tmp_path):
+def test_bad_optional_columns_are_refused_naming_them(tmp_path, accept_edit):
     ds = _with_extras(0)
     bad = tmp_path / "bad.csv"
     ds.save(bad)
     text = bad.read_text().replace("home_z", "home_w", 1)
     bad.write_text(text)
+    accept_edit(bad)
     with pytest.raises(DatasetError, match="unknown column 'home_w'"):
         Dataset.load(bad)
     with pytest.raises(DatasetError, match="row 2: t = -1 must be a finite time >= 0 s"):

@@ -170,12 +170,13 @@ def test_forward_refuses_a_fourth_column_on_a_3_cable_robot(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------ truncated files
-def test_a_last_line_without_newline_is_a_truncated_file(tmp_path, capsys):
+def test_a_last_line_without_newline_is_a_truncated_file(tmp_path, capsys, accept_edit):
     ds = small(5)
     path = tmp_path / "d.csv"
     ds.save(path)
     text = path.read_text()
     path.write_text(text[:-4])  # "100.0987\n" -> "100.0"
+    accept_edit(path)
     with pytest.raises(DatasetError, match="line 6: the last line .* ends without a newline; the file looks truncated"):
         read_dataset(path)
     tips = tmp_path / "p.csv"
@@ -222,12 +223,13 @@ def test_non_utf8_bytes_name_file_line_and_byte(tmp_path):
         assert str(path) in str(info.value)
 
 
-def test_a_utf8_bom_is_accepted_by_every_text_reader(tmp_path):
+def test_a_utf8_bom_is_accepted_by_every_text_reader(tmp_path, accept_edit):
     bom = b"\xef\xbb\xbf"
     ds = small(5, {"max_displacement": 10.0})
     path = tmp_path / "d.csv"
     ds.save(path)
     path.write_bytes(bom + path.read_bytes())
+    accept_edit(path)  # a spreadsheet saved it again: its own edit
     back = read_dataset(path)
     assert_allclose(back.actions, ds.actions) and back.metadata["frame"] == "base"
     headerless = tmp_path / "h.csv"
@@ -239,6 +241,7 @@ def test_a_utf8_bom_is_accepted_by_every_text_reader(tmp_path):
     traj = tmp_path / "traj.csv"
     Trajectory(np.array([[0.0, 0.0, 100.0]]), {"frame": "base", "kind": "line"}).save(traj)
     traj.write_bytes(bom + traj.read_bytes())
+    accept_edit(traj)
     loaded = load_trajectory(traj)
     assert loaded.metadata["kind"] == "line" and loaded.points.shape == (1, 3)
 

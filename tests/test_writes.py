@@ -296,8 +296,9 @@ def test_every_writer_uses_the_atomic_helper(tmp_path, monkeypatch):
     Trajectory(np.array([[0.0, 0.0, 90.0]])).save(tmp_path / "t.csv")
     calibrate(data).save(tmp_path / "c.json")
     write_checkpoint(tmp_path / "m.safetensors", SUPERVISED, {}, {"w": np.eye(2)})
-    # CSV files with metadata: their sidecar FILE.meta.json too, written before the file is renamed into place
-    assert seen == ["d.csv", "d.csv.meta.json", "d.parquet", "d.txt", "t.csv.meta.json", "t.csv", "c.json", "m.safetensors"]
+    # CSV files with metadata: their sidecar FILE.meta.json too, written (naming the CSV's digest)
+    # after the CSV's temporary file and before the CSV is renamed into place
+    assert seen == ["d.csv", "d.csv.meta.json", "d.parquet", "d.txt", "t.csv", "t.csv.meta.json", "c.json", "m.safetensors"]
 
 
 def test_a_follow_folder_is_marked_complete_last_and_the_marker_is_removed_on_rewrite(tmp_path):

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tendonlab.atomic import atomic_open
+from tendonlab.atomic import atomic_path
 from tendonlab.data import Dataset
 from tendonlab.data.lines import text_lines
 from tendonlab.data.sidecar import read_sidecar, write_sidecar
@@ -107,16 +107,13 @@ class Trajectory:
         columns = {f"{a}": f"target {a}, mm" for a in AXES}
         if self.floor is not None:
             columns["floor_mm"] = "distance of the target to the reachable workspace, mm"
-        write_sidecar(path, self.metadata, columns)
-        with atomic_open(path, "w", newline="") as f:
-            if self.floor is None:
-                f.write("x,y,z\n")
-                rows = self.points
-            else:
-                f.write("x,y,z,floor_mm\n")
-                rows = np.column_stack([self.points, self.floor])
-            for p in rows:
-                f.write(",".join(repr(float(v)) for v in p) + "\n")
+        rows = self.points if self.floor is None else np.column_stack([self.points, self.floor])
+        with atomic_path(path) as tmp:  # the CSV in full, its sidecar with its digest, then the CSV's rename
+            with open(tmp, "w", newline="") as f:
+                f.write("x,y,z\n" if self.floor is None else "x,y,z,floor_mm\n")
+                for p in rows:
+                    f.write(",".join(repr(float(v)) for v in p) + "\n")
+            write_sidecar(path, self.metadata, columns, data=tmp, rows=len(rows))
         return path
 
 

@@ -17,12 +17,16 @@ ARM-Lab format cannot hold them (writing a dataset that has them is refused).
 The format follows ``format=`` or else the extension: ``.parquet``; ``.csv`` is tendonlab CSV,
 unless it has no header and six columns, which is the ARM-Lab layout; ``.txt`` is ARM-Lab.
 Writing never overwrites an existing file unless asked, and goes through a temporary file so a
-crash leaves the old file or the new one, never half of one.
+crash leaves the old file or the new one, never half of one. What tendonlab writes is checked
+when read back: a Parquet file by its page checksums and the SHA-256 of its values and metadata
+(schema key ``tendonlab.sha256``), a CSV by the SHA-256 and row count in its sidecar.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -125,6 +129,9 @@ def detect_format(path) -> str:
     raise DatasetError(f"{path}: cannot tell the format from the extension {suffix!r}; use .parquet, .csv or --format")
 
 
+#: The Parquet schema key of the SHA-256 of a dataset's values and metadata.
+DIGEST_KEY = b"tendonlab.sha256"
+
 # ----------------------------------------------------------------------------------- reading
 def read_arrays(path, format: str | None = None, *, max_displacement: float | None = None) -> tuple[np.ndarray, np.ndarray, dict, dict]:
     """Read a dataset file as ``(actions (N, n) mm, tips (N, 3) mm, metadata, optional columns
@@ -153,10 +160,11 @@ def _read_parquet(path: Path, max_displacement: float | None) -> tuple[np.ndarra
     import pyarrow.parquet as pq
 
     try:
-        table = pq.read_table(path)
+        table = pq.read_table(path, page_checksum_verification=True)
     except Exception as exc:  # pyarrow raises several types for a damaged file
         raise DatasetError(f"{path}: not a readable Parquet file ({exc})") from exc
     raw = (table.schema.metadata or {}).get(b"tendonlab")
+    digest = (table.schema.metadata or {}).get(DIGEST_KEY)
     try:
         metadata = json.loads(raw) if raw else {}
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -175,6 +183,11 @@ def _read_parquet(path: Path, max_displacement: float | None) -> tuple[np.ndarra
     if n > MAX_CABLES:
         raise DatasetError(f"{path}: {n} cables (columns d1..d{n}); at most {MAX_CABLES} are accepted")
     columns = {c: table.column(c).to_numpy(zero_copy_only=False).astype(float) for c in names}
+    if digest is not None and digest != _values_digest(names, np.column_stack([columns[c] for c in names]), raw or b""):
+        raise DatasetError(
+            f"{path}: its values or metadata do not match the SHA-256 recorded when tendonlab wrote it (a damaged "
+            "file: a flipped bit, a partial copy, an edit by another program); nothing is read"
+        )
     values = np.column_stack([columns[c] for c in column_names(n)])
     extra = {c: columns[c] for c in extras}
     return _finish(path, values[:, :n], values[:, n:], metadata, max_displacement, lambda i: f"row {i}", extra)
@@ -322,7 +335,9 @@ def write_dataset(dataset, path, format: str | None = None, *, overwrite: bool =
         )
     with atomic_path(path) as tmp:
         if fmt == "csv":
-            _write_csv(dataset, tmp, path)  # the sidecar first: a crash leaves no CSV without it
+            # The whole CSV, then its sidecar naming its digest, then the CSV's rename: a failure
+            # before leaves the old pair; a crash between the renames leaves a pair that is refused.
+            _write_csv(dataset, tmp, path)
         else:
             {"parquet": _write_parquet, "armlab": _write_armlab}[fmt](dataset, tmp)
 
@@ -355,17 +370,30 @@ def _write_parquet(dataset, path: Path) -> None:
     names = column_names(dataset.n_cables)
     values = np.column_stack([dataset.actions, dataset.tips])
     table = pa.table({**{name: values[:, i] for i, name in enumerate(names)}, **dataset.extra})
-    table = table.replace_schema_metadata({b"tendonlab": json.dumps(dataset.metadata).encode()})
-    pq.write_table(table, path)
+    raw = json.dumps(dataset.metadata).encode()
+    matrix = np.column_stack([values, *dataset.extra.values()]) if dataset.extra else values
+    table = table.replace_schema_metadata({b"tendonlab": raw, DIGEST_KEY: _values_digest(table.column_names, matrix, raw)})
+    pq.write_table(table, path, write_page_checksum=True)  # every data page checked on read too
+
+
+def _values_digest(names, matrix: np.ndarray, raw_metadata: bytes) -> bytes:
+    """SHA-256 (hex, bytes) of the column names, the values as float64 and the metadata's JSON
+    bytes: a Parquet dataset's own check, besides its page checksums."""
+    h = hashlib.sha256(json.dumps(list(names)).encode())
+    h.update(np.ascontiguousarray(matrix, dtype=np.float64).tobytes())
+    h.update(b"\0" + raw_metadata)
+    return h.hexdigest().encode()
 
 
 def _write_csv(dataset, path: Path, final: Path) -> None:
     names = column_names(dataset.n_cables) + list(dataset.extra)
-    write_sidecar(final, dataset.metadata, {name: describe_column(name) for name in names})
     with open(path, "w", newline="") as f:
         f.write(",".join(names) + "\n")
         for row in np.column_stack([dataset.actions, dataset.tips, *dataset.extra.values()]):
             f.write(",".join(repr(float(v)) for v in row) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+    write_sidecar(final, dataset.metadata, {name: describe_column(name) for name in names}, data=path, rows=len(dataset))
 
 
 def _write_armlab(dataset, path: Path) -> None:
