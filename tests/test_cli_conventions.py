@@ -258,3 +258,33 @@ def test_a_summary_by_default_and_json_with_json(name, inputs, tmp_path, capsys)
         json.loads(results["summary"])
     assert 0 < len(results["summary"].splitlines()) <= 8
     assert isinstance(json.loads(results["json"]), dict)
+
+
+def test_every_numeric_option_goes_through_the_one_check_and_refuses_nan_inf_and_its_range(capsys):
+    """The probe: ``--max-distance nan`` switched the far-target check off, ``--duration nan`` and
+    ``--radius-scale -5`` were accepted, ``calibrate --rows -5`` ran. Every option that takes a
+    number now parses it with :class:`tendonlab.cli._common.Number`."""
+    from tendonlab.cli._common import Number
+
+    numeric = []
+    for path, parser in walk(build_parser()):
+        for action in parser._actions:
+            if action.type in (int, float):
+                pytest.fail(f"tendonlab {' '.join(path)} {action.option_strings[0]}: a bare {action.type.__name__}, not Number")
+            if isinstance(action.type, Number):
+                numeric.append((path, action))
+                for text in ("nan", "inf", "-inf", "1e999", "ten"):
+                    with pytest.raises(argparse.ArgumentTypeError):
+                        action.type(text)
+                if action.type.low is not None and action.type.low > -1e300:
+                    with pytest.raises(argparse.ArgumentTypeError, match="out of range"):
+                        action.type(str(action.type.low - 1))
+    assert len(numeric) >= 50
+    # Through the command line: a usage error naming the option and its range, nothing run.
+    for argv, words in ((["trajectory", "circle", "--out", "c.csv", "--radius-scale", "-5"], "--radius-scale: -5 is out of range: must be a number > 0"),
+                        (["calibrate", "--data", "d.csv", "--out", "c.json", "--rows", "-5"], "--rows: -5 is out of range: must be an integer >= 1"),
+                        (["bench", "serve", "--duration", "nan"], "--duration: 'nan' is not a finite number (>= 0)"),
+                        (["predict", "--controller", "cc", "--targets", "t.csv", "--max-distance", "nan"], "--max-distance: 'nan' is not a finite number")):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        assert info.value.code == 2 and words in capsys.readouterr().err, argv

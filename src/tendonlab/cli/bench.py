@@ -7,6 +7,10 @@ import json
 
 from tendonlab.bench import protocol as P
 from tendonlab.cli._common import (
+    NONNEGATIVE,
+    POSITIVE,
+    SEED,
+    Number,
     add_config_option,
     add_json_option,
     add_robot_options,
@@ -94,29 +98,29 @@ def register(sub) -> None:
     )
     modbus.add_argument("--modbus-rtu", action="store_true", help="serve the Modbus register map over Modbus RTU (needs --pty)")
     s.add_argument("--map", default=None, metavar="MAP.toml", help="Modbus register map (default: the reference map of docs/bench-modbus.md)")
-    s.add_argument("--heartbeat-ms", type=int, default=10, help="Modbus: period of the heartbeat counter, ms")
-    s.add_argument("--freeze", type=float, default=0.3, help="Modbus: seconds a 'heartbeat' fault freezes the heartbeat")
+    s.add_argument("--heartbeat-ms", type=Number(int, low=1, high=65535), default=10, help="Modbus: period of the heartbeat counter, ms")
+    s.add_argument("--freeze", type=POSITIVE, default=0.3, help="Modbus: seconds a 'heartbeat' fault freezes the heartbeat")
     s.add_argument("--robot", default="sim:structure1", metavar="SPEC", help=spec_help("simulated robot behind the PLC"))
-    s.add_argument("--seed", type=int, default=0, help="seed of the robot, the faults and the tracker noise")
+    s.add_argument("--seed", type=SEED, default=0, help="seed of the robot, the faults and the tracker noise")
     s.add_argument("--speed", type=_speed, default=5.0, help="runner speed, mm/s, or 'instant' (default 5)")
-    s.add_argument("--fault-rate", type=float, default=0.0, help="probability that a reply line is faulted")
+    s.add_argument("--fault-rate", type=Number(float, low=0, high=0.5), default=0.0, help="probability that a reply line is faulted")
     s.add_argument(
         "--faults", default=None,
         help=f"fault kinds to draw from, comma-separated (default all: {','.join(FAULT_KINDS)}; "
         f"Modbus: {','.join(MODBUS_FAULT_KINDS)})",
     )
-    s.add_argument("--stall", type=float, default=1.0, help="seconds a 'stall' fault freezes the PLC")
-    s.add_argument("--disconnect", type=float, default=0.5, help="seconds a 'disconnect' fault unplugs a pty")
-    s.add_argument("--switch-at", type=float, default=None, help="limit switches at +-MM from home (default: just beyond the range)")
-    s.add_argument("--range", type=float, default=None, help="travel the PLC accepts, +-MM (default: the robot's rail)")
+    s.add_argument("--stall", type=POSITIVE, default=1.0, help="seconds a 'stall' fault freezes the PLC")
+    s.add_argument("--disconnect", type=POSITIVE, default=0.5, help="seconds a 'disconnect' fault unplugs a pty")
+    s.add_argument("--switch-at", type=POSITIVE, default=None, help="limit switches at +-MM from home (default: just beyond the range)")
+    s.add_argument("--range", type=POSITIVE, default=None, help="travel the PLC accepts, +-MM (default: the robot's rail)")
     s.add_argument("--natnet-port", type=_port("--natnet-port"), default=1510, help="NatNet command port (default 1510, as Motive; 0: a free one)")
     s.add_argument("--no-natnet", action="store_true", help="do not stream NatNet frames")
-    s.add_argument("--frame-rate", type=float, default=240.0, help="NatNet frames per second")
-    s.add_argument("--dropout", type=float, default=0.0, help="probability a marker is occluded in a frame")
-    s.add_argument("--lease", type=float, default=P.LEASE_S, metavar="S",
+    s.add_argument("--frame-rate", type=Number(float, above=0, high=10000), default=240.0, help="NatNet frames per second")
+    s.add_argument("--dropout", type=Number(float, low=0, high=0.99), default=0.0, help="probability a marker is occluded in a frame")
+    s.add_argument("--lease", type=Number(float, above=0, high=65.535), default=P.LEASE_S, metavar="S",
                    help=f"seconds the PLC keeps a session whose program sends nothing (default {P.LEASE_S:g}): a program "
                         "that vanished or froze releases the bench after it, never during a motion")
-    s.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: run until Ctrl-C)")
+    s.add_argument("--duration", type=NONNEGATIVE, default=None, help="stop after this many seconds (default: run until Ctrl-C)")
     s.add_argument("--ready-file", default=None, metavar="FILE", help="write the URL and NatNet SPEC as JSON here once serving")
     add_config_option(s)
     add_json_option(s)

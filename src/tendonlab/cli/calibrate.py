@@ -2,7 +2,18 @@
 
 from __future__ import annotations
 
-from tendonlab.cli._common import add_data_option, add_json_option, add_output_option, command_parser, mm, refuse_existing, report
+from tendonlab.cli._common import (
+    COUNT,
+    FRACTION,
+    SEED,
+    add_data_option,
+    add_json_option,
+    add_output_option,
+    command_parser,
+    mm,
+    refuse_existing,
+    report,
+)
 from tendonlab.data import read_dataset
 from tendonlab.kinematics.calibration import DEFAULT_FIT, DEFAULT_HOLDOUT, FITTABLE, calibrate, plot_residuals
 
@@ -43,13 +54,13 @@ def register(sub) -> None:
         f"slack adds a dead band per cable), for cosserat of {','.join(COSSERAT_FIT)} (all but bending and profile unless "
         "given); the cable mapping and rigid transform are always fitted",
     )
-    p.add_argument("--holdout", type=float, default=DEFAULT_HOLDOUT,
+    p.add_argument("--holdout", type=FRACTION, default=DEFAULT_HOLDOUT,
                    help="fraction of rows kept out of the fit and reported apart (0: fit every row)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the held-out split")
+    p.add_argument("--seed", type=SEED, default=0, help="seed of the held-out split")
     p.add_argument("--loss", default="linear", choices=["linear", "soft_l1", "huber", "cauchy"], help="least-squares loss (robust ones with a 1 mm scale)")
-    p.add_argument("--rows", type=int, default=1000, help="cosserat: training rows the rod is fitted on, a seeded subsample (default 1000)")
-    p.add_argument("--evaluations", type=int, default=60, help="cosserat: least-squares evaluations (default 60; each solves every row)")
-    p.add_argument("--pieces", type=int, default=1,
+    p.add_argument("--rows", type=COUNT, default=1000, help="cosserat: training rows the rod is fitted on, a seeded subsample (default 1000)")
+    p.add_argument("--evaluations", type=COUNT, default=60, help="cosserat: least-squares evaluations (default 60; each solves every row)")
+    p.add_argument("--pieces", type=COUNT, default=1,
                    help="cosserat: the rod as this many equal pieces whose bending stiffness may differ (fit 'profile'; default 1)")
     p.add_argument("--plot", default=None, metavar="PNG", help="also plot the residuals before/after to this PNG")
     add_json_option(p)

@@ -5,6 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from tendonlab.cli._common import (
+    COUNT,
+    NONNEGATIVE_COUNT,
+    POSITIVE,
     add_config_option,
     add_json_option,
     add_output_option,
@@ -46,12 +49,12 @@ def register(sub) -> None:
     add_robot_options(p)
     add_output_option(p, metavar="FILE", help="dataset file to write: .parquet or .csv")
     p.add_argument("--run-dir", metavar="DIR", default=None, help="run folder for log.txt and config.toml (default: OUT with .run for its suffix)")
-    p.add_argument("--step", type=float, default=0.1, help="grid step, mm")
-    p.add_argument("--max", type=float, default=None, help="largest displacement, mm (default: the robot's rail)")
+    p.add_argument("--step", type=POSITIVE, default=0.1, help="grid step, mm")
+    p.add_argument("--max", type=POSITIVE, default=None, help="largest displacement, mm (default: the robot's rail)")
     p.add_argument("--actions", metavar="FILE", default=None,
                    help="collect these commands instead of the grid: CSV d1..dn (mm, one column per cable), e.g. the "
                         "least-pull commands of tendonlab predict --controller pcc for a multi-segment robot")
-    p.add_argument("--spread", type=int, default=None, metavar="K",
+    p.add_argument("--spread", type=COUNT, default=None, metavar="K",
                    help="collect only K commands of the grid, spread over it as evenly as possible (farthest-point "
                         "choice, seeded by --seed): a few well-spread rows train a residual model best")
     p.add_argument(
@@ -60,7 +63,7 @@ def register(sub) -> None:
         help="truncate a damaged journal (OUT.partial) to its last good line; the rows dropped are measured again",
     )
     p.add_argument(
-        "--markers", type=int, default=0, metavar="K",
+        "--markers", type=NONNEGATIVE_COUNT, default=0, metavar="K",
         help="also record K backbone markers after each move (columns m1_x..mK_z; default 0: none)",
     )
     p.add_argument(

@@ -6,6 +6,9 @@ import argparse
 import sys
 
 from tendonlab.cli._common import (
+    COUNT,
+    NONNEGATIVE_COUNT,
+    POSITIVE,
     add_data_option,
     add_json_option,
     add_output_option,
@@ -82,8 +85,8 @@ def register(sub) -> None:
                   "tendonlab dataset check --data runs/s1.parquet --jump-mm 1 --json"],
     )
     add_data_option(check)
-    check.add_argument("--jump-mm", type=float, default=DEFAULT_JUMP_MM, help=f"smallest offset reported, mm (default {DEFAULT_JUMP_MM:g})")
-    check.add_argument("--window", type=int, default=DEFAULT_WINDOW,
+    check.add_argument("--jump-mm", type=POSITIVE, default=DEFAULT_JUMP_MM, help=f"smallest offset reported, mm (default {DEFAULT_JUMP_MM:g})")
+    check.add_argument("--window", type=COUNT, default=DEFAULT_WINDOW,
                        help=f"home tips compared on each side of a row (default {DEFAULT_WINDOW})")
     add_json_option(check)
     check.set_defaults(func=run_check)
@@ -119,8 +122,8 @@ def register(sub) -> None:
         "--max-bytes", type=_count, default=MAX_BYTES, metavar="N",
         help=f"refuse a transfer larger than N bytes (default {MAX_BYTES:,}, 200 MB)",
     )
-    down.add_argument("--retries", type=int, default=RETRIES, metavar="N", help="how often a transfer cut short is tried again")
-    down.add_argument("--timeout", type=float, default=60.0, help="network timeout, s")
+    down.add_argument("--retries", type=NONNEGATIVE_COUNT, default=RETRIES, metavar="N", help="how often a transfer cut short is tried again")
+    down.add_argument("--timeout", type=POSITIVE, default=60.0, help="network timeout, s")
     add_json_option(down)
     add_progress_option(down)
     down.set_defaults(func=run_download)

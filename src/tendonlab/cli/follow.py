@@ -5,6 +5,9 @@ from __future__ import annotations
 import contextlib
 
 from tendonlab.cli._common import (
+    COUNT,
+    NONNEGATIVE,
+    NONNEGATIVE_COUNT,
     add_config_option,
     add_json_option,
     add_output_option,
@@ -51,10 +54,10 @@ def register(sub) -> None:
     add_controller_option(p)
     add_robot_options(p)
     p.add_argument("--trajectory", required=True, metavar="FILE", help="trajectory CSV (x,y,z mm), e.g. from `tendonlab trajectory`")
-    p.add_argument("--feedback", type=int, default=0, metavar="K", help="up to K corrective moves per point (default 0: open loop)")
-    p.add_argument("--frames", type=int, default=None, metavar="N",
+    p.add_argument("--feedback", type=NONNEGATIVE_COUNT, default=0, metavar="K", help="up to K corrective moves per point (default 0: open loop)")
+    p.add_argument("--frames", type=COUNT, default=None, metavar="N",
                    help="tracker frames averaged per measurement (default: the robot's own, 1; a bench: its tracker's average)")
-    p.add_argument("--noise", type=float, default=None, metavar="MM",
+    p.add_argument("--noise", type=NONNEGATIVE, default=None, metavar="MM",
                    help="the tracker's per-axis noise in one frame, mm, for --feedback (default: the robot's own; "
                         "0 for a bench tracker given no noise=)")
     p.add_argument("--continuous", action="store_true",

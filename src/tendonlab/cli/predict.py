@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 
-from tendonlab.cli._common import add_json_option, add_output_option, command_parser, refuse_existing, report, spec_help
+from tendonlab.cli._common import NONNEGATIVE, add_json_option, add_output_option, command_parser, refuse_existing, report, spec_help
 from tendonlab.control import make_controller
 from tendonlab.control.base import ControllerError
 from tendonlab.control.gate import SafetyGate, check_limit
@@ -24,7 +24,7 @@ def add_controller_option(parser, *, required: bool = True) -> None:
     )
     parser.add_argument("--nearest", action="store_true",
                         help="aim targets far outside the workspace at their nearest reachable point instead of refusing them")
-    parser.add_argument("--max-distance", type=float, default=DEFAULT_MAX_DISTANCE_MM,
+    parser.add_argument("--max-distance", type=NONNEGATIVE, default=DEFAULT_MAX_DISTANCE_MM,
                         help="refuse targets farther than this from the reachable workspace, mm")
 
 

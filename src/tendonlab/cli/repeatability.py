@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from tendonlab.cli._common import (
+    COUNT,
+    POSITIVE,
     add_json_option,
     add_output_option,
     add_progress_option,
@@ -35,8 +37,8 @@ def register(sub) -> None:
         ],
     )
     add_robot_options(p)
-    p.add_argument("--moves", type=int, default=100, help="random moves of part 1")
-    p.add_argument("--amplitude", type=float, default=None, help="pull of the shape motions, mm (default: the rail)")
+    p.add_argument("--moves", type=COUNT, default=100, help="random moves of part 1")
+    p.add_argument("--amplitude", type=POSITIVE, default=None, help="pull of the shape motions, mm (default: the rail)")
     p.add_argument("--no-shape", action="store_true", help="skip part 2 (a robot without backbone markers)")
     add_output_option(p, metavar="DIR", help="run folder for results.json, config.json and the figures")
     add_json_option(p)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from tendonlab.cli._common import (
+    SEED,
     add_config_option,
     add_data_option,
     add_json_option,
@@ -40,7 +41,7 @@ def register(sub) -> None:
                    help="run into the report folder of an earlier run (same --quick, --seed, --data): the steps run now "
                         "replace their sections, every other section stays")
     p.add_argument("--quick", action="store_true", help="short run: coarser grids, shorter training")
-    p.add_argument("--seed", type=int, default=0, help="seed of every simulated and learned part")
+    p.add_argument("--seed", type=SEED, default=0, help="seed of every simulated and learned part")
     add_data_option(p, required=False, help="real measured dataset to use where a step can (e.g. ARM-Lab measured.csv)")
     p.add_argument(
         "--only",

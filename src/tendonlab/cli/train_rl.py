@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from tendonlab.cli._common import (
+    COUNT,
     add_config_option,
     add_json_option,
     add_output_option,
@@ -38,9 +39,9 @@ def register_train(inner) -> None:
     )
     p.add_argument("--preset", default=DEFAULT_PRESET, choices=sorted(PRESETS), help="training recipe")
     add_robot_options(p, default="cc", seed_help="seed of the training (SB3, targets) and of the robot's simulated non-idealities")
-    p.add_argument("--timesteps", type=int, default=None, help="environment steps (default: the preset's)")
+    p.add_argument("--timesteps", type=COUNT, default=None, help="environment steps (default: the preset's)")
     add_output_option(p, metavar="AGENT", help="folder for the agent and the run's files")
-    p.add_argument("--eval-targets", type=int, default=200, help="random reachable evaluation targets (goal agents)")
+    p.add_argument("--eval-targets", type=COUNT, default=200, help="random reachable evaluation targets (goal agents)")
     add_config_option(p)
     add_json_option(p)
     add_progress_option(p)

@@ -6,6 +6,10 @@ import contextlib
 from pathlib import Path
 
 from tendonlab.cli._common import (
+    COUNT,
+    FRACTION,
+    NONNEGATIVE_COUNT,
+    SEED,
     add_config_option,
     add_data_option,
     add_json_option,
@@ -51,20 +55,20 @@ def register_train(inner) -> None:
                         "refinement keeps the least total pull)")
     p.add_argument("--forward-data", metavar="FILE", default=None,
                    help="more rows for the forward network only, e.g. a grid collection beside least-pull --data")
-    p.add_argument("--seed", type=int, default=0, help="seed of the split, initialisation and batches")
-    p.add_argument("--epochs", type=int, default=None, help="override the inverse network's epochs")
-    p.add_argument("--rows", type=int, default=None, help="train on this many rows (seeded subset; validation rows stay apart)")
-    p.add_argument("--val-fraction", type=float, default=None, help="validation split (default 0.1)")
-    p.add_argument("--refine", type=int, default=None, help="Gauss-Newton refinement steps at predict time (default 3; thesis 0)")
+    p.add_argument("--seed", type=SEED, default=0, help="seed of the split, initialisation and batches")
+    p.add_argument("--epochs", type=COUNT, default=None, help="override the inverse network's epochs")
+    p.add_argument("--rows", type=COUNT, default=None, help="train on this many rows (seeded subset; validation rows stay apart)")
+    p.add_argument("--val-fraction", type=FRACTION, default=None, help="validation split (default 0.1)")
+    p.add_argument("--refine", type=NONNEGATIVE_COUNT, default=None, help="Gauss-Newton refinement steps at predict time (default 3; thesis 0)")
     p.add_argument("--init", metavar="MODEL", default=None, help="fine-tune this checkpoint on --data (keeps its normalisation and architecture; readout ridge >= 1e-3)")
-    p.add_argument("--tune", type=int, default=0, metavar="N", help="run N Optuna trials first, then train the best config")
+    p.add_argument("--tune", type=NONNEGATIVE_COUNT, default=0, metavar="N", help="run N Optuna trials first, then train the best config")
     p.add_argument("--storage", metavar="URL", default=None,
                    help="Optuna storage shared by workers: journal:PATH (file) or an RDB URL (sqlite:///s.db, postgresql://...); "
                         "default: in memory")
     p.add_argument("--study", default="tendonlab-supervised", help="Optuna study name")
-    p.add_argument("--worker", type=int, default=0, metavar="N",
+    p.add_argument("--worker", type=NONNEGATIVE_COUNT, default=0, metavar="N",
                    help="this worker's number in a shared study (seeds its sampler; workers share --data and --seed)")
-    p.add_argument("--trial-epochs", type=int, default=None, help="cap on a tuning trial's epochs")
+    p.add_argument("--trial-epochs", type=COUNT, default=None, help="cap on a tuning trial's epochs")
     p.add_argument("--tune-only", action="store_true", help="only run the trials (a worker); do not train or write MODEL")
     p.add_argument("--residual", action="store_true",
                    help="train the residual model instead: the constant-curvature model calibrated on the rows plus a learned "

@@ -2,7 +2,17 @@
 
 from __future__ import annotations
 
-from tendonlab.cli._common import add_json_option, add_output_option, command_parser, refuse_existing, report, spec_help, subcommands
+from tendonlab.cli._common import (
+    POSITIVE,
+    Number,
+    add_json_option,
+    add_output_option,
+    command_parser,
+    refuse_existing,
+    report,
+    spec_help,
+    subcommands,
+)
 from tendonlab.data import Dataset
 from tendonlab.data.formats import FORMATS
 from tendonlab.experiments.circles import circle_from_data_with_floor, circle_from_model_with_floor
@@ -43,13 +53,13 @@ def register(sub) -> None:
     c.add_argument("--format", choices=FORMATS, default=None, help="format of --data (default: from the file)")
     c.add_argument("--model", default=None, metavar="SPEC",
                    help=spec_help("without --data: the model-based robot SPEC to take the model of (default cc)"))
-    c.add_argument("--height", type=float, default=None,
+    c.add_argument("--height", type=Number(float), default=None,
                    help="model: plane depth below the top, mm (default 8); data: plane coordinate along the robot axis, mm")
     c.add_argument("--axis", choices=["x", "y", "z"], default=None, help="data: robot axis (default: the one the data spans least)")
-    c.add_argument("--points", type=int, default=100, help="points on the circle")
-    c.add_argument("--step", type=float, default=0.5, help="model: grid step, mm")
-    c.add_argument("--tol", type=float, default=None, help="plane tolerance, mm (model default step/4, data default 0.5)")
-    c.add_argument("--radius-scale", type=float, default=1.0, help="data: scale the radius (e.g. 0.8 keeps off the rim)")
+    c.add_argument("--points", type=Number(int, low=2), default=100, help="points on the circle")
+    c.add_argument("--step", type=POSITIVE, default=0.5, help="model: grid step, mm")
+    c.add_argument("--tol", type=POSITIVE, default=None, help="plane tolerance, mm (model default step/4, data default 0.5)")
+    c.add_argument("--radius-scale", type=POSITIVE, default=1.0, help="data: scale the radius (e.g. 0.8 keeps off the rim)")
     c.add_argument("--on-surface", action="store_true",
                    help="move every point onto the reachable surface (its nearest reachable point; for grid data, on the data twin)")
     add_output_option(c, metavar="FILE", help="CSV to write")
@@ -61,9 +71,9 @@ def register(sub) -> None:
         description="POINTS targets evenly spaced from --start to --end (mm), both included.",
         examples=["tendonlab trajectory line --start 0 0 105 --end 20 0 100 --points 50 --out line.csv"],
     )
-    ln.add_argument("--start", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"), help="start point, mm")
-    ln.add_argument("--end", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"), help="end point, mm")
-    ln.add_argument("--points", type=int, default=100, help="points")
+    ln.add_argument("--start", type=Number(float), nargs=3, required=True, metavar=("X", "Y", "Z"), help="start point, mm")
+    ln.add_argument("--end", type=Number(float), nargs=3, required=True, metavar=("X", "Y", "Z"), help="end point, mm")
+    ln.add_argument("--points", type=Number(int, low=2), default=100, help="points")
     ln.add_argument("--frame", choices=FRAMES, default=None,
                     help="the frame of the points, recorded so that follow and predict refuse a robot or controller in another")
     add_output_option(ln, metavar="FILE", help="CSV to write")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from tendonlab.cli._common import add_json_option, add_robot_options, command_parser, robot_from_args
+from tendonlab.cli._common import NONNEGATIVE, PORT, POSITIVE, Number, add_json_option, add_robot_options, command_parser, robot_from_args
 from tendonlab.cli.predict import add_controller_option, controller_from_args
 from tendonlab.view.safety import remote_policy
 from tendonlab.view.serving import serve_until_stopped
@@ -47,15 +47,15 @@ def register(sub) -> None:
     add_controller_option(p, required=False)
     p.add_argument("--replay", metavar="PATH", default=None, help="replay a dataset, a follow run folder or a collect journal instead")
     p.add_argument("--trajectory", metavar="FILE", default=None, help="trajectory CSV (x,y,z mm) to show and follow")
-    p.add_argument("--feedback", type=int, default=0, metavar="K", help="corrective moves per target for Reach and Follow")
+    p.add_argument("--feedback", type=Number(int, low=0, high=50), default=0, metavar="K", help="corrective moves per target for Reach and Follow")
     p.add_argument("--calibration", metavar="FILE", default=None,
                    help="calibration JSON: draws a measured robot's backbone; a replay's errors are measured against it")
     p.add_argument("--host", default="127.0.0.1", help="address to serve the page on (127.0.0.1: this computer only)")
-    p.add_argument("--port", type=int, default=8080, help="TCP port of the page; the next free one if taken, 0: any")
+    p.add_argument("--port", type=PORT, default=8080, help="TCP port of the page; the next free one if taken, 0: any")
     p.add_argument("--allow-remote-control", action="store_true", help="let a page served on a network address move the robot")
-    p.add_argument("--rate", type=float, default=40.0, help="live updates of the page per second")
-    p.add_argument("--speed", type=float, default=1.0, help="replay: starting play speed, 0.5, 1, 2, 5, 10, 100 or 1000")
-    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (none: until Ctrl-C)")
+    p.add_argument("--rate", type=Number(float, above=0, high=1000), default=40.0, help="live updates of the page per second")
+    p.add_argument("--speed", type=POSITIVE, default=1.0, help="replay: starting play speed, 0.5, 1, 2, 5, 10, 100 or 1000")
+    p.add_argument("--duration", type=NONNEGATIVE, default=None, help="stop after this many seconds (none: until Ctrl-C)")
     p.add_argument("--ready-file", metavar="FILE", default=None, help="write the page's address as JSON here once serving")
     add_json_option(p)
     p.set_defaults(func=run)

@@ -5,6 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from tendonlab.cli._common import (
+    FRACTION,
+    POSITIVE,
+    SEED,
     add_data_option,
     add_json_option,
     add_output_option,
@@ -36,8 +39,8 @@ def register(sub) -> None:
         ],
     )
     p.add_argument("--model", default="cc", metavar="SPEC", help=spec_help("model to sample (default cc, the nominal model)"))
-    p.add_argument("--step", type=float, default=0.5, help="grid step, mm (default 0.5, as Algorithm 7)")
-    p.add_argument("--max", type=float, default=None, help="largest displacement, mm (default: the rail)")
+    p.add_argument("--step", type=POSITIVE, default=0.5, help="grid step, mm (default 0.5, as Algorithm 7)")
+    p.add_argument("--max", type=POSITIVE, default=None, help="largest displacement, mm (default: the rail)")
     add_output_option(p, metavar="DIR", default="workspace", help="output folder")
     add_json_option(p)
     p.set_defaults(func=run)
@@ -66,8 +69,8 @@ def add_compare_parser(inner) -> None:
     add_data_option(c, help="measured dataset (.parquet, .csv, ARM-Lab .csv/.txt)")
     c.add_argument("--model", default="cc", metavar="SPEC",
                    help=spec_help("model to compare with (default cc, the nominal model; cc:CAL.json, sim:..., twin:PATH)"))
-    c.add_argument("--holdout", type=float, default=DEFAULT_HOLDOUT, help="fraction of rows kept out of the calibration")
-    c.add_argument("--seed", type=int, default=0, help="seed of the held-out split")
+    c.add_argument("--holdout", type=FRACTION, default=DEFAULT_HOLDOUT, help="fraction of rows kept out of the calibration")
+    c.add_argument("--seed", type=SEED, default=0, help="seed of the held-out split")
     add_output_option(c, metavar="DIR", default="workspace_compare", help="output folder")
     add_json_option(c)
     c.set_defaults(func=run_compare)
