@@ -141,3 +141,47 @@ def test_cli_errors_are_one_clear_line(tmp_path, capsys):
         code = main(["bench", "identify", "--robot", f"bench:{bench.url}?retries=x"])
         assert code == 2 and "option retries='x' must be an integer" in capsys.readouterr().err
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_repair_on_the_bench_drops_only_the_bad_line_and_measures_it_again(tmp_path):
+    """The probe: ``collect --repair`` dropped every row after the first bad line (one bad line 11:
+    865 good rows dropped). A bench row is independent of the others: only the bad one is measured again."""
+    import pytest
+
+    from tendonlab.control.collect import collect
+    from tendonlab.errors import DatasetError
+    from tendonlab.robots import make_robot
+
+    out = tmp_path / "d.csv"
+    grid = action_grid(3, 2.5, 10.0)  # 61 actions
+    with VirtualBench("cc", speed=None, seed=3) as bench:
+        with make_robot(f"bench:{bench.url}", tracker=bench.natnet_spec) as robot:
+            real, calls = robot.move, []
+
+            def stop_after_40(d):
+                calls.append(1)
+                if len(calls) > 40:
+                    raise KeyboardInterrupt  # Ctrl-C: the journal keeps 40 rows
+                return real(d)
+
+            robot.move = stop_after_40
+            with pytest.raises(KeyboardInterrupt):
+                collect(robot, out, step=2.5, progress=False)
+            robot.move = real
+            lines = journal_path(out).read_bytes().split(b"\n")
+            assert len(lines) == 42  # the header, 40 rows, the final newline
+            first_tip = np.array([float(v) for v in lines[10].split(b"\t")[0].split(b",")[4:7]])  # row 9 as measured
+            damaged = bytearray(lines[10])
+            damaged[2] ^= 0x04  # a flipped bit in row 9 (line 11): its checksum fails
+            lines[10] = bytes(damaged)
+            journal_path(out).write_bytes(b"\n".join(lines))
+            with pytest.raises(DatasetError, match="line 11 fails its checksum .*drop the bad line only"):
+                collect(robot, out, step=2.5, progress=False)
+            said = []
+            moves_before = sum(e.verb == "MOVE" for e in bench.plc.log)
+            data = collect(robot, out, step=2.5, progress=False, repair=True, log=said.append)
+            moves = [e for e in bench.plc.log if e.verb == "MOVE"][moves_before:]
+    assert "1 bad line of 40 dropped (rows 9), measured again; the other 30 rows after it kept" in said[0]
+    assert [e.position for e in moves] == [tuple(grid[9])] + [tuple(a) for a in grid[40:]]  # row 9, then the rest
+    np.testing.assert_allclose(data.actions, grid)
+    assert np.linalg.norm(data.tips[9] - first_tip) < 1.0  # the same pose again (tracker noise 0.1 mm per axis)

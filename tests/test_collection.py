@@ -419,5 +419,7 @@ def test_collect_spread_measures_the_spread_commands_only(tmp_path):
     grid = action_grid(3, 1.0, 10.0)
     assert_allclose(data.actions, grid[spread_indices(grid, 12, seed=4)])
     assert data.metadata["spread"] == 12
-    assert main(["collect", "--robot", "cc", "--step", "1", "--spread", "0", "--out", str(tmp_path / "none.csv")]) == 2
+    with pytest.raises(SystemExit) as info:  # a usage error: --spread takes a count >= 1
+        main(["collect", "--robot", "cc", "--step", "1", "--spread", "0", "--out", str(tmp_path / "none.csv")])
+    assert info.value.code == 2
     assert not (tmp_path / "none.csv").exists()

@@ -73,7 +73,7 @@ def test_a_collection_runs_again_from_its_config_toml(tmp_path, capsys):
 @pytest.mark.parametrize("text, message", [
     ('command = "collect"\nrobot = "cc"\n', "written for `tendonlab collect`, not `tendonlab train supervised`"),
     ('epochz = 3\n', "unknown option 'epochz' for `tendonlab train supervised`"),
-    ('epochs = "many"\n', "epochs = 'many': not a value of type int"),
+    ('epochs = "many"\n', "epochs = 'many': 'many' is not an integer (>= 1)"),
     ('residual = 1\n', "residual = 1: must be true or false"),
     ('preset = "slow"\n', "preset = 'slow': choose from default, fast, thesis"),
     ('seed = [1, 2]\n', "seed = [1, 2]: expected one value"),
@@ -122,3 +122,29 @@ def test_a_run_never_takes_over_another_commands_run_folder(tmp_path, capsys):
     args = ["train", "supervised", "--data", str(data), "--residual", "--out", str(tmp_path / "few.safetensors"),
             "--run-dir", str(tmp_path / "train.run"), "--no-progress"]
     assert main(args) == 0 and (tmp_path / "train.run" / "config.toml").exists()
+
+
+def test_a_run_folder_of_an_earlier_run_is_never_reused_without_overwrite_or_a_resume(tmp_path, capsys):
+    """The probe: ``collect --run-dir lab`` cut an existing ``lab/log.txt`` to 0 bytes and replaced
+    its config.toml; ``d.csv`` and ``d.parquet`` shared ``d.run``."""
+    lab = tmp_path / "lab"
+    lab.mkdir()
+    (lab / "log.txt").write_text("the notes of last week's session\n")
+    argv = ["collect", "--robot", "cc", "--step", "5", "--no-progress"]
+    assert main([*argv, "--out", str(tmp_path / "a.csv"), "--run-dir", str(lab)]) == 2
+    assert "run folder" in capsys.readouterr().err and (lab / "log.txt").read_text() == "the notes of last week's session\n"
+    assert main([*argv, "--out", str(tmp_path / "d.csv")]) == 0
+    config = (tmp_path / "d.run" / "config.toml").read_text()
+    assert main([*argv, "--out", str(tmp_path / "d.parquet")]) == 2  # d.run is d.csv's
+    assert "holds config.toml and log.txt of an earlier run" in capsys.readouterr().err
+    assert (tmp_path / "d.run" / "config.toml").read_text() == config and not (tmp_path / "d.parquet").exists()
+    assert main([*argv, "--out", str(tmp_path / "d.parquet"), "--run-dir", str(tmp_path / "p.run")]) == 0
+
+
+def test_a_config_folder_and_an_unknown_storage_are_clear_errors(tmp_path, capsys):
+    assert main(["collect", "--config", str(tmp_path), "--out", str(tmp_path / "x.csv")]) == 2
+    assert "a folder, not a file; give its config.toml" in capsys.readouterr().err
+    from tendonlab.control.learned.tuning import make_storage
+
+    with pytest.raises(ValueError, match="--storage 'bogus://x': not a database URL SQLAlchemy knows"):
+        make_storage("bogus://x")

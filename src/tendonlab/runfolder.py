@@ -169,6 +169,10 @@ def read_config(path) -> tuple[str | None, dict]:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ValueError(f"--config {path}: no such file") from None
+    except IsADirectoryError:
+        raise ValueError(f"--config {path}: a folder, not a file; give its config.toml ({path / 'config.toml'})") from None
+    except OSError as exc:
+        raise ValueError(f"--config {path}: cannot be read ({exc.strerror or exc})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"--config {path}: not a valid TOML file ({exc})") from None
     command = data.pop("command", None)

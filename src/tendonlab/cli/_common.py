@@ -402,7 +402,8 @@ def run_folder(args: argparse.Namespace, folder, *, append: bool = False) -> Ite
     log record of the run) and ``folder/config.toml`` (the command's options, valid input to
     ``--config``, and the versions and git revision); put what the run resolved into the yielded
     dict ``settings`` and config.toml is written again with it at the end. ``append``: add to
-    the log of an earlier run (a resumed collection) instead of starting it anew.
+    the log of an earlier run (a resumed collection) instead of starting it anew. A folder that
+    holds an earlier run's log or config is refused unless ``append``, ``--overwrite`` or ``--resume``.
 
     Example::
 
@@ -412,6 +413,13 @@ def run_folder(args: argparse.Namespace, folder, *, append: bool = False) -> Ite
     """
     folder = Path(folder)
     refuse_another_run(folder, args._command)
+    earlier = [name for name in (CONFIG_FILE, LOG_FILE) if (folder / name).exists()]
+    if earlier and not (append or getattr(args, "overwrite", False) or getattr(args, "resume", False)):
+        # Another run's record (d.csv's and d.parquet's collects share d.run; a --run-dir of one's own):
+        # never cut its log or replace its config without being told.
+        raise OutputExistsError(f"run folder {folder}: holds {' and '.join(earlier)} of an earlier run; pass --overwrite "
+                                "to replace them, or give this run another folder (--run-dir DIR where the command has it, "
+                                "or another --out name)")
     options = config_options(args)
     write_config(folder, args._command, options)
     settings: dict = {}

@@ -114,7 +114,9 @@ def collect(
             journal.start({"config": config, "metadata": meta, "started": now_iso(), "started_unix": started, "columns": columns})
         else:
             started = float(found.header.get("started_unix", time.time()))
-        done = found.rows.shape[0]
+        if found.later is not None:  # a repair that keeps the good rows after bad lines
+            _remeasure(robot, journal, actions, found, columns, started)
+        done = found.rows.shape[0] if found.later is None else int(max(found.bad[-1], found.later[-1, 0] if found.later.size else 0)) + 1
         if done:
             note(logger, "resuming the collection into %s: %d of %d rows measured already (journal %s)",
                  out, done, len(actions), journal.path)
@@ -127,6 +129,21 @@ def collect(
     finally:
         journal.close()
     return dataset
+
+
+def _remeasure(robot: Robot, journal: Journal, actions: np.ndarray, found, columns: list[str], started: float) -> None:
+    """Measure the actions of a repaired journal's bad lines again, then write them back among
+    the good rows after them, in order (:meth:`Journal.rewrite`)."""
+    rows = [found.later] if found.later.size else []
+    for i in found.bad:
+        robot.home()
+        home = check_tip(robot.measure(), f"{robot.name}: measurement at home before action {i}") if "home_x" in columns else None
+        sent = robot.move(actions[i])
+        what = f"{robot.name}: measurement of action {i} {sent.tolist()} (measured again)"
+        tip = check_tip(robot.measure(), what)
+        rows.append(np.concatenate([[i], sent, tip, _extra(robot, columns, started, home, what)])[None, :])
+    merged = np.concatenate(rows)
+    journal.rewrite(found.good_bytes, merged[np.argsort(merged[:, 0], kind="stable")], actions.shape[1])
 
 
 def _columns(robot: Robot, measure_home: bool, markers: int) -> list[str]:

@@ -140,7 +140,9 @@ class JournalContent:
     ``(k, 1 + n + 3 + e)`` (index, displacements mm, tip mm, the ``e`` optional columns) and ``good_bytes``, the length of the
     checked part; ``problem`` is ``(line number, why)`` for the first bad line, ``tail_lines``
     the number of lines from it to the end, ``cut`` whether the last line lacks its newline and
-    ``state`` the robot state of the last good row (None without one).
+    ``state`` the robot state of the last good row (None without one). ``later``: the good rows
+    after the first bad line (each in its own line's place) and ``bad``: the indices of the bad
+    ones, for a repair that drops only those (rows without a robot state are independent).
 
     Examples
     --------
@@ -161,6 +163,8 @@ class JournalContent:
     tail_lines: int = 0
     cut: bool = False
     state: str | None = None
+    later: np.ndarray | None = None
+    bad: tuple[int, ...] = ()
 
 
 def parse_journal(content: bytes, actions: np.ndarray) -> JournalContent:
@@ -207,7 +211,8 @@ def parse_journal(content: bytes, actions: np.ndarray) -> JournalContent:
         except _Damaged as exc:
             problem = (k + 2, str(exc))
             rows = np.array(rows).reshape(-1, width)
-            return JournalContent(header, rows, good, problem, len(lines) - k - 1 + cut, cut, state)
+            later, bad = _after(lines[k + 2:], k + 1, actions, extra, width)
+            return JournalContent(header, rows, good, problem, len(lines) - k - 1 + cut, cut, state, later, (k, *bad))
         rows.append(row)
         state = state_k
         good += len(line) + 1
@@ -224,6 +229,20 @@ def parse_journal(content: bytes, actions: np.ndarray) -> JournalContent:
             why = f"is not a row cut by a crash ({tail[:40]!r}, no final newline)"
             return JournalContent(header, rows, good, (len(lines) + 1, why), 1, cut, state)
     return JournalContent(header, rows, good, cut=cut, state=state)
+
+
+def _after(lines: list[bytes], first: int, actions: np.ndarray, extra: int, width: int) -> tuple[np.ndarray, list[int]]:
+    """The good rows among ``lines`` (line ``j`` holds row ``first + j``; those with a robot state
+    count as bad: such rows depend on what came before) and the indices of the bad ones."""
+    good, bad = [], []
+    for j, line in enumerate(lines):
+        try:
+            row, state = _row(_unseal(line), first + j, actions, extra)
+        except _Damaged:
+            bad.append(first + j)
+            continue
+        (bad.append(first + j) if state is not None else good.append(row))
+    return np.array(good).reshape(-1, width), bad
 
 
 def journal_header(content: bytes) -> dict:
@@ -332,9 +351,11 @@ class Journal:
         """Check the whole journal against ``config`` and the grid ``actions`` ``(N, n)`` mm.
 
         A journal of other settings is refused naming each setting. A bad line is refused naming
-        its line number, unless ``repair``: then the journal is truncated to its last good line and
-        ``log`` says how many rows were dropped (they are measured again). A last row cut by a
-        crash is dropped and measured again."""
+        its line number, unless ``repair``: then, when the rows carry no robot state (a bench, a
+        twin: each row independent of the others), only the bad lines are dropped (their actions
+        are measured again and the journal rewritten, :meth:`rewrite`); otherwise the journal is
+        truncated to its last good line. ``log`` says how many rows were dropped. A last row cut by
+        a crash is dropped and measured again."""
         self.file.seek(0)
         try:
             found = parse_journal(self.file.read(), actions)
@@ -349,12 +370,22 @@ class Journal:
         if found.problem is not None:
             line, why = found.problem
             rows = found.tail_lines
+            selective = found.state is None and found.later is not None and found.later.size
             if not repair:
-                raise DatasetError(
-                    f"{self.path}: line {line} {why}; rerun with --repair to truncate the journal to its last good "
-                    f"line ({line - 1}), dropping {rows} row{'s' * (rows != 1)}; the rows dropped are measured again"
-                )
+                what = (f"drop the bad line only ({len(found.bad)} of them; measured again) and keep the other "
+                        f"{len(found.later)} rows after it" if selective else
+                        f"truncate the journal to its last good line ({line - 1}), dropping {rows} row{'s' * (rows != 1)}; "
+                        "the rows dropped are measured again")
+                raise DatasetError(f"{self.path}: line {line} {why}; rerun with --repair to {what}")
+            if selective:
+                bad = len(found.bad)
+                log(f"{self.path}: line {line} {why}; repaired: {bad} bad line{'s' * (bad != 1)} of {len(found.rows) + len(found.later) + bad} "
+                    f"dropped (rows {', '.join(str(k) for k in found.bad[:8])}{', ...' if bad > 8 else ''}), measured again; the "
+                    f"other {len(found.later)} row{'s' * (len(found.later) != 1)} after it kept")
+                self.file.seek(0, os.SEEK_END)
+                return found
             log(f"{self.path}: line {line} {why}; repaired: truncated to line {line - 1}, dropped {rows} row{'s' * (rows != 1)}")
+            found.later, found.bad = None, ()
         if found.problem is not None or found.cut:
             self.file.truncate(found.good_bytes)
             self.file.flush()
@@ -379,6 +410,16 @@ class Journal:
             payload += "|" + state
         self.file.write(seal(payload))
         self.file.flush()
+
+    def rewrite(self, good_bytes: int, rows: np.ndarray, n: int) -> None:
+        """Replace everything after the first ``good_bytes`` bytes with ``rows``
+        ``(k, 1 + n + 3 + e)`` (index, action, tip, optional columns: a repaired tail in order),
+        synced to disk."""
+        self.file.seek(good_bytes)
+        self.file.truncate(good_bytes)
+        for row in rows:
+            self.append(int(row[0]), row[1 : n + 1], row[n + 1 : n + 4], None, row[n + 4 :])
+        self.sync()
 
     def sync(self) -> None:
         """Flush and fsync the journal (what is written survives a power cut)."""

@@ -59,7 +59,7 @@ def _rdb_storage(url: str, attempts: int = 5):
     import time
 
     import optuna
-    from sqlalchemy.exc import IntegrityError, ProgrammingError
+    from sqlalchemy.exc import ArgumentError, IntegrityError, NoSuchModuleError, OperationalError, ProgrammingError
 
     for attempt in range(attempts):
         try:
@@ -68,6 +68,11 @@ def _rdb_storage(url: str, attempts: int = 5):
             if attempt == attempts - 1:
                 raise
             time.sleep(0.2 * (attempt + 1))
+        except (NoSuchModuleError, ArgumentError) as exc:  # bogus://x, a URL SQLAlchemy cannot parse
+            raise ValueError(f"--storage {url!r}: not a database URL SQLAlchemy knows ({exc}); use journal:PATH, "
+                             "sqlite:///study.db or postgresql://USER@HOST/DB") from None
+        except OperationalError as exc:  # no server there, refused, wrong password
+            raise ValueError(f"--storage {url!r}: cannot open the study's database ({str(exc).splitlines()[0]})") from None
     raise AssertionError("unreachable")
 
 
