@@ -263,8 +263,8 @@ def test_a_summary_by_default_and_json_with_json(name, inputs, tmp_path, capsys)
 def test_every_numeric_option_goes_through_the_one_check_and_refuses_nan_inf_and_its_range(capsys):
     """The probe: ``--max-distance nan`` switched the far-target check off, ``--duration nan`` and
     ``--radius-scale -5`` were accepted, ``calibrate --rows -5`` ran. Every option that takes a
-    number now parses it with :class:`tendonlab.cli._common.Number`."""
-    from tendonlab.cli._common import Number
+    number now parses it with :class:`tendonlab.cli.numbers.Number`."""
+    from tendonlab.cli.numbers import Number
 
     numeric = []
     for path, parser in walk(build_parser()):

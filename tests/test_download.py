@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import threading
+import time
 from functools import partial
 from http.server import BaseHTTPRequestHandler, SimpleHTTPRequestHandler, ThreadingHTTPServer
 from typing import ClassVar
@@ -251,3 +252,38 @@ def test_cli_rows_bytes_and_cap(server, tmp_path, capsys):
     assert main(["dataset", "download", "armlab", "--out", str(tmp_path / "c"), "--url", url, "--rows", "any",
                  "--max-bytes", "10"]) == 2
     assert "over the size cap of 10 bytes" in capsys.readouterr().err
+
+
+class _Trickle(BaseHTTPRequestHandler):
+    """Announces 1,000 bytes and sends one every 0.05 s: no read ever times out."""
+
+    def log_message(self, *args):
+        pass
+
+    def do_GET(self):
+        self.send_response(200)
+        self.send_header("Content-Length", "1000")
+        self.end_headers()
+        try:
+            for _ in range(1000):
+                self.wfile.write(b"0")
+                self.wfile.flush()
+                time.sleep(0.05)
+        except OSError:
+            pass  # the client gave up
+
+
+def test_a_trickling_server_meets_the_download_deadline(tmp_path):
+    """The probe: a server that trickled a byte every 2 s never timed out (the timeout resets at every byte)."""
+    httpd = ThreadingHTTPServer(("127.0.0.1", 0), _Trickle)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    try:
+        started = time.monotonic()
+        with pytest.raises(DownloadError, match="not finished by its deadline"):
+            download_armlab(tmp_path / "d", url=f"http://127.0.0.1:{httpd.server_address[1]}/x.txt", sha256=None,
+                            rows=None, size=None, progress=False, timeout=5.0, deadline=0.5, retries=0)
+        assert time.monotonic() - started < 5.0  # well before the 50 s the trickle takes
+        assert not (tmp_path / "d" / "Dataset-Actions-Positions.txt").exists()
+    finally:
+        httpd.shutdown()
+        httpd.server_close()

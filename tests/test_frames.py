@@ -259,11 +259,12 @@ def test_a_nan_limit_never_switches_the_far_target_check_off(tmp_path, capsys):
     """``--max-distance nan`` once disabled the check (a target 446 mm out got a command)."""
     far = tmp_path / "far.csv"
     line([0, 0, 400], [5, 0, 400], 2, frame="base").save(far)
-    for value, message in (("nan", "--max-distance nan: must be a finite number of mm >= 0"),
-                           ("-1", "--max-distance -1.0: must be a finite number of mm >= 0")):
-        assert main(["predict", "--controller", "cc", "--targets", str(far), "--out", str(tmp_path / "d.csv"),
-                     "--max-distance", value]) == 2
-        assert message in capsys.readouterr().err
+    for value, message in (("nan", "--max-distance: 'nan' is not a finite number (>= 0)"),
+                           ("-1", "--max-distance: -1 is out of range: must be a number >= 0")):
+        with pytest.raises(SystemExit) as info:  # a usage error, before anything is read or sent
+            main(["predict", "--controller", "cc", "--targets", str(far), "--out", str(tmp_path / "d.csv"),
+                  "--max-distance", value])
+        assert info.value.code == 2 and message in capsys.readouterr().err
     assert main(["predict", "--controller", "cc", "--targets", str(far), "--out", str(tmp_path / "d.csv")]) == 2
     assert "from the reachable workspace (limit 10 mm)" in capsys.readouterr().err
     assert not (tmp_path / "d.csv").exists()

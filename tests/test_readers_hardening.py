@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -138,20 +139,43 @@ def test_headerless_csv_with_10_columns_is_not_a_7_cable_dataset(tmp_path):
 
 def test_five_million_columns_are_refused_quickly_with_the_limit(tmp_path):
     path = tmp_path / "wide.csv"
-    path.write_text(",".join(["0"] * 5_000_000) + "\n")
+    path.write_text(",".join(["0"] * 400_000) + "\n")  # 800 KB: under the line cap, far over the columns
     started = time.perf_counter()
     limit = MAX_CABLES + 3 + len(OPTIONAL_COLUMNS) + 3 * MAX_MARKERS
-    with pytest.raises(DatasetError, match=f"line 1: 5000000 columns, at most {limit} are accepted "
+    with pytest.raises(DatasetError, match=f"line 1: 400000 columns, at most {limit} are accepted "
                                            f"\\(at most {MAX_CABLES} cables, x,y,z and the optional columns\\)"):
         read_dataset(path)
     assert time.perf_counter() - started < 5.0
+    path.write_text(",".join(["0"] * 5_000_000) + "\n")  # 10 MB in one line: refused by the line cap, at once
+    with pytest.raises(DatasetError, match="line 1 is longer than 1 MiB without a line end"):
+        read_dataset(path)
     header = ",".join(f"d{i + 1}" for i in range(13)) + ",x,y,z\n"
     path.write_text(header + ",".join(["0"] * 16) + "\n")
     with pytest.raises(DatasetError, match="line 1: the header gives 13 cables; at most 12 are accepted"):
         read_dataset(path)
-    with pytest.raises(DatasetError, match="5000000 columns, at most 3"):
-        (tmp_path / "t.csv").write_text(",".join(["0"] * 5_000_000) + "\n")
+    with pytest.raises(DatasetError, match="400000 columns, at most 3"):
+        (tmp_path / "t.csv").write_text(",".join(["0"] * 400_000) + "\n")
         read_table(tmp_path / "t.csv", ["x", "y", "z"])
+
+
+def test_endless_and_huge_text_input_is_refused_before_it_fills_the_memory(tmp_path, monkeypatch):
+    """The probe: ``dataset info --data /dev/zero`` grew to 9.5 GB in 15 s; a 2 GB sparse CSV used
+    4.2 GB before its refusal."""
+    from tendonlab.data import lines
+
+    sparse = tmp_path / "sparse.csv"
+    with open(sparse, "wb") as f:
+        f.truncate(2 << 30)  # 2 GiB of holes: zero bytes, no line end
+    started = time.perf_counter()
+    for path in ([Path("/dev/zero")] if Path("/dev/zero").exists() else []) + [sparse]:
+        with pytest.raises(DatasetError, match="line 1 is longer than 1 MiB without a line end"):
+            read_dataset(path, format="csv")
+    assert time.perf_counter() - started < 10.0
+    monkeypatch.setattr(lines, "MAX_TEXT_BYTES", 3 << 20)  # a file of many short lines over the cap
+    big = tmp_path / "big.csv"
+    big.write_text("d1,d2,d3,x,y,z\n" + "0,0,0,0,0,110\n" * 300_000)
+    with pytest.raises(DatasetError, match="larger than 3 MiB: too large for a text file here; write such a dataset as .parquet"):
+        read_dataset(big)
 
 
 def test_forward_refuses_a_fourth_column_on_a_3_cable_robot(tmp_path, capsys):

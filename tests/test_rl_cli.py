@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from tendonlab.cli import main
 from tendonlab.control import make_controller
@@ -37,8 +38,9 @@ def test_train_rl_on_a_noisy_robot_goes_through_the_robot(tmp_path, capsys):
 
 
 def test_bad_options_are_refused_with_the_field(tmp_path, capsys):
-    assert main(["train", "rl", "--timesteps", "0", "--out", str(tmp_path / "x"), "--no-progress"]) == 2
-    assert "timesteps must be >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        main(["train", "rl", "--timesteps", "0", "--out", str(tmp_path / "x"), "--no-progress"])
+    assert info.value.code == 2 and "--timesteps: 0 is out of range: must be an integer >= 1" in capsys.readouterr().err
 
 
 def test_experiment3_step_reports_thesis_rows_and_figures(tmp_path, monkeypatch):

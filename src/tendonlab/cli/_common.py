@@ -28,6 +28,7 @@ import textwrap
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from tendonlab.cli.numbers import SEED
 from tendonlab.data.formats import FORMATS
 from tendonlab.jsonutil import to_jsonable
 from tendonlab.robots.spec import ROBOTS, make_robot
@@ -172,75 +173,6 @@ def add_data_option(parser: argparse.ArgumentParser, *, required: bool = True, h
     parser.add_argument("--data", required=required, metavar="FILE", default=None,
                         help=help or "dataset file (.parquet, .csv, ARM-Lab .csv/.txt)")
     parser.add_argument("--format", choices=FORMATS, default=None, help="format of --data (default: from the file)")
-
-
-class Number:
-    """An argparse type: a finite number (an integer for ``kind=int``) from ``low`` to ``high``
-    (either None: unbounded; ``above``: strictly greater than it). The one check of every
-    numeric option: NaN, infinities and values out of range are refused with the option's
-    range, never passed on to switch a check off.
-
-    Examples
-    --------
-    >>> Number(float, above=0)("0.5"), Number(int, low=1)("3")
-    (0.5, 3)
-    >>> Number(float, above=0)("nan")
-    Traceback (most recent call last):
-    ...
-    argparse.ArgumentTypeError: 'nan' is not a finite number (> 0)
-    >>> Number(int, low=1)("-5")
-    Traceback (most recent call last):
-    ...
-    argparse.ArgumentTypeError: -5 is out of range: must be an integer >= 1
-    """
-
-    def __init__(self, kind: type = float, *, low: float | None = None, high: float | None = None,
-                 above: float | None = None) -> None:
-        self.kind, self.low, self.high, self.above = kind, low, high, above
-        self.__name__ = "integer" if kind is int else "number"  # argparse names the type in its own errors
-
-    def describe(self) -> str:
-        """The range in words: ``> 0``, ``from 0 to 0.5``, ``>= 1``."""
-        parts = []
-        if self.above is not None:
-            parts.append(f"> {self.above:g}")
-        if self.low is not None and self.high is not None:
-            parts.append(f"from {self.low:g} to {self.high:g}")
-        elif self.low is not None:
-            parts.append(f">= {self.low:g}")
-        elif self.high is not None:
-            parts.append(f"<= {self.high:g}")
-        return " and ".join(parts) or "any value"
-
-    def __call__(self, text: str):
-        what = "an integer" if self.kind is int else "a finite number"
-        try:
-            value = float(text)
-        except (TypeError, ValueError):
-            raise argparse.ArgumentTypeError(f"{text!r} is not {what} ({self.describe()})") from None
-        if value != value or value in (float("inf"), float("-inf")):
-            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number ({self.describe()})")
-        if self.kind is int:
-            if value != int(value) or not text.strip().lstrip("+-").isdigit():
-                raise argparse.ArgumentTypeError(f"{text!r} is not an integer ({self.describe()})")
-            value = int(text)
-        bad = ((self.above is not None and not value > self.above) or (self.low is not None and value < self.low)
-               or (self.high is not None and value > self.high))
-        if bad:
-            raise argparse.ArgumentTypeError(f"{text} is out of range: must be {what.replace('a finite number', 'a number')} "
-                                             f"{self.describe()}")
-        return value
-
-
-#: The numeric options' common kinds.
-SEED = Number(int, low=0)
-COUNT = Number(int, low=1)
-NONNEGATIVE_COUNT = Number(int, low=0)
-POSITIVE = Number(float, above=0)
-NONNEGATIVE = Number(float, low=0)
-FRACTION = Number(float, low=0, high=0.99)  # a held-out or validation share: something is left to train on
-PROBABILITY = Number(float, low=0, high=1)
-PORT = Number(int, low=0, high=65535)
 
 
 def spec_help(text: str, example: str = "'KIND:ARG?a=1&b=2'") -> str:

@@ -7,10 +7,6 @@ import json
 
 from tendonlab.bench import protocol as P
 from tendonlab.cli._common import (
-    NONNEGATIVE,
-    POSITIVE,
-    SEED,
-    Number,
     add_config_option,
     add_json_option,
     add_robot_options,
@@ -20,6 +16,7 @@ from tendonlab.cli._common import (
     spec_help,
     subcommands,
 )
+from tendonlab.cli.numbers import NONNEGATIVE, POSITIVE, SEED, Number
 from tendonlab.jsonutil import to_jsonable
 from tendonlab.robots.bench import BenchRobot
 from tendonlab.virtual.bench import VirtualBench

@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 from tendonlab.cli._common import (
-    COUNT,
-    FRACTION,
-    SEED,
     add_data_option,
     add_json_option,
     add_output_option,
@@ -14,6 +11,7 @@ from tendonlab.cli._common import (
     refuse_existing,
     report,
 )
+from tendonlab.cli.numbers import COUNT, FRACTION, SEED
 from tendonlab.data import read_dataset
 from tendonlab.kinematics.calibration import DEFAULT_FIT, DEFAULT_HOLDOUT, FITTABLE, calibrate, plot_residuals
 

@@ -5,9 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from tendonlab.cli._common import (
-    COUNT,
-    NONNEGATIVE_COUNT,
-    POSITIVE,
     add_config_option,
     add_json_option,
     add_output_option,
@@ -19,6 +16,7 @@ from tendonlab.cli._common import (
     robot_from_args,
     run_folder,
 )
+from tendonlab.cli.numbers import COUNT, NONNEGATIVE_COUNT, POSITIVE
 from tendonlab.control.collect import collect
 from tendonlab.control.journal import journal_path
 from tendonlab.data.tables import action_columns, read_table

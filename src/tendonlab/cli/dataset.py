@@ -6,9 +6,6 @@ import argparse
 import sys
 
 from tendonlab.cli._common import (
-    COUNT,
-    NONNEGATIVE_COUNT,
-    POSITIVE,
     add_data_option,
     add_json_option,
     add_output_option,
@@ -18,6 +15,7 @@ from tendonlab.cli._common import (
     report,
     subcommands,
 )
+from tendonlab.cli.numbers import COUNT, NONNEGATIVE_COUNT, POSITIVE
 from tendonlab.data import Dataset, read_dataset
 from tendonlab.data.checks import DEFAULT_JUMP_MM, DEFAULT_WINDOW, check_shifts
 from tendonlab.data.download import (
@@ -123,7 +121,8 @@ def register(sub) -> None:
         help=f"refuse a transfer larger than N bytes (default {MAX_BYTES:,}, 200 MB)",
     )
     down.add_argument("--retries", type=NONNEGATIVE_COUNT, default=RETRIES, metavar="N", help="how often a transfer cut short is tried again")
-    down.add_argument("--timeout", type=POSITIVE, default=60.0, help="network timeout, s")
+    down.add_argument("--timeout", type=POSITIVE, default=60.0, help="network timeout of one read, s")
+    down.add_argument("--deadline", type=POSITIVE, default=1800.0, help="the most the whole download may take, s")
     add_json_option(down)
     add_progress_option(down)
     down.set_defaults(func=run_download)
@@ -195,6 +194,7 @@ def run_download(args) -> int:
         max_bytes=args.max_bytes,
         retries=args.retries,
         timeout=args.timeout,
+        deadline=args.deadline,
         progress=not args.no_progress,
         overwrite=args.overwrite,
     )

@@ -5,9 +5,6 @@ from __future__ import annotations
 import contextlib
 
 from tendonlab.cli._common import (
-    COUNT,
-    NONNEGATIVE,
-    NONNEGATIVE_COUNT,
     add_config_option,
     add_json_option,
     add_output_option,
@@ -20,6 +17,7 @@ from tendonlab.cli._common import (
     robot_from_args,
     run_folder,
 )
+from tendonlab.cli.numbers import COUNT, NONNEGATIVE, NONNEGATIVE_COUNT
 from tendonlab.cli.predict import add_controller_option, controller_from_args
 from tendonlab.control.feedback import FeedbackController, jacobian_of
 from tendonlab.control.follow import follow

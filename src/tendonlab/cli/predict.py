@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import time
 
-from tendonlab.cli._common import NONNEGATIVE, add_json_option, add_output_option, command_parser, refuse_existing, report, spec_help
+from tendonlab.cli._common import (
+    add_json_option,
+    add_output_option,
+    command_parser,
+    refuse_existing,
+    report,
+    spec_help,
+)
+from tendonlab.cli.numbers import NONNEGATIVE
 from tendonlab.control import make_controller
 from tendonlab.control.base import ControllerError
 from tendonlab.control.gate import SafetyGate, check_limit

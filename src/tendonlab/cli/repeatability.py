@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 from tendonlab.cli._common import (
-    COUNT,
-    POSITIVE,
     add_json_option,
     add_output_option,
     add_progress_option,
@@ -16,6 +14,7 @@ from tendonlab.cli._common import (
     robot_from_args,
     run_folder,
 )
+from tendonlab.cli.numbers import COUNT, POSITIVE
 from tendonlab.experiments.repeatability import run_to_folder
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from tendonlab.cli._common import (
-    SEED,
     add_config_option,
     add_data_option,
     add_json_option,
@@ -14,6 +13,7 @@ from tendonlab.cli._common import (
     report,
     run_folder,
 )
+from tendonlab.cli.numbers import SEED
 from tendonlab.experiments.reproduce import reproduce, step_keys
 
 

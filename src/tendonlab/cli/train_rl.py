@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from tendonlab.cli._common import (
-    COUNT,
     add_config_option,
     add_json_option,
     add_output_option,
@@ -15,6 +14,7 @@ from tendonlab.cli._common import (
     report,
     run_folder,
 )
+from tendonlab.cli.numbers import COUNT
 from tendonlab.control.rl.agents import DEFAULT_PRESET, PRESETS
 
 

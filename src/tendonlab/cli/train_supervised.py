@@ -6,10 +6,6 @@ import contextlib
 from pathlib import Path
 
 from tendonlab.cli._common import (
-    COUNT,
-    FRACTION,
-    NONNEGATIVE_COUNT,
-    SEED,
     add_config_option,
     add_data_option,
     add_json_option,
@@ -21,6 +17,7 @@ from tendonlab.cli._common import (
     report,
     run_folder,
 )
+from tendonlab.cli.numbers import COUNT, FRACTION, NONNEGATIVE_COUNT, SEED
 from tendonlab.control.learned.runs import run_supervised
 
 

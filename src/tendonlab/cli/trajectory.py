@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 from tendonlab.cli._common import (
-    POSITIVE,
-    Number,
     add_json_option,
     add_output_option,
     command_parser,
@@ -13,6 +11,7 @@ from tendonlab.cli._common import (
     spec_help,
     subcommands,
 )
+from tendonlab.cli.numbers import POSITIVE, Number
 from tendonlab.data import Dataset
 from tendonlab.data.formats import FORMATS
 from tendonlab.experiments.circles import circle_from_data_with_floor, circle_from_model_with_floor

@@ -5,7 +5,13 @@ from __future__ import annotations
 import json
 import sys
 
-from tendonlab.cli._common import NONNEGATIVE, PORT, POSITIVE, Number, add_json_option, add_robot_options, command_parser, robot_from_args
+from tendonlab.cli._common import (
+    add_json_option,
+    add_robot_options,
+    command_parser,
+    robot_from_args,
+)
+from tendonlab.cli.numbers import NONNEGATIVE, PORT, POSITIVE, Number
 from tendonlab.cli.predict import add_controller_option, controller_from_args
 from tendonlab.view.safety import remote_policy
 from tendonlab.view.serving import serve_until_stopped

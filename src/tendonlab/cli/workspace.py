@@ -5,9 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from tendonlab.cli._common import (
-    FRACTION,
-    POSITIVE,
-    SEED,
     add_data_option,
     add_json_option,
     add_output_option,
@@ -17,6 +14,7 @@ from tendonlab.cli._common import (
     spec_help,
     subcommands,
 )
+from tendonlab.cli.numbers import FRACTION, POSITIVE, SEED
 from tendonlab.data import read_dataset
 from tendonlab.experiments.workspace import sample_to_folder
 from tendonlab.experiments.workspace_compare import compare_workspaces, table, write_outputs

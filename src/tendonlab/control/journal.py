@@ -32,12 +32,11 @@ from typing import Callable
 import numpy as np
 
 from tendonlab.data import DatasetError
+from tendonlab.data.validation import check_tip
 
 JOURNAL_SUFFIX = ".partial"
 #: The journal format written here (the header's ``"journal"`` field).
 JOURNAL_FORMAT = 2
-#: Largest tip coordinate a row may hold, mm: no tracker volume or robot reaches 100 m.
-TIP_LIMIT_MM = 1e5
 
 _HEADER_START = '{"journal": '
 _ROW_PREFIX = re.compile(r"^[0-9]*(,[-+0-9.eEnaif]*)*(\|[!-~]*)?(\t[0-9a-f]{0,8})?$")  # nan: an occluded marker
@@ -83,29 +82,6 @@ def _unseal(line: bytes) -> str:
     return payload
 
 
-def check_tip(tip, what: str) -> np.ndarray:
-    """``tip`` as a ``(3,)`` float array in mm; DatasetError naming ``what`` unless it is three
-    finite coordinates within :data:`TIP_LIMIT_MM`.
-
-    Examples
-    --------
-    >>> check_tip([0, 0, 110], "action 0")
-    array([  0.,   0., 110.])
-    >>> check_tip([0.0, float("nan"), 110.0], "action 0")
-    Traceback (most recent call last):
-    ...
-    tendonlab.errors.DatasetError: action 0: tip [0.0, nan, 110.0] is not finite
-    """
-    tip = np.asarray(tip, dtype=float)
-    if tip.shape != (3,):
-        raise DatasetError(f"{what}: tip has shape {tip.shape}, expected (3,) (x, y, z in mm)")
-    if not np.isfinite(tip).all():
-        raise DatasetError(f"{what}: tip {tip.tolist()} is not finite")
-    if np.abs(tip).max() > TIP_LIMIT_MM:
-        raise DatasetError(f"{what}: tip {tip.tolist()} mm is beyond the limit of {TIP_LIMIT_MM:g} mm per coordinate")
-    return tip
-
-
 def _row(payload: str, k: int, actions: np.ndarray, extra: int = 0) -> tuple[np.ndarray, str | None]:
     """Row ``k`` as ``(1 + n + 3 + extra,)`` floats, checked against grid action ``k``, and its robot state."""
     n = actions.shape[1]
@@ -146,12 +122,10 @@ class JournalContent:
 
     Examples
     --------
-    >>> actions = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])       # the grid, (N, 3) mm
-    >>> journal = Journal.open("grid.csv.partial")
-    >>> journal.start({"config": {"step": 1.0}, "metadata": {}})
-    >>> journal.append(0, actions[0], [0.0, 0.0, 110.0])               # row 0: action, tip (mm)
-    >>> journal.close()
-    >>> found = parse_journal(open("grid.csv.partial", "rb").read(), actions)
+    A header and row 0 of a one-action grid (action 0 mm, tip 110 mm up), each line sealed:
+
+    >>> content = seal(json.dumps({"journal": JOURNAL_FORMAT, "config": {"step": 1.0}})) + seal("0,0.0,0.0,0.0,0.0,0.0,110.0")
+    >>> found = parse_journal(content, np.zeros((1, 3)))
     >>> found.header["config"], found.rows, found.problem, found.cut
     ({'step': 1.0}, array([[  0.,   0.,   0.,   0.,   0.,   0., 110.]]), None, False)
     """
@@ -239,8 +213,7 @@ def _after(lines: list[bytes], first: int, actions: np.ndarray, extra: int, widt
         try:
             row, state = _row(_unseal(line), first + j, actions, extra)
         except _Damaged:
-            bad.append(first + j)
-            continue
+            row, state = None, "bad"
         (bad.append(first + j) if state is not None else good.append(row))
     return np.array(good).reshape(-1, width), bad
 
@@ -251,12 +224,7 @@ def journal_header(content: bytes) -> dict:
 
     Examples
     --------
-    >>> actions = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])       # the grid, (N, 3) mm
-    >>> journal = Journal.open("grid.csv.partial")
-    >>> journal.start({"config": {"step": 1.0}, "metadata": {}})
-    >>> journal.append(0, actions[0], [0.0, 0.0, 110.0])               # row 0: action, tip (mm)
-    >>> journal.close()
-    >>> journal_header(open("grid.csv.partial", "rb").read())
+    >>> journal_header(seal(json.dumps({"journal": JOURNAL_FORMAT, "config": {"step": 1.0}, "metadata": {}})))
     {'journal': 2, 'config': {'step': 1.0}, 'metadata': {}}
     """
     return _header(content.split(b"\n", 1)[0])
@@ -412,11 +380,9 @@ class Journal:
         self.file.flush()
 
     def rewrite(self, good_bytes: int, rows: np.ndarray, n: int) -> None:
-        """Replace everything after the first ``good_bytes`` bytes with ``rows``
-        ``(k, 1 + n + 3 + e)`` (index, action, tip, optional columns: a repaired tail in order),
-        synced to disk."""
-        self.file.seek(good_bytes)
+        """Replace all after ``good_bytes`` with ``rows`` ``(k, 1 + n + 3 + e)`` (a repaired tail), synced."""
         self.file.truncate(good_bytes)
+        self.file.seek(good_bytes)
         for row in rows:
             self.append(int(row[0]), row[1 : n + 1], row[n + 1 : n + 4], None, row[n + 4 :])
         self.sync()

@@ -145,13 +145,15 @@ def download_armlab(
     timeout: float = 60.0,
     progress: bool = True,
     overwrite: bool = False,
+    deadline: float = 1800.0,
 ) -> dict:
     """Download the ARM-Lab file into ``out``, check it and write ``armlab.parquet`` beside it.
 
     ``sha256``, ``rows`` and ``size`` (bytes) are what the file must have (``None``: not checked);
     ``max_bytes`` caps the transfer; a transfer cut short is tried again ``retries`` times,
     waiting ``retry_wait`` s times the attempt number in between; ``timeout`` is the network
-    timeout, s. Returns the manifest (also written to ``out/download.json``): url, bytes,
+    timeout of one read, s, and ``deadline`` the most the whole download may take, s (a server
+    that sends a byte now and then never times out a read). Returns the manifest (also written to ``out/download.json``): url, bytes,
     sha256, expected digest, whether it was verified, rows, attempts and the files written.
     Files of an earlier download in ``out`` are refused unless ``overwrite`` (what a failed
     conversion left is replaced without it).
@@ -175,6 +177,8 @@ def download_armlab(
     _check_count("retries", retries, minimum=0, optional=False)
     if not (isinstance(retry_wait, (int, float)) and math.isfinite(retry_wait) and retry_wait >= 0):
         raise ValueError(f"retry_wait: {retry_wait!r} is not a finite number of seconds >= 0")
+    if not (isinstance(deadline, (int, float)) and math.isfinite(deadline) and deadline > 0):
+        raise ValueError(f"deadline: {deadline!r} is not a finite number of seconds > 0")
     out = Path(out)
     raw, converted, manifest_path = out / RAW_NAME, out / CONVERTED_NAME, out / MANIFEST_NAME
     if not overwrite and not _leftover(out):
@@ -186,7 +190,7 @@ def download_armlab(
     failure = None
     with atomic_path(raw) as tmp:
         attempts = _fetch(url, tmp, timeout=timeout, progress=progress, max_bytes=max_bytes,
-                          retries=retries, retry_wait=retry_wait)
+                          retries=retries, retry_wait=retry_wait, deadline=time.monotonic() + deadline)
         got = tmp.stat().st_size
         if size is not None and got != size:
             raise DownloadError(
@@ -252,10 +256,11 @@ def _announced(url: str, headers) -> int | None:
 
 
 def _fetch(url: str, dest: Path, *, timeout: float, progress: bool, max_bytes: int, retries: int,
-           retry_wait: float) -> int:
+           retry_wait: float, deadline: float = float("inf")) -> int:
     """Stream ``url`` to ``dest`` (with a progress bar), whole: a body cut short of its
     ``Content-Length`` is tried again, resumed with a ``Range`` request where the server accepts
-    ranges. Refuses more than ``max_bytes``. Returns the number of requests; errors name the URL."""
+    ranges. Refuses more than ``max_bytes``, and a transfer still running at ``deadline``
+    (``time.monotonic()``). Returns the number of requests; errors name the URL."""
     import http.client  # the network modules load when a download starts, not with every command
     import urllib.error
     import urllib.request
@@ -292,9 +297,14 @@ def _fetch(url: str, dest: Path, *, timeout: float, progress: bool, max_bytes: i
             try:
                 with open(dest, mode) as f:
                     while True:
-                        block = response.read(1 << 16)
+                        block = response.read1(1 << 16)  # what one read brings: the deadline is checked between them
                         if not block:
                             break
+                        if time.monotonic() > deadline:
+                            raise DownloadError(
+                                f"{url}: not finished by its deadline ({have + len(block):,} bytes so far; --deadline S); "
+                                "nothing was kept"
+                            )
                         if have + len(block) > max_bytes:
                             raise DownloadError(
                                 f"{url}: more than the size cap of {max_bytes:,} bytes (max_bytes, CLI "

@@ -4,6 +4,9 @@
   refused naming the file, the line and the byte.
 * A file tendonlab writes ends with a newline, so a last line without one is refused as a
   truncated file (``require_newline``).
+* Read in chunks with a byte cap: a line over :data:`MAX_LINE_BYTES` (``/dev/zero``, a sparse
+  file) or a file over :data:`MAX_TEXT_BYTES` is refused as soon as it is seen, before it fills
+  the memory.
 * :func:`split_fields` splits one line into CSV fields, refusing more than ``max_fields`` fields
   (before splitting) and fields over :data:`FIELD_LIMIT` characters, naming the file and line.
 """
@@ -15,10 +18,14 @@ from pathlib import Path
 
 from tendonlab.errors import DatasetError
 
-__all__ = ["FIELD_LIMIT", "split_fields", "text_lines"]
+__all__ = ["FIELD_LIMIT", "MAX_LINE_BYTES", "MAX_TEXT_BYTES", "split_fields", "text_lines"]
 
 #: The longest CSV field accepted, characters (the ``csv`` module's limit: 128 KiB).
 FIELD_LIMIT = 128 * 1024
+#: The longest line a text file may have (1 MiB: a row of every optional column is under 1 KiB).
+MAX_LINE_BYTES = 1 << 20
+#: The largest text file read (256 MiB, about 2.5 million dataset rows); larger data belongs in Parquet.
+MAX_TEXT_BYTES = 256 << 20
 _BOM = b"\xef\xbb\xbf"
 
 
@@ -45,7 +52,7 @@ def text_lines(path, *, require_newline: bool = True) -> list[tuple[int, str]]:
     """
     path = Path(path)
     try:
-        data = path.read_bytes()
+        data = _read_capped(path)
     except OSError as exc:
         raise DatasetError(f"{path}: cannot read ({exc.strerror or exc})") from exc
     if data.startswith(_BOM):
@@ -70,6 +77,26 @@ def text_lines(path, *, require_newline: bool = True) -> list[tuple[int, str]]:
     if tail.strip():
         lines.append(tail)
     return [(i, line[:-1] if line.endswith("\r") else line) for i, line in enumerate(lines, start=1)]
+
+
+def _read_capped(path: Path) -> bytes:
+    """The file's bytes, read 1 MiB at a time; DatasetError at the first line over
+    :data:`MAX_LINE_BYTES` or once the file passes :data:`MAX_TEXT_BYTES`."""
+    chunks, total, since_newline = [], 0, 0
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            total += len(chunk)
+            last = chunk.rfind(b"\n")
+            since_newline = since_newline + len(chunk) if last < 0 else len(chunk) - last - 1
+            if since_newline > MAX_LINE_BYTES or (last >= 0 and chunk.find(b"\n") > MAX_LINE_BYTES):
+                line = sum(c.count(b"\n") for c in chunks) + chunk.count(b"\n") + 1
+                raise DatasetError(f"{path}: line {line} is longer than {MAX_LINE_BYTES >> 20} MiB without a line end: not a "
+                                   "text dataset or table (no row of one is that long)")
+            if total > MAX_TEXT_BYTES:
+                raise DatasetError(f"{path}: larger than {MAX_TEXT_BYTES >> 20} MiB: too large for a text file here; "
+                                   "write such a dataset as .parquet")
+            chunks.append(chunk)
+    return b"".join(chunks)
 
 
 def split_fields(path, lineno: int, line: str, *, max_fields: int, limit_text: str = "") -> list[str]:

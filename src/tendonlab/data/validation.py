@@ -14,6 +14,8 @@ from tendonlab.frames import FRAMES
 from tendonlab.rails import ROUNDOFF_MM
 
 __all__ = [
+    "TIP_LIMIT_MM",
+    "check_tip",
     "FRAMES",
     "MAX_CABLES",
     "OPTIONAL_COLUMNS",
@@ -226,3 +228,30 @@ def validate(
             raise DatasetError(
                 f"{where}: {line_of(b)}: action {actions[b].tolist()} repeats the action of {line_of(a)}"
             )
+
+
+#: Largest tip coordinate a row may hold, mm: no tracker volume or robot reaches 100 m.
+TIP_LIMIT_MM = 1e5
+
+
+def check_tip(tip, what: str) -> np.ndarray:
+    """``tip`` as a ``(3,)`` float array in mm; DatasetError naming ``what`` unless it is three
+    finite coordinates within :data:`TIP_LIMIT_MM`.
+
+    Examples
+    --------
+    >>> check_tip([0, 0, 110], "action 0")
+    array([  0.,   0., 110.])
+    >>> check_tip([0.0, float("nan"), 110.0], "action 0")
+    Traceback (most recent call last):
+    ...
+    tendonlab.errors.DatasetError: action 0: tip [0.0, nan, 110.0] is not finite
+    """
+    tip = np.asarray(tip, dtype=float)
+    if tip.shape != (3,):
+        raise DatasetError(f"{what}: tip has shape {tip.shape}, expected (3,) (x, y, z in mm)")
+    if not np.isfinite(tip).all():
+        raise DatasetError(f"{what}: tip {tip.tolist()} is not finite")
+    if np.abs(tip).max() > TIP_LIMIT_MM:
+        raise DatasetError(f"{what}: tip {tip.tolist()} mm is beyond the limit of {TIP_LIMIT_MM:g} mm per coordinate")
+    return tip

@@ -25,6 +25,7 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
+import viser  # noqa: F401 - the view extra: without it this module does not import, and tendonlab.view names the extra
 
 from tendonlab.control.base import Controller
 from tendonlab.control.feedback import FeedbackController, jacobian_of

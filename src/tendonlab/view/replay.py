@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import viser  # noqa: F401 - the view extra: without it this module does not import, and tendonlab.view names the extra
 
 import tendonlab
 from tendonlab.kinematics.calibrated import CalibratedModel, CalibrationError

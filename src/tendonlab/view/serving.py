@@ -39,8 +39,11 @@ def guarded_server(host: str, port: int, label: str):
 
     Examples
     --------
-    >>> import urllib.error, urllib.request
-    >>> server, secret = guarded_server("127.0.0.1", 0, "docs")
+    The page answers under its secret, nowhere else (viser's own start and stop lines kept off the output):
+
+    >>> import contextlib, io, urllib.error, urllib.request
+    >>> with contextlib.redirect_stdout(io.StringIO()):
+    ...     server, secret = guarded_server("127.0.0.1", 0, "docs")
     >>> urllib.request.urlopen(page_url(server, secret)).status
     200
     >>> try:
@@ -48,7 +51,8 @@ def guarded_server(host: str, port: int, label: str):
     ... except urllib.error.HTTPError as exc:
     ...     print(exc.code)
     403
-    >>> server.stop()
+    >>> with contextlib.redirect_stdout(io.StringIO()):
+    ...     server.stop()
     """
     import viser  # lazy: viser (the view extra)
     import websockets.asyncio.server as ws_server  # lazy: websockets (viser's)
@@ -110,7 +114,16 @@ def _patched(module, name: str, value):
 
 
 def page_url(server, secret: str) -> str:
-    """The page's address, ``http://HOST:PORT/SECRET/``."""
+    """The page's address, ``http://HOST:PORT/SECRET/``.
+
+    Examples
+    --------
+    >>> class Server:
+    ...     def get_host(self): return "127.0.0.1"
+    ...     def get_port(self): return 8080
+    >>> page_url(Server(), "s3cr3t")
+    'http://127.0.0.1:8080/s3cr3t/'
+    """
     return f"http://{server.get_host()}:{server.get_port()}/{secret}/"
 
 
