@@ -393,3 +393,30 @@ def test_a_session_that_lapsed_untouched_is_resumed_and_the_move_goes_on():
         assert robot.link.stats.lapsed_sessions >= 1
         np.testing.assert_allclose(bench.plc.position_mm, [2.0, 0.5, 0.0])
     assert bench.plc.stats.leases_expired == robot.link.stats.lapsed_sessions
+
+
+def test_the_accept_loop_survives_running_out_of_file_descriptors():
+    """The probe: after one EMFILE (a flood of clients) the virtual bench accepted no connection again."""
+    import errno
+
+    class Exhausted:
+        """The listening socket of a process out of descriptors: its next accepts fail with EMFILE."""
+
+        def __init__(self, listener, failures: int) -> None:
+            self.listener, self.failures = listener, failures
+
+        def accept(self):
+            if self.failures:
+                self.failures -= 1
+                raise OSError(errno.EMFILE, "Too many open files")
+            return self.listener.accept()
+
+        def __getattr__(self, name):
+            return getattr(self.listener, name)
+
+    with VirtualBench("cc", speed=None, natnet=False) as bench:
+        bench._listener = Exhausted(bench._listener, failures=5)
+        with BenchRobot(bench.url, **FAST) as robot:  # served once descriptors are free again
+            robot.move([1.0, 0.0, 0.0])
+        assert bench.accept_errors == 5
+        np.testing.assert_allclose(bench.plc.position_mm, [1.0, 0.0, 0.0])

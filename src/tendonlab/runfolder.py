@@ -27,6 +27,7 @@ import tomli_w
 
 from tendonlab._version import __version__
 from tendonlab.atomic import write_text
+from tendonlab.reading import read_capped
 
 #: File names of a run folder's log and configuration.
 LOG_FILE = "log.txt"
@@ -166,7 +167,7 @@ def read_config(path) -> tuple[str | None, dict]:
     """
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(read_capped(path, what="config file").decode("utf-8"))
     except FileNotFoundError:
         raise ValueError(f"--config {path}: no such file") from None
     except IsADirectoryError:

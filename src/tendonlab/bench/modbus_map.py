@@ -19,6 +19,7 @@ from importlib import resources
 from pathlib import Path
 
 from tendonlab.extras import require
+from tendonlab.reading import read_capped
 
 __all__ = [
     "COMMANDS", "ERRORS", "STATES", "MapError", "ModbusIdentity", "ModbusStatus", "RegisterMap", "reference_map_path",
@@ -234,7 +235,7 @@ class RegisterMap:
         names the file and the bad field."""
         file = reference_map_path() if path is None else Path(path)
         try:
-            data = tomllib.loads(file.read_text(encoding="utf-8"))
+            data = tomllib.loads(read_capped(file, what="register map", error=MapError).decode("utf-8"))
         except OSError as exc:
             raise MapError(f"register map {file}: cannot be read: {exc.strerror or exc}") from None
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

@@ -23,6 +23,7 @@ from pathlib import Path
 from tendonlab.atomic import atomic_open
 from tendonlab.errors import DatasetError
 from tendonlab.jsonutil import to_jsonable
+from tendonlab.reading import read_capped
 
 __all__ = ["SIDECAR_SUFFIX", "data_digest", "read_sidecar", "sidecar_path", "write_sidecar"]
 
@@ -99,7 +100,7 @@ def read_sidecar(path) -> dict | None:
     if not side.exists():
         return None
     try:
-        content = json.loads(side.read_text(encoding="utf-8"))
+        content = json.loads(read_capped(side, what="sidecar", error=DatasetError).decode("utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise DatasetError(f"{side}: not a readable JSON sidecar ({exc})") from None
     if not isinstance(content, dict) or not isinstance(content.get("metadata"), dict):

@@ -23,6 +23,7 @@ from tendonlab.geometry import CableOrder, RigidTransform
 from tendonlab.kinematics.base import WorkspaceError
 from tendonlab.kinematics.constant_curvature import ConstantCurvature
 from tendonlab.rails import Rails
+from tendonlab.reading import read_capped
 
 __all__ = ["CalibratedModel", "CalibrationError", "load_calibrated_model", "model_kind", "swing_twist"]
 
@@ -326,7 +327,7 @@ def load_calibrated_model(path) -> CalibratedModel:
     if not path.exists():
         raise CalibrationError(f"{path}: no such calibration file")
     try:
-        data = json.loads(path.read_bytes().decode("utf-8"))
+        data = json.loads(read_capped(path, what="calibration", error=CalibrationError).decode("utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise CalibrationError(f"{path}: not valid JSON ({exc}; a calibration is a UTF-8 JSON file)") from None
     if not isinstance(data, dict) or "calibrated_model" not in data:

@@ -27,6 +27,7 @@ import numpy as np
 
 from tendonlab.control.journal import JOURNAL_SUFFIX, journal_header, parse_journal
 from tendonlab.data import Dataset, DatasetError
+from tendonlab.data.lines import MAX_TEXT_BYTES
 from tendonlab.data.tables import read_table
 from tendonlab.frames import check_frame_name, check_frames, frame_of
 from tendonlab.kinematics.base import BackboneModel
@@ -34,6 +35,7 @@ from tendonlab.kinematics.calibrated import load_calibrated_model
 from tendonlab.kinematics.calibration import calibrate
 from tendonlab.kinematics.grid import action_grid
 from tendonlab.rails import Rails
+from tendonlab.reading import read_capped
 from tendonlab.robots.spec import model_for
 
 #: Rows a replay calibrates its reference model on (seeded sample), to open quickly.
@@ -221,7 +223,7 @@ def _apply_calibration(rec: Recording, path: Path) -> None:
 
 
 def _journal(path: Path) -> Recording:
-    content = path.read_bytes()
+    content = read_capped(path, limit=MAX_TEXT_BYTES, what="collection journal", error=DatasetError)
     try:
         header = journal_header(content)
     except DatasetError as exc:

@@ -126,6 +126,7 @@ class VirtualBench:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._connections: set[socket.socket] = set()  # the TCP peers being served
+        self.accept_errors = 0  # accepts that failed for lack of descriptors (EMFILE) and were retried
         self._channels = itertools.count(1)
         self._listener: socket.socket | None = None
         self._pty: tuple[int, int] | None = None
@@ -266,8 +267,12 @@ class VirtualBench:
                 if not self._connections:
                     self.plc.poll(time.monotonic())  # motions end with nobody listening; the reply is lost
                 continue
-            except OSError:
-                return
+            except OSError as exc:
+                if exc.errno in (errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM, errno.ECONNABORTED):
+                    self.accept_errors += 1  # out of descriptors for now (a flood of clients): wait, then go on
+                    time.sleep(0.05)
+                    continue
+                return  # the listener was closed: the bench stops
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             # Every connection is served: the PLC's sessions decide who may move the robot.
             self.fault_stats.connections += 1

@@ -33,6 +33,7 @@ from safetensors.numpy import save_file
 from tendonlab.atomic import atomic_path, begin_run, check_complete, mark_complete, write_text
 from tendonlab.control.base import ControllerError
 from tendonlab.jsonutil import to_jsonable
+from tendonlab.reading import read_capped
 
 #: Metadata key of the JSON header in a model's safetensors file.
 HEADER_KEY = "tendonlab"
@@ -399,7 +400,7 @@ def read_agent(folder) -> tuple[dict, dict[str, np.ndarray]]:
     if not meta_file.exists():
         raise FileNotFoundError(f"agent folder {folder}: no {AGENT_FILE} (train one with `tendonlab train rl --out {folder}`)")
     try:
-        header = json.loads(meta_file.read_text(encoding="utf-8"))
+        header = json.loads(read_capped(meta_file, what="agent header", error=ControllerError).decode("utf-8"))
     except (ValueError, UnicodeDecodeError) as exc:
         raise ControllerError(f"{meta_file}: not valid JSON ({exc})") from None
     AGENT.check(header, f"agent {folder}")
