@@ -328,6 +328,15 @@ def refuse_another_run(folder: Path, command: str) -> None:
                                 "or another --out name)")
 
 
+def _same_run(folder: Path, command: str, options: dict) -> bool:
+    """Whether ``folder``'s config.toml is that of ``command`` writing the same ``out``."""
+    try:
+        other, recorded = read_config(folder / CONFIG_FILE)
+    except ValueError:
+        return False
+    return other == command and str(recorded.get("out")) == str(options.get("out"))
+
+
 @contextlib.contextmanager
 def run_folder(args: argparse.Namespace, folder, *, append: bool = False) -> Iterator[dict]:
     """``with run_folder(args, folder) as settings:`` the run writes ``folder/log.txt`` (every
@@ -335,7 +344,8 @@ def run_folder(args: argparse.Namespace, folder, *, append: bool = False) -> Ite
     ``--config``, and the versions and git revision); put what the run resolved into the yielded
     dict ``settings`` and config.toml is written again with it at the end. ``append``: add to
     the log of an earlier run (a resumed collection) instead of starting it anew. A folder that
-    holds an earlier run's log or config is refused unless ``append``, ``--overwrite`` or ``--resume``.
+    holds another run's log or config is refused unless ``append``, ``--overwrite`` or ``--resume``;
+    the same command into the same output again (a run that stopped early) adds to its log.
 
     Example::
 
@@ -345,14 +355,16 @@ def run_folder(args: argparse.Namespace, folder, *, append: bool = False) -> Ite
     """
     folder = Path(folder)
     refuse_another_run(folder, args._command)
+    options = config_options(args)
     earlier = [name for name in (CONFIG_FILE, LOG_FILE) if (folder / name).exists()]
     if earlier and not (append or getattr(args, "overwrite", False) or getattr(args, "resume", False)):
-        # Another run's record (d.csv's and d.parquet's collects share d.run; a --run-dir of one's own):
-        # never cut its log or replace its config without being told.
-        raise OutputExistsError(f"run folder {folder}: holds {' and '.join(earlier)} of an earlier run; pass --overwrite "
-                                "to replace them, or give this run another folder (--run-dir DIR where the command has it, "
-                                "or another --out name)")
-    options = config_options(args)
+        if not _same_run(folder, args._command, options):
+            # Another run's record (d.csv's and d.parquet's collects share d.run; a --run-dir of one's
+            # own): never cut its log or replace its config without being told.
+            raise OutputExistsError(f"run folder {folder}: holds {' and '.join(earlier)} of an earlier run; pass --overwrite "
+                                    "to replace them, or give this run another folder (--run-dir DIR where the command has "
+                                    "it, or another --out name)")
+        append = True  # the same command into the same output again (it stopped before its results): its log goes on
     write_config(folder, args._command, options)
     settings: dict = {}
     with run_log(folder, level=RUN_LOG_LEVEL[0], append=append):
