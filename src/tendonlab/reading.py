@@ -16,7 +16,8 @@ def read_capped(path, *, limit: int = SMALL_FILE_BYTES, what: str = "file", erro
 
     Examples
     --------
-    >>> _ = Path("cal.json").write_text("{}")
+    >>> with open("cal.json", "w") as f:
+    ...     _ = f.write("{}")
     >>> read_capped("cal.json", what="calibration")
     b'{}'
     >>> read_capped("/dev/zero", limit=1 << 20, what="calibration")

@@ -63,27 +63,8 @@ class ModbusLink(ModbusClient):
     modbus map 2 ([0.0, 0.0, 0.0], [2.0, 0.0, 0.5])
     """
 
-    def __init__(
-        self,
-        url: str,
-        *,
-        register_map=None,
-        baudrate: int = 19200,
-        ack_timeout: float = 0.5,
-        done_margin: float = 2.0,
-        retries: int = 5,
-        busy_timeout: float = 30.0,
-        reconnect_timeout: float = 5.0,
-        backoff: float = 1.5,
-        heartbeat_timeout: float = 1.0,
-        poll_s: float = 0.01,
-        owner: int | None = None,
-        owner_wait: float | None = None,
-    ) -> None:
-        super().__init__(url, register_map=register_map, baudrate=baudrate, ack_timeout=ack_timeout,
-                         done_margin=done_margin, retries=retries, busy_timeout=busy_timeout,
-                         reconnect_timeout=reconnect_timeout, backoff=backoff, heartbeat_timeout=heartbeat_timeout,
-                         poll_s=poll_s)
+    def __init__(self, url: str, *, owner: int | None = None, owner_wait: float | None = None, **options) -> None:
+        super().__init__(url, **options)  # the connection and its timeouts (ModbusClient)
         self.identity: M.ModbusIdentity | None = None
         self.tolerance_um = 1.0
         self.seq = 0
