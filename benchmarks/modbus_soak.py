@@ -62,7 +62,10 @@ class ModbusIntruder(threading.Thread):
         m, seq = self.bench.register_map, 40000
         client = ModbusTcpClient(self.bench.host, port=self.bench.port, timeout=1.0, retries=0)
         while not self.stop.wait(self.period):
-            held = lambda: self.bench.plc.owner not in (0, self.OWNER)  # noqa: E731
+            # While the collection owns the bench with time left on its lease (a free bench, or one whose
+            # killed owner's lease is about to end, another program may take: that is not an intrusion).
+            held = lambda: (self.bench.plc.owner not in (0, self.OWNER)  # noqa: E731
+                            and self.bench.plc.lease_left(time.monotonic()) > self.bench.plc.lease / 2)
             if not held() or not (client.connected or client.connect()):
                 continue
             seq += 1

@@ -195,6 +195,15 @@ class ModbusPLC:
                 self.stats.repeats += 1  # a resend of the last command: not executed again
             self.scan(now)
 
+    def lease_left(self, now: float) -> float:
+        """Seconds until the owner's lease ends at ``now`` (0: nobody owns the bench; inf: no lease or a motion runs)."""
+        with self.lock:
+            if not self.owner:
+                return 0.0
+            if self.lease is None or self.drive.motion is not None:
+                return float("inf")
+            return max(0.0, self.lease - (now - self._owner_seen))
+
     def _expire(self, now: float) -> None:
         """Release an owner that wrote nothing for the lease; never during a motion (the lease
         counts from its end)."""
