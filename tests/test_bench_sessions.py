@@ -383,6 +383,22 @@ def test_a_frozen_program_releases_the_bench_after_the_lease_and_learns_it_was_m
         np.testing.assert_allclose(bench.plc.position_mm, [0.0, 0.0, 0.0])  # the thawed move never ran
 
 
+def test_a_program_silent_since_it_attached_resumes_after_another_program_s_earlier_commands():
+    """Found in CI: a follow that computed for longer than the lease before its first move was
+    refused, because the PLC's last command (the collect's, before it attached) was not its own."""
+    import time
+
+    with VirtualBench("cc", speed=None, natnet=False, lease=60.0) as bench:
+        with BenchRobot(bench.url, **FAST) as collect:
+            collect.move([2.0, 0.0, 0.0])
+        with BenchRobot(bench.url, **FAST) as follow:  # attached: the PLC's last command is the collect's
+            bench.plc.lease = 0.2
+            time.sleep(0.35)  # computing before its first move, silent for longer than the lease
+            follow.move([1.0, 1.0, 0.0])
+            assert follow.link.stats.lapsed_sessions == 1
+        np.testing.assert_allclose(bench.plc.position_mm, [1.0, 1.0, 0.0])
+
+
 def test_a_session_that_lapsed_untouched_is_resumed_and_the_move_goes_on():
     import time
 

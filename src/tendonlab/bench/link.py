@@ -288,9 +288,10 @@ class PLCLink:
             self._resume(what, seq, "the link was lost", wait=max(self.session_wait, (self.lease or 0.0) + 1.0))
 
     def _resume(self, what: str, seq: int | None, why: str, *, wait: float) -> None:
-        """Take this link's session again (``why`` it was lost), then go on only if the PLC's last
-        command is still this program's own (nobody moved the robot meanwhile); otherwise
-        :class:`BenchError`: its pose is unknown to this program."""
+        """Take this link's session again (``why`` it was lost), then go on only if nobody moved the
+        robot meanwhile: the PLC's last command is the one this program last knew of (numbers only
+        grow, so any command since has a larger one) or its own (``SELF``: the one being sent was
+        taken before the session was lost); otherwise :class:`BenchError`: its pose is unknown here."""
         self._reopening = True
         try:
             self.open_session(wait=wait)
@@ -298,7 +299,7 @@ class PLCLink:
         finally:
             self._reopening = False
         by = status["last_by"]
-        if by == P.BY_SELF or (by == P.BY_NONE and self.known_last == 0):
+        if status["last_seq"] == self.known_last or by == P.BY_SELF:
             return
         whom = "the PLC restarted" if by == P.BY_NONE else "another program commanded the bench meanwhile"
         raise BenchError(
