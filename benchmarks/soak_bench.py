@@ -12,7 +12,7 @@ so about twice that fraction of exchanges (a command and its ACK + DONE) is hit,
 sends is hit by ``noise_in`` at the same rate. On TCP a second program tries to take the bench
 every ``--intrude-s`` s (OPEN with its own token, MOVE with it and without one), sends the
 collection's own next lines with its token from its own connection (the token thief: HOME and MOVE
-with the number the collection uses next, CLOSE, OPEN) and replays old MOVE lines of the
+with the number the collection uses next, CLOSE) and replays old MOVE lines of the
 collection on the wire; every one must be refused, and no row may be wrong. The NatNet server restarts
 (silent ``--natnet-down`` s, frame numbers from 1) when the journal holds each fraction of
 ``--natnet-restarts``.
@@ -119,15 +119,19 @@ class Intruder:
                     current = self.session()
                     if current and self.held():
                         # The token thief: the collection's token and its next number, from this connection.
+                        # (No OPEN: while a disconnect fault has released the session, the bench is free and
+                        # anyone may open it, the token's holder too; the unit tests cover OPEN while held.)
                         n = max((m.seq for m in list(self.seen)[-50:] if m.session == current), default=0) + 1
                         for line in (P.encode(n, P.HOME, session=current),
                                      P.encode(n, P.MOVE, "+2.0000", "+0.0000", "+0.0000", session=current),
-                                     P.encode(n + 1, P.CLOSE, session=current), P.encode(n + 2, P.OPEN, session=current)):
+                                     P.encode(n + 1, P.CLOSE, session=current)):
+                            if not self.held():
+                                break
                             reply = self._ask(sock, reader, line)
                             if reply is None or self.session() != current:
                                 continue  # a faulted reply, or a kill in between
                             self.thefts += 1
-                            if reply.verb == "ERR" and reply.fields[:2] == ("SESSION", "HELD"):
+                            if reply.verb == "ERR" and reply.fields[:1] == ("SESSION",):  # HELD (NONE in a reconnect's gap)
                                 self.thefts_refused += 1
                             elif reply.verb in (P.ACK, P.DONE, P.OPEN, P.CLOSE):
                                 self.executed.append(f"theft {line!r} -> {reply.raw}")
